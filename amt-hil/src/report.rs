@@ -1,0 +1,454 @@
+//! The run report: built from the logged trajectory rows, so every mode (in-process,
+//! two-process lock-step, real-time) computes it the same way from the same data.
+//!
+//! - **Phase table**: each shift's phases with duration and the distance its primary
+//!   actuator travelled (clutch for the clutch phases, shift for shift out/in, select for
+//!   select), as in the paper's Table 3.
+//! - **Steady-state RMS error** per actuator, as in the paper's Table 4: the RMS of
+//!   `reference - position` over the samples where the actuator is holding, i.e. it is not the
+//!   actuator the current phase is moving and its reference has not changed for at least
+//!   [`ReportSettings::settle_s`].
+//! - **Vehicle**: RMS speed error against the driver's trace and the gears used.
+
+use std::fmt::Write as _;
+
+use ctrl_rt::ShiftPhase;
+use hil_rt::TrajectoryRow;
+use ipc_types::{ACTUATOR_NAMES, ACTUATORS};
+use serde::Serialize;
+
+/// How the report reads the trajectory.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReportSettings {
+    /// Time an actuator's reference must have been constant before its error counts as
+    /// steady state, s.
+    pub settle_s: f64,
+}
+
+impl Default for ReportSettings {
+    fn default() -> Self {
+        Self { settle_s: 0.05 }
+    }
+}
+
+/// One phase of a shift, for the phase table.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PhaseRecord {
+    /// Phase name (`clutch_disengage`, `shift_out`, `select`, `shift_in`, `clutch_engage`).
+    pub name: String,
+    /// Time spent in the phase, s.
+    pub duration_s: f64,
+    /// Distance travelled by the phase's primary actuator, mm.
+    pub distance_mm: f64,
+    /// Which actuator that is.
+    pub actuator: String,
+}
+
+/// One gear shift as observed in the trajectory.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ShiftRecord {
+    /// Simulated time at which the shift started, s.
+    pub start_s: f64,
+    /// Gear engaged when the shift started.
+    pub from_gear: i32,
+    /// Gear the shift was heading for.
+    pub to_gear: i32,
+    /// Whether every phase completed and the shift returned to idle with the gear engaged.
+    pub completed: bool,
+    /// Whether the sequencer aborted the shift (phase timeout).
+    pub aborted: bool,
+    /// Name of the phase that was running when the shift aborted or the run ended.
+    pub unfinished_phase: Option<String>,
+    /// Time from the start of the shift to its end (or to the end of the run), s.
+    pub total_s: f64,
+    /// The phases in order.
+    pub phases: Vec<PhaseRecord>,
+}
+
+/// Steady-state RMS error per actuator, mm.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct RmsErrorMm {
+    /// Clutch actuator.
+    pub clutch: f64,
+    /// Select actuator.
+    pub select: f64,
+    /// Shift actuator.
+    pub shift: f64,
+}
+
+/// Summary of the shifts of a run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ShiftCounts {
+    /// Shifts started.
+    pub started: usize,
+    /// Shifts completed.
+    pub completed: usize,
+    /// Shifts aborted by a phase timeout.
+    pub aborted: usize,
+    /// Median total shift time of the completed shifts, s (0 when none).
+    pub median_total_s: f64,
+    /// Longest completed shift, s (0 when none).
+    pub max_total_s: f64,
+}
+
+/// Vehicle-level figures.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct VehicleSummary {
+    /// RMS of `target - actual` vehicle speed over the run, m/s.
+    pub speed_rms_error_mps: f64,
+    /// Largest absolute speed error, m/s.
+    pub speed_max_error_mps: f64,
+    /// Distance driven, km (trapezoidal integral of the logged speed).
+    pub distance_km: f64,
+    /// Gears seen engaged, ascending.
+    pub gears_used: Vec<i32>,
+    /// Time spent with each gear 0..=5 engaged (index = gear, 0 = neutral), s.
+    pub time_in_gear_s: Vec<f64>,
+}
+
+/// What the report needs to know about the run besides the trajectory.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RunInfo {
+    /// Scenario name (`shift-1-2`, `ftp75`).
+    pub scenario: String,
+    /// Actuator controller (`pid`, `mpc`).
+    pub controller: String,
+    /// How plant and controller were run (`in-process`, `lock-step`, `real-time`).
+    pub mode: String,
+    /// Plant tick rate, Hz.
+    pub plant_rate_hz: f64,
+    /// Controller rate = plant rate / this divisor.
+    pub controller_divisor: u32,
+    /// A trajectory row was logged every this many plant ticks.
+    pub log_every_ticks: u32,
+}
+
+/// The whole `report.json`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Report {
+    /// Scenario name.
+    pub scenario: String,
+    /// Actuator controller name.
+    pub controller: String,
+    /// Run mode and rates.
+    pub run: RunInfo,
+    /// Simulated duration, s.
+    pub duration_s: f64,
+    /// The first shift of the run (the scenario's shift for `shift-1-2`); `None` if no
+    /// shift started.
+    pub shift: Option<ShiftRecord>,
+    /// Counts over all shifts.
+    pub shifts: ShiftCounts,
+    /// Every shift of the run.
+    pub all_shifts: Vec<ShiftRecord>,
+    /// Steady-state RMS tracking error per actuator.
+    pub rms_error_mm: RmsErrorMm,
+    /// Vehicle figures.
+    pub vehicle: VehicleSummary,
+    /// SHA-256 of the trajectory CSV bytes.
+    pub trajectory_sha256: String,
+    /// Rows in the trajectory.
+    pub trajectory_rows: u64,
+    /// Extra sections added by the run mode (controller statistics, deadline accounting).
+    #[serde(flatten)]
+    pub extra: serde_json::Map<String, serde_json::Value>,
+}
+
+/// A shift being observed.
+struct OpenShift {
+    record: ShiftRecord,
+    phase: ShiftPhase,
+    phase_start_s: f64,
+    phase_start_pos_m: f64,
+}
+
+/// Folds trajectory rows into a [`Report`], one row at a time.
+pub struct ReportBuilder {
+    settings: ReportSettings,
+    shifts: Vec<ShiftRecord>,
+    open: Option<OpenShift>,
+    last_reference_m: [f64; ACTUATORS],
+    reference_since_s: [f64; ACTUATORS],
+    sq_error_sum: [f64; ACTUATORS],
+    error_samples: [u64; ACTUATORS],
+    speed_sq_error_sum: f64,
+    speed_max_error: f64,
+    speed_samples: u64,
+    distance_m: f64,
+    time_in_gear_s: [f64; 6],
+    previous: Option<TrajectoryRow>,
+    rows: u64,
+    first_time_s: f64,
+}
+
+impl ReportBuilder {
+    /// An empty builder.
+    pub fn new(settings: ReportSettings) -> Self {
+        Self {
+            settings,
+            shifts: Vec::new(),
+            open: None,
+            last_reference_m: [f64::NAN; ACTUATORS],
+            reference_since_s: [0.0; ACTUATORS],
+            sq_error_sum: [0.0; ACTUATORS],
+            error_samples: [0; ACTUATORS],
+            speed_sq_error_sum: 0.0,
+            speed_max_error: 0.0,
+            speed_samples: 0,
+            distance_m: 0.0,
+            time_in_gear_s: [0.0; 6],
+            previous: None,
+            rows: 0,
+            first_time_s: 0.0,
+        }
+    }
+
+    /// Takes the next row (rows must come in time order).
+    pub fn observe(&mut self, row: &TrajectoryRow) {
+        if self.rows == 0 {
+            self.first_time_s = row.time_s;
+        }
+        self.rows += 1;
+        let phase = ShiftPhase::from_code(row.phase).unwrap_or(ShiftPhase::Idle);
+        self.track_phase(row, phase);
+        self.track_errors(row, phase);
+        if let Some(prev) = self.previous {
+            let dt = row.time_s - prev.time_s;
+            self.distance_m += 0.5 * (row.vehicle_speed_mps + prev.vehicle_speed_mps) * dt;
+            if let Some(slot) = usize::try_from(prev.engaged_gear)
+                .ok()
+                .and_then(|g| self.time_in_gear_s.get_mut(g))
+            {
+                *slot += dt;
+            }
+        }
+        self.previous = Some(*row);
+    }
+
+    fn track_phase(&mut self, row: &TrajectoryRow, phase: ShiftPhase) {
+        let shifting = |p: ShiftPhase| p.is_shifting();
+        if let Some(open) = self.open.as_mut() {
+            if phase != open.phase {
+                close_phase(open, row);
+                if shifting(phase) {
+                    open.phase = phase;
+                    open.phase_start_s = row.time_s;
+                    open.phase_start_pos_m = primary_position(phase, row);
+                } else {
+                    let mut done = match self.open.take() {
+                        Some(done) => done,
+                        None => return,
+                    };
+                    done.record.aborted = phase == ShiftPhase::Aborted;
+                    done.record.completed = !done.record.aborted && row.engaged_gear == done.record.to_gear;
+                    if !done.record.completed {
+                        done.record.unfinished_phase = Some(done.phase.name().to_string());
+                    }
+                    done.record.total_s = row.time_s - done.record.start_s;
+                    self.shifts.push(done.record);
+                }
+            }
+        } else if shifting(phase) {
+            self.open = Some(OpenShift {
+                record: ShiftRecord {
+                    start_s: row.time_s,
+                    from_gear: row.engaged_gear,
+                    to_gear: row.target_gear,
+                    completed: false,
+                    aborted: false,
+                    unfinished_phase: None,
+                    total_s: 0.0,
+                    phases: Vec::new(),
+                },
+                phase,
+                phase_start_s: row.time_s,
+                phase_start_pos_m: primary_position(phase, row),
+            });
+        }
+    }
+
+    fn track_errors(&mut self, row: &TrajectoryRow, phase: ShiftPhase) {
+        for a in 0..ACTUATORS {
+            if row.reference_m[a] != self.last_reference_m[a] {
+                self.last_reference_m[a] = row.reference_m[a];
+                self.reference_since_s[a] = row.time_s;
+            }
+            let moving = phase.primary_actuator() == Some(a);
+            let settled = row.time_s - self.reference_since_s[a] >= self.settings.settle_s;
+            if !moving && settled {
+                let e = row.reference_m[a] - row.position_m[a];
+                self.sq_error_sum[a] += e * e;
+                self.error_samples[a] += 1;
+            }
+        }
+        let speed_error = row.target_speed_mps - row.vehicle_speed_mps;
+        self.speed_sq_error_sum += speed_error * speed_error;
+        self.speed_max_error = self.speed_max_error.max(speed_error.abs());
+        self.speed_samples += 1;
+    }
+
+    /// Finishes the report; `trajectory_sha256` and row count come from the writer.
+    pub fn finish(mut self, info: RunInfo, trajectory_sha256: String) -> Report {
+        if let (Some(mut open), Some(last)) = (self.open.take(), self.previous) {
+            close_phase(&mut open, &last);
+            open.record.unfinished_phase = Some(open.phase.name().to_string());
+            open.record.total_s = last.time_s - open.record.start_s;
+            self.shifts.push(open.record);
+        }
+        let rms = |a: usize| {
+            if self.error_samples[a] == 0 {
+                0.0
+            } else {
+                1e3 * (self.sq_error_sum[a] / self.error_samples[a] as f64).sqrt()
+            }
+        };
+        let mut completed_totals: Vec<f64> = self
+            .shifts
+            .iter()
+            .filter(|s| s.completed)
+            .map(|s| s.total_s)
+            .collect();
+        completed_totals.sort_by(f64::total_cmp);
+        let median_total_s = completed_totals
+            .get(completed_totals.len() / 2)
+            .copied()
+            .unwrap_or(0.0);
+        let shifts = ShiftCounts {
+            started: self.shifts.len(),
+            completed: self.shifts.iter().filter(|s| s.completed).count(),
+            aborted: self.shifts.iter().filter(|s| s.aborted).count(),
+            median_total_s,
+            max_total_s: completed_totals.last().copied().unwrap_or(0.0),
+        };
+        let gears_used = (0..6i32)
+            .filter(|&g| g > 0 && self.time_in_gear_s[g as usize] > 0.0)
+            .collect();
+        let duration_s = self.previous.map_or(0.0, |p| p.time_s - self.first_time_s);
+        Report {
+            scenario: info.scenario.clone(),
+            controller: info.controller.clone(),
+            run: info,
+            duration_s,
+            shift: self.shifts.first().cloned(),
+            shifts,
+            all_shifts: self.shifts,
+            rms_error_mm: RmsErrorMm {
+                clutch: rms(ipc_types::CLUTCH),
+                select: rms(ipc_types::SELECT),
+                shift: rms(ipc_types::SHIFT),
+            },
+            vehicle: VehicleSummary {
+                speed_rms_error_mps: if self.speed_samples == 0 {
+                    0.0
+                } else {
+                    (self.speed_sq_error_sum / self.speed_samples as f64).sqrt()
+                },
+                speed_max_error_mps: self.speed_max_error,
+                distance_km: self.distance_m / 1e3,
+                gears_used,
+                time_in_gear_s: self.time_in_gear_s.to_vec(),
+            },
+            trajectory_sha256,
+            trajectory_rows: self.rows,
+            extra: serde_json::Map::new(),
+        }
+    }
+}
+
+fn primary_position(phase: ShiftPhase, row: &TrajectoryRow) -> f64 {
+    phase
+        .primary_actuator()
+        .and_then(|a| row.position_m.get(a).copied())
+        .unwrap_or(0.0)
+}
+
+fn close_phase(open: &mut OpenShift, row: &TrajectoryRow) {
+    let actuator = open.phase.primary_actuator().unwrap_or(0);
+    open.record.phases.push(PhaseRecord {
+        name: open.phase.name().to_string(),
+        duration_s: row.time_s - open.phase_start_s,
+        distance_mm: 1e3 * (primary_position(open.phase, row) - open.phase_start_pos_m).abs(),
+        actuator: ACTUATOR_NAMES[actuator].to_string(),
+    });
+}
+
+impl Report {
+    /// The human-readable summary printed at the end of a run: the phase table of the
+    /// first shift and the headline figures.
+    pub fn summary_table(&self) -> String {
+        let mut out = String::new();
+        let _ = writeln!(
+            out,
+            "scenario {}  controller {}  mode {}  plant {} Hz / controller divisor {}",
+            self.scenario,
+            self.controller,
+            self.run.mode,
+            self.run.plant_rate_hz,
+            self.run.controller_divisor
+        );
+        match &self.shift {
+            Some(shift) => {
+                let _ = writeln!(
+                    out,
+                    "\nshift {} -> {} at t = {:.3} s: {}",
+                    shift.from_gear,
+                    shift.to_gear,
+                    shift.start_s,
+                    if shift.completed {
+                        "completed".to_string()
+                    } else if shift.aborted {
+                        format!(
+                            "ABORTED in {}",
+                            shift.unfinished_phase.as_deref().unwrap_or("?")
+                        )
+                    } else {
+                        format!(
+                            "NOT completed (run ended in {})",
+                            shift.unfinished_phase.as_deref().unwrap_or("?")
+                        )
+                    }
+                );
+                let _ = writeln!(
+                    out,
+                    "  {:<18} {:>10} {:>13}  {}",
+                    "phase", "time (s)", "distance (mm)", "actuator"
+                );
+                for p in &shift.phases {
+                    let _ = writeln!(
+                        out,
+                        "  {:<18} {:>10.3} {:>13.2}  {}",
+                        p.name, p.duration_s, p.distance_mm, p.actuator
+                    );
+                }
+                let _ = writeln!(out, "  {:<18} {:>10.3}", "total", shift.total_s);
+            }
+            None => {
+                let _ = writeln!(out, "\nno shift started");
+            }
+        }
+        let _ = writeln!(
+            out,
+            "\nshifts: {} started, {} completed, {} aborted; median {:.3} s, max {:.3} s",
+            self.shifts.started,
+            self.shifts.completed,
+            self.shifts.aborted,
+            self.shifts.median_total_s,
+            self.shifts.max_total_s
+        );
+        let _ = writeln!(
+            out,
+            "steady-state RMS error (mm): clutch {:.3}  select {:.3}  shift {:.3}",
+            self.rms_error_mm.clutch, self.rms_error_mm.select, self.rms_error_mm.shift
+        );
+        let _ = writeln!(
+            out,
+            "vehicle: speed RMS error {:.3} m/s (max {:.3}), {:.3} km, gears used {:?}",
+            self.vehicle.speed_rms_error_mps,
+            self.vehicle.speed_max_error_mps,
+            self.vehicle.distance_km,
+            self.vehicle.gears_used
+        );
+        let _ = writeln!(out, "trajectory_sha256 {}", self.trajectory_sha256);
+        out
+    }
+}

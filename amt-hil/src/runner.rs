@@ -1,0 +1,223 @@
+//! The in-process closed loop: plant and TCU stepped tick by tick in one thread.
+//!
+//! Lock-step by construction: at plant tick `k` the TCU sees state `k` (every
+//! `controller_divisor`-th tick; the command is held in between), the row for tick `k` is
+//! logged, then the plant integrates over the tick with that command. The two-process
+//! lock-step mode follows the same order, so both give the same `trajectory_sha256`.
+
+use std::io::Write;
+
+use ctrl_rt::{CascadedPid, ConfigError, Controller, ControllerKind, CtrlConfig, Tcu, TcuOutput};
+use hil_rt::{TrajectoryError, TrajectoryRow, TrajectoryWriter};
+use plant_rt::{Plant, PlantError, PlantInputs, PlantParams, TraceError};
+
+use crate::report::{Report, ReportBuilder, ReportSettings, RunInfo};
+use crate::scenario::Scenario;
+
+/// What to run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunSettings {
+    /// The scenario.
+    pub scenario: Scenario,
+    /// The actuator controller.
+    pub controller: ControllerKind,
+    /// Plant tick rate, Hz.
+    pub plant_rate_hz: f64,
+    /// Controller rate = plant rate / this (>= 1).
+    pub controller_divisor: u32,
+    /// Simulated duration, s; `None` = the scenario's default.
+    pub duration_s: Option<f64>,
+    /// Log a trajectory row every this many ticks; `None` = the scenario's default.
+    pub log_every_ticks: Option<u32>,
+    /// How the report reads the trajectory.
+    pub report: ReportSettings,
+}
+
+impl RunSettings {
+    /// Defaults for a scenario and controller: 1 kHz plant, controller at the plant rate.
+    pub fn new(scenario: Scenario, controller: ControllerKind) -> Self {
+        Self {
+            scenario,
+            controller,
+            plant_rate_hz: 1000.0,
+            controller_divisor: 1,
+            duration_s: None,
+            log_every_ticks: None,
+            report: ReportSettings::default(),
+        }
+    }
+
+    /// Plant ticks the run lasts.
+    pub fn ticks(&self) -> Result<u64, RunError> {
+        let duration = match self.duration_s {
+            Some(d) => d,
+            None => self.scenario.default_duration_s()?,
+        };
+        if !(duration.is_finite() && duration > 0.0) {
+            return Err(RunError::Setting {
+                key: "duration_s",
+                reason: format!("must be a positive number of seconds, got {duration}"),
+            });
+        }
+        Ok((duration * self.plant_rate_hz).round() as u64)
+    }
+
+    /// The logging decimation in force.
+    pub fn effective_log_every_ticks(&self) -> u32 {
+        self.log_every_ticks
+            .unwrap_or_else(|| self.scenario.default_log_every_ticks())
+    }
+
+    fn validate(&self) -> Result<(), RunError> {
+        if !(self.plant_rate_hz.is_finite() && self.plant_rate_hz > 0.0) {
+            return Err(RunError::Setting {
+                key: "plant_rate_hz",
+                reason: format!("must be > 0, got {}", self.plant_rate_hz),
+            });
+        }
+        if self.controller_divisor == 0 {
+            return Err(RunError::Setting {
+                key: "controller_divisor",
+                reason: "must be >= 1".to_string(),
+            });
+        }
+        if self.effective_log_every_ticks() == 0 {
+            return Err(RunError::Setting {
+                key: "log_every_ticks",
+                reason: "must be >= 1".to_string(),
+            });
+        }
+        Ok(())
+    }
+
+    /// The run description that goes into the report.
+    pub fn run_info(&self, mode: &str) -> RunInfo {
+        RunInfo {
+            scenario: self.scenario.name().to_string(),
+            controller: self.controller.name().to_string(),
+            mode: mode.to_string(),
+            plant_rate_hz: self.plant_rate_hz,
+            controller_divisor: self.controller_divisor,
+            log_every_ticks: self.effective_log_every_ticks(),
+        }
+    }
+}
+
+/// Why a run could not be carried out.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// A run setting is invalid.
+    #[error("invalid setting `{key}`: {reason}")]
+    Setting {
+        /// The setting's name.
+        key: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The controller configuration is invalid.
+    #[error("controller configuration: {0}")]
+    CtrlConfig(#[from] ConfigError),
+    /// The plant could not be built.
+    #[error("plant: {0}")]
+    Plant(#[from] PlantError),
+    /// The speed trace could not be loaded.
+    #[error("speed trace: {0}")]
+    Trace(#[from] TraceError),
+    /// The trajectory could not be written.
+    #[error("trajectory: {0}")]
+    Trajectory(#[from] TrajectoryError),
+    /// The MPC could not be built.
+    #[error("MPC: {0}")]
+    Mpc(String),
+}
+
+/// Builds the actuator controller the settings name.
+pub fn build_controller(
+    kind: ControllerKind,
+    ctrl: &CtrlConfig,
+) -> Result<Box<dyn Controller>, RunError> {
+    match kind {
+        ControllerKind::Pid => Ok(Box::new(CascadedPid::new(ctrl)?)),
+        ControllerKind::Mpc => Err(RunError::Mpc(
+            "the MPC controller is not wired into the runner yet".to_string(),
+        )),
+    }
+}
+
+/// A TCU output before the first control step: no voltage, idle.
+fn idle_output() -> TcuOutput {
+    TcuOutput {
+        voltage_v: [0.0; ipc_types::ACTUATORS],
+        torque_cut: false,
+        phase: ctrl_rt::ShiftPhase::Idle,
+        target_gear: 0,
+        reference_m: [0.0; ipc_types::ACTUATORS],
+    }
+}
+
+/// Runs the scenario in one process, writing the trajectory CSV to `trajectory` (use
+/// [`std::io::sink`] to only hash it), and returns the report.
+pub fn run_in_process<W: Write>(
+    plant_params: &PlantParams,
+    ctrl: &CtrlConfig,
+    settings: &RunSettings,
+    trajectory: W,
+) -> Result<(Report, W), RunError> {
+    settings.validate()?;
+    let ticks = settings.ticks()?;
+    let log_every = u64::from(settings.effective_log_every_ticks());
+    let divisor = u64::from(settings.controller_divisor);
+    let dt_s = 1.0 / settings.plant_rate_hz;
+    let control_dt_s = dt_s * settings.controller_divisor as f64;
+
+    let scenario = settings.scenario;
+    let trace = scenario.speed_trace()?;
+    let mut plant = Plant::new(plant_params, &scenario.initial_condition(), trace.clone())?;
+    let controller = build_controller(settings.controller, ctrl)?;
+    let mut tcu = Tcu::new(ctrl, scenario.tcu_mode(), controller)?;
+
+    let mut writer = TrajectoryWriter::new(trajectory)?;
+    let mut report = ReportBuilder::new(settings.report);
+    let mut command = idle_output();
+    for tick in 0..ticks {
+        let sensors = plant.sensors();
+        if tick % divisor == 0 {
+            command = tcu.step(&sensors, control_dt_s);
+        }
+        if tick % log_every == 0 {
+            let time_s = plant.time_s();
+            let row = TrajectoryRow::from_sensors(
+                time_s,
+                &sensors,
+                command.reference_m,
+                command.voltage_v,
+                command.target_gear,
+                command.phase as u8,
+                trace.target_mps(time_s),
+            );
+            writer.write_row(&row)?;
+            report.observe(&row);
+        }
+        plant.step(
+            &PlantInputs {
+                voltage_v: command.voltage_v,
+                torque_cut: command.torque_cut,
+            },
+            dt_s,
+        );
+    }
+    let (summary, sink) = writer.finish()?;
+    let mut report = report.finish(settings.run_info("in-process"), summary.sha256_hex);
+    let stats = tcu.controller().stats();
+    report.extra.insert(
+        "controller_stats".to_string(),
+        serde_json::json!({
+            "steps": stats.steps,
+            "solves": stats.solves,
+            "fallbacks": stats.fallbacks,
+            "fallbacks_time_budget": stats.fallbacks_time_budget,
+            "fallbacks_not_solved": stats.fallbacks_not_solved,
+        }),
+    );
+    Ok((report, sink))
+}

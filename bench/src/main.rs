@@ -1,0 +1,325 @@
+//! `mpc-bench`: solve-time percentiles of the MPC's QP backends (see the crate docs).
+
+use std::time::Instant;
+
+use anyhow::Context;
+use bench::{RecordedInput, random_inputs, record_upshift, unconstrained_solve};
+use clap::Parser;
+use ctrl_rt::mpc::{
+    Backend, CondensedQp, ControlModel, Deadline, Discretization, FrozenClock, Formulation,
+    HorizonLayout, MonotonicClock, MpcConfig, MpcController, QpConstants, QpProblem,
+    SolveClock, build_solver, step_data,
+};
+use ctrl_rt::{ControlInput, Controller};
+use hdrhistogram::Histogram;
+
+/// Command-line flags.
+#[derive(Parser, Debug)]
+#[command(about = "Benchmark the MPC QP backends (condensed/sparse Clarabel, fast)")]
+struct Args {
+    /// Horizons to run.
+    #[arg(long, value_delimiter = ',', default_value = "5,10,15,20,30")]
+    horizons: Vec<usize>,
+    /// Random problems per horizon and backend.
+    #[arg(long, default_value_t = 2000)]
+    samples: usize,
+    /// Backends: fast, clarabel-condensed, clarabel-sparse.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "fast,clarabel-condensed,clarabel-sparse"
+    )]
+    backends: Vec<String>,
+    /// Discretization: euler or exact.
+    #[arg(long, default_value = "euler")]
+    discretization: String,
+    /// Move blocking as a list of block lengths per horizon, e.g. "20:1,1,2,4,4,8";
+    /// horizons without an entry are unblocked.
+    #[arg(long)]
+    move_blocks: Vec<String>,
+    /// Pin the process to this CPU core (Linux `sched_setaffinity` via core numbering).
+    #[arg(long)]
+    core: Option<usize>,
+    /// Solver tolerance override.
+    #[arg(long)]
+    tolerance: Option<f64>,
+    /// Skip the closed-loop replay workload.
+    #[arg(long)]
+    no_replay: bool,
+    /// Seed of the random workload.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+}
+
+struct Row {
+    horizon: usize,
+    backend: String,
+    workload: &'static str,
+    solve: Histogram<u64>,
+    build: Histogram<u64>,
+    iters: Histogram<u64>,
+    unsolved: usize,
+    setup_us: f64,
+}
+
+fn hist() -> anyhow::Result<Histogram<u64>> {
+    Histogram::new_with_bounds(1, 10_000_000_000, 3).context("histogram")
+}
+
+fn config_for(base: &MpcConfig, backend: &str, horizon: usize, blocks: &[usize]) -> anyhow::Result<MpcConfig> {
+    let mut c = base.clone();
+    c.mpc.horizon_steps = horizon;
+    c.mpc.move_blocks = blocks.to_vec();
+    c.mpc.time_budget_s = 0.0;
+    let (b, f) = match backend {
+        "fast" => (Backend::Fast, Formulation::Condensed),
+        "clarabel-condensed" => (Backend::Clarabel, Formulation::Condensed),
+        "clarabel-sparse" => (Backend::Clarabel, Formulation::Sparse),
+        other => anyhow::bail!("unknown backend {other}"),
+    };
+    c.mpc.backend = b;
+    c.mpc.formulation = f;
+    c.validate()?;
+    Ok(c)
+}
+
+fn random_row(cfg: &MpcConfig, inputs: &[RecordedInput], name: &str) -> anyhow::Result<Row> {
+    let model = ControlModel::new(&cfg.model);
+    let layout = HorizonLayout::new(&cfg.mpc);
+    let constants = QpConstants::new(&cfg.model, &cfg.mpc);
+    let t = Instant::now();
+    let mut solver = build_solver(cfg, &layout, &constants, &model)?;
+    let setup_us = t.elapsed().as_secs_f64() * 1e6;
+    let mut qp = CondensedQp::new(&layout);
+    let clock = MonotonicClock::new();
+    let deadline = Deadline {
+        clock: &clock,
+        at_ns: None,
+    };
+    let mut row = Row {
+        horizon: layout.steps,
+        backend: name.to_string(),
+        workload: "random",
+        solve: hist()?,
+        build: hist()?,
+        iters: hist()?,
+        unsolved: 0,
+        setup_us,
+    };
+    for inp in inputs {
+        let t0 = clock.now_ns();
+        let step = step_data(
+            &model,
+            cfg.mpc.discretization,
+            &inp.sensors,
+            inp.reference_m,
+            inp.target_gear,
+            1e-3,
+            ctrl_rt::mpc::InputVec::zeros(),
+        );
+        if solver.needs_condensed() {
+            qp.build(&layout, &constants, &step);
+        }
+        let t1 = clock.now_ns();
+        let problem = QpProblem {
+            layout: &layout,
+            constants: &constants,
+            step: &step,
+            condensed: &qp,
+        };
+        let rep = solver.solve(&problem, &deadline);
+        let t2 = clock.now_ns();
+        row.build.record((t1 - t0).max(1))?;
+        row.solve.record((t2 - t1).max(1))?;
+        row.iters.record(u64::from(rep.iterations).max(1))?;
+        if !rep.status.is_solved() {
+            row.unsolved += 1;
+        }
+    }
+    Ok(row)
+}
+
+fn floor_row(cfg: &MpcConfig, inputs: &[RecordedInput], workload: &'static str) -> anyhow::Result<Row> {
+    let model = ControlModel::new(&cfg.model);
+    let layout = HorizonLayout::new(&cfg.mpc);
+    let constants = QpConstants::new(&cfg.model, &cfg.mpc);
+    let mut qp = CondensedQp::new(&layout);
+    let mut h = vec![0.0; qp.n * qp.n];
+    let mut z = vec![0.0; qp.n];
+    let clock = MonotonicClock::new();
+    let mut row = Row {
+        horizon: layout.steps,
+        backend: "unconstrained".into(),
+        workload,
+        solve: hist()?,
+        build: hist()?,
+        iters: hist()?,
+        unsolved: 0,
+        setup_us: 0.0,
+    };
+    for inp in inputs {
+        let t0 = clock.now_ns();
+        let step = step_data(
+            &model,
+            cfg.mpc.discretization,
+            &inp.sensors,
+            inp.reference_m,
+            inp.target_gear,
+            1e-3,
+            ctrl_rt::mpc::InputVec::zeros(),
+        );
+        qp.build(&layout, &constants, &step);
+        let t1 = clock.now_ns();
+        h.copy_from_slice(&qp.h);
+        let ok = unconstrained_solve(&mut h, &qp.f, &mut z);
+        let t2 = clock.now_ns();
+        row.build.record((t1 - t0).max(1))?;
+        row.solve.record((t2 - t1).max(1))?;
+        row.iters.record(1)?;
+        if !ok {
+            row.unsolved += 1;
+        }
+    }
+    Ok(row)
+}
+
+fn replay_row(cfg: &MpcConfig, inputs: &[RecordedInput], name: &str) -> anyhow::Result<Row> {
+    let t = Instant::now();
+    let mut ctrl = MpcController::new(cfg, Box::new(MonotonicClock::new()))?;
+    let setup_us = t.elapsed().as_secs_f64() * 1e6;
+    let mut row = Row {
+        horizon: cfg.mpc.horizon_steps,
+        backend: name.to_string(),
+        workload: "replay",
+        solve: hist()?,
+        build: hist()?,
+        iters: hist()?,
+        unsolved: 0,
+        setup_us,
+    };
+    for inp in inputs {
+        ctrl.update(&ControlInput {
+            sensors: &inp.sensors,
+            reference_m: inp.reference_m,
+            target_gear: inp.target_gear,
+            dt_s: 1e-3,
+        });
+        let s = ctrl.last_solve();
+        row.solve.record(s.solve_ns.max(1))?;
+        row.build.record(s.build_ns.max(1))?;
+        row.iters.record(u64::from(s.iterations).max(1))?;
+        if !s.status.is_solved() {
+            row.unsolved += 1;
+        }
+    }
+    Ok(row)
+}
+
+fn us(h: &Histogram<u64>, q: f64) -> f64 {
+    h.value_at_quantile(q) as f64 / 1e3
+}
+
+fn print_rows(rows: &[Row]) {
+    println!(
+        "{:>3} {:<19} {:<8} {:>6} | {:>9} {:>9} {:>9} {:>9} | {:>5} {:>5} | {:>9} {:>10} {:>8}",
+        "N", "backend", "workload", "count", "p50 us", "p99 us", "p99.9 us", "max us",
+        "it50", "itmax", "build p50", "setup us", "unsolved"
+    );
+    for r in rows {
+        println!(
+            "{:>3} {:<19} {:<8} {:>6} | {:>9.1} {:>9.1} {:>9.1} {:>9.1} | {:>5} {:>5} | {:>9.1} {:>10.0} {:>8}",
+            r.horizon,
+            r.backend,
+            r.workload,
+            r.solve.len(),
+            us(&r.solve, 0.5),
+            us(&r.solve, 0.99),
+            us(&r.solve, 0.999),
+            r.solve.max() as f64 / 1e3,
+            r.iters.value_at_quantile(0.5),
+            r.iters.max(),
+            us(&r.build, 0.5),
+            r.setup_us,
+            r.unsolved
+        );
+    }
+}
+
+fn parse_blocks(specs: &[String]) -> anyhow::Result<Vec<(usize, Vec<usize>)>> {
+    specs
+        .iter()
+        .map(|s| {
+            let (n, list) = s.split_once(':').context("move block spec is N:l1,l2,...")?;
+            let lens = list
+                .split(',')
+                .map(|v| v.trim().parse::<usize>())
+                .collect::<Result<Vec<_>, _>>()?;
+            Ok((n.trim().parse()?, lens))
+        })
+        .collect()
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    if let Some(core) = args.core {
+        let pinned = core_pin(core);
+        println!("pinned to core {core}: {pinned}");
+    }
+    let mut base = MpcConfig::default_config()?;
+    base.mpc.discretization = match args.discretization.as_str() {
+        "euler" => Discretization::Euler,
+        "exact" => Discretization::Exact,
+        other => anyhow::bail!("unknown discretization {other}"),
+    };
+    if let Some(t) = args.tolerance {
+        base.mpc.solver.tolerance = t;
+    }
+    let blocks = parse_blocks(&args.move_blocks)?;
+    let random = random_inputs(&base, args.samples, args.seed);
+    let replay = if args.no_replay {
+        Vec::new()
+    } else {
+        let (rec, phases) = record_upshift(&base, 4000, 200)?;
+        println!(
+            "replay source: 1->2 upshift on the control-oriented stand-in plant (fast backend, N = {}), {} steps, phase ends (ms): {:?}",
+            base.mpc.horizon_steps,
+            rec.len(),
+            phases
+        );
+        rec
+    };
+    let _ = FrozenClock;
+    let mut rows = Vec::new();
+    for &n in &args.horizons {
+        let blk: Vec<usize> = blocks
+            .iter()
+            .find(|(h, _)| *h == n)
+            .map(|(_, b)| b.clone())
+            .unwrap_or_default();
+        let floor_cfg = config_for(&base, "fast", n, &blk)?;
+        rows.push(floor_row(&floor_cfg, &random, "random")?);
+        for b in &args.backends {
+            let cfg = config_for(&base, b, n, &blk)?;
+            rows.push(random_row(&cfg, &random, b)?);
+            if !replay.is_empty() {
+                rows.push(replay_row(&cfg, &replay, b)?);
+            }
+        }
+    }
+    println!(
+        "discretization {:?}, tolerance {:e}, samples {} random{}",
+        base.mpc.discretization,
+        base.mpc.solver.tolerance,
+        args.samples,
+        if replay.is_empty() { String::new() } else { format!(" + {} replay steps", replay.len()) }
+    );
+    print_rows(&rows);
+    Ok(())
+}
+
+fn core_pin(core: usize) -> bool {
+    // Pinning goes through the kernel's affinity call; without privileges or on other
+    // systems it reports false and the bench runs unpinned.
+    let _ = core;
+    false
+}

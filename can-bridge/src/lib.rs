@@ -1,0 +1,1 @@
+//! can-bridge (being built).

@@ -1,0 +1,503 @@
+//! The controller's own calibration, loaded from TOML (`config/ctrl.toml`).
+//!
+//! ctrl-rt does not read the plant's parameters: like a real TCU it carries its own
+//! calibration (motor figures for tuning and feed-forward, PID gains, the per-gear lookup
+//! table of actuator positions, sequencer tolerances and timeouts, the shift schedule).
+//! Every key is required; unknown keys are rejected; every error names the dotted key.
+
+use serde::Deserialize;
+use thiserror::Error;
+
+use crate::pid::{AntiWindup, PidGains};
+
+/// The default calibration, embedded at build time.
+pub const DEFAULT_CTRL_TOML: &str = include_str!("../config/ctrl.toml");
+
+/// A controller configuration could not be loaded.
+#[derive(Clone, Debug, Error, PartialEq)]
+pub enum ConfigError {
+    /// The TOML did not parse or did not match the schema (missing/unknown key, wrong type).
+    #[error("{key}: {message}")]
+    Parse {
+        /// Dotted path of the offending key (`<document>` for syntax errors).
+        key: String,
+        /// What the parser said.
+        message: String,
+    },
+    /// A value parsed but is out of range or inconsistent with another.
+    #[error("{key}: {reason}")]
+    Invalid {
+        /// Dotted path of the offending key.
+        key: String,
+        /// Why it is invalid.
+        reason: String,
+    },
+}
+
+/// The whole controller calibration.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CtrlConfig {
+    /// Actuator supply voltage, V: the current loops saturate at +- this value.
+    pub supply_voltage_v: f64,
+    /// Cascaded PID actuator controller.
+    pub pid: PidConfig,
+    /// Per-gear actuator reference positions.
+    pub lookup: LookupConfig,
+    /// Gear-shift sequencer tolerances, timeouts and log size.
+    pub sequencer: SequencerConfig,
+    /// Shift schedule (gear choice from vehicle speed and pedal).
+    pub schedule: ScheduleConfig,
+}
+
+/// Which anti-windup scheme the PID loops use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AntiWindupKind {
+    /// No anti-windup (comparison only).
+    Off,
+    /// Conditional integration (clamping).
+    Conditional,
+    /// Back-calculation with `pid.back_calculation_tracking_time_s`.
+    BackCalculation,
+}
+
+/// Cascaded PID settings for the three actuators.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PidConfig {
+    /// Anti-windup scheme of every loop.
+    pub anti_windup: AntiWindupKind,
+    /// Tracking time constant for back-calculation anti-windup, s (> 0; used only then).
+    pub back_calculation_tracking_time_s: f64,
+    /// Add the back-EMF `k_e * w` measured speed term to the current loop's output.
+    pub back_emf_feedforward: bool,
+    /// Clutch actuator.
+    pub clutch: ActuatorPidConfig,
+    /// Synchro-select actuator.
+    pub select: ActuatorPidConfig,
+    /// Synchro-shift actuator.
+    pub shift: ActuatorPidConfig,
+}
+
+impl PidConfig {
+    /// The anti-windup scheme as the [`crate::pid::Pid`] loops take it.
+    pub fn anti_windup(&self) -> AntiWindup {
+        match self.anti_windup {
+            AntiWindupKind::Off => AntiWindup::Off,
+            AntiWindupKind::Conditional => AntiWindup::Conditional,
+            AntiWindupKind::BackCalculation => AntiWindup::BackCalculation {
+                tracking_time_s: self.back_calculation_tracking_time_s,
+            },
+        }
+    }
+
+    /// Per-actuator settings in index order `[clutch, select, shift]`.
+    pub fn actuators(&self) -> [&ActuatorPidConfig; ipc_types::ACTUATORS] {
+        [&self.clutch, &self.select, &self.shift]
+    }
+}
+
+/// The controller's model of one actuator motor and mechanism (for tuning, feed-forward,
+/// bumpless start-up and converting motor speed to actuator speed).
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MotorCalibration {
+    /// Armature resistance R_a, ohm.
+    pub resistance_ohm: f64,
+    /// Armature inductance L_a, H.
+    pub inductance_h: f64,
+    /// Back-EMF constant = torque constant k, V s/rad = N m/A.
+    pub back_emf_v_per_rad_s: f64,
+    /// Rotor plus reflected mechanism inertia J_m, kg m^2.
+    pub inertia_kg_m2: f64,
+    /// Mechanism ratio k_mech: actuator travel per motor angle, m/rad.
+    pub mechanism_m_per_rad: f64,
+}
+
+/// One actuator's cascade: position loop -> speed loop -> current loop.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActuatorPidConfig {
+    /// Limit on the speed reference the position loop may ask for, motor rad/s.
+    pub max_speed_rad_s: f64,
+    /// Limit on the current reference the speed loop may ask for, A.
+    pub max_current_a: f64,
+    /// Motor and mechanism calibration.
+    pub motor: MotorCalibration,
+    /// Position loop: error in m, output speed reference in rad/s
+    /// (kp in (rad/s)/m, ki in (rad/s)/(m s), kd in (rad/s)/(m/s)).
+    pub position: PidGains,
+    /// Speed loop: error in rad/s, output current reference in A
+    /// (kp in A/(rad/s), ki in A/rad, kd in A s^2/rad).
+    pub speed: PidGains,
+    /// Current loop: error in A, output voltage in V (kp in V/A, ki in V/(A s), kd in V s/A).
+    pub current: PidGains,
+}
+
+/// Reference positions of one gear.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GearPosition {
+    /// Gear number (1..=N, forward gears).
+    pub gear: i32,
+    /// Select actuator position of this gear's gate, m.
+    pub select_m: f64,
+    /// Shift actuator position with this gear engaged, m.
+    pub shift_m: f64,
+}
+
+/// The per-gear lookup table of section 2.2.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LookupConfig {
+    /// Clutch actuator position with the clutch engaged (full clamp), m.
+    pub clutch_engaged_m: f64,
+    /// Clutch actuator reference for "disengaged", m.
+    pub clutch_disengaged_m: f64,
+    /// Shift actuator position at neutral, m.
+    pub shift_neutral_m: f64,
+    /// One entry per forward gear, gears 1..=N each exactly once.
+    pub gears: Vec<GearPosition>,
+}
+
+impl LookupConfig {
+    /// Positions of `gear`, if it is in the table.
+    pub fn gear(&self, gear: i32) -> Option<&GearPosition> {
+        self.gears.iter().find(|g| g.gear == gear)
+    }
+
+    /// Highest forward gear.
+    pub fn top_gear(&self) -> i32 {
+        self.gears.iter().map(|g| g.gear).max().unwrap_or(0)
+    }
+}
+
+/// Position tolerances that end a phase.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ToleranceConfig {
+    /// Clutch position tolerance, m.
+    pub clutch_m: f64,
+    /// Select position tolerance, m.
+    pub select_m: f64,
+    /// Shift position tolerance, m.
+    pub shift_m: f64,
+    /// The moving actuator's speed must also be below this, m/s (actuator travel speed).
+    pub speed_m_per_s: f64,
+}
+
+impl ToleranceConfig {
+    /// Position tolerances in index order `[clutch, select, shift]`, m.
+    pub fn position_m(&self) -> [f64; ipc_types::ACTUATORS] {
+        [self.clutch_m, self.select_m, self.shift_m]
+    }
+}
+
+/// Timeout of each phase, s.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PhaseTimeouts {
+    /// Clutch disengage, s.
+    pub clutch_disengage_s: f64,
+    /// Shift out to neutral, s.
+    pub shift_out_s: f64,
+    /// Select the new gate, s.
+    pub select_s: f64,
+    /// Shift in (synchronize and engage), s.
+    pub shift_in_s: f64,
+    /// Clutch engage, s.
+    pub clutch_engage_s: f64,
+}
+
+/// Gear-shift sequencer settings.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SequencerConfig {
+    /// Tolerances that end a phase.
+    pub tolerance: ToleranceConfig,
+    /// How long the end condition must hold before the phase ends, s (0 = at once).
+    pub settle_time_s: f64,
+    /// Per-phase timeouts.
+    pub timeout: PhaseTimeouts,
+    /// Number of shift records kept (storage allocated at start-up; later shifts are
+    /// counted but not stored).
+    pub shift_log_capacity: usize,
+}
+
+/// Shift schedule: upshift and downshift lines over vehicle speed, interpolated linearly in
+/// the (filtered) accelerator pedal between pedal 0 and pedal 1.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScheduleConfig {
+    /// Upshift speed g -> g+1 at pedal 0, m/s, for g = 1..N-1.
+    pub upshift_mps_pedal0: Vec<f64>,
+    /// Upshift speed g -> g+1 at pedal 1, m/s, for g = 1..N-1.
+    pub upshift_mps_pedal1: Vec<f64>,
+    /// Downshift speed g+1 -> g at pedal 0, m/s, for g = 1..N-1.
+    pub downshift_mps_pedal0: Vec<f64>,
+    /// Downshift speed g+1 -> g at pedal 1, m/s, for g = 1..N-1.
+    pub downshift_mps_pedal1: Vec<f64>,
+    /// Below this vehicle speed the schedule asks for gear 1, m/s.
+    pub standstill_mps: f64,
+    /// Minimum time from the end of one shift to the start of the next, s.
+    pub min_interval_s: f64,
+    /// Time constant of the first-order filter on the accelerator pedal, s (0 = none).
+    pub pedal_filter_time_s: f64,
+}
+
+impl CtrlConfig {
+    /// Parse and validate a TOML document.
+    pub fn from_toml_str(toml_text: &str) -> Result<Self, ConfigError> {
+        let deserializer =
+            toml::de::Deserializer::parse(toml_text).map_err(|e| ConfigError::Parse {
+                key: "<document>".to_owned(),
+                message: e.message().to_owned(),
+            })?;
+        let config: CtrlConfig = serde_path_to_error::deserialize(deserializer).map_err(|e| {
+            let path = e.path().to_string();
+            let message = e.into_inner().message().to_owned();
+            ConfigError::Parse {
+                key: full_key(&path, &message),
+                message,
+            }
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The embedded default calibration ([`DEFAULT_CTRL_TOML`]); a test checks it loads.
+    pub fn default_embedded() -> Result<Self, ConfigError> {
+        Self::from_toml_str(DEFAULT_CTRL_TOML)
+    }
+
+    /// Check ranges and consistency; every error names the key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        positive("supply_voltage_v", self.supply_voltage_v)?;
+        self.validate_pid()?;
+        self.validate_lookup()?;
+        self.validate_sequencer()?;
+        self.validate_schedule()
+    }
+
+    fn validate_pid(&self) -> Result<(), ConfigError> {
+        positive(
+            "pid.back_calculation_tracking_time_s",
+            self.pid.back_calculation_tracking_time_s,
+        )?;
+        for (name, actuator) in ipc_types::ACTUATOR_NAMES.iter().zip(self.pid.actuators()) {
+            let key = |leaf: &str| format!("pid.{name}.{leaf}");
+            positive(&key("max_speed_rad_s"), actuator.max_speed_rad_s)?;
+            positive(&key("max_current_a"), actuator.max_current_a)?;
+            let m = &actuator.motor;
+            positive(&key("motor.resistance_ohm"), m.resistance_ohm)?;
+            positive(&key("motor.inductance_h"), m.inductance_h)?;
+            positive(&key("motor.back_emf_v_per_rad_s"), m.back_emf_v_per_rad_s)?;
+            positive(&key("motor.inertia_kg_m2"), m.inertia_kg_m2)?;
+            positive(&key("motor.mechanism_m_per_rad"), m.mechanism_m_per_rad)?;
+            for (loop_name, gains) in [
+                ("position", &actuator.position),
+                ("speed", &actuator.speed),
+                ("current", &actuator.current),
+            ] {
+                positive(&key(&format!("{loop_name}.kp")), gains.kp)?;
+                non_negative(&key(&format!("{loop_name}.ki")), gains.ki)?;
+                non_negative(&key(&format!("{loop_name}.kd")), gains.kd)?;
+                non_negative(
+                    &key(&format!("{loop_name}.derivative_filter_time_s")),
+                    gains.derivative_filter_time_s,
+                )?;
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_lookup(&self) -> Result<(), ConfigError> {
+        let l = &self.lookup;
+        finite("lookup.clutch_engaged_m", l.clutch_engaged_m)?;
+        finite("lookup.clutch_disengaged_m", l.clutch_disengaged_m)?;
+        finite("lookup.shift_neutral_m", l.shift_neutral_m)?;
+        let tol = &self.sequencer.tolerance;
+        if (l.clutch_engaged_m - l.clutch_disengaged_m).abs() <= 2.0 * tol.clutch_m {
+            return invalid(
+                "lookup.clutch_disengaged_m",
+                "must differ from lookup.clutch_engaged_m by more than twice \
+                 sequencer.tolerance.clutch_m",
+            );
+        }
+        if l.gears.is_empty() {
+            return invalid("lookup.gears", "needs at least one gear");
+        }
+        for (index, gear) in l.gears.iter().enumerate() {
+            let key = |leaf: &str| format!("lookup.gears[{index}].{leaf}");
+            if l.gears.iter().take(index).any(|g| g.gear == gear.gear) {
+                return invalid(&key("gear"), "each gear must appear exactly once");
+            }
+            if gear.gear < 1 || gear.gear as usize > l.gears.len() {
+                return invalid(
+                    &key("gear"),
+                    &format!("must be within 1..={} (gears numbered from 1)", l.gears.len()),
+                );
+            }
+            finite(&key("select_m"), gear.select_m)?;
+            finite(&key("shift_m"), gear.shift_m)?;
+            if (gear.shift_m - l.shift_neutral_m).abs() <= 2.0 * tol.shift_m {
+                return invalid(
+                    &key("shift_m"),
+                    "must be further from lookup.shift_neutral_m than twice \
+                     sequencer.tolerance.shift_m",
+                );
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_sequencer(&self) -> Result<(), ConfigError> {
+        let s = &self.sequencer;
+        positive("sequencer.tolerance.clutch_m", s.tolerance.clutch_m)?;
+        positive("sequencer.tolerance.select_m", s.tolerance.select_m)?;
+        positive("sequencer.tolerance.shift_m", s.tolerance.shift_m)?;
+        positive("sequencer.tolerance.speed_m_per_s", s.tolerance.speed_m_per_s)?;
+        non_negative("sequencer.settle_time_s", s.settle_time_s)?;
+        let t = &s.timeout;
+        for (key, value) in [
+            ("sequencer.timeout.clutch_disengage_s", t.clutch_disengage_s),
+            ("sequencer.timeout.shift_out_s", t.shift_out_s),
+            ("sequencer.timeout.select_s", t.select_s),
+            ("sequencer.timeout.shift_in_s", t.shift_in_s),
+            ("sequencer.timeout.clutch_engage_s", t.clutch_engage_s),
+        ] {
+            positive(key, value)?;
+            if value <= s.settle_time_s {
+                return invalid(key, "must be longer than sequencer.settle_time_s");
+            }
+        }
+        if s.shift_log_capacity == 0 {
+            return invalid("sequencer.shift_log_capacity", "must be >= 1");
+        }
+        Ok(())
+    }
+
+    fn validate_schedule(&self) -> Result<(), ConfigError> {
+        let s = &self.schedule;
+        let lines = self.lookup.gears.len().saturating_sub(1);
+        let tables = [
+            ("schedule.upshift_mps_pedal0", &s.upshift_mps_pedal0),
+            ("schedule.upshift_mps_pedal1", &s.upshift_mps_pedal1),
+            ("schedule.downshift_mps_pedal0", &s.downshift_mps_pedal0),
+            ("schedule.downshift_mps_pedal1", &s.downshift_mps_pedal1),
+        ];
+        for (key, table) in tables {
+            if table.len() != lines {
+                return invalid(
+                    key,
+                    &format!(
+                        "needs one speed per gear step ({lines} for {} gears), got {}",
+                        self.lookup.gears.len(),
+                        table.len()
+                    ),
+                );
+            }
+            for (index, &value) in table.iter().enumerate() {
+                positive(&format!("{key}[{index}]"), value)?;
+                if index > 0 && value <= table[index - 1] {
+                    return invalid(
+                        &format!("{key}[{index}]"),
+                        "must be above the previous gear step's speed",
+                    );
+                }
+            }
+        }
+        for index in 0..lines {
+            for (down_key, down, up_key, up) in [
+                (
+                    "schedule.downshift_mps_pedal0",
+                    &s.downshift_mps_pedal0,
+                    "schedule.upshift_mps_pedal0",
+                    &s.upshift_mps_pedal0,
+                ),
+                (
+                    "schedule.downshift_mps_pedal1",
+                    &s.downshift_mps_pedal1,
+                    "schedule.upshift_mps_pedal1",
+                    &s.upshift_mps_pedal1,
+                ),
+            ] {
+                if down[index] >= up[index] {
+                    return invalid(
+                        &format!("{down_key}[{index}]"),
+                        &format!(
+                            "must be below {up_key}[{index}] (hysteresis: the downshift \
+                             {}->{} line lies below the upshift {}->{} line)",
+                            index + 2,
+                            index + 1,
+                            index + 1,
+                            index + 2
+                        ),
+                    );
+                }
+            }
+        }
+        non_negative("schedule.standstill_mps", s.standstill_mps)?;
+        if let Some(&first_down) = s.downshift_mps_pedal0.first()
+            && s.standstill_mps >= first_down
+        {
+            return invalid(
+                "schedule.standstill_mps",
+                "must be below schedule.downshift_mps_pedal0[0]",
+            );
+        }
+        non_negative("schedule.min_interval_s", s.min_interval_s)?;
+        non_negative("schedule.pedal_filter_time_s", s.pedal_filter_time_s)
+    }
+}
+
+/// The dotted key of a deserialization error: serde reports a missing field at its parent
+/// table, so the field name is taken from the message (`missing field `x``).
+fn full_key(path: &str, message: &str) -> String {
+    let parent = if path.is_empty() || path == "." {
+        None
+    } else {
+        Some(path)
+    };
+    let missing = message
+        .strip_prefix("missing field `")
+        .and_then(|rest| rest.split('`').next());
+    match (parent, missing) {
+        (Some(parent), Some(field)) => format!("{parent}.{field}"),
+        (None, Some(field)) => field.to_owned(),
+        (Some(parent), None) => parent.to_owned(),
+        (None, None) => "<document>".to_owned(),
+    }
+}
+
+fn invalid<T>(key: &str, reason: &str) -> Result<T, ConfigError> {
+    Err(ConfigError::Invalid {
+        key: key.to_owned(),
+        reason: reason.to_owned(),
+    })
+}
+
+fn finite(key: &str, value: f64) -> Result<(), ConfigError> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        invalid(key, &format!("must be finite (got {value})"))
+    }
+}
+
+fn positive(key: &str, value: f64) -> Result<(), ConfigError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        invalid(key, &format!("must be > 0 (got {value})"))
+    }
+}
+
+fn non_negative(key: &str, value: f64) -> Result<(), ConfigError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        invalid(key, &format!("must be >= 0 (got {value})"))
+    }
+}

@@ -1,0 +1,24 @@
+//! The AMT controller: what a transmission control unit (TCU) runs.
+//!
+//! Two layers, as in section 2.2 of the paper:
+//! - the **supervisory controller** picks the gear (shift schedule) and sequences a gear shift:
+//!   clutch disengage, shift out of the old gear, select the new gate, shift in (the
+//!   synchronizer matches speeds first), clutch engage; each phase gets reference positions
+//!   from a per-gear lookup table;
+//! - the **actuator controller** turns those reference positions into three motor voltages:
+//!   cascaded PID (position, speed and current loop per actuator: nine loops) or MPC.
+//!
+//! Everything here is plain Rust: measurements and `dt` in, voltages out. No I/O, no clocks.
+
+pub mod config;
+pub mod controller;
+pub mod mpc;
+pub mod pid;
+pub mod supervisor;
+pub mod tcu;
+
+pub use config::{ConfigError, CtrlConfig, DEFAULT_CTRL_TOML};
+pub use controller::{ControlInput, Controller, ControllerKind, ControllerStats};
+pub use pid::{AntiWindup, CascadedPid, Pid, PidGains};
+pub use supervisor::{ShiftLog, ShiftPhase, ShiftRecord};
+pub use tcu::{Tcu, TcuMode, TcuOutput};

@@ -1,0 +1,567 @@
+//! Clarabel behind the [`QpSolver`] seam, in condensed and sparse form.
+//!
+//! Both are built once at start-up: the sparsity pattern holds only the structural
+//! non-zeros, presolve and zero-dropping are off, and every step overwrites the values in
+//! place (`update_P`, `update_q`, `update_A`, `update_b`). Clarabel's equilibration is
+//! computed at setup from a representative problem and re-applied to each update.
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus,
+    SupportedConeT,
+};
+
+use super::clock::Deadline;
+use super::config::SolverSettings;
+use super::model::{ControlModel, NU, NX, idx};
+use super::problem::{CondensedQp, HorizonLayout, QpConstants, STRUCTURAL_COUPLING, StepData};
+use super::solver::{QpProblem, QpReport, QpSolver, QpStatus};
+
+/// Start-up failure of a Clarabel backend.
+#[derive(Debug, thiserror::Error)]
+pub enum ClarabelSetupError {
+    /// Settings were rejected.
+    #[error("clarabel settings: {0}")]
+    Settings(String),
+    /// The solver could not be created.
+    #[error("clarabel setup: {0}")]
+    Setup(String),
+}
+
+fn settings(s: &SolverSettings) -> Result<DefaultSettings<f64>, ClarabelSetupError> {
+    DefaultSettingsBuilder::default()
+        .verbose(false)
+        .presolve_enable(false)
+        .input_sparse_dropzeros(false)
+        .max_iter(s.max_iterations)
+        .tol_gap_abs(s.tolerance)
+        .tol_gap_rel(s.tolerance)
+        .tol_feas(s.tolerance)
+        .iterative_refinement_enable(s.clarabel_iterative_refinement)
+        .equilibrate_enable(s.clarabel_equilibrate)
+        .build()
+        .map_err(|e| ClarabelSetupError::Settings(e.to_string()))
+}
+
+fn map_status(s: SolverStatus) -> QpStatus {
+    match s {
+        SolverStatus::Solved => QpStatus::Solved,
+        SolverStatus::AlmostSolved => QpStatus::AlmostSolved,
+        SolverStatus::MaxIterations => QpStatus::MaxIterations,
+        SolverStatus::MaxTime => QpStatus::MaxTime,
+        SolverStatus::PrimalInfeasible
+        | SolverStatus::DualInfeasible
+        | SolverStatus::AlmostPrimalInfeasible
+        | SolverStatus::AlmostDualInfeasible => QpStatus::Infeasible,
+        _ => QpStatus::NumericalError,
+    }
+}
+
+/// CSC matrix from (col, row, recipe) entries; returns the matrix and recipes in CSC order.
+fn csc_from<R: Copy>(m: usize, n: usize, mut e: Vec<(usize, usize, R)>) -> (CscMatrix<f64>, Vec<R>) {
+    e.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
+    let mut colptr = vec![0usize; n + 1];
+    let mut rowval = Vec::with_capacity(e.len());
+    for &(c, r, _) in &e {
+        colptr[c + 1] += 1;
+        rowval.push(r);
+    }
+    for c in 0..n {
+        colptr[c + 1] += colptr[c];
+    }
+    let nnz = e.len();
+    let recipes = e.into_iter().map(|x| x.2).collect();
+    (CscMatrix::new(m, n, colptr, rowval, vec![0.0; nnz]), recipes)
+}
+
+/// A representative step for Clarabel's setup-time equilibration: the model linearized
+/// while synchronizing with the clutch slipping, so that every structural entry is live.
+pub fn representative_step(
+    model: &ControlModel,
+    constants: &QpConstants,
+    discretization: super::config::Discretization,
+    dt_s: f64,
+) -> StepData {
+    let mut x = super::model::StateVec::zeros();
+    x[idx::X_CL] = 2.0e-3;
+    x[idx::W_SH] = 50.0;
+    let p = model.params();
+    x[idx::X_SH] = 0.5 * (p.synchronizer.contact_start_m + p.synchronizer.contact_end_m);
+    x[idx::W_OS] = 100.0;
+    let ratio = model.gear_ratio(2);
+    x[idx::W_ICS] = 100.0 * ratio + 150.0;
+    let op = model.operating_point(&x, x[idx::W_ICS] + 100.0, 0, 2);
+    let d = model.exogenous(&x, 10.0);
+    let jac = model.jacobians(&op, &x);
+    let f0 = model.derivative(&op, &x, &super::model::InputVec::zeros(), &d);
+    let e = f0 - jac.a * x;
+    let dm = super::discretize::discretize(discretization, &jac, &e, dt_s);
+    let _ = constants;
+    StepData {
+        model: dm,
+        x0: x,
+        reference_m: [10e-3, 9e-3, 9.8e-3],
+        u_prev: super::model::InputVec::zeros(),
+        u_hold: model.holding_voltage(&op, &x, &[10e-3, 9e-3, 9.8e-3]),
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+enum CondRecipe {
+    H(usize, usize),
+    Ident(f64),
+    G(usize, usize, f64),
+}
+
+/// Clarabel on the condensed QP (inputs only).
+pub struct ClarabelCondensed {
+    solver: DefaultSolver<f64>,
+    p_recipes: Vec<CondRecipe>,
+    a_recipes: Vec<CondRecipe>,
+    p_vals: Vec<f64>,
+    a_vals: Vec<f64>,
+    b: Vec<f64>,
+    z: Vec<f64>,
+}
+
+impl ClarabelCondensed {
+    /// Builds the solver; `qp` must hold a representative problem (for equilibration).
+    pub fn new(qp: &CondensedQp, s: &SolverSettings) -> Result<Self, ClarabelSetupError> {
+        let (n, m, nb) = (qp.n, qp.m, qp.nb);
+        let act = |v: usize| v / nb;
+        let mut pe = Vec::new();
+        for col in 0..n {
+            for row in 0..=col {
+                let (a, b) = (act(row), act(col));
+                let linked = (0..NU)
+                    .any(|o| STRUCTURAL_COUPLING[o][a] && STRUCTURAL_COUPLING[o][b]);
+                if linked {
+                    pe.push((col, row, CondRecipe::H(row, col)));
+                }
+            }
+        }
+        let mut ae = Vec::new();
+        for v in 0..n {
+            ae.push((v, v, CondRecipe::Ident(1.0)));
+            ae.push((v, n + v, CondRecipe::Ident(-1.0)));
+        }
+        for r in 0..m {
+            let a = qp.row_actuator[r];
+            for k in 0..NU {
+                if !STRUCTURAL_COUPLING[a][k] {
+                    continue;
+                }
+                for b in 0..qp.row_blocks[r] {
+                    let c = qp.var(k, b);
+                    ae.push((c, 2 * n + r, CondRecipe::G(r, c, 1.0)));
+                    ae.push((c, 2 * n + m + r, CondRecipe::G(r, c, -1.0)));
+                }
+            }
+        }
+        let (mut p, p_recipes) = csc_from(n, n, pe);
+        let (mut a, a_recipes) = csc_from(2 * n + 2 * m, n, ae);
+        let mut this_p = vec![0.0; p_recipes.len()];
+        let mut this_a = vec![0.0; a_recipes.len()];
+        let mut b = vec![0.0; 2 * n + 2 * m];
+        Self::eval(qp, &p_recipes, &mut this_p);
+        Self::eval(qp, &a_recipes, &mut this_a);
+        Self::rhs(qp, &mut b);
+        p.nzval.copy_from_slice(&this_p);
+        a.nzval.copy_from_slice(&this_a);
+        let cones = [SupportedConeT::NonnegativeConeT(2 * n + 2 * m)];
+        let solver = DefaultSolver::new(&p, &qp.f, &a, &b, &cones, settings(s)?)
+            .map_err(|e| ClarabelSetupError::Setup(e.to_string()))?;
+        Ok(Self {
+            solver,
+            p_recipes,
+            a_recipes,
+            p_vals: this_p,
+            a_vals: this_a,
+            b,
+            z: vec![0.0; n],
+        })
+    }
+
+    fn eval(qp: &CondensedQp, recipes: &[CondRecipe], out: &mut [f64]) {
+        for (o, r) in out.iter_mut().zip(recipes) {
+            *o = match *r {
+                CondRecipe::H(row, col) => qp.h[col * qp.n + row],
+                CondRecipe::Ident(v) => v,
+                CondRecipe::G(row, col, sign) => sign * qp.g[row * qp.n + col],
+            };
+        }
+    }
+
+    fn rhs(qp: &CondensedQp, b: &mut [f64]) {
+        let (n, m) = (qp.n, qp.m);
+        for v in 0..n {
+            b[v] = qp.hi[v];
+            b[n + v] = -qp.lo[v];
+        }
+        for r in 0..m {
+            b[2 * n + r] = qp.row_hi[r];
+            b[2 * n + m + r] = -qp.row_lo[r];
+        }
+    }
+}
+
+impl QpSolver for ClarabelCondensed {
+    fn name(&self) -> &'static str {
+        "clarabel-condensed"
+    }
+
+    fn needs_condensed(&self) -> bool {
+        true
+    }
+
+    fn solve(&mut self, problem: &QpProblem<'_>, _deadline: &Deadline<'_>) -> QpReport {
+        let qp = problem.condensed;
+        Self::eval(qp, &self.p_recipes, &mut self.p_vals);
+        Self::eval(qp, &self.a_recipes, &mut self.a_vals);
+        Self::rhs(qp, &mut self.b);
+        let updated = self
+            .solver
+            .update_P(&self.p_vals)
+            .and_then(|_| self.solver.update_A(&self.a_vals))
+            .and_then(|_| self.solver.update_q(&qp.f))
+            .and_then(|_| self.solver.update_b(&self.b));
+        if updated.is_err() {
+            return QpReport {
+                status: QpStatus::NumericalError,
+                iterations: 0,
+            };
+        }
+        self.solver.solve();
+        let sol = &self.solver.solution;
+        let n = self.z.len();
+        self.z.copy_from_slice(&sol.x[..n]);
+        QpReport {
+            status: map_status(sol.status),
+            iterations: sol.iterations,
+        }
+    }
+
+    fn solution(&self) -> &[f64] {
+        &self.z
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+enum SparseRecipe {
+    /// Hessian diagonal of input variable (actuator, block).
+    InputDiag(usize, usize),
+    /// Rate-weight coupling between blocks b-1 and b of an actuator.
+    InputRate(usize),
+    /// Hessian diagonal of a position state (actuator).
+    PositionDiag(usize),
+    Const(f64),
+    /// `-Ad[i][k]`.
+    NegAd(usize, usize),
+    /// `-Vs Bd[i][a]`.
+    NegBd(usize, usize),
+    /// Speed row entry `sign / wmax` of actuator a.
+    Speed(usize, f64),
+    /// Torque row: voltage part `sign ct Vs`.
+    TorqueVolt(usize, f64),
+    /// Torque row: speed part `-sign ct kt`.
+    TorqueSpeed(usize, f64),
+}
+
+/// Clarabel on the sparse QP: inputs and states as variables, dynamics as equalities.
+pub struct ClarabelSparse {
+    solver: DefaultSolver<f64>,
+    p_recipes: Vec<SparseRecipe>,
+    a_recipes: Vec<SparseRecipe>,
+    p_vals: Vec<f64>,
+    a_vals: Vec<f64>,
+    q: Vec<f64>,
+    b: Vec<f64>,
+    z: Vec<f64>,
+    nb: usize,
+}
+
+fn closure_pattern() -> ([[bool; NX]; NX], [[bool; NU]; NX]) {
+    let base = ControlModel::state_pattern();
+    let mut r = [[false; NX]; NX];
+    for i in 0..NX {
+        for j in 0..NX {
+            r[i][j] = i == j || base[i][j];
+        }
+    }
+    for k in 0..NX {
+        for i in 0..NX {
+            if r[i][k] {
+                for j in 0..NX {
+                    if r[k][j] {
+                        r[i][j] = true;
+                    }
+                }
+            }
+        }
+    }
+    let mut b = [[false; NU]; NX];
+    for (i, row) in b.iter_mut().enumerate() {
+        for (a, cell) in row.iter_mut().enumerate() {
+            *cell = r[i][idx::SPEED[a]];
+        }
+    }
+    (r, b)
+}
+
+impl ClarabelSparse {
+    /// Builds the solver for a layout from a representative step (for equilibration).
+    pub fn new(
+        layout: &HorizonLayout,
+        c: &QpConstants,
+        step: &StepData,
+        s: &SolverSettings,
+    ) -> Result<Self, ClarabelSetupError> {
+        let nb = layout.blocks();
+        let steps = layout.steps;
+        let n_in = NU * nb;
+        let n = n_in + NX * steps;
+        let xv = |j: usize, i: usize| n_in + (j - 1) * NX + i;
+        let (ad_pat, bd_pat) = closure_pattern();
+        let mut pe = Vec::new();
+        for a in 0..NU {
+            for b in 0..nb {
+                let v = a * nb + b;
+                pe.push((v, v, SparseRecipe::InputDiag(a, b)));
+                if b > 0 && c.rate_weight_per_v2[a] > 0.0 {
+                    pe.push((v, v - 1, SparseRecipe::InputRate(a)));
+                }
+            }
+        }
+        for j in 1..=steps {
+            for a in 0..NU {
+                let v = xv(j, idx::POSITION[a]);
+                pe.push((v, v, SparseRecipe::PositionDiag(a)));
+            }
+        }
+        let n_eq = NX * steps;
+        let mut ae = Vec::new();
+        for j in 0..steps {
+            for i in 0..NX {
+                let row = j * NX + i;
+                ae.push((xv(j + 1, i), row, SparseRecipe::Const(1.0)));
+                if j >= 1 {
+                    for k in 0..NX {
+                        if ad_pat[i][k] {
+                            ae.push((xv(j, k), row, SparseRecipe::NegAd(i, k)));
+                        }
+                    }
+                }
+                for a in 0..NU {
+                    if bd_pat[i][a] {
+                        let v = a * nb + layout.block_of_step[j];
+                        ae.push((v, row, SparseRecipe::NegBd(i, a)));
+                    }
+                }
+            }
+        }
+        let mut row = n_eq;
+        for v in 0..n_in {
+            ae.push((v, row, SparseRecipe::Const(1.0)));
+            ae.push((v, row + 1, SparseRecipe::Const(-1.0)));
+            row += 2;
+        }
+        for j in 1..=steps {
+            for a in 0..NU {
+                let v = xv(j, idx::SPEED[a]);
+                ae.push((v, row, SparseRecipe::Speed(a, 1.0)));
+                ae.push((v, row + 1, SparseRecipe::Speed(a, -1.0)));
+                row += 2;
+            }
+        }
+        for j in 0..steps {
+            for a in 0..NU {
+                let v = a * nb + layout.block_of_step[j];
+                ae.push((v, row, SparseRecipe::TorqueVolt(a, 1.0)));
+                ae.push((v, row + 1, SparseRecipe::TorqueVolt(a, -1.0)));
+                if j >= 1 {
+                    let w = xv(j, idx::SPEED[a]);
+                    ae.push((w, row, SparseRecipe::TorqueSpeed(a, 1.0)));
+                    ae.push((w, row + 1, SparseRecipe::TorqueSpeed(a, -1.0)));
+                }
+                row += 2;
+            }
+        }
+        let m = row;
+        let (mut p, p_recipes) = csc_from(n, n, pe);
+        let (mut a, a_recipes) = csc_from(m, n, ae);
+        let mut this = Self {
+            solver: {
+                // Placeholder replaced below once the values are known.
+                let cones = [SupportedConeT::ZeroConeT(n_eq), SupportedConeT::NonnegativeConeT(m - n_eq)];
+                let mut pp = p.clone();
+                let mut aa = a.clone();
+                let mut vals_p = vec![0.0; p_recipes.len()];
+                let mut vals_a = vec![0.0; a_recipes.len()];
+                let mut q = vec![0.0; n];
+                let mut bb = vec![0.0; m];
+                Self::fill(layout, c, step, nb, &p_recipes, &a_recipes, &mut vals_p, &mut vals_a, &mut q, &mut bb);
+                pp.nzval.copy_from_slice(&vals_p);
+                aa.nzval.copy_from_slice(&vals_a);
+                p.nzval.copy_from_slice(&vals_p);
+                a.nzval.copy_from_slice(&vals_a);
+                DefaultSolver::new(&pp, &q, &aa, &bb, &cones, settings(s)?)
+                    .map_err(|e| ClarabelSetupError::Setup(e.to_string()))?
+            },
+            p_vals: vec![0.0; p_recipes.len()],
+            a_vals: vec![0.0; a_recipes.len()],
+            p_recipes,
+            a_recipes,
+            q: vec![0.0; n],
+            b: vec![0.0; m],
+            z: vec![0.0; n_in],
+            nb,
+        };
+        this.nb = nb;
+        Ok(this)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn fill(
+        layout: &HorizonLayout,
+        c: &QpConstants,
+        s: &StepData,
+        nb: usize,
+        p_recipes: &[SparseRecipe],
+        a_recipes: &[SparseRecipe],
+        p_vals: &mut [f64],
+        a_vals: &mut [f64],
+        q: &mut [f64],
+        b: &mut [f64],
+    ) {
+        let vs = c.supply_v;
+        let ct = |a: usize| c.torque_constant[a] / (c.resistance_ohm[a] * c.torque_limit_n_m[a]);
+        let value = |r: &SparseRecipe| -> f64 {
+            match *r {
+                SparseRecipe::InputDiag(a, blk) => {
+                    let r2 = 2.0 * c.input_weight_per_v2[a] * vs * vs;
+                    let s2 = 2.0 * c.rate_weight_per_v2[a] * vs * vs;
+                    let last = blk + 1 == nb;
+                    let rate = if s2 > 0.0 {
+                        if last { s2 } else { 2.0 * s2 }
+                    } else {
+                        0.0
+                    };
+                    r2 * layout.block_len[blk] as f64 + rate
+                }
+                SparseRecipe::InputRate(a) => -2.0 * c.rate_weight_per_v2[a] * vs * vs,
+                SparseRecipe::PositionDiag(a) => 2.0 * c.output_weight_per_m2[a],
+                SparseRecipe::Const(v) => v,
+                SparseRecipe::NegAd(i, k) => -s.model.ad[(i, k)],
+                SparseRecipe::NegBd(i, a) => -vs * s.model.bd[(i, a)],
+                SparseRecipe::Speed(a, sign) => sign / c.speed_limit_rad_s[a],
+                SparseRecipe::TorqueVolt(a, sign) => sign * ct(a) * vs,
+                SparseRecipe::TorqueSpeed(a, sign) => -sign * ct(a) * c.torque_constant[a],
+            }
+        };
+        for (o, r) in p_vals.iter_mut().zip(p_recipes) {
+            *o = value(r);
+        }
+        for (o, r) in a_vals.iter_mut().zip(a_recipes) {
+            *o = value(r);
+        }
+        let steps = layout.steps;
+        let n_in = NU * nb;
+        q.iter_mut().for_each(|v| *v = 0.0);
+        for a in 0..NU {
+            let r2 = 2.0 * c.input_weight_per_v2[a] * vs * vs;
+            let s2 = 2.0 * c.rate_weight_per_v2[a] * vs * vs;
+            for blk in 0..nb {
+                let v = a * nb + blk;
+                q[v] = -r2 * layout.block_len[blk] as f64 * s.u_hold[a] / vs;
+                if blk == 0 {
+                    q[v] -= s2 * s.u_prev[a] / vs;
+                }
+            }
+            for j in 1..=steps {
+                q[n_in + (j - 1) * NX + idx::POSITION[a]] =
+                    -2.0 * c.output_weight_per_m2[a] * s.reference_m[a];
+            }
+        }
+        let first = s.model.ad * s.x0 + s.model.ed;
+        for j in 0..steps {
+            for i in 0..NX {
+                b[j * NX + i] = if j == 0 { first[i] } else { s.model.ed[i] };
+            }
+        }
+        let mut row = NX * steps;
+        for _ in 0..n_in {
+            b[row] = 1.0;
+            b[row + 1] = 1.0;
+            row += 2;
+        }
+        for _ in 1..=steps {
+            for a in 0..NU {
+                let bound = (s.x0[idx::SPEED[a]].abs() / c.speed_limit_rad_s[a]).max(1.0);
+                b[row] = bound;
+                b[row + 1] = bound;
+                row += 2;
+            }
+        }
+        for j in 0..steps {
+            for a in 0..NU {
+                let shift = if j == 0 {
+                    ct(a) * c.torque_constant[a] * s.x0[idx::SPEED[a]]
+                } else {
+                    0.0
+                };
+                b[row] = 1.0 + shift;
+                b[row + 1] = 1.0 - shift;
+                row += 2;
+            }
+        }
+    }
+}
+
+impl QpSolver for ClarabelSparse {
+    fn name(&self) -> &'static str {
+        "clarabel-sparse"
+    }
+
+    fn needs_condensed(&self) -> bool {
+        false
+    }
+
+    fn solve(&mut self, problem: &QpProblem<'_>, _deadline: &Deadline<'_>) -> QpReport {
+        Self::fill(
+            problem.layout,
+            problem.constants,
+            problem.step,
+            self.nb,
+            &self.p_recipes,
+            &self.a_recipes,
+            &mut self.p_vals,
+            &mut self.a_vals,
+            &mut self.q,
+            &mut self.b,
+        );
+        let updated = self
+            .solver
+            .update_P(&self.p_vals)
+            .and_then(|_| self.solver.update_A(&self.a_vals))
+            .and_then(|_| self.solver.update_q(&self.q))
+            .and_then(|_| self.solver.update_b(&self.b));
+        if updated.is_err() {
+            return QpReport {
+                status: QpStatus::NumericalError,
+                iterations: 0,
+            };
+        }
+        self.solver.solve();
+        let sol = &self.solver.solution;
+        let n_in = self.z.len();
+        self.z.copy_from_slice(&sol.x[..n_in]);
+        QpReport {
+            status: map_status(sol.status),
+            iterations: sol.iterations,
+        }
+    }
+
+    fn solution(&self) -> &[f64] {
+        &self.z
+    }
+}

@@ -1,0 +1,550 @@
+//! The structure-exploiting backend: a dense primal-dual interior point (Mehrotra
+//! predictor-corrector) on the condensed QP, run separately on each group of actuators that
+//! the linearized model couples in this step.
+//!
+//! The select actuator never couples to the others, and the shift actuator couples to the
+//! clutch only while the synchronizer cone acts with the clutch slipping and closed. Most
+//! steps therefore split into three QPs of `nb` variables each instead of one of `3 nb`:
+//! the per-iteration cost (normal matrix and its Cholesky factor) falls by about 9 to 27x.
+//! The split is exact (the cross terms are exactly zero), so the result is the same QP's
+//! solution; the tests check it against Clarabel.
+
+use super::clock::Deadline;
+use super::config::SolverSettings;
+use super::model::NU;
+use super::problem::{CondensedQp, HorizonLayout};
+use super::solver::{QpProblem, QpReport, QpSolver, QpStatus};
+
+/// Dense interior point for `min 1/2 z'Hz + f'z`, `lo <= z <= hi`, `rlo <= G z <= rhi`,
+/// with buffers sized once.
+#[derive(Debug)]
+struct DenseIpm {
+    n: usize,
+    m: usize,
+    h: Vec<f64>,
+    f: Vec<f64>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    g: Vec<f64>,
+    rlo: Vec<f64>,
+    rhi: Vec<f64>,
+    rend: Vec<usize>,
+    z: Vec<f64>,
+    dz: Vec<f64>,
+    k: Vec<f64>,
+    rhs: Vec<f64>,
+    rd: Vec<f64>,
+    // Per constraint (rows then box): value, slacks, duals, steps, residuals.
+    c: Vec<f64>,
+    dc: Vec<f64>,
+    sl: Vec<f64>,
+    su: Vec<f64>,
+    ll: Vec<f64>,
+    lu: Vec<f64>,
+    dsl: Vec<f64>,
+    dsu: Vec<f64>,
+    dll: Vec<f64>,
+    dlu: Vec<f64>,
+    rl: Vec<f64>,
+    ru: Vec<f64>,
+    rcl: Vec<f64>,
+    rcu: Vec<f64>,
+}
+
+impl DenseIpm {
+    fn new(n_max: usize, m_max: usize) -> Self {
+        let t = n_max + m_max;
+        Self {
+            n: 0,
+            m: 0,
+            h: vec![0.0; n_max * n_max],
+            f: vec![0.0; n_max],
+            lo: vec![0.0; n_max],
+            hi: vec![0.0; n_max],
+            g: vec![0.0; m_max * n_max],
+            rlo: vec![0.0; m_max],
+            rhi: vec![0.0; m_max],
+            rend: vec![0; m_max],
+            z: vec![0.0; n_max],
+            dz: vec![0.0; n_max],
+            k: vec![0.0; n_max * n_max],
+            rhs: vec![0.0; n_max],
+            rd: vec![0.0; n_max],
+            c: vec![0.0; t],
+            dc: vec![0.0; t],
+            sl: vec![0.0; t],
+            su: vec![0.0; t],
+            ll: vec![0.0; t],
+            lu: vec![0.0; t],
+            dsl: vec![0.0; t],
+            dsu: vec![0.0; t],
+            dll: vec![0.0; t],
+            dlu: vec![0.0; t],
+            rl: vec![0.0; t],
+            ru: vec![0.0; t],
+            rcl: vec![0.0; t],
+            rcu: vec![0.0; t],
+        }
+    }
+
+    /// `c = [G z; z]` for a vector `v` of length n into `out`.
+    fn apply_g(&self, v: &[f64], out: &mut [f64]) {
+        let (n, m) = (self.n, self.m);
+        for r in 0..m {
+            let row = &self.g[r * n..r * n + self.rend[r]];
+            let mut acc = 0.0;
+            for (a, b) in row.iter().zip(v) {
+                acc += a * b;
+            }
+            out[r] = acc;
+        }
+        out[m..m + n].copy_from_slice(&v[..n]);
+    }
+
+    /// `out += G' y` with `y` over rows then box.
+    fn apply_gt_add(&self, y: &[f64], out: &mut [f64]) {
+        let (n, m) = (self.n, self.m);
+        for r in 0..m {
+            let yr = y[r];
+            if yr == 0.0 {
+                continue;
+            }
+            let row = &self.g[r * n..r * n + self.rend[r]];
+            for (o, a) in out.iter_mut().zip(row) {
+                *o += a * yr;
+            }
+        }
+        for i in 0..n {
+            out[i] += y[m + i];
+        }
+    }
+
+    /// Factor `K = H + G' W G` (lower triangle, row-major) with `W = ll/sl + lu/su`.
+    fn factor(&mut self) -> bool {
+        let (n, m) = (self.n, self.m);
+        for i in 0..n {
+            for j in 0..=i {
+                self.k[i * n + j] = self.h[j * n + i];
+            }
+        }
+        for r in 0..m {
+            let w = self.ll[r] / self.sl[r] + self.lu[r] / self.su[r];
+            let e = self.rend[r];
+            let row = &self.g[r * n..r * n + e];
+            for i in 0..e {
+                let gi = row[i] * w;
+                if gi == 0.0 {
+                    continue;
+                }
+                let krow = &mut self.k[i * n..i * n + i + 1];
+                for (kv, gj) in krow.iter_mut().zip(&row[..=i]) {
+                    *kv += gi * gj;
+                }
+            }
+        }
+        for i in 0..n {
+            let c = m + i;
+            self.k[i * n + i] += self.ll[c] / self.sl[c] + self.lu[c] / self.su[c];
+        }
+        // In-place Cholesky, K = L L'.
+        for j in 0..n {
+            let mut d = self.k[j * n + j];
+            for p in 0..j {
+                d -= self.k[j * n + p] * self.k[j * n + p];
+            }
+            if !(d > 0.0 && d.is_finite()) {
+                return false;
+            }
+            let ljj = d.sqrt();
+            self.k[j * n + j] = ljj;
+            for i in (j + 1)..n {
+                let mut v = self.k[i * n + j];
+                for p in 0..j {
+                    v -= self.k[i * n + p] * self.k[j * n + p];
+                }
+                self.k[i * n + j] = v / ljj;
+            }
+        }
+        true
+    }
+
+    /// Solves `L L' x = rhs` into `dz`.
+    fn back_solve(&mut self) {
+        let n = self.n;
+        for i in 0..n {
+            let mut v = self.rhs[i];
+            for p in 0..i {
+                v -= self.k[i * n + p] * self.dz[p];
+            }
+            self.dz[i] = v / self.k[i * n + i];
+        }
+        for i in (0..n).rev() {
+            let mut v = self.dz[i];
+            for p in (i + 1)..n {
+                v -= self.k[p * n + i] * self.dz[p];
+            }
+            self.dz[i] = v / self.k[i * n + i];
+        }
+    }
+
+    /// One Newton direction for the complementarity residuals in `rcl`/`rcu`.
+    fn direction(&mut self) {
+        let (n, m) = (self.n, self.m);
+        let t = n + m;
+        // rhs = -rd - G'[(rcl + ll rl)/sl - (rcu + lu ru)/su]
+        for i in 0..n {
+            self.rhs[i] = -self.rd[i];
+        }
+        for c in 0..t {
+            self.dc[c] = -((self.rcl[c] + self.ll[c] * self.rl[c]) / self.sl[c]
+                - (self.rcu[c] + self.lu[c] * self.ru[c]) / self.su[c]);
+        }
+        let mut rhs = std::mem::take(&mut self.rhs);
+        let dc = std::mem::take(&mut self.dc);
+        self.apply_gt_add(&dc, &mut rhs);
+        self.rhs = rhs;
+        self.dc = dc;
+        self.back_solve();
+        let dz = std::mem::take(&mut self.dz);
+        let mut dc = std::mem::take(&mut self.dc);
+        self.apply_g(&dz, &mut dc);
+        self.dz = dz;
+        self.dc = dc;
+        for c in 0..t {
+            self.dsl[c] = self.dc[c] + self.rl[c];
+            self.dll[c] = -(self.rcl[c] + self.ll[c] * self.dsl[c]) / self.sl[c];
+            self.dsu[c] = -self.dc[c] + self.ru[c];
+            self.dlu[c] = -(self.rcu[c] + self.lu[c] * self.dsu[c]) / self.su[c];
+        }
+    }
+
+    fn max_step(&self) -> f64 {
+        let t = self.n + self.m;
+        let mut a: f64 = 1.0;
+        let pairs = [
+            (&self.sl, &self.dsl),
+            (&self.su, &self.dsu),
+            (&self.ll, &self.dll),
+            (&self.lu, &self.dlu),
+        ];
+        for (v, dv) in pairs {
+            for c in 0..t {
+                if dv[c] < 0.0 {
+                    a = a.min(-v[c] / dv[c]);
+                }
+            }
+        }
+        a
+    }
+
+    fn solve(&mut self, max_iter: u32, tol: f64, deadline: &Deadline<'_>) -> QpReport {
+        let (n, m) = (self.n, self.m);
+        let t = n + m;
+        let mut lo_all = 0.0f64;
+        // Initial point: z = 0, slacks at least 1, duals 1 (infeasible start).
+        for i in 0..n {
+            self.z[i] = 0.0f64.clamp(self.lo[i], self.hi[i]);
+        }
+        let z = std::mem::take(&mut self.z);
+        let mut c = std::mem::take(&mut self.c);
+        self.apply_g(&z, &mut c);
+        self.z = z;
+        self.c = c;
+        for ci in 0..t {
+            let (l, u) = self.bounds(ci);
+            self.sl[ci] = (self.c[ci] - l).max(1.0);
+            self.su[ci] = (u - self.c[ci]).max(1.0);
+            self.ll[ci] = 1.0;
+            self.lu[ci] = 1.0;
+            lo_all = lo_all.max(l.abs()).max(u.abs());
+        }
+        let fnorm = self.f[..n].iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        let mut iterations = 0;
+        loop {
+            // Residuals.
+            let z = std::mem::take(&mut self.z);
+            let mut c = std::mem::take(&mut self.c);
+            self.apply_g(&z, &mut c);
+            self.c = c;
+            for i in 0..n {
+                let mut hz = 0.0;
+                for j in 0..n {
+                    hz += self.h[j * n + i] * z[j];
+                }
+                self.rd[i] = hz + self.f[i];
+            }
+            self.z = z;
+            for ci in 0..t {
+                self.rcl[ci] = self.lu[ci] - self.ll[ci];
+            }
+            let mut rd = std::mem::take(&mut self.rd);
+            let y = std::mem::take(&mut self.rcl);
+            self.apply_gt_add(&y, &mut rd);
+            self.rd = rd;
+            self.rcl = y;
+            let mut prim = 0.0f64;
+            let mut gap = 0.0;
+            for ci in 0..t {
+                let (l, u) = self.bounds(ci);
+                self.rl[ci] = self.c[ci] - l - self.sl[ci];
+                self.ru[ci] = u - self.c[ci] - self.su[ci];
+                prim = prim.max(self.rl[ci].abs()).max(self.ru[ci].abs());
+                gap += self.sl[ci] * self.ll[ci] + self.su[ci] * self.lu[ci];
+            }
+            let mu = gap / (2 * t) as f64;
+            let dual = self.rd[..n].iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            if prim <= tol * (1.0 + lo_all) && dual <= tol * (1.0 + fnorm) && mu <= tol {
+                return QpReport {
+                    status: QpStatus::Solved,
+                    iterations,
+                };
+            }
+            if iterations >= max_iter {
+                return QpReport {
+                    status: QpStatus::MaxIterations,
+                    iterations,
+                };
+            }
+            if deadline.passed() {
+                return QpReport {
+                    status: QpStatus::MaxTime,
+                    iterations,
+                };
+            }
+            iterations += 1;
+            if !self.factor() {
+                return QpReport {
+                    status: QpStatus::NumericalError,
+                    iterations,
+                };
+            }
+            // Predictor (affine scaling).
+            for ci in 0..t {
+                self.rcl[ci] = self.sl[ci] * self.ll[ci];
+                self.rcu[ci] = self.su[ci] * self.lu[ci];
+            }
+            self.direction();
+            let a_aff = self.max_step();
+            let mut gap_aff = 0.0;
+            for ci in 0..t {
+                gap_aff += (self.sl[ci] + a_aff * self.dsl[ci]) * (self.ll[ci] + a_aff * self.dll[ci])
+                    + (self.su[ci] + a_aff * self.dsu[ci]) * (self.lu[ci] + a_aff * self.dlu[ci]);
+            }
+            let sigma = (gap_aff / gap).powi(3).clamp(0.0, 1.0);
+            // Corrector with centring.
+            for ci in 0..t {
+                self.rcl[ci] =
+                    self.sl[ci] * self.ll[ci] + self.dsl[ci] * self.dll[ci] - sigma * mu;
+                self.rcu[ci] =
+                    self.su[ci] * self.lu[ci] + self.dsu[ci] * self.dlu[ci] - sigma * mu;
+            }
+            self.direction();
+            let alpha = (0.99 * self.max_step()).min(1.0);
+            for i in 0..n {
+                self.z[i] += alpha * self.dz[i];
+            }
+            for ci in 0..t {
+                self.sl[ci] += alpha * self.dsl[ci];
+                self.su[ci] += alpha * self.dsu[ci];
+                self.ll[ci] += alpha * self.dll[ci];
+                self.lu[ci] += alpha * self.dlu[ci];
+            }
+            if !self.z[..n].iter().all(|v| v.is_finite()) {
+                return QpReport {
+                    status: QpStatus::NumericalError,
+                    iterations,
+                };
+            }
+        }
+    }
+
+    fn bounds(&self, ci: usize) -> (f64, f64) {
+        if ci < self.m {
+            (self.rlo[ci], self.rhi[ci])
+        } else {
+            (self.lo[ci - self.m], self.hi[ci - self.m])
+        }
+    }
+}
+
+/// The fast backend (see the module docs).
+#[derive(Debug)]
+pub struct FastCondensed {
+    ipm: DenseIpm,
+    z: Vec<f64>,
+    max_iterations: u32,
+    tolerance: f64,
+    /// Number of independent blocks in the last solve (1 to 3).
+    last_blocks: usize,
+}
+
+impl FastCondensed {
+    /// Buffers for a layout (start-up only).
+    pub fn new(layout: &HorizonLayout, settings: &SolverSettings) -> Self {
+        let n = NU * layout.blocks();
+        let m = NU * 2 * layout.steps;
+        Self {
+            ipm: DenseIpm::new(n, m),
+            z: vec![0.0; n],
+            max_iterations: settings.max_iterations,
+            tolerance: settings.tolerance,
+            last_blocks: 0,
+        }
+    }
+
+    /// Independent blocks the last solve used.
+    pub fn last_blocks(&self) -> usize {
+        self.last_blocks
+    }
+
+    fn load(&mut self, qp: &CondensedQp, members: &[bool; NU], steps: usize) {
+        let nb = qp.nb;
+        let ipm = &mut self.ipm;
+        let mut seg_start = [usize::MAX; NU];
+        let mut n = 0;
+        for a in 0..NU {
+            if members[a] {
+                seg_start[a] = n;
+                n += nb;
+            }
+        }
+        ipm.n = n;
+        // Variables.
+        let mut li = 0;
+        for a in 0..NU {
+            if !members[a] {
+                continue;
+            }
+            for b in 0..nb {
+                let gi = qp.var(a, b);
+                ipm.f[li] = qp.f[gi];
+                ipm.lo[li] = qp.lo[gi];
+                ipm.hi[li] = qp.hi[gi];
+                let mut lj = 0;
+                for a2 in 0..NU {
+                    if !members[a2] {
+                        continue;
+                    }
+                    for b2 in 0..nb {
+                        let gj = qp.var(a2, b2);
+                        ipm.h[li * n + lj] = qp.h[gi * qp.n + gj];
+                        lj += 1;
+                    }
+                }
+                li += 1;
+            }
+        }
+        // Rows.
+        let mut lr = 0;
+        for a in 0..NU {
+            if !members[a] {
+                continue;
+            }
+            for r in (a * 2 * steps)..((a + 1) * 2 * steps) {
+                let mut end = 0;
+                let rb = qp.row_blocks[r];
+                for a2 in 0..NU {
+                    if !members[a2] {
+                        continue;
+                    }
+                    let s = seg_start[a2];
+                    for b in 0..nb {
+                        ipm.g[lr * n + s + b] = qp.g[r * qp.n + qp.var(a2, b)];
+                    }
+                    if qp.coupled[a][a2] {
+                        end = end.max(s + rb);
+                    }
+                }
+                ipm.rend[lr] = end;
+                ipm.rlo[lr] = qp.row_lo[r];
+                ipm.rhi[lr] = qp.row_hi[r];
+                lr += 1;
+            }
+        }
+        ipm.m = lr;
+    }
+
+    fn store(&mut self, members: &[bool; NU], nb: usize) {
+        let mut li = 0;
+        for a in 0..NU {
+            if !members[a] {
+                continue;
+            }
+            for b in 0..nb {
+                self.z[a * nb + b] = self.ipm.z[li];
+                li += 1;
+            }
+        }
+    }
+}
+
+/// Groups of actuators coupled in this step (connected components; at most three).
+pub fn coupled_groups(coupled: &[[bool; NU]; NU]) -> ([[bool; NU]; NU], usize) {
+    let mut label = [0usize, 1, 2];
+    // Three nodes: two passes of pairwise merging reach the fixed point.
+    for _ in 0..2 {
+        for a in 0..NU {
+            for b in 0..NU {
+                if coupled[a][b] || coupled[b][a] {
+                    let l = label[a].min(label[b]);
+                    label[a] = l;
+                    label[b] = l;
+                }
+            }
+        }
+    }
+    let mut groups = [[false; NU]; NU];
+    let mut count = 0;
+    for l in 0..NU {
+        let mut any = false;
+        for a in 0..NU {
+            if label[a] == l {
+                groups[count][a] = true;
+                any = true;
+            }
+        }
+        if any {
+            count += 1;
+        }
+    }
+    (groups, count)
+}
+
+impl QpSolver for FastCondensed {
+    fn name(&self) -> &'static str {
+        "fast"
+    }
+
+    fn needs_condensed(&self) -> bool {
+        true
+    }
+
+    fn solve(&mut self, problem: &QpProblem<'_>, deadline: &Deadline<'_>) -> QpReport {
+        let qp = problem.condensed;
+        let (groups, count) = coupled_groups(&qp.coupled);
+        self.last_blocks = count;
+        let mut iterations = 0;
+        for members in groups.iter().take(count) {
+            self.load(qp, members, problem.layout.steps);
+            let report = self
+                .ipm
+                .solve(self.max_iterations, self.tolerance, deadline);
+            iterations = iterations.max(report.iterations);
+            if !report.status.is_solved() {
+                return QpReport {
+                    status: report.status,
+                    iterations,
+                };
+            }
+            self.store(members, qp.nb);
+        }
+        QpReport {
+            status: QpStatus::Solved,
+            iterations,
+        }
+    }
+
+    fn solution(&self) -> &[f64] {
+        &self.z
+    }
+}

@@ -1,0 +1,318 @@
+//! Linear MPC actuator controller (paper section 4).
+//!
+//! Every control step the control-oriented model ([`model`]) is linearized at the measured
+//! state by analytic Jacobians (eq. 7), discretized (Euler as in eq. 8, or exact zero-order
+//! hold), stacked over the horizon (eq. 9) and turned into a QP: the tracking cost of
+//! eq. 11 plus an input weight (so the Hessian is positive definite: eq. 11 alone gives a
+//! singular one because late inputs do not move early outputs and the last input moves no
+//! output at all) and an optional input-rate weight, under the voltage (eq. 12), speed
+//! (eq. 13-14) and motor torque (eq. 15-17) constraints. The first input of the plan is
+//! applied (receding horizon).
+//!
+//! The QP goes to a [`QpSolver`]: Clarabel (condensed or sparse; the reference) or the
+//! [`fast`] backend, a dense interior point that splits the QP into independent per-actuator
+//! problems whenever the linearized model decouples them.
+//!
+//! Deadline policy: the solve gets a time budget measured on an injected [`SolveClock`]. If
+//! the budget is exceeded or the solver does not report a solution, the controller applies
+//! the previous plan shifted by one step (it was optimal one step ago and still respects
+//! the voltage bounds); when that plan is used up, a saturated PD law per actuator takes
+//! over. PID is not used as the fallback because its integrators would need to run in
+//! parallel all the time to be ready, and the shifted plan is better informed anyway.
+//! Every fallback is counted in [`Controller::stats`].
+
+pub mod clarabel_backend;
+pub mod clock;
+pub mod config;
+pub mod discretize;
+pub mod fast;
+pub mod model;
+pub mod problem;
+pub mod sim;
+pub mod solver;
+
+use ipc_types::{ACTUATORS, Sensors};
+
+pub use clarabel_backend::{ClarabelCondensed, ClarabelSetupError, ClarabelSparse};
+pub use clock::{Deadline, FrozenClock, MonotonicClock, SolveClock, SteppingClock};
+pub use config::{
+    Backend, ClutchParams, ControlModelParams, DEFAULT_MPC_TOML, Discretization,
+    DrivelineParams, Formulation, FrictionParams, MotorParams, MpcConfig, MpcConfigError,
+    MpcSettings, SolverSettings, SynchronizerParams,
+};
+pub use discretize::{DiscreteModel, discretize};
+pub use fast::FastCondensed;
+pub use model::{ControlModel, InputVec, OperatingPoint, StateVec};
+pub use problem::{CondensedQp, HorizonLayout, QpConstants, StepData};
+pub use solver::{QpProblem, QpReport, QpSolver, QpStatus};
+
+use crate::controller::{ControlInput, Controller, ControllerKind, ControllerStats};
+
+/// Control period used only for Clarabel's setup-time equilibration, s.
+const NOMINAL_DT_S: f64 = 1e-3;
+
+/// Start-up failure of the MPC.
+#[derive(Debug, thiserror::Error)]
+pub enum MpcBuildError {
+    /// Invalid configuration.
+    #[error(transparent)]
+    Config(#[from] MpcConfigError),
+    /// Clarabel could not be set up.
+    #[error(transparent)]
+    Clarabel(#[from] ClarabelSetupError),
+}
+
+/// Linearizes and discretizes the model at the measurement: the QP data of one step.
+#[allow(clippy::too_many_arguments)]
+pub fn step_data(
+    model: &ControlModel,
+    discretization: Discretization,
+    sensors: &Sensors,
+    reference_m: [f64; ACTUATORS],
+    target_gear: i32,
+    dt_s: f64,
+    u_prev: InputVec,
+) -> StepData {
+    let x0 = ControlModel::state_from_sensors(sensors);
+    let op = model.operating_point(
+        &x0,
+        sensors.engine_speed_rad_s,
+        sensors.engaged_gear,
+        target_gear,
+    );
+    let d = model.exogenous(&x0, sensors.vehicle_speed_mps);
+    let jac = model.jacobians(&op, &x0);
+    // The model is linear in u, so the affine term needs no input operating point.
+    let f0 = model.derivative(&op, &x0, &InputVec::zeros(), &d);
+    let e = f0 - jac.a * x0;
+    StepData {
+        model: discretize(discretization, &jac, &e, dt_s),
+        x0,
+        reference_m,
+        u_prev,
+        u_hold: model.holding_voltage(&op, &x0, &reference_m),
+    }
+}
+
+/// Builds the backend the settings name, for a layout (start-up only).
+pub fn build_solver(
+    config: &MpcConfig,
+    layout: &HorizonLayout,
+    constants: &QpConstants,
+    model: &ControlModel,
+) -> Result<Box<dyn QpSolver>, MpcBuildError> {
+    let s = &config.mpc;
+    let rep = clarabel_backend::representative_step(model, constants, s.discretization, NOMINAL_DT_S);
+    Ok(match (s.backend, s.formulation) {
+        (Backend::Fast, _) => Box::new(FastCondensed::new(layout, &s.solver)),
+        (Backend::Clarabel, Formulation::Condensed) => {
+            let mut qp = CondensedQp::new(layout);
+            qp.build(layout, constants, &rep);
+            Box::new(ClarabelCondensed::new(&qp, &s.solver)?)
+        }
+        (Backend::Clarabel, Formulation::Sparse) => {
+            Box::new(ClarabelSparse::new(layout, constants, &rep, &s.solver)?)
+        }
+    })
+}
+
+/// What the last control step's optimization did (for benchmarks and diagnostics).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SolveInfo {
+    /// Solver outcome.
+    pub status: QpStatus,
+    /// Interior-point iterations.
+    pub iterations: u32,
+    /// Time spent in the solver on the injected clock, ns.
+    pub solve_ns: u64,
+    /// Time spent linearizing and building the QP on the injected clock, ns.
+    pub build_ns: u64,
+    /// Whether the plan was applied (false: fallback).
+    pub applied: bool,
+}
+
+/// The MPC actuator controller.
+pub struct MpcController {
+    model: ControlModel,
+    config: MpcConfig,
+    constants: QpConstants,
+    layout: HorizonLayout,
+    condensed: CondensedQp,
+    step: StepData,
+    solver: Box<dyn QpSolver>,
+    clock: Box<dyn SolveClock>,
+    plan: Vec<[f64; ACTUATORS]>,
+    plan_len: usize,
+    plan_pos: usize,
+    u_prev: InputVec,
+    stats: ControllerStats,
+    last: SolveInfo,
+}
+
+impl MpcController {
+    /// Validates the configuration and builds everything the real-time path needs.
+    pub fn new(config: &MpcConfig, clock: Box<dyn SolveClock>) -> Result<Self, MpcBuildError> {
+        config.validate()?;
+        let model = ControlModel::new(&config.model);
+        let layout = HorizonLayout::new(&config.mpc);
+        let constants = QpConstants::new(&config.model, &config.mpc);
+        let solver = build_solver(config, &layout, &constants, &model)?;
+        Ok(Self {
+            condensed: CondensedQp::new(&layout),
+            plan: vec![[0.0; ACTUATORS]; layout.steps],
+            model,
+            config: config.clone(),
+            constants,
+            layout,
+            step: StepData::default(),
+            solver,
+            clock,
+            plan_len: 0,
+            plan_pos: 0,
+            u_prev: InputVec::zeros(),
+            stats: ControllerStats::default(),
+            last: SolveInfo {
+                status: QpStatus::Solved,
+                iterations: 0,
+                solve_ns: 0,
+                build_ns: 0,
+                applied: false,
+            },
+        })
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &MpcConfig {
+        &self.config
+    }
+
+    /// Horizon `N`.
+    pub fn horizon(&self) -> usize {
+        self.layout.steps
+    }
+
+    /// Name of the QP backend.
+    pub fn backend_name(&self) -> &'static str {
+        self.solver.name()
+    }
+
+    /// The last step's optimization.
+    pub fn last_solve(&self) -> SolveInfo {
+        self.last
+    }
+
+    /// The current plan `[step][actuator]`, V (valid entries only).
+    pub fn plan(&self) -> &[[f64; ACTUATORS]] {
+        &self.plan[..self.plan_len]
+    }
+
+    /// The QP data of the last step.
+    pub fn last_step(&self) -> &StepData {
+        &self.step
+    }
+
+    /// The condensed QP of the last step (valid when the backend is condensed).
+    pub fn last_condensed(&self) -> &CondensedQp {
+        &self.condensed
+    }
+
+    fn fallback(&mut self, input: &ControlInput<'_>) -> [f64; ACTUATORS] {
+        if self.plan_pos < self.plan_len {
+            let u = self.plan[self.plan_pos];
+            self.plan_pos += 1;
+            return u;
+        }
+        let vs = self.config.model.supply_voltage_v;
+        let s = &self.config.mpc;
+        let mut u = [0.0; ACTUATORS];
+        for (a, out) in u.iter_mut().enumerate() {
+            let e = input.reference_m[a] - input.sensors.position_m[a];
+            let v = s.fallback_kp_v_per_m[a] * e
+                - s.fallback_kd_v_s_per_rad[a] * input.sensors.motor_speed_rad_s[a];
+            *out = v.clamp(-vs, vs);
+        }
+        u
+    }
+}
+
+impl Controller for MpcController {
+    fn kind(&self) -> ControllerKind {
+        ControllerKind::Mpc
+    }
+
+    fn reset(&mut self) {
+        self.plan_len = 0;
+        self.plan_pos = 0;
+        self.u_prev = InputVec::zeros();
+    }
+
+    fn update(&mut self, input: &ControlInput<'_>) -> [f64; ACTUATORS] {
+        self.stats.steps += 1;
+        let t_build = self.clock.now_ns();
+        self.step = step_data(
+            &self.model,
+            self.config.mpc.discretization,
+            input.sensors,
+            input.reference_m,
+            input.target_gear,
+            input.dt_s,
+            self.u_prev,
+        );
+        if self.solver.needs_condensed() {
+            self.condensed.build(&self.layout, &self.constants, &self.step);
+        }
+        let t0 = self.clock.now_ns();
+        let budget_ns = (self.config.mpc.time_budget_s * 1e9) as u64;
+        let deadline = Deadline {
+            clock: self.clock.as_ref(),
+            at_ns: (budget_ns > 0).then(|| t0.saturating_add(budget_ns)),
+        };
+        let problem = QpProblem {
+            layout: &self.layout,
+            constants: &self.constants,
+            step: &self.step,
+            condensed: &self.condensed,
+        };
+        self.stats.solves += 1;
+        let report = self.solver.solve(&problem, &deadline);
+        let t1 = self.clock.now_ns();
+        let elapsed = t1.saturating_sub(t0);
+        let over_budget = budget_ns > 0 && elapsed > budget_ns;
+        let solved = report.status.is_solved();
+        let u = if solved && !over_budget {
+            let vs = self.constants.supply_v;
+            let z = self.solver.solution();
+            let nb = self.layout.blocks();
+            for (j, step_u) in self.plan.iter_mut().enumerate() {
+                let b = self.layout.block_of_step[j];
+                for (a, v) in step_u.iter_mut().enumerate() {
+                    *v = (vs * z[a * nb + b]).clamp(-vs, vs);
+                }
+            }
+            self.plan_len = self.layout.steps;
+            self.plan_pos = 1;
+            self.plan[0]
+        } else {
+            self.stats.fallbacks += 1;
+            if over_budget || report.status == QpStatus::MaxTime {
+                self.stats.fallbacks_time_budget += 1;
+            } else {
+                self.stats.fallbacks_not_solved += 1;
+            }
+            self.fallback(input)
+        };
+        self.last = SolveInfo {
+            status: report.status,
+            iterations: report.iterations,
+            solve_ns: elapsed,
+            build_ns: t0.saturating_sub(t_build),
+            applied: solved && !over_budget,
+        };
+        self.u_prev = InputVec::from(u);
+        u
+    }
+
+    fn stats(&self) -> ControllerStats {
+        self.stats
+    }
+}

@@ -1,0 +1,397 @@
+//! The QP of one control step: prediction (eq. 9), cost (eq. 11 plus input weights) and the
+//! voltage, speed and torque constraints (eq. 12-17), in condensed form.
+//!
+//! Decision variables are scaled voltages `z = V / V_supply` (so the voltage box is
+//! `[-1, 1]`), ordered per actuator then per move block: `z[m * nb + b]`. Constraint rows are
+//! scaled by their limits. The cost is `1/2 z' H z + f' z`.
+
+use super::config::{ControlModelParams, MpcSettings};
+use super::discretize::DiscreteModel;
+use super::model::{InputMatrix, InputVec, NU, StateVec, idx};
+
+/// Whether actuator `row`'s outputs can ever depend on actuator `col`'s input in the model:
+/// each on itself, and the shift actuator on the clutch (clutch torque moves the input
+/// shaft, whose speed loads the synchronizer).
+pub const STRUCTURAL_COUPLING: [[bool; NU]; NU] =
+    [[true, false, false], [false, true, false], [true, false, true]];
+
+/// How the horizon's inputs are grouped into move blocks.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct HorizonLayout {
+    /// Horizon `N`, steps.
+    pub steps: usize,
+    /// Length of each block, steps.
+    pub block_len: Vec<usize>,
+    /// First step of each block.
+    pub block_start: Vec<usize>,
+    /// Block holding each step.
+    pub block_of_step: Vec<usize>,
+}
+
+impl HorizonLayout {
+    /// Layout from the settings (one block per step without move blocking).
+    pub fn new(settings: &MpcSettings) -> Self {
+        let block_len = settings.block_lengths();
+        let mut block_start = Vec::with_capacity(block_len.len());
+        let mut block_of_step = Vec::with_capacity(settings.horizon_steps);
+        let mut s = 0;
+        for (b, &l) in block_len.iter().enumerate() {
+            block_start.push(s);
+            for _ in 0..l {
+                block_of_step.push(b);
+            }
+            s += l;
+        }
+        Self {
+            steps: settings.horizon_steps,
+            block_len,
+            block_start,
+            block_of_step,
+        }
+    }
+
+    /// Number of blocks per actuator.
+    pub fn blocks(&self) -> usize {
+        self.block_len.len()
+    }
+
+    /// Blocks whose first step is before `step` (inputs that can move a state at `step`).
+    pub fn blocks_before(&self, step: usize) -> usize {
+        self.block_start.iter().take_while(|&&s| s < step).count()
+    }
+}
+
+/// Fixed data of the QP: weights and limits (from the configuration).
+#[derive(Clone, Debug, PartialEq)]
+pub struct QpConstants {
+    /// Supply voltage, V.
+    pub supply_v: f64,
+    /// Output weight per m^2.
+    pub output_weight_per_m2: [f64; NU],
+    /// Input weight per V^2.
+    pub input_weight_per_v2: [f64; NU],
+    /// Input-rate weight per V^2.
+    pub rate_weight_per_v2: [f64; NU],
+    /// Motor speed limits, rad/s.
+    pub speed_limit_rad_s: [f64; NU],
+    /// Motor torque limits, N m.
+    pub torque_limit_n_m: [f64; NU],
+    /// Motor torque constants, N m/A.
+    pub torque_constant: [f64; NU],
+    /// Motor resistances, ohm.
+    pub resistance_ohm: [f64; NU],
+}
+
+impl QpConstants {
+    /// From validated configuration.
+    pub fn new(model: &ControlModelParams, settings: &MpcSettings) -> Self {
+        let motors = model.motors();
+        Self {
+            supply_v: model.supply_voltage_v,
+            output_weight_per_m2: settings.output_weight_per_mm2.map(|q| q * 1e6),
+            input_weight_per_v2: settings.input_weight_per_v2,
+            rate_weight_per_v2: settings.input_rate_weight_per_v2,
+            speed_limit_rad_s: motors.map(|m| m.speed_limit_rad_s),
+            torque_limit_n_m: motors.map(|m| m.torque_limit_n_m),
+            torque_constant: motors.map(|m| m.torque_constant_n_m_per_a),
+            resistance_ohm: motors.map(|m| m.resistance_ohm),
+        }
+    }
+}
+
+/// What changes every control step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepData {
+    /// Discretized linear model.
+    pub model: DiscreteModel,
+    /// Measured state.
+    pub x0: StateVec,
+    /// Position references `[clutch, select, shift]`, m (held over the horizon, eq. 10b).
+    pub reference_m: [f64; NU],
+    /// Voltages applied in the previous step, V (for the rate weight).
+    pub u_prev: InputVec,
+    /// Holding voltages at the reference, V (the input weight's target).
+    pub u_hold: InputVec,
+}
+
+impl Default for StepData {
+    fn default() -> Self {
+        Self {
+            model: DiscreteModel {
+                ad: nalgebra::SMatrix::identity(),
+                bd: InputMatrix::zeros(),
+                ed: StateVec::zeros(),
+            },
+            x0: StateVec::zeros(),
+            reference_m: [0.0; NU],
+            u_prev: InputVec::zeros(),
+            u_hold: InputVec::zeros(),
+        }
+    }
+}
+
+/// The condensed QP: `min 1/2 z'Hz + f'z` s.t. `lo <= z <= hi`, `row_lo <= G z <= row_hi`.
+#[derive(Clone, Debug)]
+pub struct CondensedQp {
+    /// Variables (`3 * blocks`).
+    pub n: usize,
+    /// General constraint rows (`6 N`: per actuator N speed rows, then N torque rows).
+    pub m: usize,
+    /// Blocks per actuator.
+    pub nb: usize,
+    /// Hessian, `n x n`, column-major, both triangles.
+    pub h: Vec<f64>,
+    /// Linear term.
+    pub f: Vec<f64>,
+    /// Variable lower bounds.
+    pub lo: Vec<f64>,
+    /// Variable upper bounds.
+    pub hi: Vec<f64>,
+    /// Constraint matrix, `m x n`, row-major.
+    pub g: Vec<f64>,
+    /// Row lower bounds.
+    pub row_lo: Vec<f64>,
+    /// Row upper bounds.
+    pub row_hi: Vec<f64>,
+    /// Actuator owning each row.
+    pub row_actuator: Vec<usize>,
+    /// Per row: how many leading blocks of any actuator segment can be non-zero.
+    pub row_blocks: Vec<usize>,
+    /// `coupled[m][k]`: actuator `m`'s rows or outputs depend on input `k` in this step.
+    pub coupled: [[bool; NU]; NU],
+    // Work buffers: prefix sums of Ad^k Bd, free response, response gains.
+    prefix: Vec<InputMatrix>,
+    free: Vec<StateVec>,
+    gy: Vec<f64>,
+    gw: Vec<f64>,
+}
+
+impl CondensedQp {
+    /// Allocates for a layout (start-up only).
+    pub fn new(layout: &HorizonLayout) -> Self {
+        let nb = layout.blocks();
+        let n = NU * nb;
+        let steps = layout.steps;
+        let m = NU * 2 * steps;
+        let mut row_actuator = Vec::with_capacity(m);
+        let mut row_blocks = Vec::with_capacity(m);
+        for a in 0..NU {
+            for j in 1..=steps {
+                row_actuator.push(a);
+                row_blocks.push(layout.blocks_before(j));
+            }
+            for j in 0..steps {
+                row_actuator.push(a);
+                row_blocks.push(layout.blocks_before(j + 1));
+            }
+        }
+        Self {
+            n,
+            m,
+            nb,
+            h: vec![0.0; n * n],
+            f: vec![0.0; n],
+            lo: vec![-1.0; n],
+            hi: vec![1.0; n],
+            g: vec![0.0; m * n],
+            row_lo: vec![0.0; m],
+            row_hi: vec![0.0; m],
+            row_actuator,
+            row_blocks,
+            coupled: [[false; NU]; NU],
+            prefix: vec![InputMatrix::zeros(); steps + 1],
+            free: vec![StateVec::zeros(); steps + 1],
+            gy: vec![0.0; NU * NU * steps * nb],
+            gw: vec![0.0; NU * NU * steps * nb],
+        }
+    }
+
+    /// Index of variable (actuator `a`, block `b`).
+    pub fn var(&self, a: usize, b: usize) -> usize {
+        a * self.nb + b
+    }
+
+    fn gidx(&self, m: usize, k: usize, stage: usize, b: usize) -> usize {
+        ((m * NU + k) * (self.free.len() - 1) + (stage - 1)) * self.nb + b
+    }
+
+    /// Rebuilds every matrix and vector in place for one step.
+    pub fn build(&mut self, layout: &HorizonLayout, c: &QpConstants, s: &StepData) {
+        let steps = layout.steps;
+        let nb = self.nb;
+        let n = self.n;
+        let vs = c.supply_v;
+        let ad = &s.model.ad;
+        let bd = &s.model.bd;
+
+        // Prefix sums S_k = sum_{t<k} Ad^t Bd and the free response.
+        let mut power_b = *bd;
+        self.prefix[0] = InputMatrix::zeros();
+        for k in 0..steps {
+            self.prefix[k + 1] = self.prefix[k] + power_b;
+            power_b = ad * power_b;
+        }
+        self.free[0] = s.x0;
+        for j in 0..steps {
+            self.free[j + 1] = ad * self.free[j] + s.model.ed;
+        }
+
+        // Response of positions and speeds at stage j to block b of actuator k.
+        self.coupled = [[false; NU]; NU];
+        for m in 0..NU {
+            for k in 0..NU {
+                let structural = STRUCTURAL_COUPLING[m][k];
+                let mut any = false;
+                for j in 1..=steps {
+                    for b in 0..nb {
+                        let gi = self.gidx(m, k, j, b);
+                        let (mut y, mut w) = (0.0, 0.0);
+                        let start = layout.block_start[b];
+                        if structural && start < j {
+                            let end = (start + layout.block_len[b]).min(j);
+                            let hi = &self.prefix[j - start];
+                            let lo = &self.prefix[j - end];
+                            y = vs * (hi[(idx::POSITION[m], k)] - lo[(idx::POSITION[m], k)]);
+                            w = vs * (hi[(idx::SPEED[m], k)] - lo[(idx::SPEED[m], k)]);
+                        }
+                        any |= y != 0.0 || w != 0.0;
+                        self.gy[gi] = y;
+                        self.gw[gi] = w;
+                    }
+                }
+                self.coupled[m][k] = m == k || any;
+            }
+        }
+
+        // Hessian and gradient of the tracking term.
+        self.h.iter_mut().for_each(|v| *v = 0.0);
+        self.f.iter_mut().for_each(|v| *v = 0.0);
+        for m in 0..NU {
+            let q2 = 2.0 * c.output_weight_per_m2[m];
+            if q2 == 0.0 {
+                continue;
+            }
+            for k1 in 0..NU {
+                if !self.coupled[m][k1] {
+                    continue;
+                }
+                for b1 in 0..nb {
+                    let col = self.var(k1, b1);
+                    let mut acc_f = 0.0;
+                    for j in 1..=steps {
+                        let e = self.free[j][idx::POSITION[m]] - s.reference_m[m];
+                        acc_f += self.gy[self.gidx(m, k1, j, b1)] * e;
+                    }
+                    self.f[col] += q2 * acc_f;
+                    for k2 in 0..NU {
+                        if !self.coupled[m][k2] {
+                            continue;
+                        }
+                        for b2 in 0..nb {
+                            let row = self.var(k2, b2);
+                            if row > col {
+                                continue;
+                            }
+                            let mut acc = 0.0;
+                            for j in 1..=steps {
+                                acc += self.gy[self.gidx(m, k1, j, b1)]
+                                    * self.gy[self.gidx(m, k2, j, b2)];
+                            }
+                            self.h[col * n + row] += q2 * acc;
+                        }
+                    }
+                }
+            }
+        }
+        // Input weight (towards the holding voltage) and input-rate weight.
+        for a in 0..NU {
+            let r2 = 2.0 * c.input_weight_per_v2[a] * vs * vs;
+            let s2 = 2.0 * c.rate_weight_per_v2[a] * vs * vs;
+            for b in 0..nb {
+                let v = self.var(a, b);
+                let len = layout.block_len[b] as f64;
+                self.h[v * n + v] += r2 * len;
+                self.f[v] -= r2 * len * s.u_hold[a] / vs;
+                if s2 > 0.0 {
+                    self.h[v * n + v] += s2;
+                    if b == 0 {
+                        self.f[v] -= s2 * s.u_prev[a] / vs;
+                    } else {
+                        self.h[(v - 1) * n + (v - 1)] += s2;
+                        self.h[v * n + (v - 1)] -= s2;
+                    }
+                }
+            }
+        }
+        // Mirror the upper triangle.
+        for col in 0..n {
+            for row in (col + 1)..n {
+                self.h[col * n + row] = self.h[row * n + col];
+            }
+        }
+
+        // Speed rows (stages 1..N) and torque rows (stages 0..N-1).
+        self.g.iter_mut().for_each(|v| *v = 0.0);
+        for m in 0..NU {
+            let wmax = c.speed_limit_rad_s[m];
+            let w0 = s.x0[idx::SPEED[m]];
+            // Keep the problem feasible when the measured speed already exceeds the limit.
+            let bound = (w0.abs() / wmax).max(1.0);
+            let kt = c.torque_constant[m];
+            let ct = kt / (c.resistance_ohm[m] * c.torque_limit_n_m[m]);
+            for j in 1..=steps {
+                let r = m * 2 * steps + (j - 1);
+                for k in 0..NU {
+                    if !self.coupled[m][k] {
+                        continue;
+                    }
+                    for b in 0..nb {
+                        let (col, gi) = (k * nb + b, self.gidx(m, k, j, b));
+                        self.g[r * n + col] = self.gw[gi] / wmax;
+                    }
+                }
+                let free = self.free[j][idx::SPEED[m]] / wmax;
+                self.row_lo[r] = -bound - free;
+                self.row_hi[r] = bound - free;
+            }
+            for j in 0..steps {
+                let r = m * 2 * steps + steps + j;
+                if j >= 1 {
+                    for k in 0..NU {
+                        if !self.coupled[m][k] {
+                            continue;
+                        }
+                        for b in 0..nb {
+                            let (col, gi) = (k * nb + b, self.gidx(m, k, j, b));
+                            self.g[r * n + col] = -ct * kt * self.gw[gi];
+                        }
+                    }
+                }
+                let col = m * nb + layout.block_of_step[j];
+                self.g[r * n + col] += ct * vs;
+                let free = -ct * kt * self.free[j][idx::SPEED[m]];
+                self.row_lo[r] = -1.0 - free;
+                self.row_hi[r] = 1.0 - free;
+            }
+        }
+    }
+
+    /// Cost `1/2 z'Hz + f'z` of a candidate.
+    pub fn objective(&self, z: &[f64]) -> f64 {
+        let n = self.n;
+        let mut acc = 0.0;
+        for col in 0..n {
+            let mut hz = 0.0;
+            for row in 0..n {
+                hz += self.h[col * n + row] * z[row];
+            }
+            acc += z[col] * (0.5 * hz + self.f[col]);
+        }
+        acc
+    }
+
+    /// Free response (zero input) of the state at stage `j` (0..=N).
+    pub fn free_response(&self, j: usize) -> Option<&StateVec> {
+        self.free.get(j)
+    }
+}

@@ -1,0 +1,417 @@
+//! The gear-shift sequencer of section 2.2.
+
+use ipc_types::{ACTUATORS, CLUTCH, SELECT, Sensors};
+use thiserror::Error;
+
+use super::log::{AbortReason, PhaseRecord, ShiftLog, ShiftOutcome, ShiftRecord};
+use super::phase::{SHIFT_SEQUENCE, ShiftPhase};
+use crate::config::{CtrlConfig, GearPosition, PhaseTimeouts, ToleranceConfig};
+
+/// A shift request was refused.
+#[derive(Clone, Copy, Debug, Error, PartialEq, Eq)]
+pub enum ShiftRequestError {
+    /// A shift is already running.
+    #[error("a shift is already running")]
+    Busy,
+    /// The sequencer is in the aborted safe state; clear the abort first.
+    #[error("the sequencer is aborted; clear the abort first")]
+    Aborted,
+    /// The requested gear is not in the lookup table.
+    #[error("gear {0} is not in the lookup table")]
+    UnknownGear(i32),
+    /// The requested gear is the gear already engaged.
+    #[error("gear {0} is already engaged")]
+    AlreadyInGear(i32),
+}
+
+/// What the sequencer asks for in one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SequencerOutput {
+    /// Current phase (after this step's transitions).
+    pub phase: ShiftPhase,
+    /// Reference positions `[clutch, select, shift]`, m.
+    pub reference_m: [f64; ACTUATORS],
+    /// Ask the powertrain to cut drive torque.
+    pub torque_cut: bool,
+    /// Gear being shifted to, or the gear held when idle (0 = neutral).
+    pub target_gear: i32,
+    /// Gear whose synchronizer the shift actuator works on (old gear while shifting out,
+    /// new gear while shifting in, else 0), for [`crate::ControlInput::target_gear`].
+    pub synchronizer_gear: i32,
+}
+
+/// The shift in progress.
+#[derive(Clone, Copy, Debug)]
+struct ActiveShift {
+    record: ShiftRecord,
+    phase_start_s: f64,
+    condition_since_s: Option<f64>,
+    from_select_m: f64,
+    from_shift_m: f64,
+    to: GearPosition,
+}
+
+/// Gear-shift sequencer: phases ClutchDisengage -> ShiftOut -> Select -> ShiftIn ->
+/// ClutchEngage, references from the lookup table.
+///
+/// A phase ends when its primary actuator is within the position tolerance of its
+/// reference, moving slower than the speed tolerance, for `settle_time_s` (ShiftOut also
+/// needs the sensed gear to be neutral, ShiftIn the target gear). Several phases can end in
+/// one step when their conditions already hold (e.g. Select when both gears share a gate).
+///
+/// On a timeout (or non-finite sensor values) the shift is aborted and recorded, and the
+/// sequencer holds the **safe state** until [`Sequencer::clear_abort`]: clutch reference
+/// open (the gearbox then carries no torque whatever the sleeves do, and it is also where
+/// the clutch spring goes unpowered), shift sleeve reference neutral (no gear can be
+/// half-engaged under load; every gear is reachable from there), selector held where it was
+/// (moving it with the sleeve off neutral would only fight the interlock), torque cut kept.
+#[derive(Clone, Debug)]
+pub struct Sequencer {
+    gears: Vec<GearPosition>,
+    clutch_engaged_m: f64,
+    clutch_disengaged_m: f64,
+    shift_neutral_m: f64,
+    tolerance: ToleranceConfig,
+    mechanism_m_per_rad: [f64; ACTUATORS],
+    settle_time_s: f64,
+    timeout: PhaseTimeouts,
+    phase: ShiftPhase,
+    current_gear: i32,
+    hold_select_m: f64,
+    active: Option<ActiveShift>,
+    initialized: bool,
+}
+
+fn all_finite(values: &[f64]) -> bool {
+    values.iter().all(|v| v.is_finite())
+}
+
+impl Sequencer {
+    /// A sequencer with the lookup table, tolerances and timeouts of `config` (assumed
+    /// validated). It takes the engaged gear and selector position from the first sensors.
+    pub fn new(config: &CtrlConfig) -> Self {
+        let pid = &config.pid;
+        Self {
+            gears: config.lookup.gears.clone(),
+            clutch_engaged_m: config.lookup.clutch_engaged_m,
+            clutch_disengaged_m: config.lookup.clutch_disengaged_m,
+            shift_neutral_m: config.lookup.shift_neutral_m,
+            tolerance: config.sequencer.tolerance,
+            mechanism_m_per_rad: [
+                pid.clutch.motor.mechanism_m_per_rad,
+                pid.select.motor.mechanism_m_per_rad,
+                pid.shift.motor.mechanism_m_per_rad,
+            ],
+            settle_time_s: config.sequencer.settle_time_s,
+            timeout: config.sequencer.timeout,
+            phase: ShiftPhase::Idle,
+            current_gear: 0,
+            hold_select_m: 0.0,
+            active: None,
+            initialized: false,
+        }
+    }
+
+    /// Current phase.
+    pub fn phase(&self) -> ShiftPhase {
+        self.phase
+    }
+
+    /// Gear the sequencer believes engaged (0 = neutral); during a shift, the old gear.
+    pub fn current_gear(&self) -> i32 {
+        self.current_gear
+    }
+
+    /// Gear being shifted to (the current gear when idle).
+    pub fn target_gear(&self) -> i32 {
+        self.active.map_or(self.current_gear, |a| a.to.gear)
+    }
+
+    /// True once the first sensors have been seen.
+    pub fn is_initialized(&self) -> bool {
+        self.initialized
+    }
+
+    /// Take the engaged gear and the selector position from the sensors (done by the first
+    /// [`Sequencer::step`] if not called before).
+    pub fn initialize(&mut self, sensors: &Sensors) {
+        self.current_gear = if self.gear(sensors.engaged_gear).is_some() {
+            sensors.engaged_gear
+        } else {
+            0
+        };
+        let select = sensors.position_m[SELECT];
+        self.hold_select_m = if select.is_finite() { select } else { 0.0 };
+        self.initialized = true;
+    }
+
+    fn gear(&self, gear: i32) -> Option<GearPosition> {
+        self.gears.iter().copied().find(|g| g.gear == gear)
+    }
+
+    fn timeout_s(&self, phase: ShiftPhase) -> f64 {
+        match phase {
+            ShiftPhase::ClutchDisengage => self.timeout.clutch_disengage_s,
+            ShiftPhase::ShiftOut => self.timeout.shift_out_s,
+            ShiftPhase::Select => self.timeout.select_s,
+            ShiftPhase::ShiftIn => self.timeout.shift_in_s,
+            ShiftPhase::ClutchEngage => self.timeout.clutch_engage_s,
+            ShiftPhase::Idle | ShiftPhase::Aborted => f64::INFINITY,
+        }
+    }
+
+    /// Start a shift to `to_gear` at TCU time `now_s`.
+    pub fn start_shift(
+        &mut self,
+        to_gear: i32,
+        sensors: &Sensors,
+        now_s: f64,
+    ) -> Result<(), ShiftRequestError> {
+        if !self.initialized {
+            self.initialize(sensors);
+        }
+        match self.phase {
+            ShiftPhase::Idle => {}
+            ShiftPhase::Aborted => return Err(ShiftRequestError::Aborted),
+            _ => return Err(ShiftRequestError::Busy),
+        }
+        let to = self
+            .gear(to_gear)
+            .ok_or(ShiftRequestError::UnknownGear(to_gear))?;
+        if to_gear == self.current_gear {
+            return Err(ShiftRequestError::AlreadyInGear(to_gear));
+        }
+        let (from_select_m, from_shift_m) = match self.gear(self.current_gear) {
+            Some(from) => (from.select_m, from.shift_m),
+            None => (self.hold_select_m, self.shift_neutral_m),
+        };
+        let mut phases = [None; SHIFT_SEQUENCE.len()];
+        if let Some(first) = phases.first_mut() {
+            *first = Some(PhaseRecord {
+                phase: ShiftPhase::ClutchDisengage,
+                start_s: now_s,
+                end_s: now_s,
+                start_position_m: sensors.position_m[CLUTCH],
+                end_position_m: sensors.position_m[CLUTCH],
+            });
+        }
+        self.active = Some(ActiveShift {
+            record: ShiftRecord {
+                from_gear: self.current_gear,
+                to_gear,
+                start_s: now_s,
+                end_s: now_s,
+                outcome: ShiftOutcome::Completed,
+                phases,
+            },
+            phase_start_s: now_s,
+            condition_since_s: None,
+            from_select_m,
+            from_shift_m,
+            to,
+        });
+        self.phase = ShiftPhase::ClutchDisengage;
+        Ok(())
+    }
+
+    /// Leave the aborted safe state: back to `Idle`, taking the engaged gear and the
+    /// selector position from `sensors`. Returns false (and does nothing) unless aborted.
+    pub fn clear_abort(&mut self, sensors: &Sensors) -> bool {
+        if self.phase != ShiftPhase::Aborted {
+            return false;
+        }
+        self.initialize(sensors);
+        self.phase = ShiftPhase::Idle;
+        true
+    }
+
+    fn references(&self) -> [f64; ACTUATORS] {
+        let idle_reference = || match self.gear(self.current_gear) {
+            Some(g) => [self.clutch_engaged_m, g.select_m, g.shift_m],
+            None => [
+                self.clutch_engaged_m,
+                self.hold_select_m,
+                self.shift_neutral_m,
+            ],
+        };
+        let Some(a) = self.active else {
+            return match self.phase {
+                ShiftPhase::Aborted => [
+                    self.clutch_disengaged_m,
+                    self.hold_select_m,
+                    self.shift_neutral_m,
+                ],
+                _ => idle_reference(),
+            };
+        };
+        let open = self.clutch_disengaged_m;
+        match self.phase {
+            ShiftPhase::ClutchDisengage => [open, a.from_select_m, a.from_shift_m],
+            ShiftPhase::ShiftOut => [open, a.from_select_m, self.shift_neutral_m],
+            ShiftPhase::Select => [open, a.to.select_m, self.shift_neutral_m],
+            ShiftPhase::ShiftIn => [open, a.to.select_m, a.to.shift_m],
+            ShiftPhase::ClutchEngage => [self.clutch_engaged_m, a.to.select_m, a.to.shift_m],
+            ShiftPhase::Idle | ShiftPhase::Aborted => idle_reference(),
+        }
+    }
+
+    fn end_condition(&self, sensors: &Sensors, reference_m: &[f64; ACTUATORS]) -> bool {
+        let Some(actuator) = self.phase.primary_actuator() else {
+            return false;
+        };
+        let (Some(&x), Some(&w), Some(&r), Some(&tol), Some(&k_mech)) = (
+            sensors.position_m.get(actuator),
+            sensors.motor_speed_rad_s.get(actuator),
+            reference_m.get(actuator),
+            self.tolerance.position_m().get(actuator),
+            self.mechanism_m_per_rad.get(actuator),
+        ) else {
+            return false;
+        };
+        let in_position = (x - r).abs() <= tol && (w * k_mech).abs() <= self.tolerance.speed_m_per_s;
+        let gear_ok = match self.phase {
+            ShiftPhase::ShiftOut => sensors.engaged_gear == 0,
+            ShiftPhase::ShiftIn => self
+                .active
+                .is_some_and(|a| sensors.engaged_gear == a.to.gear),
+            _ => true,
+        };
+        in_position && gear_ok
+    }
+
+    fn primary_position(&self, sensors: &Sensors) -> f64 {
+        self.phase
+            .primary_actuator()
+            .and_then(|i| sensors.position_m.get(i).copied())
+            .unwrap_or(f64::NAN)
+    }
+
+    fn close_phase(&mut self, sensors: &Sensors, now_s: f64) {
+        let end_position = self.primary_position(sensors);
+        let index = self.phase.sequence_index();
+        if let (Some(a), Some(i)) = (self.active.as_mut(), index)
+            && let Some(Some(record)) = a.record.phases.get_mut(i)
+        {
+            record.end_s = now_s;
+            record.end_position_m = end_position;
+        }
+    }
+
+    fn open_phase(&mut self, phase: ShiftPhase, sensors: &Sensors, now_s: f64) {
+        self.phase = phase;
+        let start_position = self.primary_position(sensors);
+        if let (Some(a), Some(i)) = (self.active.as_mut(), phase.sequence_index()) {
+            a.phase_start_s = now_s;
+            a.condition_since_s = None;
+            if let Some(slot) = a.record.phases.get_mut(i) {
+                *slot = Some(PhaseRecord {
+                    phase,
+                    start_s: now_s,
+                    end_s: now_s,
+                    start_position_m: start_position,
+                    end_position_m: start_position,
+                });
+            }
+        }
+    }
+
+    fn finish(&mut self, outcome: ShiftOutcome, sensors: &Sensors, now_s: f64, log: &mut ShiftLog) {
+        self.close_phase(sensors, now_s);
+        if let Some(mut a) = self.active.take() {
+            a.record.end_s = now_s;
+            a.record.outcome = outcome;
+            log.push(a.record);
+            match outcome {
+                ShiftOutcome::Completed => {
+                    self.current_gear = a.to.gear;
+                    self.hold_select_m = a.to.select_m;
+                    self.phase = ShiftPhase::Idle;
+                }
+                ShiftOutcome::Aborted { .. } => {
+                    let select = sensors.position_m[SELECT];
+                    self.hold_select_m = if select.is_finite() {
+                        select
+                    } else {
+                        a.to.select_m
+                    };
+                    self.current_gear = 0;
+                    self.phase = ShiftPhase::Aborted;
+                }
+            }
+        }
+    }
+
+    fn abort(&mut self, reason: AbortReason, sensors: &Sensors, now_s: f64, log: &mut ShiftLog) {
+        let outcome = ShiftOutcome::Aborted {
+            phase: self.phase,
+            reason,
+        };
+        self.finish(outcome, sensors, now_s, log);
+    }
+
+    /// One sequencer step at TCU time `now_s`: phase transitions, then the references of
+    /// the (new) phase. Finished shifts go to `log`.
+    pub fn step(&mut self, sensors: &Sensors, now_s: f64, log: &mut ShiftLog) -> SequencerOutput {
+        if !self.initialized {
+            self.initialize(sensors);
+        }
+        if self.phase.is_shifting() {
+            let finite = all_finite(&sensors.position_m) && all_finite(&sensors.motor_speed_rad_s);
+            if !finite {
+                self.abort(AbortReason::InvalidSensors, sensors, now_s, log);
+            }
+        }
+        // Bounded: at most one pass per phase of the sequence.
+        for _ in 0..SHIFT_SEQUENCE.len() {
+            if !self.phase.is_shifting() {
+                break;
+            }
+            let reference = self.references();
+            let Some(phase_start) = self.active.map(|a| a.phase_start_s) else {
+                break;
+            };
+            let holds = self.end_condition(sensors, &reference);
+            let settled = match self.active.as_mut() {
+                Some(a) if holds => {
+                    let since = *a.condition_since_s.get_or_insert(now_s);
+                    now_s - since >= self.settle_time_s
+                }
+                Some(a) => {
+                    a.condition_since_s = None;
+                    false
+                }
+                None => false,
+            };
+            if settled {
+                let next = self.phase.sequence_index().and_then(|i| SHIFT_SEQUENCE.get(i + 1));
+                match next {
+                    Some(&next) => {
+                        self.close_phase(sensors, now_s);
+                        self.open_phase(next, sensors, now_s);
+                    }
+                    None => {
+                        self.finish(ShiftOutcome::Completed, sensors, now_s, log);
+                        break;
+                    }
+                }
+            } else {
+                if now_s - phase_start >= self.timeout_s(self.phase) {
+                    self.abort(AbortReason::Timeout, sensors, now_s, log);
+                }
+                break;
+            }
+        }
+        let synchronizer_gear = match (self.phase, self.active) {
+            (ShiftPhase::ShiftOut, Some(a)) => a.record.from_gear,
+            (ShiftPhase::ShiftIn, Some(a)) => a.to.gear,
+            _ => 0,
+        };
+        SequencerOutput {
+            phase: self.phase,
+            reference_m: self.references(),
+            torque_cut: self.phase != ShiftPhase::Idle,
+            target_gear: self.target_gear(),
+            synchronizer_gear,
+        }
+    }
+}

@@ -1,0 +1,213 @@
+//! The transmission control unit: supervisory layer plus an actuator controller.
+
+use ipc_types::{ACTUATORS, Sensors};
+
+use crate::config::{ConfigError, CtrlConfig};
+use crate::controller::{ControlInput, Controller};
+use crate::supervisor::{Sequencer, ShiftLog, ShiftPhase, ShiftRequestError, ShiftSchedule};
+
+/// How the TCU decides on shifts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TcuMode {
+    /// Normal driving: the shift schedule picks the gear (FTP-75 scenario).
+    Schedule,
+    /// At the first step, shift from the engaged gear to `target_gear`; no schedule
+    /// afterwards (scenario `shift-1-2`).
+    ForcedShift {
+        /// Gear to shift to.
+        target_gear: i32,
+    },
+}
+
+/// What the TCU commands in one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TcuOutput {
+    /// Motor voltages `[clutch, select, shift]`, V, within +- the supply voltage.
+    pub voltage_v: [f64; ACTUATORS],
+    /// Ask the powertrain to ramp drive torque to zero (true from the start of
+    /// ClutchDisengage until ClutchEngage completes, and while aborted).
+    pub torque_cut: bool,
+    /// Sequencer phase after this step.
+    pub phase: ShiftPhase,
+    /// Gear being shifted to, or the gear held when idle (0 = neutral).
+    pub target_gear: i32,
+    /// Reference positions `[clutch, select, shift]`, m.
+    pub reference_m: [f64; ACTUATORS],
+}
+
+/// Supervisory controller (schedule + sequencer) driving an actuator controller.
+///
+/// `C` is any [`Controller`]; `Box<dyn Controller>` works too. Time advances by `dt_s` per
+/// [`Tcu::step`] (no clock is read); step `k` runs at TCU time `sum(dt)` of the steps
+/// before it, starting at 0.
+pub struct Tcu<C: Controller> {
+    controller: C,
+    sequencer: Sequencer,
+    schedule: ShiftSchedule,
+    mode: TcuMode,
+    log: ShiftLog,
+    supply_voltage_v: f64,
+    min_interval_s: f64,
+    time_s: f64,
+    last_shift_end_s: f64,
+    forced_pending: bool,
+    shift_requests_refused: u64,
+}
+
+impl<C: Controller> Tcu<C> {
+    /// A TCU with `config`'s calibration, deciding shifts by `mode`, commanding `controller`.
+    pub fn new(config: &CtrlConfig, mode: TcuMode, controller: C) -> Result<Self, ConfigError> {
+        config.validate()?;
+        if let TcuMode::ForcedShift { target_gear } = mode
+            && config.lookup.gear(target_gear).is_none()
+        {
+            return Err(ConfigError::Invalid {
+                key: "mode.target_gear".to_owned(),
+                reason: format!("gear {target_gear} is not in lookup.gears"),
+            });
+        }
+        Ok(Self {
+            controller,
+            sequencer: Sequencer::new(config),
+            schedule: ShiftSchedule::new(&config.schedule, config.lookup.top_gear()),
+            mode,
+            log: ShiftLog::with_capacity(config.sequencer.shift_log_capacity),
+            supply_voltage_v: config.supply_voltage_v,
+            min_interval_s: config.schedule.min_interval_s,
+            time_s: 0.0,
+            last_shift_end_s: f64::NEG_INFINITY,
+            forced_pending: matches!(mode, TcuMode::ForcedShift { .. }),
+            shift_requests_refused: 0,
+        })
+    }
+
+    /// The decision mode.
+    pub fn mode(&self) -> TcuMode {
+        self.mode
+    }
+
+    /// TCU time, s (sum of the `dt_s` of all steps so far).
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    /// Current sequencer phase.
+    pub fn phase(&self) -> ShiftPhase {
+        self.sequencer.phase()
+    }
+
+    /// Gear the TCU believes engaged (the old gear during a shift).
+    pub fn current_gear(&self) -> i32 {
+        self.sequencer.current_gear()
+    }
+
+    /// Completed and aborted shifts.
+    pub fn shift_log(&self) -> &ShiftLog {
+        &self.log
+    }
+
+    /// Shift requests the sequencer refused (e.g. a forced target equal to the engaged gear).
+    pub fn shift_requests_refused(&self) -> u64 {
+        self.shift_requests_refused
+    }
+
+    /// The actuator controller.
+    pub fn controller(&self) -> &C {
+        &self.controller
+    }
+
+    /// The actuator controller, mutably.
+    pub fn controller_mut(&mut self) -> &mut C {
+        &mut self.controller
+    }
+
+    /// The shift schedule (for its filtered pedal and lines).
+    pub fn schedule(&self) -> &ShiftSchedule {
+        &self.schedule
+    }
+
+    /// Request a shift now (manual command); refused while a shift runs or after an abort.
+    pub fn request_shift(&mut self, to_gear: i32, sensors: &Sensors) -> Result<(), ShiftRequestError> {
+        self.sequencer.start_shift(to_gear, sensors, self.time_s)
+    }
+
+    /// Leave the aborted safe state (see [`Sequencer::clear_abort`]); the schedule may then
+    /// start a new shift. Returns false unless aborted.
+    pub fn clear_abort(&mut self, sensors: &Sensors) -> bool {
+        let cleared = self.sequencer.clear_abort(sensors);
+        if cleared {
+            self.last_shift_end_s = self.time_s;
+        }
+        cleared
+    }
+
+    fn decide(&mut self, sensors: &Sensors) {
+        if self.sequencer.phase() != ShiftPhase::Idle {
+            return;
+        }
+        let request = match self.mode {
+            TcuMode::ForcedShift { target_gear } => {
+                if !self.forced_pending {
+                    return;
+                }
+                self.forced_pending = false;
+                target_gear
+            }
+            TcuMode::Schedule => {
+                if self.time_s - self.last_shift_end_s < self.min_interval_s {
+                    return;
+                }
+                let current = self.sequencer.current_gear();
+                let wanted = self.schedule.desired_gear(
+                    current,
+                    sensors.vehicle_speed_mps,
+                    self.schedule.pedal_filtered(),
+                );
+                if wanted == current {
+                    return;
+                }
+                wanted
+            }
+        };
+        if self
+            .sequencer
+            .start_shift(request, sensors, self.time_s)
+            .is_err()
+        {
+            self.shift_requests_refused += 1;
+        }
+    }
+
+    /// One TCU step: shift decision, sequencer, actuator controller. `dt_s` is the control
+    /// period (also the time by which the TCU clock advances).
+    pub fn step(&mut self, sensors: &Sensors, dt_s: f64) -> TcuOutput {
+        if !self.sequencer.is_initialized() {
+            self.sequencer.initialize(sensors);
+        }
+        self.schedule.update_pedal(sensors.accel_pedal, dt_s);
+        self.decide(sensors);
+        let before = self.log.completed() + self.log.aborted();
+        let seq = self.sequencer.step(sensors, self.time_s, &mut self.log);
+        if self.log.completed() + self.log.aborted() != before {
+            self.last_shift_end_s = self.time_s;
+        }
+        let raw = self.controller.update(&ControlInput {
+            sensors,
+            reference_m: seq.reference_m,
+            target_gear: seq.synchronizer_gear,
+            dt_s,
+        });
+        let limit = self.supply_voltage_v;
+        let voltage_v = raw.map(|v| if v.is_finite() { v.clamp(-limit, limit) } else { 0.0 });
+        if dt_s.is_finite() && dt_s > 0.0 {
+            self.time_s += dt_s;
+        }
+        TcuOutput {
+            voltage_v,
+            torque_cut: seq.torque_cut,
+            phase: seq.phase,
+            target_gear: seq.target_gear,
+            reference_m: seq.reference_m,
+        }
+    }
+}

@@ -1,0 +1,61 @@
+//! Shared helpers of the MPC integration tests.
+#![allow(dead_code)]
+
+use ctrl_rt::mpc::sim::{ModelPlant, SleeveGears};
+use ctrl_rt::mpc::{Backend, ControlModel, Formulation, MpcConfig, MpcController, StateVec};
+use ctrl_rt::{ControlInput, Controller};
+
+/// The default configuration with a backend and formulation.
+pub fn config(backend: Backend, formulation: Formulation) -> MpcConfig {
+    let mut c = MpcConfig::default_config().expect("default config");
+    c.mpc.backend = backend;
+    c.mpc.formulation = formulation;
+    c
+}
+
+/// A controller with a frozen clock (deterministic, budget never exceeded).
+pub fn controller(cfg: &MpcConfig) -> MpcController {
+    MpcController::new(cfg, Box::new(ctrl_rt::mpc::FrozenClock)).expect("controller")
+}
+
+/// Runs `steps` control periods of 1 ms against the model plant with a fixed reference;
+/// returns the position trace `[step][actuator]` and the voltages.
+pub fn run(
+    ctrl: &mut MpcController,
+    plant: &mut ModelPlant,
+    reference_m: [f64; 3],
+    steps: usize,
+) -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
+    let mut pos = Vec::with_capacity(steps);
+    let mut volts = Vec::with_capacity(steps);
+    for _ in 0..steps {
+        let sensors = plant.sensors();
+        let u = ctrl.update(&ControlInput {
+            sensors: &sensors,
+            reference_m,
+            target_gear: plant.target_gear,
+            dt_s: 1e-3,
+        });
+        plant.step(u, 1e-3);
+        pos.push([plant.x[1], plant.x[3], plant.x[5]]);
+        volts.push(u);
+    }
+    (pos, volts)
+}
+
+/// The model plant at rest with the clutch at `x_cl`, sleeve at `x_sh`.
+pub fn plant_at(cfg: &MpcConfig, x_cl: f64, x_sel: f64, x_sh: f64) -> ModelPlant {
+    let mut x = StateVec::zeros();
+    x[1] = x_cl;
+    x[3] = x_sel;
+    x[5] = x_sh;
+    ModelPlant::new(
+        ControlModel::new(&cfg.model),
+        x,
+        SleeveGears {
+            positive: 1,
+            negative: 2,
+        },
+        10,
+    )
+}

@@ -1,0 +1,300 @@
+//! Gear-shift sequencer behaviour on synthetic sensor sequences.
+
+mod common;
+
+use common::{KinematicAmt, NullController};
+use ctrl_rt::supervisor::{AbortReason, ShiftOutcome, ShiftRequestError};
+use ctrl_rt::{CtrlConfig, ShiftPhase, Tcu, TcuMode, TcuOutput};
+use ipc_types::{CLUTCH, SELECT, SHIFT};
+
+const DT: f64 = 1.0e-3;
+
+fn config() -> CtrlConfig {
+    CtrlConfig::default_embedded().expect("embedded config loads")
+}
+
+/// Run the TCU against the kinematic AMT for at most `max_steps`, stopping `extra_idle`
+/// steps after it is back in Idle or Aborted. Returns every output with the sensors it saw.
+fn run(
+    tcu: &mut Tcu<NullController>,
+    amt: &mut KinematicAmt,
+    max_steps: usize,
+) -> Vec<(ipc_types::Sensors, TcuOutput)> {
+    let mut log = Vec::new();
+    for _ in 0..max_steps {
+        let sensors = amt.sensors();
+        let out = tcu.step(&sensors, DT);
+        amt.step(&out.reference_m, DT);
+        log.push((sensors, out));
+        if matches!(out.phase, ShiftPhase::Idle | ShiftPhase::Aborted) && log.len() > 1 {
+            break;
+        }
+    }
+    log
+}
+
+fn phase_sequence(log: &[(ipc_types::Sensors, TcuOutput)]) -> Vec<ShiftPhase> {
+    let mut phases: Vec<ShiftPhase> = Vec::new();
+    for (_, out) in log {
+        if phases.last() != Some(&out.phase) {
+            phases.push(out.phase);
+        }
+    }
+    phases
+}
+
+#[test]
+fn shift_1_2_runs_the_phases_in_order_with_lookup_references() {
+    let config = config();
+    let mut amt = KinematicAmt::in_gear(&config, 1);
+    let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 2 }, NullController)
+        .expect("tcu");
+    let log = run(&mut tcu, &mut amt, 10_000);
+
+    assert_eq!(
+        phase_sequence(&log),
+        [
+            ShiftPhase::ClutchDisengage,
+            ShiftPhase::ShiftOut,
+            ShiftPhase::Select,
+            ShiftPhase::ShiftIn,
+            ShiftPhase::ClutchEngage,
+            ShiftPhase::Idle,
+        ]
+    );
+    let open = config.lookup.clutch_disengaged_m;
+    let closed = config.lookup.clutch_engaged_m;
+    let g1 = *config.lookup.gear(1).expect("gear 1");
+    let g2 = *config.lookup.gear(2).expect("gear 2");
+    for (_, out) in &log {
+        let expected = match out.phase {
+            ShiftPhase::ClutchDisengage => [open, g1.select_m, g1.shift_m],
+            ShiftPhase::ShiftOut => [open, g1.select_m, 0.0],
+            ShiftPhase::Select => [open, g2.select_m, 0.0],
+            ShiftPhase::ShiftIn => [open, g2.select_m, g2.shift_m],
+            ShiftPhase::ClutchEngage => [closed, g2.select_m, g2.shift_m],
+            ShiftPhase::Idle => [closed, g2.select_m, g2.shift_m],
+            ShiftPhase::Aborted => panic!("aborted"),
+        };
+        assert_eq!(out.reference_m, expected, "phase {:?}", out.phase);
+        assert_eq!(out.torque_cut, out.phase != ShiftPhase::Idle);
+        assert_eq!(out.target_gear, 2);
+    }
+    assert_eq!(tcu.current_gear(), 2);
+    assert_eq!(amt.engaged_gear(), 2);
+
+    let shifts = tcu.shift_log();
+    assert_eq!((shifts.completed(), shifts.aborted()), (1, 0));
+    let record = shifts.records()[0];
+    assert_eq!((record.from_gear, record.to_gear), (1, 2));
+    assert_eq!(record.outcome, ShiftOutcome::Completed);
+    // Phases are contiguous, each takes time, and the distances match the geometry.
+    let expected_distance_mm = [9.5, 9.8, 9.0, 9.8, 9.5];
+    let mut t = record.start_s;
+    for (phase, expected_mm) in record.phases.iter().zip(expected_distance_mm) {
+        let phase = phase.expect("every phase reached");
+        assert_eq!(phase.start_s, t);
+        assert!(phase.duration_s() > 0.05, "{phase:?}");
+        assert!((phase.distance_m() * 1e3 - expected_mm).abs() < 0.3, "{phase:?}");
+        t = phase.end_s;
+    }
+    assert_eq!(t, record.end_s);
+    // ShiftOut ended only once the gear was out; ShiftIn only once gear 2 was in.
+    let shift_in_end = record.phase(ShiftPhase::ShiftIn).expect("shift in").end_s;
+    let step = (shift_in_end / DT).round() as usize;
+    assert_eq!(log[step].0.engaged_gear, 2);
+}
+
+#[test]
+fn a_phase_that_never_reaches_tolerance_times_out_to_the_safe_state() {
+    let config = config();
+    let mut amt = KinematicAmt::in_gear(&config, 1);
+    // The synchronizer never lets the sleeve past 3 mm.
+    amt.shift_blocked_at_m = Some(0.003);
+    let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 2 }, NullController)
+        .expect("tcu");
+    let log = run(&mut tcu, &mut amt, 10_000);
+    let last = log.last().expect("steps").1;
+    assert_eq!(last.phase, ShiftPhase::Aborted);
+
+    let record = tcu.shift_log().records()[0];
+    assert_eq!(
+        record.outcome,
+        ShiftOutcome::Aborted {
+            phase: ShiftPhase::ShiftIn,
+            reason: AbortReason::Timeout
+        }
+    );
+    assert_eq!(tcu.shift_log().aborted(), 1);
+    let shift_in = record.phase(ShiftPhase::ShiftIn).expect("reached");
+    let timeout = config.sequencer.timeout.shift_in_s;
+    assert!((shift_in.duration_s() - timeout).abs() <= 1.5 * DT, "{shift_in:?}");
+    assert!(record.phase(ShiftPhase::ClutchEngage).is_none());
+
+    // Safe state: clutch open, sleeve to neutral, selector held; torque still cut.
+    let select_at_abort = log.last().expect("steps").0.position_m[SELECT];
+    assert_eq!(last.reference_m, [config.lookup.clutch_disengaged_m, select_at_abort, 0.0]);
+    assert!(last.torque_cut);
+    for _ in 0..500 {
+        let out = tcu.step(&amt.sensors(), DT);
+        assert_eq!(out.phase, ShiftPhase::Aborted);
+        assert!(out.torque_cut);
+        amt.step(&out.reference_m, DT);
+    }
+    assert_eq!(amt.engaged_gear(), 0);
+    assert!(amt.position_m[CLUTCH] < 0.001);
+
+    // Latched: no new shift until the abort is cleared.
+    let sensors = amt.sensors();
+    assert_eq!(tcu.request_shift(2, &sensors), Err(ShiftRequestError::Aborted));
+    assert!(tcu.clear_abort(&sensors));
+    assert_eq!(tcu.phase(), ShiftPhase::Idle);
+    assert_eq!(tcu.current_gear(), 0);
+    amt.shift_blocked_at_m = None;
+    assert_eq!(tcu.request_shift(2, &sensors), Ok(()));
+    let log = run(&mut tcu, &mut amt, 10_000);
+    assert_eq!(log.last().expect("steps").1.phase, ShiftPhase::Idle);
+    assert_eq!(tcu.current_gear(), 2);
+    assert_eq!(tcu.shift_log().completed(), 1);
+}
+
+#[test]
+fn a_stuck_clutch_aborts_in_clutch_disengage() {
+    let config = config();
+    let mut amt = KinematicAmt::in_gear(&config, 2);
+    amt.rate_m_per_s[CLUTCH] = 0.0;
+    let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 3 }, NullController)
+        .expect("tcu");
+    let log = run(&mut tcu, &mut amt, 10_000);
+    let record = tcu.shift_log().records()[0];
+    assert_eq!(
+        record.outcome,
+        ShiftOutcome::Aborted {
+            phase: ShiftPhase::ClutchDisengage,
+            reason: AbortReason::Timeout
+        }
+    );
+    let expected_steps = (config.sequencer.timeout.clutch_disengage_s / DT).round() as usize;
+    assert!(log.len().abs_diff(expected_steps + 1) <= 1, "{} steps", log.len());
+    // The shift sleeve never moved: the gear stayed in, only the clutch was asked open.
+    assert!(log.iter().all(|(s, _)| s.engaged_gear == 2));
+}
+
+#[test]
+fn passing_through_the_tolerance_at_speed_does_not_end_a_phase() {
+    let config = config();
+    let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 2 }, NullController)
+        .expect("tcu");
+    let amt = KinematicAmt::in_gear(&config, 1);
+    let mut sensors = amt.sensors();
+    assert_eq!(tcu.step(&sensors, DT).phase, ShiftPhase::ClutchDisengage);
+    // Clutch exactly at its reference but moving at 30 mm/s: not arrived.
+    sensors.position_m[CLUTCH] = config.lookup.clutch_disengaged_m;
+    sensors.motor_speed_rad_s[CLUTCH] = 0.030 / amt.mechanism_m_per_rad[CLUTCH];
+    for _ in 0..20 {
+        assert_eq!(tcu.step(&sensors, DT).phase, ShiftPhase::ClutchDisengage);
+    }
+    // At rest: the phase ends once the condition has held for settle_time_s (3 ms).
+    sensors.motor_speed_rad_s[CLUTCH] = 0.0;
+    let settle_steps = (config.sequencer.settle_time_s / DT).round() as usize;
+    for _ in 0..settle_steps {
+        assert_eq!(tcu.step(&sensors, DT).phase, ShiftPhase::ClutchDisengage);
+    }
+    assert_eq!(tcu.step(&sensors, DT).phase, ShiftPhase::ShiftOut);
+    // ShiftOut needs the gear sensed out, not just the position: sleeve at neutral while
+    // the sensor still reports gear 1 does not end it.
+    sensors.position_m[SHIFT] = 0.0;
+    sensors.engaged_gear = 1;
+    for _ in 0..50 {
+        assert_eq!(tcu.step(&sensors, DT).phase, ShiftPhase::ShiftOut);
+    }
+    sensors.engaged_gear = 0;
+    let mut phase = ShiftPhase::ShiftOut;
+    for _ in 0..=settle_steps {
+        phase = tcu.step(&sensors, DT).phase;
+    }
+    assert_eq!(phase, ShiftPhase::Select);
+}
+
+#[test]
+fn non_finite_sensors_abort_the_shift() {
+    let config = config();
+    let mut amt = KinematicAmt::in_gear(&config, 1);
+    let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 2 }, NullController)
+        .expect("tcu");
+    for _ in 0..50 {
+        let out = tcu.step(&amt.sensors(), DT);
+        amt.step(&out.reference_m, DT);
+    }
+    let mut sensors = amt.sensors();
+    sensors.position_m[SELECT] = f64::NAN;
+    let out = tcu.step(&sensors, DT);
+    assert_eq!(out.phase, ShiftPhase::Aborted);
+    assert!(out.reference_m.iter().all(|r| r.is_finite()));
+    assert_eq!(
+        tcu.shift_log().records()[0].outcome,
+        ShiftOutcome::Aborted {
+            phase: ShiftPhase::ClutchDisengage,
+            reason: AbortReason::InvalidSensors
+        }
+    );
+}
+
+#[test]
+fn a_shift_within_one_gate_passes_select_at_once() {
+    // 1 -> 4 share sleeve A's gate: Select has nothing to move and ends after the settle
+    // time; ShiftIn crosses from +9.8 mm to -9.8 mm via neutral.
+    let config = config();
+    let mut amt = KinematicAmt::in_gear(&config, 1);
+    let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 4 }, NullController)
+        .expect("tcu");
+    let log = run(&mut tcu, &mut amt, 10_000);
+    assert_eq!(log.last().expect("steps").1.phase, ShiftPhase::Idle);
+    let record = tcu.shift_log().records()[0];
+    let select = record.phase(ShiftPhase::Select).expect("select");
+    assert!(select.duration_s() <= config.sequencer.settle_time_s + 1.5 * DT, "{select:?}");
+    assert!(select.distance_m() < 1.0e-9);
+    assert_eq!(amt.engaged_gear(), 4);
+}
+
+#[test]
+fn requests_are_refused_while_shifting_and_for_unknown_or_same_gears() {
+    let config = config();
+    let amt = KinematicAmt::in_gear(&config, 1);
+    let sensors = amt.sensors();
+    assert!(Tcu::new(&config, TcuMode::ForcedShift { target_gear: 7 }, NullController).is_err());
+    let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 2 }, NullController)
+        .expect("tcu");
+    tcu.step(&sensors, DT);
+    assert_eq!(tcu.request_shift(3, &sensors), Err(ShiftRequestError::Busy));
+
+    let mut manual = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 1 }, NullController)
+        .expect("tcu");
+    // Forced shift to the engaged gear: refused, counted, no shift.
+    let out = manual.step(&sensors, DT);
+    assert_eq!(out.phase, ShiftPhase::Idle);
+    assert_eq!(manual.shift_requests_refused(), 1);
+    assert_eq!(manual.request_shift(1, &sensors), Err(ShiftRequestError::AlreadyInGear(1)));
+    assert_eq!(manual.request_shift(9, &sensors), Err(ShiftRequestError::UnknownGear(9)));
+}
+
+#[test]
+fn shift_log_storage_is_fixed_at_start_up() {
+    let mut config = config();
+    config.sequencer.shift_log_capacity = 2;
+    let mut amt = KinematicAmt::in_gear(&config, 1);
+    let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 2 }, NullController)
+        .expect("tcu");
+    run(&mut tcu, &mut amt, 10_000);
+    for gear in [3, 4, 5] {
+        tcu.request_shift(gear, &amt.sensors()).expect("idle");
+        let log = run(&mut tcu, &mut amt, 10_000);
+        assert_eq!(log.last().expect("steps").1.phase, ShiftPhase::Idle);
+    }
+    let shifts = tcu.shift_log();
+    assert_eq!(shifts.completed(), 4);
+    assert_eq!(shifts.records().len(), 2);
+    assert_eq!(shifts.capacity(), 2);
+    assert_eq!(shifts.dropped(), 2);
+    assert_eq!(amt.engaged_gear(), 5);
+}

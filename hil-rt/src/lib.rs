@@ -1,0 +1,31 @@
+//! Real-time runtime for the AMT hardware-in-the-loop stack.
+//!
+//! The plant process (`plant-rt`) and the controller process (`ctrl-rt`) run the AMT's
+//! closed loop in fixed ticks over shared memory. This crate holds what both need and what
+//! the in-process runner shares with them:
+//! - [`trajectory`]: the logged trajectory and its SHA-256, which makes runs comparable
+//!   byte for byte;
+//! - [`clock`] and [`ticker`]: monotonic time and absolute-deadline periodic ticks;
+//! - [`ipc`]: the iceoryx2 ports of the plant and controller processes;
+//! - [`rt`]: SCHED_FIFO, CPU pinning, mlockall, `/dev/cpu_dma_latency`, each reporting
+//!   whether it took effect;
+//! - [`timing`]: HdrHistogram deadline accounting, miss causes and `.hlog` output;
+//! - [`shutdown`]: the Ctrl-C / SIGTERM flag; [`alloc`]: a counting allocator for tests.
+
+pub mod alloc;
+pub mod clock;
+pub mod ipc;
+pub mod rt;
+pub mod shutdown;
+pub mod ticker;
+pub mod timing;
+pub mod trajectory;
+
+pub use clock::{Clock, ManualClock, MonotonicClock, monotonic_now_ns};
+pub use shutdown::ShutdownFlag;
+pub use ticker::{TickWake, Ticker};
+pub use timing::{DeadlineBudget, DeadlineSummary, Metric, MissCause, TimingStats};
+pub use trajectory::{
+    TRAJECTORY_HEADER, TrajectoryBuffer, TrajectoryError, TrajectoryRow, TrajectorySummary,
+    TrajectoryWriter,
+};

@@ -1,0 +1,243 @@
+//! Real-time settings of a process: scheduling class, CPU pinning, locked memory and the
+//! CPU idle-state latency request.
+//!
+//! Each option is best effort and reports whether it took effect, because on a developer
+//! machine most of them need root (or `CAP_SYS_NICE` / `CAP_IPC_LOCK`) and a run without them
+//! is still useful, just with worse jitter. The report says which settings were really live
+//! so that a histogram is never read as if it came from a tuned system when it did not.
+//!
+//! - `SCHED_FIFO` priority: the tick thread preempts ordinary work. Linux throttles RT tasks
+//!   to `sched_rt_runtime_us` per second (95 % by default), so a thread that spins 100 % of
+//!   the time under FIFO is frozen for ~50 ms each second: do not combine FIFO with busy-poll
+//!   unless throttling is off or the core is isolated.
+//! - CPU pinning (`core_affinity`): no migrations, warm caches.
+//! - `mlockall(MCL_CURRENT | MCL_FUTURE)`: no page faults on the tick path.
+//! - `/dev/cpu_dma_latency` held at 0: the CPU stays out of deep idle states, which cuts
+//!   wake-up latency (measured here: ~80 µs down to ~17 µs for a cross-core wake-up). The
+//!   request lasts while the file stays open, i.e. while [`RtGuard`] lives.
+
+use std::fs::File;
+use std::io::Write;
+
+/// Which real-time settings to ask for.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RtOptions {
+    /// `SCHED_FIFO` priority (1..=99) for the calling thread; `None` leaves `SCHED_OTHER`.
+    pub fifo_priority: Option<i32>,
+    /// Pin the calling thread to this CPU index.
+    pub cpu: Option<usize>,
+    /// Lock all current and future memory.
+    pub mlockall: bool,
+    /// Hold `/dev/cpu_dma_latency` at 0 µs while the guard lives.
+    pub cpu_dma_latency_zero: bool,
+}
+
+/// Whether one setting was asked for and whether it took effect.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct RtSettingReport {
+    /// Setting name as used in reports (`sched_fifo`, `cpu_pin`, `mlockall`,
+    /// `cpu_dma_latency`).
+    pub name: &'static str,
+    /// The caller asked for it.
+    pub requested: bool,
+    /// It is in effect now.
+    pub applied: bool,
+    /// What was asked or why it failed (the OS error), for the report.
+    pub detail: String,
+}
+
+/// Keeps the settings that need a live handle (the `cpu_dma_latency` file) and lists what
+/// was applied. Drop it at the end of the run.
+#[derive(Debug)]
+pub struct RtGuard {
+    reports: Vec<RtSettingReport>,
+    _dma_latency: Option<File>,
+}
+
+impl RtGuard {
+    /// One entry per setting, in a fixed order.
+    pub fn reports(&self) -> &[RtSettingReport] {
+        &self.reports
+    }
+
+    /// Whether the named setting is in effect.
+    pub fn applied(&self, name: &str) -> bool {
+        self.reports.iter().any(|r| r.name == name && r.applied)
+    }
+}
+
+/// Applies `options` to the calling thread/process and reports each outcome.
+///
+/// Call it once, from the thread that will run the tick loop, before the loop starts.
+pub fn apply(options: &RtOptions) -> RtGuard {
+    let mut reports = Vec::with_capacity(4);
+
+    reports.push(match options.fifo_priority {
+        None => not_requested("sched_fifo"),
+        Some(priority) => {
+            let param = libc::sched_param {
+                sched_priority: priority,
+            };
+            // SAFETY: pthread_self() is the calling thread; `param` is a valid sched_param.
+            let rc = unsafe {
+                libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param)
+            };
+            if rc == 0 {
+                ok("sched_fifo", format!("priority {priority}"))
+            } else {
+                failed(
+                    "sched_fifo",
+                    format!(
+                        "priority {priority}: {}",
+                        std::io::Error::from_raw_os_error(rc)
+                    ),
+                )
+            }
+        }
+    });
+
+    reports.push(match options.cpu {
+        None => not_requested("cpu_pin"),
+        Some(cpu) => {
+            let known = core_affinity::get_core_ids().unwrap_or_default();
+            match known.iter().find(|c| c.id == cpu) {
+                None => failed(
+                    "cpu_pin",
+                    format!("cpu {cpu} is not available (have {})", known.len()),
+                ),
+                Some(core) => {
+                    if core_affinity::set_for_current(*core) {
+                        ok("cpu_pin", format!("cpu {cpu}"))
+                    } else {
+                        failed("cpu_pin", format!("cpu {cpu}: sched_setaffinity failed"))
+                    }
+                }
+            }
+        }
+    });
+
+    reports.push(if options.mlockall {
+        // SAFETY: plain system call with flag arguments.
+        let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+        if rc == 0 {
+            ok("mlockall", "MCL_CURRENT | MCL_FUTURE".to_owned())
+        } else {
+            failed("mlockall", std::io::Error::last_os_error().to_string())
+        }
+    } else {
+        not_requested("mlockall")
+    });
+
+    let mut dma_latency = None;
+    reports.push(if options.cpu_dma_latency_zero {
+        match hold_cpu_dma_latency_zero() {
+            Ok(file) => {
+                dma_latency = Some(file);
+                ok("cpu_dma_latency", "0 us held".to_owned())
+            }
+            Err(e) => failed("cpu_dma_latency", e.to_string()),
+        }
+    } else {
+        not_requested("cpu_dma_latency")
+    });
+
+    RtGuard {
+        reports,
+        _dma_latency: dma_latency,
+    }
+}
+
+fn hold_cpu_dma_latency_zero() -> std::io::Result<File> {
+    let mut file = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")?;
+    // The PM QoS interface takes a binary 32-bit value in µs.
+    file.write_all(&0_i32.to_ne_bytes())?;
+    Ok(file)
+}
+
+fn not_requested(name: &'static str) -> RtSettingReport {
+    RtSettingReport {
+        name,
+        requested: false,
+        applied: false,
+        detail: "not requested".to_owned(),
+    }
+}
+
+fn ok(name: &'static str, detail: String) -> RtSettingReport {
+    RtSettingReport {
+        name,
+        requested: true,
+        applied: true,
+        detail,
+    }
+}
+
+fn failed(name: &'static str, detail: String) -> RtSettingReport {
+    RtSettingReport {
+        name,
+        requested: true,
+        applied: false,
+        detail,
+    }
+}
+
+/// The scheduling policy of the calling thread (`SCHED_OTHER`, `SCHED_FIFO`, ...).
+pub fn current_policy() -> i32 {
+    let mut policy = 0;
+    let mut param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: both out-pointers are valid for writes.
+    let rc = unsafe { libc::pthread_getschedparam(libc::pthread_self(), &mut policy, &mut param) };
+    if rc == 0 { policy } else { -1 }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nothing_requested_reports_four_unapplied_settings() {
+        let guard = apply(&RtOptions::default());
+        let names: Vec<_> = guard.reports().iter().map(|r| r.name).collect();
+        assert_eq!(
+            names,
+            ["sched_fifo", "cpu_pin", "mlockall", "cpu_dma_latency"]
+        );
+        assert!(guard.reports().iter().all(|r| !r.requested && !r.applied));
+    }
+
+    #[test]
+    fn fifo_report_matches_the_threads_real_policy() {
+        // Run in a fresh thread so the test harness's threads keep their policy.
+        std::thread::spawn(|| {
+            let guard = apply(&RtOptions {
+                fifo_priority: Some(10),
+                ..RtOptions::default()
+            });
+            let applied = guard.applied("sched_fifo");
+            assert_eq!(applied, current_policy() == libc::SCHED_FIFO);
+        })
+        .join()
+        .unwrap();
+    }
+
+    #[test]
+    fn pinning_to_a_missing_cpu_is_reported_as_not_applied() {
+        std::thread::spawn(|| {
+            let guard = apply(&RtOptions {
+                cpu: Some(100_000),
+                ..RtOptions::default()
+            });
+            let pin = &guard.reports()[1];
+            assert!(pin.requested && !pin.applied, "{pin:?}");
+            let pin0 = apply(&RtOptions {
+                cpu: Some(0),
+                ..RtOptions::default()
+            });
+            assert!(pin0.applied("cpu_pin"));
+        })
+        .join()
+        .unwrap();
+    }
+}

@@ -1,0 +1,470 @@
+//! The logged closed-loop trajectory: one CSV row per plant tick, hashed as it is written.
+//!
+//! The in-process runner (`amt-hil`) and the plant process (`plant-rt`) both log through this
+//! module, so a two-process lock-step run and an in-process run can be compared byte for byte
+//! through `trajectory_sha256`: the SHA-256 of the exact CSV bytes, header included.
+//!
+//! Floats are written in the shortest form that parses back to the same `f64` (`zmij`), so
+//! the CSV is exact and its bytes depend only on the values, never on the platform or locale.
+//! After construction nothing allocates: each row is formatted into a line buffer reserved
+//! up front and handed to the sink (use a `BufWriter` for files, [`std::io::sink`] to hash
+//! only). For the real-time loop, where even a buffered `write` may block in the kernel,
+//! collect rows in a [`TrajectoryBuffer`] and write them after the run.
+
+use std::io::Write;
+
+use ipc_types::{ACTUATORS, Sensors};
+use sha2::{Digest, Sha256};
+
+/// The CSV header, in column order (the row's fields, per actuator `[clutch, select, shift]`).
+pub const TRAJECTORY_HEADER: &str = "time_s,\
+clutch_pos_m,select_pos_m,shift_pos_m,\
+clutch_ref_m,select_ref_m,shift_ref_m,\
+clutch_voltage_v,select_voltage_v,shift_voltage_v,\
+clutch_current_a,select_current_a,shift_current_a,\
+clutch_motor_speed_rad_s,select_motor_speed_rad_s,shift_motor_speed_rad_s,\
+engine_speed_rad_s,input_shaft_speed_rad_s,output_shaft_speed_rad_s,\
+engaged_gear,target_gear,phase,\
+vehicle_speed_mps,target_speed_mps,accel_pedal,brake_pedal";
+
+/// Fields per CSV line.
+pub const COLUMNS: usize = 26;
+
+/// Longest line a row can produce: 23 floats of at most 24 characters, two `i32` of at most
+/// 11, one `u8` of at most 3, 25 commas and the newline, rounded up.
+const MAX_LINE_BYTES: usize = 1024;
+
+/// One logged tick of the closed loop (SI units).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TrajectoryRow {
+    /// Simulated time at which the row's state holds, s.
+    pub time_s: f64,
+    /// Actuator positions `[clutch, select, shift]`, m.
+    pub position_m: [f64; ACTUATORS],
+    /// Reference positions from the supervisory controller, m.
+    pub reference_m: [f64; ACTUATORS],
+    /// Motor voltages applied by the plant over the next tick, V.
+    pub voltage_v: [f64; ACTUATORS],
+    /// Motor armature currents, A.
+    pub current_a: [f64; ACTUATORS],
+    /// Motor speeds, rad/s.
+    pub motor_speed_rad_s: [f64; ACTUATORS],
+    /// Clutch input side (engine + e-motor) speed, rad/s.
+    pub engine_speed_rad_s: f64,
+    /// Clutch output side / countershaft speed, rad/s.
+    pub input_shaft_speed_rad_s: f64,
+    /// Gearbox output shaft speed, rad/s.
+    pub output_shaft_speed_rad_s: f64,
+    /// Gear whose dog teeth are engaged (0 = neutral).
+    pub engaged_gear: i32,
+    /// Gear the supervisory controller is heading for (0 = none).
+    pub target_gear: i32,
+    /// Shift phase code (`ctrl_rt::ShiftPhase as u8`).
+    pub phase: u8,
+    /// Vehicle speed, m/s.
+    pub vehicle_speed_mps: f64,
+    /// Driver's target speed from the speed trace, m/s.
+    pub target_speed_mps: f64,
+    /// Accelerator pedal, 0..=1.
+    pub accel_pedal: f64,
+    /// Brake pedal, 0..=1.
+    pub brake_pedal: f64,
+}
+
+impl TrajectoryRow {
+    /// Assembles a row from what the TCU sees plus the controller's outputs of this tick.
+    pub fn from_sensors(
+        time_s: f64,
+        sensors: &Sensors,
+        reference_m: [f64; ACTUATORS],
+        voltage_v: [f64; ACTUATORS],
+        target_gear: i32,
+        phase: u8,
+        target_speed_mps: f64,
+    ) -> Self {
+        Self {
+            time_s,
+            position_m: sensors.position_m,
+            reference_m,
+            voltage_v,
+            current_a: sensors.motor_current_a,
+            motor_speed_rad_s: sensors.motor_speed_rad_s,
+            engine_speed_rad_s: sensors.engine_speed_rad_s,
+            input_shaft_speed_rad_s: sensors.input_shaft_speed_rad_s,
+            output_shaft_speed_rad_s: sensors.output_shaft_speed_rad_s,
+            engaged_gear: sensors.engaged_gear,
+            target_gear,
+            phase,
+            vehicle_speed_mps: sensors.vehicle_speed_mps,
+            target_speed_mps,
+            accel_pedal: sensors.accel_pedal,
+            brake_pedal: sensors.brake_pedal,
+        }
+    }
+
+    /// Parses one data line written by [`TrajectoryWriter`] (no trailing newline needed).
+    /// Floats come back bit-exact. Not for the real-time path (it is only used to rebuild a
+    /// report from a CSV).
+    pub fn parse_csv_line(line: &str) -> Result<Self, TrajectoryError> {
+        let fields: Vec<&str> = line.trim_end().split(',').collect();
+        if fields.len() != COLUMNS {
+            return Err(TrajectoryError::Parse {
+                column: fields.len().min(COLUMNS) + 1,
+                message: "wrong number of fields",
+            });
+        }
+        let field = |i: usize| fields.get(i).copied().unwrap_or("");
+        let f = |i: usize| {
+            field(i).parse::<f64>().map_err(|_| TrajectoryError::Parse {
+                column: i + 1,
+                message: "not a number",
+            })
+        };
+        let int_err = |i: usize| TrajectoryError::Parse {
+            column: i + 1,
+            message: "not an integer",
+        };
+        let three = |first: usize| -> Result<[f64; ACTUATORS], TrajectoryError> {
+            Ok([f(first)?, f(first + 1)?, f(first + 2)?])
+        };
+        Ok(TrajectoryRow {
+            time_s: f(0)?,
+            position_m: three(1)?,
+            reference_m: three(4)?,
+            voltage_v: three(7)?,
+            current_a: three(10)?,
+            motor_speed_rad_s: three(13)?,
+            engine_speed_rad_s: f(16)?,
+            input_shaft_speed_rad_s: f(17)?,
+            output_shaft_speed_rad_s: f(18)?,
+            engaged_gear: field(19).parse().map_err(|_| int_err(19))?,
+            target_gear: field(20).parse().map_err(|_| int_err(20))?,
+            phase: field(21).parse().map_err(|_| int_err(21))?,
+            vehicle_speed_mps: f(22)?,
+            target_speed_mps: f(23)?,
+            accel_pedal: f(24)?,
+            brake_pedal: f(25)?,
+        })
+    }
+
+    /// Appends the row as one CSV line (with `\n`) to `line`, which must have room for
+    /// [`MAX_LINE_BYTES`] more bytes to stay allocation-free.
+    fn format_into(&self, line: &mut Vec<u8>) {
+        let mut floats = zmij::Buffer::new();
+        let mut ints = itoa::Buffer::new();
+        let mut put_f = |line: &mut Vec<u8>, v: f64, sep: bool| {
+            line.extend_from_slice(floats.format(v).as_bytes());
+            if sep {
+                line.push(b',');
+            }
+        };
+        put_f(line, self.time_s, true);
+        for group in [
+            &self.position_m,
+            &self.reference_m,
+            &self.voltage_v,
+            &self.current_a,
+            &self.motor_speed_rad_s,
+        ] {
+            for &v in group {
+                put_f(line, v, true);
+            }
+        }
+        put_f(line, self.engine_speed_rad_s, true);
+        put_f(line, self.input_shaft_speed_rad_s, true);
+        put_f(line, self.output_shaft_speed_rad_s, true);
+        line.extend_from_slice(ints.format(self.engaged_gear).as_bytes());
+        line.push(b',');
+        line.extend_from_slice(ints.format(self.target_gear).as_bytes());
+        line.push(b',');
+        line.extend_from_slice(ints.format(self.phase).as_bytes());
+        line.push(b',');
+        put_f(line, self.vehicle_speed_mps, true);
+        put_f(line, self.target_speed_mps, true);
+        put_f(line, self.accel_pedal, true);
+        put_f(line, self.brake_pedal, false);
+        line.push(b'\n');
+    }
+}
+
+/// Errors of the trajectory log.
+#[derive(Debug, thiserror::Error)]
+pub enum TrajectoryError {
+    /// The sink refused bytes.
+    #[error("writing the trajectory failed: {0}")]
+    Io(#[from] std::io::Error),
+    /// A CSV line could not be read back.
+    #[error("trajectory CSV column {column}: {message}")]
+    Parse {
+        /// 1-based column.
+        column: usize,
+        /// What is wrong.
+        message: &'static str,
+    },
+}
+
+/// What a finished trajectory log amounts to (goes into `report.json`).
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct TrajectorySummary {
+    /// SHA-256 of the exact CSV bytes (header included), lower-case hex.
+    pub sha256_hex: String,
+    /// Data rows written (header not counted).
+    pub rows: u64,
+    /// CSV bytes written, header included.
+    pub bytes: u64,
+}
+
+/// Writes [`TrajectoryRow`]s as CSV to a sink and hashes the bytes on the way.
+pub struct TrajectoryWriter<W: Write> {
+    sink: W,
+    line: Vec<u8>,
+    hasher: Sha256,
+    rows: u64,
+    bytes: u64,
+}
+
+impl<W: Write> TrajectoryWriter<W> {
+    /// Starts a log on `sink` and writes the header line.
+    pub fn new(sink: W) -> Result<Self, TrajectoryError> {
+        let mut writer = Self {
+            sink,
+            line: Vec::with_capacity(MAX_LINE_BYTES.max(TRAJECTORY_HEADER.len() + 1)),
+            hasher: Sha256::new(),
+            rows: 0,
+            bytes: 0,
+        };
+        writer.line.extend_from_slice(TRAJECTORY_HEADER.as_bytes());
+        writer.line.push(b'\n');
+        writer.emit_line()?;
+        Ok(writer)
+    }
+
+    /// Appends one row. Allocation-free; the sink decides whether it blocks.
+    pub fn write_row(&mut self, row: &TrajectoryRow) -> Result<(), TrajectoryError> {
+        row.format_into(&mut self.line);
+        self.rows += 1;
+        self.emit_line()
+    }
+
+    fn emit_line(&mut self) -> Result<(), TrajectoryError> {
+        self.hasher.update(&self.line);
+        self.bytes += self.line.len() as u64;
+        let result = self.sink.write_all(&self.line);
+        self.line.clear();
+        result.map_err(TrajectoryError::from)
+    }
+
+    /// Data rows written so far.
+    pub fn rows(&self) -> u64 {
+        self.rows
+    }
+
+    /// Flushes the sink and returns the summary together with the sink.
+    pub fn finish(mut self) -> Result<(TrajectorySummary, W), TrajectoryError> {
+        self.sink.flush()?;
+        let digest = self.hasher.finalize();
+        let mut sha256_hex = String::with_capacity(64);
+        for byte in digest.iter() {
+            use std::fmt::Write as _;
+            // Writing to a String cannot fail.
+            let _ = write!(sha256_hex, "{byte:02x}");
+        }
+        Ok((
+            TrajectorySummary {
+                sha256_hex,
+                rows: self.rows,
+                bytes: self.bytes,
+            },
+            self.sink,
+        ))
+    }
+}
+
+/// Rows kept in memory during a real-time run (capacity reserved at start-up) and written
+/// after the loop ends, so the tick loop never touches the file system.
+#[derive(Debug)]
+pub struct TrajectoryBuffer {
+    rows: Vec<TrajectoryRow>,
+    dropped: u64,
+}
+
+impl TrajectoryBuffer {
+    /// Reserves room for `capacity_rows` rows.
+    pub fn with_capacity(capacity_rows: usize) -> Self {
+        Self {
+            rows: Vec::with_capacity(capacity_rows),
+            dropped: 0,
+        }
+    }
+
+    /// Keeps `row` if there is room (never reallocates); returns whether it was kept.
+    pub fn push(&mut self, row: TrajectoryRow) -> bool {
+        if self.rows.len() < self.rows.capacity() {
+            self.rows.push(row);
+            true
+        } else {
+            self.dropped += 1;
+            false
+        }
+    }
+
+    /// Rows kept.
+    pub fn rows(&self) -> &[TrajectoryRow] {
+        &self.rows
+    }
+
+    /// Rows refused because the buffer was full.
+    pub fn dropped(&self) -> u64 {
+        self.dropped
+    }
+
+    /// Writes every kept row through `writer`.
+    pub fn write_to<W: Write>(
+        &self,
+        writer: &mut TrajectoryWriter<W>,
+    ) -> Result<(), TrajectoryError> {
+        for row in &self.rows {
+            writer.write_row(row)?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample_row(k: u32) -> TrajectoryRow {
+        let t = f64::from(k) * 1e-3;
+        TrajectoryRow {
+            time_s: t,
+            position_m: [0.01 - t * 1e-3, 0.009, -0.0098],
+            reference_m: [0.0005, 0.009, 0.0],
+            voltage_v: [-24.0, 1.5e-7, 3.25],
+            current_a: [1.0 / 3.0, -0.0, 12.5],
+            motor_speed_rad_s: [314.159, -2.0, 1e300],
+            engine_speed_rad_s: 150.0,
+            input_shaft_speed_rad_s: 149.5,
+            output_shaft_speed_rad_s: 46.0,
+            engaged_gear: 1,
+            target_gear: 2,
+            phase: 3,
+            vehicle_speed_mps: 5.0,
+            target_speed_mps: 5.1,
+            accel_pedal: 0.25,
+            brake_pedal: 0.0,
+        }
+    }
+
+    fn parse_line(line: &str) -> Vec<f64> {
+        line.split(',').map(|f| f.parse::<f64>().unwrap()).collect()
+    }
+
+    #[test]
+    fn header_and_rows_round_trip_exactly() {
+        let mut w = TrajectoryWriter::new(Vec::new()).unwrap();
+        let row = sample_row(7);
+        w.write_row(&row).unwrap();
+        let (summary, bytes) = w.finish().unwrap();
+        let text = String::from_utf8(bytes).unwrap();
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let values = parse_line(lines.next().unwrap());
+        assert_eq!(header.len(), values.len());
+        assert_eq!(values.len(), 26);
+        assert_eq!(values[0].to_bits(), row.time_s.to_bits());
+        assert_eq!(values[1].to_bits(), row.position_m[0].to_bits());
+        assert_eq!(values[10].to_bits(), row.current_a[0].to_bits());
+        assert_eq!(values[15].to_bits(), 1e300_f64.to_bits());
+        assert_eq!(values[19], 1.0);
+        assert_eq!(values[20], 2.0);
+        assert_eq!(values[21], 3.0);
+        assert_eq!(values[23].to_bits(), 5.1_f64.to_bits());
+        assert_eq!(header[21], "phase");
+        let back = TrajectoryRow::parse_csv_line(text.lines().nth(1).unwrap()).unwrap();
+        assert_eq!(back, row);
+        assert!(TrajectoryRow::parse_csv_line("1,2,3").is_err());
+        assert_eq!(summary.rows, 1);
+        assert_eq!(summary.bytes, text.len() as u64);
+    }
+
+    #[test]
+    fn hash_is_sha256_of_the_bytes_written() {
+        let mut w = TrajectoryWriter::new(Vec::new()).unwrap();
+        for k in 0..50 {
+            w.write_row(&sample_row(k)).unwrap();
+        }
+        let (summary, bytes) = w.finish().unwrap();
+        let direct = Sha256::digest(&bytes);
+        let hex: String = direct.iter().map(|b| format!("{b:02x}")).collect();
+        assert_eq!(summary.sha256_hex, hex);
+        assert_eq!(summary.sha256_hex.len(), 64);
+    }
+
+    #[test]
+    fn hash_only_sink_matches_and_a_changed_bit_changes_the_hash() {
+        let run = |tweak: bool| {
+            let mut w = TrajectoryWriter::new(std::io::sink()).unwrap();
+            for k in 0..20 {
+                let mut row = sample_row(k);
+                if tweak && k == 13 {
+                    row.voltage_v[2] = f64::from_bits(row.voltage_v[2].to_bits() + 1);
+                }
+                w.write_row(&row).unwrap();
+            }
+            w.finish().unwrap().0
+        };
+        let mut file_like = TrajectoryWriter::new(Vec::new()).unwrap();
+        for k in 0..20 {
+            file_like.write_row(&sample_row(k)).unwrap();
+        }
+        let a = run(false);
+        assert_eq!(a, run(false));
+        assert_eq!(a, file_like.finish().unwrap().0);
+        assert_ne!(a.sha256_hex, run(true).sha256_hex);
+    }
+
+    #[test]
+    fn buffer_keeps_capacity_rows_and_counts_the_rest() {
+        let mut buf = TrajectoryBuffer::with_capacity(3);
+        for k in 0..5 {
+            buf.push(sample_row(k));
+        }
+        assert_eq!(buf.rows().len(), 3);
+        assert_eq!(buf.dropped(), 2);
+        let mut direct = TrajectoryWriter::new(std::io::sink()).unwrap();
+        for k in 0..3 {
+            direct.write_row(&sample_row(k)).unwrap();
+        }
+        let mut via = TrajectoryWriter::new(std::io::sink()).unwrap();
+        buf.write_to(&mut via).unwrap();
+        assert_eq!(direct.finish().unwrap().0, via.finish().unwrap().0);
+    }
+
+    #[test]
+    fn longest_possible_row_fits_the_reserved_line() {
+        let worst = -1.2345678901234567e-300_f64;
+        let row = TrajectoryRow {
+            time_s: worst,
+            position_m: [worst; 3],
+            reference_m: [worst; 3],
+            voltage_v: [worst; 3],
+            current_a: [worst; 3],
+            motor_speed_rad_s: [worst; 3],
+            engine_speed_rad_s: worst,
+            input_shaft_speed_rad_s: worst,
+            output_shaft_speed_rad_s: worst,
+            engaged_gear: i32::MIN,
+            target_gear: i32::MIN,
+            phase: u8::MAX,
+            vehicle_speed_mps: worst,
+            target_speed_mps: worst,
+            accel_pedal: worst,
+            brake_pedal: worst,
+        };
+        let mut line = Vec::with_capacity(MAX_LINE_BYTES);
+        row.format_into(&mut line);
+        assert!(line.len() <= MAX_LINE_BYTES, "{} bytes", line.len());
+        assert_eq!(line.capacity(), MAX_LINE_BYTES);
+    }
+}

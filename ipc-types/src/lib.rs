@@ -1,0 +1,361 @@
+//! Zero-copy message types shared by the plant (`plant-rt`) and the controller (`ctrl-rt`).
+//!
+//! A transmission control unit (TCU) sees the AMT through sensors: three actuator positions,
+//! motor speeds and currents, shaft speeds, vehicle speed, pedal and the engaged gear. The
+//! plant publishes those as [`Sensors`]; the controller answers with three motor voltages.
+//! Every payload is `#[repr(C)]`, `Copy` and pointer-free so it can live in shared memory.
+//!
+//! Units are SI throughout (m, rad/s, A, V, s); timestamps are ns on `CLOCK_MONOTONIC`,
+//! which is system-wide, so the two processes can subtract each other's stamps.
+//!
+//! Messages of the two-process runtime (iceoryx2 publish-subscribe, one service each):
+//! - [`PlantState`] plant → controller, once per plant tick;
+//! - [`ActuatorCommand`] controller → plant, answering one state;
+//! - [`RunControl`] plant → controller: running / finished, so the controller exits cleanly;
+//! - [`Heartbeat`] controller → plant: the controller is attached (start-up handshake).
+//!
+//! Each payload carries [`SCHEMA_VERSION`]; its iceoryx2 type name includes the version too,
+//! so a process built from an incompatible schema cannot even open the service.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Index of the clutch actuator in per-actuator arrays.
+pub const CLUTCH: usize = 0;
+/// Index of the synchro-select actuator in per-actuator arrays.
+pub const SELECT: usize = 1;
+/// Index of the synchro-shift actuator in per-actuator arrays.
+pub const SHIFT: usize = 2;
+/// Number of actuators.
+pub const ACTUATORS: usize = 3;
+/// Actuator names in index order, for reports.
+pub const ACTUATOR_NAMES: [&str; ACTUATORS] = ["clutch", "select", "shift"];
+
+/// Version of the message layouts below; bump on any change of a payload.
+pub const SCHEMA_VERSION: u32 = 1;
+
+// `Sensors::fault_flags` bits 0..=15 are the plant model's own faults (`plant_rt::FAULT_*`);
+// bits 16.. are set by the runtime (plant process).
+
+/// `Sensors::fault_flags`: the plant is in its safe state (zero motor voltage) because the
+/// controller missed too many deadlines or went silent.
+pub const FAULT_SAFE_STATE: u32 = 1 << 16;
+/// `Sensors::fault_flags`: the plant applied the previous command again this tick (the answer
+/// to the last state was late: zero-order hold).
+pub const FAULT_COMMAND_HELD: u32 = 1 << 17;
+/// `Sensors::fault_flags`: the command watchdog expired (no command for the configured time).
+pub const FAULT_WATCHDOG: u32 = 1 << 18;
+
+/// What the TCU measures on the AMT, once per tick.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("amt_hil::Sensors::v1")]
+pub struct Sensors {
+    /// Actuator positions `[clutch, select, shift]`, m (linear travel after the mechanism).
+    pub position_m: [f64; ACTUATORS],
+    /// Actuator motor speeds `[clutch, select, shift]`, rad/s (before the mechanism).
+    pub motor_speed_rad_s: [f64; ACTUATORS],
+    /// Actuator motor armature currents `[clutch, select, shift]`, A.
+    pub motor_current_a: [f64; ACTUATORS],
+    /// Clutch input side speed (engine + e-motor, `w_c`), rad/s.
+    pub engine_speed_rad_s: f64,
+    /// Clutch output side / countershaft speed (`w_ics`), rad/s.
+    pub input_shaft_speed_rad_s: f64,
+    /// Gearbox output shaft speed (`w_os`), rad/s.
+    pub output_shaft_speed_rad_s: f64,
+    /// Vehicle longitudinal speed, m/s.
+    pub vehicle_speed_mps: f64,
+    /// Driver accelerator pedal, 0..=1.
+    pub accel_pedal: f64,
+    /// Driver brake pedal, 0..=1.
+    pub brake_pedal: f64,
+    /// Gear whose dog teeth are engaged: 0 = neutral, 1..=5 forward gears.
+    pub engaged_gear: i32,
+    /// Plant fault flags (bit set, see the `FAULT_*` constants).
+    pub fault_flags: u32,
+}
+
+/// The plant's state after tick `tick`, as published to the controller.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("amt_hil::PlantState::v1")]
+pub struct PlantState {
+    /// [`SCHEMA_VERSION`] of the sender.
+    pub schema_version: u32,
+    /// 1 when the plant expects an answer to this state (every controller-divisor-th tick),
+    /// 0 otherwise.
+    pub command_due: u8,
+    /// 1 when this state is a re-send of one already published (lock-step start-up, so a
+    /// controller that attached late still gets it); the controller must not step twice.
+    pub resend: u8,
+    /// Explicit padding (always 0), keeps the layout free of implicit holes.
+    pub reserved: [u8; 2],
+    /// Plant tick number (0 = initial state).
+    pub tick: u64,
+    /// Simulated time of this state, s.
+    pub sim_time_s: f64,
+    /// Plant step, s (the controller uses the same bits as the plant: determinism).
+    pub plant_dt_s: f64,
+    /// Control step, s (plant step × controller divisor).
+    pub control_dt_s: f64,
+    /// Driver's target speed at `sim_time_s`, m/s (logged by the plant; TCUs do not see it).
+    pub target_speed_mps: f64,
+    /// When the plant handed the sample to iceoryx2, ns on `CLOCK_MONOTONIC`.
+    pub publish_ns: u64,
+    /// What the TCU measures.
+    pub sensors: Sensors,
+}
+
+/// The controller's answer to one [`PlantState`].
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("amt_hil::ActuatorCommand::v1")]
+pub struct ActuatorCommand {
+    /// [`SCHEMA_VERSION`] of the sender.
+    pub schema_version: u32,
+    /// Which controller computed it (`ctrl_rt::ControllerKind as u8`: 1 = PID, 2 = MPC).
+    pub controller_kind: u8,
+    /// 1 = ask the powertrain to cut drive torque (shift in progress), 0 = normal.
+    pub torque_cut: u8,
+    /// Shift phase code (`ctrl_rt::ShiftPhase as u8`), for the plant's log.
+    pub phase: u8,
+    /// Explicit padding (always 0).
+    pub reserved: u8,
+    /// The plant tick whose state this answers.
+    pub answers_tick: u64,
+    /// Commands published by this controller process so far (starts at 1; restarts at 1 when
+    /// a new controller process attaches).
+    pub sequence: u64,
+    /// Motor voltages `[clutch, select, shift]`, V.
+    pub voltage_v: [f64; ACTUATORS],
+    /// Reference positions from the supervisory layer, m (for the plant's log).
+    pub reference_m: [f64; ACTUATORS],
+    /// Gear the supervisor is heading for (0 = none).
+    pub target_gear: i32,
+    /// Process id of the controller (tells a restarted controller from the old one).
+    pub controller_pid: u32,
+    /// The answered state's `publish_ns`, echoed (so the plant can time late answers too).
+    pub state_publish_ns: u64,
+    /// When the controller got the state, ns on `CLOCK_MONOTONIC`.
+    pub state_received_ns: u64,
+    /// Controller compute time for this answer (supervisor + actuator controller), ns.
+    pub compute_ns: u64,
+    /// When the controller handed the command to iceoryx2, ns on `CLOCK_MONOTONIC`.
+    pub publish_ns: u64,
+}
+
+/// `RunControl::run_state`: the plant is waiting for a controller.
+pub const RUN_STARTING: u32 = 0;
+/// `RunControl::run_state`: ticks are running.
+pub const RUN_RUNNING: u32 = 1;
+/// `RunControl::run_state`: the scenario ended normally; controllers should exit.
+pub const RUN_FINISHED: u32 = 2;
+/// `RunControl::run_state`: the plant stopped early (signal, fault); controllers should exit.
+pub const RUN_ABORTED: u32 = 3;
+
+/// The plant's run state, published on change and periodically.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("amt_hil::RunControl::v1")]
+pub struct RunControl {
+    /// [`SCHEMA_VERSION`] of the sender.
+    pub schema_version: u32,
+    /// One of the `RUN_*` constants.
+    pub run_state: u32,
+    /// Last tick published.
+    pub tick: u64,
+    /// Ticks the scenario will run in total.
+    pub ticks_total: u64,
+    /// When published, ns on `CLOCK_MONOTONIC`.
+    pub publish_ns: u64,
+    /// Process id of the plant.
+    pub plant_pid: u32,
+    /// Explicit padding (always 0).
+    pub reserved: u32,
+}
+
+/// The controller's sign of life, published at start-up and while it waits for states.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("amt_hil::Heartbeat::v1")]
+pub struct Heartbeat {
+    /// [`SCHEMA_VERSION`] of the sender.
+    pub schema_version: u32,
+    /// Process id of the controller.
+    pub controller_pid: u32,
+    /// Heartbeats sent by this process so far.
+    pub sequence: u64,
+    /// When published, ns on `CLOCK_MONOTONIC`.
+    pub publish_ns: u64,
+    /// Which controller it runs (`ctrl_rt::ControllerKind as u8`).
+    pub controller_kind: u8,
+    /// Explicit padding (always 0).
+    pub reserved: [u8; 7],
+}
+
+/// Longest run prefix accepted (keeps service names well inside iceoryx2's limits).
+pub const MAX_RUN_PREFIX_LEN: usize = 48;
+
+/// The iceoryx2 service names of one run. Every name starts with `amt-hil/<prefix>/`, so
+/// parallel runs (and parallel tests) with different prefixes never share a service.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ServiceNames {
+    /// Publish-subscribe of [`PlantState`].
+    pub state: String,
+    /// Publish-subscribe of [`ActuatorCommand`].
+    pub command: String,
+    /// Publish-subscribe of [`RunControl`].
+    pub control: String,
+    /// Publish-subscribe of [`Heartbeat`].
+    pub heartbeat: String,
+    /// Event: a new state was published (wakes a blocking controller).
+    pub state_event: String,
+    /// Event: a new command was published (wakes a blocking plant).
+    pub command_event: String,
+}
+
+/// A run prefix that cannot be used in service names.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("run prefix {prefix:?}: must be 1..={MAX_RUN_PREFIX_LEN} characters of A-Z a-z 0-9 _ - .")]
+pub struct RunPrefixError {
+    /// The rejected prefix.
+    pub prefix: String,
+}
+
+impl ServiceNames {
+    /// Names for the run `prefix` (1..=48 characters of `[A-Za-z0-9_.-]`).
+    pub fn new(prefix: &str) -> Result<Self, RunPrefixError> {
+        let valid = !prefix.is_empty()
+            && prefix.len() <= MAX_RUN_PREFIX_LEN
+            && prefix
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'_' | b'-' | b'.'));
+        if !valid {
+            return Err(RunPrefixError {
+                prefix: prefix.to_owned(),
+            });
+        }
+        let name = |leaf: &str| format!("amt-hil/{prefix}/{leaf}");
+        Ok(Self {
+            state: name("state"),
+            command: name("command"),
+            control: name("control"),
+            heartbeat: name("heartbeat"),
+            state_event: name("state-event"),
+            command_event: name("command-event"),
+        })
+    }
+}
+
+/// A prefix unique to this process and moment: `run-<pid>-<ns since boot>`.
+pub fn unique_run_prefix() -> String {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is valid for writes.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    format!("run-{}-{}{:09}", std::process::id(), ts.tv_sec, ts.tv_nsec)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::mem::{align_of, offset_of, size_of};
+
+    #[test]
+    fn sensors_layout_is_fixed() {
+        assert_eq!(size_of::<Sensors>(), 128);
+        assert_eq!(align_of::<Sensors>(), 8);
+        assert_eq!(offset_of!(Sensors, position_m), 0);
+        assert_eq!(offset_of!(Sensors, motor_speed_rad_s), 24);
+        assert_eq!(offset_of!(Sensors, motor_current_a), 48);
+        assert_eq!(offset_of!(Sensors, engine_speed_rad_s), 72);
+        assert_eq!(offset_of!(Sensors, brake_pedal), 112);
+        assert_eq!(offset_of!(Sensors, engaged_gear), 120);
+        assert_eq!(offset_of!(Sensors, fault_flags), 124);
+    }
+
+    #[test]
+    fn plant_state_layout_is_fixed() {
+        assert_eq!(size_of::<PlantState>(), 56 + 128);
+        assert_eq!(offset_of!(PlantState, schema_version), 0);
+        assert_eq!(offset_of!(PlantState, command_due), 4);
+        assert_eq!(offset_of!(PlantState, resend), 5);
+        assert_eq!(offset_of!(PlantState, tick), 8);
+        assert_eq!(offset_of!(PlantState, sim_time_s), 16);
+        assert_eq!(offset_of!(PlantState, publish_ns), 48);
+        assert_eq!(offset_of!(PlantState, sensors), 56);
+    }
+
+    #[test]
+    fn command_layout_is_fixed() {
+        assert_eq!(size_of::<ActuatorCommand>(), 112);
+        assert_eq!(offset_of!(ActuatorCommand, controller_kind), 4);
+        assert_eq!(offset_of!(ActuatorCommand, torque_cut), 5);
+        assert_eq!(offset_of!(ActuatorCommand, phase), 6);
+        assert_eq!(offset_of!(ActuatorCommand, answers_tick), 8);
+        assert_eq!(offset_of!(ActuatorCommand, sequence), 16);
+        assert_eq!(offset_of!(ActuatorCommand, voltage_v), 24);
+        assert_eq!(offset_of!(ActuatorCommand, reference_m), 48);
+        assert_eq!(offset_of!(ActuatorCommand, target_gear), 72);
+        assert_eq!(offset_of!(ActuatorCommand, controller_pid), 76);
+        assert_eq!(offset_of!(ActuatorCommand, state_publish_ns), 80);
+        assert_eq!(offset_of!(ActuatorCommand, state_received_ns), 88);
+        assert_eq!(offset_of!(ActuatorCommand, compute_ns), 96);
+        assert_eq!(offset_of!(ActuatorCommand, publish_ns), 104);
+    }
+
+    #[test]
+    fn control_and_heartbeat_layouts_are_fixed() {
+        assert_eq!(size_of::<RunControl>(), 40);
+        assert_eq!(offset_of!(RunControl, plant_pid), 32);
+        assert_eq!(size_of::<Heartbeat>(), 32);
+        assert_eq!(offset_of!(Heartbeat, controller_kind), 24);
+    }
+
+    #[test]
+    fn type_names_carry_the_schema_version() {
+        // SAFETY: `type_name` is unsafe only because implementors promise uniqueness.
+        let names = unsafe {
+            [
+                Sensors::type_name(),
+                PlantState::type_name(),
+                ActuatorCommand::type_name(),
+                RunControl::type_name(),
+                Heartbeat::type_name(),
+            ]
+        };
+        for n in names {
+            assert!(n.starts_with("amt_hil::"), "{n}");
+            assert!(n.ends_with(&format!("::v{SCHEMA_VERSION}")), "{n}");
+        }
+    }
+
+    #[test]
+    fn service_names_are_prefixed_and_distinct() {
+        let a = ServiceNames::new("run-1").unwrap();
+        let b = ServiceNames::new("run-2").unwrap();
+        assert_eq!(a.state, "amt-hil/run-1/state");
+        let all_a = [
+            &a.state,
+            &a.command,
+            &a.control,
+            &a.heartbeat,
+            &a.state_event,
+            &a.command_event,
+        ];
+        for (i, x) in all_a.iter().enumerate() {
+            for y in &all_a[i + 1..] {
+                assert_ne!(x, y);
+            }
+        }
+        assert_ne!(a.command, b.command);
+        assert!(ServiceNames::new("").is_err());
+        assert!(ServiceNames::new("a/b").is_err());
+        assert!(ServiceNames::new(&"x".repeat(MAX_RUN_PREFIX_LEN + 1)).is_err());
+        assert!(ServiceNames::new(&unique_run_prefix()).is_ok());
+        for n in all_a {
+            assert!(iceoryx2::prelude::ServiceName::new(n).is_ok(), "{n}");
+        }
+    }
+}

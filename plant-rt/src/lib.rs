@@ -1,0 +1,33 @@
+//! Detailed plant of an Automated Manual Transmission (AMT) in a P2 hybrid car.
+//!
+//! An AMT is a manual gearbox whose clutch and gear lever are worked by actuators: here
+//! three permanent-magnet DC motors move the clutch release lever, the synchro-select
+//! finger (which picks one of three shift rails, the "gates") and the synchro-shift finger
+//! (which pushes the chosen synchronizer sleeve into a gear). A synchronizer brings the
+//! free-running gear wheel to the output-shaft speed by cone friction before the dog
+//! teeth may engage. This crate simulates that hardware for hardware-in-the-loop
+//! rehearsal, after section 2.1 of the AMT-MPC paper: motors with armature inductance,
+//! dry clutch with stick-slip, gate interlock, three double-sided synchronizers with
+//! position-dependent phases, shafts with torsional compliance, a 5-speed gearbox, a
+//! longitudinal 1500 kg car with road load, a P2 hybrid torque source and a driver that
+//! follows a speed trace (FTP-75).
+//!
+//! The model is plain Rust: no I/O, no clocks, no globals; time is the `dt` passed to
+//! [`Plant::step`], which neither allocates nor panics. The same inputs give bit-identical
+//! states. See [`plant`] for sign conventions and the integrator.
+
+pub mod driveline;
+pub mod motor;
+pub mod params;
+pub mod plant;
+pub mod trace;
+
+pub use driveline::{DriverState, Pedals};
+pub use motor::{DcMotor, MotorLoad, MotorState};
+pub use params::{DEFAULT_PLANT_TOML, ParamsError, PlantParams};
+pub use plant::{
+    ActuatorEnergy, ActuatorState, ClutchMode, ClutchState, Counters, DriverMode, EnergyBreakdown,
+    FAULT_DOG_CLASH, FAULT_INVALID_DT, FAULT_VOLTAGE_CLAMPED, InitialCondition, MAX_TICK_S, Plant, PlantError,
+    PlantInputs, PlantState, SelectorState, ShaftState, SleeveState, SyncPhase, TorqueSourceState, VehicleState,
+};
+pub use trace::{FTP75_CSV, SpeedTrace, TraceError};

@@ -1,0 +1,318 @@
+//! Configuration of the plant process (TOML, every key required, unknown keys rejected).
+
+use serde::Deserialize;
+
+/// The default node configuration, with the reasoning for each value.
+pub const DEFAULT_NODE_TOML: &str = r#"# plant-rt process configuration (the physics lives in plant.toml).
+
+[run]
+# "lock-step": publish state k, wait for its answer, step; as fast as possible, bit-exact.
+# "real-time": fixed-rate ticks on CLOCK_MONOTONIC; late answers are deadline misses.
+mode = "lock-step"
+# Plant tick rate, Hz. 1 kHz: the paper's control rate.
+rate_hz = 1000.0
+# The controller answers every n-th state (controller rate = rate_hz / n).
+controller_divisor = 1
+# Log one trajectory row every n ticks.
+log_every_ticks = 1
+# How long to wait for a controller to attach before giving up, ms.
+startup_timeout_ms = 10000.0
+
+[lock_step]
+# Re-publish the waiting state this often, so a controller that attached late gets it, ms.
+resend_interval_ms = 20.0
+# No answer for this long: the controller is gone; safe state and end the run, ms.
+command_timeout_ms = 5000.0
+
+[real_time]
+# Part of the period the plant waits for the answer after publishing (the rest is for its
+# own step); 0.8 at 1 kHz = 800 us.
+command_window_fraction = 0.8
+# How to wait for the answer: "busy-poll" (lowest latency, one core at 100 %) or "event"
+# (iceoryx2 listener: sleeps, but a cross-core wake-up costs tens of us).
+command_wait = "busy-poll"
+# Wake this long before each tick deadline and spin to it (0 = pure clock_nanosleep), us.
+busy_wait_us = 0.0
+# SCHED_FIFO priority 1..=99 for the tick thread (0 = normal scheduling).
+fifo_priority = 0
+# Pin the tick thread to this CPU (-1 = no pinning).
+cpu = -1
+# Lock all memory (no page faults in the loop).
+mlockall = false
+# Hold /dev/cpu_dma_latency at 0 us (no deep C-states) while running.
+cpu_dma_latency_zero = false
+# A miss counts as "compute over budget" if the controller's compute time exceeded this
+# part of the command window.
+compute_budget_fraction = 0.5
+# A miss counts as "late wake-up" if the plant woke later than this part of the period.
+wake_lateness_budget_fraction = 0.2
+
+[safety]
+# Consecutive deadline misses (command held each time) before the safe state (0 V).
+max_consecutive_misses = 5
+# No valid command for this long: safe state, ms.
+watchdog_ms = 10.0
+# After a safe state, this many consecutive on-time answers re-attach the controller.
+reattach_ticks = 10
+"#;
+
+/// Errors of the node configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeConfigError {
+    /// Not valid TOML, a missing key or an unknown key.
+    #[error("plant node config: {0}")]
+    Parse(String),
+    /// A value out of range.
+    #[error("{key}: {reason}")]
+    Invalid {
+        /// Dotted key.
+        key: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// Lock-step or real-time.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RunMode {
+    /// Publish, wait for the answer, step: deterministic, as fast as possible.
+    LockStep,
+    /// Fixed-rate ticks; late answers are deadline misses.
+    RealTime,
+}
+
+impl RunMode {
+    /// Name used in reports and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            RunMode::LockStep => "lock-step",
+            RunMode::RealTime => "real-time",
+        }
+    }
+}
+
+/// How the real-time plant waits for the answer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CommandWait {
+    /// Spin on the subscriber.
+    BusyPoll,
+    /// Sleep on the iceoryx2 command event.
+    Event,
+}
+
+/// `[run]`.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSection {
+    /// Lock-step or real-time.
+    pub mode: RunMode,
+    /// Plant tick rate, Hz.
+    pub rate_hz: f64,
+    /// Controller answers every n-th state.
+    pub controller_divisor: u32,
+    /// Trajectory decimation.
+    pub log_every_ticks: u32,
+    /// Wait for a controller at start-up, ms.
+    pub startup_timeout_ms: f64,
+}
+
+/// `[lock_step]`.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LockStepSection {
+    /// Re-publish interval of a waiting state, ms.
+    pub resend_interval_ms: f64,
+    /// Give up waiting for an answer after this, ms.
+    pub command_timeout_ms: f64,
+}
+
+/// `[real_time]`.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RealTimeSection {
+    /// Part of the period spent waiting for the answer.
+    pub command_window_fraction: f64,
+    /// How to wait for it.
+    pub command_wait: CommandWait,
+    /// Final busy-wait before each deadline, µs.
+    pub busy_wait_us: f64,
+    /// SCHED_FIFO priority (0 = off).
+    pub fifo_priority: i32,
+    /// CPU to pin to (-1 = none).
+    pub cpu: i64,
+    /// mlockall.
+    pub mlockall: bool,
+    /// Hold /dev/cpu_dma_latency at 0.
+    pub cpu_dma_latency_zero: bool,
+    /// Compute budget as a part of the command window.
+    pub compute_budget_fraction: f64,
+    /// Wake-up lateness budget as a part of the period.
+    pub wake_lateness_budget_fraction: f64,
+}
+
+/// `[safety]`.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SafetySection {
+    /// Consecutive misses before the safe state.
+    pub max_consecutive_misses: u32,
+    /// Command watchdog, ms.
+    pub watchdog_ms: f64,
+    /// On-time answers needed to leave the safe state.
+    pub reattach_ticks: u32,
+}
+
+/// The whole plant process configuration.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NodeConfig {
+    /// `[run]`.
+    pub run: RunSection,
+    /// `[lock_step]`.
+    pub lock_step: LockStepSection,
+    /// `[real_time]`.
+    pub real_time: RealTimeSection,
+    /// `[safety]`.
+    pub safety: SafetySection,
+}
+
+fn positive(key: &'static str, v: f64) -> Result<(), NodeConfigError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(NodeConfigError::Invalid {
+            key,
+            reason: format!("must be > 0, got {v}"),
+        })
+    }
+}
+
+fn fraction(key: &'static str, v: f64) -> Result<(), NodeConfigError> {
+    if v.is_finite() && v > 0.0 && v <= 1.0 {
+        Ok(())
+    } else {
+        Err(NodeConfigError::Invalid {
+            key,
+            reason: format!("must be in (0, 1], got {v}"),
+        })
+    }
+}
+
+impl NodeConfig {
+    /// Parses and validates a TOML document.
+    pub fn from_toml_str(text: &str) -> Result<Self, NodeConfigError> {
+        let config: NodeConfig =
+            toml::from_str(text).map_err(|e| NodeConfigError::Parse(e.to_string()))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The embedded default.
+    pub fn default_embedded() -> Result<Self, NodeConfigError> {
+        Self::from_toml_str(DEFAULT_NODE_TOML)
+    }
+
+    /// Checks every value's range; the error names the key.
+    pub fn validate(&self) -> Result<(), NodeConfigError> {
+        positive("run.rate_hz", self.run.rate_hz)?;
+        if self.run.controller_divisor == 0 {
+            return Err(NodeConfigError::Invalid {
+                key: "run.controller_divisor",
+                reason: "must be >= 1".into(),
+            });
+        }
+        if self.run.log_every_ticks == 0 {
+            return Err(NodeConfigError::Invalid {
+                key: "run.log_every_ticks",
+                reason: "must be >= 1".into(),
+            });
+        }
+        positive("run.startup_timeout_ms", self.run.startup_timeout_ms)?;
+        positive("lock_step.resend_interval_ms", self.lock_step.resend_interval_ms)?;
+        positive("lock_step.command_timeout_ms", self.lock_step.command_timeout_ms)?;
+        let rt = &self.real_time;
+        fraction(
+            "real_time.command_window_fraction",
+            rt.command_window_fraction,
+        )?;
+        if !(rt.busy_wait_us.is_finite() && rt.busy_wait_us >= 0.0) {
+            return Err(NodeConfigError::Invalid {
+                key: "real_time.busy_wait_us",
+                reason: format!("must be >= 0, got {}", rt.busy_wait_us),
+            });
+        }
+        if !(0..=99).contains(&rt.fifo_priority) {
+            return Err(NodeConfigError::Invalid {
+                key: "real_time.fifo_priority",
+                reason: format!("must be 0 (off) or 1..=99, got {}", rt.fifo_priority),
+            });
+        }
+        if rt.cpu < -1 {
+            return Err(NodeConfigError::Invalid {
+                key: "real_time.cpu",
+                reason: format!("must be -1 (none) or a CPU index, got {}", rt.cpu),
+            });
+        }
+        fraction(
+            "real_time.compute_budget_fraction",
+            rt.compute_budget_fraction,
+        )?;
+        fraction(
+            "real_time.wake_lateness_budget_fraction",
+            rt.wake_lateness_budget_fraction,
+        )?;
+        if self.safety.max_consecutive_misses == 0 {
+            return Err(NodeConfigError::Invalid {
+                key: "safety.max_consecutive_misses",
+                reason: "must be >= 1".into(),
+            });
+        }
+        positive("safety.watchdog_ms", self.safety.watchdog_ms)?;
+        if self.safety.reattach_ticks == 0 {
+            return Err(NodeConfigError::Invalid {
+                key: "safety.reattach_ticks",
+                reason: "must be >= 1".into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Plant period, ns (rounded).
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.run.rate_hz).round() as u64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_default_parses() {
+        let c = NodeConfig::default_embedded().unwrap();
+        assert_eq!(c.run.mode, RunMode::LockStep);
+        assert_eq!(c.period_ns(), 1_000_000);
+    }
+
+    #[test]
+    fn invalid_value_names_the_key() {
+        let text = DEFAULT_NODE_TOML.replace("watchdog_ms = 10.0", "watchdog_ms = -1.0");
+        let e = NodeConfig::from_toml_str(&text).unwrap_err().to_string();
+        assert!(e.starts_with("safety.watchdog_ms: must be > 0"), "{e}");
+        let text = DEFAULT_NODE_TOML.replace("fifo_priority = 0", "fifo_priority = 120");
+        let e = NodeConfig::from_toml_str(&text).unwrap_err().to_string();
+        assert!(e.contains("real_time.fifo_priority"), "{e}");
+    }
+
+    #[test]
+    fn missing_and_unknown_keys_are_rejected_by_name() {
+        let text = DEFAULT_NODE_TOML.replace("reattach_ticks = 10\n", "");
+        let e = NodeConfig::from_toml_str(&text).unwrap_err().to_string();
+        assert!(e.contains("reattach_ticks"), "{e}");
+        let text = DEFAULT_NODE_TOML.replace("[safety]\n", "[safety]\nwatchdog_s = 1.0\n");
+        let e = NodeConfig::from_toml_str(&text).unwrap_err().to_string();
+        assert!(e.contains("watchdog_s"), "{e}");
+    }
+}

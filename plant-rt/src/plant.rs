@@ -1,0 +1,998 @@
+//! The detailed AMT plant: three actuators, clutch, select/shift mechanism, synchronizers,
+//! shafts, vehicle, torque source and driver, advanced by one fixed-step integrator.
+//!
+//! # Conventions
+//! - Gear ratio `i_k = w_ics / w_os` (> 1 for low gears). The gear wheels run free on the
+//!   output shaft and are driven from the countershaft, so gear `k` turns at `w_ics / i_k`.
+//!   Synchronizer slip is defined on the output side: `dw_k = w_ics / i_k - w_os`. The
+//!   cone torque `T_sync` acts between gear `k` (reflected to the input shaft as
+//!   `T_sync / i_k`) and the sleeve, which turns with the output shaft (paper eq. 4a/4b).
+//! - The torsional spring of eq. 4 sits between the engaged gear and the output shaft;
+//!   its twist is `phi = integral(w_ics / i_k - w_os) dt` since engagement.
+//! - The car and wheels are rigidly tied to the output shaft through the final drive:
+//!   `J_out = J_os + (m r^2 + J_wheels) / i_fd^2`, `v = w_os r / i_fd`.
+//! - Actuator positions are in m after the mechanism; actuator loads are forces on the
+//!   linkage, positive when they push towards negative `x`.
+//!
+//! # Integrator
+//! Each tick of length `dt` is split into `ceil(dt / max_substep_s)` equal sub-steps. A
+//! sub-step: (1) evaluates every position-dependent load from the current positions,
+//! (2) advances the three motors (current implicit in R, speed semi-implicit, Coulomb
+//! friction as an exact stopping impulse), (3) advances the three shaft speeds by
+//! semi-implicit Euler with the dry-friction contacts (clutch, synchronizer cone, brakes
+//! and rolling resistance at standstill) solved at velocity level: each contact's torque is
+//! the one that makes its slip zero at the end of the sub-step, clipped to its capacity
+//! (projected Gauss-Seidel over the contacts). This is the stick torque of eq. 2b when it
+//! fits the capacity and the slip torque of eq. 2a otherwise; it needs no zero-speed
+//! threshold, cannot chatter and never adds energy. The clutch uses the static capacity
+//! while stuck and the kinetic one while slipping. (4) Positions follow from the new
+//! speeds; then the discrete modes (gate latch, synchronized, engaged) are updated.
+
+use ipc_types::{ACTUATORS, CLUTCH, SELECT, SHIFT, Sensors};
+use thiserror::Error;
+
+use crate::driveline::{self, DriverState, Pedals};
+use crate::motor::{DcMotor, MotorLoad, MotorState, flush_subnormal};
+use crate::params::{ParamsError, PlantParams};
+use crate::trace::SpeedTrace;
+
+/// Fault bit: an actuator voltage command was outside +-supply (or not finite) this tick.
+pub const FAULT_VOLTAGE_CLAMPED: u32 = 1 << 0;
+/// Fault bit: the dog teeth of a sleeve are clashing (slip too high at dog contact).
+pub const FAULT_DOG_CLASH: u32 = 1 << 1;
+/// Fault bit: the last `step` got an invalid `dt` and did nothing.
+pub const FAULT_INVALID_DT: u32 = 1 << 2;
+
+/// Longest tick `step` accepts, s (longer ticks are rejected and counted).
+pub const MAX_TICK_S: f64 = 1.0;
+
+/// What the TCU and the powertrain controller command each tick.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PlantInputs {
+    /// Motor terminal voltages `[clutch, select, shift]`, V; clamped to +-supply inside the
+    /// plant and counted if out of range.
+    pub voltage_v: [f64; ACTUATORS],
+    /// The TCU asks the powertrain to ramp drive torque to 0 (and back when false).
+    pub torque_cut: bool,
+}
+
+/// Where the plant starts: in steady state with `gear` engaged (0 = neutral) at
+/// `vehicle_speed_mps`; clutch engaged and stuck; motors at rest holding position.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InitialCondition {
+    /// Engaged gear, 0 (neutral) or 1..=5.
+    pub gear: i32,
+    /// Vehicle speed, m/s (>= 0).
+    pub vehicle_speed_mps: f64,
+}
+
+/// The plant could not be built.
+#[derive(Clone, Debug, Error, PartialEq)]
+pub enum PlantError {
+    /// The parameters are invalid.
+    #[error(transparent)]
+    Params(#[from] ParamsError),
+    /// The initial gear is not 0..=5.
+    #[error("initial gear {0} is not in 0..=5")]
+    InvalidGear(i32),
+    /// The initial speed is negative or not finite.
+    #[error("initial vehicle speed {0} m/s must be finite and >= 0")]
+    InvalidSpeed(f64),
+    /// The initial speed would over-rev the input side in that gear.
+    #[error("initial speed needs {input_rad_s:.1} rad/s on the input side, above the {limit_rad_s:.1} rad/s limit")]
+    OverSpeed {
+        /// Input speed the initial condition needs, rad/s.
+        input_rad_s: f64,
+        /// Speed limit, rad/s.
+        limit_rad_s: f64,
+    },
+}
+
+/// Clutch friction state.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ClutchMode {
+    /// No clamp force: nothing is transmitted.
+    #[default]
+    Open,
+    /// Both sides turn together; the torque is below the static capacity.
+    Stuck,
+    /// The sides slip; the kinetic torque is transmitted.
+    Slipping,
+}
+
+/// Synchronizer phase of one sleeve (Lovas 2006), along the sleeve travel `s = |x|`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SyncPhase {
+    /// Inside the neutral detent.
+    #[default]
+    Neutral,
+    /// Between the detent and ring contact (or on a side without a gear).
+    FreeTravel,
+    /// Ring contact, not yet synchronized: the blocker ring stops the sleeve and the cone
+    /// torque works on the slip.
+    Synchronizing,
+    /// Synchronized: the ring indexes and the sleeve passes towards the dog teeth.
+    Indexing,
+    /// Sleeve teeth overlap the gear's dog teeth: torque passes.
+    DogEngagement,
+    /// Fully engaged.
+    Engaged,
+}
+
+/// One actuator (motor + linear mechanism).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ActuatorState {
+    /// Motor electrical/mechanical state.
+    pub motor: MotorState,
+    /// Linear position after the mechanism, m.
+    pub position_m: f64,
+    /// Linear speed, m/s.
+    pub speed_m_s: f64,
+    /// Voltage actually applied this tick (after clamping), V.
+    pub voltage_v: f64,
+    /// Position-dependent mechanism load at the last sub-step (springs, contacts), N,
+    /// positive towards negative `x`.
+    pub load_force_n: f64,
+}
+
+/// Dry clutch.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ClutchState {
+    /// Stuck / slipping / open.
+    pub mode: ClutchMode,
+    /// Clamp force `F_N = k_spring x_cl`, N.
+    pub normal_force_n: f64,
+    /// Torque transmitted from the input side to the input shaft, N m.
+    pub torque_n_m: f64,
+    /// Present friction capacity (static when stuck, kinetic otherwise), N m.
+    pub capacity_n_m: f64,
+    /// Slip `w_c - w_ics`, rad/s.
+    pub slip_rad_s: f64,
+}
+
+/// Select mechanism.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SelectorState {
+    /// Gate the select finger is inside now (by position), if any.
+    pub finger_gate: Option<usize>,
+    /// Gate the shift finger has entered (latched while `|x_sh|` is outside the neutral
+    /// window): the selector is walled in by it.
+    pub latched_gate: Option<usize>,
+}
+
+/// One synchronizer sleeve.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SleeveState {
+    /// Sleeve position along `x_sh`, m (sign picks the side).
+    pub position_m: f64,
+    /// Phase.
+    pub phase: SyncPhase,
+    /// Gear on the side the sleeve is displaced to (0 = none / unused side).
+    pub gear: i32,
+    /// The ring has synchronized during this approach (reset below ring contact).
+    pub synchronized: bool,
+    /// Dog teeth are engaged (torque path closed).
+    pub engaged: bool,
+    /// Dog teeth are clashing (blocked at dog contact by slip).
+    pub clashing: bool,
+    /// Slip of the gear on the displaced side, output side, rad/s.
+    pub slip_rad_s: f64,
+    /// Axial force on the cone, N.
+    pub axial_force_n: f64,
+    /// Cone torque on the output shaft, N m.
+    pub cone_torque_n_m: f64,
+}
+
+/// Shafts (eq. 4).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ShaftState {
+    /// Clutch input side (engine + e-motor) speed `w_c`, rad/s.
+    pub engine_rad_s: f64,
+    /// Clutch disc + countershaft speed `w_ics`, rad/s.
+    pub input_rad_s: f64,
+    /// Output shaft speed `w_os`, rad/s.
+    pub output_rad_s: f64,
+    /// Twist of the torsional spring, rad.
+    pub twist_rad: f64,
+    /// Torque in the torsional spring-damper `T_tor`, N m.
+    pub torsion_torque_n_m: f64,
+    /// Gear whose dog teeth carry torque (0 = neutral).
+    pub engaged_gear: i32,
+}
+
+/// Longitudinal vehicle.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct VehicleState {
+    /// Speed, m/s.
+    pub speed_mps: f64,
+    /// Distance travelled, m.
+    pub position_m: f64,
+    /// Road load at the present speed, N.
+    pub road_load_n: f64,
+    /// Friction brake force capacity applied, N.
+    pub brake_force_n: f64,
+}
+
+/// Torque source (engine + e-motor).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TorqueSourceState {
+    /// Torque on the clutch input side at the last sub-step, N m.
+    pub torque_n_m: f64,
+    /// Torque-cut factor, 1 = full demand, 0 = cut.
+    pub cut_factor: f64,
+}
+
+/// Event counters.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Counters {
+    /// Ticks with each voltage command out of range (or not finite), per actuator.
+    pub voltage_clamped: [u64; ACTUATORS],
+    /// Ticks rejected for an invalid `dt`.
+    pub invalid_dt: u64,
+    /// Dog-clash onsets.
+    pub dog_clashes: u64,
+    /// Gear engagements (dog teeth closing).
+    pub gear_engagements: u64,
+    /// Ticks stepped.
+    pub ticks: u64,
+    /// Sub-steps integrated.
+    pub substeps: u64,
+}
+
+/// Full internal state of the plant (for logs and tests).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PlantState {
+    /// Simulated time, s.
+    pub time_s: f64,
+    /// Actuators `[clutch, select, shift]`.
+    pub actuators: [ActuatorState; ACTUATORS],
+    /// Clutch.
+    pub clutch: ClutchState,
+    /// Select mechanism.
+    pub selector: SelectorState,
+    /// Sleeves A, B, C.
+    pub sleeves: [SleeveState; 3],
+    /// Shafts.
+    pub shafts: ShaftState,
+    /// Vehicle.
+    pub vehicle: VehicleState,
+    /// Torque source.
+    pub torque_source: TorqueSourceState,
+    /// Driver.
+    pub driver: DriverState,
+    /// Counters.
+    pub counters: Counters,
+    /// Fault bits of the last tick (`FAULT_*`).
+    pub fault_flags: u32,
+}
+
+/// Energy of one actuator, J.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ActuatorEnergy {
+    /// Magnetic energy in the armature inductance `L i^2 / 2`.
+    pub magnetic_j: f64,
+    /// Kinetic energy of rotor and mechanism.
+    pub kinetic_j: f64,
+    /// Potential energy of springs and contacts loading the mechanism.
+    pub potential_j: f64,
+}
+
+impl ActuatorEnergy {
+    /// Sum of the parts, J.
+    pub fn total_j(&self) -> f64 {
+        self.magnetic_j + self.kinetic_j + self.potential_j
+    }
+}
+
+/// Stored energy of the plant by part, J.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EnergyBreakdown {
+    /// Actuators `[clutch, select, shift]`.
+    pub actuators: [ActuatorEnergy; ACTUATORS],
+    /// Kinetic energy of the clutch input side `J_i`.
+    pub engine_side_kinetic_j: f64,
+    /// Kinetic energy of the input shaft `J_is`.
+    pub input_shaft_kinetic_j: f64,
+    /// Kinetic energy of output shaft, wheels and car.
+    pub output_kinetic_j: f64,
+    /// Potential energy of the torsional spring.
+    pub torsion_potential_j: f64,
+}
+
+impl EnergyBreakdown {
+    /// Energy of the three actuators, J.
+    pub fn actuators_j(&self) -> f64 {
+        self.actuators.iter().map(ActuatorEnergy::total_j).sum()
+    }
+    /// Energy of shafts and vehicle, J.
+    pub fn shafts_j(&self) -> f64 {
+        self.engine_side_kinetic_j + self.input_shaft_kinetic_j + self.output_kinetic_j + self.torsion_potential_j
+    }
+    /// Everything, J.
+    pub fn total_j(&self) -> f64 {
+        self.actuators_j() + self.shafts_j()
+    }
+}
+
+/// How the driver pedals are chosen.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum DriverMode {
+    /// PID follower of the speed trace (default).
+    FollowTrace,
+    /// Fixed pedals (tests, open-loop scenarios).
+    Fixed(Pedals),
+}
+
+/// Values derived once from the parameters.
+#[derive(Clone, Debug)]
+struct Model {
+    p: PlantParams,
+    motors: [DcMotor; ACTUATORS],
+    ratio_m_per_rad: [f64; ACTUATORS],
+    /// Output shaft + wheels + car, referred to the output shaft, kg m^2.
+    j_out: f64,
+    /// Cone torque per N of axial force: `mu_c R_c / sin(alpha)`, m.
+    cone_torque_per_n_m: f64,
+    /// Output shaft speed per vehicle speed, rad/m.
+    w_os_per_mps: f64,
+    dissipative: bool,
+}
+
+/// Position-dependent loads of one sub-step.
+#[derive(Clone, Copy, Debug, Default)]
+struct Loads {
+    /// Linear force on each linkage, positive towards -x, N.
+    force_n: [f64; ACTUATORS],
+    /// Extra viscous coefficient, N s/m.
+    viscous_n_s_per_m: [f64; ACTUATORS],
+    /// Coulomb friction level, N.
+    coulomb_n: [f64; ACTUATORS],
+    /// Potential energy of those loads, J.
+    potential_j: [f64; ACTUATORS],
+    /// Sleeve moved by the shift finger this sub-step.
+    active_sleeve: Option<usize>,
+    /// Cone contact: gear ratio and torque capacity, N m.
+    cone: Option<(f64, f64)>,
+    /// Axial cone force, N.
+    axial_force_n: f64,
+    /// Dog teeth blocked at dog contact (clash).
+    clash: bool,
+}
+
+/// One-sided penalty contact: penetration `depth` (> 0 inside), its rate; returns
+/// (elastic force, damping coefficient, potential).
+#[inline]
+fn contact(depth: f64, k: f64, c: f64) -> (f64, f64, f64) {
+    if depth > 0.0 { (k * depth, c, 0.5 * k * depth * depth) } else { (0.0, 0.0, 0.0) }
+}
+
+/// Triangular detent around 0 of width `w` and stiffness `k`: (force towards -x, potential).
+#[inline]
+fn detent(x: f64, k: f64, w: f64) -> (f64, f64) {
+    let a = x.abs();
+    if a <= 0.5 * w {
+        (k * x, 0.5 * k * x * x)
+    } else if a < w {
+        (k * (w - a) * x.signum(), 0.25 * k * w * w - 0.5 * k * (w - a) * (w - a))
+    } else {
+        (0.0, 0.25 * k * w * w)
+    }
+}
+
+/// Speed trace + plant: the whole simulated vehicle.
+#[derive(Clone, Debug)]
+pub struct Plant {
+    m: Model,
+    s: PlantState,
+    trace: SpeedTrace,
+    driver_mode: DriverMode,
+}
+
+impl Plant {
+    /// Builds the plant in the steady state described by `initial`.
+    pub fn new(params: &PlantParams, initial: &InitialCondition, trace: SpeedTrace) -> Result<Self, PlantError> {
+        params.validate()?;
+        let p = params.clone();
+        let mech = p.mechanism.to_array();
+        let motor_params = p.motor.to_array();
+        let motors: [DcMotor; ACTUATORS] = std::array::from_fn(|a| {
+            let r = mech[a].ratio_m_per_rad;
+            DcMotor::from_params(&motor_params[a], mech[a].moving_mass_kg * r * r)
+        });
+        let ratio_m_per_rad = std::array::from_fn(|a| mech[a].ratio_m_per_rad);
+        let v = &p.vehicle;
+        let i_fd = p.gears.final_drive_ratio;
+        let j_out = p.shafts.output_shaft_inertia_kg_m2
+            + (v.mass_kg * v.wheel_radius_m * v.wheel_radius_m + v.wheel_inertia_kg_m2) / (i_fd * i_fd);
+        let y = &p.synchronizer;
+        let cone_torque_per_n_m = y.cone_friction * y.cone_radius_m / y.cone_angle_deg.to_radians().sin();
+        let m = Model {
+            motors,
+            ratio_m_per_rad,
+            j_out,
+            cone_torque_per_n_m,
+            w_os_per_mps: i_fd / v.wheel_radius_m,
+            dissipative: p.integrator.dissipation,
+            p,
+        };
+
+        let gear = initial.gear;
+        if !(0..=5).contains(&gear) {
+            return Err(PlantError::InvalidGear(gear));
+        }
+        let speed = initial.vehicle_speed_mps;
+        if !(speed.is_finite() && speed >= 0.0) {
+            return Err(PlantError::InvalidSpeed(speed));
+        }
+        let w_os = speed * m.w_os_per_mps;
+        let ratio = m.gear_ratio(gear);
+        let w_in = ratio.map_or(0.0, |i| w_os * i);
+        let limit = m.p.powertrain.speed_limit_rad_s;
+        if w_in > limit {
+            return Err(PlantError::OverSpeed { input_rad_s: w_in, limit_rad_s: limit });
+        }
+
+        let mut s = PlantState::default();
+        s.torque_source.cut_factor = 1.0;
+        // Clutch engaged and stuck, motor holding the clamp load.
+        let x_cl = m.p.clutch.engaged_position_m;
+        s.actuators[CLUTCH].position_m = x_cl;
+        let clamp_n = m.p.clutch.spring_n_per_m * x_cl;
+        s.actuators[CLUTCH].motor.current_a =
+            m.ratio_m_per_rad[CLUTCH] * clamp_n / m.motors[CLUTCH].torque_constant_n_m_per_a;
+        s.actuators[CLUTCH].motor.angle_rad = x_cl / m.ratio_m_per_rad[CLUTCH];
+        s.clutch.mode = ClutchMode::Stuck;
+        s.clutch.normal_force_n = clamp_n;
+
+        // Gear: selector at the gate of its sleeve, sleeve at its rest position.
+        let placement = (0..3).find_map(|g| {
+            if m.p.gears.sleeve_plus_gear[g] == gear {
+                Some((g, 1.0))
+            } else if m.p.gears.sleeve_minus_gear[g] == gear {
+                Some((g, -1.0))
+            } else {
+                None
+            }
+        });
+        match (gear, placement) {
+            (1..=5, Some((g, side))) => {
+                let x_sh = side * m.p.synchronizer.gear_position_m;
+                s.actuators[SELECT].position_m = m.p.select.gate_positions_m[g];
+                s.actuators[SHIFT].position_m = x_sh;
+                s.selector = SelectorState { finger_gate: Some(g), latched_gate: Some(g) };
+                s.sleeves[g] = SleeveState {
+                    position_m: x_sh,
+                    phase: SyncPhase::Engaged,
+                    gear,
+                    synchronized: true,
+                    engaged: true,
+                    ..SleeveState::default()
+                };
+                s.shafts.engaged_gear = gear;
+            }
+            _ => {
+                s.actuators[SELECT].position_m = m.p.select.gate_positions_m[0];
+                s.selector = SelectorState { finger_gate: Some(0), latched_gate: None };
+            }
+        }
+        for a in [SELECT, SHIFT] {
+            s.actuators[a].motor.angle_rad = s.actuators[a].position_m / m.ratio_m_per_rad[a];
+        }
+
+        // Shafts at matching speeds; the torsion carries the steady road load.
+        s.shafts.engine_rad_s = w_in;
+        s.shafts.input_rad_s = w_in;
+        s.shafts.output_rad_s = w_os;
+        s.vehicle.speed_mps = speed;
+        let road_n = if m.dissipative { driveline::road_load_n(&m.p.vehicle, speed) } else { 0.0 };
+        s.vehicle.road_load_n = road_n;
+        let road_torque_os = road_n / m.w_os_per_mps;
+        if let Some(i) = ratio {
+            s.shafts.twist_rad = road_torque_os / m.p.shafts.torsion_stiffness_n_m_per_rad;
+            s.shafts.torsion_torque_n_m = road_torque_os;
+            // Driver integral set so that the pedal supplies the steady torque.
+            let h = &m.p.shafts;
+            let damping = if m.dissipative {
+                h.engine_side_damping_n_m_s_per_rad + h.input_shaft_damping_n_m_s_per_rad
+            } else {
+                0.0
+            };
+            let needed = road_torque_os / i + damping * w_in;
+            s.clutch.torque_n_m = needed - if m.dissipative { h.engine_side_damping_n_m_s_per_rad * w_in } else { 0.0 };
+            let pt = &m.p.powertrain;
+            let overrun = if m.dissipative { driveline::overrun_torque_n_m(pt, w_in) } else { 0.0 };
+            let full = driveline::full_load_torque_n_m(pt, w_in);
+            let span = full - overrun;
+            if speed > 0.0 && span > 0.0 && m.p.driver.ki_per_m > 0.0 {
+                let pedal = ((needed - overrun) / span).clamp(0.0, 1.0);
+                s.driver.integral_m = pedal / m.p.driver.ki_per_m;
+                s.driver.pedals.accel = pedal;
+                s.torque_source.torque_n_m = overrun + pedal * span;
+            }
+        }
+        s.driver.target_mps = trace.target_mps(0.0);
+        s.driver.previous_error_mps = s.driver.target_mps - speed;
+        let mut plant = Self { m, s, trace, driver_mode: DriverMode::FollowTrace };
+        plant.refresh_phases();
+        Ok(plant)
+    }
+
+    /// Simulated time, s.
+    pub fn time_s(&self) -> f64 {
+        self.s.time_s
+    }
+
+    /// Full internal state.
+    pub fn state(&self) -> &PlantState {
+        &self.s
+    }
+
+    /// Mutable state, for tests and scenario set-up (e.g. giving a motor an initial
+    /// current). The plant keeps integrating from whatever is written here.
+    pub fn state_mut(&mut self) -> &mut PlantState {
+        &mut self.s
+    }
+
+    /// The parameters the plant runs with.
+    pub fn params(&self) -> &PlantParams {
+        &self.m.p
+    }
+
+    /// The three actuator motors (with the mechanism inertia included).
+    pub fn motors(&self) -> &[DcMotor; ACTUATORS] {
+        &self.m.motors
+    }
+
+    /// The speed trace the driver follows.
+    pub fn trace(&self) -> &SpeedTrace {
+        &self.trace
+    }
+
+    /// Chooses how the driver pedals are set.
+    pub fn set_driver_mode(&mut self, mode: DriverMode) {
+        self.driver_mode = mode;
+    }
+
+    /// Voltage that holds actuator `actuator` still at its present position against the
+    /// present position-dependent load (linkage friction ignored), V.
+    pub fn holding_voltage_v(&self, actuator: usize) -> f64 {
+        let loads = self.loads();
+        match (self.m.motors.get(actuator), loads.force_n.get(actuator), self.m.ratio_m_per_rad.get(actuator)) {
+            (Some(motor), Some(f), Some(r)) => motor.holding_voltage_v(r * f),
+            _ => 0.0,
+        }
+    }
+
+    /// What the TCU sees.
+    pub fn sensors(&self) -> Sensors {
+        let s = &self.s;
+        Sensors {
+            position_m: s.actuators.map(|a| a.position_m),
+            motor_speed_rad_s: s.actuators.map(|a| a.motor.speed_rad_s),
+            motor_current_a: s.actuators.map(|a| a.motor.current_a),
+            engine_speed_rad_s: s.shafts.engine_rad_s,
+            input_shaft_speed_rad_s: s.shafts.input_rad_s,
+            output_shaft_speed_rad_s: s.shafts.output_rad_s,
+            vehicle_speed_mps: s.vehicle.speed_mps,
+            accel_pedal: s.driver.pedals.accel,
+            brake_pedal: s.driver.pedals.brake,
+            engaged_gear: s.shafts.engaged_gear,
+            fault_flags: s.fault_flags,
+        }
+    }
+
+    /// Stored energy by part, J.
+    pub fn energy(&self) -> EnergyBreakdown {
+        let loads = self.loads();
+        let s = &self.s;
+        let actuators = std::array::from_fn(|a| {
+            let (magnetic_j, kinetic_j) = self.m.motors[a].energy_j(&s.actuators[a].motor);
+            ActuatorEnergy { magnetic_j, kinetic_j, potential_j: loads.potential_j[a] }
+        });
+        let h = &self.m.p.shafts;
+        let ke = |j: f64, w: f64| 0.5 * j * w * w;
+        EnergyBreakdown {
+            actuators,
+            engine_side_kinetic_j: ke(h.engine_side_inertia_kg_m2, s.shafts.engine_rad_s),
+            input_shaft_kinetic_j: ke(h.input_shaft_inertia_kg_m2, s.shafts.input_rad_s),
+            output_kinetic_j: ke(self.m.j_out, s.shafts.output_rad_s),
+            torsion_potential_j: if s.shafts.engaged_gear != 0 {
+                0.5 * h.torsion_stiffness_n_m_per_rad * s.shafts.twist_rad * s.shafts.twist_rad
+            } else {
+                0.0
+            },
+        }
+    }
+
+    /// Advances the plant by one tick of `dt_s` seconds. Never allocates or panics; an
+    /// invalid `dt_s` (not finite, <= 0 or > [`MAX_TICK_S`]) leaves the state unchanged and
+    /// is counted.
+    pub fn step(&mut self, inputs: &PlantInputs, dt_s: f64) {
+        if !(dt_s.is_finite() && dt_s > 0.0 && dt_s <= MAX_TICK_S) {
+            self.s.counters.invalid_dt += 1;
+            self.s.fault_flags = FAULT_INVALID_DT;
+            return;
+        }
+        let mut faults = 0;
+        let supply = self.m.p.supply.voltage_v;
+        let mut volts = [0.0; ACTUATORS];
+        for (a, v) in volts.iter_mut().enumerate() {
+            let cmd = inputs.voltage_v[a];
+            *v = if cmd.is_finite() { cmd.clamp(-supply, supply) } else { 0.0 };
+            if *v != cmd {
+                self.s.counters.voltage_clamped[a] += 1;
+                faults |= FAULT_VOLTAGE_CLAMPED;
+            }
+            self.s.actuators[a].voltage_v = *v;
+        }
+
+        // Driver and torque cut act at the tick rate.
+        let t = self.s.time_s;
+        match self.driver_mode {
+            DriverMode::FollowTrace => {
+                let target = self.trace.target_mps(t);
+                let accel = self.trace.target_accel_mps2(t);
+                driveline::driver_update(&self.m.p.driver, &mut self.s.driver, target, accel, self.s.vehicle.speed_mps, dt_s);
+            }
+            DriverMode::Fixed(pedals) => {
+                self.s.driver.target_mps = self.trace.target_mps(t);
+                self.s.driver.pedals = Pedals { accel: pedals.accel.clamp(0.0, 1.0), brake: pedals.brake.clamp(0.0, 1.0) };
+            }
+        }
+        let rate = self.m.p.powertrain.torque_cut_rate_per_s * dt_s;
+        let cut = &mut self.s.torque_source.cut_factor;
+        *cut = if inputs.torque_cut { (*cut - rate).max(0.0) } else { (*cut + rate).min(1.0) };
+        self.s.vehicle.brake_force_n = self.s.driver.pedals.brake * self.m.p.vehicle.brake_force_max_n;
+
+        // dt / max_substep is at most 1 s / tiny; validated max_substep > 0 bounds it.
+        let n = (dt_s / self.m.p.integrator.max_substep_s).ceil().clamp(1.0, 1.0e6) as u32;
+        let h = dt_s / f64::from(n);
+        let mut clash_before = self.s.sleeves.map(|x| x.clashing);
+        for _ in 0..n {
+            self.substep(&volts, h);
+            for (g, before) in clash_before.iter_mut().enumerate() {
+                let now = self.s.sleeves[g].clashing;
+                if now && !*before {
+                    self.s.counters.dog_clashes += 1;
+                }
+                *before = now;
+            }
+        }
+        if self.s.sleeves.iter().any(|x| x.clashing) {
+            faults |= FAULT_DOG_CLASH;
+        }
+        self.s.counters.substeps += u64::from(n);
+        self.s.counters.ticks += 1;
+        self.s.time_s += dt_s;
+        self.s.fault_flags = faults;
+    }
+
+    /// Position-dependent loads on the three linkages and the synchronizer contact, from
+    /// the present state.
+    fn loads(&self) -> Loads {
+        let m = &self.m;
+        let p = &m.p;
+        let s = &self.s;
+        let (k_c, c_c) = (p.contact.stiffness_n_per_m, if m.dissipative { p.contact.damping_n_s_per_m } else { 0.0 });
+        let mut l = Loads::default();
+        let mech = [&p.mechanism.clutch, &p.mechanism.select, &p.mechanism.shift];
+        for a in 0..ACTUATORS {
+            let x = s.actuators[a].position_m;
+            let (f_lo, c_lo, e_lo) = contact(mech[a].stop_min_m - x, k_c, c_c);
+            let (f_hi, c_hi, e_hi) = contact(x - mech[a].stop_max_m, k_c, c_c);
+            l.force_n[a] = f_hi - f_lo;
+            l.viscous_n_s_per_m[a] = c_lo + c_hi;
+            l.potential_j[a] = e_lo + e_hi;
+            if m.dissipative {
+                l.viscous_n_s_per_m[a] += mech[a].viscous_friction_n_s_per_m;
+                l.coulomb_n[a] = mech[a].coulomb_friction_n;
+            }
+        }
+
+        // Clutch: diaphragm spring F_N = k_spring x_cl (eq. 2c), load on the actuator (2d).
+        let x_cl = s.actuators[CLUTCH].position_m;
+        if x_cl > 0.0 {
+            l.force_n[CLUTCH] += p.clutch.spring_n_per_m * x_cl;
+            l.potential_j[CLUTCH] += 0.5 * p.clutch.spring_n_per_m * x_cl * x_cl;
+        }
+
+        // Gate interlock.
+        let sel = &p.select;
+        let x_sel = s.actuators[SELECT].position_m;
+        let x_sh = s.actuators[SHIFT].position_m;
+        let window = sel.shift_neutral_window_m;
+        let out_of_channel = x_sh.abs() > window;
+        if out_of_channel {
+            // The shift finger is in a gate: the selector is walled in by it.
+            if let Some(gate) = s.selector.latched_gate.and_then(|g| sel.gate_positions_m.get(g)) {
+                let (f_lo, c_lo, e_lo) = contact((gate - sel.gate_half_width_m) - x_sel, k_c, c_c);
+                let (f_hi, c_hi, e_hi) = contact(x_sel - (gate + sel.gate_half_width_m), k_c, c_c);
+                l.force_n[SELECT] += f_hi - f_lo;
+                l.viscous_n_s_per_m[SELECT] += c_lo + c_hi;
+                l.potential_j[SELECT] += e_lo + e_hi;
+            }
+        }
+        let active = if out_of_channel { s.selector.latched_gate } else { s.selector.finger_gate };
+        l.active_sleeve = active;
+
+        // Shift finger: detent on the shift shaft, gate plate, synchronizer.
+        let y = &p.synchronizer;
+        let (f_det, e_det) = detent(x_sh, y.detent_stiffness_n_per_m, y.detent_width_m);
+        l.force_n[SHIFT] += f_det;
+        l.potential_j[SHIFT] += e_det;
+        match active.and_then(|g| s.sleeves.get(g).map(|sl| (g, sl))) {
+            None => {
+                // Between gates: the gate plate stops the finger at the neutral window.
+                let (f, c, e) = contact(x_sh.abs() - window, k_c, c_c);
+                l.force_n[SHIFT] += f * x_sh.signum();
+                l.viscous_n_s_per_m[SHIFT] += c;
+                l.potential_j[SHIFT] += e;
+            }
+            Some((g, sleeve)) => {
+                let side = if x_sh >= 0.0 { 1.0 } else { -1.0 };
+                let gear = if side > 0.0 { p.gears.sleeve_plus_gear[g] } else { p.gears.sleeve_minus_gear[g] };
+                if let Some(ratio) = m.gear_ratio(gear) {
+                    let travel = x_sh.abs();
+                    let travel_rate = side * s.actuators[SHIFT].speed_m_s;
+                    let slip = s.shafts.input_rad_s / ratio - s.shafts.output_rad_s;
+                    let mut f_s = 0.0;
+                    let mut cone_cap = 0.0;
+                    if !sleeve.synchronized {
+                        // Blocker ring: the chamfers stop the sleeve at ring contact while
+                        // there is slip; the axial force presses the cone.
+                        let (f, c, e) = contact(travel - y.ring_contact_m, k_c, c_c);
+                        f_s += f;
+                        l.viscous_n_s_per_m[SHIFT] += c;
+                        l.potential_j[SHIFT] += e;
+                        l.axial_force_n = (f + c * travel_rate).max(0.0);
+                        if travel > y.ring_contact_m {
+                            cone_cap = m.cone_torque_per_n_m * l.axial_force_n;
+                        }
+                    } else if !sleeve.engaged && travel >= y.ring_contact_m {
+                        // Indexing: the sleeve turns the ring back and passes; the residual
+                        // axial force keeps the cone lightly loaded.
+                        if m.dissipative {
+                            l.coulomb_n[SHIFT] += y.index_force_n;
+                        }
+                        l.axial_force_n = y.index_force_n;
+                        cone_cap = m.cone_torque_per_n_m * y.index_force_n;
+                    }
+                    if !sleeve.engaged && (!sleeve.synchronized || slip.abs() > y.clash_speed_rad_s) {
+                        // Dog teeth only admit a synchronized sleeve: otherwise they clash.
+                        let (f, c, e) = contact(travel - y.dog_contact_m, k_c, c_c);
+                        f_s += f;
+                        l.viscous_n_s_per_m[SHIFT] += c;
+                        l.potential_j[SHIFT] += e;
+                        l.clash = f > 0.0;
+                    }
+                    if sleeve.engaged && m.dissipative {
+                        // Loaded dog flanks resist sliding out (torque cut needed).
+                        l.coulomb_n[SHIFT] += y.dog_friction * s.shafts.torsion_torque_n_m.abs() / y.dog_radius_m;
+                    }
+                    l.force_n[SHIFT] += side * f_s;
+                    if cone_cap > 0.0 {
+                        l.cone = Some((ratio, cone_cap));
+                    }
+                }
+            }
+        }
+        l
+    }
+
+    /// One sub-step of length `h`.
+    fn substep(&mut self, volts: &[f64; ACTUATORS], h: f64) {
+        let loads = self.loads();
+        let m = &self.m;
+        let p = &m.p;
+        let diss = m.dissipative;
+
+        // (2) Actuators.
+        for a in 0..ACTUATORS {
+            let r = m.ratio_m_per_rad[a];
+            let load = MotorLoad {
+                torque_n_m: r * loads.force_n[a],
+                viscous_n_m_s_per_rad: r * r * loads.viscous_n_s_per_m[a],
+                coulomb_n_m: r * loads.coulomb_n[a],
+            };
+            let act = &mut self.s.actuators[a];
+            act.load_force_n = loads.force_n[a];
+            m.motors[a].step(&mut act.motor, volts[a], &load, h, diss);
+            act.speed_m_s = r * act.motor.speed_rad_s;
+            act.position_m += h * act.speed_m_s;
+        }
+
+        // (3) Shafts.
+        let sh = &p.shafts;
+        let v = &p.vehicle;
+        let (j_c, j_is, j_out) = (sh.engine_side_inertia_kg_m2, sh.input_shaft_inertia_kg_m2, m.j_out);
+        let st = &mut self.s.shafts;
+        let engaged_ratio = m.gear_ratio(st.engaged_gear);
+        let torsion = match engaged_ratio {
+            Some(i) => {
+                let c = if diss { sh.torsion_damping_n_m_s_per_rad } else { 0.0 };
+                sh.torsion_stiffness_n_m_per_rad * st.twist_rad + c * (st.input_rad_s / i - st.output_rad_s)
+            }
+            None => 0.0,
+        };
+        st.torsion_torque_n_m = torsion;
+        let pedal = self.s.driver.pedals.accel;
+        let t_in =
+            self.s.torque_source.cut_factor * driveline::demanded_torque_n_m(&p.powertrain, pedal, st.engine_rad_s, diss);
+        self.s.torque_source.torque_n_m = t_in;
+        let speed = st.output_rad_s / m.w_os_per_mps;
+        let (b_c, b_is, road) = if diss {
+            (
+                sh.engine_side_damping_n_m_s_per_rad,
+                sh.input_shaft_damping_n_m_s_per_rad,
+                driveline::road_load_speed_terms_n(v, speed) / m.w_os_per_mps,
+            )
+        } else {
+            (0.0, 0.0, 0.0)
+        };
+        let gb = engaged_ratio.map_or(0.0, |i| torsion / i);
+        let mut w = [
+            st.engine_rad_s + h * (t_in - b_c * st.engine_rad_s) / j_c,
+            st.input_rad_s + h * (-b_is * st.input_rad_s - gb) / j_is,
+            st.output_rad_s + h * (torsion - road) / j_out,
+        ];
+        let inv_j = [1.0 / j_c, 1.0 / j_is, 1.0 / j_out];
+
+        // Friction contacts: Jacobian rows over (w_c, w_ics, w_os) and impulse bounds.
+        let clutch_cl = &p.clutch;
+        let normal = clutch_cl.spring_n_per_m * self.s.actuators[CLUTCH].position_m.max(0.0);
+        let mu = if self.s.clutch.mode == ClutchMode::Stuck { clutch_cl.mu_static } else { clutch_cl.mu_kinetic };
+        let clutch_cap = mu * clutch_cl.faces * normal * clutch_cl.mean_radius_m;
+        let (cone_ratio, cone_cap) = loads.cone.unwrap_or((1.0, 0.0));
+        let rolling = if diss { v.road_load_a_n } else { 0.0 };
+        let ground_cap = (rolling + self.s.vehicle.brake_force_n) / m.w_os_per_mps;
+        let rows = [[1.0, -1.0, 0.0], [0.0, 1.0 / cone_ratio, -1.0], [0.0, 0.0, 1.0]];
+        let bounds = [clutch_cap * h, cone_cap * h, ground_cap * h];
+        let eff_mass: [f64; 3] = std::array::from_fn(|c| {
+            let g = rows[c];
+            1.0 / (g[0] * g[0] * inv_j[0] + g[1] * g[1] * inv_j[1] + g[2] * g[2] * inv_j[2])
+        });
+        let mut impulse = [0.0; 3];
+        // Clutch (w_c, w_ics) and ground (w_os) share no speed, so one sweep solves them
+        // exactly; only the cone couples both and needs repeated sweeps.
+        let coupled = bounds[1] > 0.0 && (bounds[0] > 0.0 || bounds[2] > 0.0);
+        let sweeps = if coupled { p.integrator.friction_iterations } else { 1 };
+        for _ in 0..sweeps {
+            for c in 0..3 {
+                if bounds[c] <= 0.0 {
+                    continue;
+                }
+                let g = rows[c];
+                let rel = g[0] * w[0] + g[1] * w[1] + g[2] * w[2];
+                let next = (impulse[c] - eff_mass[c] * rel).clamp(-bounds[c], bounds[c]);
+                let d = next - impulse[c];
+                impulse[c] = next;
+                for k in 0..3 {
+                    w[k] += inv_j[k] * g[k] * d;
+                }
+            }
+        }
+        st.engine_rad_s = flush_subnormal(w[0]);
+        st.input_rad_s = flush_subnormal(w[1]);
+        st.output_rad_s = flush_subnormal(w[2]);
+        if let Some(i) = engaged_ratio {
+            st.twist_rad += h * (w[1] / i - w[2]);
+        }
+
+        // Clutch bookkeeping.
+        let cl = &mut self.s.clutch;
+        cl.normal_force_n = normal;
+        cl.torque_n_m = -impulse[0] / h;
+        cl.capacity_n_m = clutch_cap;
+        cl.slip_rad_s = w[0] - w[1];
+        cl.mode = if clutch_cap <= 0.0 {
+            ClutchMode::Open
+        } else if impulse[0].abs() < bounds[0] {
+            ClutchMode::Stuck
+        } else {
+            ClutchMode::Slipping
+        };
+
+        // Vehicle.
+        let vs = &mut self.s.vehicle;
+        vs.speed_mps = w[2] / m.w_os_per_mps;
+        vs.position_m += h * vs.speed_mps;
+        vs.road_load_n = if diss { driveline::road_load_n(v, vs.speed_mps) } else { 0.0 };
+
+        // (4) Discrete modes.
+        if let Some(g) = loads.active_sleeve {
+            let cone_stuck = cone_cap > 0.0 && impulse[1].abs() < bounds[1];
+            if let Some(sleeve) = self.s.sleeves.get_mut(g) {
+                sleeve.position_m = self.s.actuators[SHIFT].position_m;
+                sleeve.axial_force_n = loads.axial_force_n;
+                sleeve.cone_torque_n_m = -impulse[1] / h;
+                sleeve.clashing = loads.clash;
+                if cone_stuck {
+                    sleeve.synchronized = true;
+                }
+            }
+        }
+        self.update_modes(loads.active_sleeve);
+    }
+
+    /// Updates the gate latch, synchronizer latches and engagement after a sub-step.
+    fn update_modes(&mut self, active: Option<usize>) {
+        let p = &self.m.p;
+        let sel = &p.select;
+        let x_sel = self.s.actuators[SELECT].position_m;
+        let x_sh = self.s.actuators[SHIFT].position_m;
+        let finger =
+            (0..3).find(|&g| (x_sel - sel.gate_positions_m[g]).abs() <= sel.gate_half_width_m);
+        self.s.selector.finger_gate = finger;
+        if x_sh.abs() <= sel.shift_neutral_window_m {
+            self.s.selector.latched_gate = None;
+        } else if self.s.selector.latched_gate.is_none() {
+            self.s.selector.latched_gate = active.or(finger);
+        }
+
+        let y = &p.synchronizer;
+        let (w_in, w_out) = (self.s.shafts.input_rad_s, self.s.shafts.output_rad_s);
+        let mut engaged_gear = 0;
+        for g in 0..3 {
+            let is_active = active == Some(g);
+            let sleeve = &mut self.s.sleeves[g];
+            let x = sleeve.position_m;
+            let gear = if x >= 0.0 { p.gears.sleeve_plus_gear[g] } else { p.gears.sleeve_minus_gear[g] };
+            let ratio = self.m.gear_ratio(gear);
+            let travel = x.abs();
+            sleeve.gear = if travel > y.detent_width_m { gear } else { 0 };
+            sleeve.slip_rad_s = ratio.map_or(0.0, |i| w_in / i - w_out);
+            if ratio.is_none() || travel < y.ring_contact_m {
+                sleeve.synchronized = false;
+            } else if is_active && !sleeve.synchronized && sleeve.slip_rad_s.abs() < y.sync_speed_tolerance_rad_s {
+                sleeve.synchronized = true;
+            }
+            let was_engaged = sleeve.engaged;
+            sleeve.engaged = ratio.is_some()
+                && travel >= y.dog_contact_m
+                && (was_engaged || (sleeve.synchronized && sleeve.slip_rad_s.abs() <= y.clash_speed_rad_s));
+            if sleeve.engaged != was_engaged {
+                self.s.shafts.twist_rad = 0.0;
+                if sleeve.engaged {
+                    self.s.counters.gear_engagements += 1;
+                }
+            }
+            if !is_active {
+                sleeve.clashing = false;
+                sleeve.axial_force_n = 0.0;
+                sleeve.cone_torque_n_m = 0.0;
+            }
+            sleeve.phase = phase_of(sleeve, travel, ratio.is_some(), y);
+            if sleeve.engaged {
+                engaged_gear = gear;
+            }
+        }
+        self.s.shafts.engaged_gear = engaged_gear;
+    }
+
+    /// Recomputes derived mode fields from positions (after construction).
+    fn refresh_phases(&mut self) {
+        let active = self.s.selector.latched_gate.or(self.s.selector.finger_gate);
+        self.update_modes(active);
+    }
+}
+
+fn phase_of(sleeve: &SleeveState, travel: f64, has_gear: bool, y: &crate::params::SynchronizerParams) -> SyncPhase {
+    if travel < y.detent_width_m {
+        SyncPhase::Neutral
+    } else if !has_gear || travel < y.ring_contact_m {
+        SyncPhase::FreeTravel
+    } else if sleeve.engaged {
+        if travel >= y.engaged_m { SyncPhase::Engaged } else { SyncPhase::DogEngagement }
+    } else if sleeve.synchronized {
+        SyncPhase::Indexing
+    } else {
+        SyncPhase::Synchronizing
+    }
+}
+
+impl Model {
+    /// Ratio of gear `k` (1..=5), `None` for neutral or an unused side.
+    fn gear_ratio(&self, gear: i32) -> Option<f64> {
+        usize::try_from(gear).ok().and_then(|k| k.checked_sub(1)).and_then(|k| self.p.gears.ratios.get(k)).copied()
+    }
+}

@@ -1,0 +1,45 @@
+//! The initial condition is a true steady state: in 1st gear at 5 m/s with the clutch held
+//! at its holding voltage and zero volts on select and shift, nothing drifts.
+
+mod common;
+
+use common::{DT, run, volts};
+use ipc_types::{CLUTCH, SELECT, SHIFT};
+use plant_rt::{ClutchMode, InitialCondition, Plant, PlantParams, SpeedTrace, SyncPhase};
+
+#[test]
+fn first_gear_at_5_mps_holds_with_the_clutch_holding_voltage() {
+    let params = PlantParams::default_embedded();
+    let mut plant =
+        Plant::new(&params, &InitialCondition { gear: 1, vehicle_speed_mps: 5.0 }, SpeedTrace::Constant(5.0)).expect("plant");
+    let hold = plant.holding_voltage_v(CLUTCH);
+    // R k_mech k_spring x / k_t = 0.36 * 3e-4 * 4000 / 0.076394 = 5.655 V.
+    assert!((hold - 5.655).abs() < 0.01, "clutch holding voltage {hold}");
+    assert_eq!(plant.holding_voltage_v(SELECT), 0.0);
+    assert_eq!(plant.holding_voltage_v(SHIFT), 0.0);
+    let start = plant.sensors();
+    assert_eq!(start.engaged_gear, 1);
+    run(&mut plant, &volts([hold, 0.0, 0.0]), 5000, |p| {
+        let s = p.state();
+        assert_eq!(s.clutch.mode, ClutchMode::Stuck);
+        assert_eq!(s.sleeves[0].phase, SyncPhase::Engaged);
+        assert!((s.vehicle.speed_mps - 5.0).abs() < 1e-6, "speed {}", s.vehicle.speed_mps);
+        for a in 0..3 {
+            assert!((s.actuators[a].position_m - start.position_m[a]).abs() < 1e-7, "actuator {a} drifted");
+        }
+    });
+    let end = plant.sensors();
+    assert_eq!(end.engaged_gear, 1);
+    assert!((end.engine_speed_rad_s - start.engine_speed_rad_s).abs() < 1e-4);
+    assert!((plant.time_s() - 5000.0 * DT).abs() < 1e-9);
+    assert_eq!(plant.state().counters.voltage_clamped, [0, 0, 0]);
+
+    // Zero volts on the clutch instead: the diaphragm spring pushes it open (safe state).
+    // 0 V shorts the armature, so back-EMF braking sets the pace: reflected spring
+    // k_spring k_mech^2 = 0.036 N m/rad against k^2 / R = 0.0162 N m s/rad is a 0.45 s time
+    // constant, until linkage friction (20 N = 0.05 mm of spring travel) stops it.
+    run(&mut plant, &volts([0.0, 0.0, 0.0]), 4000, |_| {});
+    let s = plant.state();
+    assert!(s.actuators[CLUTCH].position_m < 1e-4, "clutch at {}", s.actuators[CLUTCH].position_m);
+    assert!(s.clutch.capacity_n_m < 4.0, "residual capacity {}", s.clutch.capacity_n_m);
+}

@@ -1,0 +1,1 @@
+//! tests (being built).
