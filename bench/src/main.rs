@@ -6,7 +6,7 @@ use anyhow::Context;
 use bench::{RecordedInput, random_inputs, record_upshift, unconstrained_solve};
 use clap::Parser;
 use ctrl_rt::mpc::{
-    Backend, CondensedQp, ControlModel, Deadline, Discretization, FrozenClock, Formulation,
+    Backend, CondensedQp, ControlModel, Deadline, Discretization, Formulation,
     HorizonLayout, MonotonicClock, MpcConfig, MpcController, QpConstants, QpProblem,
     SolveClock, build_solver, step_data,
 };
@@ -37,7 +37,7 @@ struct Args {
     /// horizons without an entry are unblocked.
     #[arg(long)]
     move_blocks: Vec<String>,
-    /// Pin the process to this CPU core (Linux `sched_setaffinity` via core numbering).
+    /// Pin the benchmark thread to this CPU core (reports whether it took effect).
     #[arg(long)]
     core: Option<usize>,
     /// Solver tolerance override.
@@ -288,7 +288,6 @@ fn main() -> anyhow::Result<()> {
         );
         rec
     };
-    let _ = FrozenClock;
     let mut rows = Vec::new();
     for &n in &args.horizons {
         let blk: Vec<usize> = blocks
@@ -317,9 +316,10 @@ fn main() -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Pins the benchmark thread to one core; false when that core does not exist or the
+/// kernel refused.
 fn core_pin(core: usize) -> bool {
-    // Pinning goes through the kernel's affinity call; without privileges or on other
-    // systems it reports false and the bench runs unpinned.
-    let _ = core;
-    false
+    core_affinity::get_core_ids()
+        .and_then(|ids| ids.into_iter().find(|c| c.id == core))
+        .is_some_and(core_affinity::set_for_current)
 }

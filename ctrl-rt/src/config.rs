@@ -336,7 +336,10 @@ impl CtrlConfig {
             if gear.gear < 1 || gear.gear as usize > l.gears.len() {
                 return invalid(
                     &key("gear"),
-                    &format!("must be within 1..={} (gears numbered from 1)", l.gears.len()),
+                    &format!(
+                        "must be within 1..={} (gears numbered from 1)",
+                        l.gears.len()
+                    ),
                 );
             }
             finite(&key("select_m"), gear.select_m)?;
@@ -357,7 +360,10 @@ impl CtrlConfig {
         positive("sequencer.tolerance.clutch_m", s.tolerance.clutch_m)?;
         positive("sequencer.tolerance.select_m", s.tolerance.select_m)?;
         positive("sequencer.tolerance.shift_m", s.tolerance.shift_m)?;
-        positive("sequencer.tolerance.speed_m_per_s", s.tolerance.speed_m_per_s)?;
+        positive(
+            "sequencer.tolerance.speed_m_per_s",
+            s.tolerance.speed_m_per_s,
+        )?;
         non_negative("sequencer.settle_time_s", s.settle_time_s)?;
         let t = &s.timeout;
         for (key, value) in [

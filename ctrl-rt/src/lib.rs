@@ -13,6 +13,7 @@
 pub mod config;
 pub mod controller;
 pub mod mpc;
+pub mod node;
 pub mod pid;
 pub mod supervisor;
 pub mod tcu;

@@ -127,7 +127,11 @@ impl<C: Controller> Tcu<C> {
     }
 
     /// Request a shift now (manual command); refused while a shift runs or after an abort.
-    pub fn request_shift(&mut self, to_gear: i32, sensors: &Sensors) -> Result<(), ShiftRequestError> {
+    pub fn request_shift(
+        &mut self,
+        to_gear: i32,
+        sensors: &Sensors,
+    ) -> Result<(), ShiftRequestError> {
         self.sequencer.start_shift(to_gear, sensors, self.time_s)
     }
 
@@ -198,7 +202,13 @@ impl<C: Controller> Tcu<C> {
             dt_s,
         });
         let limit = self.supply_voltage_v;
-        let voltage_v = raw.map(|v| if v.is_finite() { v.clamp(-limit, limit) } else { 0.0 });
+        let voltage_v = raw.map(|v| {
+            if v.is_finite() {
+                v.clamp(-limit, limit)
+            } else {
+                0.0
+            }
+        });
         if dt_s.is_finite() && dt_s > 0.0 {
             self.time_s += dt_s;
         }

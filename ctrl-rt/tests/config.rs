@@ -12,7 +12,11 @@ fn error_key(toml_text: &str) -> String {
 }
 
 fn replace_once(text: &str, from: &str, to: &str) -> String {
-    assert_eq!(text.matches(from).count(), 1, "pattern {from:?} must be unique");
+    assert_eq!(
+        text.matches(from).count(),
+        1,
+        "pattern {from:?} must be unique"
+    );
     text.replacen(from, to, 1)
 }
 
@@ -28,7 +32,9 @@ fn missing_key_is_named() {
     let text = replace_once(DEFAULT_CTRL_TOML, "shift_in_s = 2.0\n", "");
     let key = error_key(&text);
     assert_eq!(key, "sequencer.timeout.shift_in_s");
-    let message = CtrlConfig::from_toml_str(&text).expect_err("error").to_string();
+    let message = CtrlConfig::from_toml_str(&text)
+        .expect_err("error")
+        .to_string();
     assert!(message.contains("shift_in_s"), "{message}");
 }
 
@@ -41,19 +47,41 @@ fn unknown_key_is_named() {
     );
     let key = error_key(&text);
     assert_eq!(key, "pid.shift.speed.kq");
-    let message = CtrlConfig::from_toml_str(&text).expect_err("error").to_string();
+    let message = CtrlConfig::from_toml_str(&text)
+        .expect_err("error")
+        .to_string();
     assert!(message.contains("kq"), "{message}");
 }
 
 #[test]
 fn invalid_values_are_named() {
     let cases = [
-        ("supply_voltage_v = 24.0", "supply_voltage_v = -1.0", "supply_voltage_v"),
-        ("max_current_a = 10.0", "max_current_a = 0.0", "pid.shift.max_current_a"),
-        ("ki = 1.4726", "ki = -1.0", "pid.select.speed.ki"),
-        ("resistance_ohm = 0.36", "resistance_ohm = 0.0", "pid.clutch.motor.resistance_ohm"),
-        ("clutch_engage_s = 1.5", "clutch_engage_s = 0.0", "sequencer.timeout.clutch_engage_s"),
-        ("shift_log_capacity = 1024", "shift_log_capacity = 0", "sequencer.shift_log_capacity"),
+        (
+            "supply_voltage_v = 24.0",
+            "supply_voltage_v = -1.0",
+            "supply_voltage_v",
+        ),
+        (
+            "max_current_a = 10.0",
+            "max_current_a = 0.0",
+            "pid.shift.max_current_a",
+        ),
+        ("ki = 1.10447", "ki = -1.0", "pid.select.speed.ki"),
+        (
+            "resistance_ohm = 0.36",
+            "resistance_ohm = 0.0",
+            "pid.clutch.motor.resistance_ohm",
+        ),
+        (
+            "clutch_engage_s = 1.5",
+            "clutch_engage_s = 0.0",
+            "sequencer.timeout.clutch_engage_s",
+        ),
+        (
+            "shift_log_capacity = 1024",
+            "shift_log_capacity = 0",
+            "sequencer.shift_log_capacity",
+        ),
         (
             "downshift_mps_pedal0 = [2.5, 5.5, 9.0, 13.0]",
             "downshift_mps_pedal0 = [2.5, 5.5, 12.5, 13.0]",
@@ -65,14 +93,28 @@ fn invalid_values_are_named() {
             "schedule.upshift_mps_pedal1",
         ),
         ("gear = 5\n", "gear = 2\n", "lookup.gears[4].gear"),
-        ("clutch_disengaged_m = 0.0005", "clutch_disengaged_m = 0.0099", "lookup.clutch_disengaged_m"),
-        ("anti_windup = \"conditional\"", "anti_windup = \"sometimes\"", "pid.anti_windup"),
+        (
+            "clutch_disengaged_m = 0.0\n",
+            "clutch_disengaged_m = 0.0099\n",
+            "lookup.clutch_disengaged_m",
+        ),
+        (
+            "anti_windup = \"conditional\"",
+            "anti_windup = \"sometimes\"",
+            "pid.anti_windup",
+        ),
         ("kp = 0.216", "kp = \"fast\"", "pid.clutch.current.kp"),
     ];
     for (from, to, expected_key) in cases {
         let text = replace_once(DEFAULT_CTRL_TOML, from, to);
-        assert_eq!(error_key(&text), expected_key, "replacing {from:?} by {to:?}");
-        let message = CtrlConfig::from_toml_str(&text).expect_err("error").to_string();
+        assert_eq!(
+            error_key(&text),
+            expected_key,
+            "replacing {from:?} by {to:?}"
+        );
+        let message = CtrlConfig::from_toml_str(&text)
+            .expect_err("error")
+            .to_string();
         assert!(message.starts_with(expected_key), "{message}");
     }
 }

@@ -6,7 +6,7 @@ mod common;
 use common::{StepFigures, TestActuator, sensors_from, step_figures};
 use ctrl_rt::config::{AntiWindupKind, CtrlConfig};
 use ctrl_rt::pid::ActuatorCascade;
-use ctrl_rt::{ControlInput, Controller, CascadedPid};
+use ctrl_rt::{CascadedPid, ControlInput, Controller};
 use ipc_types::{CLUTCH, SELECT, SHIFT};
 
 const DT: f64 = 1.0e-3;
@@ -21,7 +21,9 @@ fn actuator_model(config: &CtrlConfig, index: usize) -> TestActuator {
     let motor = config.pid.actuators()[index].motor;
     let mut model = TestActuator::from_calibration(&motor, config.supply_voltage_v);
     if index == CLUTCH {
+        // Diaphragm spring from 0 and the released stop at 0, as in plant-rt.
         model.spring_n_per_m = CLUTCH_SPRING_N_PER_M;
+        model.lower_stop_m = 0.0;
     }
     model
 }
@@ -56,11 +58,22 @@ fn run(
         positions: Vec::with_capacity(steps),
         voltages: Vec::with_capacity(steps),
     };
-    pid.prime(reference_m, model.position_m, model.speed_rad_s, model.current_a);
+    pid.prime(
+        reference_m,
+        model.position_m,
+        model.speed_rad_s,
+        model.current_a,
+    );
     for k in 0..steps {
         let t = k as f64 * DT;
         disturb(t, model);
-        let v = pid.update(reference_m, model.position_m, model.speed_rad_s, model.current_a, DT);
+        let v = pid.update(
+            reference_m,
+            model.position_m,
+            model.speed_rad_s,
+            model.current_a,
+            DT,
+        );
         model.step(v, DT);
         trace.times.push(t + DT);
         trace.positions.push(model.position_m);
@@ -107,12 +120,12 @@ fn assert_good_step(figures: &StepFigures) {
 
 #[test]
 fn clutch_engages_10mm_against_its_spring() {
-    assert_good_step(&step_response(CLUTCH, 0.0005, 0.010));
+    assert_good_step(&step_response(CLUTCH, 0.0, 0.010));
 }
 
 #[test]
-fn clutch_disengages_10mm_with_its_spring() {
-    assert_good_step(&step_response(CLUTCH, 0.010, 0.0005));
+fn clutch_opens_10mm_onto_its_stop() {
+    assert_good_step(&step_response(CLUTCH, 0.010, 0.0));
 }
 
 #[test]
@@ -212,14 +225,18 @@ fn voltage_never_exceeds_the_supply_through_the_controller_seam() {
     // All three actuators step at once through the Controller trait, with aggressive gains
     // (10x) so every loop saturates, and a non-finite measurement on one step.
     let mut config = config();
-    for a in [&mut config.pid.clutch, &mut config.pid.select, &mut config.pid.shift] {
+    for a in [
+        &mut config.pid.clutch,
+        &mut config.pid.select,
+        &mut config.pid.shift,
+    ] {
         a.position.kp *= 10.0;
         a.speed.kp *= 10.0;
     }
     let mut pid = CascadedPid::new(&config).expect("pid");
     assert_eq!(pid.kind(), ctrl_rt::ControllerKind::Pid);
     let mut models = [0, 1, 2].map(|i| actuator_model(&config, i));
-    models[CLUTCH].settle_at(0.0005);
+    models[CLUTCH].settle_at(0.0);
     let reference = [0.010, 0.018, -0.0098];
     let mut max_v = 0.0_f64;
     for k in 0..1500 {
@@ -240,9 +257,16 @@ fn voltage_never_exceeds_the_supply_through_the_controller_seam() {
         }
     }
     assert!(max_v <= 24.0, "max |V| {max_v}");
-    assert!(max_v > 23.9, "the loops should have saturated (max |V| {max_v})");
+    assert!(
+        max_v > 23.9,
+        "the loops should have saturated (max |V| {max_v})"
+    );
     for (model, r) in models.iter().zip(reference) {
-        assert!((model.position_m - r).abs() < 1.0e-4, "{} vs {r}", model.position_m);
+        assert!(
+            (model.position_m - r).abs() < 1.0e-4,
+            "{} vs {r}",
+            model.position_m
+        );
     }
 }
 
@@ -261,7 +285,13 @@ fn bumpless_start_holds_a_loaded_clutch() {
         }
         let mut worst = 0.0_f64;
         for _ in 0..300 {
-            let v = pid.update(0.010, model.position_m, model.speed_rad_s, model.current_a, DT);
+            let v = pid.update(
+                0.010,
+                model.position_m,
+                model.speed_rad_s,
+                model.current_a,
+                DT,
+            );
             model.step(v, DT);
             worst = worst.max((model.position_m - 0.010).abs());
         }
@@ -269,7 +299,11 @@ fn bumpless_start_holds_a_loaded_clutch() {
     };
     let primed = deviation(true);
     let cold = deviation(false);
-    println!("hold at 10 mm: primed max deviation {:.4} mm, cold {:.4} mm", primed * 1e3, cold * 1e3);
+    println!(
+        "hold at 10 mm: primed max deviation {:.4} mm, cold {:.4} mm",
+        primed * 1e3,
+        cold * 1e3
+    );
     assert!(primed < 1.0e-5, "primed {primed}");
     assert!(cold > 10.0 * primed.max(1.0e-7), "cold {cold}");
 }

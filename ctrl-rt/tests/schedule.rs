@@ -59,7 +59,11 @@ fn pedal_filter_is_first_order() {
         schedule.update_pedal(1.0, DT);
     }
     // After one time constant: 1 - 1/e = 0.632 (backward-Euler discretization, 1 ms steps).
-    assert!((schedule.pedal_filtered() - 0.632).abs() < 0.005, "{}", schedule.pedal_filtered());
+    assert!(
+        (schedule.pedal_filtered() - 0.632).abs() < 0.005,
+        "{}",
+        schedule.pedal_filtered()
+    );
     schedule.update_pedal(f64::NAN, DT);
     assert!(schedule.pedal_filtered().is_finite());
 }
@@ -90,7 +94,12 @@ fn shifts_and_records(
         let out = tcu.step(&sensors, DT);
         assert_ne!(out.phase, ShiftPhase::Aborted);
         if previous == ShiftPhase::Idle && out.phase == ShiftPhase::ClutchDisengage {
-            started.push((t, sensors.vehicle_speed_mps, tcu.current_gear(), out.target_gear));
+            started.push((
+                t,
+                sensors.vehicle_speed_mps,
+                tcu.current_gear(),
+                out.target_gear,
+            ));
         }
         previous = out.phase;
         amt.step(&out.reference_m, DT);
@@ -115,7 +124,19 @@ fn tcu_upshifts_and_downshifts_at_the_configured_speeds() {
     };
     let shifts = shifts_on_ramp(ramp, 90.0);
     let gears: Vec<(i32, i32)> = shifts.iter().map(|s| (s.2, s.3)).collect();
-    assert_eq!(gears, [(1, 2), (2, 3), (3, 4), (4, 5), (5, 4), (4, 3), (3, 2), (2, 1)]);
+    assert_eq!(
+        gears,
+        [
+            (1, 2),
+            (2, 3),
+            (3, 4),
+            (4, 5),
+            (5, 4),
+            (4, 3),
+            (3, 2),
+            (2, 1)
+        ]
+    );
     // Each shift starts within one step of speed change (0.5 mm/s per ms) of its line.
     let lines = [
         s.upshift_mps_pedal0[0],
@@ -128,7 +149,10 @@ fn tcu_upshifts_and_downshifts_at_the_configured_speeds() {
         s.downshift_mps_pedal0[0],
     ];
     for (shift, line) in shifts.iter().zip(lines) {
-        assert!((shift.1 - line).abs() <= 0.5 * DT + 1e-9, "{shift:?} vs line {line}");
+        assert!(
+            (shift.1 - line).abs() <= 0.5 * DT + 1e-9,
+            "{shift:?} vs line {line}"
+        );
     }
 }
 
@@ -150,5 +174,8 @@ fn minimum_interval_and_one_shift_at_a_time() {
     }
     // The schedule skips gears when it asks for more than one step at once.
     assert!(records.len() < 4, "{records:?}");
-    assert!(records.iter().any(|r| r.to_gear - r.from_gear > 1), "{records:?}");
+    assert!(
+        records.iter().any(|r| r.to_gear - r.from_gear > 1),
+        "{records:?}"
+    );
 }

@@ -47,8 +47,12 @@ fn phase_sequence(log: &[(ipc_types::Sensors, TcuOutput)]) -> Vec<ShiftPhase> {
 fn shift_1_2_runs_the_phases_in_order_with_lookup_references() {
     let config = config();
     let mut amt = KinematicAmt::in_gear(&config, 1);
-    let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 2 }, NullController)
-        .expect("tcu");
+    let mut tcu = Tcu::new(
+        &config,
+        TcuMode::ForcedShift { target_gear: 2 },
+        NullController,
+    )
+    .expect("tcu");
     let log = run(&mut tcu, &mut amt, 10_000);
 
     assert_eq!(
@@ -95,7 +99,10 @@ fn shift_1_2_runs_the_phases_in_order_with_lookup_references() {
         let phase = phase.expect("every phase reached");
         assert_eq!(phase.start_s, t);
         assert!(phase.duration_s() > 0.05, "{phase:?}");
-        assert!((phase.distance_m() * 1e3 - expected_mm).abs() < 0.3, "{phase:?}");
+        assert!(
+            (phase.distance_m() * 1e3 - expected_mm).abs() < 0.3,
+            "{phase:?}"
+        );
         t = phase.end_s;
     }
     assert_eq!(t, record.end_s);
@@ -111,8 +118,12 @@ fn a_phase_that_never_reaches_tolerance_times_out_to_the_safe_state() {
     let mut amt = KinematicAmt::in_gear(&config, 1);
     // The synchronizer never lets the sleeve past 3 mm.
     amt.shift_blocked_at_m = Some(0.003);
-    let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 2 }, NullController)
-        .expect("tcu");
+    let mut tcu = Tcu::new(
+        &config,
+        TcuMode::ForcedShift { target_gear: 2 },
+        NullController,
+    )
+    .expect("tcu");
     let log = run(&mut tcu, &mut amt, 10_000);
     let last = log.last().expect("steps").1;
     assert_eq!(last.phase, ShiftPhase::Aborted);
@@ -128,12 +139,18 @@ fn a_phase_that_never_reaches_tolerance_times_out_to_the_safe_state() {
     assert_eq!(tcu.shift_log().aborted(), 1);
     let shift_in = record.phase(ShiftPhase::ShiftIn).expect("reached");
     let timeout = config.sequencer.timeout.shift_in_s;
-    assert!((shift_in.duration_s() - timeout).abs() <= 1.5 * DT, "{shift_in:?}");
+    assert!(
+        (shift_in.duration_s() - timeout).abs() <= 1.5 * DT,
+        "{shift_in:?}"
+    );
     assert!(record.phase(ShiftPhase::ClutchEngage).is_none());
 
     // Safe state: clutch open, sleeve to neutral, selector held; torque still cut.
     let select_at_abort = log.last().expect("steps").0.position_m[SELECT];
-    assert_eq!(last.reference_m, [config.lookup.clutch_disengaged_m, select_at_abort, 0.0]);
+    assert_eq!(
+        last.reference_m,
+        [config.lookup.clutch_disengaged_m, select_at_abort, 0.0]
+    );
     assert!(last.torque_cut);
     for _ in 0..500 {
         let out = tcu.step(&amt.sensors(), DT);
@@ -146,7 +163,10 @@ fn a_phase_that_never_reaches_tolerance_times_out_to_the_safe_state() {
 
     // Latched: no new shift until the abort is cleared.
     let sensors = amt.sensors();
-    assert_eq!(tcu.request_shift(2, &sensors), Err(ShiftRequestError::Aborted));
+    assert_eq!(
+        tcu.request_shift(2, &sensors),
+        Err(ShiftRequestError::Aborted)
+    );
     assert!(tcu.clear_abort(&sensors));
     assert_eq!(tcu.phase(), ShiftPhase::Idle);
     assert_eq!(tcu.current_gear(), 0);
@@ -163,8 +183,12 @@ fn a_stuck_clutch_aborts_in_clutch_disengage() {
     let config = config();
     let mut amt = KinematicAmt::in_gear(&config, 2);
     amt.rate_m_per_s[CLUTCH] = 0.0;
-    let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 3 }, NullController)
-        .expect("tcu");
+    let mut tcu = Tcu::new(
+        &config,
+        TcuMode::ForcedShift { target_gear: 3 },
+        NullController,
+    )
+    .expect("tcu");
     let log = run(&mut tcu, &mut amt, 10_000);
     let record = tcu.shift_log().records()[0];
     assert_eq!(
@@ -175,7 +199,11 @@ fn a_stuck_clutch_aborts_in_clutch_disengage() {
         }
     );
     let expected_steps = (config.sequencer.timeout.clutch_disengage_s / DT).round() as usize;
-    assert!(log.len().abs_diff(expected_steps + 1) <= 1, "{} steps", log.len());
+    assert!(
+        log.len().abs_diff(expected_steps + 1) <= 1,
+        "{} steps",
+        log.len()
+    );
     // The shift sleeve never moved: the gear stayed in, only the clutch was asked open.
     assert!(log.iter().all(|(s, _)| s.engaged_gear == 2));
 }
@@ -183,8 +211,12 @@ fn a_stuck_clutch_aborts_in_clutch_disengage() {
 #[test]
 fn passing_through_the_tolerance_at_speed_does_not_end_a_phase() {
     let config = config();
-    let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 2 }, NullController)
-        .expect("tcu");
+    let mut tcu = Tcu::new(
+        &config,
+        TcuMode::ForcedShift { target_gear: 2 },
+        NullController,
+    )
+    .expect("tcu");
     let amt = KinematicAmt::in_gear(&config, 1);
     let mut sensors = amt.sensors();
     assert_eq!(tcu.step(&sensors, DT).phase, ShiftPhase::ClutchDisengage);
@@ -220,8 +252,12 @@ fn passing_through_the_tolerance_at_speed_does_not_end_a_phase() {
 fn non_finite_sensors_abort_the_shift() {
     let config = config();
     let mut amt = KinematicAmt::in_gear(&config, 1);
-    let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 2 }, NullController)
-        .expect("tcu");
+    let mut tcu = Tcu::new(
+        &config,
+        TcuMode::ForcedShift { target_gear: 2 },
+        NullController,
+    )
+    .expect("tcu");
     for _ in 0..50 {
         let out = tcu.step(&amt.sensors(), DT);
         amt.step(&out.reference_m, DT);
@@ -246,13 +282,20 @@ fn a_shift_within_one_gate_passes_select_at_once() {
     // time; ShiftIn crosses from +9.8 mm to -9.8 mm via neutral.
     let config = config();
     let mut amt = KinematicAmt::in_gear(&config, 1);
-    let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 4 }, NullController)
-        .expect("tcu");
+    let mut tcu = Tcu::new(
+        &config,
+        TcuMode::ForcedShift { target_gear: 4 },
+        NullController,
+    )
+    .expect("tcu");
     let log = run(&mut tcu, &mut amt, 10_000);
     assert_eq!(log.last().expect("steps").1.phase, ShiftPhase::Idle);
     let record = tcu.shift_log().records()[0];
     let select = record.phase(ShiftPhase::Select).expect("select");
-    assert!(select.duration_s() <= config.sequencer.settle_time_s + 1.5 * DT, "{select:?}");
+    assert!(
+        select.duration_s() <= config.sequencer.settle_time_s + 1.5 * DT,
+        "{select:?}"
+    );
     assert!(select.distance_m() < 1.0e-9);
     assert_eq!(amt.engaged_gear(), 4);
 }
@@ -262,20 +305,41 @@ fn requests_are_refused_while_shifting_and_for_unknown_or_same_gears() {
     let config = config();
     let amt = KinematicAmt::in_gear(&config, 1);
     let sensors = amt.sensors();
-    assert!(Tcu::new(&config, TcuMode::ForcedShift { target_gear: 7 }, NullController).is_err());
-    let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 2 }, NullController)
-        .expect("tcu");
+    assert!(
+        Tcu::new(
+            &config,
+            TcuMode::ForcedShift { target_gear: 7 },
+            NullController
+        )
+        .is_err()
+    );
+    let mut tcu = Tcu::new(
+        &config,
+        TcuMode::ForcedShift { target_gear: 2 },
+        NullController,
+    )
+    .expect("tcu");
     tcu.step(&sensors, DT);
     assert_eq!(tcu.request_shift(3, &sensors), Err(ShiftRequestError::Busy));
 
-    let mut manual = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 1 }, NullController)
-        .expect("tcu");
+    let mut manual = Tcu::new(
+        &config,
+        TcuMode::ForcedShift { target_gear: 1 },
+        NullController,
+    )
+    .expect("tcu");
     // Forced shift to the engaged gear: refused, counted, no shift.
     let out = manual.step(&sensors, DT);
     assert_eq!(out.phase, ShiftPhase::Idle);
     assert_eq!(manual.shift_requests_refused(), 1);
-    assert_eq!(manual.request_shift(1, &sensors), Err(ShiftRequestError::AlreadyInGear(1)));
-    assert_eq!(manual.request_shift(9, &sensors), Err(ShiftRequestError::UnknownGear(9)));
+    assert_eq!(
+        manual.request_shift(1, &sensors),
+        Err(ShiftRequestError::AlreadyInGear(1))
+    );
+    assert_eq!(
+        manual.request_shift(9, &sensors),
+        Err(ShiftRequestError::UnknownGear(9))
+    );
 }
 
 #[test]
@@ -283,8 +347,12 @@ fn shift_log_storage_is_fixed_at_start_up() {
     let mut config = config();
     config.sequencer.shift_log_capacity = 2;
     let mut amt = KinematicAmt::in_gear(&config, 1);
-    let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 2 }, NullController)
-        .expect("tcu");
+    let mut tcu = Tcu::new(
+        &config,
+        TcuMode::ForcedShift { target_gear: 2 },
+        NullController,
+    )
+    .expect("tcu");
     run(&mut tcu, &mut amt, 10_000);
     for gear in [3, 4, 5] {
         tcu.request_shift(gear, &amt.sensors()).expect("idle");

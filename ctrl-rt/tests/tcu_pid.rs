@@ -26,7 +26,10 @@ struct Gearbox {
 impl Gearbox {
     fn new(config: &CtrlConfig) -> Self {
         let mut actuators = [0, 1, 2].map(|i| {
-            TestActuator::from_calibration(&config.pid.actuators()[i].motor, config.supply_voltage_v)
+            TestActuator::from_calibration(
+                &config.pid.actuators()[i].motor,
+                config.supply_voltage_v,
+            )
         });
         actuators[CLUTCH].spring_n_per_m = 4.0e5;
         actuators[SELECT].load_force_n = 0.0;
@@ -42,7 +45,9 @@ impl Gearbox {
 
     fn gate(&self) -> Option<usize> {
         let x = self.actuators[SELECT].position_m;
-        GATES_M.iter().position(|g| (x - g).abs() <= GATE_HALF_WIDTH_M)
+        GATES_M
+            .iter()
+            .position(|g| (x - g).abs() <= GATE_HALF_WIDTH_M)
     }
 
     fn engaged_gear(&self) -> i32 {

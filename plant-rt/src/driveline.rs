@@ -33,7 +33,11 @@ pub fn overrun_torque_n_m(p: &PowertrainParams, w: f64) -> f64 {
 
 /// Torque demanded by pedal position `pedal` (0..=1) at speed `w`, N m.
 pub fn demanded_torque_n_m(p: &PowertrainParams, pedal: f64, w: f64, dissipative: bool) -> f64 {
-    let overrun = if dissipative { overrun_torque_n_m(p, w) } else { 0.0 };
+    let overrun = if dissipative {
+        overrun_torque_n_m(p, w)
+    } else {
+        0.0
+    };
     overrun + pedal.clamp(0.0, 1.0) * (full_load_torque_n_m(p, w) - overrun)
 }
 
@@ -46,7 +50,11 @@ pub fn road_load_speed_terms_n(p: &VehicleParams, v: f64) -> f64 {
 
 /// Full road-load law `a + b v + c v^2` for a forward-moving car, N.
 pub fn road_load_n(p: &VehicleParams, v: f64) -> f64 {
-    if v > 0.0 { p.road_load_a_n + road_load_speed_terms_n(p, v) } else { 0.0 }
+    if v > 0.0 {
+        p.road_load_a_n + road_load_speed_terms_n(p, v)
+    } else {
+        0.0
+    }
 }
 
 /// Driver pedals.
@@ -75,12 +83,22 @@ pub struct DriverState {
 /// acceleration; positive output is accelerator, negative is brake. Anti-windup by
 /// conditional integration: the integral freezes while the output saturates in the
 /// direction the error pushes it.
-pub fn driver_update(p: &DriverParams, s: &mut DriverState, target_mps: f64, target_accel_mps2: f64, speed_mps: f64, dt_s: f64) {
+pub fn driver_update(
+    p: &DriverParams,
+    s: &mut DriverState,
+    target_mps: f64,
+    target_accel_mps2: f64,
+    speed_mps: f64,
+    dt_s: f64,
+) {
     let error = target_mps - speed_mps;
     let derivative = (error - s.previous_error_mps) / dt_s;
     s.previous_error_mps = error;
     let unsaturated = |integral: f64| {
-        p.kp_per_mps * error + p.ki_per_m * integral + p.kd_per_mps2 * derivative + p.kff_per_mps2 * target_accel_mps2
+        p.kp_per_mps * error
+            + p.ki_per_m * integral
+            + p.kd_per_mps2 * derivative
+            + p.kff_per_mps2 * target_accel_mps2
     };
     let candidate = s.integral_m + error * dt_s;
     let u_candidate = unsaturated(candidate);
@@ -89,10 +107,16 @@ pub fn driver_update(p: &DriverParams, s: &mut DriverState, target_mps: f64, tar
         s.integral_m = candidate;
     }
     let u = unsaturated(s.integral_m);
-    let mut pedals = Pedals { accel: u.clamp(0.0, 1.0), brake: (-u).clamp(0.0, 1.0) };
+    let mut pedals = Pedals {
+        accel: u.clamp(0.0, 1.0),
+        brake: (-u).clamp(0.0, 1.0),
+    };
     // Parked: hold the car with the brake and keep the integral from winding down.
     if target_mps <= 0.05 && target_accel_mps2 <= 0.0 && speed_mps < 0.3 {
-        pedals = Pedals { accel: 0.0, brake: pedals.brake.max(p.standstill_brake) };
+        pedals = Pedals {
+            accel: 0.0,
+            brake: pedals.brake.max(p.standstill_brake),
+        };
         s.integral_m = s.integral_m.max(0.0);
     }
     s.target_mps = target_mps;
@@ -111,7 +135,8 @@ mod tests {
         assert_eq!(full_load_torque_n_m(&p, 0.0), p.emotor_peak_torque_n_m);
         // Above idle and e-motor corner: capped at the combined limit or the power curve.
         let w = 300.0;
-        let expect = (p.emotor_power_w / w + p.engine_max_torque_n_m).min(p.combined_max_torque_n_m);
+        let expect =
+            (p.emotor_power_w / w + p.engine_max_torque_n_m).min(p.combined_max_torque_n_m);
         assert!((full_load_torque_n_m(&p, w) - expect).abs() < 1e-12);
         assert_eq!(full_load_torque_n_m(&p, p.speed_limit_rad_s), 0.0);
         assert!(overrun_torque_n_m(&p, 500.0) < 0.0 && overrun_torque_n_m(&p, -500.0) > 0.0);

@@ -18,6 +18,8 @@
 
 pub mod driveline;
 pub mod motor;
+/// The plant process (iceoryx2 node) used by `src/main.rs`; owned by the runtime.
+pub mod node;
 pub mod params;
 pub mod plant;
 pub mod trace;
@@ -27,7 +29,8 @@ pub use motor::{DcMotor, MotorLoad, MotorState};
 pub use params::{DEFAULT_PLANT_TOML, ParamsError, PlantParams};
 pub use plant::{
     ActuatorEnergy, ActuatorState, ClutchMode, ClutchState, Counters, DriverMode, EnergyBreakdown,
-    FAULT_DOG_CLASH, FAULT_INVALID_DT, FAULT_VOLTAGE_CLAMPED, InitialCondition, MAX_TICK_S, Plant, PlantError,
-    PlantInputs, PlantState, SelectorState, ShaftState, SleeveState, SyncPhase, TorqueSourceState, VehicleState,
+    FAULT_DOG_CLASH, FAULT_INVALID_DT, FAULT_VOLTAGE_CLAMPED, InitialCondition, MAX_TICK_S, Plant,
+    PlantError, PlantInputs, PlantState, SelectorState, ShaftState, SleeveState, SyncPhase,
+    TorqueSourceState, VehicleState,
 };
 pub use trace::{FTP75_CSV, SpeedTrace, TraceError};

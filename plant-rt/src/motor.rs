@@ -90,16 +90,35 @@ impl DcMotor {
     /// Advances the motor by one sub-step `h` with terminal voltage `voltage_v`.
     /// `dissipative = false` drops R and viscous friction (lossless test mode).
     #[inline]
-    pub fn step(&self, s: &mut MotorState, voltage_v: f64, load: &MotorLoad, h: f64, dissipative: bool) {
+    pub fn step(
+        &self,
+        s: &mut MotorState,
+        voltage_v: f64,
+        load: &MotorLoad,
+        h: f64,
+        dissipative: bool,
+    ) {
         let k = self.torque_constant_n_m_per_a;
-        let r = if dissipative { self.resistance_ohm } else { 0.0 };
+        let r = if dissipative {
+            self.resistance_ohm
+        } else {
+            0.0
+        };
         let l = self.inductance_h;
         // Implicit in R, explicit back-EMF: stable for any L/R.
         s.current_a = (l * s.current_a + h * (voltage_v - k * s.speed_rad_s)) / (l + h * r);
         let j = self.inertia_kg_m2;
-        let b = if dissipative { self.viscous_n_m_s_per_rad + load.viscous_n_m_s_per_rad } else { 0.0 };
+        let b = if dissipative {
+            self.viscous_n_m_s_per_rad + load.viscous_n_m_s_per_rad
+        } else {
+            0.0
+        };
         let momentum = j * s.speed_rad_s + h * (k * s.current_a - load.torque_n_m);
-        let coulomb_impulse = if dissipative { h * load.coulomb_n_m.max(0.0) } else { 0.0 };
+        let coulomb_impulse = if dissipative {
+            h * load.coulomb_n_m.max(0.0)
+        } else {
+            0.0
+        };
         let j_eff = j + h * b;
         s.speed_rad_s = if momentum.abs() <= coulomb_impulse {
             0.0
@@ -145,8 +164,16 @@ mod tests {
     #[test]
     fn coulomb_friction_holds_below_breakaway_and_never_reverses() {
         let m = motor();
-        let mut s = MotorState { current_a: 1.0, speed_rad_s: 0.0, angle_rad: 0.0 };
-        let load = MotorLoad { torque_n_m: 0.0, viscous_n_m_s_per_rad: 0.0, coulomb_n_m: 1.0 };
+        let mut s = MotorState {
+            current_a: 1.0,
+            speed_rad_s: 0.0,
+            angle_rad: 0.0,
+        };
+        let load = MotorLoad {
+            torque_n_m: 0.0,
+            viscous_n_m_s_per_rad: 0.0,
+            coulomb_n_m: 1.0,
+        };
         // k i = 0.076 N m < 1 N m of friction: the rotor must stay put.
         for _ in 0..100 {
             m.step(&mut s, 1.44, &load, 1e-4, true);

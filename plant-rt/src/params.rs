@@ -316,23 +316,42 @@ pub struct IntegratorParams {
 }
 
 fn invalid(key: &str, reason: impl Into<String>) -> ParamsError {
-    ParamsError::Invalid { key: key.to_owned(), reason: reason.into() }
+    ParamsError::Invalid {
+        key: key.to_owned(),
+        reason: reason.into(),
+    }
 }
 
 fn positive(key: &str, v: f64) -> Result<(), ParamsError> {
-    if v.is_finite() && v > 0.0 { Ok(()) } else { Err(invalid(key, format!("must be > 0 (got {v})"))) }
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(key, format!("must be > 0 (got {v})")))
+    }
 }
 
 fn non_negative(key: &str, v: f64) -> Result<(), ParamsError> {
-    if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(invalid(key, format!("must be >= 0 (got {v})"))) }
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(key, format!("must be >= 0 (got {v})")))
+    }
 }
 
 fn finite(key: &str, v: f64) -> Result<(), ParamsError> {
-    if v.is_finite() { Ok(()) } else { Err(invalid(key, format!("must be finite (got {v})"))) }
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(invalid(key, format!("must be finite (got {v})")))
+    }
 }
 
 fn unit_interval(key: &str, v: f64) -> Result<(), ParamsError> {
-    if (0.0..=1.0).contains(&v) { Ok(()) } else { Err(invalid(key, format!("must be in 0..=1 (got {v})"))) }
+    if (0.0..=1.0).contains(&v) {
+        Ok(())
+    } else {
+        Err(invalid(key, format!("must be in 0..=1 (got {v})")))
+    }
 }
 
 /// Dotted section path of the table that contains byte `offset` of `doc`
@@ -340,7 +359,10 @@ fn unit_interval(key: &str, v: f64) -> Result<(), ParamsError> {
 fn section_at(doc: &str, offset: usize) -> Option<String> {
     // The parser points a missing field at its table header: include that line.
     let offset = offset.min(doc.len());
-    let line_end = doc.get(offset..).and_then(|rest| rest.find('\n')).map_or(doc.len(), |n| offset + n);
+    let line_end = doc
+        .get(offset..)
+        .and_then(|rest| rest.find('\n'))
+        .map_or(doc.len(), |n| offset + n);
     let head = doc.get(..line_end)?;
     head.lines().rev().find_map(|line| {
         let t = line.trim();
@@ -380,26 +402,54 @@ impl PlantParams {
     /// Checks ranges and consistency; the error names the offending key.
     pub fn validate(&self) -> Result<(), ParamsError> {
         positive("supply.voltage_v", self.supply.voltage_v)?;
-        for (name, m) in [("clutch", &self.motor.clutch), ("select", &self.motor.select), ("shift", &self.motor.shift)] {
+        for (name, m) in [
+            ("clutch", &self.motor.clutch),
+            ("select", &self.motor.select),
+            ("shift", &self.motor.shift),
+        ] {
             positive(&format!("motor.{name}.resistance_ohm"), m.resistance_ohm)?;
             positive(&format!("motor.{name}.inductance_h"), m.inductance_h)?;
-            positive(&format!("motor.{name}.torque_constant_n_m_per_a"), m.torque_constant_n_m_per_a)?;
-            positive(&format!("motor.{name}.rotor_inertia_kg_m2"), m.rotor_inertia_kg_m2)?;
-            non_negative(&format!("motor.{name}.viscous_friction_n_m_s_per_rad"), m.viscous_friction_n_m_s_per_rad)?;
+            positive(
+                &format!("motor.{name}.torque_constant_n_m_per_a"),
+                m.torque_constant_n_m_per_a,
+            )?;
+            positive(
+                &format!("motor.{name}.rotor_inertia_kg_m2"),
+                m.rotor_inertia_kg_m2,
+            )?;
+            non_negative(
+                &format!("motor.{name}.viscous_friction_n_m_s_per_rad"),
+                m.viscous_friction_n_m_s_per_rad,
+            )?;
         }
         for (name, m) in [
             ("clutch", &self.mechanism.clutch),
             ("select", &self.mechanism.select),
             ("shift", &self.mechanism.shift),
         ] {
-            positive(&format!("mechanism.{name}.ratio_m_per_rad"), m.ratio_m_per_rad)?;
-            non_negative(&format!("mechanism.{name}.moving_mass_kg"), m.moving_mass_kg)?;
-            non_negative(&format!("mechanism.{name}.coulomb_friction_n"), m.coulomb_friction_n)?;
-            non_negative(&format!("mechanism.{name}.viscous_friction_n_s_per_m"), m.viscous_friction_n_s_per_m)?;
+            positive(
+                &format!("mechanism.{name}.ratio_m_per_rad"),
+                m.ratio_m_per_rad,
+            )?;
+            non_negative(
+                &format!("mechanism.{name}.moving_mass_kg"),
+                m.moving_mass_kg,
+            )?;
+            non_negative(
+                &format!("mechanism.{name}.coulomb_friction_n"),
+                m.coulomb_friction_n,
+            )?;
+            non_negative(
+                &format!("mechanism.{name}.viscous_friction_n_s_per_m"),
+                m.viscous_friction_n_s_per_m,
+            )?;
             finite(&format!("mechanism.{name}.stop_min_m"), m.stop_min_m)?;
             finite(&format!("mechanism.{name}.stop_max_m"), m.stop_max_m)?;
             if m.stop_max_m <= m.stop_min_m {
-                return Err(invalid(&format!("mechanism.{name}.stop_max_m"), "must be > stop_min_m"));
+                return Err(invalid(
+                    &format!("mechanism.{name}.stop_max_m"),
+                    "must be > stop_min_m",
+                ));
             }
         }
         positive("contact.stiffness_n_per_m", self.contact.stiffness_n_per_m)?;
@@ -415,7 +465,9 @@ impl PlantParams {
         positive("clutch.faces", c.faces)?;
         positive("clutch.mean_radius_m", c.mean_radius_m)?;
         positive("clutch.engaged_position_m", c.engaged_position_m)?;
-        if c.engaged_position_m >= self.mechanism.clutch.stop_max_m || self.mechanism.clutch.stop_min_m > 0.0 {
+        if c.engaged_position_m >= self.mechanism.clutch.stop_max_m
+            || self.mechanism.clutch.stop_min_m > 0.0
+        {
             return Err(invalid(
                 "clutch.engaged_position_m",
                 "must lie inside mechanism.clutch.stop_min_m..stop_max_m (and stop_min_m <= 0)",
@@ -441,7 +493,10 @@ impl PlantParams {
         if s.gate_positions_m[0] - s.gate_half_width_m < sel.stop_min_m
             || s.gate_positions_m[2] + s.gate_half_width_m > sel.stop_max_m
         {
-            return Err(invalid("mechanism.select.stop_min_m", "end stops must enclose every gate"));
+            return Err(invalid(
+                "mechanism.select.stop_min_m",
+                "end stops must enclose every gate",
+            ));
         }
 
         let g = &self.gears;
@@ -449,11 +504,17 @@ impl PlantParams {
             positive(&format!("gears.ratios[{k}]"), *r)?;
         }
         if g.ratios.windows(2).any(|w| w[1] >= w[0]) {
-            return Err(invalid("gears.ratios", "must be strictly descending (gear 1 lowest)"));
+            return Err(invalid(
+                "gears.ratios",
+                "must be strictly descending (gear 1 lowest)",
+            ));
         }
         positive("gears.final_drive_ratio", g.final_drive_ratio)?;
         let mut seen = [0u32; 6];
-        for (key, list) in [("gears.sleeve_plus_gear", &g.sleeve_plus_gear), ("gears.sleeve_minus_gear", &g.sleeve_minus_gear)] {
+        for (key, list) in [
+            ("gears.sleeve_plus_gear", &g.sleeve_plus_gear),
+            ("gears.sleeve_minus_gear", &g.sleeve_minus_gear),
+        ] {
             for &gear in list.iter() {
                 let slot = usize::try_from(gear).ok().and_then(|i| seen.get_mut(i));
                 match slot {
@@ -463,7 +524,10 @@ impl PlantParams {
             }
         }
         if seen[1..].iter().any(|&n| n != 1) {
-            return Err(invalid("gears.sleeve_plus_gear", "each gear 1..=5 must sit on exactly one sleeve side"));
+            return Err(invalid(
+                "gears.sleeve_plus_gear",
+                "each gear 1..=5 must sit on exactly one sleeve side",
+            ));
         }
 
         let y = &self.synchronizer;
@@ -473,12 +537,21 @@ impl PlantParams {
         }
         positive("synchronizer.cone_friction", y.cone_friction)?;
         positive("synchronizer.cone_radius_m", y.cone_radius_m)?;
-        non_negative("synchronizer.detent_stiffness_n_per_m", y.detent_stiffness_n_per_m)?;
+        non_negative(
+            "synchronizer.detent_stiffness_n_per_m",
+            y.detent_stiffness_n_per_m,
+        )?;
         positive("synchronizer.detent_width_m", y.detent_width_m)?;
-        positive("synchronizer.sync_speed_tolerance_rad_s", y.sync_speed_tolerance_rad_s)?;
+        positive(
+            "synchronizer.sync_speed_tolerance_rad_s",
+            y.sync_speed_tolerance_rad_s,
+        )?;
         positive("synchronizer.clash_speed_rad_s", y.clash_speed_rad_s)?;
         if y.clash_speed_rad_s < y.sync_speed_tolerance_rad_s {
-            return Err(invalid("synchronizer.clash_speed_rad_s", "must be >= sync_speed_tolerance_rad_s"));
+            return Err(invalid(
+                "synchronizer.clash_speed_rad_s",
+                "must be >= sync_speed_tolerance_rad_s",
+            ));
         }
         non_negative("synchronizer.index_force_n", y.index_force_n)?;
         non_negative("synchronizer.dog_friction", y.dog_friction)?;
@@ -494,25 +567,58 @@ impl PlantParams {
         for w in order.windows(2) {
             let ((_, a), (kb, b)) = (w[0], w[1]);
             if !(b.is_finite() && b > a) {
-                return Err(invalid(kb, format!("must be > {} (positions along the sleeve travel must increase)", w[0].0)));
+                return Err(invalid(
+                    kb,
+                    format!(
+                        "must be > {} (positions along the sleeve travel must increase)",
+                        w[0].0
+                    ),
+                ));
             }
         }
         if s.shift_neutral_window_m > y.detent_width_m {
-            return Err(invalid("select.shift_neutral_window_m", "must be <= synchronizer.detent_width_m"));
+            return Err(invalid(
+                "select.shift_neutral_window_m",
+                "must be <= synchronizer.detent_width_m",
+            ));
         }
         let sh = &self.mechanism.shift;
         if sh.stop_min_m > -y.end_stop_m || sh.stop_max_m < y.end_stop_m {
-            return Err(invalid("mechanism.shift.stop_max_m", "shift stops must not be inside +- synchronizer.end_stop_m"));
+            return Err(invalid(
+                "mechanism.shift.stop_max_m",
+                "shift stops must not be inside +- synchronizer.end_stop_m",
+            ));
         }
 
         let h = &self.shafts;
-        positive("shafts.engine_side_inertia_kg_m2", h.engine_side_inertia_kg_m2)?;
-        positive("shafts.input_shaft_inertia_kg_m2", h.input_shaft_inertia_kg_m2)?;
-        positive("shafts.output_shaft_inertia_kg_m2", h.output_shaft_inertia_kg_m2)?;
-        non_negative("shafts.engine_side_damping_n_m_s_per_rad", h.engine_side_damping_n_m_s_per_rad)?;
-        non_negative("shafts.input_shaft_damping_n_m_s_per_rad", h.input_shaft_damping_n_m_s_per_rad)?;
-        positive("shafts.torsion_stiffness_n_m_per_rad", h.torsion_stiffness_n_m_per_rad)?;
-        non_negative("shafts.torsion_damping_n_m_s_per_rad", h.torsion_damping_n_m_s_per_rad)?;
+        positive(
+            "shafts.engine_side_inertia_kg_m2",
+            h.engine_side_inertia_kg_m2,
+        )?;
+        positive(
+            "shafts.input_shaft_inertia_kg_m2",
+            h.input_shaft_inertia_kg_m2,
+        )?;
+        positive(
+            "shafts.output_shaft_inertia_kg_m2",
+            h.output_shaft_inertia_kg_m2,
+        )?;
+        non_negative(
+            "shafts.engine_side_damping_n_m_s_per_rad",
+            h.engine_side_damping_n_m_s_per_rad,
+        )?;
+        non_negative(
+            "shafts.input_shaft_damping_n_m_s_per_rad",
+            h.input_shaft_damping_n_m_s_per_rad,
+        )?;
+        positive(
+            "shafts.torsion_stiffness_n_m_per_rad",
+            h.torsion_stiffness_n_m_per_rad,
+        )?;
+        non_negative(
+            "shafts.torsion_damping_n_m_s_per_rad",
+            h.torsion_damping_n_m_s_per_rad,
+        )?;
 
         let v = &self.vehicle;
         positive("vehicle.mass_kg", v.mass_kg)?;
@@ -528,11 +634,20 @@ impl PlantParams {
         positive("powertrain.engine_idle_rad_s", p.engine_idle_rad_s)?;
         positive("powertrain.speed_limit_rad_s", p.speed_limit_rad_s)?;
         if p.speed_limit_rad_s <= p.engine_idle_rad_s {
-            return Err(invalid("powertrain.speed_limit_rad_s", "must be > engine_idle_rad_s"));
+            return Err(invalid(
+                "powertrain.speed_limit_rad_s",
+                "must be > engine_idle_rad_s",
+            ));
         }
-        non_negative("powertrain.emotor_peak_torque_n_m", p.emotor_peak_torque_n_m)?;
+        non_negative(
+            "powertrain.emotor_peak_torque_n_m",
+            p.emotor_peak_torque_n_m,
+        )?;
         non_negative("powertrain.emotor_power_w", p.emotor_power_w)?;
-        positive("powertrain.combined_max_torque_n_m", p.combined_max_torque_n_m)?;
+        positive(
+            "powertrain.combined_max_torque_n_m",
+            p.combined_max_torque_n_m,
+        )?;
         non_negative("powertrain.overrun_torque_n_m", p.overrun_torque_n_m)?;
         positive("powertrain.torque_cut_rate_per_s", p.torque_cut_rate_per_s)?;
 
@@ -546,10 +661,16 @@ impl PlantParams {
         let i = &self.integrator;
         positive("integrator.max_substep_s", i.max_substep_s)?;
         if i.max_substep_s > 1e-3 {
-            return Err(invalid("integrator.max_substep_s", "must be <= 1e-3 s (electrical time constants)"));
+            return Err(invalid(
+                "integrator.max_substep_s",
+                "must be <= 1e-3 s (electrical time constants)",
+            ));
         }
         if i.friction_iterations == 0 || i.friction_iterations > 64 {
-            return Err(invalid("integrator.friction_iterations", "must be in 1..=64"));
+            return Err(invalid(
+                "integrator.friction_iterations",
+                "must be in 1..=64",
+            ));
         }
         Ok(())
     }

@@ -79,7 +79,9 @@ pub enum PlantError {
     #[error("initial vehicle speed {0} m/s must be finite and >= 0")]
     InvalidSpeed(f64),
     /// The initial speed would over-rev the input side in that gear.
-    #[error("initial speed needs {input_rad_s:.1} rad/s on the input side, above the {limit_rad_s:.1} rad/s limit")]
+    #[error(
+        "initial speed needs {input_rad_s:.1} rad/s on the input side, above the {limit_rad_s:.1} rad/s limit"
+    )]
     OverSpeed {
         /// Input speed the initial condition needs, rad/s.
         input_rad_s: f64,
@@ -306,7 +308,10 @@ impl EnergyBreakdown {
     }
     /// Energy of shafts and vehicle, J.
     pub fn shafts_j(&self) -> f64 {
-        self.engine_side_kinetic_j + self.input_shaft_kinetic_j + self.output_kinetic_j + self.torsion_potential_j
+        self.engine_side_kinetic_j
+            + self.input_shaft_kinetic_j
+            + self.output_kinetic_j
+            + self.torsion_potential_j
     }
     /// Everything, J.
     pub fn total_j(&self) -> f64 {
@@ -363,7 +368,11 @@ struct Loads {
 /// (elastic force, damping coefficient, potential).
 #[inline]
 fn contact(depth: f64, k: f64, c: f64) -> (f64, f64, f64) {
-    if depth > 0.0 { (k * depth, c, 0.5 * k * depth * depth) } else { (0.0, 0.0, 0.0) }
+    if depth > 0.0 {
+        (k * depth, c, 0.5 * k * depth * depth)
+    } else {
+        (0.0, 0.0, 0.0)
+    }
 }
 
 /// Triangular detent around 0 of width `w` and stiffness `k`: (force towards -x, potential).
@@ -373,7 +382,10 @@ fn detent(x: f64, k: f64, w: f64) -> (f64, f64) {
     if a <= 0.5 * w {
         (k * x, 0.5 * k * x * x)
     } else if a < w {
-        (k * (w - a) * x.signum(), 0.25 * k * w * w - 0.5 * k * (w - a) * (w - a))
+        (
+            k * (w - a) * x.signum(),
+            0.25 * k * w * w - 0.5 * k * (w - a) * (w - a),
+        )
     } else {
         (0.0, 0.25 * k * w * w)
     }
@@ -390,7 +402,11 @@ pub struct Plant {
 
 impl Plant {
     /// Builds the plant in the steady state described by `initial`.
-    pub fn new(params: &PlantParams, initial: &InitialCondition, trace: SpeedTrace) -> Result<Self, PlantError> {
+    pub fn new(
+        params: &PlantParams,
+        initial: &InitialCondition,
+        trace: SpeedTrace,
+    ) -> Result<Self, PlantError> {
         params.validate()?;
         let p = params.clone();
         let mech = p.mechanism.to_array();
@@ -403,9 +419,11 @@ impl Plant {
         let v = &p.vehicle;
         let i_fd = p.gears.final_drive_ratio;
         let j_out = p.shafts.output_shaft_inertia_kg_m2
-            + (v.mass_kg * v.wheel_radius_m * v.wheel_radius_m + v.wheel_inertia_kg_m2) / (i_fd * i_fd);
+            + (v.mass_kg * v.wheel_radius_m * v.wheel_radius_m + v.wheel_inertia_kg_m2)
+                / (i_fd * i_fd);
         let y = &p.synchronizer;
-        let cone_torque_per_n_m = y.cone_friction * y.cone_radius_m / y.cone_angle_deg.to_radians().sin();
+        let cone_torque_per_n_m =
+            y.cone_friction * y.cone_radius_m / y.cone_angle_deg.to_radians().sin();
         let m = Model {
             motors,
             ratio_m_per_rad,
@@ -429,7 +447,10 @@ impl Plant {
         let w_in = ratio.map_or(0.0, |i| w_os * i);
         let limit = m.p.powertrain.speed_limit_rad_s;
         if w_in > limit {
-            return Err(PlantError::OverSpeed { input_rad_s: w_in, limit_rad_s: limit });
+            return Err(PlantError::OverSpeed {
+                input_rad_s: w_in,
+                limit_rad_s: limit,
+            });
         }
 
         let mut s = PlantState::default();
@@ -459,7 +480,10 @@ impl Plant {
                 let x_sh = side * m.p.synchronizer.gear_position_m;
                 s.actuators[SELECT].position_m = m.p.select.gate_positions_m[g];
                 s.actuators[SHIFT].position_m = x_sh;
-                s.selector = SelectorState { finger_gate: Some(g), latched_gate: Some(g) };
+                s.selector = SelectorState {
+                    finger_gate: Some(g),
+                    latched_gate: Some(g),
+                };
                 s.sleeves[g] = SleeveState {
                     position_m: x_sh,
                     phase: SyncPhase::Engaged,
@@ -472,7 +496,10 @@ impl Plant {
             }
             _ => {
                 s.actuators[SELECT].position_m = m.p.select.gate_positions_m[0];
-                s.selector = SelectorState { finger_gate: Some(0), latched_gate: None };
+                s.selector = SelectorState {
+                    finger_gate: Some(0),
+                    latched_gate: None,
+                };
             }
         }
         for a in [SELECT, SHIFT] {
@@ -484,7 +511,11 @@ impl Plant {
         s.shafts.input_rad_s = w_in;
         s.shafts.output_rad_s = w_os;
         s.vehicle.speed_mps = speed;
-        let road_n = if m.dissipative { driveline::road_load_n(&m.p.vehicle, speed) } else { 0.0 };
+        let road_n = if m.dissipative {
+            driveline::road_load_n(&m.p.vehicle, speed)
+        } else {
+            0.0
+        };
         s.vehicle.road_load_n = road_n;
         let road_torque_os = road_n / m.w_os_per_mps;
         if let Some(i) = ratio {
@@ -498,9 +529,18 @@ impl Plant {
                 0.0
             };
             let needed = road_torque_os / i + damping * w_in;
-            s.clutch.torque_n_m = needed - if m.dissipative { h.engine_side_damping_n_m_s_per_rad * w_in } else { 0.0 };
+            s.clutch.torque_n_m = needed
+                - if m.dissipative {
+                    h.engine_side_damping_n_m_s_per_rad * w_in
+                } else {
+                    0.0
+                };
             let pt = &m.p.powertrain;
-            let overrun = if m.dissipative { driveline::overrun_torque_n_m(pt, w_in) } else { 0.0 };
+            let overrun = if m.dissipative {
+                driveline::overrun_torque_n_m(pt, w_in)
+            } else {
+                0.0
+            };
             let full = driveline::full_load_torque_n_m(pt, w_in);
             let span = full - overrun;
             if speed > 0.0 && span > 0.0 && m.p.driver.ki_per_m > 0.0 {
@@ -512,7 +552,12 @@ impl Plant {
         }
         s.driver.target_mps = trace.target_mps(0.0);
         s.driver.previous_error_mps = s.driver.target_mps - speed;
-        let mut plant = Self { m, s, trace, driver_mode: DriverMode::FollowTrace };
+        let mut plant = Self {
+            m,
+            s,
+            trace,
+            driver_mode: DriverMode::FollowTrace,
+        };
         plant.refresh_phases();
         Ok(plant)
     }
@@ -557,7 +602,11 @@ impl Plant {
     /// present position-dependent load (linkage friction ignored), V.
     pub fn holding_voltage_v(&self, actuator: usize) -> f64 {
         let loads = self.loads();
-        match (self.m.motors.get(actuator), loads.force_n.get(actuator), self.m.ratio_m_per_rad.get(actuator)) {
+        match (
+            self.m.motors.get(actuator),
+            loads.force_n.get(actuator),
+            self.m.ratio_m_per_rad.get(actuator),
+        ) {
             (Some(motor), Some(f), Some(r)) => motor.holding_voltage_v(r * f),
             _ => 0.0,
         }
@@ -587,7 +636,11 @@ impl Plant {
         let s = &self.s;
         let actuators = std::array::from_fn(|a| {
             let (magnetic_j, kinetic_j) = self.m.motors[a].energy_j(&s.actuators[a].motor);
-            ActuatorEnergy { magnetic_j, kinetic_j, potential_j: loads.potential_j[a] }
+            ActuatorEnergy {
+                magnetic_j,
+                kinetic_j,
+                potential_j: loads.potential_j[a],
+            }
         });
         let h = &self.m.p.shafts;
         let ke = |j: f64, w: f64| 0.5 * j * w * w;
@@ -618,7 +671,11 @@ impl Plant {
         let mut volts = [0.0; ACTUATORS];
         for (a, v) in volts.iter_mut().enumerate() {
             let cmd = inputs.voltage_v[a];
-            *v = if cmd.is_finite() { cmd.clamp(-supply, supply) } else { 0.0 };
+            *v = if cmd.is_finite() {
+                cmd.clamp(-supply, supply)
+            } else {
+                0.0
+            };
             if *v != cmd {
                 self.s.counters.voltage_clamped[a] += 1;
                 faults |= FAULT_VOLTAGE_CLAMPED;
@@ -632,20 +689,37 @@ impl Plant {
             DriverMode::FollowTrace => {
                 let target = self.trace.target_mps(t);
                 let accel = self.trace.target_accel_mps2(t);
-                driveline::driver_update(&self.m.p.driver, &mut self.s.driver, target, accel, self.s.vehicle.speed_mps, dt_s);
+                driveline::driver_update(
+                    &self.m.p.driver,
+                    &mut self.s.driver,
+                    target,
+                    accel,
+                    self.s.vehicle.speed_mps,
+                    dt_s,
+                );
             }
             DriverMode::Fixed(pedals) => {
                 self.s.driver.target_mps = self.trace.target_mps(t);
-                self.s.driver.pedals = Pedals { accel: pedals.accel.clamp(0.0, 1.0), brake: pedals.brake.clamp(0.0, 1.0) };
+                self.s.driver.pedals = Pedals {
+                    accel: pedals.accel.clamp(0.0, 1.0),
+                    brake: pedals.brake.clamp(0.0, 1.0),
+                };
             }
         }
         let rate = self.m.p.powertrain.torque_cut_rate_per_s * dt_s;
         let cut = &mut self.s.torque_source.cut_factor;
-        *cut = if inputs.torque_cut { (*cut - rate).max(0.0) } else { (*cut + rate).min(1.0) };
-        self.s.vehicle.brake_force_n = self.s.driver.pedals.brake * self.m.p.vehicle.brake_force_max_n;
+        *cut = if inputs.torque_cut {
+            (*cut - rate).max(0.0)
+        } else {
+            (*cut + rate).min(1.0)
+        };
+        self.s.vehicle.brake_force_n =
+            self.s.driver.pedals.brake * self.m.p.vehicle.brake_force_max_n;
 
         // dt / max_substep is at most 1 s / tiny; validated max_substep > 0 bounds it.
-        let n = (dt_s / self.m.p.integrator.max_substep_s).ceil().clamp(1.0, 1.0e6) as u32;
+        let n = (dt_s / self.m.p.integrator.max_substep_s)
+            .ceil()
+            .clamp(1.0, 1.0e6) as u32;
         let h = dt_s / f64::from(n);
         let mut clash_before = self.s.sleeves.map(|x| x.clashing);
         for _ in 0..n {
@@ -673,19 +747,26 @@ impl Plant {
         let m = &self.m;
         let p = &m.p;
         let s = &self.s;
-        let (k_c, c_c) = (p.contact.stiffness_n_per_m, if m.dissipative { p.contact.damping_n_s_per_m } else { 0.0 });
+        let (k_c, c_c) = (
+            p.contact.stiffness_n_per_m,
+            if m.dissipative {
+                p.contact.damping_n_s_per_m
+            } else {
+                0.0
+            },
+        );
         let mut l = Loads::default();
         let mech = [&p.mechanism.clutch, &p.mechanism.select, &p.mechanism.shift];
-        for a in 0..ACTUATORS {
+        for (a, mech_a) in mech.iter().enumerate() {
             let x = s.actuators[a].position_m;
-            let (f_lo, c_lo, e_lo) = contact(mech[a].stop_min_m - x, k_c, c_c);
-            let (f_hi, c_hi, e_hi) = contact(x - mech[a].stop_max_m, k_c, c_c);
+            let (f_lo, c_lo, e_lo) = contact(mech_a.stop_min_m - x, k_c, c_c);
+            let (f_hi, c_hi, e_hi) = contact(x - mech_a.stop_max_m, k_c, c_c);
             l.force_n[a] = f_hi - f_lo;
             l.viscous_n_s_per_m[a] = c_lo + c_hi;
             l.potential_j[a] = e_lo + e_hi;
             if m.dissipative {
-                l.viscous_n_s_per_m[a] += mech[a].viscous_friction_n_s_per_m;
-                l.coulomb_n[a] = mech[a].coulomb_friction_n;
+                l.viscous_n_s_per_m[a] += mech_a.viscous_friction_n_s_per_m;
+                l.coulomb_n[a] = mech_a.coulomb_friction_n;
             }
         }
 
@@ -704,7 +785,11 @@ impl Plant {
         let out_of_channel = x_sh.abs() > window;
         if out_of_channel {
             // The shift finger is in a gate: the selector is walled in by it.
-            if let Some(gate) = s.selector.latched_gate.and_then(|g| sel.gate_positions_m.get(g)) {
+            if let Some(gate) = s
+                .selector
+                .latched_gate
+                .and_then(|g| sel.gate_positions_m.get(g))
+            {
                 let (f_lo, c_lo, e_lo) = contact((gate - sel.gate_half_width_m) - x_sel, k_c, c_c);
                 let (f_hi, c_hi, e_hi) = contact(x_sel - (gate + sel.gate_half_width_m), k_c, c_c);
                 l.force_n[SELECT] += f_hi - f_lo;
@@ -712,7 +797,11 @@ impl Plant {
                 l.potential_j[SELECT] += e_lo + e_hi;
             }
         }
-        let active = if out_of_channel { s.selector.latched_gate } else { s.selector.finger_gate };
+        let active = if out_of_channel {
+            s.selector.latched_gate
+        } else {
+            s.selector.finger_gate
+        };
         l.active_sleeve = active;
 
         // Shift finger: detent on the shift shaft, gate plate, synchronizer.
@@ -730,7 +819,11 @@ impl Plant {
             }
             Some((g, sleeve)) => {
                 let side = if x_sh >= 0.0 { 1.0 } else { -1.0 };
-                let gear = if side > 0.0 { p.gears.sleeve_plus_gear[g] } else { p.gears.sleeve_minus_gear[g] };
+                let gear = if side > 0.0 {
+                    p.gears.sleeve_plus_gear[g]
+                } else {
+                    p.gears.sleeve_minus_gear[g]
+                };
                 if let Some(ratio) = m.gear_ratio(gear) {
                     let travel = x_sh.abs();
                     let travel_rate = side * s.actuators[SHIFT].speed_m_s;
@@ -757,7 +850,8 @@ impl Plant {
                         l.axial_force_n = y.index_force_n;
                         cone_cap = m.cone_torque_per_n_m * y.index_force_n;
                     }
-                    if !sleeve.engaged && (!sleeve.synchronized || slip.abs() > y.clash_speed_rad_s) {
+                    if !sleeve.engaged && (!sleeve.synchronized || slip.abs() > y.clash_speed_rad_s)
+                    {
                         // Dog teeth only admit a synchronized sleeve: otherwise they clash.
                         let (f, c, e) = contact(travel - y.dog_contact_m, k_c, c_c);
                         f_s += f;
@@ -767,7 +861,8 @@ impl Plant {
                     }
                     if sleeve.engaged && m.dissipative {
                         // Loaded dog flanks resist sliding out (torque cut needed).
-                        l.coulomb_n[SHIFT] += y.dog_friction * s.shafts.torsion_torque_n_m.abs() / y.dog_radius_m;
+                        l.coulomb_n[SHIFT] +=
+                            y.dog_friction * s.shafts.torsion_torque_n_m.abs() / y.dog_radius_m;
                     }
                     l.force_n[SHIFT] += side * f_s;
                     if cone_cap > 0.0 {
@@ -787,7 +882,7 @@ impl Plant {
         let diss = m.dissipative;
 
         // (2) Actuators.
-        for a in 0..ACTUATORS {
+        for (a, &volt) in volts.iter().enumerate() {
             let r = m.ratio_m_per_rad[a];
             let load = MotorLoad {
                 torque_n_m: r * loads.force_n[a],
@@ -796,7 +891,7 @@ impl Plant {
             };
             let act = &mut self.s.actuators[a];
             act.load_force_n = loads.force_n[a];
-            m.motors[a].step(&mut act.motor, volts[a], &load, h, diss);
+            m.motors[a].step(&mut act.motor, volt, &load, h, diss);
             act.speed_m_s = r * act.motor.speed_rad_s;
             act.position_m += h * act.speed_m_s;
         }
@@ -804,20 +899,29 @@ impl Plant {
         // (3) Shafts.
         let sh = &p.shafts;
         let v = &p.vehicle;
-        let (j_c, j_is, j_out) = (sh.engine_side_inertia_kg_m2, sh.input_shaft_inertia_kg_m2, m.j_out);
+        let (j_c, j_is, j_out) = (
+            sh.engine_side_inertia_kg_m2,
+            sh.input_shaft_inertia_kg_m2,
+            m.j_out,
+        );
         let st = &mut self.s.shafts;
         let engaged_ratio = m.gear_ratio(st.engaged_gear);
         let torsion = match engaged_ratio {
             Some(i) => {
-                let c = if diss { sh.torsion_damping_n_m_s_per_rad } else { 0.0 };
-                sh.torsion_stiffness_n_m_per_rad * st.twist_rad + c * (st.input_rad_s / i - st.output_rad_s)
+                let c = if diss {
+                    sh.torsion_damping_n_m_s_per_rad
+                } else {
+                    0.0
+                };
+                sh.torsion_stiffness_n_m_per_rad * st.twist_rad
+                    + c * (st.input_rad_s / i - st.output_rad_s)
             }
             None => 0.0,
         };
         st.torsion_torque_n_m = torsion;
         let pedal = self.s.driver.pedals.accel;
-        let t_in =
-            self.s.torque_source.cut_factor * driveline::demanded_torque_n_m(&p.powertrain, pedal, st.engine_rad_s, diss);
+        let t_in = self.s.torque_source.cut_factor
+            * driveline::demanded_torque_n_m(&p.powertrain, pedal, st.engine_rad_s, diss);
         self.s.torque_source.torque_n_m = t_in;
         let speed = st.output_rad_s / m.w_os_per_mps;
         let (b_c, b_is, road) = if diss {
@@ -840,12 +944,20 @@ impl Plant {
         // Friction contacts: Jacobian rows over (w_c, w_ics, w_os) and impulse bounds.
         let clutch_cl = &p.clutch;
         let normal = clutch_cl.spring_n_per_m * self.s.actuators[CLUTCH].position_m.max(0.0);
-        let mu = if self.s.clutch.mode == ClutchMode::Stuck { clutch_cl.mu_static } else { clutch_cl.mu_kinetic };
+        let mu = if self.s.clutch.mode == ClutchMode::Stuck {
+            clutch_cl.mu_static
+        } else {
+            clutch_cl.mu_kinetic
+        };
         let clutch_cap = mu * clutch_cl.faces * normal * clutch_cl.mean_radius_m;
         let (cone_ratio, cone_cap) = loads.cone.unwrap_or((1.0, 0.0));
         let rolling = if diss { v.road_load_a_n } else { 0.0 };
         let ground_cap = (rolling + self.s.vehicle.brake_force_n) / m.w_os_per_mps;
-        let rows = [[1.0, -1.0, 0.0], [0.0, 1.0 / cone_ratio, -1.0], [0.0, 0.0, 1.0]];
+        let rows = [
+            [1.0, -1.0, 0.0],
+            [0.0, 1.0 / cone_ratio, -1.0],
+            [0.0, 0.0, 1.0],
+        ];
         let bounds = [clutch_cap * h, cone_cap * h, ground_cap * h];
         let eff_mass: [f64; 3] = std::array::from_fn(|c| {
             let g = rows[c];
@@ -855,7 +967,11 @@ impl Plant {
         // Clutch (w_c, w_ics) and ground (w_os) share no speed, so one sweep solves them
         // exactly; only the cone couples both and needs repeated sweeps.
         let coupled = bounds[1] > 0.0 && (bounds[0] > 0.0 || bounds[2] > 0.0);
-        let sweeps = if coupled { p.integrator.friction_iterations } else { 1 };
+        let sweeps = if coupled {
+            p.integrator.friction_iterations
+        } else {
+            1
+        };
         for _ in 0..sweeps {
             for c in 0..3 {
                 if bounds[c] <= 0.0 {
@@ -896,7 +1012,11 @@ impl Plant {
         let vs = &mut self.s.vehicle;
         vs.speed_mps = w[2] / m.w_os_per_mps;
         vs.position_m += h * vs.speed_mps;
-        vs.road_load_n = if diss { driveline::road_load_n(v, vs.speed_mps) } else { 0.0 };
+        vs.road_load_n = if diss {
+            driveline::road_load_n(v, vs.speed_mps)
+        } else {
+            0.0
+        };
 
         // (4) Discrete modes.
         if let Some(g) = loads.active_sleeve {
@@ -936,20 +1056,28 @@ impl Plant {
             let is_active = active == Some(g);
             let sleeve = &mut self.s.sleeves[g];
             let x = sleeve.position_m;
-            let gear = if x >= 0.0 { p.gears.sleeve_plus_gear[g] } else { p.gears.sleeve_minus_gear[g] };
+            let gear = if x >= 0.0 {
+                p.gears.sleeve_plus_gear[g]
+            } else {
+                p.gears.sleeve_minus_gear[g]
+            };
             let ratio = self.m.gear_ratio(gear);
             let travel = x.abs();
             sleeve.gear = if travel > y.detent_width_m { gear } else { 0 };
             sleeve.slip_rad_s = ratio.map_or(0.0, |i| w_in / i - w_out);
             if ratio.is_none() || travel < y.ring_contact_m {
                 sleeve.synchronized = false;
-            } else if is_active && !sleeve.synchronized && sleeve.slip_rad_s.abs() < y.sync_speed_tolerance_rad_s {
+            } else if is_active
+                && !sleeve.synchronized
+                && sleeve.slip_rad_s.abs() < y.sync_speed_tolerance_rad_s
+            {
                 sleeve.synchronized = true;
             }
             let was_engaged = sleeve.engaged;
             sleeve.engaged = ratio.is_some()
                 && travel >= y.dog_contact_m
-                && (was_engaged || (sleeve.synchronized && sleeve.slip_rad_s.abs() <= y.clash_speed_rad_s));
+                && (was_engaged
+                    || (sleeve.synchronized && sleeve.slip_rad_s.abs() <= y.clash_speed_rad_s));
             if sleeve.engaged != was_engaged {
                 self.s.shafts.twist_rad = 0.0;
                 if sleeve.engaged {
@@ -976,13 +1104,22 @@ impl Plant {
     }
 }
 
-fn phase_of(sleeve: &SleeveState, travel: f64, has_gear: bool, y: &crate::params::SynchronizerParams) -> SyncPhase {
+fn phase_of(
+    sleeve: &SleeveState,
+    travel: f64,
+    has_gear: bool,
+    y: &crate::params::SynchronizerParams,
+) -> SyncPhase {
     if travel < y.detent_width_m {
         SyncPhase::Neutral
     } else if !has_gear || travel < y.ring_contact_m {
         SyncPhase::FreeTravel
     } else if sleeve.engaged {
-        if travel >= y.engaged_m { SyncPhase::Engaged } else { SyncPhase::DogEngagement }
+        if travel >= y.engaged_m {
+            SyncPhase::Engaged
+        } else {
+            SyncPhase::DogEngagement
+        }
     } else if sleeve.synchronized {
         SyncPhase::Indexing
     } else {
@@ -993,6 +1130,10 @@ fn phase_of(sleeve: &SleeveState, travel: f64, has_gear: bool, y: &crate::params
 impl Model {
     /// Ratio of gear `k` (1..=5), `None` for neutral or an unused side.
     fn gear_ratio(&self, gear: i32) -> Option<f64> {
-        usize::try_from(gear).ok().and_then(|k| k.checked_sub(1)).and_then(|k| self.p.gears.ratios.get(k)).copied()
+        usize::try_from(gear)
+            .ok()
+            .and_then(|k| k.checked_sub(1))
+            .and_then(|k| self.p.gears.ratios.get(k))
+            .copied()
     }
 }

@@ -60,7 +60,11 @@ impl SpeedTrace {
                 continue;
             }
             let cols: Vec<&str> = line.split(',').map(str::trim).collect();
-            let parse = |c: usize| cols.get(c).and_then(|s| s.parse::<f64>().ok()).filter(|v| v.is_finite());
+            let parse = |c: usize| {
+                cols.get(c)
+                    .and_then(|s| s.parse::<f64>().ok())
+                    .filter(|v| v.is_finite())
+            };
             match (parse(time_col), parse(speed_col)) {
                 (Some(t), Some(v)) => {
                     if time_s.last().is_some_and(|&last| t <= last) {
@@ -89,7 +93,9 @@ impl SpeedTrace {
         match self {
             Self::Constant(_) => None,
             Self::Table { time_s, speed_mps } => {
-                let upper = time_s.partition_point(|&x| x <= t_s).clamp(1, time_s.len().saturating_sub(1).max(1));
+                let upper = time_s
+                    .partition_point(|&x| x <= t_s)
+                    .clamp(1, time_s.len().saturating_sub(1).max(1));
                 let (t0, t1) = (time_s.get(upper - 1)?, time_s.get(upper)?);
                 let (v0, v1) = (speed_mps.get(upper - 1)?, speed_mps.get(upper)?);
                 Some((*t0, *t1, *v0, *v1))
@@ -124,7 +130,9 @@ impl SpeedTrace {
     pub fn duration_s(&self) -> f64 {
         match self {
             Self::Constant(_) => f64::INFINITY,
-            Self::Table { time_s, .. } => time_s.last().copied().unwrap_or(0.0) - time_s.first().copied().unwrap_or(0.0),
+            Self::Table { time_s, .. } => {
+                time_s.last().copied().unwrap_or(0.0) - time_s.first().copied().unwrap_or(0.0)
+            }
         }
     }
 }
@@ -137,12 +145,18 @@ mod tests {
     fn ftp75_matches_published_figures() {
         let t = SpeedTrace::ftp75().unwrap();
         assert_eq!(t.duration_s(), 1874.0);
-        let SpeedTrace::Table { time_s, speed_mps } = &t else { panic!("table") };
+        let SpeedTrace::Table { time_s, speed_mps } = &t else {
+            panic!("table")
+        };
         assert_eq!(time_s.len(), 1875);
         let max = speed_mps.iter().copied().fold(0.0, f64::max);
         assert!((max - 25.35).abs() < 0.01, "max {max}");
         // Distance by the trapezoid rule: 17.77 km (MODEL-NOTES).
-        let dist: f64 = time_s.windows(2).zip(speed_mps.windows(2)).map(|(t, v)| (t[1] - t[0]) * 0.5 * (v[0] + v[1])).sum();
+        let dist: f64 = time_s
+            .windows(2)
+            .zip(speed_mps.windows(2))
+            .map(|(t, v)| (t[1] - t[0]) * 0.5 * (v[0] + v[1]))
+            .sum();
         assert!((dist - 17_770.0).abs() < 30.0, "distance {dist}");
     }
 
@@ -154,7 +168,13 @@ mod tests {
         assert_eq!(t.target_mps(20.0), 5.0);
         assert_eq!(t.target_accel_mps2(3.0), 0.5);
         assert_eq!(t.target_accel_mps2(20.0), 0.0);
-        assert_eq!(SpeedTrace::from_csv("0,0\n0,1\n", 0, 1), Err(TraceError::NonMonotonic { line: 2 }));
-        assert!(matches!(SpeedTrace::from_csv("0,0\n1,x\n", 0, 1), Err(TraceError::Parse { line: 2, .. })));
+        assert_eq!(
+            SpeedTrace::from_csv("0,0\n0,1\n", 0, 1),
+            Err(TraceError::NonMonotonic { line: 2 })
+        );
+        assert!(matches!(
+            SpeedTrace::from_csv("0,0\n1,x\n", 0, 1),
+            Err(TraceError::Parse { line: 2, .. })
+        ));
     }
 }

@@ -7,13 +7,20 @@ use plant_rt::{InitialCondition, Plant, PlantInputs, PlantParams, SpeedTrace};
 
 /// Deterministic pseudo-random voltage pattern (64-bit LCG), exercising every actuator.
 fn inputs(k: u64) -> PlantInputs {
-    let mut x = k.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    let mut x = k
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
     let mut v = [0.0; 3];
     for slot in &mut v {
-        x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         *slot = ((x >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 60.0;
     }
-    PlantInputs { voltage_v: v, torque_cut: (k / 500) % 2 == 1 }
+    PlantInputs {
+        voltage_v: v,
+        torque_cut: (k / 500) % 2 == 1,
+    }
 }
 
 fn fingerprint(p: &Plant) -> String {
@@ -24,8 +31,15 @@ fn fingerprint(p: &Plant) -> String {
 fn two_plants_with_the_same_inputs_are_bit_identical() {
     let params = PlantParams::default_embedded();
     let make = || {
-        Plant::new(&params, &InitialCondition { gear: 2, vehicle_speed_mps: 8.0 }, SpeedTrace::ftp75().expect("ftp75"))
-            .expect("plant")
+        Plant::new(
+            &params,
+            &InitialCondition {
+                gear: 2,
+                vehicle_speed_mps: 8.0,
+            },
+            SpeedTrace::ftp75().expect("ftp75"),
+        )
+        .expect("plant")
     };
     let (mut a, mut b) = (make(), make());
     for k in 0..20_000 {

@@ -29,13 +29,28 @@ fn without_input_energy_only_decreases() {
         plant.step(&zero, DT);
         let e = plant.energy();
         // Every tick, each group separately (they exchange no work with each other).
-        assert!(e.actuators_j() <= last.actuators_j(), "tick {k}: actuators {} -> {}", last.actuators_j(), e.actuators_j());
-        assert!(e.shafts_j() <= last.shafts_j(), "tick {k}: shafts {} -> {}", last.shafts_j(), e.shafts_j());
+        assert!(
+            e.actuators_j() <= last.actuators_j(),
+            "tick {k}: actuators {} -> {}",
+            last.actuators_j(),
+            e.actuators_j()
+        );
+        assert!(
+            e.shafts_j() <= last.shafts_j(),
+            "tick {k}: shafts {} -> {}",
+            last.shafts_j(),
+            e.shafts_j()
+        );
         last = e;
     }
     // And it did dissipate: the clutch spring energy (8 J at 10 mm) is mostly gone.
     assert!(first.actuators[CLUTCH].potential_j > 7.9);
-    assert!(last.actuators_j() < 0.5 * first.actuators_j(), "{} of {}", last.actuators_j(), first.actuators_j());
+    assert!(
+        last.actuators_j() < 0.5 * first.actuators_j(),
+        "{} of {}",
+        last.actuators_j(),
+        first.actuators_j()
+    );
     assert!(last.shafts_j() < first.shafts_j());
 }
 
@@ -59,7 +74,10 @@ fn lossless_drift(h: f64) -> (f64, f64) {
         worst_act = worst_act.max((e.actuators_j() - a0).abs() / a0);
     }
     // The motion really happened: the select finger bounced off its gate walls.
-    assert!(reach > params.select.gate_half_width_m, "select reach {reach}");
+    assert!(
+        reach > params.select.gate_half_width_m,
+        "select reach {reach}"
+    );
     (worst_act, worst_total)
 }
 
@@ -67,7 +85,9 @@ fn lossless_drift(h: f64) -> (f64, f64) {
 fn lossless_energy_is_conserved_to_integrator_accuracy() {
     let (act_coarse, total_coarse) = lossless_drift(1e-4);
     let (act_fine, total_fine) = lossless_drift(1e-5);
-    eprintln!("drift h=1e-4: actuators {act_coarse:.2e} total {total_coarse:.2e}; h=1e-5: {act_fine:.2e} {total_fine:.2e}");
+    eprintln!(
+        "drift h=1e-4: actuators {act_coarse:.2e} total {total_coarse:.2e}; h=1e-5: {act_fine:.2e} {total_fine:.2e}"
+    );
     // Stated tolerance: 2 % of the actuators' stored energy and 0.01 % of the total at the
     // default 0.1 ms sub-step (measured 1.1 % / 0.002 %: the select finger's wall impacts,
     // w h = 0.06, dominate), and the error shrinks in proportion to the sub-step

@@ -10,8 +10,15 @@ use plant_rt::{ClutchMode, InitialCondition, Plant, PlantParams, SpeedTrace, Syn
 #[test]
 fn first_gear_at_5_mps_holds_with_the_clutch_holding_voltage() {
     let params = PlantParams::default_embedded();
-    let mut plant =
-        Plant::new(&params, &InitialCondition { gear: 1, vehicle_speed_mps: 5.0 }, SpeedTrace::Constant(5.0)).expect("plant");
+    let mut plant = Plant::new(
+        &params,
+        &InitialCondition {
+            gear: 1,
+            vehicle_speed_mps: 5.0,
+        },
+        SpeedTrace::Constant(5.0),
+    )
+    .expect("plant");
     let hold = plant.holding_voltage_v(CLUTCH);
     // R k_mech k_spring x / k_t = 0.36 * 3e-4 * 4000 / 0.076394 = 5.655 V.
     assert!((hold - 5.655).abs() < 0.01, "clutch holding voltage {hold}");
@@ -23,9 +30,16 @@ fn first_gear_at_5_mps_holds_with_the_clutch_holding_voltage() {
         let s = p.state();
         assert_eq!(s.clutch.mode, ClutchMode::Stuck);
         assert_eq!(s.sleeves[0].phase, SyncPhase::Engaged);
-        assert!((s.vehicle.speed_mps - 5.0).abs() < 1e-6, "speed {}", s.vehicle.speed_mps);
+        assert!(
+            (s.vehicle.speed_mps - 5.0).abs() < 1e-6,
+            "speed {}",
+            s.vehicle.speed_mps
+        );
         for a in 0..3 {
-            assert!((s.actuators[a].position_m - start.position_m[a]).abs() < 1e-7, "actuator {a} drifted");
+            assert!(
+                (s.actuators[a].position_m - start.position_m[a]).abs() < 1e-7,
+                "actuator {a} drifted"
+            );
         }
     });
     let end = plant.sensors();
@@ -40,6 +54,14 @@ fn first_gear_at_5_mps_holds_with_the_clutch_holding_voltage() {
     // constant, until linkage friction (20 N = 0.05 mm of spring travel) stops it.
     run(&mut plant, &volts([0.0, 0.0, 0.0]), 4000, |_| {});
     let s = plant.state();
-    assert!(s.actuators[CLUTCH].position_m < 1e-4, "clutch at {}", s.actuators[CLUTCH].position_m);
-    assert!(s.clutch.capacity_n_m < 4.0, "residual capacity {}", s.clutch.capacity_n_m);
+    assert!(
+        s.actuators[CLUTCH].position_m < 1e-4,
+        "clutch at {}",
+        s.actuators[CLUTCH].position_m
+    );
+    assert!(
+        s.clutch.capacity_n_m < 4.0,
+        "residual capacity {}",
+        s.clutch.capacity_n_m
+    );
 }

@@ -178,12 +178,13 @@ impl DenseIpm {
             }
             self.dz[i] = v / self.k[i * n + i];
         }
+        // L' x = y, column-oriented so that row i of L is read contiguously.
         for i in (0..n).rev() {
-            let mut v = self.dz[i];
-            for p in (i + 1)..n {
-                v -= self.k[p * n + i] * self.dz[p];
+            let xi = self.dz[i] / self.k[i * n + i];
+            self.dz[i] = xi;
+            for p in 0..i {
+                self.dz[p] -= self.k[i * n + p] * xi;
             }
-            self.dz[i] = v / self.k[i * n + i];
         }
     }
 
@@ -266,10 +267,11 @@ impl DenseIpm {
             let mut c = std::mem::take(&mut self.c);
             self.apply_g(&z, &mut c);
             self.c = c;
+            // H is symmetric: row i is column i, read contiguously.
             for i in 0..n {
                 let mut hz = 0.0;
-                for j in 0..n {
-                    hz += self.h[j * n + i] * z[j];
+                for (hv, zv) in self.h[i * n..(i + 1) * n].iter().zip(&z[..n]) {
+                    hz += hv * zv;
                 }
                 self.rd[i] = hz + self.f[i];
             }

@@ -264,6 +264,7 @@ impl CondensedQp {
         }
 
         // Hessian and gradient of the tracking term.
+        let unblocked = layout.block_len.iter().all(|&l| l == 1);
         self.h.iter_mut().for_each(|v| *v = 0.0);
         self.f.iter_mut().for_each(|v| *v = 0.0);
         for m in 0..NU {
@@ -283,6 +284,9 @@ impl CondensedQp {
                         acc_f += self.gy[self.gidx(m, k1, j, b1)] * e;
                     }
                     self.f[col] += q2 * acc_f;
+                    if unblocked {
+                        continue;
+                    }
                     for k2 in 0..NU {
                         if !self.coupled[m][k2] {
                             continue;
@@ -302,6 +306,9 @@ impl CondensedQp {
                     }
                 }
             }
+        }
+        if unblocked {
+            self.tracking_hessian_toeplitz(c);
         }
         // Input weight (towards the holding voltage) and input-rate weight.
         for a in 0..NU {
@@ -372,6 +379,62 @@ impl CondensedQp {
                 let free = -ct * kt * self.free[j][idx::SPEED[m]];
                 self.row_lo[r] = -1.0 - free;
                 self.row_hi[r] = 1.0 - free;
+            }
+        }
+    }
+
+    /// Tracking Hessian without move blocking: each response matrix is lower-triangular
+    /// Toeplitz (`G[j][b] = g[j - 1 - b]`), so each entry is a running sum along a diagonal:
+    /// O(N^2) per actuator pair instead of O(N^3).
+    fn tracking_hessian_toeplitz(&mut self, c: &QpConstants) {
+        let steps = self.free.len() - 1;
+        let n = self.n;
+        for m in 0..NU {
+            let q2 = 2.0 * c.output_weight_per_m2[m];
+            if q2 == 0.0 {
+                continue;
+            }
+            for k1 in 0..NU {
+                if !self.coupled[m][k1] {
+                    continue;
+                }
+                for k2 in 0..=k1 {
+                    if !self.coupled[m][k2] {
+                        continue;
+                    }
+                    // seq_k[t] = response at stage t+1 to block 0 of actuator k.
+                    let s1 = self.gidx(m, k1, 1, 0);
+                    let s2 = self.gidx(m, k2, 1, 0);
+                    let nb = self.nb;
+                    let seq = |base: usize, t: usize| self.gy[base + t * nb];
+                    // Entries (b1 of k1, b2 of k2) with b1 >= b2.
+                    for e in 0..steps {
+                        let mut acc = 0.0;
+                        for t in 0..(steps - e) {
+                            acc += seq(s1, t) * seq(s2, t + e);
+                            let b1 = steps - 1 - t;
+                            let (col, row) = (k1 * nb + b1, k2 * nb + b1 - e);
+                            if row <= col {
+                                self.h[col * n + row] += q2 * acc;
+                            }
+                        }
+                    }
+                    if k1 == k2 {
+                        continue;
+                    }
+                    // Entries with b1 < b2.
+                    for d in 1..steps {
+                        let mut acc = 0.0;
+                        for t in 0..(steps - d) {
+                            acc += seq(s1, t + d) * seq(s2, t);
+                            let b2 = steps - 1 - t;
+                            let (col, row) = (k1 * nb + b2 - d, k2 * nb + b2);
+                            if row <= col {
+                                self.h[col * n + row] += q2 * acc;
+                            }
+                        }
+                    }
+                }
             }
         }
     }

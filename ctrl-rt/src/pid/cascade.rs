@@ -136,7 +136,8 @@ impl ActuatorCascade {
         } else {
             hold_v + self.motor.back_emf_v_per_rad_s * speed_rad_s
         };
-        self.current.reset_bumpless(loop_output, current_a, current_a);
+        self.current
+            .reset_bumpless(loop_output, current_a, current_a);
     }
 
     /// One control step: reference and measurements in, armature voltage (V) out.
@@ -163,13 +164,9 @@ impl ActuatorCascade {
             Saturation::None => self.current.saturation(),
             saturated => saturated,
         };
-        let speed_reference = self.position.update_with(
-            reference_m,
-            position_m,
-            0.0,
-            inner_of_position,
-            dt_s,
-        );
+        let speed_reference =
+            self.position
+                .update_with(reference_m, position_m, 0.0, inner_of_position, dt_s);
         let current_reference = self.speed.update_with(
             speed_reference,
             speed_rad_s,

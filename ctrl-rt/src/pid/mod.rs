@@ -219,8 +219,8 @@ impl Pid {
         let increment = self.gains.ki * error * dt_s;
         let pushes_up = increment > 0.0;
         let pushes_down = increment < 0.0;
-        let inner_blocks =
-            (inner == Saturation::Upper && pushes_up) || (inner == Saturation::Lower && pushes_down);
+        let inner_blocks = (inner == Saturation::Upper && pushes_up)
+            || (inner == Saturation::Lower && pushes_down);
         let own_blocks = (self.saturation == Saturation::Upper && pushes_up)
             || (self.saturation == Saturation::Lower && pushes_down);
         let next = match self.anti_windup {
@@ -267,8 +267,8 @@ impl Pid {
         self.has_prev = true;
         if self.gains.ki > 0.0 {
             let wanted = output.clamp(self.out_min, self.out_max);
-            self.integral =
-                (wanted - self.gains.kp * (setpoint - measurement)).clamp(self.out_min, self.out_max);
+            self.integral = (wanted - self.gains.kp * (setpoint - measurement))
+                .clamp(self.out_min, self.out_max);
         }
     }
 }

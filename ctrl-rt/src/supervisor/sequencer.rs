@@ -268,7 +268,8 @@ impl Sequencer {
         ) else {
             return false;
         };
-        let in_position = (x - r).abs() <= tol && (w * k_mech).abs() <= self.tolerance.speed_m_per_s;
+        let in_position =
+            (x - r).abs() <= tol && (w * k_mech).abs() <= self.tolerance.speed_m_per_s;
         let gear_ok = match self.phase {
             ShiftPhase::ShiftOut => sensors.engaged_gear == 0,
             ShiftPhase::ShiftIn => self
@@ -383,7 +384,10 @@ impl Sequencer {
                 None => false,
             };
             if settled {
-                let next = self.phase.sequence_index().and_then(|i| SHIFT_SEQUENCE.get(i + 1));
+                let next = self
+                    .phase
+                    .sequence_index()
+                    .and_then(|i| SHIFT_SEQUENCE.get(i + 1));
                 match next {
                     Some(&next) => {
                         self.close_phase(sensors, now_s);

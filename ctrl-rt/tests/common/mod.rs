@@ -71,8 +71,9 @@ impl TestActuator {
         let v = v.clamp(-self.supply_v, self.supply_v);
         let h = dt / self.substeps as f64;
         for _ in 0..self.substeps {
-            let di = (v - self.resistance_ohm * self.current_a - self.k_v_per_rad_s * self.speed_rad_s)
-                / self.inductance_h;
+            let di =
+                (v - self.resistance_ohm * self.current_a - self.k_v_per_rad_s * self.speed_rad_s)
+                    / self.inductance_h;
             self.current_a += h * di;
             let torque = self.k_v_per_rad_s * self.current_a
                 - self.load_torque()

@@ -1,0 +1,187 @@
+//! Configuration of the controller process (TOML, every key required, unknown keys rejected).
+
+use serde::Deserialize;
+
+/// The default node configuration, with the reasoning for each value.
+pub const DEFAULT_NODE_TOML: &str = r#"# ctrl-rt process configuration (the calibration lives in ctrl.toml / mpc.toml).
+
+[wait]
+# How to wait for each state: "event" (sleep on the iceoryx2 state event; costs a wake-up
+# of tens of us, frees the core) or "busy-poll" (spin on the subscriber; ~2 us round trip,
+# one core at 100 %; do not combine with SCHED_FIFO unless RT throttling is off).
+strategy = "event"
+# Longest single sleep on the event, so signals and a vanished plant are noticed, ms.
+event_timeout_ms = 10.0
+
+[plant_watch]
+# No state for this long once running: the plant is gone; exit with a report, ms.
+plant_timeout_ms = 2000.0
+# No first state within this long after start: exit with a report, ms.
+startup_timeout_ms = 10000.0
+# Heartbeat period (the plant waits for one before it starts), ms.
+heartbeat_interval_ms = 20.0
+
+[real_time]
+# SCHED_FIFO priority 1..=99 (0 = normal scheduling).
+fifo_priority = 0
+# Pin to this CPU (-1 = no pinning).
+cpu = -1
+# Lock all memory.
+mlockall = false
+# Hold /dev/cpu_dma_latency at 0 us while running.
+cpu_dma_latency_zero = false
+"#;
+
+/// Errors of the node configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeConfigError {
+    /// Not valid TOML, a missing key or an unknown key.
+    #[error("ctrl node config: {0}")]
+    Parse(String),
+    /// A value out of range.
+    #[error("{key}: {reason}")]
+    Invalid {
+        /// Dotted key.
+        key: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// How the controller waits for states.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WaitStrategy {
+    /// Sleep on the iceoryx2 state event.
+    Event,
+    /// Spin on the subscriber.
+    BusyPoll,
+}
+
+/// `[wait]`.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WaitSection {
+    /// Event or busy-poll.
+    pub strategy: WaitStrategy,
+    /// Longest single sleep, ms.
+    pub event_timeout_ms: f64,
+}
+
+/// `[plant_watch]`.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantWatchSection {
+    /// Plant considered gone after this long without a state, ms.
+    pub plant_timeout_ms: f64,
+    /// Give up waiting for the first state after this, ms.
+    pub startup_timeout_ms: f64,
+    /// Heartbeat period, ms.
+    pub heartbeat_interval_ms: f64,
+}
+
+/// `[real_time]`.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RealTimeSection {
+    /// SCHED_FIFO priority (0 = off).
+    pub fifo_priority: i32,
+    /// CPU to pin to (-1 = none).
+    pub cpu: i64,
+    /// mlockall.
+    pub mlockall: bool,
+    /// Hold /dev/cpu_dma_latency at 0.
+    pub cpu_dma_latency_zero: bool,
+}
+
+/// The whole controller process configuration.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NodeConfig {
+    /// `[wait]`.
+    pub wait: WaitSection,
+    /// `[plant_watch]`.
+    pub plant_watch: PlantWatchSection,
+    /// `[real_time]`.
+    pub real_time: RealTimeSection,
+}
+
+fn positive(key: &'static str, v: f64) -> Result<(), NodeConfigError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(NodeConfigError::Invalid {
+            key,
+            reason: format!("must be > 0, got {v}"),
+        })
+    }
+}
+
+impl NodeConfig {
+    /// Parses and validates a TOML document.
+    pub fn from_toml_str(text: &str) -> Result<Self, NodeConfigError> {
+        let config: NodeConfig =
+            toml::from_str(text).map_err(|e| NodeConfigError::Parse(e.to_string()))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The embedded default.
+    pub fn default_embedded() -> Result<Self, NodeConfigError> {
+        Self::from_toml_str(DEFAULT_NODE_TOML)
+    }
+
+    /// Checks every value's range; the error names the key.
+    pub fn validate(&self) -> Result<(), NodeConfigError> {
+        positive("wait.event_timeout_ms", self.wait.event_timeout_ms)?;
+        positive("plant_watch.plant_timeout_ms", self.plant_watch.plant_timeout_ms)?;
+        positive(
+            "plant_watch.startup_timeout_ms",
+            self.plant_watch.startup_timeout_ms,
+        )?;
+        positive(
+            "plant_watch.heartbeat_interval_ms",
+            self.plant_watch.heartbeat_interval_ms,
+        )?;
+        if !(0..=99).contains(&self.real_time.fifo_priority) {
+            return Err(NodeConfigError::Invalid {
+                key: "real_time.fifo_priority",
+                reason: format!(
+                    "must be 0 (off) or 1..=99, got {}",
+                    self.real_time.fifo_priority
+                ),
+            });
+        }
+        if self.real_time.cpu < -1 {
+            return Err(NodeConfigError::Invalid {
+                key: "real_time.cpu",
+                reason: format!("must be -1 (none) or a CPU index, got {}", self.real_time.cpu),
+            });
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_default_parses() {
+        let c = NodeConfig::default_embedded().unwrap();
+        assert_eq!(c.wait.strategy, WaitStrategy::Event);
+    }
+
+    #[test]
+    fn bad_missing_and_unknown_keys_are_named() {
+        let t = DEFAULT_NODE_TOML.replace("plant_timeout_ms = 2000.0", "plant_timeout_ms = 0.0");
+        let e = NodeConfig::from_toml_str(&t).unwrap_err().to_string();
+        assert!(e.starts_with("plant_watch.plant_timeout_ms"), "{e}");
+        let t = DEFAULT_NODE_TOML.replace("event_timeout_ms = 10.0\n", "");
+        let e = NodeConfig::from_toml_str(&t).unwrap_err().to_string();
+        assert!(e.contains("event_timeout_ms"), "{e}");
+        let t = DEFAULT_NODE_TOML.replace("[wait]\n", "[wait]\nspin = true\n");
+        let e = NodeConfig::from_toml_str(&t).unwrap_err().to_string();
+        assert!(e.contains("spin"), "{e}");
+    }
+}

@@ -1,0 +1,192 @@
+//! The MPC's QP: unconstrained solution against a Cholesky solve, constraint satisfaction
+//! of returned plans, and agreement of the fast backend with Clarabel (condensed and sparse).
+
+use ctrl_rt::mpc::model::idx;
+use ctrl_rt::mpc::{
+    Backend, CondensedQp, ControlModel, Deadline, Discretization, FastCondensed, Formulation,
+    FrozenClock, HorizonLayout, InputVec, MpcConfig, QpConstants, QpProblem, QpSolver,
+    StepData, build_solver, step_data,
+};
+use ipc_types::Sensors;
+use nalgebra::{DMatrix, DVector};
+
+struct Rng(u64);
+impl Rng {
+    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        lo + (hi - lo) * ((z >> 11) as f64 / (1u64 << 53) as f64)
+    }
+    fn pick<T: Copy>(&mut self, v: &[T]) -> T {
+        v[(self.uniform(0.0, v.len() as f64) as usize).min(v.len() - 1)]
+    }
+}
+
+/// A random measurement and reference; every fourth one synchronizing with the clutch
+/// closed and slipping, so clutch and shift are coupled.
+fn random_input(m: &ControlModel, rng: &mut Rng, k: usize) -> (Sensors, [f64; 3], i32) {
+    let coupled = k % 4 == 0;
+    let x_sh = if coupled { rng.pick(&[-4.5e-3, 4.5e-3]) } else { rng.uniform(-9.8e-3, 9.8e-3) };
+    let engaged = if x_sh.abs() >= 6.12e-3 { if x_sh > 0.0 { 1 } else { 2 } } else { 0 };
+    let target = rng.pick(&[1, 2, 3, 4, 5]);
+    let w_os = rng.uniform(10.0, 150.0);
+    let w_ics = m.gear_ratio(target) * w_os + rng.uniform(-150.0, 150.0);
+    let sensors = Sensors {
+        position_m: [
+            if coupled { rng.uniform(1e-3, 10e-3) } else { rng.uniform(0.0, 10e-3) },
+            rng.uniform(0.0, 18e-3),
+            x_sh,
+        ],
+        motor_speed_rad_s: [rng.uniform(-240.0, 240.0), rng.uniform(-240.0, 240.0), rng.uniform(-240.0, 240.0)],
+        engine_speed_rad_s: w_ics + rng.pick(&[-80.0, 80.0]),
+        input_shaft_speed_rad_s: w_ics,
+        output_shaft_speed_rad_s: w_os,
+        vehicle_speed_mps: w_os / 4.06 * 0.3,
+        engaged_gear: engaged,
+        ..Sensors::default()
+    };
+    let reference = [rng.pick(&[0.0, 10e-3]), rng.pick(&[0.0, 9e-3, 18e-3]), rng.pick(&[-9.8e-3, 0.0, 9.8e-3])];
+    (sensors, reference, target)
+}
+
+struct Bench {
+    cfg: MpcConfig,
+    model: ControlModel,
+    layout: HorizonLayout,
+    constants: QpConstants,
+    qp: CondensedQp,
+}
+
+impl Bench {
+    fn new(cfg: MpcConfig) -> Self {
+        let layout = HorizonLayout::new(&cfg.mpc);
+        Self {
+            model: ControlModel::new(&cfg.model),
+            constants: QpConstants::new(&cfg.model, &cfg.mpc),
+            qp: CondensedQp::new(&layout),
+            layout,
+            cfg,
+        }
+    }
+    fn step(&mut self, s: &Sensors, r: [f64; 3], g: i32) -> StepData {
+        let st = step_data(&self.model, self.cfg.mpc.discretization, s, r, g, 1e-3, InputVec::from([3.0, -1.0, 2.0]));
+        self.qp.build(&self.layout, &self.constants, &st);
+        st
+    }
+    fn solver(&self, backend: Backend, formulation: Formulation) -> Box<dyn QpSolver> {
+        let mut c = self.cfg.clone();
+        c.mpc.backend = backend;
+        c.mpc.formulation = formulation;
+        build_solver(&c, &self.layout, &self.constants, &self.model).expect("solver")
+    }
+    fn solve(&self, solver: &mut dyn QpSolver, st: &StepData) -> Vec<f64> {
+        let p = QpProblem { layout: &self.layout, constants: &self.constants, step: st, condensed: &self.qp };
+        let rep = solver.solve(&p, &Deadline { clock: &FrozenClock, at_ns: None });
+        assert!(rep.status.is_solved(), "{} did not solve: {rep:?}", solver.name());
+        solver.solution().to_vec()
+    }
+}
+
+fn config(n: usize, blocks: Vec<usize>, disc: Discretization, rate: f64) -> MpcConfig {
+    let mut c = MpcConfig::default_config().expect("default");
+    c.mpc.horizon_steps = n;
+    c.mpc.move_blocks = blocks;
+    c.mpc.discretization = disc;
+    c.mpc.input_rate_weight_per_v2 = [rate; 3];
+    c
+}
+
+/// Simulates the discrete model under a plan and checks eq. 12-17 on it.
+fn assert_plan_feasible(b: &Bench, st: &StepData, z: &[f64]) {
+    let c = &b.constants;
+    let nb = b.layout.blocks();
+    let mut x = st.x0;
+    for j in 0..b.layout.steps {
+        let blk = b.layout.block_of_step[j];
+        let u = InputVec::from([0, 1, 2].map(|a| c.supply_v * z[a * nb + blk]));
+        for a in 0..3 {
+            assert!(u[a].abs() <= c.supply_v * (1.0 + 1e-9), "voltage {a} at {j}: {}", u[a]);
+            let w = x[idx::SPEED[a]];
+            let torque = c.torque_constant[a] * (u[a] - c.torque_constant[a] * w) / c.resistance_ohm[a];
+            assert!(torque.abs() <= c.torque_limit_n_m[a] * (1.0 + 1e-6) + 1e-9, "torque {a} at {j}: {torque}");
+        }
+        x = st.model.ad * x + st.model.bd * u + st.model.ed;
+        for a in 0..3 {
+            let bound = c.speed_limit_rad_s[a].max(st.x0[idx::SPEED[a]].abs());
+            let w = x[idx::SPEED[a]];
+            assert!(w.abs() <= bound * (1.0 + 1e-6), "speed {a} at {}: {w} > {bound}", j + 1);
+        }
+    }
+}
+
+#[test]
+fn unconstrained_plan_matches_cholesky_solve() {
+    let mut b = Bench::new(config(20, vec![], Discretization::Euler, 0.0));
+    // Small moves from rest: no constraint is active.
+    let sensors = Sensors { position_m: [5e-3, 4e-3, 0.0], ..Sensors::default() };
+    let st = b.step(&sensors, [5.02e-3, 4.03e-3, 0.02e-3], 0);
+    let n = b.qp.n;
+    let h = DMatrix::from_column_slice(n, n, &b.qp.h);
+    let f = DVector::from_column_slice(&b.qp.f);
+    let z_ref = h.cholesky().expect("H positive definite").solve(&(-f));
+    let g = DMatrix::from_row_slice(b.qp.m, n, &b.qp.g) * &z_ref;
+    for r in 0..b.qp.m {
+        assert!(g[r] > b.qp.row_lo[r] + 1e-3 && g[r] < b.qp.row_hi[r] - 1e-3, "row {r} active: premise broken");
+    }
+    assert!(z_ref.amax() < 0.99, "voltage bound active: premise broken");
+    for (backend, form) in [(Backend::Fast, Formulation::Condensed), (Backend::Clarabel, Formulation::Condensed), (Backend::Clarabel, Formulation::Sparse)] {
+        let mut s = b.solver(backend, form);
+        let z = b.solve(s.as_mut(), &st);
+        for i in 0..n {
+            assert!((z[i] - z_ref[i]).abs() <= 1e-6, "{}: z[{i}] {} vs {}", s.name(), z[i], z_ref[i]);
+        }
+    }
+}
+
+/// Agreement tolerance on the scaled plan (voltage / supply): 1e-4, i.e. 2.4 mV.
+const PLAN_TOL: f64 = 1e-4;
+
+fn agreement(cfg: MpcConfig, problems: usize, seed: u64) {
+    let mut b = Bench::new(cfg);
+    let mut fast = FastCondensed::new(&b.layout, &b.cfg.mpc.solver);
+    let mut cc = b.solver(Backend::Clarabel, Formulation::Condensed);
+    let mut cs = b.solver(Backend::Clarabel, Formulation::Sparse);
+    let mut rng = Rng(seed);
+    let mut split_counts = [0usize; 4];
+    for k in 0..problems {
+        let (s, r, g) = random_input(&b.model, &mut rng, k);
+        let st = b.step(&s, r, g);
+        let zf = b.solve(&mut fast, &st);
+        split_counts[fast.last_blocks()] += 1;
+        let zc = b.solve(cc.as_mut(), &st);
+        let zs = b.solve(cs.as_mut(), &st);
+        let (jf, jc) = (b.qp.objective(&zf), b.qp.objective(&zc));
+        assert!((jf - jc).abs() <= 1e-6 * (1.0 + jc.abs()), "problem {k}: objective fast {jf} vs clarabel {jc}");
+        for i in 0..zf.len() {
+            assert!((zf[i] - zc[i]).abs() <= PLAN_TOL, "problem {k}: fast z[{i}] {} vs clarabel {}", zf[i], zc[i]);
+            assert!((zs[i] - zc[i]).abs() <= PLAN_TOL, "problem {k}: sparse z[{i}] {} vs condensed {}", zs[i], zc[i]);
+        }
+        assert_plan_feasible(&b, &st, &zf);
+        assert_plan_feasible(&b, &st, &zc);
+    }
+    // Both the split (3 groups) and the coupled (2 groups) paths were exercised.
+    assert!(split_counts[3] > 0 && split_counts[2] > 0, "groups seen: {split_counts:?}");
+}
+
+#[test]
+fn fast_backend_matches_clarabel_euler_n20() {
+    agreement(config(20, vec![], Discretization::Euler, 0.0), 60, 1);
+}
+
+#[test]
+fn fast_backend_matches_clarabel_exact_with_rate_weight_n10() {
+    agreement(config(10, vec![], Discretization::Exact, 1e-3), 40, 2);
+}
+
+#[test]
+fn fast_backend_matches_clarabel_with_move_blocking() {
+    agreement(config(20, vec![1, 1, 2, 4, 4, 8], Discretization::Euler, 1e-4), 40, 3);
+}

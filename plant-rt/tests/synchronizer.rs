@@ -1,0 +1,226 @@
+//! Synchronizer: the sleeve is blocked at ring contact while the gear slips, engages only
+//! after synchronization, and synchronizes faster under a larger shift force.
+
+mod common;
+
+use common::{DT, plant_with, volts};
+use ipc_types::{CLUTCH, SELECT};
+use plant_rt::{ClutchMode, Pedals, Plant, PlantParams, SyncPhase};
+
+const SLEEVE_B: usize = 1;
+
+/// Coasting at 5 m/s in neutral with the clutch open and the input shaft at rest, the
+/// selector in gate B (gears 2/5): engaging 2nd must first spin the input shaft up to
+/// `w_os * 1.81`.
+fn coasting_in_gate_b(params: &PlantParams) -> Plant {
+    let mut plant = plant_with(params, 0, 5.0, Pedals::default());
+    let s = plant.state_mut();
+    s.actuators[CLUTCH].position_m = 0.0;
+    s.actuators[CLUTCH].motor.current_a = 0.0;
+    s.actuators[SELECT].position_m = params.select.gate_positions_m[SLEEVE_B];
+    s.selector.finger_gate = Some(SLEEVE_B);
+    plant
+}
+
+struct SyncRun {
+    /// Time from ring contact to synchronization, s.
+    sync_s: f64,
+    /// Mean axial cone force while synchronizing, N.
+    mean_axial_n: f64,
+    /// Slip when the ring first touched, rad/s.
+    initial_slip: f64,
+    engaged: bool,
+}
+
+fn shift_into_second(params: &PlantParams, shift_volts: f64) -> SyncRun {
+    let mut plant = coasting_in_gate_b(params);
+    let y = &params.synchronizer;
+    let inputs = volts([0.0, 0.0, shift_volts]);
+    let (mut contact_tick, mut synced_tick) = (None, None);
+    let (mut axial_sum, mut axial_n) = (0.0, 0);
+    let mut initial_slip = 0.0;
+    for k in 0..1500 {
+        plant.step(&inputs, DT);
+        let s = plant.state();
+        let sleeve = s.sleeves[SLEEVE_B];
+        let travel = sleeve.position_m;
+        assert_eq!(s.clutch.mode, ClutchMode::Open);
+        if sleeve.phase == SyncPhase::Synchronizing {
+            contact_tick.get_or_insert(k);
+            if contact_tick == Some(k) {
+                initial_slip = sleeve.slip_rad_s;
+            }
+            axial_sum += sleeve.axial_force_n;
+            axial_n += 1;
+        }
+        if sleeve.slip_rad_s.abs() > y.sync_speed_tolerance_rad_s && !sleeve.synchronized {
+            // Blocked: never past ring contact (plus contact penetration), never engaged.
+            assert!(
+                travel < y.ring_contact_m + 2e-4,
+                "tick {k}: sleeve at {travel} while slipping"
+            );
+            assert_eq!(
+                s.shafts.engaged_gear, 0,
+                "tick {k}: engaged before synchronization"
+            );
+        }
+        if sleeve.synchronized && synced_tick.is_none() {
+            synced_tick = Some(k);
+        }
+        if s.shafts.engaged_gear == 2 {
+            assert!(
+                sleeve.slip_rad_s.abs() <= y.clash_speed_rad_s,
+                "engaged with slip {}",
+                sleeve.slip_rad_s
+            );
+        }
+    }
+    let s = plant.state();
+    let engaged = s.shafts.engaged_gear == 2 && s.sleeves[SLEEVE_B].phase == SyncPhase::Engaged;
+    let (c, y) = (
+        contact_tick.expect("ring contact"),
+        synced_tick.expect("synchronized"),
+    );
+    SyncRun {
+        sync_s: (y - c) as f64 * DT,
+        mean_axial_n: axial_sum / f64::from(axial_n.max(1)),
+        initial_slip,
+        engaged,
+    }
+}
+
+#[test]
+fn sleeve_is_blocked_until_synchronized_then_engages() {
+    let params = PlantParams::default_embedded();
+    let run = shift_into_second(&params, 6.0);
+    assert!(
+        run.initial_slip < -50.0,
+        "gear 2 must start far below the output speed: {}",
+        run.initial_slip
+    );
+    assert!(run.engaged, "2nd gear engaged after synchronization");
+    assert!(run.sync_s > 0.005, "synchronizing took {} s", run.sync_s);
+}
+
+#[test]
+fn sync_time_falls_as_shift_force_rises_and_matches_the_cone_law() {
+    let params = PlantParams::default_embedded();
+    let y = &params.synchronizer;
+    let cone_per_n = y.cone_friction * y.cone_radius_m / y.cone_angle_deg.to_radians().sin();
+    // Slip dynamics of gear 2 vs the output shaft: input shaft referred to the output side
+    // (J_is i^2) in series with the car (J_out).
+    let v = &params.vehicle;
+    let i_fd = params.gears.final_drive_ratio;
+    let j_out = params.shafts.output_shaft_inertia_kg_m2
+        + (v.mass_kg * v.wheel_radius_m * v.wheel_radius_m + v.wheel_inertia_kg_m2) / (i_fd * i_fd);
+    let i2 = params.gears.ratios[1];
+    let j_gear = params.shafts.input_shaft_inertia_kg_m2 * i2 * i2;
+    let j_slip = 1.0 / (1.0 / j_gear + 1.0 / j_out);
+    let mut previous = f64::INFINITY;
+    for shift_volts in [3.0, 6.0, 12.0, 24.0] {
+        let run = shift_into_second(&params, shift_volts);
+        assert!(run.engaged, "{shift_volts} V: engaged");
+        assert!(
+            run.sync_s < previous,
+            "{shift_volts} V: {} s not faster than {previous} s",
+            run.sync_s
+        );
+        previous = run.sync_s;
+        eprintln!(
+            "{shift_volts} V: F_ax {:.0} N, slip {:.1} rad/s, sync {:.4} s",
+            run.mean_axial_n, run.initial_slip, run.sync_s
+        );
+        // Cone law: t = J_slip |dw| / (cone_per_n F_ax), with the measured mean axial force.
+        let predicted = j_slip * run.initial_slip.abs() / (cone_per_n * run.mean_axial_n);
+        assert!(
+            (run.sync_s - predicted).abs() < 0.15 * predicted + 2.0 * DT,
+            "{shift_volts} V: sync {} s vs cone law {predicted} s (F_ax {} N)",
+            run.sync_s,
+            run.mean_axial_n
+        );
+    }
+}
+
+/// Gate B, clutch engaged and the engine pushing (pedal 0.5), the input side starting at
+/// `input_rad_s`.
+fn engine_pushing(params: &PlantParams, input_rad_s: f64) -> Plant {
+    let mut plant = coasting_in_gate_b(params);
+    {
+        let x_cl = params.clutch.engaged_position_m;
+        let s = plant.state_mut();
+        s.actuators[CLUTCH].position_m = x_cl;
+        s.actuators[CLUTCH].motor.current_a =
+            params.mechanism.clutch.ratio_m_per_rad * params.clutch.spring_n_per_m * x_cl
+                / params.motor.clutch.torque_constant_n_m_per_a;
+        s.shafts.engine_rad_s = input_rad_s;
+        s.shafts.input_rad_s = input_rad_s;
+        s.clutch.mode = ClutchMode::Stuck;
+    }
+    plant.set_driver_mode(plant_rt::DriverMode::Fixed(Pedals {
+        accel: 0.5,
+        brake: 0.0,
+    }));
+    plant
+}
+
+#[test]
+fn sleeve_stays_blocked_while_the_engine_holds_the_slip() {
+    // The engine keeps the gear above the output speed: the cone (at 3 V, ~40 N m) cannot
+    // synchronize, so the sleeve must stay at the ring for the whole run.
+    let params = PlantParams::default_embedded();
+    let mut plant = engine_pushing(&params, 400.0);
+    let hold = plant.holding_voltage_v(CLUTCH);
+    let y = &params.synchronizer;
+    for k in 0..1000 {
+        plant.step(&volts([hold, 0.0, 3.0]), DT);
+        let s = plant.state();
+        let sleeve = s.sleeves[SLEEVE_B];
+        assert!(
+            sleeve.position_m < y.ring_contact_m + 2e-4,
+            "tick {k}: passed the ring at {}",
+            sleeve.position_m
+        );
+        assert!(sleeve.slip_rad_s > 100.0);
+        assert_eq!(s.shafts.engaged_gear, 0);
+        if k > 500 {
+            // 3 V moves the finger at ~12 mm/s: at the ring well within 0.5 s.
+            assert_eq!(sleeve.phase, SyncPhase::Synchronizing);
+            assert!(
+                sleeve.axial_force_n > 300.0,
+                "pressing the cone with {} N",
+                sleeve.axial_force_n
+            );
+        }
+    }
+}
+
+#[test]
+fn dog_teeth_clash_when_the_slip_returns_after_indexing() {
+    // The engine drives the input side up through the synchronous speed while the sleeve
+    // rests on the ring: the ring indexes at the zero crossing, but the slip grows again
+    // and the dog teeth refuse the sleeve (clash) instead of engaging.
+    let params = PlantParams::default_embedded();
+    let mut plant = engine_pushing(&params, 0.0);
+    let hold = plant.holding_voltage_v(CLUTCH);
+    let y = &params.synchronizer;
+    let mut indexed = false;
+    let mut clash_flagged = false;
+    for _ in 0..1000 {
+        plant.step(&volts([hold, 0.0, 3.0]), DT);
+        let s = plant.state();
+        let sleeve = s.sleeves[SLEEVE_B];
+        indexed |= sleeve.synchronized;
+        clash_flagged |= s.fault_flags & plant_rt::FAULT_DOG_CLASH != 0;
+        if sleeve.slip_rad_s.abs() > y.clash_speed_rad_s {
+            assert_eq!(
+                s.shafts.engaged_gear, 0,
+                "engaged with slip {}",
+                sleeve.slip_rad_s
+            );
+            assert!(sleeve.position_m < y.dog_contact_m + 2e-4);
+        }
+    }
+    assert!(indexed, "the ring indexed when the speeds crossed");
+    assert!(plant.state().counters.dog_clashes >= 1 && clash_flagged);
+    assert_eq!(plant.state().sleeves[SLEEVE_B].phase, SyncPhase::Indexing);
+}

@@ -1,0 +1,98 @@
+//! Closed-loop behaviour of plant + TCU in one process: the 1→2 shift with PID, determinism,
+//! and the FTP-75 drive cycle.
+
+use std::time::Duration;
+
+use amt_hil::{Report, RunSettings, Scenario, run_in_process};
+use ctrl_rt::{ControllerKind, CtrlConfig};
+use plant_rt::PlantParams;
+use tests::with_watchdog;
+
+fn run(settings: RunSettings) -> Report {
+    with_watchdog("closed loop", Duration::from_secs(900), move || {
+        let plant = PlantParams::default_embedded();
+        let ctrl = CtrlConfig::default_embedded().expect("embedded controller config");
+        run_in_process(&plant, &ctrl, &settings, std::io::sink())
+            .expect("run")
+            .0
+    })
+}
+
+const PHASES: [&str; 5] = [
+    "clutch_disengage",
+    "shift_out",
+    "select",
+    "shift_in",
+    "clutch_engage",
+];
+
+#[test]
+fn shift_1_2_with_pid_completes_every_phase() {
+    let report = run(RunSettings::new(Scenario::Shift12, ControllerKind::Pid));
+    println!("{}", report.summary_table());
+    let shift = report.shift.as_ref().expect("a shift started");
+    assert_eq!((shift.from_gear, shift.to_gear), (1, 2));
+    assert!(shift.completed, "shift not completed: {shift:?}");
+    assert!(!shift.aborted);
+    let names: Vec<&str> = shift.phases.iter().map(|p| p.name.as_str()).collect();
+    assert_eq!(names, PHASES, "phases out of order or missing");
+    // Each phase moves its actuator by the distance the geometry asks for (the paper's
+    // Table 3: about 10, 9.8, 9, 9.8, 10 mm), within the sequencer's tolerances.
+    let expected_mm = [10.0, 9.8, 9.0, 9.8, 10.0];
+    for (phase, want) in shift.phases.iter().zip(expected_mm) {
+        assert!(phase.duration_s > 0.0, "{phase:?}");
+        assert!(
+            (phase.distance_mm - want).abs() < 1.5,
+            "{}: travelled {:.2} mm, expected about {want} mm",
+            phase.name,
+            phase.distance_mm
+        );
+    }
+    let sum: f64 = shift.phases.iter().map(|p| p.duration_s).sum();
+    assert!((sum - shift.total_s).abs() < 1e-9);
+    // After the shift the new gear is held and tracking is tight.
+    assert_eq!(report.shifts.completed, 1);
+    assert!(report.rms_error_mm.clutch < 0.5, "{:?}", report.rms_error_mm);
+    assert!(report.rms_error_mm.select < 0.5, "{:?}", report.rms_error_mm);
+    assert!(report.rms_error_mm.shift < 0.5, "{:?}", report.rms_error_mm);
+    assert!(report.vehicle.gears_used.contains(&2));
+}
+
+#[test]
+fn shift_1_2_is_bit_reproducible() {
+    let a = run(RunSettings::new(Scenario::Shift12, ControllerKind::Pid));
+    let b = run(RunSettings::new(Scenario::Shift12, ControllerKind::Pid));
+    assert_eq!(a.trajectory_rows, b.trajectory_rows);
+    assert_eq!(a.trajectory_sha256.len(), 64);
+    assert_eq!(a.trajectory_sha256, b.trajectory_sha256);
+    // A different run gives a different hash (the hash does see the trajectory).
+    let mut other = RunSettings::new(Scenario::Shift12, ControllerKind::Pid);
+    other.controller_divisor = 2;
+    let c = run(other);
+    assert_ne!(a.trajectory_sha256, c.trajectory_sha256);
+}
+
+#[test]
+fn ftp75_with_pid_tracks_the_trace_and_uses_all_gears() {
+    let report = run(RunSettings::new(Scenario::Ftp75, ControllerKind::Pid));
+    println!("{}", report.summary_table());
+    println!(
+        "FTP-75 with PID: speed RMS error {:.3} m/s, max {:.3} m/s, {:.2} km, shifts {:?}",
+        report.vehicle.speed_rms_error_mps,
+        report.vehicle.speed_max_error_mps,
+        report.vehicle.distance_km,
+        report.shifts
+    );
+    assert!(report.duration_s > 1870.0);
+    assert_eq!(report.vehicle.gears_used, vec![1, 2, 3, 4, 5]);
+    // The cycle is 17.77 km; the driver follows it closely.
+    assert!((report.vehicle.distance_km - 17.77).abs() < 0.3, "{:?}", report.vehicle);
+    assert!(
+        report.vehicle.speed_rms_error_mps < 0.5,
+        "speed RMS error {:.3} m/s",
+        report.vehicle.speed_rms_error_mps
+    );
+    assert_eq!(report.shifts.aborted, 0, "{:?}", report.shifts);
+    assert!(report.shifts.completed >= 20, "{:?}", report.shifts);
+    assert_eq!(report.shifts.completed, report.shifts.started);
+}
