@@ -96,6 +96,8 @@ fn config(n: usize, blocks: Vec<usize>, disc: Discretization, rate: f64) -> MpcC
     c.mpc.move_blocks = blocks;
     c.mpc.discretization = disc;
     c.mpc.input_rate_weight_per_v2 = [rate; 3];
+    // Tight tolerances so that differences are the backends', not the stopping rules'.
+    c.mpc.solver.tolerance = 1e-10;
     c
 }
 
@@ -146,8 +148,10 @@ fn unconstrained_plan_matches_cholesky_solve() {
     }
 }
 
-/// Agreement tolerance on the scaled plan (voltage / supply): 1e-4, i.e. 2.4 mV.
-const PLAN_TOL: f64 = 1e-4;
+/// Agreement of the applied (first) input, scaled by the supply: 1e-4, i.e. 2.4 mV.
+const FIRST_TOL: f64 = 1e-4;
+/// Agreement of the whole plan in the Hessian norm, relative to sqrt(1 + |cost|).
+const HNORM_TOL: f64 = 1e-3;
 
 fn agreement(cfg: MpcConfig, problems: usize, seed: u64) {
     let mut b = Bench::new(cfg);
@@ -156,6 +160,7 @@ fn agreement(cfg: MpcConfig, problems: usize, seed: u64) {
     let mut cs = b.solver(Backend::Clarabel, Formulation::Sparse);
     let mut rng = Rng(seed);
     let mut split_counts = [0usize; 4];
+    let mut worst_first: f64 = 0.0;
     for k in 0..problems {
         let (s, r, g) = random_input(&b.model, &mut rng, k);
         let st = b.step(&s, r, g);
@@ -164,14 +169,35 @@ fn agreement(cfg: MpcConfig, problems: usize, seed: u64) {
         let zc = b.solve(cc.as_mut(), &st);
         let zs = b.solve(cs.as_mut(), &st);
         let (jf, jc) = (b.qp.objective(&zf), b.qp.objective(&zc));
+        if std::env::var("MPC_DEBUG").is_ok() { eprintln!("{k}: fast {jf:.9} cond {jc:.9} sparse {:.9}", b.qp.objective(&zs)); }
         assert!((jf - jc).abs() <= 1e-6 * (1.0 + jc.abs()), "problem {k}: objective fast {jf} vs clarabel {jc}");
-        for i in 0..zf.len() {
-            assert!((zf[i] - zc[i]).abs() <= PLAN_TOL, "problem {k}: fast z[{i}] {} vs clarabel {}", zf[i], zc[i]);
-            assert!((zs[i] - zc[i]).abs() <= PLAN_TOL, "problem {k}: sparse z[{i}] {} vs condensed {}", zs[i], zc[i]);
+        // The first input of each actuator is the one applied: it must agree closely. Late
+        // inputs barely move the cost (only the small input weight curves it there), so the
+        // whole plan is compared in the Hessian norm, the metric the solvers converge in.
+        let nb = b.layout.blocks();
+        for a in 0..3 {
+            let i = a * nb;
+            assert!((zf[i] - zc[i]).abs() <= FIRST_TOL, "problem {k}: fast u0[{a}] {} vs clarabel {}", zf[i], zc[i]);
+            assert!((zs[i] - zc[i]).abs() <= FIRST_TOL, "problem {k}: sparse u0[{a}] {} vs condensed {}", zs[i], zc[i]);
         }
+        let hnorm = |x: &[f64], y: &[f64]| {
+            let d: Vec<f64> = x.iter().zip(y).map(|(p, q)| p - q).collect();
+            let n = d.len();
+            let mut acc = 0.0;
+            for c in 0..n {
+                for r in 0..n {
+                    acc += d[r] * b.qp.h[c * n + r] * d[c];
+                }
+            }
+            acc.sqrt()
+        };
+        assert!(hnorm(&zf, &zc) <= HNORM_TOL * (1.0 + jc.abs()).sqrt(), "problem {k}: fast vs clarabel H-norm {}", hnorm(&zf, &zc));
+        assert!(hnorm(&zs, &zc) <= HNORM_TOL * (1.0 + jc.abs()).sqrt(), "problem {k}: sparse vs condensed H-norm {}", hnorm(&zs, &zc));
+        worst_first = worst_first.max((0..3).map(|a| (zf[a * nb] - zc[a * nb]).abs()).fold(0.0, f64::max));
         assert_plan_feasible(&b, &st, &zf);
         assert_plan_feasible(&b, &st, &zc);
     }
+    eprintln!("worst first-input difference: {:.2e} V", worst_first * 24.0);
     // Both the split (3 groups) and the coupled (2 groups) paths were exercised.
     assert!(split_counts[3] > 0 && split_counts[2] > 0, "groups seen: {split_counts:?}");
 }

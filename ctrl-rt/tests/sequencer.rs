@@ -93,7 +93,8 @@ fn shift_1_2_runs_the_phases_in_order_with_lookup_references() {
     assert_eq!((record.from_gear, record.to_gear), (1, 2));
     assert_eq!(record.outcome, ShiftOutcome::Completed);
     // Phases are contiguous, each takes time, and the distances match the geometry.
-    let expected_distance_mm = [9.5, 9.8, 9.0, 9.8, 9.5];
+    let clutch_travel_mm = (closed - open) * 1e3;
+    let expected_distance_mm = [clutch_travel_mm, 9.8, 9.0, 9.8, clutch_travel_mm];
     let mut t = record.start_s;
     for (phase, expected_mm) in record.phases.iter().zip(expected_distance_mm) {
         let phase = phase.expect("every phase reached");

@@ -1,0 +1,97 @@
+//! Zero heap allocation per control step after start-up, counted by a global allocator.
+//! This file is its own test binary; the counter is per thread so the harness's own
+//! threads do not count.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+mod mpc_common;
+
+use ctrl_rt::mpc::sim::upshift_plant;
+use ctrl_rt::mpc::{Backend, ControlModel, Formulation};
+use ctrl_rt::{ControlInput, Controller};
+use mpc_common::{config, controller};
+
+thread_local! {
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+struct Counting;
+
+// SAFETY: forwards to the system allocator; only adds a thread-local counter.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocations() -> u64 {
+    ALLOCATIONS.with(|c| c.get())
+}
+
+fn count_allocations_over_steps(backend: Backend, formulation: Formulation) -> u64 {
+    let cfg = config(backend, formulation);
+    let mut ctrl = controller(&cfg);
+    let mut plant = upshift_plant(ControlModel::new(&cfg.model), 5.0);
+    let mut step = |ctrl: &mut ctrl_rt::mpc::MpcController, reference_m: [f64; 3]| {
+        let sensors = plant.sensors();
+        let u = ctrl.update(&ControlInput {
+            sensors: &sensors,
+            reference_m,
+            target_gear: 2,
+            dt_s: 1e-3,
+        });
+        plant.step(u, 1e-3);
+    };
+    // Warm-up: the first solves may touch lazily initialized state.
+    for _ in 0..5 {
+        step(&mut ctrl, [0.0, 0.0, 9.8e-3]);
+    }
+    let before = allocations();
+    for _ in 0..200 {
+        step(&mut ctrl, [0.0, 0.0, 9.8e-3]);
+    }
+    for _ in 0..200 {
+        step(&mut ctrl, [0.0, 9e-3, -9.8e-3]);
+    }
+    let after = allocations();
+    assert_eq!(ctrl.stats().solves, 405);
+    after - before
+}
+
+#[test]
+fn fast_backend_does_not_allocate_per_step() {
+    assert_eq!(count_allocations_over_steps(Backend::Fast, Formulation::Condensed), 0);
+}
+
+// Clarabel 0.11 allocates once inside every `solve()`: its internal timer tree is cleared
+// at the start of a solve and the "IP iteration" timer's child map is re-created. Our own
+// code around it (data updates in place) allocates nothing: more than one allocation per
+// solve would be ours.
+const CLARABEL_TIMER_ALLOCS_PER_SOLVE: u64 = 1;
+
+#[test]
+fn clarabel_condensed_allocates_only_its_timer_per_step() {
+    let n = count_allocations_over_steps(Backend::Clarabel, Formulation::Condensed);
+    assert_eq!(n, 400 * CLARABEL_TIMER_ALLOCS_PER_SOLVE);
+}
+
+#[test]
+fn clarabel_sparse_allocates_only_its_timer_per_step() {
+    let n = count_allocations_over_steps(Backend::Clarabel, Formulation::Sparse);
+    assert_eq!(n, 400 * CLARABEL_TIMER_ALLOCS_PER_SOLVE);
+}
