@@ -76,11 +76,7 @@ pub fn random_inputs(cfg: &MpcConfig, count: usize, seed: u64) -> Vec<RecordedIn
             let speeds: [f64; 3] =
                 std::array::from_fn(|a| rng.uniform(-0.8, 0.8) * motors[a].speed_limit_rad_s);
             let sensors = Sensors {
-                position_m: [
-                    rng.uniform(0.0, 10e-3),
-                    rng.uniform(0.0, 18e-3),
-                    x_sh,
-                ],
+                position_m: [rng.uniform(0.0, 10e-3), rng.uniform(0.0, 18e-3), x_sh],
                 motor_speed_rad_s: speeds,
                 engine_speed_rad_s: w_ics + rng.uniform(-100.0, 100.0),
                 input_shaft_speed_rad_s: w_ics,

@@ -6,9 +6,9 @@ use anyhow::Context;
 use bench::{RecordedInput, random_inputs, record_upshift, unconstrained_solve};
 use clap::Parser;
 use ctrl_rt::mpc::{
-    Backend, CondensedQp, ControlModel, Deadline, Discretization, Formulation,
-    HorizonLayout, MonotonicClock, MpcConfig, MpcController, QpConstants, QpProblem,
-    SolveClock, build_solver, step_data,
+    Backend, CondensedQp, ControlModel, Deadline, Discretization, Formulation, HorizonLayout,
+    MonotonicClock, MpcConfig, MpcController, QpConstants, QpProblem, SolveClock, build_solver,
+    step_data,
 };
 use ctrl_rt::{ControlInput, Controller};
 use hdrhistogram::Histogram;
@@ -66,7 +66,12 @@ fn hist() -> anyhow::Result<Histogram<u64>> {
     Histogram::new_with_bounds(1, 10_000_000_000, 3).context("histogram")
 }
 
-fn config_for(base: &MpcConfig, backend: &str, horizon: usize, blocks: &[usize]) -> anyhow::Result<MpcConfig> {
+fn config_for(
+    base: &MpcConfig,
+    backend: &str,
+    horizon: usize,
+    blocks: &[usize],
+) -> anyhow::Result<MpcConfig> {
     let mut c = base.clone();
     c.mpc.horizon_steps = horizon;
     c.mpc.move_blocks = blocks.to_vec();
@@ -139,7 +144,11 @@ fn random_row(cfg: &MpcConfig, inputs: &[RecordedInput], name: &str) -> anyhow::
     Ok(row)
 }
 
-fn floor_row(cfg: &MpcConfig, inputs: &[RecordedInput], workload: &'static str) -> anyhow::Result<Row> {
+fn floor_row(
+    cfg: &MpcConfig,
+    inputs: &[RecordedInput],
+    workload: &'static str,
+) -> anyhow::Result<Row> {
     let model = ControlModel::new(&cfg.model);
     let layout = HorizonLayout::new(&cfg.mpc);
     let constants = QpConstants::new(&cfg.model, &cfg.mpc);
@@ -222,8 +231,19 @@ fn us(h: &Histogram<u64>, q: f64) -> f64 {
 fn print_rows(rows: &[Row]) {
     println!(
         "{:>3} {:<19} {:<8} {:>6} | {:>9} {:>9} {:>9} {:>9} | {:>5} {:>5} | {:>9} {:>10} {:>8}",
-        "N", "backend", "workload", "count", "p50 us", "p99 us", "p99.9 us", "max us",
-        "it50", "itmax", "build p50", "setup us", "unsolved"
+        "N",
+        "backend",
+        "workload",
+        "count",
+        "p50 us",
+        "p99 us",
+        "p99.9 us",
+        "max us",
+        "it50",
+        "itmax",
+        "build p50",
+        "setup us",
+        "unsolved"
     );
     for r in rows {
         println!(
@@ -249,7 +269,9 @@ fn parse_blocks(specs: &[String]) -> anyhow::Result<Vec<(usize, Vec<usize>)>> {
     specs
         .iter()
         .map(|s| {
-            let (n, list) = s.split_once(':').context("move block spec is N:l1,l2,...")?;
+            let (n, list) = s
+                .split_once(':')
+                .context("move block spec is N:l1,l2,...")?;
             let lens = list
                 .split(',')
                 .map(|v| v.trim().parse::<usize>())
@@ -310,7 +332,11 @@ fn main() -> anyhow::Result<()> {
         base.mpc.discretization,
         base.mpc.solver.tolerance,
         args.samples,
-        if replay.is_empty() { String::new() } else { format!(" + {} replay steps", replay.len()) }
+        if replay.is_empty() {
+            String::new()
+        } else {
+            format!(" + {} replay steps", replay.len())
+        }
     );
     print_rows(&rows);
     Ok(())

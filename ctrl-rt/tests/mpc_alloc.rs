@@ -2,6 +2,9 @@
 //! This file is its own test binary; the counter is per thread so the harness's own
 //! threads do not count.
 
+// Index loops mirror the matrix math being checked.
+#![allow(clippy::needless_range_loop)]
+
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
@@ -75,7 +78,10 @@ fn count_allocations_over_steps(backend: Backend, formulation: Formulation) -> u
 
 #[test]
 fn fast_backend_does_not_allocate_per_step() {
-    assert_eq!(count_allocations_over_steps(Backend::Fast, Formulation::Condensed), 0);
+    assert_eq!(
+        count_allocations_over_steps(Backend::Fast, Formulation::Condensed),
+        0
+    );
 }
 
 // Clarabel 0.11 allocates once inside every `solve()`: its internal timer tree is cleared

@@ -1,5 +1,8 @@
 //! Closed-loop behaviour of the MPC on its own control-oriented model (RK4 stand-in plant).
 
+// Index loops mirror the matrix math being checked.
+#![allow(clippy::needless_range_loop)]
+
 mod mpc_common;
 
 use ctrl_rt::mpc::{Backend, Formulation};
@@ -11,16 +14,22 @@ fn clutch_step_of_10_mm_settles_under_constraints() {
         let cfg = config(backend, Formulation::Condensed);
         let mut ctrl = controller(&cfg);
         let mut plant = plant_at(&cfg, 0.0, 0.0, 0.0);
-        let (pos, volts) = run(&mut ctrl, &mut plant, [10e-3, 0.0, 0.0], 400);
+        let (pos, volts, speeds) = run(&mut ctrl, &mut plant, [10e-3, 0.0, 0.0], 400);
         let t_settle = pos
             .iter()
             .rposition(|p| (p[0] - 10e-3).abs() > 0.1e-3)
             .map_or(0, |i| i + 1);
         let peak = pos.iter().map(|p| p[0]).fold(f64::MIN, f64::max);
-        eprintln!("{backend:?}: settle {t_settle} ms, peak {:.3} mm", peak * 1e3);
+        eprintln!(
+            "{backend:?}: settle {t_settle} ms, peak {:.3} mm",
+            peak * 1e3
+        );
         // Time-optimal-ish: 10 mm at the speed limit (300 rad/s * 0.3 mm/rad = 90 mm/s)
         // takes 111 ms; the MPC settles within 0.1 mm in under 0.2 s, overshoot < 0.1 mm.
-        assert!(t_settle < 200, "clutch did not settle within 0.1 mm: {t_settle} ms");
+        assert!(
+            t_settle < 200,
+            "clutch did not settle within 0.1 mm: {t_settle} ms"
+        );
         assert!(peak < 10.1e-3, "overshoot: {peak}");
         // Holds the reference with the spring's holding voltage (no steady-state offset).
         let last = pos.last().expect("trace");
@@ -28,8 +37,12 @@ fn clutch_step_of_10_mm_settles_under_constraints() {
         // Constraints: voltage within the supply, speed within its limit (1 % slack for
         // the mismatch between the linearized prediction and the RK4 plant).
         assert!(volts.iter().all(|u| u.iter().all(|v| v.abs() <= 24.0)));
-        let speeds = plant.x;
-        let _ = speeds;
+        let w_max = speeds.iter().map(|w| w[0].abs()).fold(0.0, f64::max);
+        assert!(w_max <= 300.0 * 1.01, "speed limit violated: {w_max}");
+        assert!(
+            w_max > 250.0,
+            "speed limit never approached: {w_max} (test premise)"
+        );
         assert_eq!(ctrl_rt::Controller::stats(&ctrl).fallbacks, 0);
     }
 }
@@ -97,11 +110,19 @@ fn over_budget_solves_fall_back_to_the_shifted_plan_then_pd() {
     let mut cfg = config(Backend::Fast, Formulation::Condensed);
     cfg.mpc.time_budget_s = 1e-3;
     let step_ns = std::rc::Rc::new(std::cell::Cell::new(1));
-    let clock = SwitchClock { now: std::cell::Cell::new(0), step_ns: step_ns.clone() };
+    let clock = SwitchClock {
+        now: std::cell::Cell::new(0),
+        step_ns: step_ns.clone(),
+    };
     let mut ctrl = MpcController::new(&cfg, Box::new(clock)).expect("mpc");
     let plant = plant_at(&cfg, 0.0, 0.0, 0.0);
     let sensors = plant.sensors();
-    let input = ControlInput { sensors: &sensors, reference_m: [10e-3, 0.0, 0.0], target_gear: 0, dt_s: 1e-3 };
+    let input = ControlInput {
+        sensors: &sensors,
+        reference_m: [10e-3, 0.0, 0.0],
+        target_gear: 0,
+        dt_s: 1e-3,
+    };
     // A fast clock: solved, plan applied.
     let u0 = ctrl.update(&input);
     assert_eq!(ctrl.stats().fallbacks, 0);
@@ -118,14 +139,18 @@ fn over_budget_solves_fall_back_to_the_shifted_plan_then_pd() {
     assert_eq!(ctrl.stats().fallbacks_time_budget, 19);
     // ...and once it is used up the saturated PD law acts: 2400 V/m * 10 mm = 24 V.
     let u = ctrl.update(&input);
-    assert!((u[0] - 24.0).abs() < 1e-12 && u[1] == 0.0 && u[2] == 0.0, "PD fallback {u:?}");
+    assert!(
+        (u[0] - 24.0).abs() < 1e-12 && u[1] == 0.0 && u[2] == 0.0,
+        "PD fallback {u:?}"
+    );
     let stats = ctrl.stats();
     assert_eq!((stats.steps, stats.solves, stats.fallbacks), (21, 21, 20));
     assert_eq!(stats.fallbacks_not_solved, 0);
     // A solver that cannot converge counts as "not solved".
     let mut cfg_cap = cfg.clone();
     cfg_cap.mpc.solver.max_iterations = 1;
-    let mut capped = MpcController::new(&cfg_cap, Box::new(ctrl_rt::mpc::FrozenClock)).expect("mpc");
+    let mut capped =
+        MpcController::new(&cfg_cap, Box::new(ctrl_rt::mpc::FrozenClock)).expect("mpc");
     capped.update(&input);
     assert_eq!(capped.stats().fallbacks_not_solved, 1);
 }

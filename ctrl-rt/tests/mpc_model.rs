@@ -1,6 +1,9 @@
 //! The control-oriented model: analytic Jacobians against finite differences, the two
 //! discretizations against each other and against fine integration, and the config.
 
+// Index loops mirror the matrix math being checked.
+#![allow(clippy::needless_range_loop)]
+
 use ctrl_rt::mpc::model::{ControlModel, InputVec, StateVec, idx};
 use ctrl_rt::mpc::{DEFAULT_MPC_TOML, Discretization, MpcConfig, MpcConfigError, discretize};
 
@@ -41,7 +44,11 @@ fn analytic_jacobians_match_central_differences() {
             for i in 0..8 {
                 let a = jac.a[(i, j)];
                 let tol = 1e-6 * (1.0 + a.abs().max(fd[i].abs()));
-                assert!((a - fd[i]).abs() <= tol, "A[{i},{j}] = {a}, fd {} at {op:?}", fd[i]);
+                assert!(
+                    (a - fd[i]).abs() <= tol,
+                    "A[{i},{j}] = {a}, fd {} at {op:?}",
+                    fd[i]
+                );
             }
         }
         for j in 0..3 {
@@ -76,14 +83,27 @@ fn motor_steady_state_speed_matches_back_emf() {
     let m = model();
     let x = StateVec::from([0.0, 0.0, 12.0 / 0.076394, 0.0, 0.0, 0.0, 0.0, 0.0]);
     let op = m.operating_point(&x, 0.0, 0, 0);
-    let dx = m.derivative(&op, &x, &InputVec::from([0.0, 12.0, 0.0]), &Default::default());
-    assert!(dx[idx::W_SEL].abs() < 1e-9, "select motor not at rest: {}", dx[idx::W_SEL]);
+    let dx = m.derivative(
+        &op,
+        &x,
+        &InputVec::from([0.0, 12.0, 0.0]),
+        &Default::default(),
+    );
+    assert!(
+        dx[idx::W_SEL].abs() < 1e-9,
+        "select motor not at rest: {}",
+        dx[idx::W_SEL]
+    );
     // Clutch held at 10 mm by the holding voltage: zero acceleration.
     let mut x = StateVec::zeros();
     x[idx::X_CL] = 10e-3;
     let u = m.holding_voltage(&op, &x, &[10e-3, 0.0, 0.0]);
     let dx = m.derivative(&op, &x, &u, &Default::default());
-    assert!(dx[idx::W_CL].abs() < 1e-9, "holding voltage does not hold: {}", dx[idx::W_CL]);
+    assert!(
+        dx[idx::W_CL].abs() < 1e-9,
+        "holding voltage does not hold: {}",
+        dx[idx::W_CL]
+    );
     assert!((u[0] - 0.36 / 0.076394 * 3e-4 * 4e5 * 10e-3).abs() < 1e-9);
 }
 
@@ -111,7 +131,12 @@ fn exact_discretization_matches_fine_integration_and_euler_converges() {
         let zoh = discretize(Discretization::Exact, &jac, &e, dt);
         let xe = zoh.ad * x + zoh.bd * u + zoh.ed;
         for i in 0..8 {
-            assert!((xe[i] - z[i]).abs() <= 1e-9 * (1.0 + z[i].abs()), "exact state {i}: {} vs {}", xe[i], z[i]);
+            assert!(
+                (xe[i] - z[i]).abs() <= 1e-9 * (1.0 + z[i].abs()),
+                "exact state {i}: {} vs {}",
+                xe[i],
+                z[i]
+            );
         }
         // Euler error falls linearly with the step.
         let err = |dt: f64| {
@@ -122,7 +147,10 @@ fn exact_discretization_matches_fine_integration_and_euler_converges() {
             (a - b).norm()
         };
         let (e1, e2) = (err(1e-4), err(0.5e-4));
-        assert!(e2 < 0.3 * e1, "Euler error not second order per step: {e1} -> {e2}");
+        assert!(
+            e2 < 0.3 * e1,
+            "Euler error not second order per step: {e1} -> {e2}"
+        );
     }
 }
 
@@ -135,7 +163,10 @@ fn default_config_parses_and_bad_values_name_their_key() {
         "spring_stiffness_n_per_m = -1.0",
     );
     let err = MpcConfig::from_toml_str(&bad).expect_err("negative stiffness rejected");
-    assert_eq!(err.to_string(), "model.clutch.spring_stiffness_n_per_m: must be > 0");
+    assert_eq!(
+        err.to_string(),
+        "model.clutch.spring_stiffness_n_per_m: must be > 0"
+    );
     let bad = DEFAULT_MPC_TOML.replace("horizon_steps = 20", "horizon_steps = 20\nhorizon = 3");
     match MpcConfig::from_toml_str(&bad) {
         Err(MpcConfigError::Parse(msg)) => assert!(msg.contains("horizon"), "{msg}"),
@@ -144,7 +175,10 @@ fn default_config_parses_and_bad_values_name_their_key() {
     let bad = DEFAULT_MPC_TOML.replace("move_blocks = []", "move_blocks = [5, 5]");
     let err = MpcConfig::from_toml_str(&bad).expect_err("blocks must sum to N");
     assert!(err.to_string().starts_with("mpc.move_blocks"), "{err}");
-    let bad = DEFAULT_MPC_TOML.replace("input_weight_per_v2 = [1.0e-4,", "input_weight_per_v2 = [0.0,");
+    let bad = DEFAULT_MPC_TOML.replace(
+        "input_weight_per_v2 = [1.0e-4,",
+        "input_weight_per_v2 = [0.0,",
+    );
     let err = MpcConfig::from_toml_str(&bad).expect_err("zero input weight rejected");
     assert!(err.to_string().contains("strictly convex"), "{err}");
 }

@@ -1,11 +1,14 @@
 //! The MPC's QP: unconstrained solution against a Cholesky solve, constraint satisfaction
 //! of returned plans, and agreement of the fast backend with Clarabel (condensed and sparse).
 
+// Index loops mirror the matrix math being checked.
+#![allow(clippy::needless_range_loop)]
+
 use ctrl_rt::mpc::model::idx;
 use ctrl_rt::mpc::{
     Backend, CondensedQp, ControlModel, Deadline, Discretization, FastCondensed, Formulation,
-    FrozenClock, HorizonLayout, InputVec, MpcConfig, QpConstants, QpProblem, QpSolver,
-    StepData, build_solver, step_data,
+    FrozenClock, HorizonLayout, InputVec, MpcConfig, QpConstants, QpProblem, QpSolver, StepData,
+    build_solver, step_data,
 };
 use ipc_types::Sensors;
 use nalgebra::{DMatrix, DVector};
@@ -28,19 +31,35 @@ impl Rng {
 /// A random measurement and reference; every fourth one synchronizing with the clutch
 /// closed and slipping, so clutch and shift are coupled.
 fn random_input(m: &ControlModel, rng: &mut Rng, k: usize) -> (Sensors, [f64; 3], i32) {
-    let coupled = k % 4 == 0;
-    let x_sh = if coupled { rng.pick(&[-4.5e-3, 4.5e-3]) } else { rng.uniform(-9.8e-3, 9.8e-3) };
-    let engaged = if x_sh.abs() >= 6.12e-3 { if x_sh > 0.0 { 1 } else { 2 } } else { 0 };
+    let coupled = k.is_multiple_of(4);
+    let x_sh = if coupled {
+        rng.pick(&[-4.5e-3, 4.5e-3])
+    } else {
+        rng.uniform(-9.8e-3, 9.8e-3)
+    };
+    let engaged = if x_sh.abs() >= 6.12e-3 {
+        if x_sh > 0.0 { 1 } else { 2 }
+    } else {
+        0
+    };
     let target = rng.pick(&[1, 2, 3, 4, 5]);
     let w_os = rng.uniform(10.0, 150.0);
     let w_ics = m.gear_ratio(target) * w_os + rng.uniform(-150.0, 150.0);
     let sensors = Sensors {
         position_m: [
-            if coupled { rng.uniform(1e-3, 10e-3) } else { rng.uniform(0.0, 10e-3) },
+            if coupled {
+                rng.uniform(1e-3, 10e-3)
+            } else {
+                rng.uniform(0.0, 10e-3)
+            },
             rng.uniform(0.0, 18e-3),
             x_sh,
         ],
-        motor_speed_rad_s: [rng.uniform(-240.0, 240.0), rng.uniform(-240.0, 240.0), rng.uniform(-240.0, 240.0)],
+        motor_speed_rad_s: [
+            rng.uniform(-240.0, 240.0),
+            rng.uniform(-240.0, 240.0),
+            rng.uniform(-240.0, 240.0),
+        ],
         engine_speed_rad_s: w_ics + rng.pick(&[-80.0, 80.0]),
         input_shaft_speed_rad_s: w_ics,
         output_shaft_speed_rad_s: w_os,
@@ -48,7 +67,11 @@ fn random_input(m: &ControlModel, rng: &mut Rng, k: usize) -> (Sensors, [f64; 3]
         engaged_gear: engaged,
         ..Sensors::default()
     };
-    let reference = [rng.pick(&[0.0, 10e-3]), rng.pick(&[0.0, 9e-3, 18e-3]), rng.pick(&[-9.8e-3, 0.0, 9.8e-3])];
+    let reference = [
+        rng.pick(&[0.0, 10e-3]),
+        rng.pick(&[0.0, 9e-3, 18e-3]),
+        rng.pick(&[-9.8e-3, 0.0, 9.8e-3]),
+    ];
     (sensors, reference, target)
 }
 
@@ -72,7 +95,15 @@ impl Bench {
         }
     }
     fn step(&mut self, s: &Sensors, r: [f64; 3], g: i32) -> StepData {
-        let st = step_data(&self.model, self.cfg.mpc.discretization, s, r, g, 1e-3, InputVec::from([3.0, -1.0, 2.0]));
+        let st = step_data(
+            &self.model,
+            self.cfg.mpc.discretization,
+            s,
+            r,
+            g,
+            1e-3,
+            InputVec::from([3.0, -1.0, 2.0]),
+        );
         self.qp.build(&self.layout, &self.constants, &st);
         st
     }
@@ -83,9 +114,24 @@ impl Bench {
         build_solver(&c, &self.layout, &self.constants, &self.model).expect("solver")
     }
     fn solve(&self, solver: &mut dyn QpSolver, st: &StepData) -> Vec<f64> {
-        let p = QpProblem { layout: &self.layout, constants: &self.constants, step: st, condensed: &self.qp };
-        let rep = solver.solve(&p, &Deadline { clock: &FrozenClock, at_ns: None });
-        assert!(rep.status.is_solved(), "{} did not solve: {rep:?}", solver.name());
+        let p = QpProblem {
+            layout: &self.layout,
+            constants: &self.constants,
+            step: st,
+            condensed: &self.qp,
+        };
+        let rep = solver.solve(
+            &p,
+            &Deadline {
+                clock: &FrozenClock,
+                at_ns: None,
+            },
+        );
+        assert!(
+            rep.status.is_solved(),
+            "{} did not solve: {rep:?}",
+            solver.name()
+        );
         solver.solution().to_vec()
     }
 }
@@ -110,16 +156,28 @@ fn assert_plan_feasible(b: &Bench, st: &StepData, z: &[f64]) {
         let blk = b.layout.block_of_step[j];
         let u = InputVec::from([0, 1, 2].map(|a| c.supply_v * z[a * nb + blk]));
         for a in 0..3 {
-            assert!(u[a].abs() <= c.supply_v * (1.0 + 1e-9), "voltage {a} at {j}: {}", u[a]);
+            assert!(
+                u[a].abs() <= c.supply_v * (1.0 + 1e-9),
+                "voltage {a} at {j}: {}",
+                u[a]
+            );
             let w = x[idx::SPEED[a]];
-            let torque = c.torque_constant[a] * (u[a] - c.torque_constant[a] * w) / c.resistance_ohm[a];
-            assert!(torque.abs() <= c.torque_limit_n_m[a] * (1.0 + 1e-6) + 1e-9, "torque {a} at {j}: {torque}");
+            let torque =
+                c.torque_constant[a] * (u[a] - c.torque_constant[a] * w) / c.resistance_ohm[a];
+            assert!(
+                torque.abs() <= c.torque_limit_n_m[a] * (1.0 + 1e-6) + 1e-9,
+                "torque {a} at {j}: {torque}"
+            );
         }
         x = st.model.ad * x + st.model.bd * u + st.model.ed;
         for a in 0..3 {
             let bound = c.speed_limit_rad_s[a].max(st.x0[idx::SPEED[a]].abs());
             let w = x[idx::SPEED[a]];
-            assert!(w.abs() <= bound * (1.0 + 1e-6), "speed {a} at {}: {w} > {bound}", j + 1);
+            assert!(
+                w.abs() <= bound * (1.0 + 1e-6),
+                "speed {a} at {}: {w} > {bound}",
+                j + 1
+            );
         }
     }
 }
@@ -128,7 +186,10 @@ fn assert_plan_feasible(b: &Bench, st: &StepData, z: &[f64]) {
 fn unconstrained_plan_matches_cholesky_solve() {
     let mut b = Bench::new(config(20, vec![], Discretization::Euler, 0.0));
     // Small moves from rest: no constraint is active.
-    let sensors = Sensors { position_m: [5e-3, 4e-3, 0.0], ..Sensors::default() };
+    let sensors = Sensors {
+        position_m: [5e-3, 4e-3, 0.0],
+        ..Sensors::default()
+    };
     let st = b.step(&sensors, [5.02e-3, 4.03e-3, 0.02e-3], 0);
     let n = b.qp.n;
     let h = DMatrix::from_column_slice(n, n, &b.qp.h);
@@ -136,14 +197,27 @@ fn unconstrained_plan_matches_cholesky_solve() {
     let z_ref = h.cholesky().expect("H positive definite").solve(&(-f));
     let g = DMatrix::from_row_slice(b.qp.m, n, &b.qp.g) * &z_ref;
     for r in 0..b.qp.m {
-        assert!(g[r] > b.qp.row_lo[r] + 1e-3 && g[r] < b.qp.row_hi[r] - 1e-3, "row {r} active: premise broken");
+        assert!(
+            g[r] > b.qp.row_lo[r] + 1e-3 && g[r] < b.qp.row_hi[r] - 1e-3,
+            "row {r} active: premise broken"
+        );
     }
     assert!(z_ref.amax() < 0.99, "voltage bound active: premise broken");
-    for (backend, form) in [(Backend::Fast, Formulation::Condensed), (Backend::Clarabel, Formulation::Condensed), (Backend::Clarabel, Formulation::Sparse)] {
+    for (backend, form) in [
+        (Backend::Fast, Formulation::Condensed),
+        (Backend::Clarabel, Formulation::Condensed),
+        (Backend::Clarabel, Formulation::Sparse),
+    ] {
         let mut s = b.solver(backend, form);
         let z = b.solve(s.as_mut(), &st);
         for i in 0..n {
-            assert!((z[i] - z_ref[i]).abs() <= 1e-6, "{}: z[{i}] {} vs {}", s.name(), z[i], z_ref[i]);
+            assert!(
+                (z[i] - z_ref[i]).abs() <= 1e-6,
+                "{}: z[{i}] {} vs {}",
+                s.name(),
+                z[i],
+                z_ref[i]
+            );
         }
     }
 }
@@ -169,16 +243,34 @@ fn agreement(cfg: MpcConfig, problems: usize, seed: u64) {
         let zc = b.solve(cc.as_mut(), &st);
         let zs = b.solve(cs.as_mut(), &st);
         let (jf, jc) = (b.qp.objective(&zf), b.qp.objective(&zc));
-        if std::env::var("MPC_DEBUG").is_ok() { eprintln!("{k}: fast {jf:.9} cond {jc:.9} sparse {:.9}", b.qp.objective(&zs)); }
-        assert!((jf - jc).abs() <= 1e-6 * (1.0 + jc.abs()), "problem {k}: objective fast {jf} vs clarabel {jc}");
+        if std::env::var("MPC_DEBUG").is_ok() {
+            eprintln!(
+                "{k}: fast {jf:.9} cond {jc:.9} sparse {:.9}",
+                b.qp.objective(&zs)
+            );
+        }
+        assert!(
+            (jf - jc).abs() <= 1e-6 * (1.0 + jc.abs()),
+            "problem {k}: objective fast {jf} vs clarabel {jc}"
+        );
         // The first input of each actuator is the one applied: it must agree closely. Late
         // inputs barely move the cost (only the small input weight curves it there), so the
         // whole plan is compared in the Hessian norm, the metric the solvers converge in.
         let nb = b.layout.blocks();
         for a in 0..3 {
             let i = a * nb;
-            assert!((zf[i] - zc[i]).abs() <= FIRST_TOL, "problem {k}: fast u0[{a}] {} vs clarabel {}", zf[i], zc[i]);
-            assert!((zs[i] - zc[i]).abs() <= FIRST_TOL, "problem {k}: sparse u0[{a}] {} vs condensed {}", zs[i], zc[i]);
+            assert!(
+                (zf[i] - zc[i]).abs() <= FIRST_TOL,
+                "problem {k}: fast u0[{a}] {} vs clarabel {}",
+                zf[i],
+                zc[i]
+            );
+            assert!(
+                (zs[i] - zc[i]).abs() <= FIRST_TOL,
+                "problem {k}: sparse u0[{a}] {} vs condensed {}",
+                zs[i],
+                zc[i]
+            );
         }
         let hnorm = |x: &[f64], y: &[f64]| {
             let d: Vec<f64> = x.iter().zip(y).map(|(p, q)| p - q).collect();
@@ -191,15 +283,30 @@ fn agreement(cfg: MpcConfig, problems: usize, seed: u64) {
             }
             acc.sqrt()
         };
-        assert!(hnorm(&zf, &zc) <= HNORM_TOL * (1.0 + jc.abs()).sqrt(), "problem {k}: fast vs clarabel H-norm {}", hnorm(&zf, &zc));
-        assert!(hnorm(&zs, &zc) <= HNORM_TOL * (1.0 + jc.abs()).sqrt(), "problem {k}: sparse vs condensed H-norm {}", hnorm(&zs, &zc));
-        worst_first = worst_first.max((0..3).map(|a| (zf[a * nb] - zc[a * nb]).abs()).fold(0.0, f64::max));
+        assert!(
+            hnorm(&zf, &zc) <= HNORM_TOL * (1.0 + jc.abs()).sqrt(),
+            "problem {k}: fast vs clarabel H-norm {}",
+            hnorm(&zf, &zc)
+        );
+        assert!(
+            hnorm(&zs, &zc) <= HNORM_TOL * (1.0 + jc.abs()).sqrt(),
+            "problem {k}: sparse vs condensed H-norm {}",
+            hnorm(&zs, &zc)
+        );
+        worst_first = worst_first.max(
+            (0..3)
+                .map(|a| (zf[a * nb] - zc[a * nb]).abs())
+                .fold(0.0, f64::max),
+        );
         assert_plan_feasible(&b, &st, &zf);
         assert_plan_feasible(&b, &st, &zc);
     }
     eprintln!("worst first-input difference: {:.2e} V", worst_first * 24.0);
     // Both the split (3 groups) and the coupled (2 groups) paths were exercised.
-    assert!(split_counts[3] > 0 && split_counts[2] > 0, "groups seen: {split_counts:?}");
+    assert!(
+        split_counts[3] > 0 && split_counts[2] > 0,
+        "groups seen: {split_counts:?}"
+    );
 }
 
 #[test]
@@ -214,5 +321,9 @@ fn fast_backend_matches_clarabel_exact_with_rate_weight_n10() {
 
 #[test]
 fn fast_backend_matches_clarabel_with_move_blocking() {
-    agreement(config(20, vec![1, 1, 2, 4, 4, 8], Discretization::Euler, 1e-4), 40, 3);
+    agreement(
+        config(20, vec![1, 1, 2, 4, 4, 8], Discretization::Euler, 1e-4),
+        40,
+        3,
+    );
 }

@@ -51,6 +51,8 @@ const MAX_NODES: usize = 8;
 /// Creates this process's node (iceoryx2's own signal handling off: we use
 /// [`crate::shutdown`]) after cleaning up dead nodes' resources.
 pub fn create_node(name: &str) -> Result<Node, IpcError> {
+    // iceoryx2 warns on stderr that no config file exists (the defaults are what we want).
+    iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
     let node_name = NodeName::new(name).map_err(|e| err(format!("node name {name}"), e))?;
     let node = NodeBuilder::new()
         .name(&node_name)

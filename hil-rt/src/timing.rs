@@ -313,7 +313,8 @@ impl TimingStats {
         }
     }
 
-    /// Writes one `.hlog` per metric into `dir` as `<prefix><metric>.hlog` (values in ns;
+    /// Writes one `.hlog` per metric that has samples into `dir` as `<prefix><metric>.hlog`
+    /// (values in ns;
     /// the max column is divided by 1000, i.e. µs). Standard HdrHistogram tools read them,
     /// e.g. `HistogramLogProcessor -i turnaround.hlog -outputValueUnitRatio 1000`.
     pub fn write_hlogs(
@@ -324,6 +325,9 @@ impl TimingStats {
     ) -> Result<Vec<PathBuf>, TimingError> {
         let mut written = Vec::with_capacity(METRICS.len());
         for m in METRICS {
+            if self.histogram(m).is_empty() {
+                continue;
+            }
             let path = dir.join(format!("{prefix}{}.hlog", m.name()));
             let err = |message: String| TimingError::Hlog {
                 path: path.clone(),
@@ -466,7 +470,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("hil-rt-hlog-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let files = stats.write_hlogs(&dir, "plant-", 2.5).unwrap();
-        assert_eq!(files.len(), 5);
+        assert_eq!(files.len(), 1, "only metrics with samples get a file");
         let turnaround = dir.join("plant-turnaround.hlog");
         let bytes = std::fs::read(&turnaround).unwrap();
         let mut found = 0;

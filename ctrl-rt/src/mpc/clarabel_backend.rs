@@ -7,8 +7,7 @@
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
-    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus,
-    SupportedConeT,
+    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 
 use super::clock::Deadline;
@@ -58,8 +57,12 @@ fn map_status(s: SolverStatus) -> QpStatus {
 }
 
 /// CSC matrix from (col, row, recipe) entries; returns the matrix and recipes in CSC order.
-fn csc_from<R: Copy>(m: usize, n: usize, mut e: Vec<(usize, usize, R)>) -> (CscMatrix<f64>, Vec<R>) {
-    e.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
+fn csc_from<R: Copy>(
+    m: usize,
+    n: usize,
+    mut e: Vec<(usize, usize, R)>,
+) -> (CscMatrix<f64>, Vec<R>) {
+    e.sort_by_key(|x| (x.0, x.1));
     let mut colptr = vec![0usize; n + 1];
     let mut rowval = Vec::with_capacity(e.len());
     for &(c, r, _) in &e {
@@ -71,7 +74,10 @@ fn csc_from<R: Copy>(m: usize, n: usize, mut e: Vec<(usize, usize, R)>) -> (CscM
     }
     let nnz = e.len();
     let recipes = e.into_iter().map(|x| x.2).collect();
-    (CscMatrix::new(m, n, colptr, rowval, vec![0.0; nnz]), recipes)
+    (
+        CscMatrix::new(m, n, colptr, rowval, vec![0.0; nnz]),
+        recipes,
+    )
 }
 
 /// A representative step for Clarabel's setup-time equilibration: the model linearized
@@ -133,8 +139,8 @@ impl ClarabelCondensed {
         for col in 0..n {
             for row in 0..=col {
                 let (a, b) = (act(row), act(col));
-                let linked = (0..NU)
-                    .any(|o| STRUCTURAL_COUPLING[o][a] && STRUCTURAL_COUPLING[o][b]);
+                let linked =
+                    (0..NU).any(|o| STRUCTURAL_COUPLING[o][a] && STRUCTURAL_COUPLING[o][b]);
                 if linked {
                     pe.push((col, row, CondRecipe::H(row, col)));
                 }
@@ -392,14 +398,28 @@ impl ClarabelSparse {
         let mut this = Self {
             solver: {
                 // Placeholder replaced below once the values are known.
-                let cones = [SupportedConeT::ZeroConeT(n_eq), SupportedConeT::NonnegativeConeT(m - n_eq)];
+                let cones = [
+                    SupportedConeT::ZeroConeT(n_eq),
+                    SupportedConeT::NonnegativeConeT(m - n_eq),
+                ];
                 let mut pp = p.clone();
                 let mut aa = a.clone();
                 let mut vals_p = vec![0.0; p_recipes.len()];
                 let mut vals_a = vec![0.0; a_recipes.len()];
                 let mut q = vec![0.0; n];
                 let mut bb = vec![0.0; m];
-                Self::fill(layout, c, step, nb, &p_recipes, &a_recipes, &mut vals_p, &mut vals_a, &mut q, &mut bb);
+                Self::fill(
+                    layout,
+                    c,
+                    step,
+                    nb,
+                    &p_recipes,
+                    &a_recipes,
+                    &mut vals_p,
+                    &mut vals_a,
+                    &mut q,
+                    &mut bb,
+                );
                 pp.nzval.copy_from_slice(&vals_p);
                 aa.nzval.copy_from_slice(&vals_a);
                 p.nzval.copy_from_slice(&vals_p);

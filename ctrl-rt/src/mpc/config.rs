@@ -74,7 +74,10 @@ impl MotorParams {
             &format!("{prefix}.mechanism_m_per_rad"),
             self.mechanism_m_per_rad,
         )?;
-        positive(&format!("{prefix}.speed_limit_rad_s"), self.speed_limit_rad_s)?;
+        positive(
+            &format!("{prefix}.speed_limit_rad_s"),
+            self.speed_limit_rad_s,
+        )?;
         positive(&format!("{prefix}.torque_limit_n_m"), self.torque_limit_n_m)
     }
 }

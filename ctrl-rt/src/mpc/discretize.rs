@@ -61,7 +61,8 @@ pub fn discretize(
         Discretization::Exact => {
             let mut m = SMatrix::<f64, NAUG, NAUG>::zeros();
             m.fixed_view_mut::<NX, NX>(0, 0).copy_from(&(jac.a * dt_s));
-            m.fixed_view_mut::<NX, NU>(0, NX).copy_from(&(jac.b1 * dt_s));
+            m.fixed_view_mut::<NX, NU>(0, NX)
+                .copy_from(&(jac.b1 * dt_s));
             m.fixed_view_mut::<NX, 1>(0, NX + NU).copy_from(&(e * dt_s));
             let ex = m.exp();
             let mut ad: StateMatrix = ex.fixed_view::<NX, NX>(0, 0).into_owned();

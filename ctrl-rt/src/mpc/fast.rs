@@ -329,16 +329,15 @@ impl DenseIpm {
             let a_aff = self.max_step();
             let mut gap_aff = 0.0;
             for ci in 0..t {
-                gap_aff += (self.sl[ci] + a_aff * self.dsl[ci]) * (self.ll[ci] + a_aff * self.dll[ci])
+                gap_aff += (self.sl[ci] + a_aff * self.dsl[ci])
+                    * (self.ll[ci] + a_aff * self.dll[ci])
                     + (self.su[ci] + a_aff * self.dsu[ci]) * (self.lu[ci] + a_aff * self.dlu[ci]);
             }
             let sigma = (gap_aff / gap).powi(3).clamp(0.0, 1.0);
             // Corrector with centring.
             for ci in 0..t {
-                self.rcl[ci] =
-                    self.sl[ci] * self.ll[ci] + self.dsl[ci] * self.dll[ci] - sigma * mu;
-                self.rcu[ci] =
-                    self.su[ci] * self.lu[ci] + self.dsu[ci] * self.dlu[ci] - sigma * mu;
+                self.rcl[ci] = self.sl[ci] * self.ll[ci] + self.dsl[ci] * self.dll[ci] - sigma * mu;
+                self.rcu[ci] = self.su[ci] * self.lu[ci] + self.dsu[ci] * self.dlu[ci] - sigma * mu;
             }
             self.direction();
             let alpha = (0.99 * self.max_step()).min(1.0);

@@ -21,6 +21,10 @@
 //! parallel all the time to be ready, and the shifted plan is better informed anyway.
 //! Every fallback is counted in [`Controller::stats`].
 
+// Dense numeric kernels index several arrays with one loop variable; index loops keep
+// them close to the math (and the float operation order explicit).
+#![allow(clippy::needless_range_loop)]
+
 pub mod clarabel_backend;
 pub mod clock;
 pub mod config;
@@ -36,9 +40,9 @@ use ipc_types::{ACTUATORS, Sensors};
 pub use clarabel_backend::{ClarabelCondensed, ClarabelSetupError, ClarabelSparse};
 pub use clock::{Deadline, FrozenClock, MonotonicClock, SolveClock, SteppingClock};
 pub use config::{
-    Backend, ClutchParams, ControlModelParams, DEFAULT_MPC_TOML, Discretization,
-    DrivelineParams, Formulation, FrictionParams, MotorParams, MpcConfig, MpcConfigError,
-    MpcSettings, SolverSettings, SynchronizerParams,
+    Backend, ClutchParams, ControlModelParams, DEFAULT_MPC_TOML, Discretization, DrivelineParams,
+    Formulation, FrictionParams, MotorParams, MpcConfig, MpcConfigError, MpcSettings,
+    SolverSettings, SynchronizerParams,
 };
 pub use discretize::{DiscreteModel, discretize};
 pub use fast::FastCondensed;
@@ -102,7 +106,8 @@ pub fn build_solver(
     model: &ControlModel,
 ) -> Result<Box<dyn QpSolver>, MpcBuildError> {
     let s = &config.mpc;
-    let rep = clarabel_backend::representative_step(model, constants, s.discretization, NOMINAL_DT_S);
+    let rep =
+        clarabel_backend::representative_step(model, constants, s.discretization, NOMINAL_DT_S);
     Ok(match (s.backend, s.formulation) {
         (Backend::Fast, _) => Box::new(FastCondensed::new(layout, &s.solver)),
         (Backend::Clarabel, Formulation::Condensed) => {
@@ -259,7 +264,8 @@ impl Controller for MpcController {
             self.u_prev,
         );
         if self.solver.needs_condensed() {
-            self.condensed.build(&self.layout, &self.constants, &self.step);
+            self.condensed
+                .build(&self.layout, &self.constants, &self.step);
         }
         let t0 = self.clock.now_ns();
         let budget_ns = (self.config.mpc.time_budget_s * 1e9) as u64;

@@ -253,15 +253,17 @@ impl ControlModel {
             - cl.emf_damping * x[idx::W_CL]
             - cl.inv_inertia * cl.mech * spring_n;
         dx[idx::X_CL] = cl.mech * x[idx::W_CL];
-        dx[idx::W_SEL] =
-            sel.volt_gain * u[1] - sel.emf_damping * x[idx::W_SEL] - sel.inv_inertia * sel.mech * d[0];
+        dx[idx::W_SEL] = sel.volt_gain * u[1]
+            - sel.emf_damping * x[idx::W_SEL]
+            - sel.inv_inertia * sel.mech * d[0];
         dx[idx::X_SEL] = sel.mech * x[idx::W_SEL];
         let (k_sync, k_sleeve) = self.gains(op);
         let slip = Self::slip_sync(op, x);
         let v_sh = sh.mech * x[idx::W_SH];
         let shift_load_n = p.synchronizer.drag_n_s_per_m * v_sh + d[1] + k_sleeve * slip;
-        dx[idx::W_SH] =
-            sh.volt_gain * u[2] - sh.emf_damping * x[idx::W_SH] - sh.inv_inertia * sh.mech * shift_load_n;
+        dx[idx::W_SH] = sh.volt_gain * u[2]
+            - sh.emf_damping * x[idx::W_SH]
+            - sh.inv_inertia * sh.mech * shift_load_n;
         dx[idx::X_SH] = v_sh;
         let t_cl = self.clutch_torque_per_m * x[idx::X_CL].max(0.0) * op.clutch_slip_sign;
         let j_is = p.driveline.input_shaft_inertia_kg_m2;
@@ -273,7 +275,11 @@ impl ControlModel {
             dx[idx::W_ICS] = i * dx[idx::W_OS];
         } else {
             let t_sync = k_sync * v_sh * slip;
-            let i = if op.synchronizing() { op.sync_ratio } else { 1.0 };
+            let i = if op.synchronizing() {
+                op.sync_ratio
+            } else {
+                1.0
+            };
             dx[idx::W_ICS] = (t_cl - t_sync / i) / j_is;
             dx[idx::W_OS] = (t_sync - d[2]) / j_os;
         }

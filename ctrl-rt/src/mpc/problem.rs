@@ -12,8 +12,11 @@ use super::model::{InputMatrix, InputVec, NU, StateVec, idx};
 /// Whether actuator `row`'s outputs can ever depend on actuator `col`'s input in the model:
 /// each on itself, and the shift actuator on the clutch (clutch torque moves the input
 /// shaft, whose speed loads the synchronizer).
-pub const STRUCTURAL_COUPLING: [[bool; NU]; NU] =
-    [[true, false, false], [false, true, false], [true, false, true]];
+pub const STRUCTURAL_COUPLING: [[bool; NU]; NU] = [
+    [true, false, false],
+    [false, true, false],
+    [true, false, true],
+];
 
 /// How the horizon's inputs are grouped into move blocks.
 #[derive(Clone, Debug, PartialEq, Eq)]

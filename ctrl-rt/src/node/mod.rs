@@ -9,6 +9,7 @@
 //! when the plant says the run is over, when the plant disappears (no state within
 //! `plant_watch.plant_timeout_ms`) or on SIGINT/SIGTERM.
 
+pub mod cli;
 pub mod config;
 pub mod run;
 

@@ -5,6 +5,9 @@ use ctrl_rt::mpc::sim::{ModelPlant, SleeveGears};
 use ctrl_rt::mpc::{Backend, ControlModel, Formulation, MpcConfig, MpcController, StateVec};
 use ctrl_rt::{ControlInput, Controller};
 
+/// Per-step values of the three actuators.
+pub type Trace = Vec<[f64; 3]>;
+
 /// The default configuration with a backend and formulation.
 pub fn config(backend: Backend, formulation: Formulation) -> MpcConfig {
     let mut c = MpcConfig::default_config().expect("default config");
@@ -19,13 +22,14 @@ pub fn controller(cfg: &MpcConfig) -> MpcController {
 }
 
 /// Runs `steps` control periods of 1 ms against the model plant with a fixed reference;
-/// returns the position trace `[step][actuator]` and the voltages.
+/// returns the position trace `[step][actuator]`, the voltages and the motor speeds.
 pub fn run(
     ctrl: &mut MpcController,
     plant: &mut ModelPlant,
     reference_m: [f64; 3],
     steps: usize,
-) -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
+) -> (Trace, Trace, Trace) {
+    let mut speed = Vec::with_capacity(steps);
     let mut pos = Vec::with_capacity(steps);
     let mut volts = Vec::with_capacity(steps);
     for _ in 0..steps {
@@ -39,8 +43,9 @@ pub fn run(
         plant.step(u, 1e-3);
         pos.push([plant.x[1], plant.x[3], plant.x[5]]);
         volts.push(u);
+        speed.push([plant.x[0], plant.x[2], plant.x[4]]);
     }
-    (pos, volts)
+    (pos, volts, speed)
 }
 
 /// The model plant at rest with the clutch at `x_cl`, sleeve at `x_sh`.

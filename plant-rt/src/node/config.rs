@@ -50,7 +50,8 @@ wake_lateness_budget_fraction = 0.2
 [safety]
 # Consecutive deadline misses (command held each time) before the safe state (0 V).
 max_consecutive_misses = 5
-# No valid command for this long: safe state, ms.
+# No valid command for this long of plant time (ticks x period, so a stall of the plant
+# process itself does not count against the controller): safe state, ms.
 watchdog_ms = 10.0
 # After a safe state, this many consecutive on-time answers re-attach the controller.
 reattach_ticks = 10

@@ -13,6 +13,7 @@
 //!   motor voltage: the clutch spring opens the clutch). `safety.reattach_ticks` on-time
 //!   answers in a row (e.g. from a restarted controller) end the safe state.
 
+pub mod cli;
 pub mod config;
 pub mod run;
 

@@ -212,7 +212,7 @@ pub struct PlantNode {
     stats: TimingStats,
     budget: DeadlineBudget,
     window_ns: u64,
-    watchdog_ns: u64,
+    watchdog_ticks: u64,
     ticker: Option<Ticker>,
     log: TrajectoryLog,
     shutdown: ShutdownFlag,
@@ -221,7 +221,6 @@ pub struct PlantNode {
     safe_reason: Option<SafetyReason>,
     consecutive_misses: u32,
     good_streak: u32,
-    last_command_ns: u64,
     last_command_tick: u64,
     safety: SafetyReport,
     pending: [Option<(u64, u64)>; PENDING_MISSES],
@@ -274,7 +273,10 @@ impl PlantNode {
         safety.events.reserve(MAX_SAFETY_EVENTS);
         safety.controller_pids.reserve(16);
         Ok(Self {
-            watchdog_ns: (config.safety.watchdog_ms * 1e6) as u64,
+            // At least one tick, rounded up: "no command for watchdog_ms of plant time".
+            watchdog_ticks: ((config.safety.watchdog_ms * 1e-3 * config.run.rate_hz).ceil()
+                as u64)
+                .max(1),
             config,
             spec_ticks: spec.ticks,
             run_prefix: spec.run_prefix,
@@ -294,7 +296,6 @@ impl PlantNode {
             safe_reason: None,
             consecutive_misses: 0,
             good_streak: 0,
-            last_command_ns: 0,
             last_command_tick: 0,
             safety,
             pending: [None; PENDING_MISSES],
@@ -361,7 +362,6 @@ impl PlantNode {
         }
         self.publish_control(RUN_RUNNING)?;
         self.started_ns = monotonic_now_ns();
-        self.last_command_ns = self.started_ns;
         Ok(())
     }
 
@@ -453,9 +453,8 @@ impl PlantNode {
         self.push_event(event);
     }
 
-    fn accept(&mut self, c: &ActuatorCommand, now_ns: u64) {
+    fn accept(&mut self, c: &ActuatorCommand) {
         self.consecutive_misses = 0;
-        self.last_command_ns = now_ns;
         self.last_command_tick = self.tick;
         self.applied = Applied::from_command(c);
         self.note_pid(c.controller_pid);
@@ -587,7 +586,7 @@ impl PlantNode {
                 if c.answers_tick == self.tick {
                     let now = monotonic_now_ns();
                     self.record_answer(&c, now);
-                    self.accept(&c, now);
+                    self.accept(&c);
                     return Ok(TickOutcome::Continue);
                 }
             }
@@ -652,7 +651,7 @@ impl PlantNode {
                 }
             }
             match answer {
-                Some((c, now)) => self.accept(&c, now),
+                Some((c, _)) => self.accept(&c),
                 None => {
                     self.stats.count_miss();
                     self.consecutive_misses += 1;
@@ -667,7 +666,9 @@ impl PlantNode {
                 }
             }
         }
-        if monotonic_now_ns().saturating_sub(self.last_command_ns) > self.watchdog_ns {
+        // Counted in plant ticks (simulated time), so a stall of the plant process itself is
+        // not blamed on the controller.
+        if self.tick.saturating_sub(self.last_command_tick) >= self.watchdog_ticks {
             self.enter_safe_state(SafetyReason::Watchdog);
         }
         Ok(())
@@ -707,13 +708,6 @@ impl PlantNode {
             if slot.take().is_some() {
                 self.stats.attribute(MissCause::NoCommand);
             }
-        }
-        if self.config.run.mode == RunMode::RealTime
-            && monotonic_now_ns().saturating_sub(self.last_command_ns) > self.watchdog_ns
-            && !self.in_safe_state
-            && outcome != TickOutcome::Finished
-        {
-            self.enter_safe_state(SafetyReason::Watchdog);
         }
         let (trajectory, dropped) = match self.log {
             TrajectoryLog::Direct(w) => (w.finish()?.0, 0),

@@ -1,0 +1,316 @@
+//! The `plant-rt` command line (used by `src/main.rs` and by the `amt-hil` launcher, which
+//! can run the plant process from its own executable).
+
+use std::ffi::OsString;
+use std::fs::{self, File};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use clap::{Parser, ValueEnum};
+use hil_rt::ShutdownFlag;
+
+use super::{
+    CommandWait, DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, NodeError, PlantNode,
+    PlantRunSpec, RunMode, TickOutcome,
+};
+use crate::{InitialCondition, ParamsError, PlantParams, SpeedTrace, TraceError};
+
+/// Exit code when the controller stopped answering (lock-step).
+pub const EXIT_CONTROLLER_LOST: i32 = 3;
+/// Exit code for a failed run (error printed on stderr).
+pub const EXIT_ERROR: i32 = 1;
+
+/// Errors of the plant command line.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A flag value is wrong.
+    #[error("{0}")]
+    Usage(String),
+    /// The node configuration is invalid.
+    #[error("{0}")]
+    NodeConfig(#[from] NodeConfigError),
+    /// The plant parameters are invalid.
+    #[error("plant parameters: {0}")]
+    Params(#[from] ParamsError),
+    /// The speed trace could not be loaded.
+    #[error("speed trace: {0}")]
+    Trace(#[from] TraceError),
+    /// The run failed.
+    #[error("{0}")]
+    Node(#[from] NodeError),
+    /// Signal handlers could not be installed.
+    #[error("{0}")]
+    Signal(#[from] hil_rt::shutdown::SignalError),
+    /// The report could not be serialized.
+    #[error("report: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> CliError + '_ {
+    move |source| CliError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum ModeArg {
+    LockStep,
+    RealTime,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum WaitArg {
+    BusyPoll,
+    Event,
+}
+
+/// The AMT plant process: publishes sensors, applies the controller's voltages.
+#[derive(Debug, Parser)]
+#[command(name = "plant-rt", version, about)]
+pub struct Cli {
+    /// iceoryx2 run prefix shared with ctrl-rt (1-48 chars of A-Z a-z 0-9 _ - .).
+    #[arg(long)]
+    run_prefix: String,
+    /// Node configuration (TOML) [default: embedded, see --print-default-config].
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Plant parameters (TOML) [default: the embedded plant-rt/config/plant.toml].
+    #[arg(long)]
+    plant_config: Option<PathBuf>,
+    /// Gear engaged at t = 0.
+    #[arg(long, default_value_t = 1)]
+    initial_gear: i32,
+    /// Vehicle speed at t = 0, m/s.
+    #[arg(long, default_value_t = 0.0)]
+    initial_speed_mps: f64,
+    /// Driver target: `constant:<m/s>` or `ftp75`.
+    #[arg(long, default_value = "ftp75")]
+    trace: String,
+    /// Simulated duration, s [default: the trace's length; required for constant traces].
+    #[arg(long)]
+    duration_s: Option<f64>,
+    /// Output folder for trajectory.csv, plant-report.json and plant-*.hlog.
+    #[arg(long)]
+    out: PathBuf,
+    /// Hash the trajectory but do not write trajectory.csv.
+    #[arg(long)]
+    no_csv: bool,
+    /// Print the default node configuration and exit.
+    #[arg(long)]
+    print_default_config: bool,
+    /// Override run.mode.
+    #[arg(long, value_enum)]
+    mode: Option<ModeArg>,
+    /// Override run.rate_hz.
+    #[arg(long)]
+    rate_hz: Option<f64>,
+    /// Override run.controller_divisor.
+    #[arg(long)]
+    controller_divisor: Option<u32>,
+    /// Override run.log_every_ticks.
+    #[arg(long)]
+    log_every: Option<u32>,
+    /// Override run.startup_timeout_ms.
+    #[arg(long)]
+    startup_timeout_ms: Option<f64>,
+    /// Override real_time.command_wait.
+    #[arg(long, value_enum)]
+    command_wait: Option<WaitArg>,
+    /// Override real_time.busy_wait_us.
+    #[arg(long)]
+    busy_wait_us: Option<f64>,
+    /// Override real_time.fifo_priority (0 = off).
+    #[arg(long)]
+    fifo_priority: Option<i32>,
+    /// Override real_time.cpu (-1 = no pinning).
+    #[arg(long, allow_hyphen_values = true)]
+    cpu: Option<i64>,
+    /// Set real_time.mlockall.
+    #[arg(long)]
+    mlockall: bool,
+    /// Set real_time.cpu_dma_latency_zero.
+    #[arg(long)]
+    cpu_dma_latency_zero: bool,
+    /// Override safety.max_consecutive_misses.
+    #[arg(long)]
+    max_consecutive_misses: Option<u32>,
+    /// Override safety.watchdog_ms.
+    #[arg(long)]
+    watchdog_ms: Option<f64>,
+    /// Override safety.reattach_ticks.
+    #[arg(long)]
+    reattach_ticks: Option<u32>,
+}
+
+/// Parses `args` (program name first), runs the plant process and returns its exit code
+/// (0 = finished or stopped by a signal, 3 = controller lost, 1 = error, 2 = bad usage).
+pub fn main_with_args<I, T>(args: I) -> i32
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    let cli = match Cli::try_parse_from(args) {
+        Ok(cli) => cli,
+        Err(e) => {
+            let _ = e.print();
+            return e.exit_code();
+        }
+    };
+    match run(&cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("plant-rt: error: {e}");
+            EXIT_ERROR
+        }
+    }
+}
+
+/// Runs the plant process for parsed flags; returns the exit code.
+pub fn run(cli: &Cli) -> Result<i32, CliError> {
+    if cli.print_default_config {
+        print!("{DEFAULT_NODE_TOML}");
+        return Ok(0);
+    }
+    let shutdown = ShutdownFlag::from_signals()?;
+    let mut config = match &cli.config {
+        Some(p) => NodeConfig::from_toml_str(&fs::read_to_string(p).map_err(io_err(p))?)?,
+        None => NodeConfig::default_embedded()?,
+    };
+    apply_overrides(cli, &mut config);
+    config.validate()?;
+
+    let params = match &cli.plant_config {
+        Some(p) => PlantParams::from_toml_str(&fs::read_to_string(p).map_err(io_err(p))?)?,
+        None => PlantParams::default_embedded(),
+    };
+    let trace = parse_trace(&cli.trace)?;
+    let duration_s = match (cli.duration_s, &trace) {
+        (Some(d), _) => d,
+        (None, SpeedTrace::Constant(_)) => {
+            return Err(CliError::Usage(
+                "--duration-s is required with a constant trace".into(),
+            ));
+        }
+        (None, t) => t.duration_s(),
+    };
+    if !(duration_s.is_finite() && duration_s > 0.0) {
+        return Err(CliError::Usage(format!(
+            "--duration-s: must be > 0, got {duration_s}"
+        )));
+    }
+    let ticks = (duration_s * config.run.rate_hz).round() as u64;
+
+    fs::create_dir_all(&cli.out).map_err(io_err(&cli.out))?;
+    let sink: Box<dyn Write> = if cli.no_csv {
+        Box::new(std::io::sink())
+    } else {
+        let path = cli.out.join("trajectory.csv");
+        let file = File::create(&path).map_err(io_err(&path))?;
+        Box::new(BufWriter::with_capacity(1 << 20, file))
+    };
+    let spec = PlantRunSpec {
+        initial: InitialCondition {
+            gear: cli.initial_gear,
+            vehicle_speed_mps: cli.initial_speed_mps,
+        },
+        trace,
+        ticks,
+        run_prefix: cli.run_prefix.clone(),
+    };
+    let mut node = PlantNode::new(&params, config, spec, sink, shutdown)?;
+    node.start()?;
+    let outcome = node.run()?;
+    let report = node.finish(outcome, Some(&cli.out))?;
+    let path = cli.out.join("plant-report.json");
+    let json = serde_json::to_string_pretty(&report)?;
+    fs::write(&path, json + "\n").map_err(io_err(&path))?;
+    eprint!("{}", report.deadline.table());
+    eprintln!(
+        "plant-rt: {} after {} ticks ({}); safe-state entries {}; report {}",
+        report.ended,
+        report.ticks_run,
+        report.mode,
+        report.safety.safe_state_entries,
+        path.display()
+    );
+    Ok(if outcome == TickOutcome::ControllerLost {
+        EXIT_CONTROLLER_LOST
+    } else {
+        0
+    })
+}
+
+fn parse_trace(s: &str) -> Result<SpeedTrace, CliError> {
+    if s == "ftp75" {
+        return Ok(SpeedTrace::ftp75()?);
+    }
+    if let Some(v) = s.strip_prefix("constant:") {
+        let v: f64 = v
+            .parse()
+            .map_err(|_| CliError::Usage(format!("--trace {s}: not a speed")))?;
+        return Ok(SpeedTrace::Constant(v));
+    }
+    Err(CliError::Usage(format!(
+        "--trace {s}: expected `ftp75` or `constant:<m/s>`"
+    )))
+}
+
+fn apply_overrides(cli: &Cli, c: &mut NodeConfig) {
+    if let Some(m) = cli.mode {
+        c.run.mode = match m {
+            ModeArg::LockStep => RunMode::LockStep,
+            ModeArg::RealTime => RunMode::RealTime,
+        };
+    }
+    if let Some(v) = cli.rate_hz {
+        c.run.rate_hz = v;
+    }
+    if let Some(v) = cli.controller_divisor {
+        c.run.controller_divisor = v;
+    }
+    if let Some(v) = cli.log_every {
+        c.run.log_every_ticks = v;
+    }
+    if let Some(v) = cli.startup_timeout_ms {
+        c.run.startup_timeout_ms = v;
+    }
+    if let Some(w) = cli.command_wait {
+        c.real_time.command_wait = match w {
+            WaitArg::BusyPoll => CommandWait::BusyPoll,
+            WaitArg::Event => CommandWait::Event,
+        };
+    }
+    if let Some(v) = cli.busy_wait_us {
+        c.real_time.busy_wait_us = v;
+    }
+    if let Some(v) = cli.fifo_priority {
+        c.real_time.fifo_priority = v;
+    }
+    if let Some(v) = cli.cpu {
+        c.real_time.cpu = v;
+    }
+    if cli.mlockall {
+        c.real_time.mlockall = true;
+    }
+    if cli.cpu_dma_latency_zero {
+        c.real_time.cpu_dma_latency_zero = true;
+    }
+    if let Some(v) = cli.max_consecutive_misses {
+        c.safety.max_consecutive_misses = v;
+    }
+    if let Some(v) = cli.watchdog_ms {
+        c.safety.watchdog_ms = v;
+    }
+    if let Some(v) = cli.reattach_ticks {
+        c.safety.reattach_ticks = v;
+    }
+}

@@ -1,0 +1,187 @@
+//! Killing the controller mid-shift: the plant reaches its safe state within a few ticks,
+//! the clutch spring opens the clutch, the launcher reports the death; a restarted
+//! controller re-attaches.
+
+mod runtime_support;
+
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use amt_hil::launch::{ChildPrograms, LaunchMode, LaunchSettings, launch};
+use amt_hil::{RunSettings, Scenario};
+use ctrl_rt::ControllerKind;
+use hil_rt::ShutdownFlag;
+use tests::with_watchdog;
+
+/// Consecutive misses before the safe state (the plant's default `safety.max_consecutive_misses`).
+const MAX_MISSES: u64 = 5;
+
+fn sigkill(pid: i32) {
+    // SAFETY: kill(2) on a pid found by its unique run prefix.
+    let rc = unsafe { libc::kill(pid, libc::SIGKILL) };
+    assert_eq!(rc, 0, "kill {pid}");
+}
+
+/// Waits (bounded) for exactly one process whose command line has all `needles`.
+fn wait_for_process(needles: &[&str], limit: Duration) -> i32 {
+    let t0 = Instant::now();
+    loop {
+        let pids = runtime_support::find_processes(needles);
+        if let [pid] = pids[..] {
+            return pid;
+        }
+        assert!(t0.elapsed() < limit, "process {needles:?} not found: {pids:?}");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+#[test]
+fn sigkill_of_the_controller_mid_shift_puts_the_plant_in_its_safe_state() {
+    let bins = runtime_support::bin_dir();
+    let out = runtime_support::out_dir("kill");
+    let prefix = runtime_support::prefix("kill");
+    let mut run = RunSettings::new(Scenario::Shift12, ControllerKind::Pid);
+    run.duration_s = Some(3.0);
+    let mut settings = LaunchSettings::new(run, LaunchMode::RealTime, out.clone());
+    settings.programs = ChildPrograms::Dir(bins);
+    settings.run_prefix = Some(prefix.clone());
+    settings.run_timeout = Some(Duration::from_secs(120));
+    // Let the plant run on after the controller's death long enough to show the safe state.
+    settings.controller_death_grace = Duration::from_millis(500);
+    let launcher = std::thread::spawn(move || launch(&settings, &ShutdownFlag::new()));
+
+    let ctrl = wait_for_process(&["ctrl-rt", &prefix], Duration::from_secs(60));
+    // The forced 1->2 shift starts at t = 0 and takes ~0.9 s: kill it ~0.3 s in (the plant
+    // starts as soon as the controller's first heartbeat is there).
+    wait_for_process(&["plant-rt", &prefix], Duration::from_secs(60));
+    std::thread::sleep(Duration::from_millis(300));
+    sigkill(ctrl);
+
+    let outcome = with_watchdog("launcher", Duration::from_secs(180), move || {
+        launcher.join().expect("launcher thread").expect("launch")
+    });
+    // The launcher saw the controller die by SIGKILL and said so.
+    assert!(outcome.ctrl.died_early, "{:?}", outcome.ctrl);
+    assert_eq!(outcome.ctrl.signal, Some(libc::SIGKILL));
+    assert!(
+        amt_hil::launch::deadline_table(&outcome.report).contains("DIED during the run"),
+        "report does not name the death"
+    );
+
+    let safety = &outcome.report.extra["safety"];
+    let events = safety["events"].as_array().expect("safety events");
+    let last = events.last().expect("a safety event");
+    assert_eq!(last["kind"], "safe_state", "{events:?}");
+    assert!(safety["ended_in_safe_state"].as_bool().unwrap());
+    // Within a few ticks of the last command (the miss limit; a tick more if the state the
+    // controller died on had been answered late).
+    let ticks_after = last["ticks_since_last_command"].as_u64().unwrap();
+    assert!(
+        (1..=MAX_MISSES + 1).contains(&ticks_after),
+        "safe state {ticks_after} ticks after the last command"
+    );
+    // Mid-shift: the killed controller was in a shift phase when it last answered.
+    let rows = runtime_support::rows(&out.join("trajectory.csv"));
+    let entry_tick = last["tick"].as_u64().unwrap() as usize;
+    let before = rows[entry_tick - ticks_after as usize];
+    assert!((1..=5).contains(&before.phase), "not mid-shift: phase {}", before.phase);
+    // Safe state = zero motor voltage from the entry on, and the diaphragm spring opens the
+    // clutch (its position falls towards the open end).
+    let after = &rows[entry_tick..];
+    assert!(after.len() > 50, "plant stopped too soon after the safe state");
+    assert!(after.iter().all(|r| r.voltage_v == [0.0; 3]));
+    let clutch_at_entry = after[0].position_m[0];
+    let clutch_end = after.last().unwrap().position_m[0];
+    assert!(
+        clutch_end <= clutch_at_entry,
+        "clutch closed further without voltage: {clutch_at_entry} -> {clutch_end}"
+    );
+}
+
+fn spawn(bin: &str, args: &[&str], log: &std::path::Path) -> Child {
+    let file = std::fs::File::create(log).expect("log file");
+    Command::new(runtime_support::bin_dir().join(bin))
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(file)
+        .spawn()
+        .unwrap_or_else(|e| panic!("starting {bin}: {e}"))
+}
+
+#[test]
+fn a_restarted_controller_re_attaches() {
+    let _ = runtime_support::bin_dir();
+    let out = runtime_support::out_dir("reattach");
+    let prefix = runtime_support::prefix("reattach");
+    let o = out.display().to_string();
+    let ctrl_a_out = out.join("a").display().to_string();
+    let ctrl_b_out = out.join("b").display().to_string();
+    let ctrl_args = |dir: &str| {
+        vec![
+            "--run-prefix".to_string(),
+            prefix.clone(),
+            "--tcu-mode".into(),
+            "schedule".into(),
+            "--out".into(),
+            dir.to_string(),
+        ]
+    };
+    let a_args = ctrl_args(&ctrl_a_out);
+    let mut ctrl_a = spawn(
+        "ctrl-rt",
+        &a_args.iter().map(String::as_str).collect::<Vec<_>>(),
+        &out.join("ctrl-a.log"),
+    );
+    let mut plant = spawn(
+        "plant-rt",
+        &[
+            "--run-prefix", &prefix, "--mode", "real-time", "--initial-gear", "1",
+            "--initial-speed-mps", "5", "--trace", "constant:5", "--duration-s", "2.5",
+            "--out", &o,
+        ],
+        &out.join("plant.log"),
+    );
+    let b_args = ctrl_args(&ctrl_b_out);
+    let b_log = out.join("ctrl-b.log");
+    let result = with_watchdog("re-attach", Duration::from_secs(180), move || {
+        std::thread::sleep(Duration::from_millis(500));
+        ctrl_a.kill().expect("SIGKILL controller A");
+        let _ = ctrl_a.wait();
+        std::thread::sleep(Duration::from_millis(300));
+        let mut ctrl_b = spawn(
+            "ctrl-rt",
+            &b_args.iter().map(String::as_str).collect::<Vec<_>>(),
+            &b_log,
+        );
+        let plant_status = plant.wait().expect("plant");
+        let b_status = ctrl_b.wait().expect("controller B");
+        (plant_status, b_status, ctrl_b.id())
+    });
+    let (plant_status, b_status, b_pid) = result;
+    assert!(plant_status.success(), "plant: {plant_status:?}");
+    assert!(b_status.success(), "controller B: {b_status:?} (should exit on the plant's finish)");
+
+    let report = runtime_support::json(&out.join("plant-report.json"));
+    let safety = &report["safety"];
+    assert!(safety["safe_state_entries"].as_u64().unwrap() >= 1);
+    assert!(safety["reattachments"].as_u64().unwrap() >= 1, "{safety}");
+    assert_eq!(safety["ended_in_safe_state"], false);
+    let pids: Vec<u64> = safety["controller_pids"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p.as_u64().unwrap())
+        .collect();
+    assert_eq!(pids.len(), 2, "commands of both controllers applied: {pids:?}");
+    assert_eq!(pids[1], u64::from(b_pid));
+    let last = safety["events"].as_array().unwrap().last().unwrap().clone();
+    assert_eq!(last["kind"], "reattached");
+    assert_eq!(last["controller_pid"], u64::from(b_pid));
+    // After re-attaching, B's voltages drive the plant again.
+    let rows = runtime_support::rows(&out.join("trajectory.csv"));
+    let from = last["tick"].as_u64().unwrap() as usize;
+    assert!(rows[from..].iter().any(|r| r.voltage_v != [0.0; 3]));
+    let b = runtime_support::json(&out.join("b").join("ctrl-report.json"));
+    assert!(b["commands_sent"].as_u64().unwrap() > 100);
+    assert_eq!(b["ended"], "finished");
+}

@@ -1,0 +1,56 @@
+//! Two processes in lock-step give exactly the in-process trajectory (same SHA-256).
+
+mod runtime_support;
+
+use std::time::Duration;
+
+use amt_hil::launch::{ChildPrograms, LaunchMode, LaunchSettings, launch};
+use amt_hil::{RunSettings, Scenario, run_in_process};
+use ctrl_rt::{ControllerKind, CtrlConfig};
+use hil_rt::ShutdownFlag;
+use plant_rt::PlantParams;
+use tests::with_watchdog;
+
+#[test]
+fn two_process_lock_step_equals_in_process_run() {
+    let bins = runtime_support::bin_dir();
+    let out = runtime_support::out_dir("lockstep");
+    let settings = RunSettings::new(Scenario::Shift12, ControllerKind::Pid);
+
+    let in_process = {
+        let settings = settings.clone();
+        with_watchdog("in-process", Duration::from_secs(300), move || {
+            let plant = PlantParams::default_embedded();
+            let ctrl = CtrlConfig::default_embedded().expect("embedded controller config");
+            run_in_process(&plant, &ctrl, &settings, Vec::new()).expect("in-process run")
+        })
+    };
+    let (in_report, in_csv) = in_process;
+
+    let mut launch_settings = LaunchSettings::new(settings, LaunchMode::LockStep, out.clone());
+    launch_settings.programs = ChildPrograms::Dir(bins);
+    launch_settings.run_prefix = Some(runtime_support::prefix("lockstep"));
+    // A watchdog on the children: a hang stops them and fails below, never blocks CI.
+    launch_settings.run_timeout = Some(Duration::from_secs(240));
+    let outcome = with_watchdog("two-process", Duration::from_secs(300), move || {
+        launch(&launch_settings, &ShutdownFlag::new()).expect("launch")
+    });
+    assert!(!outcome.timed_out, "the two-process run hung");
+    assert_eq!(outcome.plant.code, Some(0), "{:?}", outcome.plant);
+    assert_eq!(outcome.ctrl.code, Some(0), "{:?}", outcome.ctrl);
+
+    let two = &outcome.report;
+    assert_eq!(two.trajectory_sha256, in_report.trajectory_sha256);
+    let two_csv = std::fs::read(out.join("trajectory.csv")).expect("trajectory.csv");
+    assert_eq!(two_csv, in_csv, "CSV bytes differ");
+    // The report rebuilt from the plant's CSV matches the in-process one.
+    assert_eq!(two.rms_error_mm, in_report.rms_error_mm);
+    let shift = two.shift.as_ref().expect("a shift");
+    assert!(shift.completed, "{shift:?}");
+    assert_eq!(Some(shift), in_report.shift.as_ref());
+    // Lock-step never misses: every state got its answer.
+    let deadline = &two.extra["deadline"];
+    assert_eq!(deadline["misses"], 0);
+    assert_eq!(deadline["commands_due"], deadline["ticks"]);
+    assert_eq!(two.extra["safety"]["safe_state_entries"], 0);
+}
