@@ -6,7 +6,7 @@
 
 use ctrl_rt::mpc::model::idx;
 use ctrl_rt::mpc::{
-    Backend, CondensedQp, ControlModel, Deadline, Discretization, FastCondensed, Formulation,
+    Backend, CondensedQp, ControlModel, Deadline, Discretization, FastCondensed, FastRiccati, Formulation,
     FrozenClock, HorizonLayout, InputVec, MpcConfig, QpConstants, QpProblem, QpSolver, StepData,
     build_solver, step_data,
 };
@@ -230,11 +230,14 @@ const HNORM_TOL: f64 = 1e-3;
 fn agreement(cfg: MpcConfig, problems: usize, seed: u64) {
     let mut b = Bench::new(cfg);
     let mut fast = FastCondensed::new(&b.layout, &b.cfg.mpc.solver);
+    // The Riccati path exists for unblocked horizons without a rate weight.
+    let mut riccati = FastRiccati::new(&b.layout, &b.constants, &b.cfg.mpc.solver);
     let mut cc = b.solver(Backend::Clarabel, Formulation::Condensed);
     let mut cs = b.solver(Backend::Clarabel, Formulation::Sparse);
     let mut rng = Rng(seed);
     let mut split_counts = [0usize; 4];
     let mut worst_first: f64 = 0.0;
+    let mut worst_riccati: f64 = 0.0;
     for k in 0..problems {
         let (s, r, g) = random_input(&b.model, &mut rng, k);
         let st = b.step(&s, r, g);
@@ -242,6 +245,19 @@ fn agreement(cfg: MpcConfig, problems: usize, seed: u64) {
         split_counts[fast.last_blocks()] += 1;
         let zc = b.solve(cc.as_mut(), &st);
         let zs = b.solve(cs.as_mut(), &st);
+        if let Some(r) = riccati.as_mut() {
+            let zr = b.solve(r, &st);
+            let nb = b.layout.blocks();
+            for a in 0..3 {
+                let i = a * nb;
+                assert!((zr[i] - zc[i]).abs() <= FIRST_TOL, "problem {k}: riccati u0[{a}] {} vs clarabel {}", zr[i], zc[i]);
+            }
+            let jr = b.qp.objective(&zr);
+            let jc = b.qp.objective(&zc);
+            assert!((jr - jc).abs() <= 1e-6 * (1.0 + jc.abs()), "problem {k}: objective riccati {jr} vs clarabel {jc}");
+            assert_plan_feasible(&b, &st, &zr);
+            worst_riccati = worst_riccati.max((0..3).map(|a| (zr[a * nb] - zc[a * nb]).abs()).fold(0.0, f64::max));
+        }
         let (jf, jc) = (b.qp.objective(&zf), b.qp.objective(&zc));
         if std::env::var("MPC_DEBUG").is_ok() {
             eprintln!(
@@ -301,7 +317,8 @@ fn agreement(cfg: MpcConfig, problems: usize, seed: u64) {
         assert_plan_feasible(&b, &st, &zf);
         assert_plan_feasible(&b, &st, &zc);
     }
-    eprintln!("worst first-input difference: {:.2e} V", worst_first * 24.0);
+    eprintln!("worst first-input difference: dense {:.2e} V, riccati {:.2e} V", worst_first * 24.0, worst_riccati * 24.0);
+    assert_eq!(riccati.is_some(), b.cfg.mpc.move_blocks.is_empty() && b.cfg.mpc.input_rate_weight_per_v2 == [0.0; 3]);
     // Both the split (3 groups) and the coupled (2 groups) paths were exercised.
     assert!(
         split_counts[3] > 0 && split_counts[2] > 0,
@@ -326,4 +343,9 @@ fn fast_backend_matches_clarabel_with_move_blocking() {
         40,
         3,
     );
+}
+
+#[test]
+fn riccati_path_matches_clarabel_exact_n30() {
+    agreement(config(30, vec![], Discretization::Exact, 0.0), 40, 4);
 }

@@ -83,7 +83,9 @@ where
         .max_subscribers(MAX_SUBSCRIBERS)
         .max_nodes(MAX_NODES)
         .subscriber_max_buffer_size(BUFFER_SIZE)
-        .history_size(1)
+        // No history: iceoryx2's history delivery allocates on every send; late joiners are
+        // served by the plant's re-sends and periodic heartbeats/control messages instead.
+        .history_size(0)
         .enable_safe_overflow(true)
         .open_or_create()
         .map_err(|e| err(format!("opening {name}"), e))

@@ -513,7 +513,7 @@ pub fn coupled_groups(coupled: &[[bool; NU]; NU]) -> ([[bool; NU]; NU], usize) {
 
 impl QpSolver for FastCondensed {
     fn name(&self) -> &'static str {
-        "fast"
+        "fast-dense"
     }
 
     fn needs_condensed(&self) -> bool {
@@ -547,5 +547,61 @@ impl QpSolver for FastCondensed {
 
     fn solution(&self) -> &[f64] {
         &self.z
+    }
+}
+
+/// The fast backend on the Riccati path (see [`super::riccati`]): no condensing, stage-wise
+/// Newton solves, per-group. Needs an unblocked horizon and no input-rate weight.
+#[derive(Debug)]
+pub struct FastRiccati {
+    ipm: super::riccati::RiccatiIpm,
+    max_iterations: u32,
+    tolerance: f64,
+    last_blocks: usize,
+}
+
+impl FastRiccati {
+    /// Buffers for a layout (start-up only); `None` when the layout or weights need the
+    /// dense path (move blocking or an input-rate weight).
+    pub fn new(
+        layout: &HorizonLayout,
+        constants: &super::problem::QpConstants,
+        settings: &SolverSettings,
+    ) -> Option<Self> {
+        let unblocked = layout.block_len.iter().all(|&l| l == 1);
+        let no_rate = constants.rate_weight_per_v2.iter().all(|&w| w == 0.0);
+        (unblocked && no_rate).then(|| Self {
+            ipm: super::riccati::RiccatiIpm::new(layout.steps),
+            max_iterations: settings.max_iterations,
+            tolerance: settings.tolerance,
+            last_blocks: 0,
+        })
+    }
+
+    /// Independent groups the last solve used.
+    pub fn last_blocks(&self) -> usize {
+        self.last_blocks
+    }
+}
+
+impl QpSolver for FastRiccati {
+    fn name(&self) -> &'static str {
+        "fast-riccati"
+    }
+
+    fn needs_condensed(&self) -> bool {
+        false
+    }
+
+    fn solve(&mut self, problem: &QpProblem<'_>, deadline: &Deadline<'_>) -> QpReport {
+        let (report, groups) =
+            self.ipm
+                .solve(problem, self.max_iterations, self.tolerance, deadline);
+        self.last_blocks = groups;
+        report
+    }
+
+    fn solution(&self) -> &[f64] {
+        self.ipm.solution()
     }
 }

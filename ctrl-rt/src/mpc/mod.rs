@@ -32,6 +32,7 @@ pub mod discretize;
 pub mod fast;
 pub mod model;
 pub mod problem;
+pub mod riccati;
 pub mod sim;
 pub mod solver;
 
@@ -45,7 +46,7 @@ pub use config::{
     SolverSettings, SynchronizerParams,
 };
 pub use discretize::{DiscreteModel, discretize};
-pub use fast::FastCondensed;
+pub use fast::{FastCondensed, FastRiccati};
 pub use model::{ControlModel, InputVec, OperatingPoint, StateVec};
 pub use problem::{CondensedQp, HorizonLayout, QpConstants, StepData};
 pub use solver::{QpProblem, QpReport, QpSolver, QpStatus};
@@ -109,7 +110,10 @@ pub fn build_solver(
     let rep =
         clarabel_backend::representative_step(model, constants, s.discretization, NOMINAL_DT_S);
     Ok(match (s.backend, s.formulation) {
-        (Backend::Fast, _) => Box::new(FastCondensed::new(layout, &s.solver)),
+        (Backend::Fast, _) => match FastRiccati::new(layout, constants, &s.solver) {
+            Some(r) => Box::new(r),
+            None => Box::new(FastCondensed::new(layout, &s.solver)),
+        },
         (Backend::Clarabel, Formulation::Condensed) => {
             let mut qp = CondensedQp::new(layout);
             qp.build(layout, constants, &rep);

@@ -1,0 +1,721 @@
+//! Riccati-recursion interior point: the same primal-dual method as [`super::fast`], but
+//! each Newton step is solved stage by stage (an LQR backward/forward pass) instead of
+//! forming and factoring the condensed normal matrix. Nothing is condensed, so the QP
+//! build costs only the linearization. The states are kept consistent with the inputs
+//! (the dynamics are linear, so Newton steps preserve them exactly).
+//!
+//! As in the dense backend the problem is first split into the groups of actuators the
+//! linearized model couples; each group carries only the states that influence it
+//! (2 states for a lone clutch or select actuator, 4 for the shift actuator while the
+//! synchronizer acts). Per iteration and stage that is a few dozen flops instead of the
+//! O(N) row updates of the condensed normal matrix.
+//!
+//! Scope: no input-rate weight and no move blocking (those couple stages); the fast
+//! backend uses its dense path for them.
+
+use super::clock::Deadline;
+use super::model::{NU, NX, idx};
+use super::solver::{QpProblem, QpReport, QpStatus};
+
+const MAX_NX: usize = NX;
+const MAX_NU: usize = NU;
+
+/// One coupled group: the actuators (inputs) and the states that influence them.
+#[derive(Clone, Copy, Debug, Default)]
+struct Group {
+    inputs: [usize; MAX_NU],
+    nu: usize,
+    states: [usize; MAX_NX],
+    nx: usize,
+}
+
+/// Splits the step's discrete model into independent groups.
+fn groups(ad: &nalgebra::SMatrix<f64, NX, NX>, bd: &nalgebra::SMatrix<f64, NX, NU>) -> ([Group; NU], usize) {
+    // closure[a][i]: state i influences actuator a's speed or position.
+    let mut closure = [[false; NX]; NU];
+    for a in 0..NU {
+        let c = &mut closure[a];
+        c[idx::SPEED[a]] = true;
+        c[idx::POSITION[a]] = true;
+        for _ in 0..NX {
+            for i in 0..NX {
+                if c[i] {
+                    for k in 0..NX {
+                        if ad[(i, k)] != 0.0 {
+                            c[k] = true;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let mut label = [0usize, 1, 2];
+    for _ in 0..2 {
+        for a in 0..NU {
+            for b in 0..NU {
+                let feeds = (0..NX).any(|i| closure[a][i] && bd[(i, b)] != 0.0);
+                if feeds {
+                    let l = label[a].min(label[b]);
+                    label[a] = l;
+                    label[b] = l;
+                }
+            }
+        }
+    }
+    let mut out = [Group::default(); NU];
+    let mut count = 0;
+    for l in 0..NU {
+        let mut g = Group::default();
+        let mut in_group = [false; NX];
+        for a in 0..NU {
+            if label[a] == l {
+                g.inputs[g.nu] = a;
+                g.nu += 1;
+                for i in 0..NX {
+                    in_group[i] |= closure[a][i];
+                }
+            }
+        }
+        if g.nu == 0 {
+            continue;
+        }
+        for i in 0..NX {
+            if in_group[i] {
+                g.states[g.nx] = i;
+                g.nx += 1;
+            }
+        }
+        out[count] = g;
+        count += 1;
+    }
+    (out, count)
+}
+
+type Mat = [[f64; MAX_NX]; MAX_NX];
+type MatU = [[f64; MAX_NU]; MAX_NX];
+
+/// Buffers for one horizon, sized at start-up.
+#[derive(Debug)]
+pub struct RiccatiIpm {
+    steps: usize,
+    z: Vec<f64>,
+    // Group-local data.
+    a: Mat,
+    b: MatU,
+    e: [f64; MAX_NX],
+    x0: [f64; MAX_NX],
+    nx: usize,
+    nu: usize,
+    speed_loc: [usize; MAX_NU],
+    pos_loc: [usize; MAX_NU],
+    q_pos: [f64; MAX_NU],
+    r_pos: [f64; MAX_NU],
+    ref_pos: [f64; MAX_NU],
+    r_in: [f64; MAX_NU],
+    u_target: [f64; MAX_NU],
+    wmax: [f64; MAX_NU],
+    speed_bound: [f64; MAX_NU],
+    ct_v: [f64; MAX_NU],
+    ct_w: [f64; MAX_NU],
+    // Trajectory and step (stage-major).
+    x: Vec<[f64; MAX_NX]>,
+    u: Vec<[f64; MAX_NU]>,
+    dx: Vec<[f64; MAX_NX]>,
+    du: Vec<[f64; MAX_NU]>,
+    // Riccati factors.
+    p: Vec<Mat>,
+    pv: Vec<[f64; MAX_NX]>,
+    gain: Vec<[[f64; MAX_NX]; MAX_NU]>,
+    ff: Vec<[f64; MAX_NU]>,
+    // Constraints: kind (0 box, 1 torque, 2 speed) x stage x input.
+    c: Vec<f64>,
+    dc: Vec<f64>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    sl: Vec<f64>,
+    su: Vec<f64>,
+    ll: Vec<f64>,
+    lu: Vec<f64>,
+    dsl: Vec<f64>,
+    dsu: Vec<f64>,
+    dll: Vec<f64>,
+    dlu: Vec<f64>,
+    rl: Vec<f64>,
+    ru: Vec<f64>,
+    rcl: Vec<f64>,
+    rcu: Vec<f64>,
+    gam: Vec<f64>,
+    w: Vec<f64>,
+    grad_u: Vec<[f64; MAX_NU]>,
+}
+
+impl RiccatiIpm {
+    /// Buffers for horizon `steps` (start-up only).
+    pub fn new(steps: usize) -> Self {
+        let nc = 3 * steps * MAX_NU;
+        let v = || vec![0.0; nc];
+        Self {
+            steps,
+            z: vec![0.0; NU * steps],
+            a: [[0.0; MAX_NX]; MAX_NX],
+            b: [[0.0; MAX_NU]; MAX_NX],
+            e: [0.0; MAX_NX],
+            x0: [0.0; MAX_NX],
+            nx: 0,
+            nu: 0,
+            speed_loc: [0; MAX_NU],
+            pos_loc: [0; MAX_NU],
+            q_pos: [0.0; MAX_NU],
+            r_pos: [0.0; MAX_NU],
+            ref_pos: [0.0; MAX_NU],
+            r_in: [0.0; MAX_NU],
+            u_target: [0.0; MAX_NU],
+            wmax: [0.0; MAX_NU],
+            speed_bound: [0.0; MAX_NU],
+            ct_v: [0.0; MAX_NU],
+            ct_w: [0.0; MAX_NU],
+            x: vec![[0.0; MAX_NX]; steps + 1],
+            u: vec![[0.0; MAX_NU]; steps],
+            dx: vec![[0.0; MAX_NX]; steps + 1],
+            du: vec![[0.0; MAX_NU]; steps],
+            p: vec![[[0.0; MAX_NX]; MAX_NX]; steps + 1],
+            pv: vec![[0.0; MAX_NX]; steps + 1],
+            gain: vec![[[0.0; MAX_NX]; MAX_NU]; steps],
+            ff: vec![[0.0; MAX_NU]; steps],
+            c: v(),
+            dc: v(),
+            lo: v(),
+            hi: v(),
+            sl: v(),
+            su: v(),
+            ll: v(),
+            lu: v(),
+            dsl: v(),
+            dsu: v(),
+            dll: v(),
+            dlu: v(),
+            rl: v(),
+            ru: v(),
+            rcl: v(),
+            rcu: v(),
+            gam: v(),
+            w: v(),
+            grad_u: vec![[0.0; MAX_NU]; steps],
+        }
+    }
+
+    /// Scaled solution `z[actuator * N + step]` of the last solve.
+    pub fn solution(&self) -> &[f64] {
+        &self.z
+    }
+
+    fn ci(&self, kind: usize, j: usize, a: usize) -> usize {
+        (kind * self.steps + j) * MAX_NU + a
+    }
+
+    fn load(&mut self, g: &Group, problem: &QpProblem<'_>) {
+        let s = problem.step;
+        let c = problem.constants;
+        let vs = c.supply_v;
+        self.nx = g.nx;
+        self.nu = g.nu;
+        for (li, &gi) in g.states[..g.nx].iter().enumerate() {
+            for (lk, &gk) in g.states[..g.nx].iter().enumerate() {
+                self.a[li][lk] = s.model.ad[(gi, gk)];
+            }
+            for (la, &ga) in g.inputs[..g.nu].iter().enumerate() {
+                self.b[li][la] = vs * s.model.bd[(gi, ga)];
+            }
+            self.e[li] = s.model.ed[gi];
+            self.x0[li] = s.x0[gi];
+        }
+        for (la, &ga) in g.inputs[..g.nu].iter().enumerate() {
+            let loc = |state: usize| g.states[..g.nx].iter().position(|&v| v == state).unwrap_or(0);
+            self.speed_loc[la] = loc(idx::SPEED[ga]);
+            self.pos_loc[la] = loc(idx::POSITION[ga]);
+            self.q_pos[la] = 2.0 * c.output_weight_per_m2[ga];
+            self.ref_pos[la] = s.reference_m[ga];
+            self.r_in[la] = 2.0 * c.input_weight_per_v2[ga] * vs * vs;
+            self.u_target[la] = s.u_hold[ga] / vs;
+            self.wmax[la] = c.speed_limit_rad_s[ga];
+            self.speed_bound[la] = (s.x0[idx::SPEED[ga]].abs() / c.speed_limit_rad_s[ga]).max(1.0);
+            let ct = c.torque_constant[ga] / (c.resistance_ohm[ga] * c.torque_limit_n_m[ga]);
+            self.ct_v[la] = ct * vs;
+            self.ct_w[la] = ct * c.torque_constant[ga];
+            self.r_pos[la] = 0.0;
+        }
+    }
+
+    /// States from inputs (the dynamics hold exactly for the iterate).
+    fn simulate(&mut self) {
+        let nx = self.nx;
+        self.x[0][..nx].copy_from_slice(&self.x0[..nx]);
+        for j in 0..self.steps {
+            let mut next = [0.0; MAX_NX];
+            for i in 0..nx {
+                let mut v = self.e[i];
+                for k in 0..nx {
+                    v += self.a[i][k] * self.x[j][k];
+                }
+                for a in 0..self.nu {
+                    v += self.b[i][a] * self.u[j][a];
+                }
+                next[i] = v;
+            }
+            self.x[j + 1] = next;
+        }
+    }
+
+    /// Constraint values of a trajectory `(xs, us)` into `out` (as deltas when `delta`).
+    fn constraints(&self, xs: &[[f64; MAX_NX]], us: &[[f64; MAX_NU]], delta: bool, out: &mut [f64]) {
+        for j in 0..self.steps {
+            for a in 0..self.nu {
+                out[self.ci(0, j, a)] = us[j][a];
+                let w = if j == 0 {
+                    if delta { 0.0 } else { self.x0[self.speed_loc[a]] }
+                } else {
+                    xs[j][self.speed_loc[a]]
+                };
+                out[self.ci(1, j, a)] = self.ct_v[a] * us[j][a] - self.ct_w[a] * w;
+                out[self.ci(2, j, a)] = xs[j + 1][self.speed_loc[a]] / self.wmax[a];
+            }
+        }
+    }
+
+    /// Newton step for the complementarity residuals in `rcl`/`rcu`: stage-wise LQR.
+    fn direction(&mut self) {
+        let (nx, nu, n) = (self.nx, self.nu, self.steps);
+        // gam = v - (ll - lu) with v from the complementarity and slack residuals.
+        for kind in 0..3 {
+            for j in 0..n {
+                for a in 0..nu {
+                    let c = self.ci(kind, j, a);
+                    let v = (self.rcl[c] + self.ll[c] * self.rl[c]) / self.sl[c]
+                        - (self.rcu[c] + self.lu[c] * self.ru[c]) / self.su[c];
+                    self.gam[c] = v - (self.ll[c] - self.lu[c]);
+                    self.w[c] = self.ll[c] / self.sl[c] + self.lu[c] / self.su[c];
+                }
+            }
+        }
+        // Terminal stage N: tracking plus the speed rows at stage N.
+        let mut pn = [[0.0; MAX_NX]; MAX_NX];
+        let mut pvn = [0.0; MAX_NX];
+        self.stage_state_terms(n, &mut pn, &mut pvn);
+        self.p[n] = pn;
+        self.pv[n] = pvn;
+        for j in (0..n).rev() {
+            let pn = self.p[j + 1];
+            let pvn = self.pv[j + 1];
+            // PB (nx x nu), PA (nx x nx)
+            let mut pb = [[0.0; MAX_NU]; MAX_NX];
+            let mut pa = [[0.0; MAX_NX]; MAX_NX];
+            for i in 0..nx {
+                for a in 0..nu {
+                    let mut v = 0.0;
+                    for k in 0..nx {
+                        v += pn[i][k] * self.b[k][a];
+                    }
+                    pb[i][a] = v;
+                }
+                for c in 0..nx {
+                    let mut v = 0.0;
+                    for k in 0..nx {
+                        v += pn[i][k] * self.a[k][c];
+                    }
+                    pa[i][c] = v;
+                }
+            }
+            // Stage input terms: R + box/torque barrier, cross term with the speed state.
+            let mut ru = [[0.0; MAX_NU]; MAX_NU];
+            let mut sx = [[0.0; MAX_NX]; MAX_NU];
+            let mut rv = [0.0; MAX_NU];
+            for a in 0..nu {
+                let (cb, ct) = (self.ci(0, j, a), self.ci(1, j, a));
+                ru[a][a] += self.r_in[a] + self.w[cb] + self.w[ct] * self.ct_v[a] * self.ct_v[a];
+                rv[a] += self.grad_u[j][a] + self.gam[cb] + self.gam[ct] * self.ct_v[a];
+                if j >= 1 {
+                    sx[a][self.speed_loc[a]] -= self.w[ct] * self.ct_v[a] * self.ct_w[a];
+                }
+            }
+            for a in 0..nu {
+                for b2 in 0..nu {
+                    let mut v = 0.0;
+                    for k in 0..nx {
+                        v += self.b[k][a] * pb[k][b2];
+                    }
+                    ru[a][b2] += v;
+                }
+                for c in 0..nx {
+                    let mut v = 0.0;
+                    for k in 0..nx {
+                        v += self.b[k][a] * pa[k][c];
+                    }
+                    sx[a][c] += v;
+                }
+                let mut v = 0.0;
+                for k in 0..nx {
+                    v += self.b[k][a] * pvn[k];
+                }
+                rv[a] += v;
+            }
+            // Cholesky of ru (nu <= 3) and K = -ru^-1 sx, k = -ru^-1 rv.
+            let mut l = [[0.0; MAX_NU]; MAX_NU];
+            for c in 0..nu {
+                let mut d = ru[c][c];
+                for p in 0..c {
+                    d -= l[c][p] * l[c][p];
+                }
+                let d = d.max(1e-300).sqrt();
+                l[c][c] = d;
+                for r in (c + 1)..nu {
+                    let mut v = ru[r][c];
+                    for p in 0..c {
+                        v -= l[r][p] * l[c][p];
+                    }
+                    l[r][c] = v / d;
+                }
+            }
+            let solve = |rhs: &mut [f64; MAX_NU]| {
+                for r in 0..nu {
+                    let mut v = rhs[r];
+                    for p in 0..r {
+                        v -= l[r][p] * rhs[p];
+                    }
+                    rhs[r] = v / l[r][r];
+                }
+                for r in (0..nu).rev() {
+                    let mut v = rhs[r];
+                    for p in (r + 1)..nu {
+                        v -= l[p][r] * rhs[p];
+                    }
+                    rhs[r] = v / l[r][r];
+                }
+            };
+            let mut gain = [[0.0; MAX_NX]; MAX_NU];
+            for c in 0..nx {
+                let mut col = [0.0; MAX_NU];
+                for a in 0..nu {
+                    col[a] = sx[a][c];
+                }
+                solve(&mut col);
+                for a in 0..nu {
+                    gain[a][c] = -col[a];
+                }
+            }
+            let mut ffv = rv;
+            solve(&mut ffv);
+            for a in 0..nu {
+                ffv[a] = -ffv[a];
+            }
+            self.gain[j] = gain;
+            self.ff[j] = ffv;
+            if j == 0 {
+                break;
+            }
+            // P = Q + A'PA + sx' K,  p = q + A'p + sx' k  (sx' K = -sx' ru^-1 sx).
+            let mut pj = [[0.0; MAX_NX]; MAX_NX];
+            let mut pvj = [0.0; MAX_NX];
+            self.stage_state_terms(j, &mut pj, &mut pvj);
+            for r in 0..nx {
+                for c in 0..nx {
+                    let mut v = 0.0;
+                    for k in 0..nx {
+                        v += self.a[k][r] * pa[k][c];
+                    }
+                    for a in 0..nu {
+                        v += sx[a][r] * gain[a][c];
+                    }
+                    pj[r][c] += v;
+                }
+                let mut v = 0.0;
+                for k in 0..nx {
+                    v += self.a[k][r] * pvn[k];
+                }
+                for a in 0..nu {
+                    v += sx[a][r] * ffv[a];
+                }
+                pvj[r] += v;
+            }
+            self.p[j] = pj;
+            self.pv[j] = pvj;
+        }
+        // Forward pass.
+        self.dx[0] = [0.0; MAX_NX];
+        for j in 0..n {
+            let mut du = [0.0; MAX_NU];
+            for a in 0..nu {
+                let mut v = self.ff[j][a];
+                for k in 0..nx {
+                    v += self.gain[j][a][k] * self.dx[j][k];
+                }
+                du[a] = v;
+            }
+            self.du[j] = du;
+            let mut next = [0.0; MAX_NX];
+            for i in 0..nx {
+                let mut v = 0.0;
+                for k in 0..nx {
+                    v += self.a[i][k] * self.dx[j][k];
+                }
+                for a in 0..nu {
+                    v += self.b[i][a] * du[a];
+                }
+                next[i] = v;
+            }
+            self.dx[j + 1] = next;
+        }
+        let (dx, du) = (std::mem::take(&mut self.dx), std::mem::take(&mut self.du));
+        let mut dc = std::mem::take(&mut self.dc);
+        self.constraints(&dx, &du, true, &mut dc);
+        self.dx = dx;
+        self.du = du;
+        self.dc = dc;
+        self.for_used(|this, c| {
+            this.dsl[c] = this.dc[c] + this.rl[c];
+            this.dll[c] = -(this.rcl[c] + this.ll[c] * this.dsl[c]) / this.sl[c];
+            this.dsu[c] = -this.dc[c] + this.ru[c];
+            this.dlu[c] = -(this.rcu[c] + this.lu[c] * this.dsu[c]) / this.su[c];
+        });
+    }
+
+    /// Quadratic and linear state terms of stage `j` (1..=N): tracking, speed rows, and
+    /// the torque rows' speed part (stage j, j < N).
+    fn stage_state_terms(&self, j: usize, pm: &mut Mat, pv: &mut [f64; MAX_NX]) {
+        for a in 0..self.nu {
+            let p = self.pos_loc[a];
+            pm[p][p] += self.q_pos[a];
+            pv[p] += self.q_pos[a] * (self.x[j][p] - self.ref_pos[a]);
+            let s = self.speed_loc[a];
+            let cs = self.ci(2, j - 1, a);
+            let inv = 1.0 / self.wmax[a];
+            pm[s][s] += self.w[cs] * inv * inv;
+            pv[s] += self.gam[cs] * inv;
+            if j < self.steps {
+                let ct = self.ci(1, j, a);
+                pm[s][s] += self.w[ct] * self.ct_w[a] * self.ct_w[a];
+                pv[s] -= self.gam[ct] * self.ct_w[a];
+            }
+        }
+    }
+
+    fn group_solve(&mut self, max_iter: u32, tol: f64, deadline: &Deadline<'_>) -> QpReport {
+        let (nu, n) = (self.nu, self.steps);
+        for j in 0..n {
+            self.u[j] = [0.0; MAX_NU];
+        }
+        // Bounds.
+        for j in 0..n {
+            for a in 0..nu {
+                let (cb, ct, cs) = (self.ci(0, j, a), self.ci(1, j, a), self.ci(2, j, a));
+                self.lo[cb] = -1.0;
+                self.hi[cb] = 1.0;
+                self.lo[ct] = -1.0;
+                self.hi[ct] = 1.0;
+                self.lo[cs] = -self.speed_bound[a];
+                self.hi[cs] = self.speed_bound[a];
+            }
+        }
+        self.simulate();
+        let (x, u) = (std::mem::take(&mut self.x), std::mem::take(&mut self.u));
+        let mut cv = std::mem::take(&mut self.c);
+        self.constraints(&x, &u, false, &mut cv);
+        self.x = x;
+        self.u = u;
+        self.c = cv;
+        let mut bmax = 1.0f64;
+        self.for_used(|this, c| {
+            this.sl[c] = (this.c[c] - this.lo[c]).max(1.0);
+            this.su[c] = (this.hi[c] - this.c[c]).max(1.0);
+            this.ll[c] = 1.0;
+            this.lu[c] = 1.0;
+            bmax = bmax.max(this.hi[c].abs()).max(this.lo[c].abs());
+        });
+        let m_used = 3 * n * nu;
+        let mut iterations = 0;
+        let mut grad_scale = None;
+        loop {
+            self.simulate();
+            let (x, u) = (std::mem::take(&mut self.x), std::mem::take(&mut self.u));
+            let mut cv = std::mem::take(&mut self.c);
+            self.constraints(&x, &u, false, &mut cv);
+            self.x = x;
+            self.u = u;
+            self.c = cv;
+            let mut prim = 0.0f64;
+            let mut gap = 0.0;
+            self.for_used(|this, c| {
+                this.rl[c] = this.c[c] - this.lo[c] - this.sl[c];
+                this.ru[c] = this.hi[c] - this.c[c] - this.su[c];
+                prim = prim.max(this.rl[c].abs()).max(this.ru[c].abs());
+                gap += this.sl[c] * this.ll[c] + this.su[c] * this.lu[c];
+            });
+            let mu = gap / (2 * m_used) as f64;
+            // Dual residual by an adjoint pass: d/du of J - (ll - lu)'c.
+            let (dual, cost_grad) = self.dual_residual();
+            // Scale of the dual residual: the cost gradient at the start (as ||f|| in the
+            // dense backend, which is the same gradient at z = 0).
+            let scale = *grad_scale.get_or_insert(cost_grad);
+            if prim <= tol * (1.0 + bmax) && dual <= tol * (1.0 + scale) && mu <= tol {
+                return QpReport { status: QpStatus::Solved, iterations };
+            }
+            if iterations >= max_iter {
+                return QpReport { status: QpStatus::MaxIterations, iterations };
+            }
+            if deadline.passed() {
+                return QpReport { status: QpStatus::MaxTime, iterations };
+            }
+            iterations += 1;
+            // Predictor.
+            self.for_used(|this, c| {
+                this.rcl[c] = this.sl[c] * this.ll[c];
+                this.rcu[c] = this.su[c] * this.lu[c];
+            });
+            self.direction();
+            let a_aff = self.max_step();
+            let mut gap_aff = 0.0;
+            self.for_used(|this, c| {
+                gap_aff += (this.sl[c] + a_aff * this.dsl[c]) * (this.ll[c] + a_aff * this.dll[c])
+                    + (this.su[c] + a_aff * this.dsu[c]) * (this.lu[c] + a_aff * this.dlu[c]);
+            });
+            let sigma = (gap_aff / gap).powi(3).clamp(0.0, 1.0);
+            self.for_used(|this, c| {
+                this.rcl[c] = this.sl[c] * this.ll[c] + this.dsl[c] * this.dll[c] - sigma * mu;
+                this.rcu[c] = this.su[c] * this.lu[c] + this.dsu[c] * this.dlu[c] - sigma * mu;
+            });
+            self.direction();
+            let alpha = (0.99 * self.max_step()).min(1.0);
+            for j in 0..n {
+                for a in 0..nu {
+                    self.u[j][a] += alpha * self.du[j][a];
+                }
+            }
+            self.for_used(|this, c| {
+                this.sl[c] += alpha * this.dsl[c];
+                this.su[c] += alpha * this.dsu[c];
+                this.ll[c] += alpha * this.dll[c];
+                this.lu[c] += alpha * this.dlu[c];
+            });
+            if !self.u[..n].iter().all(|v| v.iter().all(|x| x.is_finite())) {
+                return QpReport { status: QpStatus::NumericalError, iterations };
+            }
+        }
+    }
+
+    fn for_used(&mut self, mut f: impl FnMut(&mut Self, usize)) {
+        for kind in 0..3 {
+            for j in 0..self.steps {
+                for a in 0..self.nu {
+                    let c = self.ci(kind, j, a);
+                    f(self, c);
+                }
+            }
+        }
+    }
+
+    /// Gradient of the Lagrangian with respect to the inputs (adjoint pass); also stores
+    /// the cost gradient (without constraint terms) per stage in `grad_u` for the LQR.
+    fn dual_residual(&mut self) -> (f64, f64) {
+        let (nx, nu, n) = (self.nx, self.nu, self.steps);
+        let mut lam = [0.0; MAX_NX]; // adjoint of the Lagrangian
+        let mut lam_cost = [0.0; MAX_NX]; // adjoint of the cost only
+        let mut worst = 0.0f64;
+        let mut worst_cost = 0.0f64;
+        for j in (0..n).rev() {
+            // State terms at stage j+1.
+            let mut gx = [0.0; MAX_NX];
+            let mut gxc = [0.0; MAX_NX];
+            let st = j + 1;
+            for a in 0..nu {
+                let p = self.pos_loc[a];
+                let t = self.q_pos[a] * (self.x[st][p] - self.ref_pos[a]);
+                gx[p] += t;
+                gxc[p] += t;
+                let s = self.speed_loc[a];
+                let cs = self.ci(2, j, a);
+                gx[s] -= (self.ll[cs] - self.lu[cs]) / self.wmax[a];
+                if st < n {
+                    let ct = self.ci(1, st, a);
+                    gx[s] += (self.ll[ct] - self.lu[ct]) * self.ct_w[a];
+                }
+            }
+            let mut nl = [0.0; MAX_NX];
+            let mut nlc = [0.0; MAX_NX];
+            for i in 0..nx {
+                nl[i] = gx[i] + lam[i];
+                nlc[i] = gxc[i] + lam_cost[i];
+            }
+            // d/du_j.
+            for a in 0..nu {
+                let mut g = 0.0;
+                let mut gc = 0.0;
+                for k in 0..nx {
+                    g += self.b[k][a] * nl[k];
+                    gc += self.b[k][a] * nlc[k];
+                }
+                let own = self.r_in[a] * (self.u[j][a] - self.u_target[a]);
+                g += own;
+                gc += own;
+                let (cb, ct) = (self.ci(0, j, a), self.ci(1, j, a));
+                g -= self.ll[cb] - self.lu[cb];
+                g -= (self.ll[ct] - self.lu[ct]) * self.ct_v[a];
+                worst = worst.max(g.abs());
+                worst_cost = worst_cost.max(gc.abs());
+                self.grad_u[j][a] = own;
+            }
+            // Propagate adjoints: lam_j = A' nl.
+            for c in 0..nx {
+                let mut v = 0.0;
+                let mut vc = 0.0;
+                for k in 0..nx {
+                    v += self.a[k][c] * nl[k];
+                    vc += self.a[k][c] * nlc[k];
+                }
+                lam[c] = v;
+                lam_cost[c] = vc;
+            }
+        }
+        (worst, worst_cost)
+    }
+
+    fn max_step(&self) -> f64 {
+        let mut a: f64 = 1.0;
+        for kind in 0..3 {
+            for j in 0..self.steps {
+                for u in 0..self.nu {
+                    let c = self.ci(kind, j, u);
+                    for (v, dv) in [
+                        (self.sl[c], self.dsl[c]),
+                        (self.su[c], self.dsu[c]),
+                        (self.ll[c], self.dll[c]),
+                        (self.lu[c], self.dlu[c]),
+                    ] {
+                        if dv < 0.0 {
+                            a = a.min(-v / dv);
+                        }
+                    }
+                }
+            }
+        }
+        a
+    }
+
+    /// Solves the step's QP group by group; returns the worst group's report.
+    pub fn solve(&mut self, problem: &QpProblem<'_>, max_iter: u32, tol: f64, deadline: &Deadline<'_>) -> (QpReport, usize) {
+        let (gs, count) = groups(&problem.step.model.ad, &problem.step.model.bd);
+        let mut iterations = 0;
+        for g in gs.iter().take(count) {
+            self.load(g, problem);
+            let rep = self.group_solve(max_iter, tol, deadline);
+            iterations = iterations.max(rep.iterations);
+            if !rep.status.is_solved() {
+                return (QpReport { status: rep.status, iterations }, count);
+            }
+            for (la, &ga) in g.inputs[..g.nu].iter().enumerate() {
+                for j in 0..self.steps {
+                    self.z[ga * self.steps + j] = self.u[j][la];
+                }
+            }
+        }
+        (QpReport { status: QpStatus::Solved, iterations }, count)
+    }
+}

@@ -1,0 +1,75 @@
+//! The TCU carries its own calibration (it never reads the plant's files), so nothing but
+//! this test keeps the two in step: the default controller calibration must describe the
+//! default plant.
+
+use ctrl_rt::CtrlConfig;
+use plant_rt::PlantParams;
+
+fn close(a: f64, b: f64, rel: f64) -> bool {
+    (a - b).abs() <= rel * a.abs().max(b.abs()).max(1e-12)
+}
+
+#[test]
+fn pid_motor_calibration_matches_the_plant() {
+    let plant = PlantParams::default_embedded();
+    let ctrl = CtrlConfig::default_embedded().expect("embedded controller config");
+    assert!(close(ctrl.supply_voltage_v, plant.supply.voltage_v, 1e-12));
+    let plant_motors = [&plant.motor.clutch, &plant.motor.select, &plant.motor.shift];
+    let plant_mechs = [
+        &plant.mechanism.clutch,
+        &plant.mechanism.select,
+        &plant.mechanism.shift,
+    ];
+    for (a, cal) in ctrl.pid.actuators().iter().enumerate() {
+        let name = ipc_types::ACTUATOR_NAMES[a];
+        let (m, mech) = (plant_motors[a], plant_mechs[a]);
+        let c = &cal.motor;
+        assert!(close(c.resistance_ohm, m.resistance_ohm, 1e-9), "{name} R");
+        assert!(close(c.inductance_h, m.inductance_h, 1e-9), "{name} L");
+        assert!(
+            close(c.back_emf_v_per_rad_s, m.torque_constant_n_m_per_a, 1e-6),
+            "{name} k"
+        );
+        assert!(close(c.mechanism_m_per_rad, mech.ratio_m_per_rad, 1e-9), "{name} k_mech");
+        // The controller neglects the reflected mechanism mass m k_mech^2 (< 0.5 % of J).
+        let reflected = m.rotor_inertia_kg_m2 + mech.moving_mass_kg * mech.ratio_m_per_rad.powi(2);
+        assert!(close(c.inertia_kg_m2, reflected, 5e-3), "{name} J");
+    }
+}
+
+#[test]
+fn gear_lookup_table_matches_the_plant_geometry() {
+    let plant = PlantParams::default_embedded();
+    let ctrl = CtrlConfig::default_embedded().expect("embedded controller config");
+    let lookup = &ctrl.lookup;
+    assert!(close(lookup.clutch_engaged_m, plant.clutch.engaged_position_m, 1e-9));
+    // "Disengaged" must carry no clamp force: F_N = k x_cl has no free play.
+    assert_eq!(lookup.clutch_disengaged_m, plant.mechanism.clutch.stop_min_m);
+    assert_eq!(lookup.shift_neutral_m, 0.0);
+    for gear in 1..=5 {
+        let entry = lookup.gear(gear).unwrap_or_else(|| panic!("gear {gear} missing"));
+        let sleeve_plus = plant.gears.sleeve_plus_gear.iter().position(|&g| g == gear);
+        let sleeve_minus = plant.gears.sleeve_minus_gear.iter().position(|&g| g == gear);
+        let (sleeve, sign) = match (sleeve_plus, sleeve_minus) {
+            (Some(s), None) => (s, 1.0),
+            (None, Some(s)) => (s, -1.0),
+            other => panic!("gear {gear} is on {other:?} in the plant"),
+        };
+        assert!(
+            close(entry.select_m, plant.select.gate_positions_m[sleeve], 1e-9)
+                || (entry.select_m - plant.select.gate_positions_m[sleeve]).abs() < 1e-9,
+            "gear {gear}: select {} vs gate {}",
+            entry.select_m,
+            plant.select.gate_positions_m[sleeve]
+        );
+        let want = sign * plant.synchronizer.gear_position_m;
+        assert!(
+            (entry.shift_m - want).abs() < 1e-9,
+            "gear {gear}: shift {} vs plant {want}",
+            entry.shift_m
+        );
+        // The shift reference lies between full dog engagement and the end stop.
+        assert!(entry.shift_m.abs() >= plant.synchronizer.engaged_m);
+        assert!(entry.shift_m.abs() < plant.synchronizer.end_stop_m);
+    }
+}
