@@ -223,7 +223,10 @@ fn tcu_mode_arg(mode: TcuMode) -> String {
 }
 
 /// The plant-rt and ctrl-rt argument lists for `settings` (run prefix included).
-pub fn child_args(settings: &LaunchSettings, run_prefix: &str) -> Result<(Vec<String>, Vec<String>), LaunchError> {
+pub fn child_args(
+    settings: &LaunchSettings,
+    run_prefix: &str,
+) -> Result<(Vec<String>, Vec<String>), LaunchError> {
     let run = &settings.run;
     let scenario = run.scenario;
     let duration_s = match run.duration_s {
@@ -289,11 +292,7 @@ pub fn child_args(settings: &LaunchSettings, run_prefix: &str) -> Result<(Vec<St
     Ok((plant, ctrl))
 }
 
-fn spawn(
-    settings: &LaunchSettings,
-    role: &str,
-    args: &[String],
-) -> Result<Child, LaunchError> {
+fn spawn(settings: &LaunchSettings, role: &str, args: &[String]) -> Result<Child, LaunchError> {
     let log_path = settings.out_dir.join(format!("{role}.log"));
     let log = File::create(&log_path).map_err(io(format!("creating {}", log_path.display())))?;
     let log_err = log
@@ -378,7 +377,10 @@ fn read_json(path: &Path) -> Result<Value, LaunchError> {
 ///
 /// `shutdown` is polled while waiting (raise it from a SIGINT handler: Ctrl-C stops both
 /// children cleanly and the partial report is still written).
-pub fn launch(settings: &LaunchSettings, shutdown: &ShutdownFlag) -> Result<LaunchOutcome, LaunchError> {
+pub fn launch(
+    settings: &LaunchSettings,
+    shutdown: &ShutdownFlag,
+) -> Result<LaunchOutcome, LaunchError> {
     settings.run.ticks()?;
     fs::create_dir_all(&settings.out_dir)
         .map_err(io(format!("creating {}", settings.out_dir.display())))?;
@@ -441,12 +443,15 @@ pub fn launch(settings: &LaunchSettings, shutdown: &ShutdownFlag) -> Result<Laun
             ctrl.stop(grace);
         }
         if ctrl_done && !plant_done {
-            // The controller went away while the plant still runs: a crash or a kill.
+            // The controller went away while the plant still runs. A clean exit (code 0) is
+            // its answer to the plant's end-of-run message racing the plant's own exit; any
+            // other end is a crash or a kill.
             let at = *ctrl_died_at.get_or_insert_with(|| {
-                ctrl_died_early = !interrupted && !timed_out;
+                ctrl_died_early =
+                    !interrupted && !timed_out && !ctrl.status.is_some_and(|s| s.success());
                 Instant::now()
             });
-            if at.elapsed() > settings.controller_death_grace {
+            if ctrl_died_early && at.elapsed() > settings.controller_death_grace {
                 plant.stop(grace);
             }
         }
@@ -465,15 +470,14 @@ pub fn launch(settings: &LaunchSettings, shutdown: &ShutdownFlag) -> Result<Laun
 
     let plant_exit = plant.exit(plant_died_early);
     let ctrl_exit = ctrl.exit(ctrl_died_early);
-    let plant_report =
-        read_json(&settings.out_dir.join("plant-report.json")).map_err(|e| {
-            LaunchError::ChildReport(format!(
-                "{e} (plant-rt exit code {:?}, signal {:?}; see {})",
-                plant_exit.code,
-                plant_exit.signal,
-                settings.out_dir.join("plant-rt.log").display()
-            ))
-        })?;
+    let plant_report = read_json(&settings.out_dir.join("plant-report.json")).map_err(|e| {
+        LaunchError::ChildReport(format!(
+            "{e} (plant-rt exit code {:?}, signal {:?}; see {})",
+            plant_exit.code,
+            plant_exit.signal,
+            settings.out_dir.join("plant-rt.log").display()
+        ))
+    })?;
     let ctrl_report = read_json(&settings.out_dir.join("ctrl-report.json")).unwrap_or(Value::Null);
 
     let csv_path = settings.out_dir.join("trajectory.csv");

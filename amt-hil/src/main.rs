@@ -4,10 +4,14 @@ use std::fs::{self, File};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+use std::time::Duration;
+
+use amt_hil::launch::{LaunchMode, LaunchSettings};
 use amt_hil::{ReportSettings, RunSettings, Scenario, run_in_process};
 use anyhow::{Context, Result};
 use clap::{Parser, ValueEnum};
 use ctrl_rt::{ControllerKind, CtrlConfig};
+use hil_rt::ShutdownFlag;
 use plant_rt::PlantParams;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -16,10 +20,15 @@ enum ControllerArg {
     Mpc,
 }
 
-#[derive(Clone, Copy, Debug, ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 enum ModeArg {
     /// Plant and controller stepped in one process (deterministic).
     InProcess,
+    /// Two processes over iceoryx2, publish / wait for the answer / step (deterministic,
+    /// equals in-process).
+    LockStep,
+    /// Two processes over iceoryx2 on the wall clock with deadline accounting.
+    RealTime,
 }
 
 /// Closed-loop gear-shift rehearsal of an AMT: plant + transmission controller.
@@ -59,9 +68,83 @@ struct Cli {
     /// Time a reference must be constant before its error counts as steady state, s.
     #[arg(long, default_value_t = ReportSettings::default().settle_s)]
     settle_s: f64,
-    /// Do not write trajectory.csv (the hash is still computed).
+    /// Do not write trajectory.csv (the hash is still computed; in-process mode only).
     #[arg(long)]
     no_csv: bool,
+    /// MPC settings file (TOML) [default: the embedded ctrl-rt/config/mpc.toml].
+    #[arg(long)]
+    mpc_config: Option<PathBuf>,
+    /// Two-process modes: SCHED_FIFO priority for the plant (0 = off; needs root).
+    #[arg(long)]
+    fifo_priority: Option<i32>,
+    /// Two-process modes: SCHED_FIFO priority for the controller (0 = off; needs root).
+    #[arg(long)]
+    ctrl_fifo_priority: Option<i32>,
+    /// Two-process modes: pin the plant to this CPU.
+    #[arg(long)]
+    cpu: Option<i64>,
+    /// Two-process modes: pin the controller to this CPU.
+    #[arg(long)]
+    ctrl_cpu: Option<i64>,
+    /// Two-process modes: mlockall in both processes.
+    #[arg(long)]
+    mlockall: bool,
+    /// Two-process modes: hold /dev/cpu_dma_latency at 0 in both processes.
+    #[arg(long)]
+    cpu_dma_latency_zero: bool,
+    /// Real-time mode: the plant spins this long before each tick deadline, us.
+    #[arg(long)]
+    busy_wait_us: Option<f64>,
+    /// Real-time mode: how the plant waits for the answer (`busy-poll` or `event`).
+    #[arg(long)]
+    command_wait: Option<String>,
+    /// Two-process modes: how the controller waits for states (`event` or `busy-poll`).
+    #[arg(long)]
+    ctrl_wait: Option<String>,
+    /// Two-process modes: stop both processes if the run takes longer than this, s.
+    #[arg(long)]
+    run_timeout_s: Option<f64>,
+}
+
+/// The pass-through flags for the two processes.
+fn child_flags(cli: &Cli) -> (Vec<String>, Vec<String>) {
+    let mut plant = Vec::new();
+    let mut ctrl = Vec::new();
+    let mut both = |flag: &str, plant_value: Option<String>, ctrl_value: Option<String>| {
+        if let Some(v) = plant_value {
+            plant.extend([flag.to_string(), v]);
+        }
+        if let Some(v) = ctrl_value {
+            ctrl.extend([flag.to_string(), v]);
+        }
+    };
+    both(
+        "--fifo-priority",
+        cli.fifo_priority.map(|v| v.to_string()),
+        cli.ctrl_fifo_priority.map(|v| v.to_string()),
+    );
+    both(
+        "--cpu",
+        cli.cpu.map(|v| v.to_string()),
+        cli.ctrl_cpu.map(|v| v.to_string()),
+    );
+    both(
+        "--busy-wait-us",
+        cli.busy_wait_us.map(|v| v.to_string()),
+        None,
+    );
+    both("--command-wait", cli.command_wait.clone(), None);
+    both("--wait", None, cli.ctrl_wait.clone());
+    for (on, flag) in [
+        (cli.mlockall, "--mlockall"),
+        (cli.cpu_dma_latency_zero, "--cpu-dma-latency-zero"),
+    ] {
+        if on {
+            plant.push(flag.to_string());
+            ctrl.push(flag.to_string());
+        }
+    }
+    (plant, ctrl)
 }
 
 fn read_config(path: &Path) -> Result<String> {
@@ -69,6 +152,10 @@ fn read_config(path: &Path) -> Result<String> {
 }
 
 fn main() -> Result<()> {
+    // The launcher re-runs this executable as `amt-hil plant-rt ...` / `amt-hil ctrl-rt ...`.
+    if let Some(code) = amt_hil::launch::run_child_if_requested() {
+        std::process::exit(code);
+    }
     let cli = Cli::parse();
     let plant_params = match &cli.plant_config {
         Some(path) => PlantParams::from_toml_str(&read_config(path)?)
@@ -114,6 +201,34 @@ fn main() -> Result<()> {
                     .with_context(|| format!("writing {}", csv_path.display()))?;
                 report
             }
+        }
+        ModeArg::LockStep | ModeArg::RealTime => {
+            let mode = if cli.mode == ModeArg::LockStep {
+                LaunchMode::LockStep
+            } else {
+                LaunchMode::RealTime
+            };
+            let mut launch = LaunchSettings::new(settings, mode, out.clone());
+            launch.plant_config = cli.plant_config.clone();
+            launch.ctrl_config = cli.ctrl_config.clone();
+            launch.mpc_config = cli.mpc_config.clone();
+            (launch.plant_args, launch.ctrl_args) = child_flags(&cli);
+            launch.run_timeout = cli.run_timeout_s.map(Duration::from_secs_f64);
+            let shutdown = ShutdownFlag::from_signals().context("installing signal handlers")?;
+            let outcome = amt_hil::launch::launch(&launch, &shutdown)?;
+            print!("{}", amt_hil::launch::deadline_table(&outcome.report));
+            if outcome.interrupted {
+                println!("run interrupted: partial report written");
+            }
+            for child in [&outcome.plant, &outcome.ctrl] {
+                if child.died_early {
+                    println!(
+                        "{} (pid {}) DIED during the run (code {:?}, signal {:?})",
+                        child.name, child.pid, child.code, child.signal
+                    );
+                }
+            }
+            outcome.report
         }
     };
 

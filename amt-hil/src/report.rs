@@ -240,7 +240,8 @@ impl ReportBuilder {
                         None => return,
                     };
                     done.record.aborted = phase == ShiftPhase::Aborted;
-                    done.record.completed = !done.record.aborted && row.engaged_gear == done.record.to_gear;
+                    done.record.completed =
+                        !done.record.aborted && row.engaged_gear == done.record.to_gear;
                     if !done.record.completed {
                         done.record.unfinished_phase = Some(done.phase.name().to_string());
                     }
@@ -410,8 +411,8 @@ impl Report {
                 );
                 let _ = writeln!(
                     out,
-                    "  {:<18} {:>10} {:>13}  {}",
-                    "phase", "time (s)", "distance (mm)", "actuator"
+                    "  {:<18} {:>10} {:>13}  actuator",
+                    "phase", "time (s)", "distance (mm)"
                 );
                 for p in &shift.phases {
                     let _ = writeln!(

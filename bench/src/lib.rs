@@ -127,7 +127,7 @@ pub fn record_upshift(
         if done_at.is_some_and(|d| step >= d + hold_steps) {
             break;
         }
-        plant.target_gear = target_gear;
+        script.apply_to(&mut plant);
         let input = RecordedInput {
             sensors,
             reference_m,

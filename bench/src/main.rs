@@ -23,11 +23,12 @@ struct Args {
     /// Random problems per horizon and backend.
     #[arg(long, default_value_t = 2000)]
     samples: usize,
-    /// Backends: fast, clarabel-condensed, clarabel-sparse.
+    /// Backends: fast (Riccati path when eligible), fast-dense, clarabel-condensed,
+    /// clarabel-sparse.
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "fast,clarabel-condensed,clarabel-sparse"
+        default_value = "fast,fast-dense,clarabel-condensed,clarabel-sparse"
     )]
     backends: Vec<String>,
     /// Discretization: euler or exact.
@@ -46,9 +47,39 @@ struct Args {
     /// Skip the closed-loop replay workload.
     #[arg(long)]
     no_replay: bool,
+    /// Time with the thread's CPU-time clock instead of the monotonic wall clock: on a
+    /// shared machine this leaves out time the thread was preempted.
+    #[arg(long)]
+    cpu_time: bool,
     /// Seed of the random workload.
     #[arg(long, default_value_t = 7)]
     seed: u64,
+}
+
+/// The thread's CPU time (`CLOCK_THREAD_CPUTIME_ID`), ns.
+struct ThreadCpuClock;
+
+impl SolveClock for ThreadCpuClock {
+    fn now_ns(&self) -> u64 {
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: `ts` is a valid, writable timespec; the call only writes it.
+        let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+        if rc != 0 {
+            return 0;
+        }
+        (ts.tv_sec as u64).saturating_mul(1_000_000_000) + ts.tv_nsec as u64
+    }
+}
+
+fn clock(cpu_time: bool) -> Box<dyn SolveClock> {
+    if cpu_time {
+        Box::new(ThreadCpuClock)
+    } else {
+        Box::new(MonotonicClock::new())
+    }
 }
 
 struct Row {
@@ -78,6 +109,7 @@ fn config_for(
     c.mpc.time_budget_s = 0.0;
     let (b, f) = match backend {
         "fast" => (Backend::Fast, Formulation::Condensed),
+        "fast-dense" => (Backend::FastDense, Formulation::Condensed),
         "clarabel-condensed" => (Backend::Clarabel, Formulation::Condensed),
         "clarabel-sparse" => (Backend::Clarabel, Formulation::Sparse),
         other => anyhow::bail!("unknown backend {other}"),
@@ -88,7 +120,12 @@ fn config_for(
     Ok(c)
 }
 
-fn random_row(cfg: &MpcConfig, inputs: &[RecordedInput], name: &str) -> anyhow::Result<Row> {
+fn random_row(
+    cfg: &MpcConfig,
+    inputs: &[RecordedInput],
+    name: &str,
+    cpu_time: bool,
+) -> anyhow::Result<Row> {
     let model = ControlModel::new(&cfg.model);
     let layout = HorizonLayout::new(&cfg.mpc);
     let constants = QpConstants::new(&cfg.model, &cfg.mpc);
@@ -96,9 +133,9 @@ fn random_row(cfg: &MpcConfig, inputs: &[RecordedInput], name: &str) -> anyhow::
     let mut solver = build_solver(cfg, &layout, &constants, &model)?;
     let setup_us = t.elapsed().as_secs_f64() * 1e6;
     let mut qp = CondensedQp::new(&layout);
-    let clock = MonotonicClock::new();
+    let clock = clock(cpu_time);
     let deadline = Deadline {
-        clock: &clock,
+        clock: clock.as_ref(),
         at_ns: None,
     };
     let mut row = Row {
@@ -148,6 +185,7 @@ fn floor_row(
     cfg: &MpcConfig,
     inputs: &[RecordedInput],
     workload: &'static str,
+    cpu_time: bool,
 ) -> anyhow::Result<Row> {
     let model = ControlModel::new(&cfg.model);
     let layout = HorizonLayout::new(&cfg.mpc);
@@ -155,7 +193,7 @@ fn floor_row(
     let mut qp = CondensedQp::new(&layout);
     let mut h = vec![0.0; qp.n * qp.n];
     let mut z = vec![0.0; qp.n];
-    let clock = MonotonicClock::new();
+    let clock = clock(cpu_time);
     let mut row = Row {
         horizon: layout.steps,
         backend: "unconstrained".into(),
@@ -192,9 +230,14 @@ fn floor_row(
     Ok(row)
 }
 
-fn replay_row(cfg: &MpcConfig, inputs: &[RecordedInput], name: &str) -> anyhow::Result<Row> {
+fn replay_row(
+    cfg: &MpcConfig,
+    inputs: &[RecordedInput],
+    name: &str,
+    cpu_time: bool,
+) -> anyhow::Result<Row> {
     let t = Instant::now();
-    let mut ctrl = MpcController::new(cfg, Box::new(MonotonicClock::new()))?;
+    let mut ctrl = MpcController::new(cfg, clock(cpu_time))?;
     let setup_us = t.elapsed().as_secs_f64() * 1e6;
     let mut row = Row {
         horizon: cfg.mpc.horizon_steps,
@@ -318,17 +361,22 @@ fn main() -> anyhow::Result<()> {
             .map(|(_, b)| b.clone())
             .unwrap_or_default();
         let floor_cfg = config_for(&base, "fast", n, &blk)?;
-        rows.push(floor_row(&floor_cfg, &random, "random")?);
+        rows.push(floor_row(&floor_cfg, &random, "random", args.cpu_time)?);
         for b in &args.backends {
             let cfg = config_for(&base, b, n, &blk)?;
-            rows.push(random_row(&cfg, &random, b)?);
+            rows.push(random_row(&cfg, &random, b, args.cpu_time)?);
             if !replay.is_empty() {
-                rows.push(replay_row(&cfg, &replay, b)?);
+                rows.push(replay_row(&cfg, &replay, b, args.cpu_time)?);
             }
         }
     }
     println!(
-        "discretization {:?}, tolerance {:e}, samples {} random{}",
+        "clock: {}; discretization {:?}, tolerance {:e}, samples {} random{}",
+        if args.cpu_time {
+            "thread CPU time"
+        } else {
+            "monotonic wall clock"
+        },
         base.mpc.discretization,
         base.mpc.solver.tolerance,
         args.samples,

@@ -61,7 +61,7 @@ fn upshift(ctrl: &mut MpcController, max_steps: usize) -> ([Option<usize>; 5], V
         let sensors = plant.sensors();
         script.advance(&sensors, step);
         let Some(phase) = script.phase() else { break };
-        plant.target_gear = phase.target_gear;
+        script.apply_to(&mut plant);
         let u = ctrl.update(&ControlInput {
             sensors: &sensors,
             reference_m: phase.reference_m,

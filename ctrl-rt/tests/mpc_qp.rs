@@ -6,9 +6,9 @@
 
 use ctrl_rt::mpc::model::idx;
 use ctrl_rt::mpc::{
-    Backend, CondensedQp, ControlModel, Deadline, Discretization, FastCondensed, FastRiccati, Formulation,
-    FrozenClock, HorizonLayout, InputVec, MpcConfig, QpConstants, QpProblem, QpSolver, StepData,
-    build_solver, step_data,
+    Backend, CondensedQp, ControlModel, Deadline, Discretization, FastCondensed, FastRiccati,
+    Formulation, FrozenClock, HorizonLayout, InputVec, MpcConfig, QpConstants, QpProblem, QpSolver,
+    StepData, build_solver, step_data,
 };
 use ipc_types::Sensors;
 use nalgebra::{DMatrix, DVector};
@@ -250,13 +250,25 @@ fn agreement(cfg: MpcConfig, problems: usize, seed: u64) {
             let nb = b.layout.blocks();
             for a in 0..3 {
                 let i = a * nb;
-                assert!((zr[i] - zc[i]).abs() <= FIRST_TOL, "problem {k}: riccati u0[{a}] {} vs clarabel {}", zr[i], zc[i]);
+                assert!(
+                    (zr[i] - zc[i]).abs() <= FIRST_TOL,
+                    "problem {k}: riccati u0[{a}] {} vs clarabel {}",
+                    zr[i],
+                    zc[i]
+                );
             }
             let jr = b.qp.objective(&zr);
             let jc = b.qp.objective(&zc);
-            assert!((jr - jc).abs() <= 1e-6 * (1.0 + jc.abs()), "problem {k}: objective riccati {jr} vs clarabel {jc}");
+            assert!(
+                (jr - jc).abs() <= 1e-6 * (1.0 + jc.abs()),
+                "problem {k}: objective riccati {jr} vs clarabel {jc}"
+            );
             assert_plan_feasible(&b, &st, &zr);
-            worst_riccati = worst_riccati.max((0..3).map(|a| (zr[a * nb] - zc[a * nb]).abs()).fold(0.0, f64::max));
+            worst_riccati = worst_riccati.max(
+                (0..3)
+                    .map(|a| (zr[a * nb] - zc[a * nb]).abs())
+                    .fold(0.0, f64::max),
+            );
         }
         let (jf, jc) = (b.qp.objective(&zf), b.qp.objective(&zc));
         if std::env::var("MPC_DEBUG").is_ok() {
@@ -317,8 +329,15 @@ fn agreement(cfg: MpcConfig, problems: usize, seed: u64) {
         assert_plan_feasible(&b, &st, &zf);
         assert_plan_feasible(&b, &st, &zc);
     }
-    eprintln!("worst first-input difference: dense {:.2e} V, riccati {:.2e} V", worst_first * 24.0, worst_riccati * 24.0);
-    assert_eq!(riccati.is_some(), b.cfg.mpc.move_blocks.is_empty() && b.cfg.mpc.input_rate_weight_per_v2 == [0.0; 3]);
+    eprintln!(
+        "worst first-input difference: dense {:.2e} V, riccati {:.2e} V",
+        worst_first * 24.0,
+        worst_riccati * 24.0
+    );
+    assert_eq!(
+        riccati.is_some(),
+        b.cfg.mpc.move_blocks.is_empty() && b.cfg.mpc.input_rate_weight_per_v2 == [0.0; 3]
+    );
     // Both the split (3 groups) and the coupled (2 groups) paths were exercised.
     assert!(
         split_counts[3] > 0 && split_counts[2] > 0,

@@ -8,8 +8,13 @@
 //! could not collide anyway.
 //!
 //! Ports are created once at start-up; sending (`send_copy`) and receiving copy a small
-//! `Copy` payload through shared memory and do not allocate.
+//! `Copy` payload through shared memory. One caveat, measured: iceoryx2 0.10 allocates one
+//! small reference-counted block (48 bytes, an `Rc` around the loaned chunk's state) per
+//! published sample and frees it on send. Our own code allocates nothing per tick; the ports
+//! count their sends ([`PlantPorts::samples_sent`], [`CtrlPorts::samples_sent`]) so the
+//! zero-allocation test can prove that every remaining allocation is exactly that one.
 
+use core::cell::Cell;
 use core::time::Duration;
 
 use iceoryx2::port::listener::Listener;
@@ -172,6 +177,7 @@ pub struct PlantPorts {
     heartbeat: Subscriber<ipc::Service, Heartbeat, ()>,
     state_event: Notifier<ipc::Service>,
     command_event: Listener<ipc::Service>,
+    sent: Cell<u64>,
 }
 
 impl PlantPorts {
@@ -185,12 +191,19 @@ impl PlantPorts {
             heartbeat: subscriber(&node, &names.heartbeat)?,
             state_event: notifier(&node, &names.state_event)?,
             command_event: listener(&node, &names.command_event)?,
+            sent: Cell::new(0),
             node,
         })
     }
 
+    /// Samples published through these ports so far (all services).
+    pub fn samples_sent(&self) -> u64 {
+        self.sent.get()
+    }
+
     /// Publishes a state and wakes blocking controllers.
     pub fn publish_state(&self, state: PlantState) -> Result<(), IpcError> {
+        self.sent.set(self.sent.get() + 1);
         self.state
             .send_copy(state)
             .map_err(|e| err("publishing the state", e))?;
@@ -202,6 +215,7 @@ impl PlantPorts {
 
     /// Publishes the run state.
     pub fn publish_control(&self, control: RunControl) -> Result<(), IpcError> {
+        self.sent.set(self.sent.get() + 1);
         self.control
             .send_copy(control)
             .map(|_| ())
@@ -239,6 +253,7 @@ pub struct CtrlPorts {
     heartbeat: Publisher<ipc::Service, Heartbeat, ()>,
     command_event: Notifier<ipc::Service>,
     state_event: Listener<ipc::Service>,
+    sent: Cell<u64>,
 }
 
 impl CtrlPorts {
@@ -252,8 +267,14 @@ impl CtrlPorts {
             heartbeat: publisher(&node, &names.heartbeat)?,
             command_event: notifier(&node, &names.command_event)?,
             state_event: listener(&node, &names.state_event)?,
+            sent: Cell::new(0),
             node,
         })
+    }
+
+    /// Samples published through these ports so far (all services).
+    pub fn samples_sent(&self) -> u64 {
+        self.sent.get()
     }
 
     /// The next state in arrival order, if any.
@@ -272,6 +293,7 @@ impl CtrlPorts {
 
     /// Publishes a command and wakes a blocking plant.
     pub fn publish_command(&self, command: ActuatorCommand) -> Result<(), IpcError> {
+        self.sent.set(self.sent.get() + 1);
         self.command
             .send_copy(command)
             .map_err(|e| err("publishing a command", e))?;
@@ -283,6 +305,7 @@ impl CtrlPorts {
 
     /// Publishes a heartbeat.
     pub fn publish_heartbeat(&self, heartbeat: Heartbeat) -> Result<(), IpcError> {
+        self.sent.set(self.sent.get() + 1);
         self.heartbeat
             .send_copy(heartbeat)
             .map(|_| ())

@@ -30,7 +30,10 @@ fn pid_motor_calibration_matches_the_plant() {
             close(c.back_emf_v_per_rad_s, m.torque_constant_n_m_per_a, 1e-6),
             "{name} k"
         );
-        assert!(close(c.mechanism_m_per_rad, mech.ratio_m_per_rad, 1e-9), "{name} k_mech");
+        assert!(
+            close(c.mechanism_m_per_rad, mech.ratio_m_per_rad, 1e-9),
+            "{name} k_mech"
+        );
         // The controller neglects the reflected mechanism mass m k_mech^2 (< 0.5 % of J).
         let reflected = m.rotor_inertia_kg_m2 + mech.moving_mass_kg * mech.ratio_m_per_rad.powi(2);
         assert!(close(c.inertia_kg_m2, reflected, 5e-3), "{name} J");
@@ -42,14 +45,27 @@ fn gear_lookup_table_matches_the_plant_geometry() {
     let plant = PlantParams::default_embedded();
     let ctrl = CtrlConfig::default_embedded().expect("embedded controller config");
     let lookup = &ctrl.lookup;
-    assert!(close(lookup.clutch_engaged_m, plant.clutch.engaged_position_m, 1e-9));
+    assert!(close(
+        lookup.clutch_engaged_m,
+        plant.clutch.engaged_position_m,
+        1e-9
+    ));
     // "Disengaged" must carry no clamp force: F_N = k x_cl has no free play.
-    assert_eq!(lookup.clutch_disengaged_m, plant.mechanism.clutch.stop_min_m);
+    assert_eq!(
+        lookup.clutch_disengaged_m,
+        plant.mechanism.clutch.stop_min_m
+    );
     assert_eq!(lookup.shift_neutral_m, 0.0);
     for gear in 1..=5 {
-        let entry = lookup.gear(gear).unwrap_or_else(|| panic!("gear {gear} missing"));
+        let entry = lookup
+            .gear(gear)
+            .unwrap_or_else(|| panic!("gear {gear} missing"));
         let sleeve_plus = plant.gears.sleeve_plus_gear.iter().position(|&g| g == gear);
-        let sleeve_minus = plant.gears.sleeve_minus_gear.iter().position(|&g| g == gear);
+        let sleeve_minus = plant
+            .gears
+            .sleeve_minus_gear
+            .iter()
+            .position(|&g| g == gear);
         let (sleeve, sign) = match (sleeve_plus, sleeve_minus) {
             (Some(s), None) => (s, 1.0),
             (None, Some(s)) => (s, -1.0),

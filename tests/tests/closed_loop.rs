@@ -52,8 +52,16 @@ fn shift_1_2_with_pid_completes_every_phase() {
     assert!((sum - shift.total_s).abs() < 1e-9);
     // After the shift the new gear is held and tracking is tight.
     assert_eq!(report.shifts.completed, 1);
-    assert!(report.rms_error_mm.clutch < 0.5, "{:?}", report.rms_error_mm);
-    assert!(report.rms_error_mm.select < 0.5, "{:?}", report.rms_error_mm);
+    assert!(
+        report.rms_error_mm.clutch < 0.5,
+        "{:?}",
+        report.rms_error_mm
+    );
+    assert!(
+        report.rms_error_mm.select < 0.5,
+        "{:?}",
+        report.rms_error_mm
+    );
     assert!(report.rms_error_mm.shift < 0.5, "{:?}", report.rms_error_mm);
     assert!(report.vehicle.gears_used.contains(&2));
 }
@@ -86,7 +94,11 @@ fn ftp75_with_pid_tracks_the_trace_and_uses_all_gears() {
     assert!(report.duration_s > 1870.0);
     assert_eq!(report.vehicle.gears_used, vec![1, 2, 3, 4, 5]);
     // The cycle is 17.77 km; the driver follows it closely.
-    assert!((report.vehicle.distance_km - 17.77).abs() < 0.3, "{:?}", report.vehicle);
+    assert!(
+        (report.vehicle.distance_km - 17.77).abs() < 0.3,
+        "{:?}",
+        report.vehicle
+    );
     assert!(
         report.vehicle.speed_rms_error_mps < 0.5,
         "speed RMS error {:.3} m/s",

@@ -30,7 +30,10 @@ fn wait_for_process(needles: &[&str], limit: Duration) -> i32 {
         if let [pid] = pids[..] {
             return pid;
         }
-        assert!(t0.elapsed() < limit, "process {needles:?} not found: {pids:?}");
+        assert!(
+            t0.elapsed() < limit,
+            "process {needles:?} not found: {pids:?}"
+        );
         std::thread::sleep(Duration::from_millis(5));
     }
 }
@@ -84,11 +87,18 @@ fn sigkill_of_the_controller_mid_shift_puts_the_plant_in_its_safe_state() {
     let rows = runtime_support::rows(&out.join("trajectory.csv"));
     let entry_tick = last["tick"].as_u64().unwrap() as usize;
     let before = rows[entry_tick - ticks_after as usize];
-    assert!((1..=5).contains(&before.phase), "not mid-shift: phase {}", before.phase);
+    assert!(
+        (1..=5).contains(&before.phase),
+        "not mid-shift: phase {}",
+        before.phase
+    );
     // Safe state = zero motor voltage from the entry on, and the diaphragm spring opens the
     // clutch (its position falls towards the open end).
     let after = &rows[entry_tick..];
-    assert!(after.len() > 50, "plant stopped too soon after the safe state");
+    assert!(
+        after.len() > 50,
+        "plant stopped too soon after the safe state"
+    );
     assert!(after.iter().all(|r| r.voltage_v == [0.0; 3]));
     let clutch_at_entry = after[0].position_m[0];
     let clutch_end = after.last().unwrap().position_m[0];
@@ -135,9 +145,20 @@ fn a_restarted_controller_re_attaches() {
     let mut plant = spawn(
         "plant-rt",
         &[
-            "--run-prefix", &prefix, "--mode", "real-time", "--initial-gear", "1",
-            "--initial-speed-mps", "5", "--trace", "constant:5", "--duration-s", "2.5",
-            "--out", &o,
+            "--run-prefix",
+            &prefix,
+            "--mode",
+            "real-time",
+            "--initial-gear",
+            "1",
+            "--initial-speed-mps",
+            "5",
+            "--trace",
+            "constant:5",
+            "--duration-s",
+            "2.5",
+            "--out",
+            &o,
         ],
         &out.join("plant.log"),
     );
@@ -159,7 +180,10 @@ fn a_restarted_controller_re_attaches() {
     });
     let (plant_status, b_status, b_pid) = result;
     assert!(plant_status.success(), "plant: {plant_status:?}");
-    assert!(b_status.success(), "controller B: {b_status:?} (should exit on the plant's finish)");
+    assert!(
+        b_status.success(),
+        "controller B: {b_status:?} (should exit on the plant's finish)"
+    );
 
     let report = runtime_support::json(&out.join("plant-report.json"));
     let safety = &report["safety"];
@@ -172,7 +196,11 @@ fn a_restarted_controller_re_attaches() {
         .iter()
         .map(|p| p.as_u64().unwrap())
         .collect();
-    assert_eq!(pids.len(), 2, "commands of both controllers applied: {pids:?}");
+    assert_eq!(
+        pids.len(),
+        2,
+        "commands of both controllers applied: {pids:?}"
+    );
     assert_eq!(pids[1], u64::from(b_pid));
     let last = safety["events"].as_array().unwrap().last().unwrap().clone();
     assert_eq!(last["kind"], "reattached");
@@ -184,4 +212,55 @@ fn a_restarted_controller_re_attaches() {
     let b = runtime_support::json(&out.join("b").join("ctrl-report.json"));
     assert!(b["commands_sent"].as_u64().unwrap() > 100);
     assert_eq!(b["ended"], "finished");
+}
+
+#[test]
+fn leftovers_of_a_killed_run_do_not_block_the_next_run_with_the_same_prefix() {
+    let _ = runtime_support::bin_dir();
+    let out = runtime_support::out_dir("leftovers");
+    let prefix = runtime_support::prefix("leftovers");
+    let o = out.join("crashed").display().to_string();
+    let mut ctrl = spawn(
+        "ctrl-rt",
+        &["--run-prefix", &prefix, "--out", &o],
+        &out.join("ctrl-crashed.log"),
+    );
+    let mut plant = spawn(
+        "plant-rt",
+        &[
+            "--run-prefix",
+            &prefix,
+            "--mode",
+            "real-time",
+            "--trace",
+            "constant:5",
+            "--initial-speed-mps",
+            "5",
+            "--duration-s",
+            "30",
+            "--out",
+            &o,
+        ],
+        &out.join("plant-crashed.log"),
+    );
+    // Both die by SIGKILL mid-run: their iceoryx2 nodes, ports and shared memory stay behind.
+    std::thread::sleep(Duration::from_millis(400));
+    plant.kill().expect("SIGKILL plant");
+    ctrl.kill().expect("SIGKILL controller");
+    let _ = plant.wait();
+    let _ = ctrl.wait();
+
+    let mut run = RunSettings::new(Scenario::Shift12, ControllerKind::Pid);
+    run.duration_s = Some(0.5);
+    let mut settings = LaunchSettings::new(run, LaunchMode::LockStep, out.join("next"));
+    settings.programs = ChildPrograms::Dir(runtime_support::bin_dir());
+    settings.run_prefix = Some(prefix);
+    settings.run_timeout = Some(Duration::from_secs(120));
+    let outcome = with_watchdog("next run", Duration::from_secs(180), move || {
+        launch(&settings, &ShutdownFlag::new()).expect("launch after a crashed run")
+    });
+    assert_eq!(outcome.plant.code, Some(0), "{:?}", outcome.plant);
+    assert_eq!(outcome.ctrl.code, Some(0), "{:?}", outcome.ctrl);
+    assert_eq!(outcome.report.trajectory_rows, 500);
+    assert_eq!(outcome.report.extra["deadline"]["misses"], 0);
 }

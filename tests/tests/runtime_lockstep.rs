@@ -13,9 +13,21 @@ use tests::with_watchdog;
 
 #[test]
 fn two_process_lock_step_equals_in_process_run() {
+    check(1);
+}
+
+#[test]
+fn two_process_lock_step_equals_in_process_run_with_a_slower_controller() {
+    // Controller at a third of the plant rate: the plant holds each command for 3 ticks.
+    check(3);
+}
+
+fn check(controller_divisor: u32) {
     let bins = runtime_support::bin_dir();
-    let out = runtime_support::out_dir("lockstep");
-    let settings = RunSettings::new(Scenario::Shift12, ControllerKind::Pid);
+    let name = format!("lockstep-d{controller_divisor}");
+    let out = runtime_support::out_dir(&name);
+    let mut settings = RunSettings::new(Scenario::Shift12, ControllerKind::Pid);
+    settings.controller_divisor = controller_divisor;
 
     let in_process = {
         let settings = settings.clone();
@@ -29,7 +41,7 @@ fn two_process_lock_step_equals_in_process_run() {
 
     let mut launch_settings = LaunchSettings::new(settings, LaunchMode::LockStep, out.clone());
     launch_settings.programs = ChildPrograms::Dir(bins);
-    launch_settings.run_prefix = Some(runtime_support::prefix("lockstep"));
+    launch_settings.run_prefix = Some(runtime_support::prefix(&name));
     // A watchdog on the children: a hang stops them and fails below, never blocks CI.
     launch_settings.run_timeout = Some(Duration::from_secs(240));
     let outcome = with_watchdog("two-process", Duration::from_secs(300), move || {
@@ -46,11 +58,19 @@ fn two_process_lock_step_equals_in_process_run() {
     // The report rebuilt from the plant's CSV matches the in-process one.
     assert_eq!(two.rms_error_mm, in_report.rms_error_mm);
     let shift = two.shift.as_ref().expect("a shift");
-    assert!(shift.completed, "{shift:?}");
     assert_eq!(Some(shift), in_report.shift.as_ref());
+    if controller_divisor == 1 {
+        // (Whether the PID tuned for 1 kHz completes the shift at a lower rate is the
+        // controller's business; here only the equality of the two runs matters.)
+        assert!(shift.completed, "{shift:?}");
+    }
     // Lock-step never misses: every state got its answer.
     let deadline = &two.extra["deadline"];
     assert_eq!(deadline["misses"], 0);
-    assert_eq!(deadline["commands_due"], deadline["ticks"]);
+    let ticks = deadline["ticks"].as_u64().expect("ticks");
+    assert_eq!(
+        deadline["commands_due"].as_u64().expect("commands due"),
+        ticks.div_ceil(u64::from(controller_divisor))
+    );
     assert_eq!(two.extra["safety"]["safe_state_entries"], 0);
 }

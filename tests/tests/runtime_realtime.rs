@@ -50,13 +50,22 @@ fn short_real_time_run_reports_plausible_histograms() {
         .sum();
     assert_eq!(causes, misses);
 
-    for name in ["wake_lateness", "state_transport", "compute", "command_transport", "turnaround"] {
+    for name in [
+        "wake_lateness",
+        "state_transport",
+        "compute",
+        "command_transport",
+        "turnaround",
+    ] {
         let m = runtime_support::metric(d, name);
         let q: Vec<u64> = ["p50_ns", "p90_ns", "p99_ns", "p999_ns", "max_ns"]
             .iter()
             .map(|k| u(&m[*k]))
             .collect();
-        assert!(q.windows(2).all(|w| w[0] <= w[1]), "{name}: percentiles not ordered {q:?}");
+        assert!(
+            q.windows(2).all(|w| w[0] <= w[1]),
+            "{name}: percentiles not ordered {q:?}"
+        );
     }
     // Each answer's turnaround is its state transport + compute + command transport, so its
     // quantiles dominate each part's (HdrHistogram keeps 3 digits: allow 0.2 %).
@@ -71,14 +80,19 @@ fn short_real_time_run_reports_plausible_histograms() {
     }
     // The control law itself takes a measurable, sub-period time.
     assert!(p("compute", "p50_ns") > 0.0);
-    assert!(p("compute", "p50_ns") < 1e6, "PID compute median not below 1 ms");
+    assert!(
+        p("compute", "p50_ns") < 1e6,
+        "PID compute median not below 1 ms"
+    );
 
     // The .hlog files exist and are interval logs with one tagged histogram.
     for name in ["turnaround", "wake_lateness"] {
         let text = std::fs::read_to_string(out.join(format!("plant-{name}.hlog"))).expect("hlog");
         assert!(text.lines().any(|l| l.starts_with("#[StartTime:")));
         assert_eq!(
-            text.lines().filter(|l| l.starts_with(&format!("Tag={name},"))).count(),
+            text.lines()
+                .filter(|l| l.starts_with(&format!("Tag={name},")))
+                .count(),
             1
         );
     }
@@ -87,5 +101,8 @@ fn short_real_time_run_reports_plausible_histograms() {
         .as_array()
         .expect("rt settings");
     assert_eq!(rt.len(), 4);
-    assert!(rt.iter().all(|s| s["requested"] == false && s["applied"] == false));
+    assert!(
+        rt.iter()
+            .all(|s| s["requested"] == false && s["applied"] == false)
+    );
 }

@@ -272,9 +272,12 @@ pub enum Discretization {
 pub enum Backend {
     /// Clarabel interior point (the reference).
     Clarabel,
-    /// Dense primal-dual interior point on the condensed QP, split into independent
-    /// per-actuator blocks whenever the linearized model decouples them.
+    /// Structure-exploiting interior point, split into independent per-actuator groups
+    /// whenever the linearized model decouples them: Riccati recursion per group when the
+    /// horizon is unblocked and there is no input-rate weight, else the dense path.
     Fast,
+    /// The fast backend forced onto its dense condensed path (for comparison).
+    FastDense,
 }
 
 /// Solver tolerances and limits.
@@ -374,7 +377,9 @@ impl MpcSettings {
                 return Err(invalid("mpc.move_blocks", "must sum to mpc.horizon_steps"));
             }
         }
-        if self.backend == Backend::Fast && self.formulation == Formulation::Sparse {
+        if matches!(self.backend, Backend::Fast | Backend::FastDense)
+            && self.formulation == Formulation::Sparse
+        {
             return Err(invalid(
                 "mpc.formulation",
                 "the fast backend needs \"condensed\"",

@@ -1,6 +1,8 @@
-//! The structure-exploiting backend: a dense primal-dual interior point (Mehrotra
-//! predictor-corrector) on the condensed QP, run separately on each group of actuators that
-//! the linearized model couples in this step.
+//! The structure-exploiting backend: a primal-dual interior point (Mehrotra
+//! predictor-corrector) run separately on each group of actuators that the linearized
+//! model couples in this step. [`FastCondensed`] solves each group's condensed QP densely
+//! (any layout, any weights); [`FastRiccati`] solves each Newton step by a Riccati
+//! recursion instead (unblocked horizon, no rate weight) and needs no condensing.
 //!
 //! The select actuator never couples to the others, and the shift actuator couples to the
 //! clutch only while the synchronizer cone acts with the clutch slipping and closed. Most

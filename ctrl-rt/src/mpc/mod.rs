@@ -4,14 +4,18 @@
 //! state by analytic Jacobians (eq. 7), discretized (Euler as in eq. 8, or exact zero-order
 //! hold), stacked over the horizon (eq. 9) and turned into a QP: the tracking cost of
 //! eq. 11 plus an input weight (so the Hessian is positive definite: eq. 11 alone gives a
-//! singular one because late inputs do not move early outputs and the last input moves no
-//! output at all) and an optional input-rate weight, under the voltage (eq. 12), speed
-//! (eq. 13-14) and motor torque (eq. 15-17) constraints. The first input of the plan is
+//! singular one, because the last input moves no position inside the horizon: positions
+//! lag the motor speed by a step) and an optional input-rate weight, under the voltage
+//! (eq. 12), speed (eq. 13-14) and motor torque (eq. 15-17) constraints. The first input of the plan is
 //! applied (receding horizon).
 //!
 //! The QP goes to a [`QpSolver`]: Clarabel (condensed or sparse; the reference) or the
-//! [`fast`] backend, a dense interior point that splits the QP into independent per-actuator
-//! problems whenever the linearized model decouples them.
+//! fast backend ([`fast`], [`riccati`]): the same primal-dual interior point split into
+//! independent groups of actuators whenever the linearized model decouples them (always
+//! for the select actuator; clutch and shift only couple while the synchronizer acts with
+//! the clutch closed and slipping), each group solved by a Riccati recursion over the
+//! horizon (no condensing), or by a dense condensed solve with move blocking or an
+//! input-rate weight.
 //!
 //! Deadline policy: the solve gets a time budget measured on an injected [`SolveClock`]. If
 //! the budget is exceeded or the solver does not report a solution, the controller applies
@@ -114,6 +118,7 @@ pub fn build_solver(
             Some(r) => Box::new(r),
             None => Box::new(FastCondensed::new(layout, &s.solver)),
         },
+        (Backend::FastDense, _) => Box::new(FastCondensed::new(layout, &s.solver)),
         (Backend::Clarabel, Formulation::Condensed) => {
             let mut qp = CondensedQp::new(layout);
             qp.build(layout, constants, &rep);

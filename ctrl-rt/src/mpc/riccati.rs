@@ -30,7 +30,10 @@ struct Group {
 }
 
 /// Splits the step's discrete model into independent groups.
-fn groups(ad: &nalgebra::SMatrix<f64, NX, NX>, bd: &nalgebra::SMatrix<f64, NX, NU>) -> ([Group; NU], usize) {
+fn groups(
+    ad: &nalgebra::SMatrix<f64, NX, NX>,
+    bd: &nalgebra::SMatrix<f64, NX, NU>,
+) -> ([Group; NU], usize) {
     // closure[a][i]: state i influences actuator a's speed or position.
     let mut closure = [[false; NX]; NU];
     for a in 0..NU {
@@ -122,10 +125,10 @@ pub struct RiccatiIpm {
     u: Vec<[f64; MAX_NU]>,
     dx: Vec<[f64; MAX_NX]>,
     du: Vec<[f64; MAX_NU]>,
-    // Riccati factors.
-    p: Vec<Mat>,
-    pv: Vec<[f64; MAX_NX]>,
-    gain: Vec<[[f64; MAX_NX]; MAX_NU]>,
+    // Riccati factors, flat per stage with the group's dimensions as strides.
+    pf: Vec<f64>,
+    pvf: Vec<f64>,
+    gainf: Vec<f64>,
     ff: Vec<[f64; MAX_NU]>,
     // Constraints: kind (0 box, 1 torque, 2 speed) x stage x input.
     c: Vec<f64>,
@@ -178,9 +181,9 @@ impl RiccatiIpm {
             u: vec![[0.0; MAX_NU]; steps],
             dx: vec![[0.0; MAX_NX]; steps + 1],
             du: vec![[0.0; MAX_NU]; steps],
-            p: vec![[[0.0; MAX_NX]; MAX_NX]; steps + 1],
-            pv: vec![[0.0; MAX_NX]; steps + 1],
-            gain: vec![[[0.0; MAX_NX]; MAX_NU]; steps],
+            pf: vec![0.0; (steps + 1) * MAX_NX * MAX_NX],
+            pvf: vec![0.0; (steps + 1) * MAX_NX],
+            gainf: vec![0.0; steps * MAX_NU * MAX_NX],
             ff: vec![[0.0; MAX_NU]; steps],
             c: v(),
             dc: v(),
@@ -230,7 +233,12 @@ impl RiccatiIpm {
             self.x0[li] = s.x0[gi];
         }
         for (la, &ga) in g.inputs[..g.nu].iter().enumerate() {
-            let loc = |state: usize| g.states[..g.nx].iter().position(|&v| v == state).unwrap_or(0);
+            let loc = |state: usize| {
+                g.states[..g.nx]
+                    .iter()
+                    .position(|&v| v == state)
+                    .unwrap_or(0)
+            };
             self.speed_loc[la] = loc(idx::SPEED[ga]);
             self.pos_loc[la] = loc(idx::POSITION[ga]);
             self.q_pos[la] = 2.0 * c.output_weight_per_m2[ga];
@@ -248,7 +256,17 @@ impl RiccatiIpm {
 
     /// States from inputs (the dynamics hold exactly for the iterate).
     fn simulate(&mut self) {
-        let nx = self.nx;
+        match (self.nx, self.nu) {
+            (2, 1) => self.simulate_dims::<2, 1>(),
+            (4, 1) => self.simulate_dims::<4, 1>(),
+            (6, 2) => self.simulate_dims::<6, 2>(),
+            _ => self.simulate_dims::<0, 0>(),
+        }
+    }
+
+    fn simulate_dims<const NXG: usize, const NUG: usize>(&mut self) {
+        let nx = if NXG == 0 { self.nx } else { NXG };
+        let nu = if NUG == 0 { self.nu } else { NUG };
         self.x[0][..nx].copy_from_slice(&self.x0[..nx]);
         for j in 0..self.steps {
             let mut next = [0.0; MAX_NX];
@@ -257,7 +275,7 @@ impl RiccatiIpm {
                 for k in 0..nx {
                     v += self.a[i][k] * self.x[j][k];
                 }
-                for a in 0..self.nu {
+                for a in 0..nu {
                     v += self.b[i][a] * self.u[j][a];
                 }
                 next[i] = v;
@@ -267,12 +285,22 @@ impl RiccatiIpm {
     }
 
     /// Constraint values of a trajectory `(xs, us)` into `out` (as deltas when `delta`).
-    fn constraints(&self, xs: &[[f64; MAX_NX]], us: &[[f64; MAX_NU]], delta: bool, out: &mut [f64]) {
+    fn constraints(
+        &self,
+        xs: &[[f64; MAX_NX]],
+        us: &[[f64; MAX_NU]],
+        delta: bool,
+        out: &mut [f64],
+    ) {
         for j in 0..self.steps {
             for a in 0..self.nu {
                 out[self.ci(0, j, a)] = us[j][a];
                 let w = if j == 0 {
-                    if delta { 0.0 } else { self.x0[self.speed_loc[a]] }
+                    if delta {
+                        0.0
+                    } else {
+                        self.x0[self.speed_loc[a]]
+                    }
                 } else {
                     xs[j][self.speed_loc[a]]
                 };
@@ -283,8 +311,22 @@ impl RiccatiIpm {
     }
 
     /// Newton step for the complementarity residuals in `rcl`/`rcu`: stage-wise LQR.
+    /// Dispatches to a copy compiled for the group's dimensions: with 2 states and one
+    /// input the loops are tiny, and fixed bounds let the compiler unroll them.
     fn direction(&mut self) {
-        let (nx, nu, n) = (self.nx, self.nu, self.steps);
+        match (self.nx, self.nu) {
+            (2, 1) => self.direction_dims::<2, 1>(),
+            (4, 1) => self.direction_dims::<4, 1>(),
+            (6, 2) => self.direction_dims::<6, 2>(),
+            _ => self.direction_dims::<0, 0>(),
+        }
+    }
+
+    /// [`Self::direction`] for `NXG` states and `NUG` inputs (0 = read from `self`).
+    fn direction_dims<const NXG: usize, const NUG: usize>(&mut self) {
+        let nx = if NXG == 0 { self.nx } else { NXG };
+        let nu = if NUG == 0 { self.nu } else { NUG };
+        let n = self.steps;
         // gam = v - (ll - lu) with v from the complementarity and slack residuals.
         for kind in 0..3 {
             for j in 0..n {
@@ -297,109 +339,127 @@ impl RiccatiIpm {
                 }
             }
         }
+        // Flat, dimension-strided copies: only nx x nx entries are touched per stage.
+        let mut af = [0.0; MAX_NX * MAX_NX];
+        let mut bf = [0.0; MAX_NX * MAX_NU];
+        for i in 0..nx {
+            for k in 0..nx {
+                af[i * nx + k] = self.a[i][k];
+            }
+            for a in 0..nu {
+                bf[i * nu + a] = self.b[i][a];
+            }
+        }
+        let pstride = MAX_NX * MAX_NX;
         // Terminal stage N: tracking plus the speed rows at stage N.
-        let mut pn = [[0.0; MAX_NX]; MAX_NX];
-        let mut pvn = [0.0; MAX_NX];
-        self.stage_state_terms(n, &mut pn, &mut pvn);
-        self.p[n] = pn;
-        self.pv[n] = pvn;
+        {
+            let (pm, pv) = (
+                &mut self.pf[n * pstride..n * pstride + nx * nx],
+                &mut self.pvf[n * MAX_NX..n * MAX_NX + nx],
+            );
+            pm.iter_mut().for_each(|v| *v = 0.0);
+            pv.iter_mut().for_each(|v| *v = 0.0);
+        }
+        self.stage_state_terms(n);
         for j in (0..n).rev() {
-            let pn = self.p[j + 1];
-            let pvn = self.pv[j + 1];
-            // PB (nx x nu), PA (nx x nx)
-            let mut pb = [[0.0; MAX_NU]; MAX_NX];
-            let mut pa = [[0.0; MAX_NX]; MAX_NX];
-            for i in 0..nx {
-                for a in 0..nu {
-                    let mut v = 0.0;
-                    for k in 0..nx {
-                        v += pn[i][k] * self.b[k][a];
+            let next = (j + 1) * pstride;
+            let mut pb = [0.0; MAX_NX * MAX_NU];
+            let mut pa = [0.0; MAX_NX * MAX_NX];
+            {
+                let pn = &self.pf[next..next + nx * nx];
+                for i in 0..nx {
+                    let prow = &pn[i * nx..(i + 1) * nx];
+                    for a in 0..nu {
+                        let mut v = 0.0;
+                        for k in 0..nx {
+                            v += prow[k] * bf[k * nu + a];
+                        }
+                        pb[i * nu + a] = v;
                     }
-                    pb[i][a] = v;
-                }
-                for c in 0..nx {
-                    let mut v = 0.0;
-                    for k in 0..nx {
-                        v += pn[i][k] * self.a[k][c];
+                    for c in 0..nx {
+                        let mut v = 0.0;
+                        for k in 0..nx {
+                            v += prow[k] * af[k * nx + c];
+                        }
+                        pa[i * nx + c] = v;
                     }
-                    pa[i][c] = v;
                 }
             }
+            let pvn = &self.pvf[(j + 1) * MAX_NX..(j + 1) * MAX_NX + nx];
             // Stage input terms: R + box/torque barrier, cross term with the speed state.
-            let mut ru = [[0.0; MAX_NU]; MAX_NU];
-            let mut sx = [[0.0; MAX_NX]; MAX_NU];
+            let mut ru = [0.0; MAX_NU * MAX_NU];
+            let mut sx = [0.0; MAX_NU * MAX_NX];
             let mut rv = [0.0; MAX_NU];
             for a in 0..nu {
                 let (cb, ct) = (self.ci(0, j, a), self.ci(1, j, a));
-                ru[a][a] += self.r_in[a] + self.w[cb] + self.w[ct] * self.ct_v[a] * self.ct_v[a];
+                ru[a * nu + a] +=
+                    self.r_in[a] + self.w[cb] + self.w[ct] * self.ct_v[a] * self.ct_v[a];
                 rv[a] += self.grad_u[j][a] + self.gam[cb] + self.gam[ct] * self.ct_v[a];
                 if j >= 1 {
-                    sx[a][self.speed_loc[a]] -= self.w[ct] * self.ct_v[a] * self.ct_w[a];
+                    sx[a * nx + self.speed_loc[a]] -= self.w[ct] * self.ct_v[a] * self.ct_w[a];
                 }
-            }
-            for a in 0..nu {
                 for b2 in 0..nu {
                     let mut v = 0.0;
                     for k in 0..nx {
-                        v += self.b[k][a] * pb[k][b2];
+                        v += bf[k * nu + a] * pb[k * nu + b2];
                     }
-                    ru[a][b2] += v;
+                    ru[a * nu + b2] += v;
                 }
                 for c in 0..nx {
                     let mut v = 0.0;
                     for k in 0..nx {
-                        v += self.b[k][a] * pa[k][c];
+                        v += bf[k * nu + a] * pa[k * nx + c];
                     }
-                    sx[a][c] += v;
+                    sx[a * nx + c] += v;
                 }
                 let mut v = 0.0;
                 for k in 0..nx {
-                    v += self.b[k][a] * pvn[k];
+                    v += bf[k * nu + a] * pvn[k];
                 }
                 rv[a] += v;
             }
-            // Cholesky of ru (nu <= 3) and K = -ru^-1 sx, k = -ru^-1 rv.
-            let mut l = [[0.0; MAX_NU]; MAX_NU];
+            // Cholesky of ru (nu <= 3); K = -ru^-1 sx, k = -ru^-1 rv.
+            let mut l = [0.0; MAX_NU * MAX_NU];
             for c in 0..nu {
-                let mut d = ru[c][c];
+                let mut d = ru[c * nu + c];
                 for p in 0..c {
-                    d -= l[c][p] * l[c][p];
+                    d -= l[c * nu + p] * l[c * nu + p];
                 }
                 let d = d.max(1e-300).sqrt();
-                l[c][c] = d;
+                l[c * nu + c] = d;
                 for r in (c + 1)..nu {
-                    let mut v = ru[r][c];
+                    let mut v = ru[r * nu + c];
                     for p in 0..c {
-                        v -= l[r][p] * l[c][p];
+                        v -= l[r * nu + p] * l[c * nu + p];
                     }
-                    l[r][c] = v / d;
+                    l[r * nu + c] = v / d;
                 }
             }
             let solve = |rhs: &mut [f64; MAX_NU]| {
                 for r in 0..nu {
                     let mut v = rhs[r];
                     for p in 0..r {
-                        v -= l[r][p] * rhs[p];
+                        v -= l[r * nu + p] * rhs[p];
                     }
-                    rhs[r] = v / l[r][r];
+                    rhs[r] = v / l[r * nu + r];
                 }
                 for r in (0..nu).rev() {
                     let mut v = rhs[r];
                     for p in (r + 1)..nu {
-                        v -= l[p][r] * rhs[p];
+                        v -= l[p * nu + r] * rhs[p];
                     }
-                    rhs[r] = v / l[r][r];
+                    rhs[r] = v / l[r * nu + r];
                 }
             };
-            let mut gain = [[0.0; MAX_NX]; MAX_NU];
+            let goff = j * MAX_NU * MAX_NX;
             for c in 0..nx {
                 let mut col = [0.0; MAX_NU];
                 for a in 0..nu {
-                    col[a] = sx[a][c];
+                    col[a] = sx[a * nx + c];
                 }
                 solve(&mut col);
                 for a in 0..nu {
-                    gain[a][c] = -col[a];
+                    self.gainf[goff + a * nx + c] = -col[a];
                 }
             }
             let mut ffv = rv;
@@ -407,46 +467,47 @@ impl RiccatiIpm {
             for a in 0..nu {
                 ffv[a] = -ffv[a];
             }
-            self.gain[j] = gain;
             self.ff[j] = ffv;
             if j == 0 {
                 break;
             }
             // P = Q + A'PA + sx' K,  p = q + A'p + sx' k  (sx' K = -sx' ru^-1 sx).
-            let mut pj = [[0.0; MAX_NX]; MAX_NX];
             let mut pvj = [0.0; MAX_NX];
-            self.stage_state_terms(j, &mut pj, &mut pvj);
+            for r in 0..nx {
+                let mut v = 0.0;
+                for k in 0..nx {
+                    v += af[k * nx + r] * pvn[k];
+                }
+                for a in 0..nu {
+                    v += sx[a * nx + r] * ffv[a];
+                }
+                pvj[r] = v;
+            }
+            let cur = j * pstride;
             for r in 0..nx {
                 for c in 0..nx {
                     let mut v = 0.0;
                     for k in 0..nx {
-                        v += self.a[k][r] * pa[k][c];
+                        v += af[k * nx + r] * pa[k * nx + c];
                     }
                     for a in 0..nu {
-                        v += sx[a][r] * gain[a][c];
+                        v += sx[a * nx + r] * self.gainf[goff + a * nx + c];
                     }
-                    pj[r][c] += v;
+                    self.pf[cur + r * nx + c] = v;
                 }
-                let mut v = 0.0;
-                for k in 0..nx {
-                    v += self.a[k][r] * pvn[k];
-                }
-                for a in 0..nu {
-                    v += sx[a][r] * ffv[a];
-                }
-                pvj[r] += v;
             }
-            self.p[j] = pj;
-            self.pv[j] = pvj;
+            self.pvf[j * MAX_NX..j * MAX_NX + nx].copy_from_slice(&pvj[..nx]);
+            self.stage_state_terms(j);
         }
         // Forward pass.
         self.dx[0] = [0.0; MAX_NX];
         for j in 0..n {
             let mut du = [0.0; MAX_NU];
+            let goff = j * MAX_NU * MAX_NX;
             for a in 0..nu {
                 let mut v = self.ff[j][a];
                 for k in 0..nx {
-                    v += self.gain[j][a][k] * self.dx[j][k];
+                    v += self.gainf[goff + a * nx + k] * self.dx[j][k];
                 }
                 du[a] = v;
             }
@@ -478,22 +539,25 @@ impl RiccatiIpm {
         });
     }
 
-    /// Quadratic and linear state terms of stage `j` (1..=N): tracking, speed rows, and
-    /// the torque rows' speed part (stage j, j < N).
-    fn stage_state_terms(&self, j: usize, pm: &mut Mat, pv: &mut [f64; MAX_NX]) {
+    /// Adds the quadratic and linear state terms of stage `j` (1..=N) to the stored
+    /// `P_j`, `p_j`: tracking, speed rows, and the torque rows' speed part (j < N).
+    fn stage_state_terms(&mut self, j: usize) {
+        let nx = self.nx;
+        let off = j * MAX_NX * MAX_NX;
+        let voff = j * MAX_NX;
         for a in 0..self.nu {
             let p = self.pos_loc[a];
-            pm[p][p] += self.q_pos[a];
-            pv[p] += self.q_pos[a] * (self.x[j][p] - self.ref_pos[a]);
+            self.pf[off + p * nx + p] += self.q_pos[a];
+            self.pvf[voff + p] += self.q_pos[a] * (self.x[j][p] - self.ref_pos[a]);
             let s = self.speed_loc[a];
             let cs = self.ci(2, j - 1, a);
             let inv = 1.0 / self.wmax[a];
-            pm[s][s] += self.w[cs] * inv * inv;
-            pv[s] += self.gam[cs] * inv;
+            self.pf[off + s * nx + s] += self.w[cs] * inv * inv;
+            self.pvf[voff + s] += self.gam[cs] * inv;
             if j < self.steps {
                 let ct = self.ci(1, j, a);
-                pm[s][s] += self.w[ct] * self.ct_w[a] * self.ct_w[a];
-                pv[s] -= self.gam[ct] * self.ct_w[a];
+                self.pf[off + s * nx + s] += self.w[ct] * self.ct_w[a] * self.ct_w[a];
+                self.pvf[voff + s] -= self.gam[ct] * self.ct_w[a];
             }
         }
     }
@@ -556,13 +620,22 @@ impl RiccatiIpm {
             // dense backend, which is the same gradient at z = 0).
             let scale = *grad_scale.get_or_insert(cost_grad);
             if prim <= tol * (1.0 + bmax) && dual <= tol * (1.0 + scale) && mu <= tol {
-                return QpReport { status: QpStatus::Solved, iterations };
+                return QpReport {
+                    status: QpStatus::Solved,
+                    iterations,
+                };
             }
             if iterations >= max_iter {
-                return QpReport { status: QpStatus::MaxIterations, iterations };
+                return QpReport {
+                    status: QpStatus::MaxIterations,
+                    iterations,
+                };
             }
             if deadline.passed() {
-                return QpReport { status: QpStatus::MaxTime, iterations };
+                return QpReport {
+                    status: QpStatus::MaxTime,
+                    iterations,
+                };
             }
             iterations += 1;
             // Predictor.
@@ -596,7 +669,10 @@ impl RiccatiIpm {
                 this.lu[c] += alpha * this.dlu[c];
             });
             if !self.u[..n].iter().all(|v| v.iter().all(|x| x.is_finite())) {
-                return QpReport { status: QpStatus::NumericalError, iterations };
+                return QpReport {
+                    status: QpStatus::NumericalError,
+                    iterations,
+                };
             }
         }
     }
@@ -615,7 +691,18 @@ impl RiccatiIpm {
     /// Gradient of the Lagrangian with respect to the inputs (adjoint pass); also stores
     /// the cost gradient (without constraint terms) per stage in `grad_u` for the LQR.
     fn dual_residual(&mut self) -> (f64, f64) {
-        let (nx, nu, n) = (self.nx, self.nu, self.steps);
+        match (self.nx, self.nu) {
+            (2, 1) => self.dual_residual_dims::<2, 1>(),
+            (4, 1) => self.dual_residual_dims::<4, 1>(),
+            (6, 2) => self.dual_residual_dims::<6, 2>(),
+            _ => self.dual_residual_dims::<0, 0>(),
+        }
+    }
+
+    fn dual_residual_dims<const NXG: usize, const NUG: usize>(&mut self) -> (f64, f64) {
+        let nx = if NXG == 0 { self.nx } else { NXG };
+        let nu = if NUG == 0 { self.nu } else { NUG };
+        let n = self.steps;
         let mut lam = [0.0; MAX_NX]; // adjoint of the Lagrangian
         let mut lam_cost = [0.0; MAX_NX]; // adjoint of the cost only
         let mut worst = 0.0f64;
@@ -700,7 +787,13 @@ impl RiccatiIpm {
     }
 
     /// Solves the step's QP group by group; returns the worst group's report.
-    pub fn solve(&mut self, problem: &QpProblem<'_>, max_iter: u32, tol: f64, deadline: &Deadline<'_>) -> (QpReport, usize) {
+    pub fn solve(
+        &mut self,
+        problem: &QpProblem<'_>,
+        max_iter: u32,
+        tol: f64,
+        deadline: &Deadline<'_>,
+    ) -> (QpReport, usize) {
         let (gs, count) = groups(&problem.step.model.ad, &problem.step.model.bd);
         let mut iterations = 0;
         for g in gs.iter().take(count) {
@@ -708,7 +801,13 @@ impl RiccatiIpm {
             let rep = self.group_solve(max_iter, tol, deadline);
             iterations = iterations.max(rep.iterations);
             if !rep.status.is_solved() {
-                return (QpReport { status: rep.status, iterations }, count);
+                return (
+                    QpReport {
+                        status: rep.status,
+                        iterations,
+                    },
+                    count,
+                );
             }
             for (la, &ga) in g.inputs[..g.nu].iter().enumerate() {
                 for j in 0..self.steps {
@@ -716,6 +815,12 @@ impl RiccatiIpm {
                 }
             }
         }
-        (QpReport { status: QpStatus::Solved, iterations }, count)
+        (
+            QpReport {
+                status: QpStatus::Solved,
+                iterations,
+            },
+            count,
+        )
     }
 }

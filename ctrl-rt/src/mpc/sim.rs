@@ -125,8 +125,8 @@ pub struct ShiftPhase {
 }
 
 /// A 1 -> 2 upshift on the stand-in plant: clutch open, shift out, select, shift in,
-/// clutch close (the sequence of section 2.2; gear 1 at +9.8 mm, gear 2 at -9.8 mm on the
-/// gate at 9 mm, neutral gate travel from 0 mm).
+/// clutch close (the sequence of section 2.2, on the plant's layout: gear 1 at +9.8 mm on
+/// the gate at 0 mm, gear 2 at +9.8 mm on the gate at 9 mm).
 pub const UPSHIFT_1_2: [ShiftPhase; 5] = [
     ShiftPhase {
         name: "clutch disengage",
@@ -148,13 +148,13 @@ pub const UPSHIFT_1_2: [ShiftPhase; 5] = [
     },
     ShiftPhase {
         name: "shift in",
-        reference_m: [0.0, 9.0e-3, -9.8e-3],
+        reference_m: [0.0, 9.0e-3, 9.8e-3],
         actuator: 2,
         target_gear: 2,
     },
     ShiftPhase {
         name: "clutch engage",
-        reference_m: [10.0e-3, 9.0e-3, -9.8e-3],
+        reference_m: [10.0e-3, 9.0e-3, 9.8e-3],
         actuator: 0,
         target_gear: 2,
     },
@@ -214,6 +214,15 @@ impl ShiftScript {
     /// The running phase, or `None` when the shift is complete.
     pub fn phase(&self) -> Option<&'static ShiftPhase> {
         UPSHIFT_1_2.get(self.phase)
+    }
+
+    /// Points the stand-in at the running phase: its synchronizer target, and the gear the
+    /// sleeve engages at positive travel (the selected gate's gear).
+    pub fn apply_to(&self, plant: &mut ModelPlant) {
+        if let Some(p) = self.phase() {
+            plant.target_gear = p.target_gear;
+            plant.gears.positive = p.target_gear;
+        }
     }
 
     /// Checks arrival at control step `step`; advances the phase when arrived.

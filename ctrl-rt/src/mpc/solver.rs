@@ -54,7 +54,7 @@ pub trait QpSolver {
     fn name(&self) -> &'static str;
     /// Whether [`QpProblem::condensed`] must be built before calling [`Self::solve`].
     fn needs_condensed(&self) -> bool;
-    /// Solves the step's QP. The plan is available through [`Self::plan`] when solved.
+    /// Solves the step's QP. The plan is available through [`Self::solution`] when solved.
     fn solve(&mut self, problem: &QpProblem<'_>, deadline: &Deadline<'_>) -> QpReport;
     /// Scaled decision vector `z` (voltage / supply per actuator and block) of the last solve.
     fn solution(&self) -> &[f64];

@@ -8,7 +8,9 @@ use std::path::{Path, PathBuf};
 use clap::{Parser, ValueEnum};
 use hil_rt::ShutdownFlag;
 
-use super::{CtrlEnd, CtrlNode, CtrlNodeError, DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, WaitStrategy};
+use super::{
+    CtrlEnd, CtrlNode, CtrlNodeError, DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, WaitStrategy,
+};
 use crate::mpc::{MpcBuildError, MpcConfig, MpcConfigError, MpcController};
 use crate::{CascadedPid, ConfigError, Controller, CtrlConfig, Tcu, TcuMode};
 

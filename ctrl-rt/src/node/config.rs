@@ -134,7 +134,10 @@ impl NodeConfig {
     /// Checks every value's range; the error names the key.
     pub fn validate(&self) -> Result<(), NodeConfigError> {
         positive("wait.event_timeout_ms", self.wait.event_timeout_ms)?;
-        positive("plant_watch.plant_timeout_ms", self.plant_watch.plant_timeout_ms)?;
+        positive(
+            "plant_watch.plant_timeout_ms",
+            self.plant_watch.plant_timeout_ms,
+        )?;
         positive(
             "plant_watch.startup_timeout_ms",
             self.plant_watch.startup_timeout_ms,
@@ -155,7 +158,10 @@ impl NodeConfig {
         if self.real_time.cpu < -1 {
             return Err(NodeConfigError::Invalid {
                 key: "real_time.cpu",
-                reason: format!("must be -1 (none) or a CPU index, got {}", self.real_time.cpu),
+                reason: format!(
+                    "must be -1 (none) or a CPU index, got {}",
+                    self.real_time.cpu
+                ),
             });
         }
         Ok(())

@@ -7,8 +7,7 @@ use hil_rt::rt::{RtGuard, RtOptions};
 use hil_rt::timing::{Metric, TimingError, TimingStats};
 use hil_rt::{ShutdownFlag, monotonic_now_ns};
 use ipc_types::{
-    ActuatorCommand, Heartbeat, PlantState, RUN_ABORTED, RUN_FINISHED, SCHEMA_VERSION,
-    ServiceNames,
+    ActuatorCommand, Heartbeat, PlantState, RUN_ABORTED, RUN_FINISHED, SCHEMA_VERSION, ServiceNames,
 };
 
 use super::config::{NodeConfig, WaitStrategy};
@@ -142,6 +141,11 @@ impl CtrlNode {
         &self.tcu
     }
 
+    /// iceoryx2 samples published so far (commands and heartbeats; see [`hil_rt::ipc`]).
+    pub fn samples_sent(&self) -> u64 {
+        self.ports.samples_sent()
+    }
+
     /// Commands published so far.
     pub fn commands_sent(&self) -> u64 {
         self.commands_sent
@@ -202,7 +206,8 @@ impl CtrlNode {
         }
         match self.config.wait.strategy {
             WaitStrategy::Event => {
-                let timeout = Duration::from_nanos((self.config.wait.event_timeout_ms * 1e6) as u64);
+                let timeout =
+                    Duration::from_nanos((self.config.wait.event_timeout_ms * 1e6) as u64);
                 self.ports.wait_state_event(timeout)?;
             }
             WaitStrategy::BusyPoll => std::hint::spin_loop(),

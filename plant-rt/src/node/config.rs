@@ -231,8 +231,14 @@ impl NodeConfig {
             });
         }
         positive("run.startup_timeout_ms", self.run.startup_timeout_ms)?;
-        positive("lock_step.resend_interval_ms", self.lock_step.resend_interval_ms)?;
-        positive("lock_step.command_timeout_ms", self.lock_step.command_timeout_ms)?;
+        positive(
+            "lock_step.resend_interval_ms",
+            self.lock_step.resend_interval_ms,
+        )?;
+        positive(
+            "lock_step.command_timeout_ms",
+            self.lock_step.command_timeout_ms,
+        )?;
         let rt = &self.real_time;
         fraction(
             "real_time.command_window_fraction",

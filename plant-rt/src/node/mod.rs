@@ -2,7 +2,7 @@
 //!
 //! Each tick the plant publishes its sensors as [`ipc_types::PlantState`], gets the
 //! controller's [`ipc_types::ActuatorCommand`] answering that state and integrates one tick
-//! with it. Two modes ([`RunMode`]):
+//! with it. Two modes ([`RunMode`](crate::node::RunMode)):
 //! - **lock-step**: wait for each answer (bounded by `lock_step.command_timeout_ms`); as
 //!   fast as possible and bit-reproducible: the trajectory equals the in-process runner's.
 //! - **real-time**: absolute-deadline ticks on `CLOCK_MONOTONIC`. After publishing, the plant

@@ -12,8 +12,7 @@ use hil_rt::{
 };
 use ipc_types::{
     ACTUATORS, ActuatorCommand, FAULT_COMMAND_HELD, FAULT_SAFE_STATE, FAULT_WATCHDOG, PlantState,
-    RUN_ABORTED, RUN_FINISHED, RUN_RUNNING, RUN_STARTING, RunControl, SCHEMA_VERSION,
-    ServiceNames,
+    RUN_ABORTED, RUN_FINISHED, RUN_RUNNING, RUN_STARTING, RunControl, SCHEMA_VERSION, ServiceNames,
 };
 
 use super::config::{CommandWait, NodeConfig, RunMode};
@@ -274,8 +273,7 @@ impl PlantNode {
         safety.controller_pids.reserve(16);
         Ok(Self {
             // At least one tick, rounded up: "no command for watchdog_ms of plant time".
-            watchdog_ticks: ((config.safety.watchdog_ms * 1e-3 * config.run.rate_hz).ceil()
-                as u64)
+            watchdog_ticks: ((config.safety.watchdog_ms * 1e-3 * config.run.rate_hz).ceil() as u64)
                 .max(1),
             config,
             spec_ticks: spec.ticks,
@@ -321,6 +319,11 @@ impl PlantNode {
     /// Ticks run so far.
     pub fn ticks_run(&self) -> u64 {
         self.tick
+    }
+
+    /// iceoryx2 samples published so far (see [`hil_rt::ipc`] on their one allocation each).
+    pub fn samples_sent(&self) -> u64 {
+        self.ports.samples_sent()
     }
 
     /// Whether the plant is in its safe state.

@@ -36,7 +36,10 @@ pub fn bin_dir() -> PathBuf {
                 cmd.arg("--release");
             }
             let status = cmd.status().expect("running cargo build for the binaries");
-            assert!(status.success(), "cargo build -p plant-rt -p ctrl-rt failed");
+            assert!(
+                status.success(),
+                "cargo build -p plant-rt -p ctrl-rt failed"
+            );
             for b in ["plant-rt", "ctrl-rt"] {
                 assert!(profile_dir.join(b).exists(), "{b} not built");
             }
@@ -60,8 +63,8 @@ pub fn prefix(name: &str) -> String {
 
 /// Reads a JSON file.
 pub fn json(path: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(path)
-        .unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("parsing {}: {e}", path.display()))
 }
 
@@ -92,7 +95,11 @@ pub fn find_processes(needles: &[&str]) -> Vec<i32> {
         return pids;
     };
     for entry in entries.flatten() {
-        let Some(pid) = entry.file_name().to_str().and_then(|s| s.parse::<i32>().ok()) else {
+        let Some(pid) = entry
+            .file_name()
+            .to_str()
+            .and_then(|s| s.parse::<i32>().ok())
+        else {
             continue;
         };
         let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) else {
