@@ -275,6 +275,12 @@ pub fn child_args(
         run.controller.name().into(),
         "--tcu-mode".into(),
         tcu_mode_arg(scenario.tcu_mode()),
+        // Lock-step must be bit-reproducible, so wall time may not decide MPC fallbacks.
+        "--mpc-budget-clock".into(),
+        match settings.mode {
+            LaunchMode::LockStep => "frozen".into(),
+            LaunchMode::RealTime => "monotonic".into(),
+        },
         "--out".into(),
         out,
     ];

@@ -10,6 +10,7 @@ use amt_hil::launch::{LaunchMode, LaunchSettings};
 use amt_hil::{ReportSettings, RunSettings, Scenario, run_in_process};
 use anyhow::{Context, Result};
 use clap::{Parser, ValueEnum};
+use ctrl_rt::mpc::MpcConfig;
 use ctrl_rt::{ControllerKind, CtrlConfig};
 use hil_rt::ShutdownFlag;
 use plant_rt::PlantParams;
@@ -167,6 +168,11 @@ fn main() -> Result<()> {
             .with_context(|| format!("in controller config {}", path.display()))?,
         None => CtrlConfig::default_embedded().context("embedded controller config")?,
     };
+    let mpc_config = match &cli.mpc_config {
+        Some(path) => MpcConfig::from_toml_str(&read_config(path)?)
+            .with_context(|| format!("in MPC config {}", path.display()))?,
+        None => MpcConfig::default_config().context("embedded MPC config")?,
+    };
     let controller = match cli.controller {
         ControllerArg::Pid => ControllerKind::Pid,
         ControllerArg::Mpc => ControllerKind::Mpc,
@@ -190,13 +196,25 @@ fn main() -> Result<()> {
     let report = match cli.mode {
         ModeArg::InProcess => {
             if cli.no_csv {
-                run_in_process(&plant_params, &ctrl_config, &settings, std::io::sink())?.0
+                run_in_process(
+                    &plant_params,
+                    &ctrl_config,
+                    &mpc_config,
+                    &settings,
+                    std::io::sink(),
+                )?
+                .0
             } else {
                 let csv_path = out.join("trajectory.csv");
                 let file = File::create(&csv_path)
                     .with_context(|| format!("creating {}", csv_path.display()))?;
-                let (report, mut sink) =
-                    run_in_process(&plant_params, &ctrl_config, &settings, BufWriter::new(file))?;
+                let (report, mut sink) = run_in_process(
+                    &plant_params,
+                    &ctrl_config,
+                    &mpc_config,
+                    &settings,
+                    BufWriter::new(file),
+                )?;
                 sink.flush()
                     .with_context(|| format!("writing {}", csv_path.display()))?;
                 report
@@ -228,7 +246,13 @@ fn main() -> Result<()> {
                     );
                 }
             }
-            outcome.report
+            let mut report = outcome.report;
+            if controller == ControllerKind::Mpc {
+                report
+                    .extra
+                    .insert("mpc".to_string(), amt_hil::runner::mpc_section(&mpc_config));
+            }
+            report
         }
     };
 

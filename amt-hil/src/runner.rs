@@ -7,7 +7,11 @@
 
 use std::io::Write;
 
-use ctrl_rt::{CascadedPid, ConfigError, Controller, ControllerKind, CtrlConfig, Tcu, TcuOutput};
+use ctrl_rt::mpc::MpcConfig;
+use ctrl_rt::{
+    BudgetClock, ConfigError, ControllerBuildError, ControllerKind, CtrlConfig, Tcu, TcuOutput,
+    build_controller,
+};
 use hil_rt::{TrajectoryError, TrajectoryRow, TrajectoryWriter};
 use plant_rt::{Plant, PlantError, PlantInputs, PlantParams, TraceError};
 
@@ -126,22 +130,9 @@ pub enum RunError {
     /// The trajectory could not be written.
     #[error("trajectory: {0}")]
     Trajectory(#[from] TrajectoryError),
-    /// The MPC could not be built.
-    #[error("MPC: {0}")]
-    Mpc(String),
-}
-
-/// Builds the actuator controller the settings name.
-pub fn build_controller(
-    kind: ControllerKind,
-    ctrl: &CtrlConfig,
-) -> Result<Box<dyn Controller>, RunError> {
-    match kind {
-        ControllerKind::Pid => Ok(Box::new(CascadedPid::new(ctrl)?)),
-        ControllerKind::Mpc => Err(RunError::Mpc(
-            "the MPC controller is not wired into the runner yet".to_string(),
-        )),
-    }
+    /// The actuator controller could not be built.
+    #[error("controller: {0}")]
+    Controller(#[from] ControllerBuildError),
 }
 
 /// A TCU output before the first control step: no voltage, idle.
@@ -157,9 +148,13 @@ fn idle_output() -> TcuOutput {
 
 /// Runs the scenario in one process, writing the trajectory CSV to `trajectory` (use
 /// [`std::io::sink`] to only hash it), and returns the report.
+///
+/// The MPC's time budget is measured on a frozen clock here: an in-process run is
+/// deterministic and never falls back because the machine was busy.
 pub fn run_in_process<W: Write>(
     plant_params: &PlantParams,
     ctrl: &CtrlConfig,
+    mpc: &MpcConfig,
     settings: &RunSettings,
     trajectory: W,
 ) -> Result<(Report, W), RunError> {
@@ -173,7 +168,7 @@ pub fn run_in_process<W: Write>(
     let scenario = settings.scenario;
     let trace = scenario.speed_trace()?;
     let mut plant = Plant::new(plant_params, &scenario.initial_condition(), trace.clone())?;
-    let controller = build_controller(settings.controller, ctrl)?;
+    let controller = build_controller(settings.controller, ctrl, mpc, BudgetClock::Frozen)?;
     let mut tcu = Tcu::new(ctrl, scenario.tcu_mode(), controller)?;
 
     let mut writer = TrajectoryWriter::new(trajectory)?;
@@ -219,5 +214,20 @@ pub fn run_in_process<W: Write>(
             "fallbacks_not_solved": stats.fallbacks_not_solved,
         }),
     );
+    if settings.controller == ControllerKind::Mpc {
+        report.extra.insert("mpc".to_string(), mpc_section(mpc));
+    }
     Ok((report, sink))
+}
+
+/// The `mpc` section of an MPC run's report: what was solved and how.
+pub fn mpc_section(mpc: &MpcConfig) -> serde_json::Value {
+    serde_json::json!({
+        "horizon": mpc.mpc.horizon_steps,
+        "backend": format!("{:?}", mpc.mpc.backend).to_lowercase(),
+        "formulation": format!("{:?}", mpc.mpc.formulation).to_lowercase(),
+        "discretization": format!("{:?}", mpc.mpc.discretization).to_lowercase(),
+        "time_budget_s": mpc.mpc.time_budget_s,
+        "move_blocks": mpc.mpc.move_blocks,
+    })
 }

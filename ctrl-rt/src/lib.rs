@@ -10,6 +10,7 @@
 //!
 //! Everything here is plain Rust: measurements and `dt` in, voltages out. No I/O, no clocks.
 
+pub mod build;
 pub mod config;
 pub mod controller;
 pub mod mpc;
@@ -18,6 +19,7 @@ pub mod pid;
 pub mod supervisor;
 pub mod tcu;
 
+pub use build::{BudgetClock, ControllerBuildError, build_controller};
 pub use config::{ConfigError, CtrlConfig, DEFAULT_CTRL_TOML};
 pub use controller::{ControlInput, Controller, ControllerKind, ControllerStats};
 pub use pid::{AntiWindup, CascadedPid, Pid, PidGains};

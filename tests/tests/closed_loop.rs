@@ -4,6 +4,7 @@
 use std::time::Duration;
 
 use amt_hil::{Report, RunSettings, Scenario, run_in_process};
+use ctrl_rt::mpc::MpcConfig;
 use ctrl_rt::{ControllerKind, CtrlConfig};
 use plant_rt::PlantParams;
 use tests::with_watchdog;
@@ -12,7 +13,8 @@ fn run(settings: RunSettings) -> Report {
     with_watchdog("closed loop", Duration::from_secs(900), move || {
         let plant = PlantParams::default_embedded();
         let ctrl = CtrlConfig::default_embedded().expect("embedded controller config");
-        run_in_process(&plant, &ctrl, &settings, std::io::sink())
+        let mpc = MpcConfig::default_config().expect("embedded MPC config");
+        run_in_process(&plant, &ctrl, &mpc, &settings, std::io::sink())
             .expect("run")
             .0
     })
@@ -107,4 +109,35 @@ fn ftp75_with_pid_tracks_the_trace_and_uses_all_gears() {
     assert_eq!(report.shifts.aborted, 0, "{:?}", report.shifts);
     assert!(report.shifts.completed >= 20, "{:?}", report.shifts);
     assert_eq!(report.shifts.completed, report.shifts.started);
+}
+
+#[test]
+fn shift_1_2_with_mpc_completes_every_phase_sooner_than_pid() {
+    let pid = run(RunSettings::new(Scenario::Shift12, ControllerKind::Pid));
+    let mpc = run(RunSettings::new(Scenario::Shift12, ControllerKind::Mpc));
+    println!("PID:\n{}", pid.summary_table());
+    println!("MPC:\n{}", mpc.summary_table());
+    assert_eq!(mpc.controller, "mpc");
+    assert_eq!(mpc.extra["mpc"]["horizon"], 20);
+    let stats = &mpc.extra["controller_stats"];
+    assert_eq!(stats["solves"], stats["steps"], "one QP per control step");
+    // In-process the budget clock is frozen: a fallback could only come from the solver.
+    assert_eq!(stats["fallbacks_time_budget"], 0);
+    let (p, m) = (
+        pid.shift.as_ref().expect("PID shift"),
+        mpc.shift.as_ref().expect("MPC shift"),
+    );
+    assert!(m.completed, "MPC shift not completed: {m:?}");
+    let names: Vec<&str> = m.phases.iter().map(|ph| ph.name.as_str()).collect();
+    assert_eq!(names, PHASES);
+    for phase in &m.phases {
+        assert!(phase.distance_mm > 8.0, "{phase:?}");
+    }
+    assert!(
+        m.total_s < p.total_s,
+        "MPC {:.3} s is not sooner than PID {:.3} s",
+        m.total_s,
+        p.total_s
+    );
+    assert!(mpc.rms_error_mm.clutch < 0.5 && mpc.rms_error_mm.shift < 0.5);
 }

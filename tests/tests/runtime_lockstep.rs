@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use amt_hil::launch::{ChildPrograms, LaunchMode, LaunchSettings, launch};
 use amt_hil::{RunSettings, Scenario, run_in_process};
+use ctrl_rt::mpc::MpcConfig;
 use ctrl_rt::{ControllerKind, CtrlConfig};
 use hil_rt::ShutdownFlag;
 use plant_rt::PlantParams;
@@ -13,20 +14,27 @@ use tests::with_watchdog;
 
 #[test]
 fn two_process_lock_step_equals_in_process_run() {
-    check(1);
+    check(ControllerKind::Pid, 1);
 }
 
 #[test]
 fn two_process_lock_step_equals_in_process_run_with_a_slower_controller() {
     // Controller at a third of the plant rate: the plant holds each command for 3 ticks.
-    check(3);
+    check(ControllerKind::Pid, 3);
 }
 
-fn check(controller_divisor: u32) {
+#[test]
+fn two_process_lock_step_equals_in_process_run_with_mpc() {
+    // The MPC's solve-time budget runs on a frozen clock in lock-step, so wall time cannot
+    // change a single voltage.
+    check(ControllerKind::Mpc, 1);
+}
+
+fn check(controller: ControllerKind, controller_divisor: u32) {
     let bins = runtime_support::bin_dir();
-    let name = format!("lockstep-d{controller_divisor}");
+    let name = format!("lockstep-{}-d{controller_divisor}", controller.name());
     let out = runtime_support::out_dir(&name);
-    let mut settings = RunSettings::new(Scenario::Shift12, ControllerKind::Pid);
+    let mut settings = RunSettings::new(Scenario::Shift12, controller);
     settings.controller_divisor = controller_divisor;
 
     let in_process = {
@@ -34,7 +42,8 @@ fn check(controller_divisor: u32) {
         with_watchdog("in-process", Duration::from_secs(300), move || {
             let plant = PlantParams::default_embedded();
             let ctrl = CtrlConfig::default_embedded().expect("embedded controller config");
-            run_in_process(&plant, &ctrl, &settings, Vec::new()).expect("in-process run")
+            let mpc = MpcConfig::default_config().expect("embedded MPC config");
+            run_in_process(&plant, &ctrl, &mpc, &settings, Vec::new()).expect("in-process run")
         })
     };
     let (in_report, in_csv) = in_process;

@@ -11,8 +11,8 @@ use hil_rt::ShutdownFlag;
 use super::{
     CtrlEnd, CtrlNode, CtrlNodeError, DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, WaitStrategy,
 };
-use crate::mpc::{MpcBuildError, MpcConfig, MpcConfigError, MpcController};
-use crate::{CascadedPid, ConfigError, Controller, CtrlConfig, Tcu, TcuMode};
+use crate::mpc::{MpcBuildError, MpcConfig, MpcConfigError};
+use crate::{BudgetClock, ConfigError, ControllerKind, CtrlConfig, Tcu, TcuMode, build_controller};
 
 /// Exit code when the plant disappeared.
 pub const EXIT_PLANT_LOST: i32 = 4;
@@ -45,6 +45,9 @@ pub enum CliError {
     /// The MPC could not be built.
     #[error("MPC: {0}")]
     MpcBuild(#[from] MpcBuildError),
+    /// The actuator controller could not be built.
+    #[error("{0}")]
+    Controller(#[from] crate::build::ControllerBuildError),
     /// The run failed.
     #[error("{0}")]
     Node(#[from] CtrlNodeError),
@@ -60,6 +63,15 @@ pub enum CliError {
 enum ControllerArg {
     Pid,
     Mpc,
+}
+
+/// Which clock measures the MPC solve against its time budget.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum BudgetClockArg {
+    /// Never advances: no budget fallbacks (lock-step runs stay bit-reproducible).
+    Frozen,
+    /// CLOCK_MONOTONIC: a late solve falls back (real-time runs).
+    Monotonic,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -90,6 +102,10 @@ pub struct Cli {
     /// MPC settings (TOML) [default: the embedded ctrl-rt/config/mpc.toml].
     #[arg(long)]
     mpc_config: Option<PathBuf>,
+    /// Clock for the MPC's solve-time budget: `frozen` (lock-step: no budget fallbacks, runs
+    /// stay bit-reproducible) or `monotonic` (real-time).
+    #[arg(long, value_enum, default_value_t = BudgetClockArg::Monotonic)]
+    mpc_budget_clock: BudgetClockArg,
     /// Output folder for ctrl-report.json and ctrl-*.hlog.
     #[arg(long)]
     out: PathBuf,
@@ -201,19 +217,19 @@ pub fn run(cli: &Cli) -> Result<i32, CliError> {
         Some(p) => CtrlConfig::from_toml_str(&read(p)?)?,
         None => CtrlConfig::default_embedded()?,
     };
-    let controller: Box<dyn Controller> = match cli.controller {
-        ControllerArg::Pid => Box::new(CascadedPid::new(&ctrl)?),
-        ControllerArg::Mpc => {
-            let mpc = match &cli.mpc_config {
-                Some(p) => MpcConfig::from_toml_str(&read(p)?)?,
-                None => MpcConfig::default_config()?,
-            };
-            Box::new(MpcController::new(
-                &mpc,
-                Box::new(crate::mpc::MonotonicClock::new()),
-            )?)
-        }
+    let mpc = match &cli.mpc_config {
+        Some(p) => MpcConfig::from_toml_str(&read(p)?)?,
+        None => MpcConfig::default_config()?,
     };
+    let kind = match cli.controller {
+        ControllerArg::Pid => ControllerKind::Pid,
+        ControllerArg::Mpc => ControllerKind::Mpc,
+    };
+    let budget_clock = match cli.mpc_budget_clock {
+        BudgetClockArg::Frozen => BudgetClock::Frozen,
+        BudgetClockArg::Monotonic => BudgetClock::Monotonic,
+    };
+    let controller = build_controller(kind, &ctrl, &mpc, budget_clock)?;
     let tcu = Tcu::new(&ctrl, parse_mode(&cli.tcu_mode)?, controller)?;
     fs::create_dir_all(&cli.out).map_err(|source| CliError::Io {
         path: cli.out.clone(),
