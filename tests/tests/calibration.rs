@@ -89,3 +89,109 @@ fn gear_lookup_table_matches_the_plant_geometry() {
         assert!(entry.shift_m.abs() < plant.synchronizer.end_stop_m);
     }
 }
+
+#[test]
+fn mpc_control_model_matches_the_plant() {
+    let plant = PlantParams::default_embedded();
+    let cfg = ctrl_rt::mpc::MpcConfig::default_config().expect("embedded MPC config");
+    let model = &cfg.model;
+    assert!(close(model.supply_voltage_v, plant.supply.voltage_v, 1e-12));
+    let pairs = [
+        (
+            &model.clutch_motor,
+            &plant.motor.clutch,
+            &plant.mechanism.clutch,
+        ),
+        (
+            &model.select_motor,
+            &plant.motor.select,
+            &plant.mechanism.select,
+        ),
+        (
+            &model.shift_motor,
+            &plant.motor.shift,
+            &plant.mechanism.shift,
+        ),
+    ];
+    for (a, (m, pm, mech)) in pairs.into_iter().enumerate() {
+        let name = ipc_types::ACTUATOR_NAMES[a];
+        assert!(close(m.resistance_ohm, pm.resistance_ohm, 1e-9), "{name} R");
+        assert!(
+            close(
+                m.torque_constant_n_m_per_a,
+                pm.torque_constant_n_m_per_a,
+                1e-6
+            ),
+            "{name} k"
+        );
+        assert!(
+            close(m.mechanism_m_per_rad, mech.ratio_m_per_rad, 1e-9),
+            "{name} k_mech"
+        );
+        let reflected = pm.rotor_inertia_kg_m2 + mech.moving_mass_kg * mech.ratio_m_per_rad.powi(2);
+        assert!(close(m.inertia_kg_m2, reflected, 5e-3), "{name} J");
+        // The torque limit must be reachable: below the stall torque k V / R.
+        let stall = pm.torque_constant_n_m_per_a * plant.supply.voltage_v / pm.resistance_ohm;
+        assert!(
+            m.torque_limit_n_m > 0.0 && m.torque_limit_n_m < stall,
+            "{name} torque limit"
+        );
+    }
+    let c = &model.clutch;
+    assert!(close(
+        c.spring_stiffness_n_per_m,
+        plant.clutch.spring_n_per_m,
+        1e-9
+    ));
+    assert!(close(
+        c.kinetic_friction_coefficient,
+        plant.clutch.mu_kinetic,
+        1e-9
+    ));
+    assert!(close(
+        f64::from(c.friction_faces),
+        plant.clutch.faces,
+        1e-12
+    ));
+    assert!(close(c.mean_radius_m, plant.clutch.mean_radius_m, 1e-9));
+    let d = &model.driveline;
+    assert_eq!(d.gear_ratios, plant.gears.ratios.to_vec());
+    assert!(close(
+        d.final_drive_ratio,
+        plant.gears.final_drive_ratio,
+        1e-12
+    ));
+    assert!(close(d.wheel_radius_m, plant.vehicle.wheel_radius_m, 1e-12));
+    assert!(close(
+        d.input_shaft_inertia_kg_m2,
+        plant.shafts.input_shaft_inertia_kg_m2,
+        1e-9
+    ));
+    // J_os carries the car and wheels referred to the output shaft: (m r^2 + J_w) / i_fd^2.
+    let v = &plant.vehicle;
+    let referred = plant.shafts.output_shaft_inertia_kg_m2
+        + (v.mass_kg * v.wheel_radius_m.powi(2) + v.wheel_inertia_kg_m2)
+            / plant.gears.final_drive_ratio.powi(2);
+    assert!(
+        close(d.output_shaft_inertia_kg_m2, referred, 1e-2),
+        "{referred}"
+    );
+    assert!(close(d.road_load_f0_n, plant.vehicle.road_load_a_n, 1e-12));
+    assert!(close(
+        d.road_load_f1_n_per_mps,
+        plant.vehicle.road_load_b_n_per_mps,
+        1e-12
+    ));
+    // The synchronizer window is the plant's ring-contact .. dog-contact travel.
+    let s = &model.synchronizer;
+    assert!(close(
+        s.contact_start_m,
+        plant.synchronizer.ring_contact_m,
+        1e-9
+    ));
+    assert!(close(
+        s.contact_end_m,
+        plant.synchronizer.dog_contact_m,
+        1e-9
+    ));
+}
