@@ -11,7 +11,7 @@ use hil_rt::ShutdownFlag;
 use super::{
     CtrlEnd, CtrlNode, CtrlNodeError, DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, WaitStrategy,
 };
-use crate::mpc::{MpcBuildError, MpcConfig, MpcConfigError};
+use crate::mpc::{MpcConfig, MpcConfigError};
 use crate::{BudgetClock, ConfigError, ControllerKind, CtrlConfig, Tcu, TcuMode, build_controller};
 
 /// Exit code when the plant disappeared.
@@ -42,9 +42,6 @@ pub enum CliError {
     /// The MPC settings are invalid.
     #[error("MPC config: {0}")]
     MpcConfig(#[from] MpcConfigError),
-    /// The MPC could not be built.
-    #[error("MPC: {0}")]
-    MpcBuild(#[from] MpcBuildError),
     /// The actuator controller could not be built.
     #[error("{0}")]
     Controller(#[from] crate::build::ControllerBuildError),
