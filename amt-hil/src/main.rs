@@ -193,6 +193,7 @@ fn main() -> Result<()> {
     });
     fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
 
+    let mut deadline_text = None;
     let report = match cli.mode {
         ModeArg::InProcess => {
             if cli.no_csv {
@@ -234,7 +235,7 @@ fn main() -> Result<()> {
             launch.run_timeout = cli.run_timeout_s.map(Duration::from_secs_f64);
             let shutdown = ShutdownFlag::from_signals().context("installing signal handlers")?;
             let outcome = amt_hil::launch::launch(&launch, &shutdown)?;
-            print!("{}", amt_hil::launch::deadline_table(&outcome.report));
+            deadline_text = Some(amt_hil::launch::deadline_table(&outcome.report));
             if outcome.interrupted {
                 println!("run interrupted: partial report written");
             }
@@ -261,6 +262,9 @@ fn main() -> Result<()> {
     fs::write(&report_path, json + "\n")
         .with_context(|| format!("writing {}", report_path.display()))?;
     print!("{}", report.summary_table());
+    if let Some(text) = deadline_text {
+        print!("\n{text}");
+    }
     println!("report: {}", report_path.display());
     if let Some(shift) = &report.shift
         && !shift.completed

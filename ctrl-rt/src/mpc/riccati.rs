@@ -129,6 +129,9 @@ pub struct RiccatiIpm {
     pf: Vec<f64>,
     pvf: Vec<f64>,
     gainf: Vec<f64>,
+    // Cholesky factors of the stage input Hessians and their cross terms with the state.
+    lf: Vec<f64>,
+    sxf: Vec<f64>,
     ff: Vec<[f64; MAX_NU]>,
     // Constraints: kind (0 box, 1 torque, 2 speed) x stage x input.
     c: Vec<f64>,
@@ -149,6 +152,8 @@ pub struct RiccatiIpm {
     rcu: Vec<f64>,
     gam: Vec<f64>,
     w: Vec<f64>,
+    isl: Vec<f64>,
+    isu: Vec<f64>,
     grad_u: Vec<[f64; MAX_NU]>,
 }
 
@@ -184,6 +189,8 @@ impl RiccatiIpm {
             pf: vec![0.0; (steps + 1) * MAX_NX * MAX_NX],
             pvf: vec![0.0; (steps + 1) * MAX_NX],
             gainf: vec![0.0; steps * MAX_NU * MAX_NX],
+            lf: vec![0.0; steps * MAX_NU * MAX_NU],
+            sxf: vec![0.0; steps * MAX_NU * MAX_NX],
             ff: vec![[0.0; MAX_NU]; steps],
             c: v(),
             dc: v(),
@@ -203,6 +210,8 @@ impl RiccatiIpm {
             rcu: v(),
             gam: v(),
             w: v(),
+            isl: v(),
+            isu: v(),
             grad_u: vec![[0.0; MAX_NU]; steps],
         }
     }
@@ -213,7 +222,7 @@ impl RiccatiIpm {
     }
 
     fn ci(&self, kind: usize, j: usize, a: usize) -> usize {
-        (kind * self.steps + j) * MAX_NU + a
+        (kind * self.steps + j) * self.nu + a
     }
 
     fn load(&mut self, g: &Group, problem: &QpProblem<'_>) {
@@ -310,57 +319,41 @@ impl RiccatiIpm {
         }
     }
 
-    /// Newton step for the complementarity residuals in `rcl`/`rcu`: stage-wise LQR.
+    /// Factors the Newton system of the current iterate: barrier weights, the Riccati
+    /// matrices `P_j`, the gains `K_j` and the Cholesky factors of the stage input Hessians.
+    /// The predictor and the corrector share the matrix, so this runs once per iteration
+    /// and [`Self::direction`] only does the linear (vector) recursions.
     /// Dispatches to a copy compiled for the group's dimensions: with 2 states and one
     /// input the loops are tiny, and fixed bounds let the compiler unroll them.
-    fn direction(&mut self) {
+    fn factor(&mut self) {
         match (self.nx, self.nu) {
-            (2, 1) => self.direction_dims::<2, 1>(),
-            (4, 1) => self.direction_dims::<4, 1>(),
-            (6, 2) => self.direction_dims::<6, 2>(),
-            _ => self.direction_dims::<0, 0>(),
+            (2, 1) => self.factor_dims::<2, 1>(),
+            (4, 1) => self.factor_dims::<4, 1>(),
+            (6, 2) => self.factor_dims::<6, 2>(),
+            _ => self.factor_dims::<0, 0>(),
         }
     }
 
-    /// [`Self::direction`] for `NXG` states and `NUG` inputs (0 = read from `self`).
-    fn direction_dims<const NXG: usize, const NUG: usize>(&mut self) {
+    /// [`Self::factor`] for `NXG` states and `NUG` inputs (0 = read from `self`).
+    fn factor_dims<const NXG: usize, const NUG: usize>(&mut self) {
         let nx = if NXG == 0 { self.nx } else { NXG };
         let nu = if NUG == 0 { self.nu } else { NUG };
         let n = self.steps;
-        // gam = v - (ll - lu) with v from the complementarity and slack residuals.
-        for kind in 0..3 {
-            for j in 0..n {
-                for a in 0..nu {
-                    let c = self.ci(kind, j, a);
-                    let v = (self.rcl[c] + self.ll[c] * self.rl[c]) / self.sl[c]
-                        - (self.rcu[c] + self.lu[c] * self.ru[c]) / self.su[c];
-                    self.gam[c] = v - (self.ll[c] - self.lu[c]);
-                    self.w[c] = self.ll[c] / self.sl[c] + self.lu[c] / self.su[c];
-                }
-            }
+        let m = 3 * n * nu;
+        // Inverse slacks (reused by both directions) and the barrier weights.
+        for c in 0..m {
+            let (isl, isu) = (1.0 / self.sl[c], 1.0 / self.su[c]);
+            self.isl[c] = isl;
+            self.isu[c] = isu;
+            self.w[c] = self.ll[c] * isl + self.lu[c] * isu;
         }
-        // Flat, dimension-strided copies: only nx x nx entries are touched per stage.
-        let mut af = [0.0; MAX_NX * MAX_NX];
-        let mut bf = [0.0; MAX_NX * MAX_NU];
-        for i in 0..nx {
-            for k in 0..nx {
-                af[i * nx + k] = self.a[i][k];
-            }
-            for a in 0..nu {
-                bf[i * nu + a] = self.b[i][a];
-            }
-        }
+        let (af, bf) = self.flat_model::<NXG, NUG>();
         let pstride = MAX_NX * MAX_NX;
         // Terminal stage N: tracking plus the speed rows at stage N.
-        {
-            let (pm, pv) = (
-                &mut self.pf[n * pstride..n * pstride + nx * nx],
-                &mut self.pvf[n * MAX_NX..n * MAX_NX + nx],
-            );
-            pm.iter_mut().for_each(|v| *v = 0.0);
-            pv.iter_mut().for_each(|v| *v = 0.0);
-        }
-        self.stage_state_terms(n);
+        self.pf[n * pstride..n * pstride + nx * nx]
+            .iter_mut()
+            .for_each(|v| *v = 0.0);
+        self.stage_state_quadratic(n);
         for j in (0..n).rev() {
             let next = (j + 1) * pstride;
             let mut pb = [0.0; MAX_NX * MAX_NU];
@@ -385,16 +378,13 @@ impl RiccatiIpm {
                     }
                 }
             }
-            let pvn = &self.pvf[(j + 1) * MAX_NX..(j + 1) * MAX_NX + nx];
             // Stage input terms: R + box/torque barrier, cross term with the speed state.
             let mut ru = [0.0; MAX_NU * MAX_NU];
             let mut sx = [0.0; MAX_NU * MAX_NX];
-            let mut rv = [0.0; MAX_NU];
             for a in 0..nu {
                 let (cb, ct) = (self.ci(0, j, a), self.ci(1, j, a));
                 ru[a * nu + a] +=
                     self.r_in[a] + self.w[cb] + self.w[ct] * self.ct_v[a] * self.ct_v[a];
-                rv[a] += self.grad_u[j][a] + self.gam[cb] + self.gam[ct] * self.ct_v[a];
                 if j >= 1 {
                     sx[a * nx + self.speed_loc[a]] -= self.w[ct] * self.ct_v[a] * self.ct_w[a];
                 }
@@ -412,13 +402,9 @@ impl RiccatiIpm {
                     }
                     sx[a * nx + c] += v;
                 }
-                let mut v = 0.0;
-                for k in 0..nx {
-                    v += bf[k * nu + a] * pvn[k];
-                }
-                rv[a] += v;
             }
-            // Cholesky of ru (nu <= 3); K = -ru^-1 sx, k = -ru^-1 rv.
+            // Cholesky of ru (nu <= 3); K = -ru^-1 sx.
+            let loff = j * MAX_NU * MAX_NU;
             let mut l = [0.0; MAX_NU * MAX_NU];
             for c in 0..nu {
                 let mut d = ru[c * nu + c];
@@ -435,54 +421,23 @@ impl RiccatiIpm {
                     l[r * nu + c] = v / d;
                 }
             }
-            let solve = |rhs: &mut [f64; MAX_NU]| {
-                for r in 0..nu {
-                    let mut v = rhs[r];
-                    for p in 0..r {
-                        v -= l[r * nu + p] * rhs[p];
-                    }
-                    rhs[r] = v / l[r * nu + r];
-                }
-                for r in (0..nu).rev() {
-                    let mut v = rhs[r];
-                    for p in (r + 1)..nu {
-                        v -= l[p * nu + r] * rhs[p];
-                    }
-                    rhs[r] = v / l[r * nu + r];
-                }
-            };
+            self.lf[loff..loff + nu * nu].copy_from_slice(&l[..nu * nu]);
             let goff = j * MAX_NU * MAX_NX;
+            self.sxf[goff..goff + nu * nx].copy_from_slice(&sx[..nu * nx]);
             for c in 0..nx {
                 let mut col = [0.0; MAX_NU];
                 for a in 0..nu {
                     col[a] = sx[a * nx + c];
                 }
-                solve(&mut col);
+                chol_solve(&l, nu, &mut col);
                 for a in 0..nu {
                     self.gainf[goff + a * nx + c] = -col[a];
                 }
             }
-            let mut ffv = rv;
-            solve(&mut ffv);
-            for a in 0..nu {
-                ffv[a] = -ffv[a];
-            }
-            self.ff[j] = ffv;
             if j == 0 {
                 break;
             }
-            // P = Q + A'PA + sx' K,  p = q + A'p + sx' k  (sx' K = -sx' ru^-1 sx).
-            let mut pvj = [0.0; MAX_NX];
-            for r in 0..nx {
-                let mut v = 0.0;
-                for k in 0..nx {
-                    v += af[k * nx + r] * pvn[k];
-                }
-                for a in 0..nu {
-                    v += sx[a * nx + r] * ffv[a];
-                }
-                pvj[r] = v;
-            }
+            // P = Q + A'PA + sx' K  (sx' K = -sx' ru^-1 sx).
             let cur = j * pstride;
             for r in 0..nx {
                 for c in 0..nx {
@@ -496,8 +451,97 @@ impl RiccatiIpm {
                     self.pf[cur + r * nx + c] = v;
                 }
             }
+            self.stage_state_quadratic(j);
+        }
+    }
+
+    /// Row-major copies of the group's `A` and `B` with the group's dimensions as strides.
+    fn flat_model<const NXG: usize, const NUG: usize>(
+        &self,
+    ) -> ([f64; MAX_NX * MAX_NX], [f64; MAX_NX * MAX_NU]) {
+        let nx = if NXG == 0 { self.nx } else { NXG };
+        let nu = if NUG == 0 { self.nu } else { NUG };
+        let mut af = [0.0; MAX_NX * MAX_NX];
+        let mut bf = [0.0; MAX_NX * MAX_NU];
+        for i in 0..nx {
+            for k in 0..nx {
+                af[i * nx + k] = self.a[i][k];
+            }
+            for a in 0..nu {
+                bf[i * nu + a] = self.b[i][a];
+            }
+        }
+        (af, bf)
+    }
+
+    /// Newton step for the complementarity residuals in `rcl`/`rcu` with the factors of
+    /// [`Self::factor`]: the LQR's linear backward pass and the forward pass.
+    fn direction(&mut self) {
+        match (self.nx, self.nu) {
+            (2, 1) => self.direction_dims::<2, 1>(),
+            (4, 1) => self.direction_dims::<4, 1>(),
+            (6, 2) => self.direction_dims::<6, 2>(),
+            _ => self.direction_dims::<0, 0>(),
+        }
+    }
+
+    /// [`Self::direction`] for `NXG` states and `NUG` inputs (0 = read from `self`).
+    fn direction_dims<const NXG: usize, const NUG: usize>(&mut self) {
+        let nx = if NXG == 0 { self.nx } else { NXG };
+        let nu = if NUG == 0 { self.nu } else { NUG };
+        let n = self.steps;
+        let m = 3 * n * nu;
+        // gam = v - (ll - lu) with v from the complementarity and slack residuals.
+        for c in 0..m {
+            let v = (self.rcl[c] + self.ll[c] * self.rl[c]) * self.isl[c]
+                - (self.rcu[c] + self.lu[c] * self.ru[c]) * self.isu[c];
+            self.gam[c] = v - (self.ll[c] - self.lu[c]);
+        }
+        let (af, bf) = self.flat_model::<NXG, NUG>();
+        self.pvf[n * MAX_NX..n * MAX_NX + nx]
+            .iter_mut()
+            .for_each(|v| *v = 0.0);
+        self.stage_state_linear(n);
+        for j in (0..n).rev() {
+            let mut pvn = [0.0; MAX_NX];
+            pvn[..nx].copy_from_slice(&self.pvf[(j + 1) * MAX_NX..(j + 1) * MAX_NX + nx]);
+            let mut rv = [0.0; MAX_NU];
+            for a in 0..nu {
+                let (cb, ct) = (self.ci(0, j, a), self.ci(1, j, a));
+                rv[a] += self.grad_u[j][a] + self.gam[cb] + self.gam[ct] * self.ct_v[a];
+                let mut v = 0.0;
+                for k in 0..nx {
+                    v += bf[k * nu + a] * pvn[k];
+                }
+                rv[a] += v;
+            }
+            let loff = j * MAX_NU * MAX_NU;
+            let mut l = [0.0; MAX_NU * MAX_NU];
+            l[..nu * nu].copy_from_slice(&self.lf[loff..loff + nu * nu]);
+            let mut ffv = rv;
+            chol_solve(&l, nu, &mut ffv);
+            for a in 0..nu {
+                ffv[a] = -ffv[a];
+            }
+            self.ff[j] = ffv;
+            if j == 0 {
+                break;
+            }
+            // p = q + A'p + sx' k.
+            let goff = j * MAX_NU * MAX_NX;
+            let mut pvj = [0.0; MAX_NX];
+            for r in 0..nx {
+                let mut v = 0.0;
+                for k in 0..nx {
+                    v += af[k * nx + r] * pvn[k];
+                }
+                for a in 0..nu {
+                    v += self.sxf[goff + a * nx + r] * ffv[a];
+                }
+                pvj[r] = v;
+            }
             self.pvf[j * MAX_NX..j * MAX_NX + nx].copy_from_slice(&pvj[..nx]);
-            self.stage_state_terms(j);
+            self.stage_state_linear(j);
         }
         // Forward pass.
         self.dx[0] = [0.0; MAX_NX];
@@ -516,10 +560,10 @@ impl RiccatiIpm {
             for i in 0..nx {
                 let mut v = 0.0;
                 for k in 0..nx {
-                    v += self.a[i][k] * self.dx[j][k];
+                    v += af[i * nx + k] * self.dx[j][k];
                 }
                 for a in 0..nu {
-                    v += self.b[i][a] * du[a];
+                    v += bf[i * nu + a] * du[a];
                 }
                 next[i] = v;
             }
@@ -531,32 +575,48 @@ impl RiccatiIpm {
         self.dx = dx;
         self.du = du;
         self.dc = dc;
-        self.for_used(|this, c| {
-            this.dsl[c] = this.dc[c] + this.rl[c];
-            this.dll[c] = -(this.rcl[c] + this.ll[c] * this.dsl[c]) / this.sl[c];
-            this.dsu[c] = -this.dc[c] + this.ru[c];
-            this.dlu[c] = -(this.rcu[c] + this.lu[c] * this.dsu[c]) / this.su[c];
-        });
+        for c in 0..m {
+            let dsl = self.dc[c] + self.rl[c];
+            let dsu = -self.dc[c] + self.ru[c];
+            self.dsl[c] = dsl;
+            self.dll[c] = -(self.rcl[c] + self.ll[c] * dsl) * self.isl[c];
+            self.dsu[c] = dsu;
+            self.dlu[c] = -(self.rcu[c] + self.lu[c] * dsu) * self.isu[c];
+        }
     }
 
-    /// Adds the quadratic and linear state terms of stage `j` (1..=N) to the stored
-    /// `P_j`, `p_j`: tracking, speed rows, and the torque rows' speed part (j < N).
-    fn stage_state_terms(&mut self, j: usize) {
+    /// Adds the quadratic state terms of stage `j` (1..=N) to the stored `P_j`: tracking,
+    /// speed rows, and the torque rows' speed part (j < N).
+    fn stage_state_quadratic(&mut self, j: usize) {
         let nx = self.nx;
         let off = j * MAX_NX * MAX_NX;
-        let voff = j * MAX_NX;
         for a in 0..self.nu {
             let p = self.pos_loc[a];
             self.pf[off + p * nx + p] += self.q_pos[a];
-            self.pvf[voff + p] += self.q_pos[a] * (self.x[j][p] - self.ref_pos[a]);
             let s = self.speed_loc[a];
             let cs = self.ci(2, j - 1, a);
             let inv = 1.0 / self.wmax[a];
             self.pf[off + s * nx + s] += self.w[cs] * inv * inv;
-            self.pvf[voff + s] += self.gam[cs] * inv;
             if j < self.steps {
                 let ct = self.ci(1, j, a);
                 self.pf[off + s * nx + s] += self.w[ct] * self.ct_w[a] * self.ct_w[a];
+            }
+        }
+    }
+
+    /// Adds the linear state terms of stage `j` (1..=N) to the stored `p_j` (as
+    /// [`Self::stage_state_quadratic`]).
+    fn stage_state_linear(&mut self, j: usize) {
+        let voff = j * MAX_NX;
+        for a in 0..self.nu {
+            let p = self.pos_loc[a];
+            self.pvf[voff + p] += self.q_pos[a] * (self.x[j][p] - self.ref_pos[a]);
+            let s = self.speed_loc[a];
+            let cs = self.ci(2, j - 1, a);
+            let inv = 1.0 / self.wmax[a];
+            self.pvf[voff + s] += self.gam[cs] * inv;
+            if j < self.steps {
+                let ct = self.ci(1, j, a);
                 self.pvf[voff + s] -= self.gam[ct] * self.ct_w[a];
             }
         }
@@ -638,6 +698,7 @@ impl RiccatiIpm {
                 };
             }
             iterations += 1;
+            self.factor();
             // Predictor.
             self.for_used(|this, c| {
                 this.rcl[c] = this.sl[c] * this.ll[c];
@@ -677,14 +738,10 @@ impl RiccatiIpm {
         }
     }
 
+    /// Calls `f` for every constraint of the group (contiguous: `0..3 N nu`).
     fn for_used(&mut self, mut f: impl FnMut(&mut Self, usize)) {
-        for kind in 0..3 {
-            for j in 0..self.steps {
-                for a in 0..self.nu {
-                    let c = self.ci(kind, j, a);
-                    f(self, c);
-                }
-            }
+        for c in 0..3 * self.steps * self.nu {
+            f(self, c);
         }
     }
 
@@ -765,21 +822,17 @@ impl RiccatiIpm {
     }
 
     fn max_step(&self) -> f64 {
+        let m = 3 * self.steps * self.nu;
         let mut a: f64 = 1.0;
-        for kind in 0..3 {
-            for j in 0..self.steps {
-                for u in 0..self.nu {
-                    let c = self.ci(kind, j, u);
-                    for (v, dv) in [
-                        (self.sl[c], self.dsl[c]),
-                        (self.su[c], self.dsu[c]),
-                        (self.ll[c], self.dll[c]),
-                        (self.lu[c], self.dlu[c]),
-                    ] {
-                        if dv < 0.0 {
-                            a = a.min(-v / dv);
-                        }
-                    }
+        for (v, dv) in [
+            (&self.sl, &self.dsl),
+            (&self.su, &self.dsu),
+            (&self.ll, &self.dll),
+            (&self.lu, &self.dlu),
+        ] {
+            for (&x, &dx) in v[..m].iter().zip(&dv[..m]) {
+                if dx < 0.0 {
+                    a = a.min(-x / dx);
                 }
             }
         }
@@ -822,5 +875,23 @@ impl RiccatiIpm {
             },
             count,
         )
+    }
+}
+
+/// Solves `L L' x = rhs` in place for a lower-triangular `nu x nu` factor (row-major).
+fn chol_solve(l: &[f64; MAX_NU * MAX_NU], nu: usize, rhs: &mut [f64; MAX_NU]) {
+    for r in 0..nu {
+        let mut v = rhs[r];
+        for p in 0..r {
+            v -= l[r * nu + p] * rhs[p];
+        }
+        rhs[r] = v / l[r * nu + r];
+    }
+    for r in (0..nu).rev() {
+        let mut v = rhs[r];
+        for p in (r + 1)..nu {
+            v -= l[p * nu + r] * rhs[p];
+        }
+        rhs[r] = v / l[r * nu + r];
     }
 }

@@ -28,9 +28,11 @@ command_timeout_ms = 5000.0
 # Part of the period the plant waits for the answer after publishing (the rest is for its
 # own step); 0.8 at 1 kHz = 800 us.
 command_window_fraction = 0.8
-# How to wait for the answer: "busy-poll" (lowest latency, one core at 100 %) or "event"
-# (iceoryx2 listener: sleeps, but a cross-core wake-up costs tens of us).
-command_wait = "busy-poll"
+# How to wait for the answer: "event" (iceoryx2 listener: sleeps; a cross-core wake-up costs
+# tens of us) or "busy-poll" (lowest transport latency, but one core at 100 %). "event" is
+# the default: on a 2-core machine a busy-polling plant takes the core the controller needs
+# (measured side by side here: 3-5 % misses busy-polling, 0.4-0.6 % with events).
+command_wait = "event"
 # Wake this long before each tick deadline and spin to it (0 = pure clock_nanosleep), us.
 busy_wait_us = 0.0
 # SCHED_FIFO priority 1..=99 for the tick thread (0 = normal scheduling).
