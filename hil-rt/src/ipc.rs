@@ -146,11 +146,15 @@ fn listener(node: &Node, name: &str) -> Result<Listener<ipc::Service>, IpcError>
 }
 
 /// Waits on `listener` for up to `timeout`, discarding the event ids (they only wake us).
+///
+/// A signal (Ctrl-C, the launcher's SIGTERM) interrupting the wait is a wake-up like any
+/// other, not an error: the caller's loop then sees its shutdown flag and stops cleanly,
+/// writing its report.
 fn wait_event(listener: &Listener<ipc::Service>, timeout: Duration) -> Result<(), IpcError> {
-    listener
-        .timed_wait(|_| {}, timeout)
-        .map(|_| ())
-        .map_err(|e| err("waiting for an event", e))
+    match listener.timed_wait(|_| {}, timeout) {
+        Ok(_) | Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(()),
+        Err(e) => Err(err("waiting for an event", e)),
+    }
 }
 
 /// Drains `subscriber`, returning the newest sample if any.
