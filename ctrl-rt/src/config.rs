@@ -223,6 +223,10 @@ pub struct SequencerConfig {
     /// Number of shift records kept (storage allocated at start-up; later shifts are
     /// counted but not stored).
     pub shift_log_capacity: usize,
+    /// In `Schedule` mode, leave the aborted safe state automatically once it has been held
+    /// this long and the sensed gear reads neutral, so driving goes on (the next shift
+    /// starts from neutral), s. 0 = never: the abort stays latched until `clear_abort`.
+    pub abort_recovery_s: f64,
 }
 
 /// Shift schedule: upshift and downshift lines over vehicle speed, interpolated linearly in
@@ -365,6 +369,7 @@ impl CtrlConfig {
             s.tolerance.speed_m_per_s,
         )?;
         non_negative("sequencer.settle_time_s", s.settle_time_s)?;
+        non_negative("sequencer.abort_recovery_s", s.abort_recovery_s)?;
         let t = &s.timeout;
         for (key, value) in [
             ("sequencer.timeout.clutch_disengage_s", t.clutch_disengage_s),

@@ -52,6 +52,8 @@ pub struct Tcu<C: Controller> {
     last_shift_end_s: f64,
     forced_pending: bool,
     shift_requests_refused: u64,
+    abort_recovery_s: f64,
+    abort_recoveries: u64,
 }
 
 impl<C: Controller> Tcu<C> {
@@ -78,6 +80,8 @@ impl<C: Controller> Tcu<C> {
             last_shift_end_s: f64::NEG_INFINITY,
             forced_pending: matches!(mode, TcuMode::ForcedShift { .. }),
             shift_requests_refused: 0,
+            abort_recovery_s: config.sequencer.abort_recovery_s,
+            abort_recoveries: 0,
         })
     }
 
@@ -104,6 +108,11 @@ impl<C: Controller> Tcu<C> {
     /// Completed and aborted shifts.
     pub fn shift_log(&self) -> &ShiftLog {
         &self.log
+    }
+
+    /// Times the TCU left an aborted safe state by itself (`sequencer.abort_recovery_s`).
+    pub fn abort_recoveries(&self) -> u64 {
+        self.abort_recoveries
     }
 
     /// Shift requests the sequencer refused (e.g. a forced target equal to the engaged gear).
@@ -143,6 +152,19 @@ impl<C: Controller> Tcu<C> {
             self.last_shift_end_s = self.time_s;
         }
         cleared
+    }
+
+    /// Schedule mode: resume driving after an abort once the safe state has been held for
+    /// `abort_recovery_s` and the sleeve reads neutral (no gear can be half engaged then).
+    fn recover_from_abort(&mut self, sensors: &Sensors) {
+        let due = self.abort_recovery_s > 0.0
+            && self.mode == TcuMode::Schedule
+            && self.sequencer.phase() == ShiftPhase::Aborted
+            && sensors.engaged_gear == 0
+            && self.time_s - self.last_shift_end_s >= self.abort_recovery_s;
+        if due && self.clear_abort(sensors) {
+            self.abort_recoveries += 1;
+        }
     }
 
     fn decide(&mut self, sensors: &Sensors) {
@@ -189,6 +211,7 @@ impl<C: Controller> Tcu<C> {
             self.sequencer.initialize(sensors);
         }
         self.schedule.update_pedal(sensors.accel_pedal, dt_s);
+        self.recover_from_abort(sensors);
         self.decide(sensors);
         let before = self.log.completed() + self.log.aborted();
         let seq = self.sequencer.step(sensors, self.time_s, &mut self.log);

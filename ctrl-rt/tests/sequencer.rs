@@ -367,3 +367,74 @@ fn shift_log_storage_is_fixed_at_start_up() {
     assert_eq!(shifts.dropped(), 2);
     assert_eq!(amt.engaged_gear(), 5);
 }
+
+#[test]
+fn schedule_mode_resumes_driving_after_an_abort_once_the_safe_state_is_held() {
+    let mut config = config();
+    config.sequencer.abort_recovery_s = 0.5;
+    // In 1st at a speed where the schedule wants 2nd.
+    let mut amt = KinematicAmt::in_gear(&config, 1);
+    amt.vehicle_speed_mps = 8.0;
+    amt.accel_pedal = 0.2;
+    amt.shift_blocked_at_m = Some(0.003);
+    let mut tcu = Tcu::new(&config, TcuMode::Schedule, NullController).expect("tcu");
+
+    // The first attempt times out in shift_in and aborts.
+    let mut aborted_at = None;
+    let mut steps = 0;
+    while aborted_at.is_none() && steps < 20_000 {
+        let out = tcu.step(&amt.sensors(), DT);
+        amt.step(&out.reference_m, DT);
+        if out.phase == ShiftPhase::Aborted {
+            aborted_at = Some(tcu.time_s());
+        }
+        steps += 1;
+    }
+    let aborted_at = aborted_at.expect("the blocked shift aborts");
+    assert_eq!(tcu.shift_log().aborted(), 1);
+    amt.shift_blocked_at_m = None;
+
+    // The safe state is held for abort_recovery_s, then the schedule shifts again, from
+    // neutral, and this time completes.
+    let mut left_abort_at = None;
+    for _ in 0..20_000 {
+        let out = tcu.step(&amt.sensors(), DT);
+        amt.step(&out.reference_m, DT);
+        if left_abort_at.is_none() && out.phase != ShiftPhase::Aborted {
+            left_abort_at = Some(tcu.time_s());
+        }
+        if tcu.shift_log().completed() == 1 && out.phase == ShiftPhase::Idle {
+            break;
+        }
+    }
+    let held = left_abort_at.expect("left the safe state") - aborted_at;
+    assert!(held >= 0.5 - 1.5 * DT, "safe state held only {held} s");
+    assert_eq!(tcu.abort_recoveries(), 1);
+    assert_eq!(tcu.shift_log().completed(), 1);
+    let retry = tcu.shift_log().records()[1];
+    assert_eq!(retry.from_gear, 0, "the retry starts from neutral");
+    assert_eq!(tcu.current_gear(), retry.to_gear);
+    assert!(retry.to_gear >= 2);
+}
+
+#[test]
+fn forced_shift_mode_keeps_an_abort_latched() {
+    let mut config = config();
+    config.sequencer.abort_recovery_s = 0.5;
+    let mut amt = KinematicAmt::in_gear(&config, 1);
+    amt.shift_blocked_at_m = Some(0.003);
+    let mut tcu = Tcu::new(
+        &config,
+        TcuMode::ForcedShift { target_gear: 2 },
+        NullController,
+    )
+    .expect("tcu");
+    let log = run(&mut tcu, &mut amt, 10_000);
+    assert_eq!(log.last().expect("steps").1.phase, ShiftPhase::Aborted);
+    for _ in 0..3_000 {
+        let out = tcu.step(&amt.sensors(), DT);
+        amt.step(&out.reference_m, DT);
+        assert_eq!(out.phase, ShiftPhase::Aborted);
+    }
+    assert_eq!(tcu.abort_recoveries(), 0);
+}
