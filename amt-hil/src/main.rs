@@ -43,7 +43,7 @@ struct Cli {
     #[arg(long, value_enum, default_value_t = ControllerArg::Pid)]
     controller: ControllerArg,
     /// How plant and controller run.
-    #[arg(long, value_enum, default_value_t = ModeArg::InProcess)]
+    #[arg(long, value_enum, default_value_t = ModeArg::LockStep)]
     mode: ModeArg,
     /// Output folder for report.json and trajectory.csv [default: out/<scenario>-<controller>].
     #[arg(long)]

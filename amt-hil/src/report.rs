@@ -113,7 +113,8 @@ pub struct RunInfo {
     pub scenario: String,
     /// Actuator controller (`pid`, `mpc`).
     pub controller: String,
-    /// How plant and controller were run (`in-process`, `lock-step`, `real-time`).
+    /// How plant and controller were run (`in-process`, `two-process-lock-step`,
+    /// `two-process-real-time`).
     pub mode: String,
     /// Plant tick rate, Hz.
     pub plant_rate_hz: f64,
