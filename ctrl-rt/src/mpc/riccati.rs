@@ -10,6 +10,9 @@
 //! synchronizer acts). Per iteration and stage that is a few dozen flops instead of the
 //! O(N) row updates of the condensed normal matrix.
 //!
+//! Per iteration the Riccati matrices are factored once and shared by the predictor and
+//! the corrector, which only run the linear recursions.
+//!
 //! Scope: no input-rate weight and no move blocking (those couple stages); the fast
 //! backend uses its dense path for them.
 
@@ -341,11 +344,16 @@ impl RiccatiIpm {
         let n = self.steps;
         let m = 3 * n * nu;
         // Inverse slacks (reused by both directions) and the barrier weights.
-        for c in 0..m {
-            let (isl, isu) = (1.0 / self.sl[c], 1.0 / self.su[c]);
-            self.isl[c] = isl;
-            self.isu[c] = isu;
-            self.w[c] = self.ll[c] * isl + self.lu[c] * isu;
+        {
+            let (sl, su, ll, lu) = (&self.sl[..m], &self.su[..m], &self.ll[..m], &self.lu[..m]);
+            let (isl_out, isu_out, w_out) =
+                (&mut self.isl[..m], &mut self.isu[..m], &mut self.w[..m]);
+            for c in 0..m {
+                let (isl, isu) = (1.0 / sl[c], 1.0 / su[c]);
+                isl_out[c] = isl;
+                isu_out[c] = isu;
+                w_out[c] = ll[c] * isl + lu[c] * isu;
+            }
         }
         let (af, bf) = self.flat_model::<NXG, NUG>();
         let pstride = MAX_NX * MAX_NX;
@@ -382,12 +390,6 @@ impl RiccatiIpm {
             let mut ru = [0.0; MAX_NU * MAX_NU];
             let mut sx = [0.0; MAX_NU * MAX_NX];
             for a in 0..nu {
-                let (cb, ct) = (self.ci(0, j, a), self.ci(1, j, a));
-                ru[a * nu + a] +=
-                    self.r_in[a] + self.w[cb] + self.w[ct] * self.ct_v[a] * self.ct_v[a];
-                if j >= 1 {
-                    sx[a * nx + self.speed_loc[a]] -= self.w[ct] * self.ct_v[a] * self.ct_w[a];
-                }
                 for b2 in 0..nu {
                     let mut v = 0.0;
                     for k in 0..nx {
@@ -400,7 +402,16 @@ impl RiccatiIpm {
                     for k in 0..nx {
                         v += bf[k * nu + a] * pa[k * nx + c];
                     }
-                    sx[a * nx + c] += v;
+                    sx[a * nx + c] = v;
+                }
+            }
+            // Barrier terms after the products (the products stay in registers).
+            for a in 0..nu {
+                let (cb, ct) = (self.ci(0, j, a), self.ci(1, j, a));
+                ru[a * nu + a] +=
+                    self.r_in[a] + self.w[cb] + self.w[ct] * self.ct_v[a] * self.ct_v[a];
+                if j >= 1 {
+                    sx[a * nx + self.speed_loc[a]] -= self.w[ct] * self.ct_v[a] * self.ct_w[a];
                 }
             }
             // Cholesky of ru (nu <= 3); K = -ru^-1 sx.
@@ -421,6 +432,11 @@ impl RiccatiIpm {
                     l[r * nu + c] = v / d;
                 }
             }
+            // Reciprocal diagonal: the solves multiply instead of divide (the backward
+            // pass is a serial chain, so division latency would add up over the stages).
+            for c in 0..nu {
+                l[c * nu + c] = 1.0 / l[c * nu + c];
+            }
             self.lf[loff..loff + nu * nu].copy_from_slice(&l[..nu * nu]);
             let goff = j * MAX_NU * MAX_NX;
             self.sxf[goff..goff + nu * nx].copy_from_slice(&sx[..nu * nx]);
@@ -438,17 +454,22 @@ impl RiccatiIpm {
                 break;
             }
             // P = Q + A'PA + sx' K  (sx' K = -sx' ru^-1 sx).
+            // P is symmetric: the upper triangle is computed and mirrored.
             let cur = j * pstride;
+            let mut gain = [0.0; MAX_NU * MAX_NX];
+            gain[..nu * nx].copy_from_slice(&self.gainf[goff..goff + nu * nx]);
+            let pj = &mut self.pf[cur..cur + nx * nx];
             for r in 0..nx {
-                for c in 0..nx {
+                for c in r..nx {
                     let mut v = 0.0;
                     for k in 0..nx {
                         v += af[k * nx + r] * pa[k * nx + c];
                     }
                     for a in 0..nu {
-                        v += sx[a * nx + r] * self.gainf[goff + a * nx + c];
+                        v += sx[a * nx + r] * gain[a * nx + c];
                     }
-                    self.pf[cur + r * nx + c] = v;
+                    pj[r * nx + c] = v;
+                    pj[c * nx + r] = v;
                 }
             }
             self.stage_state_quadratic(j);
@@ -492,10 +513,14 @@ impl RiccatiIpm {
         let n = self.steps;
         let m = 3 * n * nu;
         // gam = v - (ll - lu) with v from the complementarity and slack residuals.
-        for c in 0..m {
-            let v = (self.rcl[c] + self.ll[c] * self.rl[c]) * self.isl[c]
-                - (self.rcu[c] + self.lu[c] * self.ru[c]) * self.isu[c];
-            self.gam[c] = v - (self.ll[c] - self.lu[c]);
+        {
+            let (rcl, ll, rl, isl) = (&self.rcl[..m], &self.ll[..m], &self.rl[..m], &self.isl[..m]);
+            let (rcu, lu, ru, isu) = (&self.rcu[..m], &self.lu[..m], &self.ru[..m], &self.isu[..m]);
+            let gam = &mut self.gam[..m];
+            for c in 0..m {
+                let v = (rcl[c] + ll[c] * rl[c]) * isl[c] - (rcu[c] + lu[c] * ru[c]) * isu[c];
+                gam[c] = v - (ll[c] - lu[c]);
+            }
         }
         let (af, bf) = self.flat_model::<NXG, NUG>();
         self.pvf[n * MAX_NX..n * MAX_NX + nx]
@@ -575,13 +600,18 @@ impl RiccatiIpm {
         self.dx = dx;
         self.du = du;
         self.dc = dc;
+        let (dc, rl, ru) = (&self.dc[..m], &self.rl[..m], &self.ru[..m]);
+        let (rcl, ll, isl) = (&self.rcl[..m], &self.ll[..m], &self.isl[..m]);
+        let (rcu, lu, isu) = (&self.rcu[..m], &self.lu[..m], &self.isu[..m]);
+        let (dsl_out, dll_out) = (&mut self.dsl[..m], &mut self.dll[..m]);
+        let (dsu_out, dlu_out) = (&mut self.dsu[..m], &mut self.dlu[..m]);
         for c in 0..m {
-            let dsl = self.dc[c] + self.rl[c];
-            let dsu = -self.dc[c] + self.ru[c];
-            self.dsl[c] = dsl;
-            self.dll[c] = -(self.rcl[c] + self.ll[c] * dsl) * self.isl[c];
-            self.dsu[c] = dsu;
-            self.dlu[c] = -(self.rcu[c] + self.lu[c] * dsu) * self.isu[c];
+            let dsl = dc[c] + rl[c];
+            let dsu = -dc[c] + ru[c];
+            dsl_out[c] = dsl;
+            dll_out[c] = -(rcl[c] + ll[c] * dsl) * isl[c];
+            dsu_out[c] = dsu;
+            dlu_out[c] = -(rcu[c] + lu[c] * dsu) * isu[c];
         }
     }
 
@@ -665,17 +695,30 @@ impl RiccatiIpm {
             self.x = x;
             self.u = u;
             self.c = cv;
-            let mut prim = 0.0f64;
+            let prim;
             let mut gap = 0.0;
-            self.for_used(|this, c| {
-                this.rl[c] = this.c[c] - this.lo[c] - this.sl[c];
-                this.ru[c] = this.hi[c] - this.c[c] - this.su[c];
-                prim = prim.max(this.rl[c].abs()).max(this.ru[c].abs());
-                gap += this.sl[c] * this.ll[c] + this.su[c] * this.lu[c];
-            });
+            let m = m_used;
+            {
+                let (cv, lo, hi) = (&self.c[..m], &self.lo[..m], &self.hi[..m]);
+                let (sl, su) = (&self.sl[..m], &self.su[..m]);
+                let (rl_out, ru_out) = (&mut self.rl[..m], &mut self.ru[..m]);
+                for c in 0..m {
+                    rl_out[c] = cv[c] - lo[c] - sl[c];
+                    ru_out[c] = hi[c] - cv[c] - su[c];
+                }
+                prim = max_abs(rl_out).max(max_abs(ru_out));
+            }
+            for ((sl, ll), (su, lu)) in self.sl[..m]
+                .iter()
+                .zip(&self.ll[..m])
+                .zip(self.su[..m].iter().zip(&self.lu[..m]))
+            {
+                gap += sl * ll + su * lu;
+            }
             let mu = gap / (2 * m_used) as f64;
             // Dual residual by an adjoint pass: d/du of J - (ll - lu)'c.
-            let (dual, cost_grad) = self.dual_residual();
+            // The cost gradient is only needed for the scale, at the first iterate.
+            let (dual, cost_grad) = self.dual_residual(grad_scale.is_none());
             // Scale of the dual residual: the cost gradient at the start (as ||f|| in the
             // dense backend, which is the same gradient at z = 0).
             let scale = *grad_scale.get_or_insert(cost_grad);
@@ -700,35 +743,54 @@ impl RiccatiIpm {
             iterations += 1;
             self.factor();
             // Predictor.
-            self.for_used(|this, c| {
-                this.rcl[c] = this.sl[c] * this.ll[c];
-                this.rcu[c] = this.su[c] * this.lu[c];
-            });
+            for ((rcl, rcu), ((sl, ll), (su, lu))) in
+                self.rcl[..m].iter_mut().zip(&mut self.rcu[..m]).zip(
+                    self.sl[..m]
+                        .iter()
+                        .zip(&self.ll[..m])
+                        .zip(self.su[..m].iter().zip(&self.lu[..m])),
+                )
+            {
+                *rcl = sl * ll;
+                *rcu = su * lu;
+            }
             self.direction();
             let a_aff = self.max_step();
             let mut gap_aff = 0.0;
-            self.for_used(|this, c| {
-                gap_aff += (this.sl[c] + a_aff * this.dsl[c]) * (this.ll[c] + a_aff * this.dll[c])
-                    + (this.su[c] + a_aff * this.dsu[c]) * (this.lu[c] + a_aff * this.dlu[c]);
-            });
-            let sigma = (gap_aff / gap).powi(3).clamp(0.0, 1.0);
-            self.for_used(|this, c| {
-                this.rcl[c] = this.sl[c] * this.ll[c] + this.dsl[c] * this.dll[c] - sigma * mu;
-                this.rcu[c] = this.su[c] * this.lu[c] + this.dsu[c] * this.dlu[c] - sigma * mu;
-            });
+            {
+                let (sl, ll, dsl, dll) =
+                    (&self.sl[..m], &self.ll[..m], &self.dsl[..m], &self.dll[..m]);
+                let (su, lu, dsu, dlu) =
+                    (&self.su[..m], &self.lu[..m], &self.dsu[..m], &self.dlu[..m]);
+                for c in 0..m {
+                    gap_aff += (sl[c] + a_aff * dsl[c]) * (ll[c] + a_aff * dll[c])
+                        + (su[c] + a_aff * dsu[c]) * (lu[c] + a_aff * dlu[c]);
+                }
+                let sigma = (gap_aff / gap).powi(3).clamp(0.0, 1.0);
+                let (rcl, rcu) = (&mut self.rcl[..m], &mut self.rcu[..m]);
+                for c in 0..m {
+                    rcl[c] = sl[c] * ll[c] + dsl[c] * dll[c] - sigma * mu;
+                    rcu[c] = su[c] * lu[c] + dsu[c] * dlu[c] - sigma * mu;
+                }
+            }
             self.direction();
-            let alpha = (0.99 * self.max_step()).min(1.0);
+            // Fraction to the boundary: 0.999 (0.99 took about one more iteration).
+            let alpha = (0.999 * self.max_step()).min(1.0);
             for j in 0..n {
                 for a in 0..nu {
                     self.u[j][a] += alpha * self.du[j][a];
                 }
             }
-            self.for_used(|this, c| {
-                this.sl[c] += alpha * this.dsl[c];
-                this.su[c] += alpha * this.dsu[c];
-                this.ll[c] += alpha * this.dll[c];
-                this.lu[c] += alpha * this.dlu[c];
-            });
+            for (v, dv) in [
+                (&mut self.sl, &self.dsl),
+                (&mut self.su, &self.dsu),
+                (&mut self.ll, &self.dll),
+                (&mut self.lu, &self.dlu),
+            ] {
+                for (x, dx) in v[..m].iter_mut().zip(&dv[..m]) {
+                    *x += alpha * dx;
+                }
+            }
             if !self.u[..n].iter().all(|v| v.iter().all(|x| x.is_finite())) {
                 return QpReport {
                     status: QpStatus::NumericalError,
@@ -747,16 +809,21 @@ impl RiccatiIpm {
 
     /// Gradient of the Lagrangian with respect to the inputs (adjoint pass); also stores
     /// the cost gradient (without constraint terms) per stage in `grad_u` for the LQR.
-    fn dual_residual(&mut self) -> (f64, f64) {
-        match (self.nx, self.nu) {
-            (2, 1) => self.dual_residual_dims::<2, 1>(),
-            (4, 1) => self.dual_residual_dims::<4, 1>(),
-            (6, 2) => self.dual_residual_dims::<6, 2>(),
-            _ => self.dual_residual_dims::<0, 0>(),
+    /// The second value (largest cost-gradient entry) is computed only when `with_cost`
+    /// (0 otherwise).
+    fn dual_residual(&mut self, with_cost: bool) -> (f64, f64) {
+        match (self.nx, self.nu, with_cost) {
+            (2, 1, false) => self.dual_residual_dims::<2, 1, false>(),
+            (4, 1, false) => self.dual_residual_dims::<4, 1, false>(),
+            (6, 2, false) => self.dual_residual_dims::<6, 2, false>(),
+            (_, _, false) => self.dual_residual_dims::<0, 0, false>(),
+            (_, _, true) => self.dual_residual_dims::<0, 0, true>(),
         }
     }
 
-    fn dual_residual_dims<const NXG: usize, const NUG: usize>(&mut self) -> (f64, f64) {
+    fn dual_residual_dims<const NXG: usize, const NUG: usize, const COST: bool>(
+        &mut self,
+    ) -> (f64, f64) {
         let nx = if NXG == 0 { self.nx } else { NXG };
         let nu = if NUG == 0 { self.nu } else { NUG };
         let n = self.steps;
@@ -773,7 +840,9 @@ impl RiccatiIpm {
                 let p = self.pos_loc[a];
                 let t = self.q_pos[a] * (self.x[st][p] - self.ref_pos[a]);
                 gx[p] += t;
-                gxc[p] += t;
+                if COST {
+                    gxc[p] += t;
+                }
                 let s = self.speed_loc[a];
                 let cs = self.ci(2, j, a);
                 gx[s] -= (self.ll[cs] - self.lu[cs]) / self.wmax[a];
@@ -786,7 +855,9 @@ impl RiccatiIpm {
             let mut nlc = [0.0; MAX_NX];
             for i in 0..nx {
                 nl[i] = gx[i] + lam[i];
-                nlc[i] = gxc[i] + lam_cost[i];
+                if COST {
+                    nlc[i] = gxc[i] + lam_cost[i];
+                }
             }
             // d/du_j.
             for a in 0..nu {
@@ -794,7 +865,9 @@ impl RiccatiIpm {
                 let mut gc = 0.0;
                 for k in 0..nx {
                     g += self.b[k][a] * nl[k];
-                    gc += self.b[k][a] * nlc[k];
+                    if COST {
+                        gc += self.b[k][a] * nlc[k];
+                    }
                 }
                 let own = self.r_in[a] * (self.u[j][a] - self.u_target[a]);
                 g += own;
@@ -812,7 +885,9 @@ impl RiccatiIpm {
                 let mut vc = 0.0;
                 for k in 0..nx {
                     v += self.a[k][c] * nl[k];
-                    vc += self.a[k][c] * nlc[k];
+                    if COST {
+                        vc += self.a[k][c] * nlc[k];
+                    }
                 }
                 lam[c] = v;
                 lam_cost[c] = vc;
@@ -823,20 +898,33 @@ impl RiccatiIpm {
 
     fn max_step(&self) -> f64 {
         let m = 3 * self.steps * self.nu;
-        let mut a: f64 = 1.0;
+        // Largest rate -dv/v over all entries (branch-free, in lanes so that it
+        // vectorizes; a maximum is exact, so the lane order does not change the result).
+        const LANES: usize = 8;
+        let mut rate = [0.0f64; LANES];
         for (v, dv) in [
             (&self.sl, &self.dsl),
             (&self.su, &self.dsu),
             (&self.ll, &self.dll),
             (&self.lu, &self.dlu),
         ] {
-            for (&x, &dx) in v[..m].iter().zip(&dv[..m]) {
-                if dx < 0.0 {
-                    a = a.min(-x / dx);
+            let (v, dv) = (&v[..m], &dv[..m]);
+            let mut vc = v.chunks_exact(LANES);
+            let mut dc = dv.chunks_exact(LANES);
+            for (x, dx) in (&mut vc).zip(&mut dc) {
+                for l in 0..LANES {
+                    let r = -dx[l] / x[l];
+                    rate[l] = if r > rate[l] { r } else { rate[l] };
                 }
             }
+            for (x, dx) in vc.remainder().iter().zip(dc.remainder()) {
+                let r = -dx / x;
+                rate[0] = if r > rate[0] { r } else { rate[0] };
+            }
         }
-        a
+        let worst = rate.iter().fold(0.0f64, |a, &r| if r > a { r } else { a });
+        // The iterate stays interior (v > 0), so a rate of at most 1 allows the full step.
+        if worst > 1.0 { 1.0 / worst } else { 1.0 }
     }
 
     /// Solves the step's QP group by group; returns the worst group's report.
@@ -878,20 +966,41 @@ impl RiccatiIpm {
     }
 }
 
-/// Solves `L L' x = rhs` in place for a lower-triangular `nu x nu` factor (row-major).
+/// Solves `L L' x = rhs` in place for a lower-triangular `nu x nu` factor (row-major)
+/// stored with the reciprocals of its diagonal.
+#[inline(always)]
 fn chol_solve(l: &[f64; MAX_NU * MAX_NU], nu: usize, rhs: &mut [f64; MAX_NU]) {
     for r in 0..nu {
         let mut v = rhs[r];
         for p in 0..r {
             v -= l[r * nu + p] * rhs[p];
         }
-        rhs[r] = v / l[r * nu + r];
+        rhs[r] = v * l[r * nu + r];
     }
     for r in (0..nu).rev() {
         let mut v = rhs[r];
         for p in (r + 1)..nu {
             v -= l[p * nu + r] * rhs[p];
         }
-        rhs[r] = v / l[r * nu + r];
+        rhs[r] = v * l[r * nu + r];
     }
+}
+
+/// Largest magnitude in `v` (branch-free lanes; a maximum is exact, so the lane order does
+/// not change the result).
+fn max_abs(v: &[f64]) -> f64 {
+    const LANES: usize = 8;
+    let mut acc = [0.0f64; LANES];
+    let mut chunks = v.chunks_exact(LANES);
+    for ch in &mut chunks {
+        for l in 0..LANES {
+            let a = ch[l].abs();
+            acc[l] = if a > acc[l] { a } else { acc[l] };
+        }
+    }
+    for x in chunks.remainder() {
+        let a = x.abs();
+        acc[0] = if a > acc[0] { a } else { acc[0] };
+    }
+    acc.iter().fold(0.0f64, |m, &a| if a > m { a } else { m })
 }
