@@ -15,6 +15,7 @@
 pub mod alloc;
 pub mod clock;
 pub mod ipc;
+pub mod node_config;
 pub mod rt;
 pub mod shutdown;
 pub mod ticker;

@@ -32,21 +32,8 @@ mlockall = false
 cpu_dma_latency_zero = false
 "#;
 
-/// Errors of the node configuration.
-#[derive(Debug, thiserror::Error)]
-pub enum NodeConfigError {
-    /// Not valid TOML, a missing key or an unknown key.
-    #[error("ctrl node config: {0}")]
-    Parse(String),
-    /// A value out of range.
-    #[error("{key}: {reason}")]
-    Invalid {
-        /// Dotted key.
-        key: &'static str,
-        /// What is wrong.
-        reason: String,
-    },
-}
+pub use hil_rt::node_config::NodeConfigError;
+use hil_rt::node_config::{parse_node_config, positive};
 
 /// How the controller waits for states.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
@@ -106,22 +93,10 @@ pub struct NodeConfig {
     pub real_time: RealTimeSection,
 }
 
-fn positive(key: &'static str, v: f64) -> Result<(), NodeConfigError> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(NodeConfigError::Invalid {
-            key,
-            reason: format!("must be > 0, got {v}"),
-        })
-    }
-}
-
 impl NodeConfig {
     /// Parses and validates a TOML document.
     pub fn from_toml_str(text: &str) -> Result<Self, NodeConfigError> {
-        let config: NodeConfig =
-            toml::from_str(text).map_err(|e| NodeConfigError::Parse(e.to_string()))?;
+        let config: NodeConfig = parse_node_config("ctrl", text)?;
         config.validate()?;
         Ok(config)
     }

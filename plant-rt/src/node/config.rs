@@ -59,21 +59,8 @@ watchdog_ms = 10.0
 reattach_ticks = 10
 "#;
 
-/// Errors of the node configuration.
-#[derive(Debug, thiserror::Error)]
-pub enum NodeConfigError {
-    /// Not valid TOML, a missing key or an unknown key.
-    #[error("plant node config: {0}")]
-    Parse(String),
-    /// A value out of range.
-    #[error("{key}: {reason}")]
-    Invalid {
-        /// Dotted key.
-        key: &'static str,
-        /// What is wrong.
-        reason: String,
-    },
-}
+pub use hil_rt::node_config::NodeConfigError;
+use hil_rt::node_config::{fraction, parse_node_config, positive};
 
 /// Lock-step or real-time.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
@@ -181,33 +168,10 @@ pub struct NodeConfig {
     pub safety: SafetySection,
 }
 
-fn positive(key: &'static str, v: f64) -> Result<(), NodeConfigError> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(NodeConfigError::Invalid {
-            key,
-            reason: format!("must be > 0, got {v}"),
-        })
-    }
-}
-
-fn fraction(key: &'static str, v: f64) -> Result<(), NodeConfigError> {
-    if v.is_finite() && v > 0.0 && v <= 1.0 {
-        Ok(())
-    } else {
-        Err(NodeConfigError::Invalid {
-            key,
-            reason: format!("must be in (0, 1], got {v}"),
-        })
-    }
-}
-
 impl NodeConfig {
     /// Parses and validates a TOML document.
     pub fn from_toml_str(text: &str) -> Result<Self, NodeConfigError> {
-        let config: NodeConfig =
-            toml::from_str(text).map_err(|e| NodeConfigError::Parse(e.to_string()))?;
+        let config: NodeConfig = parse_node_config("plant", text)?;
         config.validate()?;
         Ok(config)
     }
