@@ -9,8 +9,8 @@ use std::io::Write;
 
 use ctrl_rt::mpc::MpcConfig;
 use ctrl_rt::{
-    BudgetClock, ConfigError, ControllerBuildError, ControllerKind, CtrlConfig, Tcu, TcuOutput,
-    build_controller,
+    BudgetClock, ConfigError, Controller, ControllerBuildError, ControllerKind, CtrlConfig, Tcu,
+    TcuOutput, build_controller,
 };
 use hil_rt::{TrajectoryError, TrajectoryRow, TrajectoryWriter};
 use plant_rt::{Plant, PlantError, PlantInputs, PlantParams, TraceError};
@@ -159,6 +159,38 @@ pub fn run_in_process<W: Write>(
     trajectory: W,
 ) -> Result<(Report, W), RunError> {
     settings.validate()?;
+    let controller = build_controller(settings.controller, ctrl, mpc, BudgetClock::Frozen)?;
+    let (mut report, sink) =
+        run_with_controller(plant_params, ctrl, settings, controller, trajectory)?;
+    if settings.controller == ControllerKind::Mpc {
+        report.extra.insert("mpc".to_string(), mpc_section(mpc));
+    }
+    Ok((report, sink))
+}
+
+/// The loop of [`run_in_process`] with the actuator controller supplied by the caller,
+/// e.g. a wrapper that records every [`ctrl_rt::ControlInput`] (the `bench` crate's
+/// closed-loop replay). The caller builds it as it sees fit; `settings.controller` must
+/// name its kind, since the report is labelled with it. The report has no `mpc` section
+/// (the caller knows the MPC settings, see [`mpc_section`]).
+pub fn run_with_controller<C: Controller, W: Write>(
+    plant_params: &PlantParams,
+    ctrl: &CtrlConfig,
+    settings: &RunSettings,
+    controller: C,
+    trajectory: W,
+) -> Result<(Report, W), RunError> {
+    settings.validate()?;
+    if controller.kind() != settings.controller {
+        return Err(RunError::Setting {
+            key: "controller",
+            reason: format!(
+                "the supplied controller is `{}` but the settings name `{}`",
+                controller.kind().name(),
+                settings.controller.name()
+            ),
+        });
+    }
     let ticks = settings.ticks()?;
     let log_every = u64::from(settings.effective_log_every_ticks());
     let divisor = u64::from(settings.controller_divisor);
@@ -168,9 +200,7 @@ pub fn run_in_process<W: Write>(
     let scenario = settings.scenario;
     let trace = scenario.speed_trace()?;
     let mut plant = Plant::new(plant_params, &scenario.initial_condition(), trace.clone())?;
-    let controller = build_controller(settings.controller, ctrl, mpc, BudgetClock::Frozen)?;
     let mut tcu = Tcu::new(ctrl, scenario.tcu_mode(), controller)?;
-
     let mut writer = TrajectoryWriter::new(trajectory)?;
     let mut report = ReportBuilder::new(settings.report);
     let mut command = idle_output();
@@ -214,9 +244,6 @@ pub fn run_in_process<W: Write>(
             "fallbacks_not_solved": stats.fallbacks_not_solved,
         }),
     );
-    if settings.controller == ControllerKind::Mpc {
-        report.extra.insert("mpc".to_string(), mpc_section(mpc));
-    }
     Ok((report, sink))
 }
 

@@ -3,14 +3,18 @@
 use std::time::Instant;
 
 use anyhow::Context;
-use bench::{RecordedInput, random_inputs, record_upshift, unconstrained_solve};
-use clap::Parser;
+use bench::{
+    RecordedInput, ReplaySource, ShiftReplay, random_inputs, record_model_shift,
+    record_plant_shift, unconstrained_solve,
+};
+use clap::{Parser, ValueEnum};
 use ctrl_rt::mpc::{
     Backend, CondensedQp, ControlModel, Deadline, Discretization, Formulation, HorizonLayout,
     MonotonicClock, MpcConfig, MpcController, QpConstants, QpProblem, SolveClock, build_solver,
     step_data,
 };
-use ctrl_rt::{ControlInput, Controller};
+use ctrl_rt::supervisor::SHIFT_SEQUENCE;
+use ctrl_rt::{Controller, CtrlConfig};
 use hdrhistogram::Histogram;
 
 /// Command-line flags.
@@ -47,6 +51,11 @@ struct Args {
     /// Skip the closed-loop replay workload.
     #[arg(long)]
     no_replay: bool,
+    /// Where the gear-shift replay is recorded: `plant` = the shift-1-2 scenario on the
+    /// detailed plant with the real TCU (as `amt-hil shift-1-2 --controller mpc`); `model` =
+    /// the MPC's own control-oriented model with a scripted sequencer (stand-in).
+    #[arg(long, value_enum, default_value_t = ReplaySourceArg::Plant)]
+    replay_source: ReplaySourceArg,
     /// Time with the thread's CPU-time clock instead of the monotonic wall clock: on a
     /// shared machine this leaves out time the thread was preempted.
     #[arg(long)]
@@ -54,6 +63,66 @@ struct Args {
     /// Seed of the random workload.
     #[arg(long, default_value_t = 7)]
     seed: u64,
+}
+
+/// `--replay-source` values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum ReplaySourceArg {
+    /// Detailed plant (plant-rt) with the TCU.
+    Plant,
+    /// The MPC's control-oriented model (stand-in).
+    Model,
+}
+
+/// Time after the shift's last phase that the replay keeps, s.
+const REPLAY_HOLD_S: f64 = 0.2;
+
+/// Records the replay and prints its header line.
+fn record_replay(base: &MpcConfig, source: ReplaySourceArg) -> anyhow::Result<ShiftReplay> {
+    let replay = match source {
+        ReplaySourceArg::Plant => {
+            let ctrl = CtrlConfig::default_embedded().context("embedded controller config")?;
+            record_plant_shift(
+                &plant_rt::PlantParams::default_embedded(),
+                &ctrl,
+                base,
+                REPLAY_HOLD_S,
+            )?
+        }
+        ReplaySourceArg::Model => {
+            record_model_shift(base, 4000, (REPLAY_HOLD_S / 1e-3).round() as usize)?
+        }
+    };
+    let what = match replay.source {
+        ReplaySource::Plant => {
+            "shift-1-2 on the detailed plant (plant-rt) with the TCU, as `amt-hil shift-1-2 --controller mpc`"
+        }
+        ReplaySource::Model => "1->2 upshift on the control-oriented stand-in plant",
+    };
+    let phases: Vec<String> = SHIFT_SEQUENCE
+        .iter()
+        .zip(replay.phase_end_s)
+        .map(|(p, end)| match end {
+            Some(t) => format!("{} {:.0}", p.name(), t * 1e3),
+            None => format!("{} -", p.name()),
+        })
+        .collect();
+    println!(
+        "replay source: {what} ({:?} backend, {:?}, N = {}); {}; phase ends (ms): {}; {} steps recorded ({} ms hold), {} fallbacks",
+        base.mpc.backend,
+        base.mpc.formulation,
+        base.mpc.horizon_steps,
+        if replay.completed {
+            "shift completed"
+        } else {
+            "SHIFT DID NOT COMPLETE"
+        },
+        phases.join(", "),
+        replay.inputs.len(),
+        (REPLAY_HOLD_S * 1e3).round(),
+        replay.controller_stats.fallbacks,
+    );
+    Ok(replay)
 }
 
 /// The thread's CPU time (`CLOCK_THREAD_CPUTIME_ID`), ns.
@@ -156,7 +225,7 @@ fn random_row(
             &inp.sensors,
             inp.reference_m,
             inp.target_gear,
-            1e-3,
+            inp.dt_s,
             ctrl_rt::mpc::InputVec::zeros(),
         );
         if solver.needs_condensed() {
@@ -212,7 +281,7 @@ fn floor_row(
             &inp.sensors,
             inp.reference_m,
             inp.target_gear,
-            1e-3,
+            inp.dt_s,
             ctrl_rt::mpc::InputVec::zeros(),
         );
         qp.build(&layout, &constants, &step);
@@ -250,12 +319,7 @@ fn replay_row(
         setup_us,
     };
     for inp in inputs {
-        ctrl.update(&ControlInput {
-            sensors: &inp.sensors,
-            reference_m: inp.reference_m,
-            target_gear: inp.target_gear,
-            dt_s: 1e-3,
-        });
+        ctrl.update(&inp.as_input());
         let s = ctrl.last_solve();
         row.solve.record(s.solve_ns.max(1))?;
         row.build.record(s.build_ns.max(1))?;
@@ -344,14 +408,7 @@ fn main() -> anyhow::Result<()> {
     let replay = if args.no_replay {
         Vec::new()
     } else {
-        let (rec, phases) = record_upshift(&base, 4000, 200)?;
-        println!(
-            "replay source: 1->2 upshift on the control-oriented stand-in plant (fast backend, N = {}), {} steps, phase ends (ms): {:?}",
-            base.mpc.horizon_steps,
-            rec.len(),
-            phases
-        );
-        rec
+        record_replay(&base, args.replay_source)?.inputs
     };
     let mut rows = Vec::new();
     for &n in &args.horizons {

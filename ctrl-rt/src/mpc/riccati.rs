@@ -7,11 +7,23 @@
 //! As in the dense backend the problem is first split into the groups of actuators the
 //! linearized model couples; each group carries only the states that influence it
 //! (2 states for a lone clutch or select actuator, 4 for the shift actuator while the
-//! synchronizer acts). Per iteration and stage that is a few dozen flops instead of the
-//! O(N) row updates of the condensed normal matrix.
+//! synchronizer acts, 6 and two inputs while it acts with the clutch slipping).
 //!
-//! Per iteration the Riccati matrices are factored once and shared by the predictor and
-//! the corrector, which only run the linear recursions.
+//! Where the time goes, and what each choice here buys (instruction counts under
+//! callgrind on coupled random problems at N = 20, against the first version of this
+//! backend): the solver is instruction-bound, not latency-bound (a build for the local CPU
+//! gained only 5 %), so the kernels are written to do less work:
+//! - each group runs in a copy compiled for its dimensions (`GroupIpm<NX, NU>`, fixed-size
+//!   stage arrays): loops unroll and rows become short vector operations;
+//! - `A` and `B` are used through their non-zeros (about 16 of 36 entries in the coupled
+//!   group, one per column of `B`): the Riccati update `A' P A` costs two passes of 16 row
+//!   updates instead of two dense triple loops;
+//! - the factor of each iteration is shared by the predictor and the corrector, which only
+//!   run the linear recursions;
+//! - the constraint data are stage-major, so a stage reads one contiguous chunk.
+//!
+//! Groups whose size has no compiled copy are padded with inert states (zero rows and
+//! columns of `A`, no cost): sums only gain exact zeros, so the result is the same.
 //!
 //! Scope: no input-rate weight and no move blocking (those couple stages); the fast
 //! backend uses its dense path for them.
@@ -20,15 +32,18 @@ use super::clock::Deadline;
 use super::model::{NU, NX, idx};
 use super::solver::{QpProblem, QpReport, QpStatus};
 
-const MAX_NX: usize = NX;
-const MAX_NU: usize = NU;
+/// Constraint kinds per stage and input, in their stage-major order.
+const BOX: usize = 0;
+const TORQUE: usize = 1;
+const SPEED: usize = 2;
+const KINDS: usize = 3;
 
 /// One coupled group: the actuators (inputs) and the states that influence them.
 #[derive(Clone, Copy, Debug, Default)]
 struct Group {
-    inputs: [usize; MAX_NU],
+    inputs: [usize; NU],
     nu: usize,
-    states: [usize; MAX_NX],
+    states: [usize; NX],
     nx: usize,
 }
 
@@ -97,46 +112,81 @@ fn groups(
     (out, count)
 }
 
-type Mat = [[f64; MAX_NX]; MAX_NX];
-type MatU = [[f64; MAX_NU]; MAX_NX];
+/// `y += s x` for one row.
+#[inline(always)]
+fn axpy<const L: usize>(y: &mut [f64; L], s: f64, x: &[f64; L]) {
+    for (yv, xv) in y.iter_mut().zip(x) {
+        *yv += s * xv;
+    }
+}
 
-/// Buffers for one horizon, sized at start-up.
+/// `x . y` in index order.
+#[inline(always)]
+fn dot<const L: usize>(x: &[f64; L], y: &[f64; L]) -> f64 {
+    let mut acc = 0.0;
+    for (a, b) in x.iter().zip(y) {
+        acc += a * b;
+    }
+    acc
+}
+
+/// The weights, references and limits of one input of a group.
+#[derive(Clone, Copy, Debug, Default)]
+struct InputTerms {
+    /// Local index of the actuator's motor speed state.
+    speed_loc: usize,
+    /// Local index of the actuator's position state.
+    pos_loc: usize,
+    /// Position weight (times two: the Hessian entry).
+    q_pos: f64,
+    /// Position reference, m.
+    ref_pos: f64,
+    /// Input weight on the scaled voltage (times two).
+    r_in: f64,
+    /// Scaled holding voltage (the input weight's target).
+    u_target: f64,
+    /// `1 / speed limit`.
+    inv_wmax: f64,
+    /// Scaled speed bound (at least 1, more when the measured speed already exceeds it).
+    speed_bound: f64,
+    /// Scaled torque row: `ct_v u - ct_w w`.
+    ct_v: f64,
+    /// See `ct_v`.
+    ct_w: f64,
+    /// Measured motor speed (the torque row of stage 0 uses it).
+    w0: f64,
+}
+
+/// The interior point for one group of `NXG` states and `NUG` inputs; buffers sized once.
 #[derive(Debug)]
-pub struct RiccatiIpm {
+struct GroupIpm<const NXG: usize, const NUG: usize> {
     steps: usize,
-    z: Vec<f64>,
-    // Group-local data.
-    a: Mat,
-    b: MatU,
-    e: [f64; MAX_NX],
-    x0: [f64; MAX_NX],
-    nx: usize,
-    nu: usize,
-    speed_loc: [usize; MAX_NU],
-    pos_loc: [usize; MAX_NU],
-    q_pos: [f64; MAX_NU],
-    r_pos: [f64; MAX_NU],
-    ref_pos: [f64; MAX_NU],
-    r_in: [f64; MAX_NU],
-    u_target: [f64; MAX_NU],
-    wmax: [f64; MAX_NU],
-    speed_bound: [f64; MAX_NU],
-    ct_v: [f64; MAX_NU],
-    ct_w: [f64; MAX_NU],
-    // Trajectory and step (stage-major).
-    x: Vec<[f64; MAX_NX]>,
-    u: Vec<[f64; MAX_NU]>,
-    dx: Vec<[f64; MAX_NX]>,
-    du: Vec<[f64; MAX_NU]>,
-    // Riccati factors, flat per stage with the group's dimensions as strides.
-    pf: Vec<f64>,
-    pvf: Vec<f64>,
-    gainf: Vec<f64>,
-    // Cholesky factors of the stage input Hessians and their cross terms with the state.
-    lf: Vec<f64>,
-    sxf: Vec<f64>,
-    ff: Vec<[f64; MAX_NU]>,
-    // Constraints: kind (0 box, 1 torque, 2 speed) x stage x input.
+    /// Non-zeros of the group's `A` as (row, column, value).
+    a_nz: Vec<(usize, usize, f64)>,
+    /// Non-zeros of the group's scaled `B` as (state, input, value).
+    b_nz: Vec<(usize, usize, f64)>,
+    /// Dense `A` by rows and by columns, and the scaled `B` by columns: the vector
+    /// recursions use them as whole-row updates (fixed length, no index lists).
+    a_rows: [[f64; NXG]; NXG],
+    a_cols: [[f64; NXG]; NXG],
+    b_cols: [[f64; NXG]; NUG],
+    e: [f64; NXG],
+    x0: [f64; NXG],
+    inp: [InputTerms; NUG],
+    // Trajectory and Newton step, per stage.
+    x: Vec<[f64; NXG]>,
+    u: Vec<[f64; NUG]>,
+    dx: Vec<[f64; NXG]>,
+    du: Vec<[f64; NUG]>,
+    // Riccati factors per stage: cost-to-go `P`; gain `K`; the input Hessian's LDL'
+    // factor (see [`ldl`]) and its cross term with the state; feed-forward.
+    p: Vec<[[f64; NXG]; NXG]>,
+    gain: Vec<[[f64; NXG]; NUG]>,
+    chol: Vec<[[f64; NUG]; NUG]>,
+    sx: Vec<[[f64; NXG]; NUG]>,
+    ff: Vec<[f64; NUG]>,
+    grad_u: Vec<[f64; NUG]>,
+    // Constraints, stage-major: index (stage * KINDS + kind) * NUG + input.
     c: Vec<f64>,
     dc: Vec<f64>,
     lo: Vec<f64>,
@@ -157,44 +207,34 @@ pub struct RiccatiIpm {
     w: Vec<f64>,
     isl: Vec<f64>,
     isu: Vec<f64>,
-    grad_u: Vec<[f64; MAX_NU]>,
+    ill: Vec<f64>,
+    ilu: Vec<f64>,
 }
 
-impl RiccatiIpm {
-    /// Buffers for horizon `steps` (start-up only).
-    pub fn new(steps: usize) -> Self {
-        let nc = 3 * steps * MAX_NU;
-        let v = || vec![0.0; nc];
+impl<const NXG: usize, const NUG: usize> GroupIpm<NXG, NUG> {
+    fn new(steps: usize) -> Self {
+        let m = KINDS * NUG * steps;
+        let v = || vec![0.0; m];
         Self {
             steps,
-            z: vec![0.0; NU * steps],
-            a: [[0.0; MAX_NX]; MAX_NX],
-            b: [[0.0; MAX_NU]; MAX_NX],
-            e: [0.0; MAX_NX],
-            x0: [0.0; MAX_NX],
-            nx: 0,
-            nu: 0,
-            speed_loc: [0; MAX_NU],
-            pos_loc: [0; MAX_NU],
-            q_pos: [0.0; MAX_NU],
-            r_pos: [0.0; MAX_NU],
-            ref_pos: [0.0; MAX_NU],
-            r_in: [0.0; MAX_NU],
-            u_target: [0.0; MAX_NU],
-            wmax: [0.0; MAX_NU],
-            speed_bound: [0.0; MAX_NU],
-            ct_v: [0.0; MAX_NU],
-            ct_w: [0.0; MAX_NU],
-            x: vec![[0.0; MAX_NX]; steps + 1],
-            u: vec![[0.0; MAX_NU]; steps],
-            dx: vec![[0.0; MAX_NX]; steps + 1],
-            du: vec![[0.0; MAX_NU]; steps],
-            pf: vec![0.0; (steps + 1) * MAX_NX * MAX_NX],
-            pvf: vec![0.0; (steps + 1) * MAX_NX],
-            gainf: vec![0.0; steps * MAX_NU * MAX_NX],
-            lf: vec![0.0; steps * MAX_NU * MAX_NU],
-            sxf: vec![0.0; steps * MAX_NU * MAX_NX],
-            ff: vec![[0.0; MAX_NU]; steps],
+            a_nz: Vec::with_capacity(NXG * NXG),
+            b_nz: Vec::with_capacity(NXG * NUG),
+            a_rows: [[0.0; NXG]; NXG],
+            a_cols: [[0.0; NXG]; NXG],
+            b_cols: [[0.0; NXG]; NUG],
+            e: [0.0; NXG],
+            x0: [0.0; NXG],
+            inp: [InputTerms::default(); NUG],
+            x: vec![[0.0; NXG]; steps + 1],
+            u: vec![[0.0; NUG]; steps],
+            dx: vec![[0.0; NXG]; steps + 1],
+            du: vec![[0.0; NUG]; steps],
+            p: vec![[[0.0; NXG]; NXG]; steps + 1],
+            gain: vec![[[0.0; NXG]; NUG]; steps],
+            chol: vec![[[0.0; NUG]; NUG]; steps],
+            sx: vec![[[0.0; NXG]; NUG]; steps],
+            ff: vec![[0.0; NUG]; steps],
+            grad_u: vec![[0.0; NUG]; steps],
             c: v(),
             dc: v(),
             lo: v(),
@@ -215,304 +255,297 @@ impl RiccatiIpm {
             w: v(),
             isl: v(),
             isu: v(),
-            grad_u: vec![[0.0; MAX_NU]; steps],
+            ill: v(),
+            ilu: v(),
         }
     }
 
-    /// Scaled solution `z[actuator * N + step]` of the last solve.
-    pub fn solution(&self) -> &[f64] {
-        &self.z
+    #[inline(always)]
+    fn ci(j: usize, kind: usize, a: usize) -> usize {
+        (j * KINDS + kind) * NUG + a
     }
 
-    fn ci(&self, kind: usize, j: usize, a: usize) -> usize {
-        (kind * self.steps + j) * self.nu + a
+    fn m(&self) -> usize {
+        KINDS * NUG * self.steps
     }
 
+    /// Copies the group's model, weights and limits in; states beyond the group's own are
+    /// inert padding.
     fn load(&mut self, g: &Group, problem: &QpProblem<'_>) {
         let s = problem.step;
         let c = problem.constants;
         let vs = c.supply_v;
-        self.nx = g.nx;
-        self.nu = g.nu;
+        self.a_nz.clear();
+        self.b_nz.clear();
+        self.e = [0.0; NXG];
+        self.x0 = [0.0; NXG];
+        self.a_rows = [[0.0; NXG]; NXG];
+        self.a_cols = [[0.0; NXG]; NXG];
+        self.b_cols = [[0.0; NXG]; NUG];
         for (li, &gi) in g.states[..g.nx].iter().enumerate() {
             for (lk, &gk) in g.states[..g.nx].iter().enumerate() {
-                self.a[li][lk] = s.model.ad[(gi, gk)];
+                let v = s.model.ad[(gi, gk)];
+                if v != 0.0 {
+                    self.a_nz.push((li, lk, v));
+                }
+                self.a_rows[li][lk] = v;
+                self.a_cols[lk][li] = v;
             }
             for (la, &ga) in g.inputs[..g.nu].iter().enumerate() {
-                self.b[li][la] = vs * s.model.bd[(gi, ga)];
+                let v = vs * s.model.bd[(gi, ga)];
+                if v != 0.0 {
+                    self.b_nz.push((li, la, v));
+                }
+                self.b_cols[la][li] = v;
             }
             self.e[li] = s.model.ed[gi];
             self.x0[li] = s.x0[gi];
         }
+        let loc = |state: usize| {
+            g.states[..g.nx]
+                .iter()
+                .position(|&v| v == state)
+                .unwrap_or(0)
+        };
         for (la, &ga) in g.inputs[..g.nu].iter().enumerate() {
-            let loc = |state: usize| {
-                g.states[..g.nx]
-                    .iter()
-                    .position(|&v| v == state)
-                    .unwrap_or(0)
-            };
-            self.speed_loc[la] = loc(idx::SPEED[ga]);
-            self.pos_loc[la] = loc(idx::POSITION[ga]);
-            self.q_pos[la] = 2.0 * c.output_weight_per_m2[ga];
-            self.ref_pos[la] = s.reference_m[ga];
-            self.r_in[la] = 2.0 * c.input_weight_per_v2[ga] * vs * vs;
-            self.u_target[la] = s.u_hold[ga] / vs;
-            self.wmax[la] = c.speed_limit_rad_s[ga];
-            self.speed_bound[la] = (s.x0[idx::SPEED[ga]].abs() / c.speed_limit_rad_s[ga]).max(1.0);
             let ct = c.torque_constant[ga] / (c.resistance_ohm[ga] * c.torque_limit_n_m[ga]);
-            self.ct_v[la] = ct * vs;
-            self.ct_w[la] = ct * c.torque_constant[ga];
-            self.r_pos[la] = 0.0;
+            self.inp[la] = InputTerms {
+                speed_loc: loc(idx::SPEED[ga]),
+                pos_loc: loc(idx::POSITION[ga]),
+                q_pos: 2.0 * c.output_weight_per_m2[ga],
+                ref_pos: s.reference_m[ga],
+                r_in: 2.0 * c.input_weight_per_v2[ga] * vs * vs,
+                u_target: s.u_hold[ga] / vs,
+                inv_wmax: 1.0 / c.speed_limit_rad_s[ga],
+                speed_bound: (s.x0[idx::SPEED[ga]].abs() / c.speed_limit_rad_s[ga]).max(1.0),
+                ct_v: ct * vs,
+                ct_w: ct * c.torque_constant[ga],
+                w0: s.x0[idx::SPEED[ga]],
+            };
         }
+    }
+
+    /// `next = A x + B u (+ e)`.
+    #[inline(always)]
+    fn propagate(&self, x: &[f64; NXG], u: &[f64; NUG], affine: bool) -> [f64; NXG] {
+        let mut next = if affine { self.e } else { [0.0; NXG] };
+        for k in 0..NXG {
+            axpy(&mut next, x[k], &self.a_cols[k]);
+        }
+        for a in 0..NUG {
+            axpy(&mut next, u[a], &self.b_cols[a]);
+        }
+        next
     }
 
     /// States from inputs (the dynamics hold exactly for the iterate).
     fn simulate(&mut self) {
-        match (self.nx, self.nu) {
-            (2, 1) => self.simulate_dims::<2, 1>(),
-            (4, 1) => self.simulate_dims::<4, 1>(),
-            (6, 2) => self.simulate_dims::<6, 2>(),
-            _ => self.simulate_dims::<0, 0>(),
+        self.x[0] = self.x0;
+        for j in 0..self.steps {
+            self.x[j + 1] = self.propagate(&self.x[j], &self.u[j], true);
         }
     }
 
-    fn simulate_dims<const NXG: usize, const NUG: usize>(&mut self) {
-        let nx = if NXG == 0 { self.nx } else { NXG };
-        let nu = if NUG == 0 { self.nu } else { NUG };
-        self.x[0][..nx].copy_from_slice(&self.x0[..nx]);
-        for j in 0..self.steps {
-            let mut next = [0.0; MAX_NX];
-            for i in 0..nx {
-                let mut v = self.e[i];
-                for k in 0..nx {
-                    v += self.a[i][k] * self.x[j][k];
-                }
-                for a in 0..nu {
-                    v += self.b[i][a] * self.u[j][a];
-                }
-                next[i] = v;
-            }
-            self.x[j + 1] = next;
-        }
-    }
-
-    /// Constraint values of a trajectory `(xs, us)` into `out` (as deltas when `delta`).
-    fn constraints(
-        &self,
-        xs: &[[f64; MAX_NX]],
-        us: &[[f64; MAX_NU]],
-        delta: bool,
-        out: &mut [f64],
-    ) {
-        for j in 0..self.steps {
-            for a in 0..self.nu {
-                out[self.ci(0, j, a)] = us[j][a];
+    /// Constraint values of the iterate (`delta = false`) or of the Newton step.
+    fn constraints(&mut self, delta: bool) {
+        let (xs, us, out) = if delta {
+            (&self.dx, &self.du, &mut self.dc)
+        } else {
+            (&self.x, &self.u, &mut self.c)
+        };
+        for (j, (chunk, u)) in out.chunks_exact_mut(KINDS * NUG).zip(us).enumerate() {
+            for (a, t) in self.inp.iter().enumerate() {
                 let w = if j == 0 {
-                    if delta {
-                        0.0
-                    } else {
-                        self.x0[self.speed_loc[a]]
-                    }
+                    if delta { 0.0 } else { t.w0 }
                 } else {
-                    xs[j][self.speed_loc[a]]
+                    xs[j][t.speed_loc]
                 };
-                out[self.ci(1, j, a)] = self.ct_v[a] * us[j][a] - self.ct_w[a] * w;
-                out[self.ci(2, j, a)] = xs[j + 1][self.speed_loc[a]] / self.wmax[a];
+                chunk[BOX * NUG + a] = u[a];
+                chunk[TORQUE * NUG + a] = t.ct_v * u[a] - t.ct_w * w;
+                chunk[SPEED * NUG + a] = xs[j + 1][t.speed_loc] * t.inv_wmax;
             }
         }
     }
 
     /// Factors the Newton system of the current iterate: barrier weights, the Riccati
     /// matrices `P_j`, the gains `K_j` and the Cholesky factors of the stage input Hessians.
-    /// The predictor and the corrector share the matrix, so this runs once per iteration
-    /// and [`Self::direction`] only does the linear (vector) recursions.
-    /// Dispatches to a copy compiled for the group's dimensions: with 2 states and one
-    /// input the loops are tiny, and fixed bounds let the compiler unroll them.
+    /// The predictor and the corrector share it, so this runs once per iteration.
     fn factor(&mut self) {
-        match (self.nx, self.nu) {
-            (2, 1) => self.factor_dims::<2, 1>(),
-            (4, 1) => self.factor_dims::<4, 1>(),
-            (6, 2) => self.factor_dims::<6, 2>(),
-            _ => self.factor_dims::<0, 0>(),
-        }
-    }
-
-    /// [`Self::factor`] for `NXG` states and `NUG` inputs (0 = read from `self`).
-    fn factor_dims<const NXG: usize, const NUG: usize>(&mut self) {
-        let nx = if NXG == 0 { self.nx } else { NXG };
-        let nu = if NUG == 0 { self.nu } else { NUG };
-        let n = self.steps;
-        let m = 3 * n * nu;
-        // Inverse slacks (reused by both directions) and the barrier weights.
+        let m = self.m();
         {
             let (sl, su, ll, lu) = (&self.sl[..m], &self.su[..m], &self.ll[..m], &self.lu[..m]);
-            let (isl_out, isu_out, w_out) =
-                (&mut self.isl[..m], &mut self.isu[..m], &mut self.w[..m]);
+            let (isl, isu, w) = (&mut self.isl[..m], &mut self.isu[..m], &mut self.w[..m]);
+            let (ill, ilu) = (&mut self.ill[..m], &mut self.ilu[..m]);
             for c in 0..m {
-                let (isl, isu) = (1.0 / sl[c], 1.0 / su[c]);
-                isl_out[c] = isl;
-                isu_out[c] = isu;
-                w_out[c] = ll[c] * isl + lu[c] * isu;
+                let (a, b) = (1.0 / sl[c], 1.0 / su[c]);
+                isl[c] = a;
+                isu[c] = b;
+                ill[c] = 1.0 / ll[c];
+                ilu[c] = 1.0 / lu[c];
+                w[c] = ll[c] * a + lu[c] * b;
             }
         }
-        let (af, bf) = self.flat_model::<NXG, NUG>();
-        let pstride = MAX_NX * MAX_NX;
-        // Terminal stage N: tracking plus the speed rows at stage N.
-        self.pf[n * pstride..n * pstride + nx * nx]
-            .iter_mut()
-            .for_each(|v| *v = 0.0);
-        self.stage_state_quadratic(n);
+        let n = self.steps;
+        self.p[n] = [[0.0; NXG]; NXG];
+        self.add_state_quadratic(n);
         for j in (0..n).rev() {
-            let next = (j + 1) * pstride;
-            let mut pb = [0.0; MAX_NX * MAX_NU];
-            let mut pa = [0.0; MAX_NX * MAX_NX];
-            {
-                let pn = &self.pf[next..next + nx * nx];
-                for i in 0..nx {
-                    let prow = &pn[i * nx..(i + 1) * nx];
-                    for a in 0..nu {
-                        let mut v = 0.0;
-                        for k in 0..nx {
-                            v += prow[k] * bf[k * nu + a];
-                        }
-                        pb[i * nu + a] = v;
-                    }
-                    for c in 0..nx {
-                        let mut v = 0.0;
-                        for k in 0..nx {
-                            v += prow[k] * af[k * nx + c];
-                        }
-                        pa[i * nx + c] = v;
+            let pn = &self.p[j + 1];
+            // Small groups: dense fixed-size rows (fully unrolled). Larger ones: through the
+            // non-zeros of A and B (about 16 of 36 entries of A in the coupled group).
+            let (pa, mut sx, mut ru) = if NXG <= DENSE_MAX_NX {
+                // P A, B'P, B'PB and B'PA as whole-row updates of fixed length.
+                let mut pa = [[0.0; NXG]; NXG];
+                for i in 0..NXG {
+                    for k in 0..NXG {
+                        axpy(&mut pa[i], pn[i][k], &self.a_rows[k]);
                     }
                 }
-            }
-            // Stage input terms: R + box/torque barrier, cross term with the speed state.
-            let mut ru = [0.0; MAX_NU * MAX_NU];
-            let mut sx = [0.0; MAX_NU * MAX_NX];
-            for a in 0..nu {
-                for b2 in 0..nu {
-                    let mut v = 0.0;
-                    for k in 0..nx {
-                        v += bf[k * nu + a] * pb[k * nu + b2];
+                let mut btp = [[0.0; NXG]; NUG];
+                let mut sx = [[0.0; NXG]; NUG];
+                for a in 0..NUG {
+                    for i in 0..NXG {
+                        let v = self.b_cols[a][i];
+                        axpy(&mut btp[a], v, &pn[i]);
+                        axpy(&mut sx[a], v, &pa[i]);
                     }
-                    ru[a * nu + b2] += v;
                 }
-                for c in 0..nx {
-                    let mut v = 0.0;
-                    for k in 0..nx {
-                        v += bf[k * nu + a] * pa[k * nx + c];
+                let mut ru = [[0.0; NUG]; NUG];
+                for a in 0..NUG {
+                    for b in 0..NUG {
+                        ru[a][b] = dot(&btp[a], &self.b_cols[b]);
                     }
-                    sx[a * nx + c] = v;
                 }
-            }
-            // Barrier terms after the products (the products stay in registers).
-            for a in 0..nu {
-                let (cb, ct) = (self.ci(0, j, a), self.ci(1, j, a));
-                ru[a * nu + a] +=
-                    self.r_in[a] + self.w[cb] + self.w[ct] * self.ct_v[a] * self.ct_v[a];
+                (pa, sx, ru)
+            } else {
+                // A'P row by row through A's non-zeros, then P A = (A'P)'.
+                let mut atp = [[0.0; NXG]; NXG];
+                for &(k, r, v) in &self.a_nz {
+                    axpy(&mut atp[r], v, &pn[k]);
+                }
+                let mut pa = [[0.0; NXG]; NXG];
+                for r in 0..NXG {
+                    for c in 0..NXG {
+                        pa[c][r] = atp[r][c];
+                    }
+                }
+                // B'P, B'PB and B'PA through B's non-zeros.
+                let mut btp = [[0.0; NXG]; NUG];
+                let mut sx = [[0.0; NXG]; NUG];
+                for &(i, a, v) in &self.b_nz {
+                    axpy(&mut btp[a], v, &pn[i]);
+                    axpy(&mut sx[a], v, &pa[i]);
+                }
+                let mut ru = [[0.0; NUG]; NUG];
+                for &(k, b, v) in &self.b_nz {
+                    for a in 0..NUG {
+                        ru[a][b] += btp[a][k] * v;
+                    }
+                }
+                (pa, sx, ru)
+            };
+            // Input weight and the box/torque barriers; the torque row's cross term.
+            let base = Self::ci(j, 0, 0);
+            for (a, t) in self.inp.iter().enumerate() {
+                let (wb, wt) = (
+                    self.w[base + BOX * NUG + a],
+                    self.w[base + TORQUE * NUG + a],
+                );
+                ru[a][a] += t.r_in + wb + wt * t.ct_v * t.ct_v;
                 if j >= 1 {
-                    sx[a * nx + self.speed_loc[a]] -= self.w[ct] * self.ct_v[a] * self.ct_w[a];
+                    sx[a][t.speed_loc] -= wt * t.ct_v * t.ct_w;
                 }
             }
-            // Cholesky of ru (nu <= 3); K = -ru^-1 sx.
-            let loff = j * MAX_NU * MAX_NU;
-            let mut l = [0.0; MAX_NU * MAX_NU];
-            for c in 0..nu {
-                let mut d = ru[c * nu + c];
-                for p in 0..c {
-                    d -= l[c * nu + p] * l[c * nu + p];
-                }
-                let d = d.max(1e-300).sqrt();
-                l[c * nu + c] = d;
-                for r in (c + 1)..nu {
-                    let mut v = ru[r * nu + c];
-                    for p in 0..c {
-                        v -= l[r * nu + p] * l[c * nu + p];
-                    }
-                    l[r * nu + c] = v / d;
+            // ru = L D L' (unit L, D stored inverted): no square root on the stage-to-stage
+            // chain, and the solves multiply instead of divide.
+            let l = ldl(&ru);
+            // K = -ru^-1 sx on whole rows.
+            let mut k = sx;
+            for r in 0..NUG {
+                for p in 0..r {
+                    let (s, kp) = (-l[r][p], k[p]);
+                    axpy(&mut k[r], s, &kp);
                 }
             }
-            // Reciprocal diagonal: the solves multiply instead of divide (the backward
-            // pass is a serial chain, so division latency would add up over the stages).
-            for c in 0..nu {
-                l[c * nu + c] = 1.0 / l[c * nu + c];
+            for r in 0..NUG {
+                let d = -l[r][r];
+                k[r].iter_mut().for_each(|v| *v *= d);
             }
-            self.lf[loff..loff + nu * nu].copy_from_slice(&l[..nu * nu]);
-            let goff = j * MAX_NU * MAX_NX;
-            self.sxf[goff..goff + nu * nx].copy_from_slice(&sx[..nu * nx]);
-            for c in 0..nx {
-                let mut col = [0.0; MAX_NU];
-                for a in 0..nu {
-                    col[a] = sx[a * nx + c];
-                }
-                chol_solve(&l, nu, &mut col);
-                for a in 0..nu {
-                    self.gainf[goff + a * nx + c] = -col[a];
+            for r in (0..NUG).rev() {
+                for p in (r + 1)..NUG {
+                    let (s, kp) = (-l[p][r], k[p]);
+                    axpy(&mut k[r], s, &kp);
                 }
             }
+            self.chol[j] = l;
+            self.sx[j] = sx;
+            self.gain[j] = k;
             if j == 0 {
                 break;
             }
-            // P = Q + A'PA + sx' K  (sx' K = -sx' ru^-1 sx).
-            // P is symmetric: the upper triangle is computed and mirrored.
-            let cur = j * pstride;
-            let mut gain = [0.0; MAX_NU * MAX_NX];
-            gain[..nu * nx].copy_from_slice(&self.gainf[goff..goff + nu * nx]);
-            let pj = &mut self.pf[cur..cur + nx * nx];
-            for r in 0..nx {
-                for c in r..nx {
-                    let mut v = 0.0;
-                    for k in 0..nx {
-                        v += af[k * nx + r] * pa[k * nx + c];
+            // P = Q + A'PA + sx'K. Row c of A'PA is the sum, over the non-zeros A[k][c], of
+            // A[k][c] times row k of PA.
+            let mut pj = [[0.0; NXG]; NXG];
+            if NXG <= DENSE_MAX_NX {
+                for r in 0..NXG {
+                    for kk in 0..NXG {
+                        axpy(&mut pj[r], self.a_cols[r][kk], &pa[kk]);
                     }
-                    for a in 0..nu {
-                        v += sx[a * nx + r] * gain[a * nx + c];
-                    }
-                    pj[r * nx + c] = v;
-                    pj[c * nx + r] = v;
+                }
+            } else {
+                for &(kk, c, v) in &self.a_nz {
+                    axpy(&mut pj[c], v, &pa[kk]);
                 }
             }
-            self.stage_state_quadratic(j);
+            for a in 0..NUG {
+                for r in 0..NXG {
+                    axpy(&mut pj[r], sx[a][r], &k[a]);
+                }
+            }
+            self.p[j] = pj;
+            self.add_state_quadratic(j);
         }
     }
 
-    /// Row-major copies of the group's `A` and `B` with the group's dimensions as strides.
-    fn flat_model<const NXG: usize, const NUG: usize>(
-        &self,
-    ) -> ([f64; MAX_NX * MAX_NX], [f64; MAX_NX * MAX_NU]) {
-        let nx = if NXG == 0 { self.nx } else { NXG };
-        let nu = if NUG == 0 { self.nu } else { NUG };
-        let mut af = [0.0; MAX_NX * MAX_NX];
-        let mut bf = [0.0; MAX_NX * MAX_NU];
-        for i in 0..nx {
-            for k in 0..nx {
-                af[i * nx + k] = self.a[i][k];
+    /// Adds the quadratic state terms of stage `j` (1..=N) to `P_j`: tracking, speed rows,
+    /// and the torque rows' speed part (j < N).
+    fn add_state_quadratic(&mut self, j: usize) {
+        let (sp, tq) = (
+            Self::ci(j - 1, SPEED, 0),
+            Self::ci(j.min(self.steps - 1), TORQUE, 0),
+        );
+        let pj = &mut self.p[j];
+        for (a, t) in self.inp.iter().enumerate() {
+            pj[t.pos_loc][t.pos_loc] += t.q_pos;
+            let mut ws = self.w[sp + a] * t.inv_wmax * t.inv_wmax;
+            if j < self.steps {
+                ws += self.w[tq + a] * t.ct_w * t.ct_w;
             }
-            for a in 0..nu {
-                bf[i * nu + a] = self.b[i][a];
-            }
+            pj[t.speed_loc][t.speed_loc] += ws;
         }
-        (af, bf)
+    }
+
+    /// Adds the linear state terms of stage `j` (1..=N) to `p` (as
+    /// [`Self::add_state_quadratic`]).
+    #[inline(always)]
+    fn add_state_linear(&self, j: usize, pv: &mut [f64; NXG]) {
+        let (sp, tq) = (
+            Self::ci(j - 1, SPEED, 0),
+            Self::ci(j.min(self.steps - 1), TORQUE, 0),
+        );
+        for (a, t) in self.inp.iter().enumerate() {
+            pv[t.pos_loc] += t.q_pos * (self.x[j][t.pos_loc] - t.ref_pos);
+            let mut g = self.gam[sp + a] * t.inv_wmax;
+            if j < self.steps {
+                g -= self.gam[tq + a] * t.ct_w;
+            }
+            pv[t.speed_loc] += g;
+        }
     }
 
     /// Newton step for the complementarity residuals in `rcl`/`rcu` with the factors of
     /// [`Self::factor`]: the LQR's linear backward pass and the forward pass.
     fn direction(&mut self) {
-        match (self.nx, self.nu) {
-            (2, 1) => self.direction_dims::<2, 1>(),
-            (4, 1) => self.direction_dims::<4, 1>(),
-            (6, 2) => self.direction_dims::<6, 2>(),
-            _ => self.direction_dims::<0, 0>(),
-        }
-    }
-
-    /// [`Self::direction`] for `NXG` states and `NUG` inputs (0 = read from `self`).
-    fn direction_dims<const NXG: usize, const NUG: usize>(&mut self) {
-        let nx = if NXG == 0 { self.nx } else { NXG };
-        let nu = if NUG == 0 { self.nu } else { NUG };
-        let n = self.steps;
-        let m = 3 * n * nu;
-        // gam = v - (ll - lu) with v from the complementarity and slack residuals.
+        let m = self.m();
         {
             let (rcl, ll, rl, isl) = (&self.rcl[..m], &self.ll[..m], &self.rl[..m], &self.isl[..m]);
             let (rcu, lu, ru, isu) = (&self.rcu[..m], &self.lu[..m], &self.ru[..m], &self.isu[..m]);
@@ -522,211 +555,247 @@ impl RiccatiIpm {
                 gam[c] = v - (ll[c] - lu[c]);
             }
         }
-        let (af, bf) = self.flat_model::<NXG, NUG>();
-        self.pvf[n * MAX_NX..n * MAX_NX + nx]
-            .iter_mut()
-            .for_each(|v| *v = 0.0);
-        self.stage_state_linear(n);
+        let n = self.steps;
+        let mut pvn = [0.0; NXG];
+        self.add_state_linear(n, &mut pvn);
         for j in (0..n).rev() {
-            let mut pvn = [0.0; MAX_NX];
-            pvn[..nx].copy_from_slice(&self.pvf[(j + 1) * MAX_NX..(j + 1) * MAX_NX + nx]);
-            let mut rv = [0.0; MAX_NU];
-            for a in 0..nu {
-                let (cb, ct) = (self.ci(0, j, a), self.ci(1, j, a));
-                rv[a] += self.grad_u[j][a] + self.gam[cb] + self.gam[ct] * self.ct_v[a];
-                let mut v = 0.0;
-                for k in 0..nx {
-                    v += bf[k * nu + a] * pvn[k];
-                }
-                rv[a] += v;
+            let base = Self::ci(j, 0, 0);
+            let mut rv = [0.0; NUG];
+            for (a, t) in self.inp.iter().enumerate() {
+                rv[a] = self.grad_u[j][a]
+                    + self.gam[base + BOX * NUG + a]
+                    + self.gam[base + TORQUE * NUG + a] * t.ct_v;
             }
-            let loff = j * MAX_NU * MAX_NU;
-            let mut l = [0.0; MAX_NU * MAX_NU];
-            l[..nu * nu].copy_from_slice(&self.lf[loff..loff + nu * nu]);
-            let mut ffv = rv;
-            chol_solve(&l, nu, &mut ffv);
-            for a in 0..nu {
-                ffv[a] = -ffv[a];
+            for a in 0..NUG {
+                rv[a] += dot(&self.b_cols[a], &pvn);
             }
+            let ffv = ldl_solve_neg(&self.chol[j], rv);
             self.ff[j] = ffv;
             if j == 0 {
                 break;
             }
             // p = q + A'p + sx' k.
-            let goff = j * MAX_NU * MAX_NX;
-            let mut pvj = [0.0; MAX_NX];
-            for r in 0..nx {
-                let mut v = 0.0;
-                for k in 0..nx {
-                    v += af[k * nx + r] * pvn[k];
-                }
-                for a in 0..nu {
-                    v += self.sxf[goff + a * nx + r] * ffv[a];
-                }
-                pvj[r] = v;
+            let mut pvj = [0.0; NXG];
+            for k in 0..NXG {
+                axpy(&mut pvj, pvn[k], &self.a_rows[k]);
             }
-            self.pvf[j * MAX_NX..j * MAX_NX + nx].copy_from_slice(&pvj[..nx]);
-            self.stage_state_linear(j);
+            let sx = &self.sx[j];
+            for a in 0..NUG {
+                axpy(&mut pvj, ffv[a], &sx[a]);
+            }
+            self.add_state_linear(j, &mut pvj);
+            pvn = pvj;
         }
         // Forward pass.
-        self.dx[0] = [0.0; MAX_NX];
+        self.dx[0] = [0.0; NXG];
         for j in 0..n {
-            let mut du = [0.0; MAX_NU];
-            let goff = j * MAX_NU * MAX_NX;
-            for a in 0..nu {
-                let mut v = self.ff[j][a];
-                for k in 0..nx {
-                    v += self.gainf[goff + a * nx + k] * self.dx[j][k];
+            let mut du = self.ff[j];
+            let (k, dx) = (&self.gain[j], &self.dx[j]);
+            for a in 0..NUG {
+                let mut v = 0.0;
+                for (kv, xv) in k[a].iter().zip(dx) {
+                    v += kv * xv;
                 }
-                du[a] = v;
+                du[a] += v;
             }
             self.du[j] = du;
-            let mut next = [0.0; MAX_NX];
-            for i in 0..nx {
-                let mut v = 0.0;
-                for k in 0..nx {
-                    v += af[i * nx + k] * self.dx[j][k];
-                }
-                for a in 0..nu {
-                    v += bf[i * nu + a] * du[a];
-                }
-                next[i] = v;
-            }
-            self.dx[j + 1] = next;
+            self.dx[j + 1] = self.propagate(&self.dx[j], &du, false);
         }
-        let (dx, du) = (std::mem::take(&mut self.dx), std::mem::take(&mut self.du));
-        let mut dc = std::mem::take(&mut self.dc);
-        self.constraints(&dx, &du, true, &mut dc);
-        self.dx = dx;
-        self.du = du;
-        self.dc = dc;
+        self.constraints(true);
         let (dc, rl, ru) = (&self.dc[..m], &self.rl[..m], &self.ru[..m]);
         let (rcl, ll, isl) = (&self.rcl[..m], &self.ll[..m], &self.isl[..m]);
         let (rcu, lu, isu) = (&self.rcu[..m], &self.lu[..m], &self.isu[..m]);
-        let (dsl_out, dll_out) = (&mut self.dsl[..m], &mut self.dll[..m]);
-        let (dsu_out, dlu_out) = (&mut self.dsu[..m], &mut self.dlu[..m]);
+        let (dsl, dll) = (&mut self.dsl[..m], &mut self.dll[..m]);
+        let (dsu, dlu) = (&mut self.dsu[..m], &mut self.dlu[..m]);
         for c in 0..m {
-            let dsl = dc[c] + rl[c];
-            let dsu = -dc[c] + ru[c];
-            dsl_out[c] = dsl;
-            dll_out[c] = -(rcl[c] + ll[c] * dsl) * isl[c];
-            dsu_out[c] = dsu;
-            dlu_out[c] = -(rcu[c] + lu[c] * dsu) * isu[c];
+            let s_l = dc[c] + rl[c];
+            let s_u = -dc[c] + ru[c];
+            dsl[c] = s_l;
+            dll[c] = -(rcl[c] + ll[c] * s_l) * isl[c];
+            dsu[c] = s_u;
+            dlu[c] = -(rcu[c] + lu[c] * s_u) * isu[c];
         }
     }
 
-    /// Adds the quadratic state terms of stage `j` (1..=N) to the stored `P_j`: tracking,
-    /// speed rows, and the torque rows' speed part (j < N).
-    fn stage_state_quadratic(&mut self, j: usize) {
-        let nx = self.nx;
-        let off = j * MAX_NX * MAX_NX;
-        for a in 0..self.nu {
-            let p = self.pos_loc[a];
-            self.pf[off + p * nx + p] += self.q_pos[a];
-            let s = self.speed_loc[a];
-            let cs = self.ci(2, j - 1, a);
-            let inv = 1.0 / self.wmax[a];
-            self.pf[off + s * nx + s] += self.w[cs] * inv * inv;
-            if j < self.steps {
-                let ct = self.ci(1, j, a);
-                self.pf[off + s * nx + s] += self.w[ct] * self.ct_w[a] * self.ct_w[a];
-            }
-        }
-    }
-
-    /// Adds the linear state terms of stage `j` (1..=N) to the stored `p_j` (as
-    /// [`Self::stage_state_quadratic`]).
-    fn stage_state_linear(&mut self, j: usize) {
-        let voff = j * MAX_NX;
-        for a in 0..self.nu {
-            let p = self.pos_loc[a];
-            self.pvf[voff + p] += self.q_pos[a] * (self.x[j][p] - self.ref_pos[a]);
-            let s = self.speed_loc[a];
-            let cs = self.ci(2, j - 1, a);
-            let inv = 1.0 / self.wmax[a];
-            self.pvf[voff + s] += self.gam[cs] * inv;
-            if j < self.steps {
-                let ct = self.ci(1, j, a);
-                self.pvf[voff + s] -= self.gam[ct] * self.ct_w[a];
-            }
-        }
-    }
-
-    fn group_solve(&mut self, max_iter: u32, tol: f64, deadline: &Deadline<'_>) -> QpReport {
-        let (nu, n) = (self.nu, self.steps);
-        for j in 0..n {
-            self.u[j] = [0.0; MAX_NU];
-        }
-        // Bounds.
-        for j in 0..n {
-            for a in 0..nu {
-                let (cb, ct, cs) = (self.ci(0, j, a), self.ci(1, j, a), self.ci(2, j, a));
-                self.lo[cb] = -1.0;
-                self.hi[cb] = 1.0;
-                self.lo[ct] = -1.0;
-                self.hi[ct] = 1.0;
-                self.lo[cs] = -self.speed_bound[a];
-                self.hi[cs] = self.speed_bound[a];
-            }
-        }
-        self.simulate();
-        let (x, u) = (std::mem::take(&mut self.x), std::mem::take(&mut self.u));
-        let mut cv = std::mem::take(&mut self.c);
-        self.constraints(&x, &u, false, &mut cv);
-        self.x = x;
-        self.u = u;
-        self.c = cv;
-        let mut bmax = 1.0f64;
-        self.for_used(|this, c| {
-            this.sl[c] = (this.c[c] - this.lo[c]).max(1.0);
-            this.su[c] = (this.hi[c] - this.c[c]).max(1.0);
-            this.ll[c] = 1.0;
-            this.lu[c] = 1.0;
-            bmax = bmax.max(this.hi[c].abs()).max(this.lo[c].abs());
-        });
-        let m_used = 3 * n * nu;
-        let mut iterations = 0;
-        let mut grad_scale = None;
-        loop {
-            self.simulate();
-            let (x, u) = (std::mem::take(&mut self.x), std::mem::take(&mut self.u));
-            let mut cv = std::mem::take(&mut self.c);
-            self.constraints(&x, &u, false, &mut cv);
-            self.x = x;
-            self.u = u;
-            self.c = cv;
-            let prim;
-            let mut gap = 0.0;
-            let m = m_used;
-            {
-                let (cv, lo, hi) = (&self.c[..m], &self.lo[..m], &self.hi[..m]);
-                let (sl, su) = (&self.sl[..m], &self.su[..m]);
-                let (rl_out, ru_out) = (&mut self.rl[..m], &mut self.ru[..m]);
-                for c in 0..m {
-                    rl_out[c] = cv[c] - lo[c] - sl[c];
-                    ru_out[c] = hi[c] - cv[c] - su[c];
+    /// Gradient of the Lagrangian with respect to the inputs (adjoint pass); also stores
+    /// the cost gradient's own input part per stage in `grad_u` for the LQR. The second
+    /// value (largest cost-gradient entry) is computed only when `COST`.
+    fn dual_residual<const COST: bool>(&mut self) -> (f64, f64) {
+        let n = self.steps;
+        let mut lam = [0.0; NXG]; // adjoint of the Lagrangian
+        let mut lam_cost = [0.0; NXG]; // adjoint of the cost only
+        let mut worst = 0.0f64;
+        let mut worst_cost = 0.0f64;
+        for j in (0..n).rev() {
+            // State terms at stage j+1.
+            let st = j + 1;
+            let mut nl = lam;
+            let mut nlc = lam_cost;
+            let sp = Self::ci(j, SPEED, 0);
+            let tq = Self::ci(st.min(n - 1), TORQUE, 0);
+            for (a, t) in self.inp.iter().enumerate() {
+                let track = t.q_pos * (self.x[st][t.pos_loc] - t.ref_pos);
+                nl[t.pos_loc] += track;
+                if COST {
+                    nlc[t.pos_loc] += track;
                 }
-                prim = max_abs(rl_out).max(max_abs(ru_out));
+                let mut g = -(self.ll[sp + a] - self.lu[sp + a]) * t.inv_wmax;
+                if st < n {
+                    g += (self.ll[tq + a] - self.lu[tq + a]) * t.ct_w;
+                }
+                nl[t.speed_loc] += g;
             }
-            for ((sl, ll), (su, lu)) in self.sl[..m]
-                .iter()
-                .zip(&self.ll[..m])
-                .zip(self.su[..m].iter().zip(&self.lu[..m]))
-            {
-                gap += sl * ll + su * lu;
+            // d/du_j.
+            let mut g = [0.0; NUG];
+            let mut gc = [0.0; NUG];
+            for a in 0..NUG {
+                g[a] = dot(&self.b_cols[a], &nl);
+                if COST {
+                    gc[a] = dot(&self.b_cols[a], &nlc);
+                }
             }
-            let mu = gap / (2 * m_used) as f64;
-            // Dual residual by an adjoint pass: d/du of J - (ll - lu)'c.
-            // The cost gradient is only needed for the scale, at the first iterate.
-            let (dual, cost_grad) = self.dual_residual(grad_scale.is_none());
-            // Scale of the dual residual: the cost gradient at the start (as ||f|| in the
-            // dense backend, which is the same gradient at z = 0).
-            let scale = *grad_scale.get_or_insert(cost_grad);
+            let base = Self::ci(j, 0, 0);
+            for (a, t) in self.inp.iter().enumerate() {
+                let own = t.r_in * (self.u[j][a] - t.u_target);
+                let (cb, ct) = (base + BOX * NUG + a, base + TORQUE * NUG + a);
+                let ga =
+                    g[a] + own - (self.ll[cb] - self.lu[cb]) - (self.ll[ct] - self.lu[ct]) * t.ct_v;
+                worst = worst.max(ga.abs());
+                if COST {
+                    worst_cost = worst_cost.max((gc[a] + own).abs());
+                }
+                self.grad_u[j][a] = own;
+            }
+            // Propagate adjoints: lam_j = A' nl.
+            lam = [0.0; NXG];
+            for k in 0..NXG {
+                axpy(&mut lam, nl[k], &self.a_rows[k]);
+            }
+            if COST {
+                lam_cost = [0.0; NXG];
+                for k in 0..NXG {
+                    axpy(&mut lam_cost, nlc[k], &self.a_rows[k]);
+                }
+            }
+        }
+        (worst, worst_cost)
+    }
+
+    fn max_step(&self) -> f64 {
+        let m = self.m();
+        // Largest rate -dv/v over all entries, with the inverses from `factor` (branch-free,
+        // in lanes so that it vectorizes; a maximum is exact, so the lane order does not
+        // change the result).
+        let mut rate = [0.0f64; LANES];
+        for (inv, dv) in [
+            (&self.isl, &self.dsl),
+            (&self.isu, &self.dsu),
+            (&self.ill, &self.dll),
+            (&self.ilu, &self.dlu),
+        ] {
+            let (inv, dv) = (&inv[..m], &dv[..m]);
+            let mut ic = inv.chunks_exact(LANES);
+            let mut dc = dv.chunks_exact(LANES);
+            for (x, dx) in (&mut ic).zip(&mut dc) {
+                for l in 0..LANES {
+                    let r = -dx[l] * x[l];
+                    rate[l] = if r > rate[l] { r } else { rate[l] };
+                }
+            }
+            for (x, dx) in ic.remainder().iter().zip(dc.remainder()) {
+                let r = -dx * x;
+                rate[0] = if r > rate[0] { r } else { rate[0] };
+            }
+        }
+        let worst = rate.iter().fold(0.0f64, |a, &r| if r > a { r } else { a });
+        // The iterate stays interior (v > 0), so a rate of at most 1 allows the full step.
+        if worst > 1.0 { 1.0 / worst } else { 1.0 }
+    }
+
+    /// Solves group `g` of the step's QP and writes its inputs into `z`.
+    fn solve(
+        &mut self,
+        g: &Group,
+        problem: &QpProblem<'_>,
+        max_iter: u32,
+        tol: f64,
+        deadline: &Deadline<'_>,
+        z: &mut [f64],
+    ) -> QpReport {
+        self.load(g, problem);
+        let report = self.iterate(max_iter, tol, deadline);
+        if report.status.is_solved() {
+            for (la, &ga) in g.inputs[..g.nu].iter().enumerate() {
+                for j in 0..self.steps {
+                    z[ga * self.steps + j] = self.u[j][la];
+                }
+            }
+        }
+        report
+    }
+
+    fn iterate(&mut self, max_iter: u32, tol: f64, deadline: &Deadline<'_>) -> QpReport {
+        let m = self.m();
+        self.u.iter_mut().for_each(|u| *u = [0.0; NUG]);
+        for (lo, hi) in self
+            .lo
+            .chunks_exact_mut(KINDS * NUG)
+            .zip(self.hi.chunks_exact_mut(KINDS * NUG))
+        {
+            for (a, t) in self.inp.iter().enumerate() {
+                lo[BOX * NUG + a] = -1.0;
+                hi[BOX * NUG + a] = 1.0;
+                lo[TORQUE * NUG + a] = -1.0;
+                hi[TORQUE * NUG + a] = 1.0;
+                lo[SPEED * NUG + a] = -t.speed_bound;
+                hi[SPEED * NUG + a] = t.speed_bound;
+            }
+        }
+        let mut bmax = 1.0f64;
+        self.simulate();
+        self.constraints(false);
+        for c in 0..m {
+            self.sl[c] = (self.c[c] - self.lo[c]).max(1.0);
+            self.su[c] = (self.hi[c] - self.c[c]).max(1.0);
+            self.ll[c] = 1.0;
+            self.lu[c] = 1.0;
+            bmax = bmax.max(self.hi[c].abs()).max(self.lo[c].abs());
+        }
+        let (mut prim, mut gap) = self.primal_residuals();
+        // The cost gradient at the start scales the dual residual, as ||f|| does in the
+        // dense backend (the same gradient at z = 0).
+        let (mut dual, mut scale) = self.dual_residual::<true>();
+        // Objective scaling: divide the cost by its gradient at the start so that the
+        // constraint duals (started at 1) and the cost gradient are of one size. The
+        // minimizer is the same; it saves about one iteration in ten.
+        if scale > 1.0 {
+            let k = 1.0 / scale;
+            for t in self.inp.iter_mut() {
+                t.q_pos *= k;
+                t.r_in *= k;
+            }
+            (dual, scale) = self.dual_residual::<true>();
+        }
+        // Residuals are exact here, tracked below: a Newton step of length alpha scales the
+        // primal and dual residuals of a QP by exactly (1 - alpha), so they are not
+        // recomputed each iteration; they are recomputed to confirm convergence.
+        let mut exact = true;
+        let mut iterations = 0;
+        loop {
+            let mu = gap / (2 * m) as f64;
             if prim <= tol * (1.0 + bmax) && dual <= tol * (1.0 + scale) && mu <= tol {
-                return QpReport {
-                    status: QpStatus::Solved,
-                    iterations,
-                };
+                if exact {
+                    return QpReport {
+                        status: QpStatus::Solved,
+                        iterations,
+                    };
+                }
+                self.simulate();
+                self.constraints(false);
+                (prim, gap) = self.primal_residuals();
+                dual = self.dual_residual::<false>().0;
+                exact = true;
+                continue;
             }
             if iterations >= max_iter {
                 return QpReport {
@@ -742,56 +811,43 @@ impl RiccatiIpm {
             }
             iterations += 1;
             self.factor();
-            // Predictor.
-            for ((rcl, rcu), ((sl, ll), (su, lu))) in
-                self.rcl[..m].iter_mut().zip(&mut self.rcu[..m]).zip(
-                    self.sl[..m]
-                        .iter()
-                        .zip(&self.ll[..m])
-                        .zip(self.su[..m].iter().zip(&self.lu[..m])),
-                )
+            // Predictor (affine scaling).
             {
-                *rcl = sl * ll;
-                *rcu = su * lu;
+                let (sl, su, ll, lu) = (&self.sl[..m], &self.su[..m], &self.ll[..m], &self.lu[..m]);
+                let (rcl, rcu) = (&mut self.rcl[..m], &mut self.rcu[..m]);
+                for c in 0..m {
+                    rcl[c] = sl[c] * ll[c];
+                    rcu[c] = su[c] * lu[c];
+                }
             }
             self.direction();
             let a_aff = self.max_step();
-            let mut gap_aff = 0.0;
             {
-                let (sl, ll, dsl, dll) =
-                    (&self.sl[..m], &self.ll[..m], &self.dsl[..m], &self.dll[..m]);
-                let (su, lu, dsu, dlu) =
-                    (&self.su[..m], &self.lu[..m], &self.dsu[..m], &self.dlu[..m]);
-                for c in 0..m {
-                    gap_aff += (sl[c] + a_aff * dsl[c]) * (ll[c] + a_aff * dll[c])
-                        + (su[c] + a_aff * dsu[c]) * (lu[c] + a_aff * dlu[c]);
-                }
+                let (sl, su, ll, lu) = (&self.sl[..m], &self.su[..m], &self.ll[..m], &self.lu[..m]);
+                let (dsl, dsu) = (&self.dsl[..m], &self.dsu[..m]);
+                let (dll, dlu) = (&self.dll[..m], &self.dlu[..m]);
+                let gap_aff = lane_sum(m, |c| {
+                    (sl[c] + a_aff * dsl[c]) * (ll[c] + a_aff * dll[c])
+                        + (su[c] + a_aff * dsu[c]) * (lu[c] + a_aff * dlu[c])
+                });
                 let sigma = (gap_aff / gap).powi(3).clamp(0.0, 1.0);
+                let smu = sigma * mu;
+                // Corrector with centring.
                 let (rcl, rcu) = (&mut self.rcl[..m], &mut self.rcu[..m]);
                 for c in 0..m {
-                    rcl[c] = sl[c] * ll[c] + dsl[c] * dll[c] - sigma * mu;
-                    rcu[c] = su[c] * lu[c] + dsu[c] * dlu[c] - sigma * mu;
+                    rcl[c] = sl[c] * ll[c] + dsl[c] * dll[c] - smu;
+                    rcu[c] = su[c] * lu[c] + dsu[c] * dlu[c] - smu;
                 }
             }
             self.direction();
             // Fraction to the boundary: 0.999 (0.99 took about one more iteration).
             let alpha = (0.999 * self.max_step()).min(1.0);
-            for j in 0..n {
-                for a in 0..nu {
-                    self.u[j][a] += alpha * self.du[j][a];
-                }
-            }
-            for (v, dv) in [
-                (&mut self.sl, &self.dsl),
-                (&mut self.su, &self.dsu),
-                (&mut self.ll, &self.dll),
-                (&mut self.lu, &self.dlu),
-            ] {
-                for (x, dx) in v[..m].iter_mut().zip(&dv[..m]) {
-                    *x += alpha * dx;
-                }
-            }
-            if !self.u[..n].iter().all(|v| v.iter().all(|x| x.is_finite())) {
+            gap = self.take_step(alpha);
+            let shrink = 1.0 - alpha;
+            prim *= shrink;
+            dual *= shrink;
+            exact = false;
+            if !self.u.iter().all(|v| v.iter().all(|x| x.is_finite())) {
                 return QpReport {
                     status: QpStatus::NumericalError,
                     iterations,
@@ -800,134 +856,165 @@ impl RiccatiIpm {
         }
     }
 
-    /// Calls `f` for every constraint of the group (contiguous: `0..3 N nu`).
-    fn for_used(&mut self, mut f: impl FnMut(&mut Self, usize)) {
-        for c in 0..3 * self.steps * self.nu {
-            f(self, c);
+    /// Primal residuals `rl`, `ru` of the constraint values in `c`; returns their largest
+    /// magnitude and the duality gap.
+    fn primal_residuals(&mut self) -> (f64, f64) {
+        let m = self.m();
+        let (cv, lo, hi) = (&self.c[..m], &self.lo[..m], &self.hi[..m]);
+        let (sl, su, ll, lu) = (&self.sl[..m], &self.su[..m], &self.ll[..m], &self.lu[..m]);
+        let (rl, ru) = (&mut self.rl[..m], &mut self.ru[..m]);
+        for c in 0..m {
+            rl[c] = cv[c] - lo[c] - sl[c];
+            ru[c] = hi[c] - cv[c] - su[c];
+        }
+        let gap = lane_sum(m, |c| sl[c] * ll[c] + su[c] * lu[c]);
+        (max_abs(rl).max(max_abs(ru)), gap)
+    }
+
+    /// Moves the iterate by `alpha` along the last direction; the primal residuals and the
+    /// input-cost gradient follow. Returns the new duality gap.
+    fn take_step(&mut self, alpha: f64) -> f64 {
+        let m = self.m();
+        for (((u, du), g), (x, dx)) in self
+            .u
+            .iter_mut()
+            .zip(&self.du)
+            .zip(self.grad_u.iter_mut())
+            .zip(self.x[1..].iter_mut().zip(&self.dx[1..]))
+        {
+            axpy(u, alpha, du);
+            axpy(x, alpha, dx);
+            for (a, t) in self.inp.iter().enumerate() {
+                g[a] = t.r_in * (u[a] - t.u_target);
+            }
+        }
+        let shrink = 1.0 - alpha;
+        let (dsl, dsu, dll, dlu) = (
+            &self.dsl[..m],
+            &self.dsu[..m],
+            &self.dll[..m],
+            &self.dlu[..m],
+        );
+        let (sl, su) = (&mut self.sl[..m], &mut self.su[..m]);
+        let (ll, lu) = (&mut self.ll[..m], &mut self.lu[..m]);
+        let (rl, ru) = (&mut self.rl[..m], &mut self.ru[..m]);
+        for c in 0..m {
+            sl[c] += alpha * dsl[c];
+            su[c] += alpha * dsu[c];
+            ll[c] += alpha * dll[c];
+            lu[c] += alpha * dlu[c];
+            rl[c] *= shrink;
+            ru[c] *= shrink;
+        }
+        lane_sum(m, |c| sl[c] * ll[c] + su[c] * lu[c])
+    }
+}
+
+/// Groups up to this many states run the Riccati update densely; larger ones through the
+/// non-zeros (measured: dense is faster for 2 states, sparse for 6).
+const DENSE_MAX_NX: usize = 4;
+
+/// Lanes of the vectorizable reductions (sums split by index modulo `LANES`: a fixed
+/// order, so results stay reproducible).
+const LANES: usize = 8;
+
+/// `sum f(c)` for `c` in `0..m`, accumulated in `LANES` independent partial sums (they
+/// vectorize and do not wait on one another) and added in a fixed order.
+#[inline(always)]
+fn lane_sum(m: usize, f: impl Fn(usize) -> f64) -> f64 {
+    let mut acc = [0.0; LANES];
+    let full = m / LANES * LANES;
+    for base in (0..full).step_by(LANES) {
+        for (l, a) in acc.iter_mut().enumerate() {
+            *a += f(base + l);
+        }
+    }
+    for c in full..m {
+        acc[c - full] += f(c);
+    }
+    acc.iter().sum()
+}
+
+/// `ru = L D L'` with unit lower-triangular `L` below the diagonal and `D^-1` on it.
+#[inline(always)]
+fn ldl<const L: usize>(ru: &[[f64; L]; L]) -> [[f64; L]; L] {
+    let mut f = [[0.0; L]; L];
+    let mut d = [0.0; L];
+    for c in 0..L {
+        let mut dc = ru[c][c];
+        for p in 0..c {
+            dc -= f[c][p] * f[c][p] * d[p];
+        }
+        // The input weight keeps ru positive definite; the floor only guards rounding.
+        let dc = dc.max(1e-300);
+        d[c] = dc;
+        let inv = 1.0 / dc;
+        f[c][c] = inv;
+        for r in (c + 1)..L {
+            let mut v = ru[r][c];
+            for p in 0..c {
+                v -= f[r][p] * f[c][p] * d[p];
+            }
+            f[r][c] = v * inv;
+        }
+    }
+    f
+}
+
+/// `-(L D L')^-1 rhs` for a factor from [`ldl`].
+#[inline(always)]
+fn ldl_solve_neg<const L: usize>(f: &[[f64; L]; L], mut rhs: [f64; L]) -> [f64; L] {
+    for r in 0..L {
+        for p in 0..r {
+            rhs[r] -= f[r][p] * rhs[p];
+        }
+    }
+    for r in 0..L {
+        rhs[r] *= -f[r][r];
+    }
+    for r in (0..L).rev() {
+        for p in (r + 1)..L {
+            rhs[r] -= f[p][r] * rhs[p];
+        }
+    }
+    rhs
+}
+
+/// Buffers for one horizon, sized at start-up: one interior point per compiled group size.
+#[derive(Debug)]
+pub struct RiccatiIpm {
+    steps: usize,
+    z: Vec<f64>,
+    lone: GroupIpm<2, 1>,
+    synchronizing: GroupIpm<4, 1>,
+    wide_single: GroupIpm<NX, 1>,
+    coupled: GroupIpm<6, 2>,
+    wide_pair: GroupIpm<NX, 2>,
+    all: GroupIpm<NX, NU>,
+}
+
+impl RiccatiIpm {
+    /// Buffers for horizon `steps` (start-up only).
+    pub fn new(steps: usize) -> Self {
+        Self {
+            steps,
+            z: vec![0.0; NU * steps],
+            lone: GroupIpm::new(steps),
+            synchronizing: GroupIpm::new(steps),
+            wide_single: GroupIpm::new(steps),
+            coupled: GroupIpm::new(steps),
+            wide_pair: GroupIpm::new(steps),
+            all: GroupIpm::new(steps),
         }
     }
 
-    /// Gradient of the Lagrangian with respect to the inputs (adjoint pass); also stores
-    /// the cost gradient (without constraint terms) per stage in `grad_u` for the LQR.
-    /// The second value (largest cost-gradient entry) is computed only when `with_cost`
-    /// (0 otherwise).
-    fn dual_residual(&mut self, with_cost: bool) -> (f64, f64) {
-        match (self.nx, self.nu, with_cost) {
-            (2, 1, false) => self.dual_residual_dims::<2, 1, false>(),
-            (4, 1, false) => self.dual_residual_dims::<4, 1, false>(),
-            (6, 2, false) => self.dual_residual_dims::<6, 2, false>(),
-            (_, _, false) => self.dual_residual_dims::<0, 0, false>(),
-            (_, _, true) => self.dual_residual_dims::<0, 0, true>(),
-        }
+    /// Scaled solution `z[actuator * N + step]` of the last solve.
+    pub fn solution(&self) -> &[f64] {
+        &self.z
     }
 
-    fn dual_residual_dims<const NXG: usize, const NUG: usize, const COST: bool>(
-        &mut self,
-    ) -> (f64, f64) {
-        let nx = if NXG == 0 { self.nx } else { NXG };
-        let nu = if NUG == 0 { self.nu } else { NUG };
-        let n = self.steps;
-        let mut lam = [0.0; MAX_NX]; // adjoint of the Lagrangian
-        let mut lam_cost = [0.0; MAX_NX]; // adjoint of the cost only
-        let mut worst = 0.0f64;
-        let mut worst_cost = 0.0f64;
-        for j in (0..n).rev() {
-            // State terms at stage j+1.
-            let mut gx = [0.0; MAX_NX];
-            let mut gxc = [0.0; MAX_NX];
-            let st = j + 1;
-            for a in 0..nu {
-                let p = self.pos_loc[a];
-                let t = self.q_pos[a] * (self.x[st][p] - self.ref_pos[a]);
-                gx[p] += t;
-                if COST {
-                    gxc[p] += t;
-                }
-                let s = self.speed_loc[a];
-                let cs = self.ci(2, j, a);
-                gx[s] -= (self.ll[cs] - self.lu[cs]) / self.wmax[a];
-                if st < n {
-                    let ct = self.ci(1, st, a);
-                    gx[s] += (self.ll[ct] - self.lu[ct]) * self.ct_w[a];
-                }
-            }
-            let mut nl = [0.0; MAX_NX];
-            let mut nlc = [0.0; MAX_NX];
-            for i in 0..nx {
-                nl[i] = gx[i] + lam[i];
-                if COST {
-                    nlc[i] = gxc[i] + lam_cost[i];
-                }
-            }
-            // d/du_j.
-            for a in 0..nu {
-                let mut g = 0.0;
-                let mut gc = 0.0;
-                for k in 0..nx {
-                    g += self.b[k][a] * nl[k];
-                    if COST {
-                        gc += self.b[k][a] * nlc[k];
-                    }
-                }
-                let own = self.r_in[a] * (self.u[j][a] - self.u_target[a]);
-                g += own;
-                gc += own;
-                let (cb, ct) = (self.ci(0, j, a), self.ci(1, j, a));
-                g -= self.ll[cb] - self.lu[cb];
-                g -= (self.ll[ct] - self.lu[ct]) * self.ct_v[a];
-                worst = worst.max(g.abs());
-                worst_cost = worst_cost.max(gc.abs());
-                self.grad_u[j][a] = own;
-            }
-            // Propagate adjoints: lam_j = A' nl.
-            for c in 0..nx {
-                let mut v = 0.0;
-                let mut vc = 0.0;
-                for k in 0..nx {
-                    v += self.a[k][c] * nl[k];
-                    if COST {
-                        vc += self.a[k][c] * nlc[k];
-                    }
-                }
-                lam[c] = v;
-                lam_cost[c] = vc;
-            }
-        }
-        (worst, worst_cost)
-    }
-
-    fn max_step(&self) -> f64 {
-        let m = 3 * self.steps * self.nu;
-        // Largest rate -dv/v over all entries (branch-free, in lanes so that it
-        // vectorizes; a maximum is exact, so the lane order does not change the result).
-        const LANES: usize = 8;
-        let mut rate = [0.0f64; LANES];
-        for (v, dv) in [
-            (&self.sl, &self.dsl),
-            (&self.su, &self.dsu),
-            (&self.ll, &self.dll),
-            (&self.lu, &self.dlu),
-        ] {
-            let (v, dv) = (&v[..m], &dv[..m]);
-            let mut vc = v.chunks_exact(LANES);
-            let mut dc = dv.chunks_exact(LANES);
-            for (x, dx) in (&mut vc).zip(&mut dc) {
-                for l in 0..LANES {
-                    let r = -dx[l] / x[l];
-                    rate[l] = if r > rate[l] { r } else { rate[l] };
-                }
-            }
-            for (x, dx) in vc.remainder().iter().zip(dc.remainder()) {
-                let r = -dx / x;
-                rate[0] = if r > rate[0] { r } else { rate[0] };
-            }
-        }
-        let worst = rate.iter().fold(0.0f64, |a, &r| if r > a { r } else { a });
-        // The iterate stays interior (v > 0), so a rate of at most 1 allows the full step.
-        if worst > 1.0 { 1.0 / worst } else { 1.0 }
-    }
-
-    /// Solves the step's QP group by group; returns the worst group's report.
+    /// Solves the step's QP group by group; returns the worst group's report and the
+    /// number of groups.
     pub fn solve(
         &mut self,
         problem: &QpProblem<'_>,
@@ -937,9 +1024,21 @@ impl RiccatiIpm {
     ) -> (QpReport, usize) {
         let (gs, count) = groups(&problem.step.model.ad, &problem.step.model.bd);
         let mut iterations = 0;
+        debug_assert_eq!(self.z.len(), NU * self.steps);
         for g in gs.iter().take(count) {
-            self.load(g, problem);
-            let rep = self.group_solve(max_iter, tol, deadline);
+            let z = &mut self.z;
+            let rep = match (g.nu, g.nx) {
+                (1, 0..=2) => self.lone.solve(g, problem, max_iter, tol, deadline, z),
+                (1, 3..=4) => self
+                    .synchronizing
+                    .solve(g, problem, max_iter, tol, deadline, z),
+                (1, _) => self
+                    .wide_single
+                    .solve(g, problem, max_iter, tol, deadline, z),
+                (2, 0..=6) => self.coupled.solve(g, problem, max_iter, tol, deadline, z),
+                (2, _) => self.wide_pair.solve(g, problem, max_iter, tol, deadline, z),
+                _ => self.all.solve(g, problem, max_iter, tol, deadline, z),
+            };
             iterations = iterations.max(rep.iterations);
             if !rep.status.is_solved() {
                 return (
@@ -950,11 +1049,6 @@ impl RiccatiIpm {
                     count,
                 );
             }
-            for (la, &ga) in g.inputs[..g.nu].iter().enumerate() {
-                for j in 0..self.steps {
-                    self.z[ga * self.steps + j] = self.u[j][la];
-                }
-            }
         }
         (
             QpReport {
@@ -963,26 +1057,6 @@ impl RiccatiIpm {
             },
             count,
         )
-    }
-}
-
-/// Solves `L L' x = rhs` in place for a lower-triangular `nu x nu` factor (row-major)
-/// stored with the reciprocals of its diagonal.
-#[inline(always)]
-fn chol_solve(l: &[f64; MAX_NU * MAX_NU], nu: usize, rhs: &mut [f64; MAX_NU]) {
-    for r in 0..nu {
-        let mut v = rhs[r];
-        for p in 0..r {
-            v -= l[r * nu + p] * rhs[p];
-        }
-        rhs[r] = v * l[r * nu + r];
-    }
-    for r in (0..nu).rev() {
-        let mut v = rhs[r];
-        for p in (r + 1)..nu {
-            v -= l[p * nu + r] * rhs[p];
-        }
-        rhs[r] = v * l[r * nu + r];
     }
 }
 
