@@ -9,6 +9,7 @@ use bench::{
 };
 use clap::{Parser, ValueEnum};
 use ctrl_rt::mpc::{
+    FastRiccati,
     Backend, CondensedQp, ControlModel, Deadline, Discretization, Formulation, HorizonLayout,
     MonotonicClock, MpcConfig, MpcController, QpConstants, QpProblem, SolveClock, build_solver,
     step_data,
@@ -63,6 +64,164 @@ struct Args {
     /// Seed of the random workload.
     #[arg(long, default_value_t = 7)]
     seed: u64,
+    /// Instead of the backend table, print what each structural choice buys: Clarabel
+    /// settings and formulations, the fast backend's group split, Riccati vs dense Newton
+    /// steps, tolerance and move blocking, each as a ratio to the Clarabel reference.
+    #[arg(long)]
+    ablation: bool,
+}
+
+/// One configuration of the `--ablation` table.
+struct Variant {
+    /// What the row changes.
+    label: &'static str,
+    /// Backend name as `--backends` takes it.
+    backend: &'static str,
+    /// The change, applied to the default configuration.
+    tweak: fn(&mut MpcConfig),
+}
+
+/// The `--ablation` rows; the first is the reference the ratios divide by.
+const VARIANTS: [Variant; 11] = [
+    Variant {
+        label: "clarabel condensed (reference)",
+        backend: "clarabel-condensed",
+        tweak: |_| {},
+    },
+    Variant {
+        label: "clarabel condensed, no iter. refinement",
+        backend: "clarabel-condensed",
+        tweak: |c| c.mpc.solver.clarabel_iterative_refinement = false,
+    },
+    Variant {
+        label: "clarabel condensed, no equilibration",
+        backend: "clarabel-condensed",
+        tweak: |c| c.mpc.solver.clarabel_equilibrate = false,
+    },
+    Variant {
+        label: "clarabel condensed, tolerance 1e-6",
+        backend: "clarabel-condensed",
+        tweak: |c| c.mpc.solver.tolerance = 1e-6,
+    },
+    Variant {
+        label: "clarabel sparse (states as variables)",
+        backend: "clarabel-sparse",
+        tweak: |_| {},
+    },
+    Variant {
+        label: "fast dense IPM, one joint QP",
+        backend: "fast-dense",
+        tweak: |c| c.mpc.solver.fast_split_groups = false,
+    },
+    Variant {
+        label: "fast dense IPM, split into groups",
+        backend: "fast-dense",
+        tweak: |_| {},
+    },
+    Variant {
+        label: "fast Riccati IPM, one joint QP",
+        backend: "fast",
+        tweak: |c| c.mpc.solver.fast_split_groups = false,
+    },
+    Variant {
+        label: "fast Riccati IPM, split (default)",
+        backend: "fast",
+        tweak: |_| {},
+    },
+    Variant {
+        label: "fast Riccati IPM, split, tolerance 1e-6",
+        backend: "fast",
+        tweak: |c| c.mpc.solver.tolerance = 1e-6,
+    },
+    Variant {
+        label: "fast, move blocking 1,1,2,4,.. (dense)",
+        backend: "fast",
+        tweak: |c| c.mpc.move_blocks = doubling_blocks(c.mpc.horizon_steps),
+    },
+];
+
+/// Move blocks 1, 1, 2, 4, 8, ... summing to `horizon` (the last one cut short).
+fn doubling_blocks(horizon: usize) -> Vec<usize> {
+    let mut blocks = Vec::new();
+    let (mut left, mut len) = (horizon, 1usize);
+    while left > 0 {
+        let b = len.min(left);
+        blocks.push(b);
+        left -= b;
+        if blocks.len() > 1 {
+            len *= 2;
+        }
+    }
+    blocks
+}
+
+/// Runs the `--ablation` variants at every horizon and prints them.
+fn ablation(
+    base: &MpcConfig,
+    horizons: &[usize],
+    random: &[RecordedInput],
+    replay: &[RecordedInput],
+    cpu_time: bool,
+) -> anyhow::Result<()> {
+    println!(
+        "{:>3} {:<41} {:<8} | {:>9} {:>9} {:>9} | {:>4} | {:>9} {:>9}",
+        "N", "choice", "workload", "p50 us", "p99 us", "p99.9 us", "it50", "p50 ratio", "p99 ratio"
+    );
+    for &n in horizons {
+        let mut reference: [Option<(f64, f64)>; 2] = [None, None];
+        let floor_cfg = config_for(base, "fast", n, &[])?;
+        let floor = floor_row(&floor_cfg, random, "random", cpu_time)?;
+        let lqr_floor = riccati_floor_row(&floor_cfg, random, cpu_time)?;
+        for v in &VARIANTS {
+            let mut cfg = base.clone();
+            cfg.mpc.horizon_steps = n;
+            (v.tweak)(&mut cfg);
+            let blocks = cfg.mpc.move_blocks.clone();
+            let mut cfg = config_for(&cfg, v.backend, n, &blocks)?;
+            cfg.mpc.time_budget_s = 0.0;
+            let mut rows = vec![random_row(&cfg, random, v.backend, cpu_time)?];
+            if !replay.is_empty() {
+                rows.push(replay_row(&cfg, replay, v.backend, cpu_time)?);
+            }
+            for (slot, r) in rows.iter().enumerate() {
+                let (p50, p99) = (us(&r.solve, 0.5), us(&r.solve, 0.99));
+                let (r50, r99) = *reference[slot].get_or_insert((p50, p99));
+                println!(
+                    "{:>3} {:<41} {:<8} | {:>9.1} {:>9.1} {:>9.1} | {:>4} | {:>8.1}x {:>8.1}x{}",
+                    n,
+                    v.label,
+                    r.workload,
+                    p50,
+                    p99,
+                    us(&r.solve, 0.999),
+                    r.iters.value_at_quantile(0.5),
+                    r50 / p50,
+                    r99 / p99,
+                    if r.unsolved > 0 {
+                        format!("  ({} unsolved)", r.unsolved)
+                    } else {
+                        String::new()
+                    }
+                );
+            }
+        }
+        for (label, r) in [
+            ("unconstrained, Cholesky of condensed H", &floor),
+            ("unconstrained, one Riccati pass (floor)", &lqr_floor),
+        ] {
+            println!(
+                "{:>3} {:<41} {:<8} | {:>9.1} {:>9.1} {:>9.1} | {:>4} |",
+                n,
+                label,
+                "random",
+                us(&r.solve, 0.5),
+                us(&r.solve, 0.99),
+                us(&r.solve, 0.999),
+                1
+            );
+        }
+    }
+    Ok(())
 }
 
 /// `--replay-source` values.
@@ -299,6 +458,60 @@ fn floor_row(
     Ok(row)
 }
 
+/// The unconstrained solve by one Riccati pass per group (the fast backend's own floor).
+fn riccati_floor_row(
+    cfg: &MpcConfig,
+    inputs: &[RecordedInput],
+    cpu_time: bool,
+) -> anyhow::Result<Row> {
+    let model = ControlModel::new(&cfg.model);
+    let layout = HorizonLayout::new(&cfg.mpc);
+    let constants = QpConstants::new(&cfg.model, &cfg.mpc);
+    let qp = CondensedQp::new(&layout);
+    let mut riccati = FastRiccati::new(&layout, &constants, &cfg.mpc.solver)
+        .context("the Riccati floor needs an unblocked horizon without a rate weight")?;
+    let clock = clock(cpu_time);
+    let mut row = Row {
+        horizon: layout.steps,
+        backend: "unconstrained-lqr".into(),
+        workload: "random",
+        solve: hist()?,
+        build: hist()?,
+        iters: hist()?,
+        unsolved: 0,
+        setup_us: 0.0,
+    };
+    for inp in inputs {
+        let t0 = clock.now_ns();
+        let step = step_data(
+            &model,
+            cfg.mpc.discretization,
+            &inp.sensors,
+            inp.reference_m,
+            inp.target_gear,
+            inp.dt_s,
+            ctrl_rt::mpc::InputVec::zeros(),
+        );
+        let t1 = clock.now_ns();
+        let problem = QpProblem {
+            layout: &layout,
+            constants: &constants,
+            step: &step,
+            condensed: &qp,
+        };
+        let z = riccati.solve_unconstrained(&problem);
+        let finite = z.iter().all(|v| v.is_finite());
+        let t2 = clock.now_ns();
+        row.build.record((t1 - t0).max(1))?;
+        row.solve.record((t2 - t1).max(1))?;
+        row.iters.record(1)?;
+        if !finite {
+            row.unsolved += 1;
+        }
+    }
+    Ok(row)
+}
+
 fn replay_row(
     cfg: &MpcConfig,
     inputs: &[RecordedInput],
@@ -410,6 +623,10 @@ fn main() -> anyhow::Result<()> {
     } else {
         record_replay(&base, args.replay_source)?.inputs
     };
+    if args.ablation {
+        print_clock_line(&args, &base, replay.len());
+        return ablation(&base, &args.horizons, &random, &replay, args.cpu_time);
+    }
     let mut rows = Vec::new();
     for &n in &args.horizons {
         let blk: Vec<usize> = blocks
@@ -419,6 +636,9 @@ fn main() -> anyhow::Result<()> {
             .unwrap_or_default();
         let floor_cfg = config_for(&base, "fast", n, &blk)?;
         rows.push(floor_row(&floor_cfg, &random, "random", args.cpu_time)?);
+        if blk.is_empty() {
+            rows.push(riccati_floor_row(&floor_cfg, &random, args.cpu_time)?);
+        }
         for b in &args.backends {
             let cfg = config_for(&base, b, n, &blk)?;
             rows.push(random_row(&cfg, &random, b, args.cpu_time)?);
@@ -427,6 +647,13 @@ fn main() -> anyhow::Result<()> {
             }
         }
     }
+    print_clock_line(&args, &base, replay.len());
+    print_rows(&rows);
+    Ok(())
+}
+
+/// The line saying how the table was measured.
+fn print_clock_line(args: &Args, base: &MpcConfig, replay_steps: usize) {
     println!(
         "clock: {}; discretization {:?}, tolerance {:e}, samples {} random{}",
         if args.cpu_time {
@@ -437,14 +664,12 @@ fn main() -> anyhow::Result<()> {
         base.mpc.discretization,
         base.mpc.solver.tolerance,
         args.samples,
-        if replay.is_empty() {
+        if replay_steps == 0 {
             String::new()
         } else {
-            format!(" + {} replay steps", replay.len())
+            format!(" + {} replay steps", replay_steps)
         }
     );
-    print_rows(&rows);
-    Ok(())
 }
 
 /// Pins the benchmark thread to one core; false when that core does not exist or the

@@ -222,6 +222,48 @@ fn unconstrained_plan_matches_cholesky_solve() {
     }
 }
 
+/// The Riccati floor (one LQR pass per group, no constraints) is the unconstrained optimum:
+/// it matches a Cholesky solve of the condensed Hessian on random steps, coupled or not,
+/// for the split and the joint grouping.
+#[test]
+fn riccati_unconstrained_floor_matches_cholesky_solve() {
+    for split in [true, false] {
+        let mut cfg = config(20, vec![], Discretization::Euler, 0.0);
+        cfg.mpc.solver.fast_split_groups = split;
+        let mut b = Bench::new(cfg);
+        let mut riccati =
+            FastRiccati::new(&b.layout, &b.constants, &b.cfg.mpc.solver).expect("riccati path");
+        let mut rng = Rng(11);
+        let mut coupled_seen = false;
+        for k in 0..40 {
+            let (s, r, g) = random_input(&b.model, &mut rng, k);
+            let st = b.step(&s, r, g);
+            let n = b.qp.n;
+            let h = DMatrix::from_column_slice(n, n, &b.qp.h);
+            let f = DVector::from_column_slice(&b.qp.f);
+            let z_ref = h.cholesky().expect("H positive definite").solve(&(-f));
+            let p = QpProblem {
+                layout: &b.layout,
+                constants: &b.constants,
+                step: &st,
+                condensed: &b.qp,
+            };
+            let z = riccati.solve_unconstrained(&p).to_vec();
+            coupled_seen |= st.model.ad[(idx::W_SH, idx::W_ICS)] != 0.0;
+            let scale = 1.0 + z_ref.amax();
+            for i in 0..n {
+                assert!(
+                    (z[i] - z_ref[i]).abs() <= 1e-8 * scale,
+                    "split {split}, problem {k}: z[{i}] {} vs {}",
+                    z[i],
+                    z_ref[i]
+                );
+            }
+        }
+        assert!(coupled_seen, "no coupled step drawn");
+    }
+}
+
 /// Agreement of the applied (first) input, scaled by the supply: 1e-4, i.e. 2.4 mV.
 const FIRST_TOL: f64 = 1e-4;
 /// Agreement of the whole plan in the Hessian norm, relative to sqrt(1 + |cost|).

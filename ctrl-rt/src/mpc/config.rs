@@ -292,6 +292,9 @@ pub struct SolverSettings {
     pub clarabel_iterative_refinement: bool,
     /// Clarabel: Ruiz equilibration of the problem data.
     pub clarabel_equilibrate: bool,
+    /// Fast backend: solve the groups of actuators the linearized model couples as
+    /// separate QPs (exact; `false` solves one joint QP, to measure what the split buys).
+    pub fast_split_groups: bool,
 }
 
 /// MPC horizon, weights, formulation and deadline policy.

@@ -379,6 +379,8 @@ pub struct FastCondensed {
     tolerance: f64,
     /// Number of independent blocks in the last solve (1 to 3).
     last_blocks: usize,
+    /// Whether independent blocks are solved separately.
+    split_groups: bool,
 }
 
 impl FastCondensed {
@@ -392,6 +394,7 @@ impl FastCondensed {
             max_iterations: settings.max_iterations,
             tolerance: settings.tolerance,
             last_blocks: 0,
+            split_groups: settings.fast_split_groups,
         }
     }
 
@@ -524,7 +527,11 @@ impl QpSolver for FastCondensed {
 
     fn solve(&mut self, problem: &QpProblem<'_>, deadline: &Deadline<'_>) -> QpReport {
         let qp = problem.condensed;
-        let (groups, count) = coupled_groups(&qp.coupled);
+        let (groups, count) = if self.split_groups {
+            coupled_groups(&qp.coupled)
+        } else {
+            ([[true; NU], [false; NU], [false; NU]], 1)
+        };
         self.last_blocks = count;
         let mut iterations = 0;
         for members in groups.iter().take(count) {
@@ -573,7 +580,7 @@ impl FastRiccati {
         let unblocked = layout.block_len.iter().all(|&l| l == 1);
         let no_rate = constants.rate_weight_per_v2.iter().all(|&w| w == 0.0);
         (unblocked && no_rate).then(|| Self {
-            ipm: super::riccati::RiccatiIpm::new(layout.steps),
+            ipm: super::riccati::RiccatiIpm::new(layout.steps, settings.fast_split_groups),
             max_iterations: settings.max_iterations,
             tolerance: settings.tolerance,
             last_blocks: 0,
@@ -583,6 +590,12 @@ impl FastRiccati {
     /// Independent groups the last solve used.
     pub fn last_blocks(&self) -> usize {
         self.last_blocks
+    }
+
+    /// The unconstrained optimum of the step's QP by one Riccati pass per group (the floor
+    /// of a constrained solve; scaled as [`QpSolver::solution`]).
+    pub fn solve_unconstrained(&mut self, problem: &QpProblem<'_>) -> &[f64] {
+        self.ipm.solve_unconstrained(problem)
     }
 }
 

@@ -47,6 +47,18 @@ struct Group {
     nx: usize,
 }
 
+impl Group {
+    /// Every input and every state in one group.
+    fn joint() -> Self {
+        Self {
+            inputs: std::array::from_fn(|a| a),
+            nu: NU,
+            states: std::array::from_fn(|i| i),
+            nx: NX,
+        }
+    }
+}
+
 /// Splits the step's discrete model into independent groups.
 fn groups(
     ad: &nalgebra::SMatrix<f64, NX, NX>,
@@ -734,6 +746,37 @@ impl<const NXG: usize, const NUG: usize> GroupIpm<NXG, NUG> {
         report
     }
 
+    /// The unconstrained optimum of group `g` (one LQR backward/forward pass with every
+    /// barrier weight zero: the floor of any constrained solve) into `z`.
+    fn unconstrained(&mut self, g: &Group, problem: &QpProblem<'_>, z: &mut [f64]) {
+        self.load(g, problem);
+        self.u.iter_mut().for_each(|u| *u = [0.0; NUG]);
+        self.simulate();
+        let m = self.m();
+        for v in [&mut self.sl, &mut self.su] {
+            v[..m].iter_mut().for_each(|x| *x = 1.0);
+        }
+        for v in [
+            &mut self.ll,
+            &mut self.lu,
+            &mut self.rl,
+            &mut self.ru,
+            &mut self.rcl,
+            &mut self.rcu,
+        ] {
+            v[..m].iter_mut().for_each(|x| *x = 0.0);
+        }
+        // Sets the cost gradient at u = 0 that the LQR's linear terms start from.
+        self.dual_residual::<false>();
+        self.factor();
+        self.direction();
+        for (la, &ga) in g.inputs[..g.nu].iter().enumerate() {
+            for j in 0..self.steps {
+                z[ga * self.steps + j] = self.du[j][la];
+            }
+        }
+    }
+
     fn iterate(&mut self, max_iter: u32, tol: f64, deadline: &Deadline<'_>) -> QpReport {
         let m = self.m();
         self.u.iter_mut().for_each(|u| *u = [0.0; NUG]);
@@ -984,6 +1027,7 @@ fn ldl_solve_neg<const L: usize>(f: &[[f64; L]; L], mut rhs: [f64; L]) -> [f64; 
 #[derive(Debug)]
 pub struct RiccatiIpm {
     steps: usize,
+    split_groups: bool,
     z: Vec<f64>,
     lone: GroupIpm<2, 1>,
     synchronizing: GroupIpm<4, 1>,
@@ -994,10 +1038,12 @@ pub struct RiccatiIpm {
 }
 
 impl RiccatiIpm {
-    /// Buffers for horizon `steps` (start-up only).
-    pub fn new(steps: usize) -> Self {
+    /// Buffers for horizon `steps` (start-up only); `split_groups = false` solves every
+    /// step as one joint QP (for measurements).
+    pub fn new(steps: usize, split_groups: bool) -> Self {
         Self {
             steps,
+            split_groups,
             z: vec![0.0; NU * steps],
             lone: GroupIpm::new(steps),
             synchronizing: GroupIpm::new(steps),
@@ -1013,6 +1059,28 @@ impl RiccatiIpm {
         &self.z
     }
 
+    /// The unconstrained optimum of the step's QP (scaled, as [`Self::solution`]), group by
+    /// group: one Riccati pass each.
+    pub fn solve_unconstrained(&mut self, problem: &QpProblem<'_>) -> &[f64] {
+        let (gs, count) = if self.split_groups {
+            groups(&problem.step.model.ad, &problem.step.model.bd)
+        } else {
+            ([Group::joint(); NU], 1)
+        };
+        for g in gs.iter().take(count) {
+            let z = &mut self.z;
+            match (g.nu, g.nx) {
+                (1, 0..=2) => self.lone.unconstrained(g, problem, z),
+                (1, 3..=4) => self.synchronizing.unconstrained(g, problem, z),
+                (1, _) => self.wide_single.unconstrained(g, problem, z),
+                (2, 0..=6) => self.coupled.unconstrained(g, problem, z),
+                (2, _) => self.wide_pair.unconstrained(g, problem, z),
+                _ => self.all.unconstrained(g, problem, z),
+            }
+        }
+        &self.z
+    }
+
     /// Solves the step's QP group by group; returns the worst group's report and the
     /// number of groups.
     pub fn solve(
@@ -1022,7 +1090,11 @@ impl RiccatiIpm {
         tol: f64,
         deadline: &Deadline<'_>,
     ) -> (QpReport, usize) {
-        let (gs, count) = groups(&problem.step.model.ad, &problem.step.model.bd);
+        let (gs, count) = if self.split_groups {
+            groups(&problem.step.model.ad, &problem.step.model.bd)
+        } else {
+            ([Group::joint(); NU], 1)
+        };
         let mut iterations = 0;
         debug_assert_eq!(self.z.len(), NU * self.steps);
         for g in gs.iter().take(count) {
