@@ -16,5 +16,5 @@ pub mod runner;
 pub mod scenario;
 
 pub use report::{Report, ReportBuilder, ReportSettings};
-pub use runner::{RunError, RunSettings, run_in_process};
+pub use runner::{RunError, RunSettings, run_in_process, run_with_controller};
 pub use scenario::Scenario;

@@ -9,10 +9,9 @@ use bench::{
 };
 use clap::{Parser, ValueEnum};
 use ctrl_rt::mpc::{
-    FastRiccati,
-    Backend, CondensedQp, ControlModel, Deadline, Discretization, Formulation, HorizonLayout,
-    MonotonicClock, MpcConfig, MpcController, QpConstants, QpProblem, SolveClock, build_solver,
-    step_data,
+    Backend, CondensedQp, ControlModel, Deadline, Discretization, FastRiccati, Formulation,
+    HorizonLayout, MonotonicClock, MpcConfig, MpcController, QpConstants, QpProblem, SolveClock,
+    build_solver, step_data,
 };
 use ctrl_rt::supervisor::SHIFT_SEQUENCE;
 use ctrl_rt::{Controller, CtrlConfig};

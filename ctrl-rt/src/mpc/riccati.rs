@@ -9,18 +9,23 @@
 //! (2 states for a lone clutch or select actuator, 4 for the shift actuator while the
 //! synchronizer acts, 6 and two inputs while it acts with the clutch slipping).
 //!
-//! Where the time goes, and what each choice here buys (instruction counts under
-//! callgrind on coupled random problems at N = 20, against the first version of this
-//! backend): the solver is instruction-bound, not latency-bound (a build for the local CPU
-//! gained only 5 %), so the kernels are written to do less work:
+//! How it is made fast (each step measured with `mpc-bench` and callgrind on random
+//! coupled problems at N = 20; `mpc-bench --ablation` prints the end result against the
+//! other backends):
 //! - each group runs in a copy compiled for its dimensions (`GroupIpm<NX, NU>`, fixed-size
-//!   stage arrays): loops unroll and rows become short vector operations;
-//! - `A` and `B` are used through their non-zeros (about 16 of 36 entries in the coupled
-//!   group, one per column of `B`): the Riccati update `A' P A` costs two passes of 16 row
-//!   updates instead of two dense triple loops;
-//! - the factor of each iteration is shared by the predictor and the corrector, which only
-//!   run the linear recursions;
-//! - the constraint data are stage-major, so a stage reads one contiguous chunk.
+//!   stage arrays), so loops unroll and rows become short vector operations; small groups
+//!   run the Riccati update densely, the coupled one through the non-zeros of `A` and `B`
+//!   (about 16 of 36 entries of `A`, one per column of `B`);
+//! - the stage input Hessian is factored as `L D L'`, which keeps the square root off the
+//!   stage-to-stage chain; the solves multiply by stored reciprocals;
+//! - one factor per iteration serves both the predictor and the corrector;
+//! - residuals are tracked, not recomputed: a Newton step of length `alpha` scales the
+//!   primal and dual residuals of a QP by exactly `1 - alpha`. They are recomputed only
+//!   to confirm convergence;
+//! - the objective is scaled by its gradient at the start, so the constraint duals (which
+//!   start at 1) and the cost are of one size: about one iteration in ten fewer;
+//! - the constraint data are stored stage-major, and sums run in fixed lanes (which
+//!   vectorize, in a fixed order, so results stay reproducible).
 //!
 //! Groups whose size has no compiled copy are padded with inert states (zero rows and
 //! columns of `A`, no cost): sums only gain exact zeros, so the result is the same.
