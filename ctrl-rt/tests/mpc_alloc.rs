@@ -101,3 +101,53 @@ fn clarabel_sparse_allocates_only_its_timer_per_step() {
     let n = count_allocations_over_steps(Backend::Clarabel, Formulation::Sparse);
     assert_eq!(n, 400 * CLARABEL_TIMER_ALLOCS_PER_SOLVE);
 }
+
+/// Coupled steps (the synchronizer acting with the clutch closed and slipping) run the
+/// Riccati backend's 6-state, 2-input group; the joint setting runs the 8-state, 3-input
+/// one. Neither allocates per step.
+#[test]
+fn riccati_groups_coupled_and_joint_do_not_allocate_per_step() {
+    use ctrl_rt::mpc::model::idx;
+    use ipc_types::Sensors;
+    for split in [true, false] {
+        let mut cfg = config(Backend::Fast, Formulation::Condensed);
+        cfg.mpc.solver.fast_split_groups = split;
+        let mut ctrl = controller(&cfg);
+        let sensors_at = |k: u32| {
+            // A small deterministic sweep over the coupled operating region.
+            let f = f64::from(k % 17) / 17.0;
+            Sensors {
+                position_m: [2e-3 + 6e-3 * f, 9e-3, 3.5e-3 + 2e-3 * f],
+                motor_speed_rad_s: [100.0 * f - 50.0, 0.0, 80.0 - 120.0 * f],
+                engine_speed_rad_s: 250.0,
+                input_shaft_speed_rad_s: 150.0 + 40.0 * f,
+                output_shaft_speed_rad_s: 60.0,
+                vehicle_speed_mps: 60.0 / 4.06 * 0.3,
+                engaged_gear: 0,
+                ..Sensors::default()
+            }
+        };
+        let mut coupled = 0;
+        let run = |ctrl: &mut ctrl_rt::mpc::MpcController, k: u32| {
+            let sensors = sensors_at(k);
+            ctrl.update(&ControlInput {
+                sensors: &sensors,
+                reference_m: [0.0, 9e-3, 9.8e-3],
+                target_gear: 1,
+                dt_s: 1e-3,
+            });
+            ctrl.last_step().model.ad[(idx::W_SH, idx::W_ICS)] != 0.0
+        };
+        for k in 0..5 {
+            run(&mut ctrl, k);
+        }
+        let before = allocations();
+        for k in 5..205 {
+            coupled += usize::from(run(&mut ctrl, k));
+        }
+        let after = allocations();
+        assert_eq!(after - before, 0, "split {split}: allocations per step");
+        assert!(coupled > 150, "split {split}: only {coupled} coupled steps");
+        assert_eq!(ctrl.stats().solves, 205);
+    }
+}
