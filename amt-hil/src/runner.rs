@@ -251,10 +251,14 @@ pub fn run_with_controller<C: Controller, W: Write>(
 pub fn mpc_section(mpc: &MpcConfig) -> serde_json::Value {
     serde_json::json!({
         "horizon": mpc.mpc.horizon_steps,
-        "backend": format!("{:?}", mpc.mpc.backend).to_lowercase(),
-        "formulation": format!("{:?}", mpc.mpc.formulation).to_lowercase(),
-        "discretization": format!("{:?}", mpc.mpc.discretization).to_lowercase(),
+        // The config file's spellings (`fast_dense`, not the Debug name).
+        "backend": mpc.mpc.backend,
+        "formulation": mpc.mpc.formulation,
+        "discretization": mpc.mpc.discretization,
         "time_budget_s": mpc.mpc.time_budget_s,
         "move_blocks": mpc.mpc.move_blocks,
+        "tolerance": mpc.mpc.solver.tolerance,
+        "max_iterations": mpc.mpc.solver.max_iterations,
+        "fast_split_groups": mpc.mpc.solver.fast_split_groups,
     })
 }

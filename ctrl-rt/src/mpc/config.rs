@@ -1,6 +1,6 @@
 //! Parameters of the control-oriented model and the MPC settings, read from TOML.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// The default configuration (`ctrl-rt/config/mpc.toml`), embedded at build time.
 pub const DEFAULT_MPC_TOML: &str = include_str!("../../config/mpc.toml");
@@ -247,7 +247,7 @@ impl ControlModelParams {
 }
 
 /// How the QP is posed.
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
 pub enum Formulation {
     /// Inputs only; states eliminated through the prediction matrices (eq. 9, 18).
@@ -257,7 +257,7 @@ pub enum Formulation {
 }
 
 /// How the linearized continuous model is discretized.
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
 pub enum Discretization {
     /// Forward Euler, as in the paper (eq. 8).
@@ -267,7 +267,7 @@ pub enum Discretization {
 }
 
 /// Which QP solver runs behind the [`QpSolver`](super::QpSolver) seam.
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
 pub enum Backend {
     /// Clarabel interior point (the reference).
