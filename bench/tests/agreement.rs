@@ -1,0 +1,163 @@
+//! The fast backend solves the benchmark's own problems (the random workload `mpc-bench`
+//! times, and the real-plant gear-shift replay) to the same plans as Clarabel.
+//!
+//! Stated tolerances:
+//! - at the default solver tolerance (1e-8): objectives within 1e-6 relative, the applied
+//!   first input of every actuator within 1e-3 of the supply (24 mV). Some replay steps are
+//!   nearly flat along a direction that moves the first clutch input (several solvers
+//!   disagree there by 10-15 mV at equal cost), so the first input is only as exact as the
+//!   solver tolerance makes it;
+//! - with both solvers at 1e-10: first inputs within 1e-4 of the supply (2.4 mV),
+//!   objectives within 1e-8 relative.
+//!
+//! It also checks that the random workload exercises the coupled clutch + shift case.
+
+use std::sync::mpsc;
+use std::time::Duration;
+
+use bench::{RecordedInput, random_inputs, record_plant_shift};
+use ctrl_rt::CtrlConfig;
+use ctrl_rt::mpc::model::idx;
+use ctrl_rt::mpc::{
+    Backend, CondensedQp, ControlModel, Deadline, FrozenClock, HorizonLayout, InputVec, MpcConfig,
+    QpConstants, QpProblem, QpSolver, build_solver, step_data,
+};
+use plant_rt::PlantParams;
+
+/// Agreement required at one solver tolerance.
+#[derive(Clone, Copy, Debug)]
+struct Tolerances {
+    /// Solver tolerance both backends run at.
+    solver: f64,
+    /// First-input agreement, as a fraction of the supply voltage.
+    first_input: f64,
+    /// Objective agreement, relative to 1 + |objective|.
+    objective: f64,
+}
+
+const DEFAULT: Tolerances = Tolerances {
+    solver: 1e-8,
+    first_input: 1e-3,
+    objective: 1e-6,
+};
+
+const TIGHT: Tolerances = Tolerances {
+    solver: 1e-10,
+    first_input: 1e-4,
+    objective: 1e-8,
+};
+
+fn with_watchdog<T: Send + 'static>(limit: Duration, f: impl FnOnce() -> T + Send + 'static) -> T {
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(f());
+    });
+    rx.recv_timeout(limit)
+        .expect("watchdog: the comparison did not finish")
+}
+
+/// Solves every input with the fast backend and Clarabel (condensed); returns the worst
+/// first-input difference (scaled) and how many steps were coupled.
+fn compare(cfg: &MpcConfig, inputs: &[RecordedInput], tol: Tolerances) -> (f64, usize) {
+    let mut cfg = cfg.clone();
+    cfg.mpc.solver.tolerance = tol.solver;
+    let cfg = &cfg;
+    let model = ControlModel::new(&cfg.model);
+    let layout = HorizonLayout::new(&cfg.mpc);
+    let constants = QpConstants::new(&cfg.model, &cfg.mpc);
+    let mut qp = CondensedQp::new(&layout);
+    let solver = |backend: Backend| -> Box<dyn QpSolver> {
+        let mut c = cfg.clone();
+        c.mpc.backend = backend;
+        build_solver(&c, &layout, &constants, &model).expect("solver")
+    };
+    let (mut fast, mut clarabel) = (solver(Backend::Fast), solver(Backend::Clarabel));
+    let deadline = Deadline {
+        clock: &FrozenClock,
+        at_ns: None,
+    };
+    let nb = layout.blocks();
+    let (mut worst, mut coupled) = (0.0f64, 0);
+    for (k, inp) in inputs.iter().enumerate() {
+        let step = step_data(
+            &model,
+            cfg.mpc.discretization,
+            &inp.sensors,
+            inp.reference_m,
+            inp.target_gear,
+            inp.dt_s,
+            InputVec::zeros(),
+        );
+        qp.build(&layout, &constants, &step);
+        coupled += usize::from(step.model.ad[(idx::W_SH, idx::W_ICS)] != 0.0);
+        let problem = QpProblem {
+            layout: &layout,
+            constants: &constants,
+            step: &step,
+            condensed: &qp,
+        };
+        let plan = |s: &mut Box<dyn QpSolver>| {
+            let report = s.solve(&problem, &deadline);
+            assert!(
+                report.status.is_solved(),
+                "step {k}: {} {report:?}",
+                s.name()
+            );
+            s.solution().to_vec()
+        };
+        let (zf, zc) = (plan(&mut fast), plan(&mut clarabel));
+        for a in 0..3 {
+            let d = (zf[a * nb] - zc[a * nb]).abs();
+            assert!(
+                d <= tol.first_input,
+                "{tol:?} step {k}: first input of actuator {a}: fast {} vs clarabel {}",
+                zf[a * nb],
+                zc[a * nb]
+            );
+            worst = worst.max(d);
+        }
+        let (jf, jc) = (qp.objective(&zf), qp.objective(&zc));
+        assert!(
+            (jf - jc).abs() <= tol.objective * (1.0 + jc.abs()),
+            "{tol:?} step {k}: objective fast {jf} vs clarabel {jc}"
+        );
+    }
+    (worst, coupled)
+}
+
+#[test]
+fn fast_backend_matches_clarabel_on_the_random_workload() {
+    let (worst, coupled) = with_watchdog(Duration::from_secs(120), || {
+        let cfg = MpcConfig::default_config().expect("embedded MPC config");
+        let inputs = random_inputs(&cfg, 150, 7);
+        let tight = compare(&cfg, &inputs, TIGHT).0;
+        let (default, coupled) = compare(&cfg, &inputs, DEFAULT);
+        (default.max(tight), coupled)
+    });
+    eprintln!(
+        "random workload: worst first-input difference {:.2e} V",
+        worst * 24.0
+    );
+    // About a third of the random problems couple clutch and shift.
+    assert!(coupled >= 20, "only {coupled} coupled problems in 150");
+}
+
+#[test]
+fn fast_backend_matches_clarabel_on_the_plant_replay() {
+    with_watchdog(Duration::from_secs(120), || {
+        let mpc = MpcConfig::default_config().expect("embedded MPC config");
+        let ctrl = CtrlConfig::default_embedded().expect("embedded ctrl config");
+        let replay =
+            record_plant_shift(&PlantParams::default_embedded(), &ctrl, &mpc, 0.2).expect("replay");
+        assert!(replay.completed);
+        // Every 4th step of the shift and its hold (a shift's worth of operating points).
+        let sample: Vec<RecordedInput> = replay.inputs.iter().step_by(4).copied().collect();
+        let tight = compare(&mpc, &sample, TIGHT).0;
+        let default = compare(&mpc, &sample, DEFAULT).0;
+        eprintln!(
+            "plant replay: worst first-input difference {:.2e} V at 1e-8, {:.2e} V at 1e-10",
+            default * 24.0,
+            tight * 24.0
+        );
+    });
+}
