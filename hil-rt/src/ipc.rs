@@ -53,6 +53,9 @@ const BUFFER_SIZE: usize = 8;
 /// Nodes per service: plant, controller, a restarted controller, leftovers.
 const MAX_NODES: usize = 8;
 
+/// Shortest event wait handed to iceoryx2 (see [`wait_event`]).
+pub const MIN_EVENT_WAIT: Duration = Duration::from_micros(1);
+
 /// Creates this process's node (iceoryx2's own signal handling off: we use
 /// [`crate::shutdown`]) after cleaning up dead nodes' resources.
 pub fn create_node(name: &str) -> Result<Node, IpcError> {
@@ -150,8 +153,14 @@ fn listener(node: &Node, name: &str) -> Result<Listener<ipc::Service>, IpcError>
 /// A signal (Ctrl-C, the launcher's SIGTERM) interrupting the wait is a wake-up like any
 /// other, not an error: the caller's loop then sees its shutdown flag and stops cleanly,
 /// writing its report.
+///
+/// The timeout is at least [`MIN_EVENT_WAIT`]: iceoryx2 0.10 waits on a Unix datagram socket
+/// with `SO_RCVTIMEO` in whole microseconds, and a timeout under 1 us becomes zero, which the
+/// kernel reads as "no timeout": the wait would then block until the next event, forever if
+/// the peer is dead (seen: a plant hung after its controller was killed, because its last
+/// wait of a tick window had a few hundred nanoseconds left).
 fn wait_event(listener: &Listener<ipc::Service>, timeout: Duration) -> Result<(), IpcError> {
-    match listener.timed_wait(|_| {}, timeout) {
+    match listener.timed_wait(|_| {}, timeout.max(MIN_EVENT_WAIT)) {
         Ok(_) | Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(()),
         Err(e) => Err(err("waiting for an event", e)),
     }
@@ -319,5 +328,34 @@ impl CtrlPorts {
     /// The newest run-control message, if any arrived since the last call.
     pub fn latest_control(&self) -> Result<Option<RunControl>, IpcError> {
         latest(&self.control)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::mpsc;
+
+    /// A wait with under a microsecond left returns even though no event ever comes (it
+    /// used to become an unbounded wait). The watchdog fails the test instead of hanging.
+    #[test]
+    fn a_sub_microsecond_event_wait_returns_without_an_event() {
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            let result = (|| -> Result<(), IpcError> {
+                let node = create_node("hil-rt-test")?;
+                let name = format!("hil-rt-test-wait-{}", std::process::id());
+                let listener = listener(&node, &name)?;
+                for nanos in [0, 1, 300, 999] {
+                    wait_event(&listener, Duration::from_nanos(nanos))?;
+                }
+                Ok(())
+            })();
+            let _ = tx.send(result);
+        });
+        let result = rx
+            .recv_timeout(Duration::from_secs(30))
+            .expect("watchdog: a sub-microsecond wait blocked");
+        assert!(result.is_ok(), "{result:?}");
     }
 }

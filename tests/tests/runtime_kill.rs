@@ -38,25 +38,48 @@ fn wait_for_process(needles: &[&str], limit: Duration) -> i32 {
     }
 }
 
+/// Waits (bounded) until the log file at `path` contains `needle`.
+fn wait_for_log_line(path: &std::path::Path, needle: &str, limit: Duration) {
+    let t0 = Instant::now();
+    loop {
+        if std::fs::read_to_string(path).is_ok_and(|text| text.contains(needle)) {
+            return;
+        }
+        assert!(
+            t0.elapsed() < limit,
+            "{needle:?} not in {} after {limit:?}",
+            path.display()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 #[test]
 fn sigkill_of_the_controller_mid_shift_puts_the_plant_in_its_safe_state() {
     let bins = runtime_support::bin_dir();
     let out = runtime_support::out_dir("kill");
     let prefix = runtime_support::prefix("kill");
     let mut run = RunSettings::new(Scenario::Shift12, ControllerKind::Pid);
-    run.duration_s = Some(3.0);
+    run.duration_s = Some(4.0);
     let mut settings = LaunchSettings::new(run, LaunchMode::RealTime, out.clone());
     settings.programs = ChildPrograms::Dir(bins);
     settings.run_prefix = Some(prefix.clone());
     settings.run_timeout = Some(Duration::from_secs(120));
-    // Let the plant run on after the controller's death long enough to show the safe state.
-    settings.controller_death_grace = Duration::from_millis(500);
+    // Let the plant run on after the controller's death long enough to show the safe state,
+    // also when a loaded machine slows its ticks down (they slip, they are not skipped).
+    settings.controller_death_grace = Duration::from_millis(1500);
     let launcher = std::thread::spawn(move || launch(&settings, &ShutdownFlag::new()));
 
     let ctrl = wait_for_process(&["ctrl-rt", &prefix], Duration::from_secs(60));
-    // The forced 1->2 shift starts at t = 0 and takes ~0.9 s: kill it ~0.3 s in (the plant
-    // starts as soon as the controller's first heartbeat is there).
-    wait_for_process(&["plant-rt", &prefix], Duration::from_secs(60));
+    // Kill only once the run is under way: the plant says so when the controller has
+    // attached (so the controller is past its start-up, not killed half-way through
+    // creating its ports). The forced 1->2 shift starts at t = 0 and takes ~0.9 s: kill it
+    // ~0.3 s in.
+    wait_for_log_line(
+        &out.join("plant-rt.log"),
+        "plant-rt: running",
+        Duration::from_secs(60),
+    );
     std::thread::sleep(Duration::from_millis(300));
     sigkill(ctrl);
 
@@ -164,7 +187,10 @@ fn a_restarted_controller_re_attaches() {
     );
     let b_args = ctrl_args(&ctrl_b_out);
     let b_log = out.join("ctrl-b.log");
+    let plant_log = out.join("plant.log");
     let result = with_watchdog("re-attach", Duration::from_secs(180), move || {
+        // Kill A once the run is under way (A attached, the plant's clock runs).
+        wait_for_log_line(&plant_log, "plant-rt: running", Duration::from_secs(60));
         std::thread::sleep(Duration::from_millis(500));
         ctrl_a.kill().expect("SIGKILL controller A");
         let _ = ctrl_a.wait();

@@ -226,8 +226,15 @@ pub fn run(cli: &Cli) -> Result<i32, CliError> {
         ticks,
         run_prefix: cli.run_prefix.clone(),
     };
+    let (mode, rate_hz) = (config.run.mode, config.run.rate_hz);
     let mut node = PlantNode::new(&params, config, spec, sink, shutdown)?;
     node.start()?;
+    // One line when the controller is attached and the clock runs (launchers and tests wait
+    // for it; it also tells a user that the pair found each other).
+    eprintln!(
+        "plant-rt: running ({}, {rate_hz} Hz, {ticks} ticks)",
+        mode.name()
+    );
     let outcome = node.run()?;
     let report = node.finish(outcome, Some(&cli.out))?;
     let path = cli.out.join("plant-report.json");
