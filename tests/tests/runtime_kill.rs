@@ -66,7 +66,7 @@ fn sigkill_of_the_controller_mid_shift_puts_the_plant_in_its_safe_state() {
     settings.run_prefix = Some(prefix.clone());
     settings.run_timeout = Some(Duration::from_secs(120));
     // Let the plant run on after the controller's death long enough to show the safe state,
-    // also when a loaded machine slows its ticks down (they slip, they are not skipped).
+    // also on a loaded machine (late wake-ups skip deadlines: fewer ticks per second).
     settings.controller_death_grace = Duration::from_millis(1500);
     let launcher = std::thread::spawn(move || launch(&settings, &ShutdownFlag::new()));
 
