@@ -53,7 +53,8 @@ const BUFFER_SIZE: usize = 8;
 /// Nodes per service: plant, controller, a restarted controller, leftovers.
 const MAX_NODES: usize = 8;
 
-/// Shortest event wait handed to iceoryx2 (see [`wait_event`]).
+/// Shortest event wait handed to iceoryx2: its waits set `SO_RCVTIMEO` in whole
+/// microseconds, and a zero timeout would mean no timeout at all.
 pub const MIN_EVENT_WAIT: Duration = Duration::from_micros(1);
 
 /// Creates this process's node (iceoryx2's own signal handling off: we use
