@@ -141,3 +141,31 @@ fn shift_1_2_with_mpc_completes_every_phase_sooner_than_pid() {
     );
     assert!(mpc.rms_error_mm.clutch < 0.5 && mpc.rms_error_mm.shift < 0.5);
 }
+
+/// The paper's Table 4 varies the MPC's rate: at 500, 200 and 100 Hz (the model discretized
+/// with the longer period) the 1 -> 2 shift still completes every phase with the full
+/// travel, holds the actuators within a tenth of a millimetre afterwards, and answers every
+/// control step with a solved QP.
+#[test]
+fn shift_1_2_with_mpc_completes_at_lower_controller_rates() {
+    for divisor in [2, 5, 10] {
+        let mut settings = RunSettings::new(Scenario::Shift12, ControllerKind::Mpc);
+        settings.controller_divisor = divisor;
+        let report = run(settings);
+        let shift = report.shift.as_ref().expect("MPC shift");
+        assert!(shift.completed, "divisor {divisor}: {shift:?}");
+        let names: Vec<&str> = shift.phases.iter().map(|ph| ph.name.as_str()).collect();
+        assert_eq!(names, PHASES, "divisor {divisor}");
+        for phase in &shift.phases {
+            assert!(phase.distance_mm > 8.0, "divisor {divisor}: {phase:?}");
+        }
+        let rms = &report.rms_error_mm;
+        assert!(
+            rms.clutch < 0.1 && rms.select < 0.1 && rms.shift < 0.1,
+            "divisor {divisor}: {rms:?}"
+        );
+        let stats = &report.extra["controller_stats"];
+        assert_eq!(stats["fallbacks"], 0, "divisor {divisor}: {stats}");
+        assert_eq!(stats["solves"], stats["steps"], "divisor {divisor}");
+    }
+}
