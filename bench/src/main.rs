@@ -169,7 +169,7 @@ fn ablation(
     for &n in horizons {
         let mut reference: [Option<(f64, f64)>; 2] = [None, None];
         let floor_cfg = config_for(base, "fast", n, &[])?;
-        let floor = floor_row(&floor_cfg, random, "random", cpu_time)?;
+        let floor = floor_row(&floor_cfg, random, cpu_time)?;
         let lqr_floor = riccati_floor_row(&floor_cfg, random, cpu_time)?;
         for v in &VARIANTS {
             let mut cfg = base.clone();
@@ -347,18 +347,27 @@ fn config_for(
     Ok(c)
 }
 
-fn random_row(
+/// How one solve of a timed workload went: solved or not, and its iterations.
+struct Outcome {
+    solved: bool,
+    iterations: u32,
+}
+
+/// Times `solve` on every input: the per-step build (linearization, discretization, and
+/// condensing when `condense`) and the solve itself, each on `clock`.
+#[allow(clippy::too_many_arguments)]
+fn time_inputs(
     cfg: &MpcConfig,
     inputs: &[RecordedInput],
-    name: &str,
+    backend: &str,
+    setup_us: f64,
+    condense: bool,
     cpu_time: bool,
+    mut solve: impl FnMut(&QpProblem<'_>, &Deadline<'_>) -> Outcome,
 ) -> anyhow::Result<Row> {
     let model = ControlModel::new(&cfg.model);
     let layout = HorizonLayout::new(&cfg.mpc);
     let constants = QpConstants::new(&cfg.model, &cfg.mpc);
-    let t = Instant::now();
-    let mut solver = build_solver(cfg, &layout, &constants, &model)?;
-    let setup_us = t.elapsed().as_secs_f64() * 1e6;
     let mut qp = CondensedQp::new(&layout);
     let clock = clock(cpu_time);
     let deadline = Deadline {
@@ -367,7 +376,7 @@ fn random_row(
     };
     let mut row = Row {
         horizon: layout.steps,
-        backend: name.to_string(),
+        backend: backend.to_string(),
         workload: "random",
         solve: hist()?,
         build: hist()?,
@@ -386,7 +395,7 @@ fn random_row(
             inp.dt_s,
             ctrl_rt::mpc::InputVec::zeros(),
         );
-        if solver.needs_condensed() {
+        if condense {
             qp.build(&layout, &constants, &step);
         }
         let t1 = clock.now_ns();
@@ -396,65 +405,68 @@ fn random_row(
             step: &step,
             condensed: &qp,
         };
-        let rep = solver.solve(&problem, &deadline);
+        let outcome = solve(&problem, &deadline);
         let t2 = clock.now_ns();
         row.build.record((t1 - t0).max(1))?;
         row.solve.record((t2 - t1).max(1))?;
-        row.iters.record(u64::from(rep.iterations).max(1))?;
-        if !rep.status.is_solved() {
+        row.iters.record(u64::from(outcome.iterations).max(1))?;
+        if !outcome.solved {
             row.unsolved += 1;
         }
     }
     Ok(row)
 }
 
-fn floor_row(
+/// A backend on random problems.
+fn random_row(
     cfg: &MpcConfig,
     inputs: &[RecordedInput],
-    workload: &'static str,
+    name: &str,
     cpu_time: bool,
 ) -> anyhow::Result<Row> {
     let model = ControlModel::new(&cfg.model);
     let layout = HorizonLayout::new(&cfg.mpc);
     let constants = QpConstants::new(&cfg.model, &cfg.mpc);
-    let mut qp = CondensedQp::new(&layout);
-    let mut h = vec![0.0; qp.n * qp.n];
-    let mut z = vec![0.0; qp.n];
-    let clock = clock(cpu_time);
-    let mut row = Row {
-        horizon: layout.steps,
-        backend: "unconstrained".into(),
-        workload,
-        solve: hist()?,
-        build: hist()?,
-        iters: hist()?,
-        unsolved: 0,
-        setup_us: 0.0,
-    };
-    for inp in inputs {
-        let t0 = clock.now_ns();
-        let step = step_data(
-            &model,
-            cfg.mpc.discretization,
-            &inp.sensors,
-            inp.reference_m,
-            inp.target_gear,
-            inp.dt_s,
-            ctrl_rt::mpc::InputVec::zeros(),
-        );
-        qp.build(&layout, &constants, &step);
-        let t1 = clock.now_ns();
-        h.copy_from_slice(&qp.h);
-        let ok = unconstrained_solve(&mut h, &qp.f, &mut z);
-        let t2 = clock.now_ns();
-        row.build.record((t1 - t0).max(1))?;
-        row.solve.record((t2 - t1).max(1))?;
-        row.iters.record(1)?;
-        if !ok {
-            row.unsolved += 1;
-        }
-    }
-    Ok(row)
+    let t = Instant::now();
+    let mut solver = build_solver(cfg, &layout, &constants, &model)?;
+    let setup_us = t.elapsed().as_secs_f64() * 1e6;
+    let condense = solver.needs_condensed();
+    time_inputs(
+        cfg,
+        inputs,
+        name,
+        setup_us,
+        condense,
+        cpu_time,
+        |problem, deadline| {
+            let report = solver.solve(problem, deadline);
+            Outcome {
+                solved: report.status.is_solved(),
+                iterations: report.iterations,
+            }
+        },
+    )
+}
+
+/// The unconstrained solve by a Cholesky of the condensed Hessian.
+fn floor_row(cfg: &MpcConfig, inputs: &[RecordedInput], cpu_time: bool) -> anyhow::Result<Row> {
+    let n = HorizonLayout::new(&cfg.mpc).blocks() * ctrl_rt::mpc::model::NU;
+    let (mut h, mut z) = (vec![0.0; n * n], vec![0.0; n]);
+    time_inputs(
+        cfg,
+        inputs,
+        "unconstrained",
+        0.0,
+        true,
+        cpu_time,
+        |problem, _| {
+            h.copy_from_slice(&problem.condensed.h);
+            Outcome {
+                solved: unconstrained_solve(&mut h, &problem.condensed.f, &mut z),
+                iterations: 1,
+            }
+        },
+    )
 }
 
 /// The unconstrained solve by one Riccati pass per group (the fast backend's own floor).
@@ -463,52 +475,25 @@ fn riccati_floor_row(
     inputs: &[RecordedInput],
     cpu_time: bool,
 ) -> anyhow::Result<Row> {
-    let model = ControlModel::new(&cfg.model);
     let layout = HorizonLayout::new(&cfg.mpc);
     let constants = QpConstants::new(&cfg.model, &cfg.mpc);
-    let qp = CondensedQp::new(&layout);
     let mut riccati = FastRiccati::new(&layout, &constants, &cfg.mpc.solver)
         .context("the Riccati floor needs an unblocked horizon without a rate weight")?;
-    let clock = clock(cpu_time);
-    let mut row = Row {
-        horizon: layout.steps,
-        backend: "unconstrained-lqr".into(),
-        workload: "random",
-        solve: hist()?,
-        build: hist()?,
-        iters: hist()?,
-        unsolved: 0,
-        setup_us: 0.0,
-    };
-    for inp in inputs {
-        let t0 = clock.now_ns();
-        let step = step_data(
-            &model,
-            cfg.mpc.discretization,
-            &inp.sensors,
-            inp.reference_m,
-            inp.target_gear,
-            inp.dt_s,
-            ctrl_rt::mpc::InputVec::zeros(),
-        );
-        let t1 = clock.now_ns();
-        let problem = QpProblem {
-            layout: &layout,
-            constants: &constants,
-            step: &step,
-            condensed: &qp,
-        };
-        let z = riccati.solve_unconstrained(&problem);
-        let finite = z.iter().all(|v| v.is_finite());
-        let t2 = clock.now_ns();
-        row.build.record((t1 - t0).max(1))?;
-        row.solve.record((t2 - t1).max(1))?;
-        row.iters.record(1)?;
-        if !finite {
-            row.unsolved += 1;
-        }
-    }
-    Ok(row)
+    time_inputs(
+        cfg,
+        inputs,
+        "unconstrained-lqr",
+        0.0,
+        false,
+        cpu_time,
+        |problem, _| Outcome {
+            solved: riccati
+                .solve_unconstrained(problem)
+                .iter()
+                .all(|v| v.is_finite()),
+            iterations: 1,
+        },
+    )
 }
 
 fn replay_row(
@@ -634,7 +619,7 @@ fn main() -> anyhow::Result<()> {
             .map(|(_, b)| b.clone())
             .unwrap_or_default();
         let floor_cfg = config_for(&base, "fast", n, &blk)?;
-        rows.push(floor_row(&floor_cfg, &random, "random", args.cpu_time)?);
+        rows.push(floor_row(&floor_cfg, &random, args.cpu_time)?);
         if blk.is_empty() {
             rows.push(riccati_floor_row(&floor_cfg, &random, args.cpu_time)?);
         }
