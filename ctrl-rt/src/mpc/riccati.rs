@@ -1140,7 +1140,6 @@ impl RiccatiIpm {
 /// Largest magnitude in `v` (branch-free lanes; a maximum is exact, so the lane order does
 /// not change the result).
 fn max_abs(v: &[f64]) -> f64 {
-    const LANES: usize = 8;
     let mut acc = [0.0f64; LANES];
     let mut chunks = v.chunks_exact(LANES);
     for ch in &mut chunks {
