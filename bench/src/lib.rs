@@ -14,7 +14,9 @@
 use amt_hil::runner::{RunError, RunSettings, run_with_controller};
 use amt_hil::{Report, Scenario};
 use ctrl_rt::mpc::sim::{ShiftScript, UPSHIFT_1_2, upshift_plant};
-use ctrl_rt::mpc::{ControlModel, FrozenClock, MpcBuildError, MpcConfig, MpcController};
+use ctrl_rt::mpc::{
+    ControlModel, FrozenClock, InputVec, MpcBuildError, MpcConfig, MpcController, StepData,
+};
 use ctrl_rt::supervisor::SHIFT_SEQUENCE;
 use ctrl_rt::{
     BudgetClock, ControlInput, Controller, ControllerBuildError, ControllerKind, ControllerStats,
@@ -45,6 +47,20 @@ impl RecordedInput {
             target_gear: input.target_gear,
             dt_s: input.dt_s,
         }
+    }
+
+    /// The QP data of this input as the benchmark poses it: the model linearized and
+    /// discretized at the recorded state, with no previous input (no rate term).
+    pub fn step_data(&self, model: &ControlModel, cfg: &MpcConfig) -> StepData {
+        ctrl_rt::mpc::step_data(
+            model,
+            cfg.mpc.discretization,
+            &self.sensors,
+            self.reference_m,
+            self.target_gear,
+            self.dt_s,
+            InputVec::zeros(),
+        )
     }
 
     /// The controller input this record holds.

@@ -11,7 +11,7 @@ use clap::{Parser, ValueEnum};
 use ctrl_rt::mpc::{
     Backend, CondensedQp, ControlModel, Deadline, Discretization, FastRiccati, Formulation,
     HorizonLayout, MonotonicClock, MpcConfig, MpcController, QpConstants, QpProblem, SolveClock,
-    build_solver, step_data,
+    build_solver,
 };
 use ctrl_rt::supervisor::SHIFT_SEQUENCE;
 use ctrl_rt::{Controller, CtrlConfig};
@@ -386,15 +386,7 @@ fn time_inputs(
     };
     for inp in inputs {
         let t0 = clock.now_ns();
-        let step = step_data(
-            &model,
-            cfg.mpc.discretization,
-            &inp.sensors,
-            inp.reference_m,
-            inp.target_gear,
-            inp.dt_s,
-            ctrl_rt::mpc::InputVec::zeros(),
-        );
+        let step = inp.step_data(&model, cfg);
         if condense {
             qp.build(&layout, &constants, &step);
         }

@@ -19,8 +19,8 @@ use bench::{RecordedInput, random_inputs, record_plant_shift};
 use ctrl_rt::CtrlConfig;
 use ctrl_rt::mpc::model::idx;
 use ctrl_rt::mpc::{
-    Backend, CondensedQp, ControlModel, Deadline, FrozenClock, HorizonLayout, InputVec, MpcConfig,
-    QpConstants, QpProblem, QpSolver, build_solver, step_data,
+    Backend, CondensedQp, ControlModel, Deadline, FrozenClock, HorizonLayout, MpcConfig,
+    QpConstants, QpProblem, QpSolver, build_solver,
 };
 use plant_rt::PlantParams;
 
@@ -79,15 +79,7 @@ fn compare(cfg: &MpcConfig, inputs: &[RecordedInput], tol: Tolerances) -> (f64, 
     let nb = layout.blocks();
     let (mut worst, mut coupled) = (0.0f64, 0);
     for (k, inp) in inputs.iter().enumerate() {
-        let step = step_data(
-            &model,
-            cfg.mpc.discretization,
-            &inp.sensors,
-            inp.reference_m,
-            inp.target_gear,
-            inp.dt_s,
-            InputVec::zeros(),
-        );
+        let step = inp.step_data(&model, cfg);
         qp.build(&layout, &constants, &step);
         coupled += usize::from(step.model.ad[(idx::W_SH, idx::W_ICS)] != 0.0);
         let problem = QpProblem {

@@ -15,7 +15,7 @@ use super::clock::Deadline;
 use super::config::SolverSettings;
 use super::model::NU;
 use super::problem::{CondensedQp, HorizonLayout};
-use super::solver::{QpProblem, QpReport, QpSolver, QpStatus};
+use super::solver::{QpProblem, QpReport, QpSolver, QpStatus, iteration_limit};
 
 /// Dense interior point for `min 1/2 z'Hz + f'z`, `lo <= z <= hi`, `rlo <= G z <= rhi`,
 /// with buffers sized once.
@@ -303,17 +303,8 @@ impl DenseIpm {
                     iterations,
                 };
             }
-            if iterations >= max_iter {
-                return QpReport {
-                    status: QpStatus::MaxIterations,
-                    iterations,
-                };
-            }
-            if deadline.passed() {
-                return QpReport {
-                    status: QpStatus::MaxTime,
-                    iterations,
-                };
+            if let Some(report) = iteration_limit(iterations, max_iter, deadline) {
+                return report;
             }
             iterations += 1;
             if !self.factor() {

@@ -35,7 +35,7 @@
 
 use super::clock::Deadline;
 use super::model::{NU, NX, idx};
-use super::solver::{QpProblem, QpReport, QpStatus};
+use super::solver::{QpProblem, QpReport, QpStatus, iteration_limit};
 
 /// Constraint kinds per stage and input, in their stage-major order.
 const BOX: usize = 0;
@@ -845,17 +845,8 @@ impl<const NXG: usize, const NUG: usize> GroupIpm<NXG, NUG> {
                 exact = true;
                 continue;
             }
-            if iterations >= max_iter {
-                return QpReport {
-                    status: QpStatus::MaxIterations,
-                    iterations,
-                };
-            }
-            if deadline.passed() {
-                return QpReport {
-                    status: QpStatus::MaxTime,
-                    iterations,
-                };
+            if let Some(report) = iteration_limit(iterations, max_iter, deadline) {
+                return report;
             }
             iterations += 1;
             self.factor();

@@ -36,6 +36,23 @@ pub struct QpReport {
     pub iterations: u32,
 }
 
+/// The report of an interior point that must stop before `iterations + 1`: the iteration
+/// cap is reached or the deadline has passed (checked in that order). `None` = go on.
+pub fn iteration_limit(
+    iterations: u32,
+    max_iter: u32,
+    deadline: &Deadline<'_>,
+) -> Option<QpReport> {
+    let status = if iterations >= max_iter {
+        QpStatus::MaxIterations
+    } else if deadline.passed() {
+        QpStatus::MaxTime
+    } else {
+        return None;
+    };
+    Some(QpReport { status, iterations })
+}
+
 /// Everything a backend may read for one control step.
 pub struct QpProblem<'a> {
     /// Horizon and move blocks.
