@@ -17,6 +17,7 @@
 //! loop at the next tick and writes its report. The launcher additionally sends SIGTERM
 //! (and SIGKILL after a grace period) so a child started outside a terminal stops too.
 
+use std::ffi::OsString;
 use std::fs::{self, File};
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -24,7 +25,9 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use ctrl_rt::TcuMode;
-use hil_rt::{ShutdownFlag, TrajectoryRow};
+use hil_rt::process::ExitCode;
+use hil_rt::{DeadlineSummary, ShutdownFlag, TrajectoryRow, TrajectoryWriter};
+use plant_rt::node::PlantReport;
 use serde_json::Value;
 
 use crate::report::{Report, ReportBuilder};
@@ -112,7 +115,8 @@ pub struct LaunchSettings {
     /// Stop both children if the run takes longer than this (a hang must not last forever).
     pub run_timeout: Option<Duration>,
     /// After the controller died, let the plant run this long (to reach and report its safe
-    /// state) before stopping it.
+    /// state) before stopping it. Lock-step plants notice the death themselves within their
+    /// resend interval and end the run on their own.
     pub controller_death_grace: Duration,
 }
 
@@ -133,7 +137,10 @@ impl LaunchSettings {
             plant_args: Vec::new(),
             ctrl_args: Vec::new(),
             run_timeout: None,
-            controller_death_grace: Duration::from_millis(300),
+            controller_death_grace: match mode {
+                LaunchMode::LockStep => Duration::from_secs(2),
+                LaunchMode::RealTime => Duration::from_millis(300),
+            },
         }
     }
 }
@@ -168,6 +175,10 @@ pub struct LaunchOutcome {
     pub interrupted: bool,
     /// The run timeout stopped the run.
     pub timed_out: bool,
+    /// The plant's own report (`None` when the plant died before writing it).
+    pub plant_report: Option<PlantReport>,
+    /// How the run ended, as the launcher's exit code ([`exit_code`]).
+    pub exit: ExitCode,
     /// Paths of the files written.
     pub files: Vec<PathBuf>,
 }
@@ -189,6 +200,24 @@ pub enum LaunchError {
     /// A child's report is missing or unreadable.
     #[error("{0}")]
     ChildReport(String),
+    /// A child's arguments are invalid (checked before anything is spawned).
+    #[error("{role}: {message}")]
+    ChildConfig {
+        /// `plant-rt` or `ctrl-rt`.
+        role: &'static str,
+        /// The child's own error message.
+        message: String,
+    },
+}
+
+impl LaunchError {
+    /// The launcher's exit code for this error.
+    pub fn exit_code(&self) -> ExitCode {
+        match self {
+            LaunchError::Run(_) | LaunchError::ChildConfig { .. } => ExitCode::Config,
+            LaunchError::Io { .. } | LaunchError::ChildReport(_) => ExitCode::Error,
+        }
+    }
 }
 
 fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> LaunchError {
@@ -222,11 +251,13 @@ fn tcu_mode_arg(mode: TcuMode) -> String {
     }
 }
 
-/// The plant-rt and ctrl-rt argument lists for `settings` (run prefix included).
+/// The plant-rt and ctrl-rt argument lists for `settings` (run prefix included). Paths are
+/// passed as they are (`OsString`), so a folder name that is not UTF-8 reaches the children
+/// unchanged.
 pub fn child_args(
     settings: &LaunchSettings,
     run_prefix: &str,
-) -> Result<(Vec<String>, Vec<String>), LaunchError> {
+) -> Result<(Vec<OsString>, Vec<OsString>), LaunchError> {
     let run = &settings.run;
     let scenario = run.scenario;
     let duration_s = match run.duration_s {
@@ -234,56 +265,61 @@ pub fn child_args(
         None => scenario.default_duration_s().map_err(RunError::from)?,
     };
     let init = scenario.initial_condition();
-    let out = settings.out_dir.display().to_string();
+    let os = |items: &[&str]| -> Vec<OsString> { items.iter().map(OsString::from).collect() };
     // f64 Display is the shortest round-trip form: the child parses back the same bits.
-    let mut plant = vec![
-        "--run-prefix".to_string(),
-        run_prefix.to_string(),
-        "--mode".into(),
-        settings.mode.name().into(),
-        "--initial-gear".into(),
-        init.gear.to_string(),
-        "--initial-speed-mps".into(),
-        init.vehicle_speed_mps.to_string(),
-        "--trace".into(),
-        trace_arg(scenario),
-        "--duration-s".into(),
-        duration_s.to_string(),
-        "--rate-hz".into(),
-        run.plant_rate_hz.to_string(),
-        "--controller-divisor".into(),
-        run.controller_divisor.to_string(),
-        "--log-every".into(),
-        run.effective_log_every_ticks().to_string(),
-        "--out".into(),
-        out.clone(),
-    ];
+    let mut plant = os(&[
+        "--run-prefix",
+        run_prefix,
+        "--mode",
+        settings.mode.name(),
+        "--initial-gear",
+        &init.gear.to_string(),
+        "--initial-speed-mps",
+        &init.vehicle_speed_mps.to_string(),
+        "--trace",
+        &trace_arg(scenario),
+        "--duration-s",
+        &duration_s.to_string(),
+        "--rate-hz",
+        &run.plant_rate_hz.to_string(),
+        "--controller-divisor",
+        &run.controller_divisor.to_string(),
+        "--log-every",
+        &run.effective_log_every_ticks().to_string(),
+        "--out",
+    ]);
+    plant.push(settings.out_dir.clone().into_os_string());
     for (flag, path) in [
         ("--config", &settings.plant_node_config),
         ("--plant-config", &settings.plant_config),
     ] {
         if let Some(p) = path {
             plant.push(flag.into());
-            plant.push(p.display().to_string());
+            plant.push(p.clone().into_os_string());
         }
     }
-    plant.extend(settings.plant_args.iter().cloned());
-    let mut ctrl = vec![
-        "--run-prefix".to_string(),
-        run_prefix.to_string(),
-        "--controller".into(),
-        run.controller.name().into(),
-        "--tcu-mode".into(),
-        tcu_mode_arg(scenario.tcu_mode()),
+    plant.extend(settings.plant_args.iter().map(OsString::from));
+    let mut ctrl = os(&[
+        "--run-prefix",
+        run_prefix,
+        "--controller",
+        run.controller.name(),
+        "--tcu-mode",
+        &tcu_mode_arg(scenario.tcu_mode()),
         // Lock-step must be bit-reproducible, so wall time may not decide MPC fallbacks.
-        "--mpc-budget-clock".into(),
+        "--mpc-budget-clock",
         match settings.mode {
-            LaunchMode::LockStep => "frozen".into(),
-            LaunchMode::RealTime => "monotonic".into(),
+            LaunchMode::LockStep => "frozen",
+            LaunchMode::RealTime => "monotonic",
         },
-        "--out".into(),
-        out,
-    ];
+    ]);
+    // Lock-step runs as fast as possible: both sides busy-poll (the plant's lock-step
+    // default), unless the caller chose the controller's wait.
+    if settings.mode == LaunchMode::LockStep && !settings.ctrl_args.iter().any(|a| a == "--wait") {
+        ctrl.extend(os(&["--wait", "busy-poll"]));
+    }
+    ctrl.push("--out".into());
+    ctrl.push(settings.out_dir.clone().into_os_string());
     for (flag, path) in [
         ("--config", &settings.ctrl_node_config),
         ("--ctrl-config", &settings.ctrl_config),
@@ -291,14 +327,34 @@ pub fn child_args(
     ] {
         if let Some(p) = path {
             ctrl.push(flag.into());
-            ctrl.push(p.display().to_string());
+            ctrl.push(p.clone().into_os_string());
         }
     }
-    ctrl.extend(settings.ctrl_args.iter().cloned());
+    ctrl.extend(settings.ctrl_args.iter().map(OsString::from));
     Ok((plant, ctrl))
 }
 
-fn spawn(settings: &LaunchSettings, role: &str, args: &[String]) -> Result<Child, LaunchError> {
+/// Checks both children's argument lists with their own parsers and validators, so a bad
+/// value is refused with the child's message before any process is started.
+pub fn check_child_args(plant: &[OsString], ctrl: &[OsString]) -> Result<(), LaunchError> {
+    plant_rt::node::cli::check_args(
+        std::iter::once(OsString::from(PLANT_CHILD_ARG)).chain(plant.iter().cloned()),
+    )
+    .map_err(|e| LaunchError::ChildConfig {
+        role: PLANT_CHILD_ARG,
+        message: e.to_string(),
+    })?;
+    ctrl_rt::node::cli::check_args(
+        std::iter::once(OsString::from(CTRL_CHILD_ARG)).chain(ctrl.iter().cloned()),
+    )
+    .map_err(|e| LaunchError::ChildConfig {
+        role: CTRL_CHILD_ARG,
+        message: e.to_string(),
+    })?;
+    Ok(())
+}
+
+fn spawn(settings: &LaunchSettings, role: &str, args: &[OsString]) -> Result<Child, LaunchError> {
     let log_path = settings.out_dir.join(format!("{role}.log"));
     let log = File::create(&log_path).map_err(io(format!("creating {}", log_path.display())))?;
     let log_err = log
@@ -379,26 +435,127 @@ fn read_json(path: &Path) -> Result<Value, LaunchError> {
         .map_err(|e| LaunchError::ChildReport(format!("{}: {e}", path.display())))
 }
 
+/// The last line of a child's log that names an error, to show when the child failed.
+fn child_error_line(log: &Path) -> Option<String> {
+    let text = fs::read_to_string(log).ok()?;
+    text.lines()
+        .rev()
+        .find(|l| l.contains("error"))
+        .or_else(|| text.lines().rev().find(|l| !l.trim().is_empty()))
+        .map(str::to_owned)
+}
+
+/// Whether a child's end was a death: killed by a signal the launcher did not send, a panic
+/// (Rust exits with 101), or any exit code outside the table.
+fn died(status: Option<ExitStatus>, stopped_by_launcher: bool) -> bool {
+    use std::os::unix::process::ExitStatusExt;
+    match status {
+        None => false,
+        Some(s) => match (s.code(), s.signal()) {
+            (_, Some(_)) => !stopped_by_launcher,
+            (Some(code), None) => ExitCode::from_code(code).is_none(),
+            (None, None) => true,
+        },
+    }
+}
+
+/// The launcher's exit code for a finished launch (the README's table): interrupted, timed
+/// out and a child's death come first; then a child's own non-zero code is passed on (the
+/// plant's first); then whether the scenario succeeded.
+pub fn exit_code(
+    interrupted: bool,
+    timed_out: bool,
+    plant: &ChildExit,
+    ctrl: &ChildExit,
+    scenario_ok: bool,
+) -> ExitCode {
+    if interrupted {
+        return ExitCode::Interrupted;
+    }
+    if timed_out {
+        return ExitCode::TimedOut;
+    }
+    if plant.died_early || ctrl.died_early {
+        return ExitCode::ChildDied;
+    }
+    for child in [plant, ctrl] {
+        if let Some(code) = child.code
+            && code != 0
+            && !child.stopped_by_launcher
+        {
+            return ExitCode::from_code(code).unwrap_or(ExitCode::ChildDied);
+        }
+    }
+    if scenario_ok {
+        ExitCode::Success
+    } else {
+        ExitCode::ShiftNotCompleted
+    }
+}
+
+/// Reads the plant's `trajectory.csv` into `builder`; a cut-off last line (the plant died
+/// while writing it) is skipped when `tolerate_cut` is set. Returns the rows' hash and count.
+fn read_trajectory(
+    csv_path: &Path,
+    builder: &mut ReportBuilder,
+    tolerate_cut: bool,
+) -> Result<(String, u64), LaunchError> {
+    let file = File::open(csv_path).map_err(io(format!("opening {}", csv_path.display())))?;
+    let mut hasher = TrajectoryWriter::new(std::io::sink())
+        .map_err(|e| LaunchError::ChildReport(e.to_string()))?;
+    let mut lines = BufReader::new(file).lines().enumerate().peekable();
+    while let Some((i, line)) = lines.next() {
+        let line = line.map_err(io(format!("reading {}", csv_path.display())))?;
+        if i == 0 {
+            continue;
+        }
+        let row = match TrajectoryRow::parse_csv_line(&line) {
+            Ok(row) => row,
+            Err(_) if tolerate_cut && lines.peek().is_none() => break,
+            Err(e) => {
+                return Err(LaunchError::ChildReport(format!(
+                    "{} line {}: {e}",
+                    csv_path.display(),
+                    i + 1
+                )));
+            }
+        };
+        builder.observe(&row);
+        hasher
+            .write_row(&row)
+            .map_err(|e| LaunchError::ChildReport(e.to_string()))?;
+    }
+    let summary = hasher
+        .finish()
+        .map_err(|e| LaunchError::ChildReport(e.to_string()))?
+        .0;
+    Ok((summary.sha256_hex, summary.rows))
+}
+
 /// Starts both processes, waits, and merges their outputs into one report.
 ///
-/// `shutdown` is polled while waiting (raise it from a SIGINT handler: Ctrl-C stops both
-/// children cleanly and the partial report is still written).
+/// Every argument is checked with the children's own validators first, so a bad value is
+/// refused before anything starts. `shutdown` is polled while waiting (raise it from a SIGINT
+/// handler: Ctrl-C stops both children cleanly and the partial report is still written). The
+/// report is written from what is known even when the plant died: its trajectory up to the
+/// death (streamed to disk during the run), the controller's report, and `children`.
 pub fn launch(
     settings: &LaunchSettings,
     shutdown: &ShutdownFlag,
 ) -> Result<LaunchOutcome, LaunchError> {
-    settings.run.ticks()?;
+    settings.run.validate()?;
+    let prefix = settings
+        .run_prefix
+        .clone()
+        .unwrap_or_else(ipc_types::unique_run_prefix);
+    let (plant_args, ctrl_args) = child_args(settings, &prefix)?;
+    check_child_args(&plant_args, &ctrl_args)?;
     fs::create_dir_all(&settings.out_dir)
         .map_err(io(format!("creating {}", settings.out_dir.display())))?;
     // Stale outputs of an earlier run in the same folder must not be mistaken for this one.
     for f in ["plant-report.json", "ctrl-report.json", "trajectory.csv"] {
         let _ = fs::remove_file(settings.out_dir.join(f));
     }
-    let prefix = settings
-        .run_prefix
-        .clone()
-        .unwrap_or_else(ipc_types::unique_run_prefix);
-    let (plant_args, ctrl_args) = child_args(settings, &prefix)?;
 
     let started = Instant::now();
     let mut ctrl = Watched {
@@ -428,8 +585,6 @@ pub fn launch(
     let mut timed_out = false;
     let mut ctrl_died_at: Option<Instant> = None;
     let mut plant_done_at: Option<Instant> = None;
-    let mut ctrl_died_early = false;
-    let mut plant_died_early = false;
     loop {
         let plant_done = plant.poll()?;
         let ctrl_done = ctrl.poll()?;
@@ -449,23 +604,22 @@ pub fn launch(
             ctrl.stop(grace);
         }
         if ctrl_done && !plant_done {
-            // The controller went away while the plant still runs. A clean exit (code 0) is
-            // its answer to the plant's end-of-run message racing the plant's own exit; any
-            // other end is a crash or a kill.
-            let at = *ctrl_died_at.get_or_insert_with(|| {
-                ctrl_died_early =
-                    !interrupted && !timed_out && !ctrl.status.is_some_and(|s| s.success());
-                Instant::now()
-            });
-            if ctrl_died_early && at.elapsed() > settings.controller_death_grace {
+            // The controller went away while the plant still runs. A clean exit is its
+            // answer to the plant's end-of-run message racing the plant's own exit; after a
+            // death the plant gets the grace to notice, reach its safe state and say so.
+            let at = *ctrl_died_at.get_or_insert_with(Instant::now);
+            let clean = ctrl.status.is_some_and(|s| s.success());
+            let limit = if clean {
+                Duration::from_secs(2)
+            } else {
+                settings.controller_death_grace
+            };
+            if at.elapsed() > limit {
                 plant.stop(grace);
             }
         }
         if plant_done && !ctrl_done {
-            let at = *plant_done_at.get_or_insert_with(|| {
-                plant_died_early = !plant.status.is_some_and(|s| s.success());
-                Instant::now()
-            });
+            let at = *plant_done_at.get_or_insert_with(Instant::now);
             // The plant tells the controller the run is over; give it a moment to go by itself.
             if at.elapsed() > Duration::from_secs(2) {
                 ctrl.stop(grace);
@@ -474,46 +628,51 @@ pub fn launch(
         std::thread::sleep(Duration::from_millis(5));
     }
 
-    let plant_exit = plant.exit(plant_died_early);
-    let ctrl_exit = ctrl.exit(ctrl_died_early);
-    let plant_report = read_json(&settings.out_dir.join("plant-report.json")).map_err(|e| {
-        LaunchError::ChildReport(format!(
-            "{e} (plant-rt exit code {:?}, signal {:?}; see {})",
-            plant_exit.code,
-            plant_exit.signal,
-            settings.out_dir.join("plant-rt.log").display()
-        ))
-    })?;
+    let plant_exit = plant.exit(died(plant.status, plant.stopped_by_launcher));
+    let ctrl_exit = ctrl.exit(died(ctrl.status, ctrl.stopped_by_launcher));
+    let plant_log = settings.out_dir.join("plant-rt.log");
+    let ctrl_log = settings.out_dir.join("ctrl-rt.log");
+    let plant_report_path = settings.out_dir.join("plant-report.json");
+    let plant_report: Option<PlantReport> = match fs::read_to_string(&plant_report_path) {
+        Ok(text) => Some(serde_json::from_str(&text).map_err(|e| {
+            LaunchError::ChildReport(format!("{}: {e}", plant_report_path.display()))
+        })?),
+        Err(_) => None,
+    };
     let ctrl_report = read_json(&settings.out_dir.join("ctrl-report.json")).unwrap_or(Value::Null);
 
     let csv_path = settings.out_dir.join("trajectory.csv");
-    let file = File::open(&csv_path).map_err(io(format!("opening {}", csv_path.display())))?;
-    let mut builder = ReportBuilder::new(settings.run.report);
-    for (i, line) in BufReader::new(file).lines().enumerate() {
-        let line = line.map_err(io(format!("reading {}", csv_path.display())))?;
-        if i == 0 {
-            continue;
-        }
-        let row = TrajectoryRow::parse_csv_line(&line).map_err(|e| {
-            LaunchError::ChildReport(format!("{} line {}: {e}", csv_path.display(), i + 1))
-        })?;
-        builder.observe(&row);
+    if plant_report.is_none() && !csv_path.exists() {
+        // Nothing ran: the plant failed before its first tick. Say why.
+        let why = child_error_line(&plant_log)
+            .or_else(|| child_error_line(&ctrl_log))
+            .unwrap_or_else(|| "no output".to_owned());
+        return Err(LaunchError::ChildReport(format!(
+            "plant-rt ended before it ran (exit code {:?}, signal {:?}): {why} (see {})",
+            plant_exit.code,
+            plant_exit.signal,
+            plant_log.display()
+        )));
     }
-    let sha = plant_report["trajectory"]["sha256_hex"]
-        .as_str()
-        .unwrap_or_default()
-        .to_string();
+    let mut builder = ReportBuilder::new(settings.run.report);
+    let (csv_sha, _) = read_trajectory(&csv_path, &mut builder, plant_report.is_none())?;
+    // The plant's own hash covers exactly the bytes it wrote; without its report (it died)
+    // the hash of the rows that reached the disk stands in.
+    let sha = plant_report
+        .as_ref()
+        .map_or(csv_sha, |r| r.trajectory.sha256_hex.clone());
     let mode_name = match settings.mode {
         LaunchMode::LockStep => "two-process-lock-step",
         LaunchMode::RealTime => "two-process-real-time",
     };
     let mut report = builder.finish(settings.run.run_info(mode_name), sha);
-    report
-        .extra
-        .insert("deadline".into(), plant_report["deadline"].clone());
-    report
-        .extra
-        .insert("safety".into(), plant_report["safety"].clone());
+    let scenario_ok = report_scenario_ok(&report);
+    let exit = exit_code(interrupted, timed_out, &plant_exit, &ctrl_exit, scenario_ok);
+    if let Some(p) = &plant_report {
+        report.extra.insert("deadline".into(), json(&p.deadline));
+        report.extra.insert("safety".into(), json(&p.safety));
+        report.extra.insert("overruns".into(), json(&p.overruns));
+    }
     report.extra.insert(
         "controller_stats".into(),
         ctrl_report["controller_stats"].clone(),
@@ -527,18 +686,25 @@ pub fn launch(
             "interrupted": interrupted,
             "timed_out": timed_out,
             "wall_time_s": started.elapsed().as_secs_f64(),
+            "plant_report_missing": plant_report.is_none(),
         }),
     );
-    report.extra.insert("plant_process".into(), plant_report);
+    report.extra.insert(
+        "exit".into(),
+        serde_json::json!({ "code": exit.code(), "name": exit.name() }),
+    );
+    report.extra.insert(
+        "plant_process".into(),
+        plant_report.as_ref().map_or(Value::Null, json),
+    );
     report.extra.insert("ctrl_process".into(), ctrl_report);
 
-    let mut files = vec![
-        csv_path,
-        settings.out_dir.join("plant-report.json"),
+    let mut files = vec![csv_path, plant_report_path];
+    files.extend([
         settings.out_dir.join("ctrl-report.json"),
-        settings.out_dir.join("plant-rt.log"),
-        settings.out_dir.join("ctrl-rt.log"),
-    ];
+        plant_log,
+        ctrl_log,
+    ]);
     if let Ok(entries) = fs::read_dir(&settings.out_dir) {
         let mut hlogs: Vec<PathBuf> = entries
             .filter_map(|e| e.ok().map(|e| e.path()))
@@ -553,65 +719,70 @@ pub fn launch(
         ctrl: ctrl_exit,
         interrupted,
         timed_out,
+        plant_report,
+        exit,
         files,
     })
 }
 
-/// The `deadline` and `safety` sections of a two-process report as a text table (µs).
+/// Whether the scenario succeeded: the forced shift completed, or (schedule) no shift was
+/// aborted.
+fn report_scenario_ok(report: &Report) -> bool {
+    match &report.shift {
+        Some(shift) => shift.completed,
+        None => report.shifts.aborted == 0,
+    }
+}
+
+/// A report section as JSON (serializing plain data cannot fail; `null` if it ever did).
+fn json<T: serde::Serialize>(value: &T) -> Value {
+    serde_json::to_value(value).unwrap_or(Value::Null)
+}
+
+/// The `deadline` and `safety` sections of a two-process report as a text table (µs), and
+/// any child that died.
 pub fn deadline_table(report: &Report) -> String {
     use std::fmt::Write as _;
     let mut out = String::new();
-    let d = &report.extra.get("deadline").cloned().unwrap_or(Value::Null);
-    let us = |v: &Value| v.as_f64().unwrap_or(0.0) / 1000.0;
-    let _ = writeln!(
-        out,
-        "{:<18} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10}",
-        "timing [us]", "count", "p50", "p90", "p99", "p99.9", "max"
-    );
-    if let Some(metrics) = d["metrics"].as_array() {
-        for m in metrics {
+    match report
+        .extra
+        .get("deadline")
+        .and_then(|d| serde_json::from_value::<DeadlineSummary>(d.clone()).ok())
+    {
+        Some(summary) => out.push_str(&summary.table()),
+        None => {
             let _ = writeln!(
                 out,
-                "{:<18} {:>9} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>10.1}",
-                m["name"].as_str().unwrap_or("?"),
-                m["count"].as_u64().unwrap_or(0),
-                us(&m["p50_ns"]),
-                us(&m["p90_ns"]),
-                us(&m["p99_ns"]),
-                us(&m["p999_ns"]),
-                us(&m["max_ns"]),
+                "no deadline accounting: the plant wrote no report (see children below)"
             );
         }
     }
-    let _ = writeln!(
-        out,
-        "deadline misses {} of {} commands due ({:.3} %)",
-        d["misses"].as_u64().unwrap_or(0),
-        d["commands_due"].as_u64().unwrap_or(0),
-        d["miss_rate"].as_f64().unwrap_or(0.0) * 100.0
-    );
-    if let Some(causes) = d["causes"].as_array() {
-        let parts: Vec<String> = causes
-            .iter()
-            .map(|c| {
-                format!(
-                    "{} {}",
-                    c[0].as_str().unwrap_or("?"),
-                    c[1].as_u64().unwrap_or(0)
-                )
-            })
-            .collect();
-        let _ = writeln!(out, "miss causes: {}", parts.join(", "));
+    if let Some(s) = report
+        .extra
+        .get("safety")
+        .and_then(|s| serde_json::from_value::<hil_rt::safety::SafetyReport>(s.clone()).ok())
+    {
+        let _ = writeln!(
+            out,
+            "safe-state entries {}, ticks in safe state {}, held ticks {}, re-attachments {}, \
+             invalid commands {}{}{}",
+            s.safe_state_entries,
+            s.ticks_in_safe_state,
+            s.held_ticks,
+            s.reattachments,
+            s.invalid_commands,
+            if s.ended_in_safe_state {
+                "; ENDED IN SAFE STATE"
+            } else {
+                ""
+            },
+            if s.stopped_by_policy {
+                "; STOPPED by the overrun policy"
+            } else {
+                ""
+            },
+        );
     }
-    let s = &report.extra.get("safety").cloned().unwrap_or(Value::Null);
-    let _ = writeln!(
-        out,
-        "safe-state entries {}, ticks in safe state {}, held ticks {}, re-attachments {}",
-        s["safe_state_entries"].as_u64().unwrap_or(0),
-        s["ticks_in_safe_state"].as_u64().unwrap_or(0),
-        s["held_ticks"].as_u64().unwrap_or(0),
-        s["reattachments"].as_u64().unwrap_or(0),
-    );
     if let Some(children) = report.extra.get("children") {
         for name in ["plant", "ctrl"] {
             let c = &children[name];
@@ -626,6 +797,21 @@ pub fn deadline_table(report: &Report) -> String {
                 );
             }
         }
+        if children["plant_report_missing"].as_bool().unwrap_or(false) {
+            let _ = writeln!(
+                out,
+                "plant-rt wrote no report: the figures above come from its trajectory up to \
+                 the end"
+            );
+        }
+    }
+    if let Some(exit) = report.extra.get("exit") {
+        let _ = writeln!(
+            out,
+            "exit code {} ({})",
+            exit["code"],
+            exit["name"].as_str().unwrap_or("?")
+        );
     }
     out
 }

@@ -13,6 +13,7 @@ use clap::{Parser, ValueEnum};
 use ctrl_rt::mpc::MpcConfig;
 use ctrl_rt::{ControllerKind, CtrlConfig};
 use hil_rt::ShutdownFlag;
+use hil_rt::process::ExitCode;
 use plant_rt::PlantParams;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -96,15 +97,73 @@ struct Cli {
     /// Real-time mode: the plant spins this long before each tick deadline, us.
     #[arg(long)]
     busy_wait_us: Option<f64>,
-    /// Real-time mode: how the plant waits for the answer (`busy-poll` or `event`).
+    /// Two-process modes: how the plant waits for each answer [default: busy-poll in
+    /// lock-step, event in real-time].
+    #[arg(long, value_enum)]
+    command_wait: Option<WaitArg>,
+    /// Two-process modes: how the controller waits for states [default: busy-poll in
+    /// lock-step, event in real-time].
+    #[arg(long, value_enum)]
+    ctrl_wait: Option<WaitArg>,
+    /// Real-time mode: what a deadline miss does: `hold`, `safe-state` (after the plant's
+    /// safety.max_consecutive_misses) or `stop` (end the run, report written).
+    #[arg(long, value_enum)]
+    overrun_policy: Option<PolicyArg>,
+    /// Rehearse a slow controller: delay its answers, `fixed:<us>`,
+    /// `uniform:<min_us>..<max_us>@<seed>` or `every:<k>:<us>` (counts as compute time).
     #[arg(long)]
-    command_wait: Option<String>,
-    /// Two-process modes: how the controller waits for states (`event` or `busy-poll`).
-    #[arg(long)]
-    ctrl_wait: Option<String>,
+    ctrl_delay: Option<String>,
     /// Two-process modes: stop both processes if the run takes longer than this, s.
-    #[arg(long)]
+    #[arg(long, value_parser = parse_run_timeout, allow_hyphen_values = true)]
     run_timeout_s: Option<f64>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum WaitArg {
+    /// Spin on the subscriber (lowest latency, one core busy).
+    BusyPoll,
+    /// Sleep on the iceoryx2 event.
+    Event,
+}
+
+impl WaitArg {
+    fn flag_value(self) -> &'static str {
+        match self {
+            WaitArg::BusyPoll => "busy-poll",
+            WaitArg::Event => "event",
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum PolicyArg {
+    Hold,
+    SafeState,
+    Stop,
+}
+
+impl PolicyArg {
+    fn flag_value(self) -> &'static str {
+        match self {
+            PolicyArg::Hold => "hold",
+            PolicyArg::SafeState => "safe-state",
+            PolicyArg::Stop => "stop",
+        }
+    }
+}
+
+/// Longest run timeout accepted, s (a week).
+const MAX_RUN_TIMEOUT_S: f64 = 7.0 * 24.0 * 3600.0;
+
+fn parse_run_timeout(text: &str) -> Result<f64, String> {
+    let v: f64 = text.parse().map_err(|_| format!("not a number: {text}"))?;
+    if v.is_finite() && v > 0.0 && v <= MAX_RUN_TIMEOUT_S {
+        Ok(v)
+    } else {
+        Err(format!(
+            "must be a number of seconds in (0, {MAX_RUN_TIMEOUT_S}], got {text}"
+        ))
+    }
 }
 
 /// The pass-through flags for the two processes.
@@ -134,8 +193,22 @@ fn child_flags(cli: &Cli) -> (Vec<String>, Vec<String>) {
         cli.busy_wait_us.map(|v| v.to_string()),
         None,
     );
-    both("--command-wait", cli.command_wait.clone(), None);
-    both("--wait", None, cli.ctrl_wait.clone());
+    both(
+        "--command-wait",
+        cli.command_wait.map(|w| w.flag_value().to_owned()),
+        None,
+    );
+    both(
+        "--wait",
+        None,
+        cli.ctrl_wait.map(|w| w.flag_value().to_owned()),
+    );
+    both(
+        "--overrun-policy",
+        cli.overrun_policy.map(|p| p.flag_value().to_owned()),
+        None,
+    );
+    both("--delay-answers", None, cli.ctrl_delay.clone());
     for (on, flag) in [
         (cli.mlockall, "--mlockall"),
         (cli.cpu_dma_latency_zero, "--cpu-dma-latency-zero"),
@@ -152,12 +225,43 @@ fn read_config(path: &Path) -> Result<String> {
     fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))
 }
 
-fn main() -> Result<()> {
+fn main() -> std::process::ExitCode {
     // The launcher re-runs this executable as `amt-hil plant-rt ...` / `amt-hil ctrl-rt ...`.
     if let Some(code) = amt_hil::launch::run_child_if_requested() {
         std::process::exit(code);
     }
     let cli = Cli::parse();
+    let code = match run(&cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            error_exit_code(&e)
+        }
+    };
+    std::process::ExitCode::from(u8::try_from(code.code()).unwrap_or(1))
+}
+
+/// Configuration errors (a bad file, a bad value) are [`ExitCode::Config`]; the rest
+/// [`ExitCode::Error`].
+fn error_exit_code(e: &anyhow::Error) -> ExitCode {
+    for cause in e.chain() {
+        if let Some(launch) = cause.downcast_ref::<amt_hil::launch::LaunchError>() {
+            return launch.exit_code();
+        }
+        if cause.downcast_ref::<amt_hil::runner::RunError>().is_some()
+            || cause.downcast_ref::<plant_rt::ParamsError>().is_some()
+            || cause.downcast_ref::<ctrl_rt::ConfigError>().is_some()
+            || cause
+                .downcast_ref::<ctrl_rt::mpc::MpcConfigError>()
+                .is_some()
+        {
+            return ExitCode::Config;
+        }
+    }
+    ExitCode::Error
+}
+
+fn run(cli: &Cli) -> Result<ExitCode> {
     let plant_params = match &cli.plant_config {
         Some(path) => PlantParams::from_toml_str(&read_config(path)?)
             .with_context(|| format!("in plant config {}", path.display()))?,
@@ -193,7 +297,9 @@ fn main() -> Result<()> {
     });
     fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
 
+    settings.validate()?;
     let mut deadline_text = None;
+    let mut exit = None;
     let report = match cli.mode {
         ModeArg::InProcess => {
             if cli.no_csv {
@@ -231,11 +337,12 @@ fn main() -> Result<()> {
             launch.plant_config = cli.plant_config.clone();
             launch.ctrl_config = cli.ctrl_config.clone();
             launch.mpc_config = cli.mpc_config.clone();
-            (launch.plant_args, launch.ctrl_args) = child_flags(&cli);
+            (launch.plant_args, launch.ctrl_args) = child_flags(cli);
             launch.run_timeout = cli.run_timeout_s.map(Duration::from_secs_f64);
             let shutdown = ShutdownFlag::from_signals().context("installing signal handlers")?;
             let outcome = amt_hil::launch::launch(&launch, &shutdown)?;
             deadline_text = Some(amt_hil::launch::deadline_table(&outcome.report));
+            exit = Some(outcome.exit);
             if outcome.interrupted {
                 println!("run interrupted: partial report written");
             }
@@ -266,10 +373,19 @@ fn main() -> Result<()> {
         print!("\n{text}");
     }
     println!("report: {}", report_path.display());
-    if let Some(shift) = &report.shift
-        && !shift.completed
-    {
-        anyhow::bail!("the shift did not complete");
+    let exit = exit.unwrap_or_else(|| {
+        let completed = match &report.shift {
+            Some(shift) => shift.completed,
+            None => report.shifts.aborted == 0,
+        };
+        if completed {
+            ExitCode::Success
+        } else {
+            ExitCode::ShiftNotCompleted
+        }
+    });
+    if exit != ExitCode::Success {
+        eprintln!("amt-hil: exit code {} ({})", exit.code(), exit.name());
     }
-    Ok(())
+    Ok(exit)
 }

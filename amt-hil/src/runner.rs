@@ -57,13 +57,12 @@ impl RunSettings {
             Some(d) => d,
             None => self.scenario.default_duration_s()?,
         };
-        if !(duration.is_finite() && duration > 0.0) {
-            return Err(RunError::Setting {
+        plant_rt::node::config::ticks_for(duration, self.plant_rate_hz, "duration_s").map_err(|e| {
+            RunError::Setting {
                 key: "duration_s",
-                reason: format!("must be a positive number of seconds, got {duration}"),
-            });
-        }
-        Ok((duration * self.plant_rate_hz).round() as u64)
+                reason: e.to_string(),
+            }
+        })
     }
 
     /// The logging decimation in force.
@@ -72,11 +71,24 @@ impl RunSettings {
             .unwrap_or_else(|| self.scenario.default_log_every_ticks())
     }
 
-    fn validate(&self) -> Result<(), RunError> {
-        if !(self.plant_rate_hz.is_finite() && self.plant_rate_hz > 0.0) {
+    /// Checks every setting; the error names it.
+    pub fn validate(&self) -> Result<(), RunError> {
+        use plant_rt::node::config::{MAX_RATE_HZ, MIN_RATE_HZ};
+        if !(self.plant_rate_hz.is_finite()
+            && (MIN_RATE_HZ..=MAX_RATE_HZ).contains(&self.plant_rate_hz))
+        {
             return Err(RunError::Setting {
                 key: "plant_rate_hz",
-                reason: format!("must be > 0, got {}", self.plant_rate_hz),
+                reason: format!(
+                    "must be in [{MIN_RATE_HZ}, {MAX_RATE_HZ}] Hz, got {}",
+                    self.plant_rate_hz
+                ),
+            });
+        }
+        if !(self.report.settle_s.is_finite() && self.report.settle_s >= 0.0) {
+            return Err(RunError::Setting {
+                key: "settle_s",
+                reason: format!("must be a number >= 0 s, got {}", self.report.settle_s),
             });
         }
         if self.controller_divisor == 0 {

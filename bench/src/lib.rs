@@ -10,6 +10,11 @@
 //! TCU and the MPC. [`record_model_shift`] keeps the older stand-in replay on the MPC's own
 //! control-oriented model (`ctrl_rt::mpc::sim::ModelPlant`) for comparison. The
 //! unconstrained solve (Cholesky of the condensed Hessian) is the floor.
+//!
+//! The runtime benchmark (`rt-bench`, `src/bin/rt_bench.rs`, documented there) times the
+//! two-process transport: how close a deadline wait returns to its deadline (hil-rt's
+//! precise wait against iceoryx2's `Listener::timed_wait` and `clock_nanosleep`), and the
+//! two-process lock-step against the in-process runner on one scenario, hashes compared.
 
 use amt_hil::runner::{RunError, RunSettings, run_with_controller};
 use amt_hil::{Report, Scenario};

@@ -13,6 +13,11 @@ use crate::pid::{AntiWindup, PidGains};
 /// The default calibration, embedded at build time.
 pub const DEFAULT_CTRL_TOML: &str = include_str!("../config/ctrl.toml");
 
+/// Largest `sequencer.shift_log_capacity`: the log is allocated at start-up, so the bound
+/// keeps a typo from asking for terabytes. 100 000 records (about 25 MB) hold a day of
+/// driving at one shift per second; the FTP-75 cycle needs ~130.
+pub const MAX_SHIFT_LOG_CAPACITY: usize = 100_000;
+
 /// A controller configuration could not be loaded.
 #[derive(Clone, Debug, Error, PartialEq)]
 pub enum ConfigError {
@@ -221,7 +226,7 @@ pub struct SequencerConfig {
     /// Per-phase timeouts.
     pub timeout: PhaseTimeouts,
     /// Number of shift records kept (storage allocated at start-up; later shifts are
-    /// counted but not stored).
+    /// counted but not stored), 1..=[`MAX_SHIFT_LOG_CAPACITY`].
     pub shift_log_capacity: usize,
     /// In `Schedule` mode, leave the aborted safe state automatically once it has been held
     /// this long and the sensed gear reads neutral, so driving goes on (the next shift
@@ -255,7 +260,10 @@ impl CtrlConfig {
     pub fn from_toml_str(toml_text: &str) -> Result<Self, ConfigError> {
         let deserializer =
             toml::de::Deserializer::parse(toml_text).map_err(|e| ConfigError::Parse {
-                key: "<document>".to_owned(),
+                key: e
+                    .span()
+                    .and_then(|span| key_at(toml_text, span.start))
+                    .unwrap_or_else(|| "<document>".to_owned()),
                 message: e.message().to_owned(),
             })?;
         let config: CtrlConfig = serde_path_to_error::deserialize(deserializer).map_err(|e| {
@@ -263,7 +271,7 @@ impl CtrlConfig {
             let message = e.into_inner().message().to_owned();
             ConfigError::Parse {
                 key: full_key(&path, &message),
-                message,
+                message: explain(&message),
             }
         })?;
         config.validate()?;
@@ -383,8 +391,14 @@ impl CtrlConfig {
                 return invalid(key, "must be longer than sequencer.settle_time_s");
             }
         }
-        if s.shift_log_capacity == 0 {
-            return invalid("sequencer.shift_log_capacity", "must be >= 1");
+        if !(1..=MAX_SHIFT_LOG_CAPACITY).contains(&s.shift_log_capacity) {
+            return invalid(
+                "sequencer.shift_log_capacity",
+                &format!(
+                    "must be in [1, {MAX_SHIFT_LOG_CAPACITY}] (records allocated at start-up), got {}",
+                    s.shift_log_capacity
+                ),
+            );
         }
         Ok(())
     }
@@ -480,6 +494,95 @@ fn full_key(path: &str, message: &str) -> String {
         (Some(parent), None) => parent.to_owned(),
         (None, None) => "<document>".to_owned(),
     }
+}
+
+/// The dotted key at byte `offset` of a TOML document, for parser errors that carry only a
+/// span (`duplicate key`, syntax errors): the table the offset lies in (array-of-tables
+/// entries by index, `lookup.gears[4]`), plus the key of its `key = value` line, or the
+/// header itself when the offset lies on a header (a table defined twice).
+pub(crate) fn key_at(doc: &str, offset: usize) -> Option<String> {
+    let offset = offset.min(doc.len());
+    let mut table = String::new();
+    let mut entries: Vec<(String, usize)> = Vec::new();
+    let mut start = 0;
+    for line in doc.split_inclusive('\n') {
+        let end = start + line.len();
+        let t = line.trim();
+        let header = header_of(t).map(|(name, array)| {
+            if !array {
+                return name;
+            }
+            let count = match entries.iter_mut().find(|(n, _)| *n == name) {
+                Some((_, c)) => {
+                    *c += 1;
+                    *c
+                }
+                None => {
+                    entries.push((name.clone(), 0));
+                    0
+                }
+            };
+            format!("{name}[{count}]")
+        });
+        let on_line = offset >= start && (offset < end || end == doc.len());
+        if let Some(h) = header {
+            table = h;
+            if on_line {
+                return Some(table);
+            }
+        } else if on_line {
+            let leaf = (!t.starts_with('#'))
+                .then(|| t.split_once('='))
+                .flatten()
+                .map(|(key, _)| {
+                    key.split('.')
+                        .map(|part| part.trim().trim_matches(|c| c == '"' || c == '\''))
+                        .collect::<Vec<_>>()
+                        .join(".")
+                })
+                .filter(|key| !key.is_empty());
+            return match (table.is_empty(), leaf) {
+                (true, leaf) => leaf,
+                (false, Some(leaf)) => Some(format!("{table}.{leaf}")),
+                (false, None) => Some(table),
+            };
+        }
+        start = end;
+    }
+    (!table.is_empty()).then_some(table)
+}
+
+/// The table name of a `[table]` or `[[array]]` header line (trimmed), and whether it is
+/// an array of tables.
+fn header_of(line: &str) -> Option<(String, bool)> {
+    let (inner, array) = match line.strip_prefix("[[") {
+        Some(rest) => (rest.split("]]").next()?, true),
+        None => (line.strip_prefix('[')?.split(']').next()?, false),
+    };
+    Some((inner.trim().to_owned(), array))
+}
+
+/// Rewords serde's integer-range messages (`invalid value: integer `-1`, expected usize`)
+/// into what is wrong with the value; other messages pass through.
+pub(crate) fn explain(message: &str) -> String {
+    let max = |ty: &str| match ty {
+        "u8" => Some(u64::from(u8::MAX)),
+        "u16" => Some(u64::from(u16::MAX)),
+        "u32" => Some(u64::from(u32::MAX)),
+        "u64" | "usize" => Some(u64::MAX),
+        _ => None,
+    };
+    if let Some(rest) = message.strip_prefix("invalid value: integer `")
+        && let Some((value, ty)) = rest.split_once("`, expected ")
+        && let Some(max) = max(ty)
+    {
+        return if value.starts_with('-') {
+            format!("must be a whole number >= 0, got {value}")
+        } else {
+            format!("must be a whole number in 0..={max}, got {value}")
+        };
+    }
+    message.to_owned()
 }
 
 fn invalid<T>(key: &str, reason: &str) -> Result<T, ConfigError> {

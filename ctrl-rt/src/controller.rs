@@ -53,11 +53,16 @@ pub struct ControllerStats {
 
 /// An actuator controller: measurements and references in, three motor voltages out.
 ///
-/// Implementations allocate in their constructor only; `update` runs on the real-time path.
+/// Implementations allocate in their constructor only; `update` and `reset` run on the
+/// real-time path and must not allocate.
 pub trait Controller {
     /// Which kind this is.
     fn kind(&self) -> ControllerKind;
-    /// Forget internal state (integrators, filters, previous plans), e.g. after a safe stop.
+    /// Forget internal state (integrators, filters, previous plans, the previous input), so
+    /// that the next [`Controller::update`] commands what a freshly built controller would
+    /// for the same input. The TCU calls it when the plant leaves its safe state (the motors
+    /// were unpowered, so nothing learned while they were is valid). Must not allocate.
+    /// Counters ([`Controller::stats`]) are kept.
     fn reset(&mut self);
     /// One control step: returns motor voltages `[clutch, select, shift]`, V, already
     /// limited to the supply voltage.

@@ -1,6 +1,32 @@
 //! The transmission control unit: supervisory layer plus an actuator controller.
+//!
+//! # The plant's safe state
+//!
+//! When the plant (the actuator power stage) enters its safe state it unpowers the motors
+//! and sets [`ipc_types::FAULT_SAFE_STATE`] in [`Sensors::fault_flags`]. Commands are then
+//! ignored, so a TCU that kept controlling would only wind up its integrators against
+//! actuators that cannot move, and count the outage against the shift. While the flag is
+//! set, [`Tcu::step`] therefore:
+//! - commands 0 V (what the plant applies anyway) and does not step the actuator
+//!   controller;
+//! - **holds the sequencer**: no phase transitions, no phase timeouts, no new shift
+//!   decisions and no abort recovery; references, phase and torque cut stay as they were
+//!   (the torque cut stays requested during a held shift: the sleeves may be between gears);
+//! - counts the tick ([`SafeStateStats::ticks`]).
+//!
+//! At the first step without the flag (the plant re-attached the controller) the TCU
+//! **resumes bumplessly**: the actuator controller is [reset](Controller::reset), so its
+//! first command is what a freshly built one would give for the measurements (the cascaded
+//! PID then starts its loops from the measured current, about 0 A after the unpowered
+//! hold, so the voltage starts near 0 V instead of at a wound-up limit); the sequencer
+//! continues the held phase with its timeout clock moved on by the outage and its settle
+//! timer restarted ([`Sequencer::resume`]); the schedule's interval timers are moved on
+//! likewise. An outage never aborts a shift by itself: a real TCU cannot blame a phase for
+//! time in which its actuators had no power, and the plant, which owns the safe state,
+//! decides when it ends. (A phase that still cannot finish once control is back times out
+//! as usual.)
 
-use ipc_types::{ACTUATORS, Sensors};
+use ipc_types::{ACTUATORS, FAULT_SAFE_STATE, Sensors};
 
 use crate::config::{ConfigError, CtrlConfig};
 use crate::controller::{ControlInput, Controller};
@@ -35,11 +61,24 @@ pub struct TcuOutput {
     pub reference_m: [f64; ACTUATORS],
 }
 
+/// What the TCU saw of the plant's safe state ([`ipc_types::FAULT_SAFE_STATE`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SafeStateStats {
+    /// Steps whose sensors carried the safe-state flag (answered with 0 V, sequence held).
+    pub ticks: u64,
+    /// Times the flag appeared (a step with it after one without, or at the first step).
+    pub entries: u64,
+    /// Times the TCU resumed control after the flag cleared (controller reset, sequence
+    /// continued).
+    pub resumptions: u64,
+}
+
 /// Supervisory controller (schedule + sequencer) driving an actuator controller.
 ///
 /// `C` is any [`Controller`]; `Box<dyn Controller>` works too. Time advances by `dt_s` per
 /// [`Tcu::step`] (no clock is read); step `k` runs at TCU time `sum(dt)` of the steps
-/// before it, starting at 0.
+/// before it, starting at 0. See the [module docs](self) for how it reacts to the plant's
+/// safe state.
 pub struct Tcu<C: Controller> {
     controller: C,
     sequencer: Sequencer,
@@ -54,6 +93,9 @@ pub struct Tcu<C: Controller> {
     shift_requests_refused: u64,
     abort_recovery_s: f64,
     abort_recoveries: u64,
+    in_safe_state: bool,
+    safe_state_since_s: f64,
+    safe_state: SafeStateStats,
 }
 
 impl<C: Controller> Tcu<C> {
@@ -82,6 +124,9 @@ impl<C: Controller> Tcu<C> {
             shift_requests_refused: 0,
             abort_recovery_s: config.sequencer.abort_recovery_s,
             abort_recoveries: 0,
+            in_safe_state: false,
+            safe_state_since_s: 0.0,
+            safe_state: SafeStateStats::default(),
         })
     }
 
@@ -113,6 +158,16 @@ impl<C: Controller> Tcu<C> {
     /// Times the TCU left an aborted safe state by itself (`sequencer.abort_recovery_s`).
     pub fn abort_recoveries(&self) -> u64 {
         self.abort_recoveries
+    }
+
+    /// Whether the last step saw the plant's safe-state flag (sequence held, 0 V commanded).
+    pub fn in_safe_state(&self) -> bool {
+        self.in_safe_state
+    }
+
+    /// Safe-state ticks, entries and resumptions seen so far.
+    pub fn safe_state_stats(&self) -> SafeStateStats {
+        self.safe_state
     }
 
     /// Shift requests the sequencer refused (e.g. a forced target equal to the engaged gear).
@@ -204,13 +259,61 @@ impl<C: Controller> Tcu<C> {
         }
     }
 
+    fn advance_time(&mut self, dt_s: f64) {
+        if dt_s.is_finite() && dt_s > 0.0 {
+            self.time_s += dt_s;
+        }
+    }
+
+    /// A step while the plant is in its safe state: 0 V, sequence held.
+    fn hold(&mut self, dt_s: f64) -> TcuOutput {
+        if !self.in_safe_state {
+            self.in_safe_state = true;
+            self.safe_state_since_s = self.time_s;
+            self.safe_state.entries += 1;
+        }
+        self.safe_state.ticks += 1;
+        let seq = self.sequencer.output();
+        self.advance_time(dt_s);
+        TcuOutput {
+            voltage_v: [0.0; ACTUATORS],
+            torque_cut: seq.torque_cut,
+            phase: seq.phase,
+            target_gear: seq.target_gear,
+            reference_m: seq.reference_m,
+        }
+    }
+
+    /// The first step after the safe state: forget the controller's state, continue the
+    /// held sequence with its timers moved on by the outage.
+    fn resume(&mut self, sensors: &Sensors) {
+        self.in_safe_state = false;
+        self.safe_state.resumptions += 1;
+        let (since, now) = (self.safe_state_since_s, self.time_s);
+        self.sequencer.resume(sensors, since, now);
+        // The schedule's interval and abort-recovery timers count controlled time only.
+        let held_s = now - since.max(self.last_shift_end_s);
+        if held_s.is_finite() && held_s > 0.0 {
+            self.last_shift_end_s += held_s;
+        }
+        self.controller.reset();
+    }
+
     /// One TCU step: shift decision, sequencer, actuator controller. `dt_s` is the control
-    /// period (also the time by which the TCU clock advances).
+    /// period (also the time by which the TCU clock advances). While `sensors` carry
+    /// [`ipc_types::FAULT_SAFE_STATE`] the step commands 0 V and holds the sequence (see the
+    /// [module docs](self)).
     pub fn step(&mut self, sensors: &Sensors, dt_s: f64) -> TcuOutput {
         if !self.sequencer.is_initialized() {
             self.sequencer.initialize(sensors);
         }
         self.schedule.update_pedal(sensors.accel_pedal, dt_s);
+        if sensors.fault_flags & FAULT_SAFE_STATE != 0 {
+            return self.hold(dt_s);
+        }
+        if self.in_safe_state {
+            self.resume(sensors);
+        }
         self.recover_from_abort(sensors);
         self.decide(sensors);
         let before = self.log.completed() + self.log.aborted();
@@ -232,9 +335,7 @@ impl<C: Controller> Tcu<C> {
                 0.0
             }
         });
-        if dt_s.is_finite() && dt_s > 0.0 {
-            self.time_s += dt_s;
-        }
+        self.advance_time(dt_s);
         TcuOutput {
             voltage_v,
             torque_cut: seq.torque_cut,

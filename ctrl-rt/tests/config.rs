@@ -138,3 +138,84 @@ fn default_gains_follow_the_stated_tuning_rules() {
         }
     }
 }
+
+fn error_message(toml_text: &str) -> String {
+    CtrlConfig::from_toml_str(toml_text)
+        .expect_err("expected an error")
+        .to_string()
+}
+
+#[test]
+fn duplicate_keys_are_named() {
+    // A key set twice in a table.
+    let text = replace_once(
+        DEFAULT_CTRL_TOML,
+        "shift_log_capacity = 1024\n",
+        "shift_log_capacity = 1024\nshift_log_capacity = 2048\n",
+    );
+    assert_eq!(error_key(&text), "sequencer.shift_log_capacity");
+    let message = error_message(&text);
+    assert_eq!(message, "sequencer.shift_log_capacity: duplicate key");
+    // A key set twice in the third entry of an array of tables.
+    let text = replace_once(
+        DEFAULT_CTRL_TOML,
+        "select_m = 0.018\n",
+        "select_m = 0.018\nselect_m = 0.019\n",
+    );
+    assert_eq!(error_key(&text), "lookup.gears[2].select_m");
+    // A table defined twice.
+    let text = format!("{DEFAULT_CTRL_TOML}\n[sequencer.timeout]\nselect_s = 1.0\n");
+    assert_eq!(error_key(&text), "sequencer.timeout");
+    assert!(error_message(&text).contains("duplicate"));
+}
+
+#[test]
+fn negative_value_for_an_unsigned_key_names_the_key_and_the_problem() {
+    let text = replace_once(
+        DEFAULT_CTRL_TOML,
+        "shift_log_capacity = 1024",
+        "shift_log_capacity = -1",
+    );
+    assert_eq!(error_key(&text), "sequencer.shift_log_capacity");
+    assert_eq!(
+        error_message(&text),
+        "sequencer.shift_log_capacity: must be a whole number >= 0, got -1"
+    );
+}
+
+#[test]
+fn huge_shift_log_capacity_is_refused_before_allocating() {
+    for huge in ["100000000000000", "18446744073709551615", "100001"] {
+        let text = replace_once(
+            DEFAULT_CTRL_TOML,
+            "shift_log_capacity = 1024",
+            &format!("shift_log_capacity = {huge}"),
+        );
+        assert_eq!(error_key(&text), "sequencer.shift_log_capacity", "{huge}");
+        let message = error_message(&text);
+        assert_eq!(
+            message,
+            format!(
+                "sequencer.shift_log_capacity: must be in [1, 100000] (records allocated at \
+                 start-up), got {huge}"
+            )
+        );
+    }
+    // Not a whole number at all (TOML reads 1e14 as a float).
+    let text = replace_once(
+        DEFAULT_CTRL_TOML,
+        "shift_log_capacity = 1024",
+        "shift_log_capacity = 1e14",
+    );
+    assert_eq!(error_key(&text), "sequencer.shift_log_capacity");
+    // The bound itself is accepted.
+    let text = replace_once(
+        DEFAULT_CTRL_TOML,
+        "shift_log_capacity = 1024",
+        &format!(
+            "shift_log_capacity = {}",
+            ctrl_rt::config::MAX_SHIFT_LOG_CAPACITY
+        ),
+    );
+    CtrlConfig::from_toml_str(&text).expect("maximum capacity accepted");
+}

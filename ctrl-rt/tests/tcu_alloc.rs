@@ -1,38 +1,19 @@
-//! The TCU's per-step path (schedule, sequencer, shift log, cascaded PID) does not allocate
-//! after construction. Own test binary: it installs a counting global allocator.
+//! The TCU's per-step path (schedule, sequencer, shift log, cascaded PID, the safe-state
+//! hold and resume) does not allocate after construction. Own test binary: it installs a
+//! counting global allocator (counting per thread).
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
-
 use common::KinematicAmt;
-use ctrl_rt::{CascadedPid, CtrlConfig, ShiftPhase, Tcu, TcuMode};
+use common::gearbox::{DT, Gearbox};
+use ctrl_rt::mpc::{FrozenClock, MpcConfig, MpcController};
+use ctrl_rt::{CascadedPid, Controller, CtrlConfig, ShiftPhase, Tcu, TcuMode};
+use hil_rt::alloc::{CountingAllocator, thread_allocations};
+use ipc_types::FAULT_SAFE_STATE;
 
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards to the system allocator unchanged; only counts calls.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
+// Counted per thread, so tests running in parallel do not see each other's allocations.
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 #[test]
 fn tcu_steps_do_not_allocate() {
@@ -42,7 +23,7 @@ fn tcu_steps_do_not_allocate() {
     let mut amt = KinematicAmt::in_gear(&config, 1);
     amt.rate_m_per_s = [0.2; 3];
     let mut phases_seen = [false; 7];
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = thread_allocations();
     // 0 -> 20 -> 0 m/s: every upshift and downshift, each logged.
     for k in 0..60_000_u32 {
         let t = f64::from(k) * 1.0e-3;
@@ -55,7 +36,7 @@ fn tcu_steps_do_not_allocate() {
         phases_seen[out.phase as usize] = true;
         amt.step(&out.reference_m, 1.0e-3);
     }
-    let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    let allocations = thread_allocations() - before;
     assert_eq!(allocations, 0);
     assert!(
         tcu.shift_log().completed() >= 8,
@@ -63,4 +44,53 @@ fn tcu_steps_do_not_allocate() {
         tcu.shift_log().completed()
     );
     assert!(phases_seen[ShiftPhase::ShiftIn as usize]);
+}
+
+/// Entering the plant's safe state, holding, and resuming (which resets the controller)
+/// allocate nothing: a 1 -> 2 shift on the test gearbox with an outage in every phase.
+#[test]
+fn safe_state_hold_and_resume_do_not_allocate() {
+    let config = CtrlConfig::default_embedded().expect("config");
+    let pid = CascadedPid::new(&config).expect("pid");
+    let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 2 }, pid).expect("tcu");
+    let mut gearbox = Gearbox::new(&config);
+    let before = thread_allocations();
+    let mut phase_outages = [false; 7];
+    for _ in 0..20_000 {
+        let mut sensors = gearbox.sensors();
+        let phase = tcu.phase();
+        let flag = !phase_outages[phase as usize] && tcu.time_s() > 0.01;
+        if flag {
+            sensors.fault_flags |= FAULT_SAFE_STATE;
+        }
+        let out = tcu.step(&sensors, DT);
+        // One 50 ms outage per phase, from its first step.
+        if flag && tcu.safe_state_stats().ticks.is_multiple_of(50) {
+            phase_outages[phase as usize] = true;
+        }
+        gearbox.step(if flag { &[0.0; 3] } else { &out.voltage_v });
+        if out.phase == ShiftPhase::Idle && tcu.shift_log().completed() == 1 {
+            break;
+        }
+    }
+    let allocations = thread_allocations() - before;
+    assert_eq!(allocations, 0);
+    let stats = tcu.safe_state_stats();
+    assert!(stats.resumptions >= 5, "{stats:?}");
+    assert_eq!(tcu.shift_log().completed(), 1);
+}
+
+/// The MPC's reset allocates nothing either.
+#[test]
+fn controller_resets_do_not_allocate() {
+    let config = CtrlConfig::default_embedded().expect("config");
+    let mut pid = CascadedPid::new(&config).expect("pid");
+    let mpc_config = MpcConfig::default_config().expect("mpc config");
+    let mut mpc = MpcController::new(&mpc_config, Box::new(FrozenClock)).expect("mpc");
+    let before = thread_allocations();
+    for _ in 0..100 {
+        pid.reset();
+        mpc.reset();
+    }
+    assert_eq!(thread_allocations() - before, 0);
 }

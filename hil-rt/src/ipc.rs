@@ -24,28 +24,47 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{NodeBuilder, NodeName, ServiceName, SignalHandlingMode, ipc};
 use ipc_types::{ActuatorCommand, Heartbeat, PlantState, RunControl, ServiceNames};
 
+use crate::clock::{monotonic_now_ns, ns_to_timespec};
+
 /// The node type both processes use.
 pub type Node = iceoryx2::node::Node<ipc::Service>;
 
 /// An iceoryx2 operation failed.
 #[derive(Debug, thiserror::Error)]
-#[error("iceoryx2: {what}: {message}")]
-pub struct IpcError {
-    /// What was being done (names the service).
-    pub what: String,
-    /// The iceoryx2 error.
-    pub message: String,
+pub enum IpcError {
+    /// An operation of iceoryx2 (or of the wait on its event socket) failed.
+    #[error("iceoryx2: {what}: {message}")]
+    Failed {
+        /// What was being done (names the service).
+        what: String,
+        /// The error iceoryx2 (or the OS) gave.
+        message: String,
+    },
+    /// Another process already holds this role under the same run prefix (one plant and
+    /// one controller per run).
+    #[error(
+        "another {role} is already attached to service {service}: one plant and one \
+         controller per run prefix (use a different --run-prefix, or stop the other process)"
+    )]
+    AlreadyAttached {
+        /// `plant` or `controller`.
+        role: &'static str,
+        /// The service whose single publisher slot is taken.
+        service: String,
+    },
 }
 
 fn err(what: impl Into<String>, e: impl core::fmt::Debug) -> IpcError {
-    IpcError {
+    IpcError::Failed {
         what: what.into(),
         message: format!("{e:?}"),
     }
 }
 
-/// Publishers per service: the live one plus a dead or restarting one until cleanup.
-const MAX_PUBLISHERS: usize = 4;
+/// Publishers per service: exactly one, so a second plant or a second controller under the
+/// same run prefix is refused when it opens its ports (a dead one is cleaned up first by
+/// [`create_node`], so a restarted controller still attaches).
+const MAX_PUBLISHERS: usize = 1;
 /// Subscribers per service: likewise.
 const MAX_SUBSCRIBERS: usize = 4;
 /// Samples a subscriber buffers; older ones are overwritten (safe overflow).
@@ -53,9 +72,16 @@ const BUFFER_SIZE: usize = 8;
 /// Nodes per service: plant, controller, a restarted controller, leftovers.
 const MAX_NODES: usize = 8;
 
-/// Shortest event wait handed to iceoryx2: its waits set `SO_RCVTIMEO` in whole
-/// microseconds, and a zero timeout would mean no timeout at all.
-pub const MIN_EVENT_WAIT: Duration = Duration::from_micros(1);
+/// What a wait on an event found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WaitOutcome {
+    /// At least one notification arrived (the data is then read from the subscriber).
+    Notified,
+    /// The deadline passed without a notification.
+    DeadlineReached,
+    /// A signal interrupted the wait (the caller checks its shutdown flag).
+    Interrupted,
+}
 
 /// Creates this process's node (iceoryx2's own signal handling off: we use
 /// [`crate::shutdown`]) after cleaning up dead nodes' resources.
@@ -100,15 +126,26 @@ where
         .map_err(|e| err(format!("opening {name}"), e))
 }
 
-fn publisher<T>(node: &Node, name: &str) -> Result<Publisher<ipc::Service, T, ()>, IpcError>
+fn publisher<T>(
+    node: &Node,
+    name: &str,
+    role: &'static str,
+) -> Result<Publisher<ipc::Service, T, ()>, IpcError>
 where
     T: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static,
 {
+    use iceoryx2::port::publisher::PublisherCreateError;
     pubsub::<T>(node, name)?
         .publisher_builder()
         .max_loaned_samples(2)
         .create()
-        .map_err(|e| err(format!("publisher on {name}"), e))
+        .map_err(|e| match e {
+            PublisherCreateError::ExceedsMaxSupportedPublishers => IpcError::AlreadyAttached {
+                role,
+                service: name.to_owned(),
+            },
+            e => err(format!("publisher on {name}"), e),
+        })
 }
 
 fn subscriber<T>(node: &Node, name: &str) -> Result<Subscriber<ipc::Service, T, ()>, IpcError>
@@ -149,22 +186,61 @@ fn listener(node: &Node, name: &str) -> Result<Listener<ipc::Service>, IpcError>
         .map_err(|e| err(format!("listener on {name}"), e))
 }
 
-/// Waits on `listener` for up to `timeout`, discarding the event ids (they only wake us).
+/// Waits on `listener` until `deadline_ns` (`CLOCK_MONOTONIC`) or a notification, and
+/// discards the event ids (they only wake us).
 ///
-/// A signal (Ctrl-C, the launcher's SIGTERM) interrupting the wait is a wake-up like any
-/// other, not an error: the caller's loop then sees its shutdown flag and stops cleanly,
-/// writing its report.
-///
-/// The timeout is at least [`MIN_EVENT_WAIT`]: iceoryx2 0.10 waits on a Unix datagram socket
-/// with `SO_RCVTIMEO` in whole microseconds, and a timeout under 1 us becomes zero, which the
-/// kernel reads as "no timeout": the wait would then block until the next event, forever if
-/// the peer is dead (seen: a plant hung after its controller was killed, because its last
-/// wait of a tick window had a few hundred nanoseconds left).
-fn wait_event(listener: &Listener<ipc::Service>, timeout: Duration) -> Result<(), IpcError> {
-    match listener.timed_wait(|_| {}, timeout.max(MIN_EVENT_WAIT)) {
-        Ok(_) | Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(()),
-        Err(e) => Err(err("waiting for an event", e)),
+/// Precise to the timer slack, whatever the kernel's HZ: iceoryx2's own `timed_wait` sleeps
+/// in `recvfrom` with `SO_RCVTIMEO`, which the kernel rounds up to whole scheduler ticks
+/// (4 ms at HZ = 250: a requested 780 us wait slept 8 ms). Here the listener's socket is
+/// polled with `ppoll`, whose timeout is an hrtimer, and only then drained without blocking.
+/// A signal (Ctrl-C, the launcher's SIGTERM) is reported as [`WaitOutcome::Interrupted`],
+/// not as an error, so the caller stops cleanly and writes its report. Allocation-free.
+fn wait_event_until(
+    listener: &Listener<ipc::Service>,
+    deadline_ns: u64,
+) -> Result<WaitOutcome, IpcError> {
+    use iceoryx2::prelude::FileDescriptorBased;
+    // SAFETY: the descriptor belongs to the listener, which outlives this call; it is only
+    // polled, never stored or closed.
+    let fd = unsafe { listener.file_descriptor().native_handle() };
+    loop {
+        match listener.try_wait(|_| {}) {
+            Ok(0) => {}
+            Ok(_) => return Ok(WaitOutcome::Notified),
+            Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => {
+                return Ok(WaitOutcome::Interrupted);
+            }
+            Err(e) => return Err(err("reading an event", e)),
+        }
+        let now = monotonic_now_ns();
+        if now >= deadline_ns {
+            return Ok(WaitOutcome::DeadlineReached);
+        }
+        let timeout = ns_to_timespec(deadline_ns - now);
+        let mut pfd = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: one valid pollfd; `timeout` is a valid relative timespec; no signal mask.
+        let rc = unsafe { libc::ppoll(&mut pfd, 1, &timeout, core::ptr::null()) };
+        if rc < 0 {
+            let e = std::io::Error::last_os_error();
+            if e.raw_os_error() == Some(libc::EINTR) {
+                return Ok(WaitOutcome::Interrupted);
+            }
+            return Err(err("polling the event socket", e));
+        }
     }
+}
+
+/// [`wait_event_until`] for a relative timeout.
+fn wait_event(
+    listener: &Listener<ipc::Service>,
+    timeout: Duration,
+) -> Result<WaitOutcome, IpcError> {
+    let timeout_ns = u64::try_from(timeout.as_nanos()).unwrap_or(u64::MAX);
+    wait_event_until(listener, monotonic_now_ns().saturating_add(timeout_ns))
 }
 
 /// Drains `subscriber`, returning the newest sample if any.
@@ -199,8 +275,9 @@ impl PlantPorts {
     pub fn open(names: &ServiceNames) -> Result<Self, IpcError> {
         let node = create_node("plant-rt")?;
         Ok(Self {
-            state: publisher(&node, &names.state)?,
-            control: publisher(&node, &names.control)?,
+            // The state publisher first: a second plant is refused before it touches anything.
+            state: publisher(&node, &names.state, "plant")?,
+            control: publisher(&node, &names.control, "plant")?,
             command: subscriber(&node, &names.command)?,
             heartbeat: subscriber(&node, &names.heartbeat)?,
             state_event: notifier(&node, &names.state_event)?,
@@ -247,8 +324,14 @@ impl PlantPorts {
 
     /// Blocks until a command event or `timeout` (commands are then read with
     /// [`PlantPorts::receive_command`]).
-    pub fn wait_command_event(&self, timeout: Duration) -> Result<(), IpcError> {
+    pub fn wait_command_event(&self, timeout: Duration) -> Result<WaitOutcome, IpcError> {
         wait_event(&self.command_event, timeout)
+    }
+
+    /// Blocks until a command event or `deadline_ns` on `CLOCK_MONOTONIC`, precise to the
+    /// timer slack (see [`PlantPorts::wait_command_event`]).
+    pub fn wait_command_until(&self, deadline_ns: u64) -> Result<WaitOutcome, IpcError> {
+        wait_event_until(&self.command_event, deadline_ns)
     }
 
     /// The newest heartbeat, if any arrived since the last call.
@@ -277,8 +360,8 @@ impl CtrlPorts {
         Ok(Self {
             state: subscriber(&node, &names.state)?,
             control: subscriber(&node, &names.control)?,
-            command: publisher(&node, &names.command)?,
-            heartbeat: publisher(&node, &names.heartbeat)?,
+            command: publisher(&node, &names.command, "controller")?,
+            heartbeat: publisher(&node, &names.heartbeat, "controller")?,
             command_event: notifier(&node, &names.command_event)?,
             state_event: listener(&node, &names.state_event)?,
             sent: Cell::new(0),
@@ -301,7 +384,7 @@ impl CtrlPorts {
     }
 
     /// Blocks until a state event or `timeout`.
-    pub fn wait_state_event(&self, timeout: Duration) -> Result<(), IpcError> {
+    pub fn wait_state_event(&self, timeout: Duration) -> Result<WaitOutcome, IpcError> {
         wait_event(&self.state_event, timeout)
     }
 
@@ -358,5 +441,85 @@ mod tests {
             .recv_timeout(Duration::from_secs(30))
             .expect("watchdog: a sub-microsecond wait blocked");
         assert!(result.is_ok(), "{result:?}");
+    }
+
+    /// A wait with a deadline comes back with `DeadlineReached`, never before the deadline,
+    /// when nothing notifies (how close to the deadline it returns is measured by the bench,
+    /// not asserted here).
+    #[test]
+    fn a_deadline_wait_returns_at_the_deadline_not_before() {
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            let result = (|| -> Result<Vec<(u64, u64, WaitOutcome)>, IpcError> {
+                let node = create_node("hil-rt-test")?;
+                let name = format!("hil-rt-test-deadline-{}", std::process::id());
+                let listener = listener(&node, &name)?;
+                let mut seen = Vec::new();
+                for wait_us in [50_u64, 780, 3_000] {
+                    let deadline = monotonic_now_ns() + wait_us * 1_000;
+                    let outcome = wait_event_until(&listener, deadline)?;
+                    seen.push((deadline, monotonic_now_ns(), outcome));
+                }
+                Ok(seen)
+            })();
+            let _ = tx.send(result);
+        });
+        let seen = rx
+            .recv_timeout(Duration::from_secs(30))
+            .expect("watchdog: a deadline wait blocked")
+            .expect("ipc");
+        for (deadline, returned, outcome) in seen {
+            assert_eq!(outcome, WaitOutcome::DeadlineReached);
+            assert!(
+                returned >= deadline,
+                "returned {returned} < deadline {deadline}"
+            );
+        }
+    }
+
+    /// A notification ends the wait long before its deadline.
+    #[test]
+    fn a_notification_ends_a_deadline_wait() {
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            let result = (|| -> Result<WaitOutcome, IpcError> {
+                let node = create_node("hil-rt-test")?;
+                let name = format!("hil-rt-test-notify-{}", std::process::id());
+                let listener = listener(&node, &name)?;
+                let notifier = notifier(&node, &name)?;
+                notifier.notify().map_err(|e| err("notify", e))?;
+                wait_event_until(&listener, monotonic_now_ns() + 20_000_000_000)
+            })();
+            let _ = tx.send(result);
+        });
+        let outcome = rx
+            .recv_timeout(Duration::from_secs(10))
+            .expect("watchdog: the notification did not end the wait");
+        assert_eq!(outcome.expect("ipc"), WaitOutcome::Notified);
+    }
+
+    /// One plant and one controller per run prefix: the second of a role is refused with
+    /// an error that says so; once the first is gone the role can be taken again.
+    #[test]
+    fn a_second_plant_or_controller_is_refused() {
+        let prefix = format!("hil-rt-single-{}", std::process::id());
+        let names = ServiceNames::new(&prefix).expect("prefix");
+        let plant = PlantPorts::open(&names).expect("first plant");
+        let ctrl = CtrlPorts::open(&names).expect("first controller");
+        match PlantPorts::open(&names) {
+            Err(IpcError::AlreadyAttached { role, .. }) => assert_eq!(role, "plant"),
+            Err(e) => panic!("wrong error for a second plant: {e}"),
+            Ok(_) => panic!("a second plant was accepted"),
+        }
+        match CtrlPorts::open(&names) {
+            Err(e @ IpcError::AlreadyAttached { .. }) => {
+                assert!(e.to_string().contains("controller"), "{e}");
+            }
+            Err(e) => panic!("wrong error for a second controller: {e}"),
+            Ok(_) => panic!("a second controller was accepted"),
+        }
+        drop(ctrl);
+        CtrlPorts::open(&names).expect("the controller role is free again");
+        drop(plant);
     }
 }

@@ -10,13 +10,17 @@
 //! - [`rt`]: SCHED_FIFO, CPU pinning, mlockall, `/dev/cpu_dma_latency`, each reporting
 //!   whether it took effect;
 //! - [`timing`]: HdrHistogram deadline accounting, miss causes and `.hlog` output;
+//! - [`safety`]: the plant's safety logic (hold, safe state, watchdog, overrun policy), pure;
+//! - [`process`]: the exit-code table of all three executables and process liveness;
 //! - [`shutdown`]: the Ctrl-C / SIGTERM flag; [`alloc`]: a counting allocator for tests.
 
 pub mod alloc;
 pub mod clock;
 pub mod ipc;
 pub mod node_config;
+pub mod process;
 pub mod rt;
+pub mod safety;
 pub mod shutdown;
 pub mod ticker;
 pub mod timing;
@@ -27,6 +31,6 @@ pub use shutdown::ShutdownFlag;
 pub use ticker::{TickWake, Ticker};
 pub use timing::{DeadlineBudget, DeadlineSummary, Metric, MissCause, TimingStats};
 pub use trajectory::{
-    TRAJECTORY_HEADER, TrajectoryBuffer, TrajectoryError, TrajectoryRow, TrajectorySummary,
-    TrajectoryWriter,
+    STREAM_QUEUE_ROWS, StreamFull, TRAJECTORY_HEADER, TrajectoryError, TrajectoryRow,
+    TrajectoryStream, TrajectorySummary, TrajectoryWriter,
 };

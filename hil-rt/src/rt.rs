@@ -30,14 +30,17 @@ pub struct RtOptions {
     pub mlockall: bool,
     /// Hold `/dev/cpu_dma_latency` at 0 µs while the guard lives.
     pub cpu_dma_latency_zero: bool,
+    /// Set the thread's timer slack to its minimum (1 ns, `PR_SET_TIMERSLACK`). Without it a
+    /// `SCHED_OTHER` thread's timed sleeps end up to the default 50 µs late.
+    pub min_timer_slack: bool,
 }
 
 /// Whether one setting was asked for and whether it took effect.
-#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct RtSettingReport {
     /// Setting name as used in reports (`sched_fifo`, `cpu_pin`, `mlockall`,
-    /// `cpu_dma_latency`).
-    pub name: &'static str,
+    /// `cpu_dma_latency`, `timer_slack`).
+    pub name: String,
     /// The caller asked for it.
     pub requested: bool,
     /// It is in effect now.
@@ -70,7 +73,7 @@ impl RtGuard {
 ///
 /// Call it once, from the thread that will run the tick loop, before the loop starts.
 pub fn apply(options: &RtOptions) -> RtGuard {
-    let mut reports = Vec::with_capacity(4);
+    let mut reports = Vec::with_capacity(5);
 
     reports.push(match options.fifo_priority {
         None => not_requested("sched_fifo"),
@@ -141,9 +144,32 @@ pub fn apply(options: &RtOptions) -> RtGuard {
         not_requested("cpu_dma_latency")
     });
 
+    reports.push(if options.min_timer_slack {
+        set_min_timer_slack()
+    } else {
+        not_requested("timer_slack")
+    });
+
     RtGuard {
         reports,
         _dma_latency: dma_latency,
+    }
+}
+
+/// Sets the calling thread's timer slack to 1 ns (the kernel's minimum; 0 would mean "the
+/// default") and reads it back.
+fn set_min_timer_slack() -> RtSettingReport {
+    // SAFETY: prctl with integer arguments only.
+    let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
+    if rc != 0 {
+        return failed("timer_slack", std::io::Error::last_os_error().to_string());
+    }
+    // SAFETY: as above; PR_GET_TIMERSLACK returns the slack in ns.
+    let now = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
+    if now == 1 {
+        ok("timer_slack", "1 ns".to_owned())
+    } else {
+        failed("timer_slack", format!("asked for 1 ns, reads {now} ns"))
     }
 }
 
@@ -158,7 +184,7 @@ fn hold_cpu_dma_latency_zero() -> std::io::Result<File> {
 
 fn not_requested(name: &'static str) -> RtSettingReport {
     RtSettingReport {
-        name,
+        name: name.to_owned(),
         requested: false,
         applied: false,
         detail: "not requested".to_owned(),
@@ -167,7 +193,7 @@ fn not_requested(name: &'static str) -> RtSettingReport {
 
 fn ok(name: &'static str, detail: String) -> RtSettingReport {
     RtSettingReport {
-        name,
+        name: name.to_owned(),
         requested: true,
         applied: true,
         detail,
@@ -176,7 +202,7 @@ fn ok(name: &'static str, detail: String) -> RtSettingReport {
 
 fn failed(name: &'static str, detail: String) -> RtSettingReport {
     RtSettingReport {
-        name,
+        name: name.to_owned(),
         requested: true,
         applied: false,
         detail,
@@ -197,12 +223,34 @@ mod tests {
     use super::*;
 
     #[test]
-    fn nothing_requested_reports_four_unapplied_settings() {
+    fn min_timer_slack_reads_back_as_one_nanosecond() {
+        std::thread::spawn(|| {
+            let guard = apply(&RtOptions {
+                min_timer_slack: true,
+                ..RtOptions::default()
+            });
+            assert!(guard.applied("timer_slack"), "{:?}", guard.reports());
+            // SAFETY: prctl with integer arguments only.
+            let now = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
+            assert_eq!(now, 1);
+        })
+        .join()
+        .unwrap();
+    }
+
+    #[test]
+    fn nothing_requested_reports_five_unapplied_settings() {
         let guard = apply(&RtOptions::default());
-        let names: Vec<_> = guard.reports().iter().map(|r| r.name).collect();
+        let names: Vec<_> = guard.reports().iter().map(|r| r.name.as_str()).collect();
         assert_eq!(
             names,
-            ["sched_fifo", "cpu_pin", "mlockall", "cpu_dma_latency"]
+            [
+                "sched_fifo",
+                "cpu_pin",
+                "mlockall",
+                "cpu_dma_latency",
+                "timer_slack"
+            ]
         );
         assert!(guard.reports().iter().all(|r| !r.requested && !r.applied));
     }

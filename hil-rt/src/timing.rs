@@ -1,6 +1,6 @@
 //! Deadline accounting: per-tick latency histograms and the causes of deadline misses.
 //!
-//! Five quantities are recorded per tick, all in ns on `CLOCK_MONOTONIC` (system-wide, so
+//! Six quantities are recorded per tick, all in ns on `CLOCK_MONOTONIC` (system-wide, so
 //! differences across the two processes are meaningful):
 //!
 //! | metric | from | to |
@@ -10,11 +10,26 @@
 //! | `compute` | controller has state | controller has the command |
 //! | `command_transport` | controller publishes command | plant has it |
 //! | `turnaround` | plant publishes state | plant has the command |
+//! | `execution` | the plant's own work in a tick (publish, log, step), waits excluded | |
 //!
-//! A deadline miss (no answer to the state in time) is attributed to one cause, checked in
-//! this order: the controller's compute time exceeded its budget; the plant woke up late
-//! enough to eat the controller's window; otherwise transport (which includes the controller
-//! thread's own wake-up). A miss whose command never arrives is counted as `no_command`.
+//! **The miss definition.** An answer is on time if and only if the plant received it by
+//! the end of its command window (`deadline + window`); otherwise the tick is a deadline
+//! miss, even when the answer is already waiting in the queue by the time the plant looks.
+//! A miss is attributed to one cause, checked in this order:
+//! 1. `compute_over_budget`: the controller's compute time exceeded its budget;
+//! 2. `late_wakeup`: the plant woke up late enough to eat the controller's window;
+//! 3. `transport`: the command was published after the window end (the time went into
+//!    state transport and the controller's own wake-up);
+//! 4. `late_receive`: the command was published in time but the plant received it after the
+//!    window end (the plant's own wait overshot, or it was preempted);
+//! 5. `no_command`: the answer never arrived;
+//! 6. `plant_overrun`: the plant itself came back a whole period or more late and skipped
+//!    deadlines; one per skipped deadline (Simulink Real-Time and dSPACE call it an
+//!    overrun). Overruns are counted first of all in the reports.
+//!
+//! Beside the percentiles the summary keeps the longest run of consecutive misses, a
+//! histogram of run lengths, the worst tick, and the plant's execution time against its
+//! budget (the period).
 //!
 //! Recording never allocates: the histograms are sized at construction and values beyond
 //! their range are clamped to the top and counted.
@@ -32,7 +47,10 @@ pub const HISTOGRAM_MAX_NS: u64 = 10_000_000_000;
 pub const HISTOGRAM_SIGFIG: u8 = 3;
 
 /// One of the recorded latencies.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "snake_case")]
 #[repr(usize)]
 pub enum Metric {
     /// Plant tick deadline → plant thread running.
@@ -45,15 +63,21 @@ pub enum Metric {
     CommandTransport = 3,
     /// Plant publish → plant receive of the answer.
     Turnaround = 4,
+    /// The plant's own work in one tick, waits excluded (task execution time).
+    Execution = 5,
 }
 
+/// Number of metrics.
+pub const METRIC_COUNT: usize = 6;
+
 /// All metrics in report order.
-pub const METRICS: [Metric; 5] = [
+pub const METRICS: [Metric; METRIC_COUNT] = [
     Metric::WakeLateness,
     Metric::StateTransport,
     Metric::Compute,
     Metric::CommandTransport,
     Metric::Turnaround,
+    Metric::Execution,
 ];
 
 impl Metric {
@@ -65,31 +89,45 @@ impl Metric {
             Metric::Compute => "compute",
             Metric::CommandTransport => "command_transport",
             Metric::Turnaround => "turnaround",
+            Metric::Execution => "execution",
         }
     }
 }
 
 /// Why a deadline was missed.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "snake_case")]
 #[repr(usize)]
 pub enum MissCause {
     /// The controller's compute time exceeded its budget.
     ComputeOverBudget = 0,
     /// The plant woke up later than its lateness budget, so the state went out late.
     LateWakeup = 1,
-    /// Neither of the above: the time went into transport (including the controller's
-    /// wake-up on the state).
+    /// The command was published after the window end: the time went into transport
+    /// (including the controller's wake-up on the state).
     Transport = 2,
+    /// The command was published in time but received after the window end (the plant's
+    /// wait overshot or the plant was preempted).
+    LateReceive = 3,
     /// The answer never arrived (controller gone or silent).
-    NoCommand = 3,
+    NoCommand = 4,
+    /// The plant skipped the deadline itself: it came back a period or more late.
+    PlantOverrun = 5,
 }
 
+/// Number of miss causes.
+pub const MISS_CAUSE_COUNT: usize = 6;
+
 /// All causes in report order.
-pub const MISS_CAUSES: [MissCause; 4] = [
+pub const MISS_CAUSES: [MissCause; MISS_CAUSE_COUNT] = [
     MissCause::ComputeOverBudget,
     MissCause::LateWakeup,
     MissCause::Transport,
+    MissCause::LateReceive,
     MissCause::NoCommand,
+    MissCause::PlantOverrun,
 ];
 
 impl MissCause {
@@ -99,7 +137,9 @@ impl MissCause {
             MissCause::ComputeOverBudget => "compute_over_budget",
             MissCause::LateWakeup => "late_wakeup",
             MissCause::Transport => "transport",
+            MissCause::LateReceive => "late_receive",
             MissCause::NoCommand => "no_command",
+            MissCause::PlantOverrun => "plant_overrun",
         }
     }
 }
@@ -114,15 +154,51 @@ pub struct DeadlineBudget {
 }
 
 impl DeadlineBudget {
-    /// The cause of a miss whose late answer reported `compute_ns`, given the plant's wake-up
-    /// lateness on the tick that published the state.
-    pub fn classify(&self, compute_ns: u64, wake_lateness_ns: u64) -> MissCause {
+    /// The cause of a miss whose late answer reported `compute_ns` and was published at
+    /// `command_publish_ns`, given the plant's wake-up lateness on the tick that published
+    /// the state and that tick's window end (see the module docs for the order).
+    pub fn classify(
+        &self,
+        compute_ns: u64,
+        wake_lateness_ns: u64,
+        command_publish_ns: u64,
+        window_end_ns: u64,
+    ) -> MissCause {
         if compute_ns > self.compute_ns {
             MissCause::ComputeOverBudget
         } else if wake_lateness_ns > self.wake_lateness_ns {
             MissCause::LateWakeup
-        } else {
+        } else if command_publish_ns > window_end_ns {
             MissCause::Transport
+        } else {
+            MissCause::LateReceive
+        }
+    }
+}
+
+/// Upper bounds (inclusive) of the miss-run-length histogram's bins; the last bin holds
+/// every longer run.
+pub const MISS_RUN_BIN_UPPER: [u64; 8] = [1, 2, 3, 4, 8, 16, 64, u64::MAX];
+/// Labels of the miss-run-length bins, for reports.
+pub const MISS_RUN_BIN_LABELS: [&str; 8] = ["1", "2", "3", "4", "5-8", "9-16", "17-64", ">64"];
+
+/// The worst tick of a kind, for the report.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct WorstTick {
+    /// Plant tick index.
+    pub tick: u64,
+    /// Simulated time of the tick, s.
+    pub sim_time_s: f64,
+    /// How late, ns (past the window end for answers; past the deadline for wake-ups).
+    pub lateness_ns: u64,
+    /// The cause, when it was a miss.
+    pub cause: Option<MissCause>,
+}
+
+impl WorstTick {
+    fn keep_worse(slot: &mut Option<WorstTick>, candidate: WorstTick) {
+        if slot.is_none_or(|w| candidate.lateness_ns > w.lateness_ns) {
+            *slot = Some(candidate);
         }
     }
 }
@@ -144,10 +220,10 @@ pub enum TimingError {
 }
 
 /// Percentiles and counts of one metric, ns.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MetricSummary {
     /// Metric name.
-    pub name: &'static str,
+    pub name: Metric,
     /// Samples recorded.
     pub count: u64,
     /// Median, ns.
@@ -164,19 +240,36 @@ pub struct MetricSummary {
     pub mean_ns: f64,
 }
 
-/// The `deadline` section of a report.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+/// The `deadline` section of a report (written by the plant, read back by the launcher).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DeadlineSummary {
     /// Ticks accounted.
     pub ticks: u64,
     /// Ticks on which the plant expected an answer.
     pub commands_due: u64,
-    /// Deadline misses (answer not there in time).
+    /// Deadlines the plant skipped itself (overruns): counted first, one per deadline.
+    pub plant_overruns: u64,
+    /// Deadlines in all: `commands_due + plant_overruns`.
+    pub deadlines: u64,
+    /// Deadline misses, overruns included.
     pub misses: u64,
-    /// `misses / commands_due` (0 when nothing was due).
+    /// `misses / deadlines` (0 when nothing was due).
     pub miss_rate: f64,
     /// Misses per cause, in [`MISS_CAUSES`] order.
-    pub causes: [(&'static str, u64); 4],
+    pub causes: Vec<(MissCause, u64)>,
+    /// Longest run of consecutive missed deadlines.
+    pub longest_miss_run: u64,
+    /// Runs of consecutive misses by length, in [`MISS_RUN_BIN_LABELS`] order.
+    pub miss_runs: Vec<(String, u64)>,
+    /// The miss whose answer came latest past its window end (or the overrun that skipped
+    /// most), if any.
+    pub worst_miss: Option<WorstTick>,
+    /// The latest wake-up of the plant, if any was recorded.
+    pub worst_wake: Option<WorstTick>,
+    /// The plant's execution-time budget per tick, ns (the period).
+    pub execution_budget_ns: u64,
+    /// Ticks whose execution time exceeded that budget.
+    pub execution_over_budget: u64,
     /// Samples clamped to the histogram range.
     pub clamped_samples: u64,
     /// Per-metric percentiles, in [`METRICS`] order (metrics without samples included).
@@ -186,12 +279,18 @@ pub struct DeadlineSummary {
 /// Histograms and miss counters of one run.
 #[derive(Debug, Clone)]
 pub struct TimingStats {
-    histograms: [Histogram<u64>; 5],
+    histograms: [Histogram<u64>; METRIC_COUNT],
     ticks: u64,
     commands_due: u64,
     misses: u64,
-    causes: [u64; 4],
+    overruns: u64,
+    causes: [u64; MISS_CAUSE_COUNT],
     clamped: u64,
+    runs: RunCounters,
+    worst_miss: Option<WorstTick>,
+    worst_wake: Option<WorstTick>,
+    execution_budget_ns: u64,
+    execution_over_budget: u64,
 }
 
 impl TimingStats {
@@ -199,13 +298,115 @@ impl TimingStats {
     pub fn new() -> Result<Self, TimingError> {
         let make = || Histogram::<u64>::new_with_bounds(1, HISTOGRAM_MAX_NS, HISTOGRAM_SIGFIG);
         Ok(Self {
-            histograms: [make()?, make()?, make()?, make()?, make()?],
+            histograms: [make()?, make()?, make()?, make()?, make()?, make()?],
             ticks: 0,
             commands_due: 0,
             misses: 0,
-            causes: [0; 4],
+            overruns: 0,
+            causes: [0; MISS_CAUSE_COUNT],
             clamped: 0,
+            runs: RunCounters::default(),
+            worst_miss: None,
+            worst_wake: None,
+            execution_budget_ns: 0,
+            execution_over_budget: 0,
         })
+    }
+
+    /// Sets the execution-time budget per tick, ns (the plant period).
+    pub fn set_execution_budget(&mut self, budget_ns: u64) {
+        self.execution_budget_ns = budget_ns;
+    }
+
+    /// Records the plant's execution time of one tick and counts it against the budget.
+    pub fn record_execution(&mut self, execution_ns: u64) {
+        self.record(Metric::Execution, execution_ns);
+        if self.execution_budget_ns > 0 && execution_ns > self.execution_budget_ns {
+            self.execution_over_budget += 1;
+        }
+    }
+
+    /// Records the plant's wake-up lateness of `tick` and keeps the worst.
+    pub fn record_wake(&mut self, tick: u64, sim_time_s: f64, lateness_ns: u64) {
+        self.record(Metric::WakeLateness, lateness_ns);
+        WorstTick::keep_worse(
+            &mut self.worst_wake,
+            WorstTick {
+                tick,
+                sim_time_s,
+                lateness_ns,
+                cause: None,
+            },
+        );
+    }
+
+    /// A deadline that was met: ends the current run of misses.
+    pub fn deadline_met(&mut self) {
+        self.runs.close_run();
+    }
+
+    /// A deadline that was missed, whose cause is known (`Some`) or not yet (`None`: the
+    /// answer may still arrive; call [`TimingStats::attribute`] later). `lateness_ns` is how
+    /// far past the window end the answer came, when known.
+    pub fn deadline_missed(
+        &mut self,
+        tick: u64,
+        sim_time_s: f64,
+        cause: Option<MissCause>,
+        lateness_ns: Option<u64>,
+    ) {
+        self.misses += 1;
+        self.runs.current_run += 1;
+        if let Some(cause) = cause {
+            self.attribute(cause);
+        }
+        if let Some(lateness_ns) = lateness_ns {
+            self.note_miss_lateness(tick, sim_time_s, lateness_ns, cause);
+        }
+    }
+
+    /// `skipped` deadlines the plant skipped itself: one overrun miss each, in the current
+    /// run of misses. `lateness_ns` is how late the plant came back.
+    pub fn plant_overrun(&mut self, tick: u64, sim_time_s: f64, skipped: u64, lateness_ns: u64) {
+        if skipped == 0 {
+            return;
+        }
+        self.overruns += skipped;
+        self.misses += skipped;
+        self.runs.current_run += skipped;
+        if let Some(c) = self.causes.get_mut(MissCause::PlantOverrun as usize) {
+            *c += skipped;
+        }
+        self.note_miss_lateness(tick, sim_time_s, lateness_ns, Some(MissCause::PlantOverrun));
+    }
+
+    /// Keeps the worst late answer of a miss whose cause became known later.
+    pub fn note_miss_lateness(
+        &mut self,
+        tick: u64,
+        sim_time_s: f64,
+        lateness_ns: u64,
+        cause: Option<MissCause>,
+    ) {
+        WorstTick::keep_worse(
+            &mut self.worst_miss,
+            WorstTick {
+                tick,
+                sim_time_s,
+                lateness_ns,
+                cause,
+            },
+        );
+    }
+
+    /// Deadlines the plant skipped itself.
+    pub fn plant_overruns(&self) -> u64 {
+        self.overruns
+    }
+
+    /// Longest run of consecutive misses so far (the open run included).
+    pub fn longest_miss_run(&self) -> u64 {
+        self.runs.longest_run.max(self.runs.current_run)
     }
 
     /// Records one sample of `metric`, ns. Allocation-free; out-of-range values are clamped.
@@ -228,11 +429,6 @@ impl TimingStats {
         if command_due {
             self.commands_due += 1;
         }
-    }
-
-    /// Counts a deadline miss whose cause is not known yet (the answer may still arrive).
-    pub fn count_miss(&mut self) {
-        self.misses += 1;
     }
 
     /// Attributes one counted miss to `cause`.
@@ -261,22 +457,6 @@ impl TimingStats {
         }
     }
 
-    /// Adds another run's (or process's) histograms and counters to these.
-    pub fn merge(&mut self, other: &TimingStats) {
-        for (mine, theirs) in self.histograms.iter_mut().zip(other.histograms.iter()) {
-            if mine.add(theirs).is_err() {
-                self.clamped += theirs.len();
-            }
-        }
-        self.ticks += other.ticks;
-        self.commands_due += other.commands_due;
-        self.misses += other.misses;
-        for (mine, theirs) in self.causes.iter_mut().zip(other.causes.iter()) {
-            *mine += theirs;
-        }
-        self.clamped += other.clamped;
-    }
-
     /// Percentiles, counts and miss causes.
     pub fn summary(&self) -> DeadlineSummary {
         let metrics = METRICS
@@ -286,7 +466,7 @@ impl TimingStats {
                 let empty = h.is_empty();
                 let q = |p: f64| if empty { 0 } else { h.value_at_quantile(p) };
                 MetricSummary {
-                    name: m.name(),
+                    name: m,
                     count: h.len(),
                     p50_ns: q(0.50),
                     p90_ns: q(0.90),
@@ -297,17 +477,36 @@ impl TimingStats {
                 }
             })
             .collect();
-        let causes = MISS_CAUSES.map(|c| (c.name(), self.misses_by(c)));
+        let causes = MISS_CAUSES
+            .iter()
+            .map(|&c| (c, self.misses_by(c)))
+            .collect();
+        // The open run counts too: a run that ends with the run is still a run.
+        let mut closed = self.runs.clone();
+        closed.close_run();
+        let deadlines = self.commands_due + self.overruns;
         DeadlineSummary {
             ticks: self.ticks,
             commands_due: self.commands_due,
+            plant_overruns: self.overruns,
+            deadlines,
             misses: self.misses,
-            miss_rate: if self.commands_due == 0 {
+            miss_rate: if deadlines == 0 {
                 0.0
             } else {
-                self.misses as f64 / self.commands_due as f64
+                self.misses as f64 / deadlines as f64
             },
             causes,
+            longest_miss_run: closed.longest_run,
+            miss_runs: MISS_RUN_BIN_LABELS
+                .iter()
+                .zip(closed.run_bins)
+                .map(|(label, n)| ((*label).to_owned(), n))
+                .collect(),
+            worst_miss: self.worst_miss,
+            worst_wake: self.worst_wake,
+            execution_budget_ns: self.execution_budget_ns,
+            execution_over_budget: self.execution_over_budget,
             clamped_samples: self.clamped,
             metrics,
         }
@@ -363,6 +562,32 @@ impl TimingStats {
     }
 }
 
+/// Runs of consecutive misses: the open one, the longest, and the histogram of lengths.
+#[derive(Clone, Debug, Default)]
+struct RunCounters {
+    current_run: u64,
+    longest_run: u64,
+    run_bins: [u64; 8],
+}
+
+impl RunCounters {
+    fn close_run(&mut self) {
+        if self.current_run == 0 {
+            return;
+        }
+        let len = self.current_run;
+        self.longest_run = self.longest_run.max(len);
+        let bin = MISS_RUN_BIN_UPPER
+            .iter()
+            .position(|&upper| len <= upper)
+            .unwrap_or(MISS_RUN_BIN_UPPER.len() - 1);
+        if let Some(b) = self.run_bins.get_mut(bin) {
+            *b += 1;
+        }
+        self.current_run = 0;
+    }
+}
+
 impl DeadlineSummary {
     /// The summary as a fixed-width text table (µs), for the terminal.
     pub fn table(&self) -> String {
@@ -377,7 +602,7 @@ impl DeadlineSummary {
             let _ = writeln!(
                 out,
                 "{:<18} {:>9} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>10.1}",
-                m.name,
+                m.name.name(),
                 m.count,
                 us(m.p50_ns),
                 us(m.p90_ns),
@@ -388,18 +613,61 @@ impl DeadlineSummary {
         }
         let _ = writeln!(
             out,
-            "ticks {}  commands due {}  deadline misses {} ({:.4} %)",
-            self.ticks,
-            self.commands_due,
+            "plant overruns {}  deadline misses {} of {} deadlines ({:.4} %), longest run {}",
+            self.plant_overruns,
             self.misses,
-            self.miss_rate * 100.0
+            self.deadlines,
+            self.miss_rate * 100.0,
+            self.longest_miss_run
         );
         let causes: Vec<String> = self
             .causes
             .iter()
-            .map(|(name, n)| format!("{name} {n}"))
+            .map(|(cause, n)| format!("{} {n}", cause.name()))
             .collect();
         let _ = writeln!(out, "miss causes: {}", causes.join(", "));
+        if self.misses > 0 {
+            let runs: Vec<String> = self
+                .miss_runs
+                .iter()
+                .filter(|(_, n)| *n > 0)
+                .map(|(label, n)| format!("{label}: {n}"))
+                .collect();
+            let _ = writeln!(out, "miss runs by length: {}", runs.join(", "));
+        }
+        if let Some(w) = &self.worst_miss {
+            let _ = writeln!(
+                out,
+                "worst miss: tick {} (t = {:.3} s), {:.1} us late, {}",
+                w.tick,
+                w.sim_time_s,
+                us(w.lateness_ns),
+                w.cause.map_or("cause unknown", MissCause::name)
+            );
+        }
+        if let Some(w) = &self.worst_wake {
+            let _ = writeln!(
+                out,
+                "worst wake-up: tick {} (t = {:.3} s), {:.1} us late",
+                w.tick,
+                w.sim_time_s,
+                us(w.lateness_ns)
+            );
+        }
+        if self.execution_budget_ns > 0 {
+            let execution = self
+                .metrics
+                .iter()
+                .find(|m| m.name == Metric::Execution)
+                .map_or(0, |m| m.max_ns);
+            let _ = writeln!(
+                out,
+                "plant execution: max {:.1} us of a {:.1} us budget, {} ticks over",
+                us(execution),
+                us(self.execution_budget_ns),
+                self.execution_over_budget
+            );
+        }
         out
     }
 }
@@ -434,23 +702,97 @@ mod tests {
             compute_ns: 500_000,
             wake_lateness_ns: 200_000,
         };
+        let window_end = 1_000_000;
         assert_eq!(
-            budget.classify(600_000, 900_000),
+            budget.classify(600_000, 900_000, 2_000_000, window_end),
             MissCause::ComputeOverBudget
         );
-        assert_eq!(budget.classify(100_000, 300_000), MissCause::LateWakeup);
-        assert_eq!(budget.classify(100_000, 10_000), MissCause::Transport);
+        assert_eq!(
+            budget.classify(100_000, 300_000, 2_000_000, window_end),
+            MissCause::LateWakeup
+        );
+        assert_eq!(
+            budget.classify(100_000, 10_000, 1_000_001, window_end),
+            MissCause::Transport
+        );
+        // Published in time, received late: the plant's wait (or the plant) was late.
+        assert_eq!(
+            budget.classify(100_000, 10_000, 999_000, window_end),
+            MissCause::LateReceive
+        );
         let mut stats = TimingStats::new().unwrap();
         for _ in 0..4 {
             stats.count_tick(true);
         }
-        stats.count_miss();
-        stats.attribute(MissCause::Transport);
+        stats.deadline_missed(3, 0.003, Some(MissCause::Transport), Some(50_000));
         let s = stats.summary();
         assert_eq!(s.misses, 1);
         assert_eq!(s.miss_rate, 0.25);
-        assert_eq!(s.causes[2], ("transport", 1));
+        assert_eq!(s.causes[2], (MissCause::Transport, 1));
         assert!(s.table().contains("transport 1"));
+        assert_eq!(s.worst_miss.map(|w| w.tick), Some(3));
+    }
+
+    /// Runs of consecutive misses: longest, histogram by length, overruns inside a run, and
+    /// a run still open at the end counted.
+    #[test]
+    fn miss_runs_overruns_and_the_worst_tick_are_kept() {
+        let mut stats = TimingStats::new().unwrap();
+        let mut tick = 0;
+        let mut run = |stats: &mut TimingStats, misses: u64| {
+            for _ in 0..misses {
+                stats.count_tick(true);
+                stats.deadline_missed(tick, tick as f64 * 1e-3, None, None);
+                tick += 1;
+            }
+            stats.count_tick(true);
+            stats.deadline_met();
+            tick += 1;
+        };
+        run(&mut stats, 1);
+        run(&mut stats, 1);
+        run(&mut stats, 3);
+        // A run of 2 misses, then the plant itself skipped 4 deadlines: one run of 6.
+        stats.count_tick(true);
+        stats.deadline_missed(100, 0.1, Some(MissCause::NoCommand), None);
+        stats.count_tick(true);
+        stats.deadline_missed(101, 0.101, Some(MissCause::NoCommand), None);
+        stats.plant_overrun(102, 0.102, 4, 4_300_000);
+        stats.count_tick(true);
+        stats.deadline_met();
+        // An open run of 2 at the end.
+        stats.count_tick(true);
+        stats.deadline_missed(200, 0.2, Some(MissCause::Transport), Some(10_000));
+        stats.count_tick(true);
+        stats.deadline_missed(201, 0.201, Some(MissCause::Transport), Some(20_000));
+        let s = stats.summary();
+        assert_eq!(s.plant_overruns, 4);
+        assert_eq!(s.misses, 1 + 1 + 3 + 2 + 4 + 2);
+        assert_eq!(s.deadlines, s.commands_due + 4);
+        assert_eq!(s.longest_miss_run, 6);
+        let bins: Vec<u64> = s.miss_runs.iter().map(|(_, n)| *n).collect();
+        assert_eq!(bins, [2, 1, 1, 0, 1, 0, 0, 0]);
+        assert_eq!(s.causes[MissCause::PlantOverrun as usize].1, 4);
+        let worst = s.worst_miss.expect("worst");
+        assert_eq!((worst.tick, worst.lateness_ns), (102, 4_300_000));
+        assert_eq!(worst.cause, Some(MissCause::PlantOverrun));
+        // The summary survives a JSON round trip (the launcher reads it back).
+        let json = serde_json::to_string(&s).unwrap();
+        let back: DeadlineSummary = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, s);
+    }
+
+    #[test]
+    fn execution_time_is_counted_against_its_budget() {
+        let mut stats = TimingStats::new().unwrap();
+        stats.set_execution_budget(1_000_000);
+        for v in [10_000, 999_999, 1_000_001, 3_000_000] {
+            stats.record_execution(v);
+        }
+        let s = stats.summary();
+        assert_eq!(s.execution_over_budget, 2);
+        assert_eq!(s.metrics[Metric::Execution as usize].count, 4);
+        assert!(s.table().contains("2 ticks over"), "{}", s.table());
     }
 
     #[test]

@@ -8,8 +8,10 @@
 //! the CSV is exact and its bytes depend only on the values, never on the platform or locale.
 //! After construction nothing allocates: each row is formatted into a line buffer reserved
 //! up front and handed to the sink (use a `BufWriter` for files, [`std::io::sink`] to hash
-//! only). For the real-time loop, where even a buffered `write` may block in the kernel,
-//! collect rows in a [`TrajectoryBuffer`] and write them after the run.
+//! only). The plant process streams rows through a [`TrajectoryStream`]: a bounded queue
+//! drained by a writer thread, so the tick loop never touches the file system, memory stays
+//! bounded however long the run, and the file holds the trajectory up to the last moment if
+//! the process dies.
 
 use std::io::Write;
 
@@ -204,7 +206,7 @@ pub enum TrajectoryError {
 }
 
 /// What a finished trajectory log amounts to (goes into `report.json`).
-#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct TrajectorySummary {
     /// SHA-256 of the exact CSV bytes (header included), lower-case hex.
     pub sha256_hex: String,
@@ -280,53 +282,106 @@ impl<W: Write> TrajectoryWriter<W> {
     }
 }
 
-/// Rows kept in memory during a real-time run (capacity reserved at start-up) and written
-/// after the loop ends, so the tick loop never touches the file system.
-#[derive(Debug)]
-pub struct TrajectoryBuffer {
-    rows: Vec<TrajectoryRow>,
+/// Rows the stream's queue holds before a real-time producer starts dropping (a few
+/// seconds at 1 kHz; each row is about 300 bytes).
+pub const STREAM_QUEUE_ROWS: usize = 8192;
+
+/// What a producer does when the queue is full.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StreamFull {
+    /// Wait for room (lock-step: every row is kept; the hash covers the whole run).
+    Block,
+    /// Drop the row and count it (real-time: the tick loop never waits on the disk).
+    Drop,
+}
+
+/// A trajectory written by a thread of its own: the tick loop hands rows to a bounded queue
+/// (allocation-free), the thread formats, hashes and writes them, and flushes whenever the
+/// queue runs empty, so a process that dies leaves its trajectory on disk up to then.
+pub struct TrajectoryStream {
+    queue: Option<std::sync::mpsc::SyncSender<TrajectoryRow>>,
+    writer: Option<std::thread::JoinHandle<Result<TrajectorySummary, TrajectoryError>>>,
+    full: StreamFull,
     dropped: u64,
 }
 
-impl TrajectoryBuffer {
-    /// Reserves room for `capacity_rows` rows.
-    pub fn with_capacity(capacity_rows: usize) -> Self {
-        Self {
-            rows: Vec::with_capacity(capacity_rows),
+impl TrajectoryStream {
+    /// Starts the writer thread on `sink` (the header is written at once).
+    pub fn start<W: Write + Send + 'static>(
+        sink: W,
+        queue_rows: usize,
+        full: StreamFull,
+    ) -> Result<Self, TrajectoryError> {
+        let mut writer = TrajectoryWriter::new(sink)?;
+        let (queue, rows) = std::sync::mpsc::sync_channel::<TrajectoryRow>(queue_rows.max(1));
+        let handle = std::thread::Builder::new()
+            .name("trajectory".into())
+            .spawn(move || {
+                loop {
+                    match rows.try_recv() {
+                        Ok(row) => writer.write_row(&row)?,
+                        Err(std::sync::mpsc::TryRecvError::Empty) => {
+                            writer.sink.flush()?;
+                            match rows.recv() {
+                                Ok(row) => writer.write_row(&row)?,
+                                Err(_) => break,
+                            }
+                        }
+                        Err(std::sync::mpsc::TryRecvError::Disconnected) => break,
+                    }
+                }
+                Ok(writer.finish()?.0)
+            })?;
+        Ok(Self {
+            queue: Some(queue),
+            writer: Some(handle),
+            full,
             dropped: 0,
-        }
+        })
     }
 
-    /// Keeps `row` if there is room (never reallocates); returns whether it was kept.
+    /// Hands one row to the writer thread. Allocation-free; with [`StreamFull::Drop`] it
+    /// never waits. Returns whether the row was queued.
     pub fn push(&mut self, row: TrajectoryRow) -> bool {
-        if self.rows.len() < self.rows.capacity() {
-            self.rows.push(row);
-            true
-        } else {
+        let Some(queue) = &self.queue else {
             self.dropped += 1;
-            false
+            return false;
+        };
+        let sent = match self.full {
+            StreamFull::Block => queue.send(row).is_ok(),
+            StreamFull::Drop => queue.try_send(row).is_ok(),
+        };
+        if !sent {
+            self.dropped += 1;
         }
+        sent
     }
 
-    /// Rows kept.
-    pub fn rows(&self) -> &[TrajectoryRow] {
-        &self.rows
-    }
-
-    /// Rows refused because the buffer was full.
+    /// Rows not written because the queue was full (or the writer had failed).
     pub fn dropped(&self) -> u64 {
         self.dropped
     }
 
-    /// Writes every kept row through `writer`.
-    pub fn write_to<W: Write>(
-        &self,
-        writer: &mut TrajectoryWriter<W>,
-    ) -> Result<(), TrajectoryError> {
-        for row in &self.rows {
-            writer.write_row(row)?;
+    /// Closes the queue, waits for the writer to write and flush everything, and returns
+    /// the summary (or the writer's error).
+    pub fn finish(mut self) -> Result<TrajectorySummary, TrajectoryError> {
+        self.queue = None;
+        match self.writer.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(result)) => result,
+            Some(Err(_)) | None => Err(TrajectoryError::Io(std::io::Error::other(
+                "the trajectory writer thread panicked",
+            ))),
         }
-        Ok(())
+    }
+}
+
+impl Drop for TrajectoryStream {
+    fn drop(&mut self) {
+        // Let the writer finish what it has, so even an error path leaves the file whole.
+        self.queue = None;
+        if let Some(handle) = self.writer.take() {
+            let _ = handle.join();
+        }
     }
 }
 
@@ -424,21 +479,63 @@ mod tests {
         assert_ne!(a.sha256_hex, run(true).sha256_hex);
     }
 
-    #[test]
-    fn buffer_keeps_capacity_rows_and_counts_the_rest() {
-        let mut buf = TrajectoryBuffer::with_capacity(3);
-        for k in 0..5 {
-            buf.push(sample_row(k));
+    /// A shared sink whose bytes the test can read after the writer thread is done.
+    #[derive(Clone, Default)]
+    struct SharedSink(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
+
+    impl Write for SharedSink {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            self.0.lock().unwrap().extend_from_slice(buf);
+            Ok(buf.len())
         }
-        assert_eq!(buf.rows().len(), 3);
-        assert_eq!(buf.dropped(), 2);
-        let mut direct = TrajectoryWriter::new(std::io::sink()).unwrap();
-        for k in 0..3 {
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_blocking_stream_writes_the_same_bytes_and_hash_as_a_direct_writer() {
+        let sink = SharedSink::default();
+        let mut stream = TrajectoryStream::start(sink.clone(), 4, StreamFull::Block).unwrap();
+        let mut direct = TrajectoryWriter::new(Vec::new()).unwrap();
+        for k in 0..1000 {
+            assert!(stream.push(sample_row(k)));
             direct.write_row(&sample_row(k)).unwrap();
         }
-        let mut via = TrajectoryWriter::new(std::io::sink()).unwrap();
-        buf.write_to(&mut via).unwrap();
-        assert_eq!(direct.finish().unwrap().0, via.finish().unwrap().0);
+        let via = stream.finish().unwrap();
+        let (want, bytes) = direct.finish().unwrap();
+        assert_eq!(via, want);
+        assert_eq!(*sink.0.lock().unwrap(), bytes);
+    }
+
+    #[test]
+    fn a_dropping_stream_counts_what_it_could_not_queue() {
+        // A sink that blocks (after the header) until released, so the queue fills up.
+        struct Gate(std::sync::mpsc::Receiver<()>, bool);
+        impl Write for Gate {
+            fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+                if self.1 {
+                    let _ = self.0.recv();
+                }
+                self.1 = true;
+                Ok(buf.len())
+            }
+            fn flush(&mut self) -> std::io::Result<()> {
+                Ok(())
+            }
+        }
+        let (release, gate) = std::sync::mpsc::channel();
+        let mut stream = TrajectoryStream::start(Gate(gate, false), 8, StreamFull::Drop).unwrap();
+        let mut queued = 0;
+        for k in 0..1000 {
+            queued += u64::from(stream.push(sample_row(k)));
+        }
+        // The queue's 8 and the row the writer holds while the sink blocks.
+        assert!(queued <= 8 + 1, "queued {queued}");
+        assert_eq!(stream.dropped(), 1000 - queued);
+        drop(release);
+        let summary = stream.finish().unwrap();
+        assert_eq!(summary.rows, queued);
     }
 
     #[test]

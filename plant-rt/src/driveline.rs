@@ -106,7 +106,9 @@ pub fn driver_update(
     if !winding_up {
         s.integral_m = candidate;
     }
+    // NaN only from non-finite inputs (e.g. a vanishing `dt_s`): release the pedals.
     let u = unsaturated(s.integral_m);
+    let u = if u.is_nan() { 0.0 } else { u };
     let mut pedals = Pedals {
         accel: u.clamp(0.0, 1.0),
         brake: (-u).clamp(0.0, 1.0),

@@ -1,11 +1,18 @@
 //! Plant parameters, loaded from TOML (`config/plant.toml`).
 //!
 //! Every physical value of the plant lives here with its unit in the key name; the TOML file
-//! carries the source or derivation of each one. Every key is required, unknown keys are
-//! rejected, and every error names the dotted key (`clutch.spring_n_per_m: must be > 0`).
+//! carries the source or derivation of each one. Every key is required, unknown and
+//! duplicate keys are rejected, every number must lie in its physical range ([`range`]),
+//! and every error names the dotted key
+//! (`clutch.spring_n_per_m: must be in [1000, 1e8], got -1`).
+//!
+//! Whether a valid set can be stepped stably at a given plant tick is a second check,
+//! [`PlantParams::check_step`], made once at start-up by whoever picks the tick.
 
 use serde::Deserialize;
 use thiserror::Error;
+
+use crate::plant::{MAX_TICK_S, PlantError};
 
 /// The default plant, embedded at build time.
 pub const DEFAULT_PLANT_TOML: &str = include_str!("../config/plant.toml");
@@ -322,36 +329,150 @@ fn invalid(key: &str, reason: impl Into<String>) -> ParamsError {
     }
 }
 
-fn positive(key: &str, v: f64) -> Result<(), ParamsError> {
-    if v.is_finite() && v > 0.0 {
+/// The physical range of every numeric parameter, inclusive `(min, max)`, checked by
+/// [`PlantParams::validate`]. The bounds are plausible engineering limits for the parts of
+/// an AMT actuator and a road vehicle's driveline, generous (one to three decades around
+/// the default) but finite, so that no accepted value can overflow the model's arithmetic.
+/// Whether an accepted combination can be *stepped* stably at a given rate is a separate
+/// question, answered by [`PlantParams::check_step`].
+pub mod range {
+    /// Actuator supply, V: 1 V up to an 800 V high-voltage bus with margin.
+    pub const SUPPLY_V: (f64, f64) = (1.0, 1000.0);
+    /// Armature resistance, ohm: 1 mohm (kW motors) to 1 kohm (fine-wire coils).
+    pub const RESISTANCE_OHM: (f64, f64) = (1e-3, 1e3);
+    /// Armature inductance, H: 1 uH (coreless) to 1 H.
+    pub const INDUCTANCE_H: (f64, f64) = (1e-6, 1.0);
+    /// Torque constant, N m/A: 1 mN m/A (micro motors) to 10 N m/A (large servos).
+    pub const TORQUE_CONSTANT_N_M_PER_A: (f64, f64) = (1e-3, 10.0);
+    /// Rotor inertia including the gear train, kg m^2: 1e-7 (the smallest motors that
+    /// could work a gearbox linkage) to 0.1 (a kW servo).
+    pub const ROTOR_INERTIA_KG_M2: (f64, f64) = (1e-7, 0.1);
+    /// Bearing viscous friction of a motor, N m s/rad: 0 to 0.1 (the default is 1e-6).
+    pub const MOTOR_VISCOUS_N_M_S_PER_RAD: (f64, f64) = (0.0, 0.1);
+    /// Mechanism reduction, m/rad: 1 um/rad (fine screw behind a gear) to 10 mm/rad (a
+    /// direct lever).
+    pub const RATIO_M_PER_RAD: (f64, f64) = (1e-6, 1e-2);
+    /// Translating mass of a linkage, kg: 0 to 50 (forks and rails weigh 0.1-2 kg).
+    pub const MOVING_MASS_KG: (f64, f64) = (0.0, 50.0);
+    /// Coulomb friction of a linkage, N: 0 to 10 kN (above any actuator's stall force).
+    pub const LINKAGE_COULOMB_N: (f64, f64) = (0.0, 1e4);
+    /// Viscous drag of a linkage, N s/m: 0 to 1e5.
+    pub const LINKAGE_VISCOUS_N_S_PER_M: (f64, f64) = (0.0, 1e5);
+    /// Any actuator position (end stops, gates, engaged clutch), m: +-0.5 m (strokes are
+    /// mm to cm).
+    pub const POSITION_M: (f64, f64) = (-0.5, 0.5);
+    /// Penalty contact stiffness, N/m: 1e3 (rubber stop) to 1e10 (steel on steel).
+    pub const CONTACT_STIFFNESS_N_PER_M: (f64, f64) = (1e3, 1e10);
+    /// Penalty contact damping, N s/m: 0 to 1e7.
+    pub const CONTACT_DAMPING_N_S_PER_M: (f64, f64) = (0.0, 1e7);
+    /// Diaphragm spring rate, N/m: 1e3 to 1e8 (passenger-car clutches: 1e5-1e6).
+    pub const CLUTCH_SPRING_N_PER_M: (f64, f64) = (1e3, 1e8);
+    /// Friction coefficients of clutch lining and cone, 0.01 to 2 (dry linings 0.25-0.5).
+    pub const FRICTION_COEFFICIENT: (f64, f64) = (0.01, 2.0);
+    /// Number of clutch friction faces: 1 to 32 (wet multi-plate packs).
+    pub const CLUTCH_FACES: (f64, f64) = (1.0, 32.0);
+    /// Friction radii (clutch, cone, dog teeth), m: 1 mm to 1 m.
+    pub const RADIUS_M: (f64, f64) = (1e-3, 1.0);
+    /// Engaged clutch position and widths/gaps along a travel (gate half width, neutral
+    /// window, detent, synchronizer gaps), m: 10 um to 0.5 m.
+    pub const TRAVEL_M: (f64, f64) = (1e-5, 0.5);
+    /// Gear ratios, 0.1 (overdrive) to 20 (crawler gear).
+    pub const GEAR_RATIO: (f64, f64) = (0.1, 20.0);
+    /// Final drive ratio, 0.5 to 20.
+    pub const FINAL_DRIVE_RATIO: (f64, f64) = (0.5, 20.0);
+    /// Synchronizer cone half angle, deg: 1 to 40 (real cones 6-8; self-locking below
+    /// about atan(mu), which the model does not need to exclude).
+    pub const CONE_ANGLE_DEG: (f64, f64) = (1.0, 40.0);
+    /// Detent spring rate, N/m: 0 to 1e7.
+    pub const DETENT_STIFFNESS_N_PER_M: (f64, f64) = (0.0, 1e7);
+    /// Synchronizer slip thresholds, rad/s: 1e-4 to 1000.
+    pub const SLIP_RAD_S: (f64, f64) = (1e-4, 1000.0);
+    /// Synchronizer indexing force, N: 0 to 1e5.
+    pub const INDEX_FORCE_N: (f64, f64) = (0.0, 1e5);
+    /// Dog-flank friction coefficient, 0 to 2.
+    pub const DOG_FRICTION: (f64, f64) = (0.0, 2.0);
+    /// Shaft inertias, kg m^2: 1e-5 (a single gear wheel) to 1e3 (far above a truck's
+    /// flywheel, ~5).
+    pub const SHAFT_INERTIA_KG_M2: (f64, f64) = (1e-5, 1e3);
+    /// Shaft viscous drag, N m s/rad: 0 to 100 (100 N m s/rad would eat 60 kN m at
+    /// 600 rad/s; the default is 0.005).
+    pub const SHAFT_DAMPING_N_M_S_PER_RAD: (f64, f64) = (0.0, 100.0);
+    /// Driveline torsional stiffness referred to the gearbox output, N m/rad: 1 to 1e7
+    /// (lumped drivelines are 1e3-1e5; a solid shaft alone 1e6).
+    pub const TORSION_STIFFNESS_N_M_PER_RAD: (f64, f64) = (1.0, 1e7);
+    /// Torsional damping of the same spring, N m s/rad: 0 to 1e4.
+    pub const TORSION_DAMPING_N_M_S_PER_RAD: (f64, f64) = (0.0, 1e4);
+    /// Vehicle mass, kg: 50 (a motorcycle) to 1e5 (a loaded truck and trailer).
+    pub const VEHICLE_MASS_KG: (f64, f64) = (50.0, 1e5);
+    /// Wheel rolling radius, m: 0.1 to 1.5.
+    pub const WHEEL_RADIUS_M: (f64, f64) = (0.1, 1.5);
+    /// Inertia of all wheels, kg m^2: 0 to 1e3.
+    pub const WHEEL_INERTIA_KG_M2: (f64, f64) = (0.0, 1e3);
+    /// Road-load constant term, N: 0 to 1e5 (a truck's rolling resistance is ~3 kN).
+    pub const ROAD_LOAD_A_N: (f64, f64) = (0.0, 1e5);
+    /// Road-load linear term, N/(m/s): 0 to 1e3 (coast-down fits give 0-50).
+    pub const ROAD_LOAD_B_N_PER_MPS: (f64, f64) = (0.0, 1e3);
+    /// Road-load quadratic term, N/(m/s)^2: 0 to 50 (cars ~0.4, trucks ~5).
+    pub const ROAD_LOAD_C_N_PER_MPS2: (f64, f64) = (0.0, 50.0);
+    /// Friction brake force at full pedal, N: 0 to 1e6.
+    pub const BRAKE_FORCE_N: (f64, f64) = (0.0, 1e6);
+    /// Torques of the torque source (engine, e-motor, overrun), N m: 0 to 1e4.
+    pub const SOURCE_TORQUE_N_M: (f64, f64) = (0.0, 1e4);
+    /// Combined torque limit, N m: 1 to 2e4.
+    pub const COMBINED_TORQUE_N_M: (f64, f64) = (1.0, 2e4);
+    /// Engine idle speed, rad/s: 10 to 500 (100-4800 rpm).
+    pub const IDLE_RAD_S: (f64, f64) = (10.0, 500.0);
+    /// Speed limit of engine and e-motor, rad/s: 20 to 3000 (e-motors reach ~2100).
+    pub const SPEED_LIMIT_RAD_S: (f64, f64) = (20.0, 3000.0);
+    /// E-motor peak power, W: 0 to 1 MW.
+    pub const EMOTOR_POWER_W: (f64, f64) = (0.0, 1e6);
+    /// Torque-cut ramp rate, 1/s: 0.01 (100 s ramp) to 1e4 (0.1 ms ramp).
+    pub const TORQUE_CUT_RATE_PER_S: (f64, f64) = (1e-2, 1e4);
+    /// Driver gains (pedal per unit of error), 0 to 100.
+    pub const DRIVER_GAIN: (f64, f64) = (0.0, 100.0);
+    /// Pedal positions, 0 to 1.
+    pub const PEDAL: (f64, f64) = (0.0, 1.0);
+    /// Largest integrator sub-step, s: 1 us (a 1 s tick then takes 1e6 sub-steps, the most
+    /// `Plant::step` does) to 1 ms (electrical time constants).
+    pub const MAX_SUBSTEP_S: (f64, f64) = (1e-6, 1e-3);
+    /// Friction sweeps per sub-step: 1 to 64.
+    pub const FRICTION_ITERATIONS: (u32, u32) = (1, 64);
+}
+
+/// `v` must be a number in `range` (inclusive); the error names `key`.
+fn in_range(key: &str, v: f64, (lo, hi): (f64, f64)) -> Result<(), ParamsError> {
+    // `contains` is false for NaN; infinities are outside every finite range.
+    if (lo..=hi).contains(&v) {
         Ok(())
     } else {
-        Err(invalid(key, format!("must be > 0 (got {v})")))
+        Err(invalid(
+            key,
+            format!("must be in [{}, {}], got {}", num(lo), num(hi), num(v)),
+        ))
     }
 }
 
-fn non_negative(key: &str, v: f64) -> Result<(), ParamsError> {
-    if v.is_finite() && v >= 0.0 {
-        Ok(())
+/// Short form of a bound or value: plain for 1e-3..1e6, else scientific (`1e10`).
+fn num(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() || (1e-3..1e6).contains(&v.abs()) {
+        format!("{v}")
     } else {
-        Err(invalid(key, format!("must be >= 0 (got {v})")))
+        format!("{v:e}")
     }
 }
 
-fn finite(key: &str, v: f64) -> Result<(), ParamsError> {
-    if v.is_finite() {
-        Ok(())
-    } else {
-        Err(invalid(key, format!("must be finite (got {v})")))
-    }
-}
-
-fn unit_interval(key: &str, v: f64) -> Result<(), ParamsError> {
-    if (0.0..=1.0).contains(&v) {
-        Ok(())
-    } else {
-        Err(invalid(key, format!("must be in 0..=1 (got {v})")))
-    }
+/// The line of `doc` that contains byte `offset` (without its line break).
+fn line_at(doc: &str, offset: usize) -> &str {
+    let offset = offset.min(doc.len());
+    let start = doc
+        .get(..offset)
+        .and_then(|head| head.rfind('\n'))
+        .map_or(0, |n| n + 1);
+    let end = doc
+        .get(offset..)
+        .and_then(|rest| rest.find('\n'))
+        .map_or(doc.len(), |n| offset + n);
+    doc.get(start..end).unwrap_or("")
 }
 
 /// Dotted section path of the table that contains byte `offset` of `doc`
@@ -371,18 +492,68 @@ fn section_at(doc: &str, offset: usize) -> Option<String> {
     })
 }
 
+/// The key of a `key = value` line, if the line holds one (not a header or a comment).
+fn key_of_line(line: &str) -> Option<String> {
+    let t = line.trim();
+    if t.starts_with('[') || t.starts_with('#') {
+        return None;
+    }
+    let (key, _) = t.split_once('=')?;
+    let key: String = key
+        .split('.')
+        .map(|part| part.trim().trim_matches(|c| c == '"' || c == '\''))
+        .collect::<Vec<_>>()
+        .join(".");
+    (!key.is_empty()).then_some(key)
+}
+
 fn parse_error(doc: &str, err: &toml::de::Error) -> ParamsError {
     let message = err.message().to_owned();
-    let section = err.span().and_then(|span| section_at(doc, span.start));
-    // serde names the field in backticks (`missing field `x``, `unknown field `x``).
-    let field = message.split('`').nth(1).map(str::to_owned);
-    let key = match (section, field) {
+    let start = err.span().map(|span| span.start);
+    let section = start.and_then(|s| section_at(doc, s));
+    // A wrong value, a duplicate or an unknown key: the parser points into the line that
+    // holds the key. A missing field: it points at the table header and serde names the
+    // field in backticks (`missing field `x``). Other messages quote the *value* in
+    // backticks (`invalid value: integer `-1``), which must not be taken for the key.
+    let line_key = start.and_then(|s| key_of_line(line_at(doc, s)));
+    let missing = message
+        .strip_prefix("missing field `")
+        .and_then(|rest| rest.split('`').next())
+        .map(str::to_owned);
+    let leaf = line_key.or(missing);
+    let key = match (section, leaf) {
         (Some(s), Some(f)) => format!("{s}.{f}"),
         (Some(s), None) => s,
         (None, Some(f)) => f,
         (None, None) => "<document>".to_owned(),
     };
-    ParamsError::Parse { key, message }
+    ParamsError::Parse {
+        key,
+        message: explain(&message),
+    }
+}
+
+/// Rewords serde's integer-range messages (`invalid value: integer `-1`, expected u32`)
+/// into what is wrong with the value; other messages pass through.
+fn explain(message: &str) -> String {
+    let max = |ty: &str| match ty {
+        "u8" => Some(u64::from(u8::MAX)),
+        "u16" => Some(u64::from(u16::MAX)),
+        "u32" => Some(u64::from(u32::MAX)),
+        "u64" | "usize" => Some(u64::MAX),
+        _ => None,
+    };
+    if let Some(rest) = message.strip_prefix("invalid value: integer `")
+        && let Some((value, ty)) = rest.split_once("`, expected ")
+        && let Some(max) = max(ty)
+    {
+        return if value.starts_with('-') {
+            format!("must be a whole number >= 0, got {value}")
+        } else {
+            format!("must be a whole number in 0..={max}, got {value}")
+        };
+    }
+    message.to_owned()
 }
 
 impl PlantParams {
@@ -399,27 +570,37 @@ impl PlantParams {
         Self::from_toml_str(DEFAULT_PLANT_TOML).expect("embedded config/plant.toml is valid")
     }
 
-    /// Checks ranges and consistency; the error names the offending key.
+    /// Checks ranges and consistency; the error names the offending key
+    /// (`shafts.torsion_stiffness_n_m_per_rad: must be in [1, 1e7], got 1e9`).
+    ///
+    /// Every numeric parameter must lie in its physical range (the constants of [`range`],
+    /// which say why each bound is where it is); then the relations between parameters
+    /// are checked (stops enclose the gates, synchronizer positions increase, ...).
     pub fn validate(&self) -> Result<(), ParamsError> {
-        positive("supply.voltage_v", self.supply.voltage_v)?;
+        use range as r;
+        in_range("supply.voltage_v", self.supply.voltage_v, r::SUPPLY_V)?;
         for (name, m) in [
             ("clutch", &self.motor.clutch),
             ("select", &self.motor.select),
             ("shift", &self.motor.shift),
         ] {
-            positive(&format!("motor.{name}.resistance_ohm"), m.resistance_ohm)?;
-            positive(&format!("motor.{name}.inductance_h"), m.inductance_h)?;
-            positive(
-                &format!("motor.{name}.torque_constant_n_m_per_a"),
+            let key = |leaf: &str| format!("motor.{name}.{leaf}");
+            in_range(&key("resistance_ohm"), m.resistance_ohm, r::RESISTANCE_OHM)?;
+            in_range(&key("inductance_h"), m.inductance_h, r::INDUCTANCE_H)?;
+            in_range(
+                &key("torque_constant_n_m_per_a"),
                 m.torque_constant_n_m_per_a,
+                r::TORQUE_CONSTANT_N_M_PER_A,
             )?;
-            positive(
-                &format!("motor.{name}.rotor_inertia_kg_m2"),
+            in_range(
+                &key("rotor_inertia_kg_m2"),
                 m.rotor_inertia_kg_m2,
+                r::ROTOR_INERTIA_KG_M2,
             )?;
-            non_negative(
-                &format!("motor.{name}.viscous_friction_n_m_s_per_rad"),
+            in_range(
+                &key("viscous_friction_n_m_s_per_rad"),
                 m.viscous_friction_n_m_s_per_rad,
+                r::MOTOR_VISCOUS_N_M_S_PER_RAD,
             )?;
         }
         for (name, m) in [
@@ -427,44 +608,58 @@ impl PlantParams {
             ("select", &self.mechanism.select),
             ("shift", &self.mechanism.shift),
         ] {
-            positive(
-                &format!("mechanism.{name}.ratio_m_per_rad"),
+            let key = |leaf: &str| format!("mechanism.{name}.{leaf}");
+            in_range(
+                &key("ratio_m_per_rad"),
                 m.ratio_m_per_rad,
+                r::RATIO_M_PER_RAD,
             )?;
-            non_negative(
-                &format!("mechanism.{name}.moving_mass_kg"),
-                m.moving_mass_kg,
-            )?;
-            non_negative(
-                &format!("mechanism.{name}.coulomb_friction_n"),
+            in_range(&key("moving_mass_kg"), m.moving_mass_kg, r::MOVING_MASS_KG)?;
+            in_range(
+                &key("coulomb_friction_n"),
                 m.coulomb_friction_n,
+                r::LINKAGE_COULOMB_N,
             )?;
-            non_negative(
-                &format!("mechanism.{name}.viscous_friction_n_s_per_m"),
+            in_range(
+                &key("viscous_friction_n_s_per_m"),
                 m.viscous_friction_n_s_per_m,
+                r::LINKAGE_VISCOUS_N_S_PER_M,
             )?;
-            finite(&format!("mechanism.{name}.stop_min_m"), m.stop_min_m)?;
-            finite(&format!("mechanism.{name}.stop_max_m"), m.stop_max_m)?;
+            in_range(&key("stop_min_m"), m.stop_min_m, r::POSITION_M)?;
+            in_range(&key("stop_max_m"), m.stop_max_m, r::POSITION_M)?;
             if m.stop_max_m <= m.stop_min_m {
-                return Err(invalid(
-                    &format!("mechanism.{name}.stop_max_m"),
-                    "must be > stop_min_m",
-                ));
+                return Err(invalid(&key("stop_max_m"), "must be > stop_min_m"));
             }
         }
-        positive("contact.stiffness_n_per_m", self.contact.stiffness_n_per_m)?;
-        non_negative("contact.damping_n_s_per_m", self.contact.damping_n_s_per_m)?;
+        in_range(
+            "contact.stiffness_n_per_m",
+            self.contact.stiffness_n_per_m,
+            r::CONTACT_STIFFNESS_N_PER_M,
+        )?;
+        in_range(
+            "contact.damping_n_s_per_m",
+            self.contact.damping_n_s_per_m,
+            r::CONTACT_DAMPING_N_S_PER_M,
+        )?;
 
         let c = &self.clutch;
-        positive("clutch.spring_n_per_m", c.spring_n_per_m)?;
-        positive("clutch.mu_static", c.mu_static)?;
-        positive("clutch.mu_kinetic", c.mu_kinetic)?;
+        in_range(
+            "clutch.spring_n_per_m",
+            c.spring_n_per_m,
+            r::CLUTCH_SPRING_N_PER_M,
+        )?;
+        in_range("clutch.mu_static", c.mu_static, r::FRICTION_COEFFICIENT)?;
+        in_range("clutch.mu_kinetic", c.mu_kinetic, r::FRICTION_COEFFICIENT)?;
         if c.mu_kinetic > c.mu_static {
             return Err(invalid("clutch.mu_kinetic", "must be <= clutch.mu_static"));
         }
-        positive("clutch.faces", c.faces)?;
-        positive("clutch.mean_radius_m", c.mean_radius_m)?;
-        positive("clutch.engaged_position_m", c.engaged_position_m)?;
+        in_range("clutch.faces", c.faces, r::CLUTCH_FACES)?;
+        in_range("clutch.mean_radius_m", c.mean_radius_m, r::RADIUS_M)?;
+        in_range(
+            "clutch.engaged_position_m",
+            c.engaged_position_m,
+            r::TRAVEL_M,
+        )?;
         if c.engaged_position_m >= self.mechanism.clutch.stop_max_m
             || self.mechanism.clutch.stop_min_m > 0.0
         {
@@ -475,10 +670,14 @@ impl PlantParams {
         }
 
         let s = &self.select;
-        positive("select.gate_half_width_m", s.gate_half_width_m)?;
-        positive("select.shift_neutral_window_m", s.shift_neutral_window_m)?;
+        in_range("select.gate_half_width_m", s.gate_half_width_m, r::TRAVEL_M)?;
+        in_range(
+            "select.shift_neutral_window_m",
+            s.shift_neutral_window_m,
+            r::TRAVEL_M,
+        )?;
         for (g, p) in s.gate_positions_m.iter().enumerate() {
-            finite(&format!("select.gate_positions_m[{g}]"), *p)?;
+            in_range(&format!("select.gate_positions_m[{g}]"), *p, r::POSITION_M)?;
         }
         for g in 1..3 {
             let (a, b) = (s.gate_positions_m[g - 1], s.gate_positions_m[g]);
@@ -500,8 +699,8 @@ impl PlantParams {
         }
 
         let g = &self.gears;
-        for (k, r) in g.ratios.iter().enumerate() {
-            positive(&format!("gears.ratios[{k}]"), *r)?;
+        for (k, ratio) in g.ratios.iter().enumerate() {
+            in_range(&format!("gears.ratios[{k}]"), *ratio, r::GEAR_RATIO)?;
         }
         if g.ratios.windows(2).any(|w| w[1] >= w[0]) {
             return Err(invalid(
@@ -509,7 +708,11 @@ impl PlantParams {
                 "must be strictly descending (gear 1 lowest)",
             ));
         }
-        positive("gears.final_drive_ratio", g.final_drive_ratio)?;
+        in_range(
+            "gears.final_drive_ratio",
+            g.final_drive_ratio,
+            r::FINAL_DRIVE_RATIO,
+        )?;
         let mut seen = [0u32; 6];
         for (key, list) in [
             ("gears.sleeve_plus_gear", &g.sleeve_plus_gear),
@@ -531,31 +734,45 @@ impl PlantParams {
         }
 
         let y = &self.synchronizer;
-        positive("synchronizer.cone_angle_deg", y.cone_angle_deg)?;
-        if y.cone_angle_deg >= 45.0 {
-            return Err(invalid("synchronizer.cone_angle_deg", "must be < 45"));
-        }
-        positive("synchronizer.cone_friction", y.cone_friction)?;
-        positive("synchronizer.cone_radius_m", y.cone_radius_m)?;
-        non_negative(
+        in_range(
+            "synchronizer.cone_angle_deg",
+            y.cone_angle_deg,
+            r::CONE_ANGLE_DEG,
+        )?;
+        in_range(
+            "synchronizer.cone_friction",
+            y.cone_friction,
+            r::FRICTION_COEFFICIENT,
+        )?;
+        in_range("synchronizer.cone_radius_m", y.cone_radius_m, r::RADIUS_M)?;
+        in_range(
             "synchronizer.detent_stiffness_n_per_m",
             y.detent_stiffness_n_per_m,
+            r::DETENT_STIFFNESS_N_PER_M,
         )?;
-        positive("synchronizer.detent_width_m", y.detent_width_m)?;
-        positive(
+        in_range(
             "synchronizer.sync_speed_tolerance_rad_s",
             y.sync_speed_tolerance_rad_s,
+            r::SLIP_RAD_S,
         )?;
-        positive("synchronizer.clash_speed_rad_s", y.clash_speed_rad_s)?;
+        in_range(
+            "synchronizer.clash_speed_rad_s",
+            y.clash_speed_rad_s,
+            r::SLIP_RAD_S,
+        )?;
         if y.clash_speed_rad_s < y.sync_speed_tolerance_rad_s {
             return Err(invalid(
                 "synchronizer.clash_speed_rad_s",
                 "must be >= sync_speed_tolerance_rad_s",
             ));
         }
-        non_negative("synchronizer.index_force_n", y.index_force_n)?;
-        non_negative("synchronizer.dog_friction", y.dog_friction)?;
-        positive("synchronizer.dog_radius_m", y.dog_radius_m)?;
+        in_range(
+            "synchronizer.index_force_n",
+            y.index_force_n,
+            r::INDEX_FORCE_N,
+        )?;
+        in_range("synchronizer.dog_friction", y.dog_friction, r::DOG_FRICTION)?;
+        in_range("synchronizer.dog_radius_m", y.dog_radius_m, r::RADIUS_M)?;
         let order = [
             ("synchronizer.detent_width_m", y.detent_width_m),
             ("synchronizer.ring_contact_m", y.ring_contact_m),
@@ -564,9 +781,12 @@ impl PlantParams {
             ("synchronizer.gear_position_m", y.gear_position_m),
             ("synchronizer.end_stop_m", y.end_stop_m),
         ];
+        for (key, v) in order {
+            in_range(key, v, r::TRAVEL_M)?;
+        }
         for w in order.windows(2) {
             let ((_, a), (kb, b)) = (w[0], w[1]);
-            if !(b.is_finite() && b > a) {
+            if b <= a {
                 return Err(invalid(
                     kb,
                     format!(
@@ -591,86 +811,437 @@ impl PlantParams {
         }
 
         let h = &self.shafts;
-        positive(
-            "shafts.engine_side_inertia_kg_m2",
-            h.engine_side_inertia_kg_m2,
-        )?;
-        positive(
-            "shafts.input_shaft_inertia_kg_m2",
-            h.input_shaft_inertia_kg_m2,
-        )?;
-        positive(
-            "shafts.output_shaft_inertia_kg_m2",
-            h.output_shaft_inertia_kg_m2,
-        )?;
-        non_negative(
-            "shafts.engine_side_damping_n_m_s_per_rad",
-            h.engine_side_damping_n_m_s_per_rad,
-        )?;
-        non_negative(
-            "shafts.input_shaft_damping_n_m_s_per_rad",
-            h.input_shaft_damping_n_m_s_per_rad,
-        )?;
-        positive(
-            "shafts.torsion_stiffness_n_m_per_rad",
-            h.torsion_stiffness_n_m_per_rad,
-        )?;
-        non_negative(
-            "shafts.torsion_damping_n_m_s_per_rad",
-            h.torsion_damping_n_m_s_per_rad,
-        )?;
+        for (key, v, range) in [
+            (
+                "shafts.engine_side_inertia_kg_m2",
+                h.engine_side_inertia_kg_m2,
+                r::SHAFT_INERTIA_KG_M2,
+            ),
+            (
+                "shafts.input_shaft_inertia_kg_m2",
+                h.input_shaft_inertia_kg_m2,
+                r::SHAFT_INERTIA_KG_M2,
+            ),
+            (
+                "shafts.output_shaft_inertia_kg_m2",
+                h.output_shaft_inertia_kg_m2,
+                r::SHAFT_INERTIA_KG_M2,
+            ),
+            (
+                "shafts.engine_side_damping_n_m_s_per_rad",
+                h.engine_side_damping_n_m_s_per_rad,
+                r::SHAFT_DAMPING_N_M_S_PER_RAD,
+            ),
+            (
+                "shafts.input_shaft_damping_n_m_s_per_rad",
+                h.input_shaft_damping_n_m_s_per_rad,
+                r::SHAFT_DAMPING_N_M_S_PER_RAD,
+            ),
+            (
+                "shafts.torsion_stiffness_n_m_per_rad",
+                h.torsion_stiffness_n_m_per_rad,
+                r::TORSION_STIFFNESS_N_M_PER_RAD,
+            ),
+            (
+                "shafts.torsion_damping_n_m_s_per_rad",
+                h.torsion_damping_n_m_s_per_rad,
+                r::TORSION_DAMPING_N_M_S_PER_RAD,
+            ),
+        ] {
+            in_range(key, v, range)?;
+        }
 
         let v = &self.vehicle;
-        positive("vehicle.mass_kg", v.mass_kg)?;
-        positive("vehicle.wheel_radius_m", v.wheel_radius_m)?;
-        non_negative("vehicle.wheel_inertia_kg_m2", v.wheel_inertia_kg_m2)?;
-        non_negative("vehicle.road_load_a_n", v.road_load_a_n)?;
-        non_negative("vehicle.road_load_b_n_per_mps", v.road_load_b_n_per_mps)?;
-        non_negative("vehicle.road_load_c_n_per_mps2", v.road_load_c_n_per_mps2)?;
-        non_negative("vehicle.brake_force_max_n", v.brake_force_max_n)?;
+        for (key, x, range) in [
+            ("vehicle.mass_kg", v.mass_kg, r::VEHICLE_MASS_KG),
+            (
+                "vehicle.wheel_radius_m",
+                v.wheel_radius_m,
+                r::WHEEL_RADIUS_M,
+            ),
+            (
+                "vehicle.wheel_inertia_kg_m2",
+                v.wheel_inertia_kg_m2,
+                r::WHEEL_INERTIA_KG_M2,
+            ),
+            ("vehicle.road_load_a_n", v.road_load_a_n, r::ROAD_LOAD_A_N),
+            (
+                "vehicle.road_load_b_n_per_mps",
+                v.road_load_b_n_per_mps,
+                r::ROAD_LOAD_B_N_PER_MPS,
+            ),
+            (
+                "vehicle.road_load_c_n_per_mps2",
+                v.road_load_c_n_per_mps2,
+                r::ROAD_LOAD_C_N_PER_MPS2,
+            ),
+            (
+                "vehicle.brake_force_max_n",
+                v.brake_force_max_n,
+                r::BRAKE_FORCE_N,
+            ),
+        ] {
+            in_range(key, x, range)?;
+        }
 
         let p = &self.powertrain;
-        non_negative("powertrain.engine_max_torque_n_m", p.engine_max_torque_n_m)?;
-        positive("powertrain.engine_idle_rad_s", p.engine_idle_rad_s)?;
-        positive("powertrain.speed_limit_rad_s", p.speed_limit_rad_s)?;
+        in_range(
+            "powertrain.engine_max_torque_n_m",
+            p.engine_max_torque_n_m,
+            r::SOURCE_TORQUE_N_M,
+        )?;
+        in_range(
+            "powertrain.engine_idle_rad_s",
+            p.engine_idle_rad_s,
+            r::IDLE_RAD_S,
+        )?;
+        in_range(
+            "powertrain.speed_limit_rad_s",
+            p.speed_limit_rad_s,
+            r::SPEED_LIMIT_RAD_S,
+        )?;
         if p.speed_limit_rad_s <= p.engine_idle_rad_s {
             return Err(invalid(
                 "powertrain.speed_limit_rad_s",
                 "must be > engine_idle_rad_s",
             ));
         }
-        non_negative(
+        in_range(
             "powertrain.emotor_peak_torque_n_m",
             p.emotor_peak_torque_n_m,
+            r::SOURCE_TORQUE_N_M,
         )?;
-        non_negative("powertrain.emotor_power_w", p.emotor_power_w)?;
-        positive(
+        in_range(
+            "powertrain.emotor_power_w",
+            p.emotor_power_w,
+            r::EMOTOR_POWER_W,
+        )?;
+        in_range(
             "powertrain.combined_max_torque_n_m",
             p.combined_max_torque_n_m,
+            r::COMBINED_TORQUE_N_M,
         )?;
-        non_negative("powertrain.overrun_torque_n_m", p.overrun_torque_n_m)?;
-        positive("powertrain.torque_cut_rate_per_s", p.torque_cut_rate_per_s)?;
+        in_range(
+            "powertrain.overrun_torque_n_m",
+            p.overrun_torque_n_m,
+            r::SOURCE_TORQUE_N_M,
+        )?;
+        in_range(
+            "powertrain.torque_cut_rate_per_s",
+            p.torque_cut_rate_per_s,
+            r::TORQUE_CUT_RATE_PER_S,
+        )?;
 
         let d = &self.driver;
-        non_negative("driver.kp_per_mps", d.kp_per_mps)?;
-        non_negative("driver.ki_per_m", d.ki_per_m)?;
-        non_negative("driver.kd_per_mps2", d.kd_per_mps2)?;
-        non_negative("driver.kff_per_mps2", d.kff_per_mps2)?;
-        unit_interval("driver.standstill_brake", d.standstill_brake)?;
+        in_range("driver.kp_per_mps", d.kp_per_mps, r::DRIVER_GAIN)?;
+        in_range("driver.ki_per_m", d.ki_per_m, r::DRIVER_GAIN)?;
+        in_range("driver.kd_per_mps2", d.kd_per_mps2, r::DRIVER_GAIN)?;
+        in_range("driver.kff_per_mps2", d.kff_per_mps2, r::DRIVER_GAIN)?;
+        in_range("driver.standstill_brake", d.standstill_brake, r::PEDAL)?;
 
         let i = &self.integrator;
-        positive("integrator.max_substep_s", i.max_substep_s)?;
-        if i.max_substep_s > 1e-3 {
-            return Err(invalid(
-                "integrator.max_substep_s",
-                "must be <= 1e-3 s (electrical time constants)",
-            ));
-        }
-        if i.friction_iterations == 0 || i.friction_iterations > 64 {
+        in_range(
+            "integrator.max_substep_s",
+            i.max_substep_s,
+            r::MAX_SUBSTEP_S,
+        )?;
+        let (lo, hi) = r::FRICTION_ITERATIONS;
+        if !(lo..=hi).contains(&i.friction_iterations) {
             return Err(invalid(
                 "integrator.friction_iterations",
-                "must be in 1..=64",
+                format!("must be in [{lo}, {hi}], got {}", i.friction_iterations),
             ));
+        }
+        Ok(())
+    }
+}
+
+/// Safety factor of [`PlantParams::check_step`] on the sub-step: every checked mode must
+/// still be stable with the sub-step multiplied by this (2: an undamped mode then needs
+/// `h omega <= 1`, half the explicit limit `h omega < 2`).
+pub const STEP_SAFETY_FACTOR: f64 = 2.0;
+
+/// A mode counts as stable while its amplification per sub-step (spectral radius) stays
+/// below `1 + STABILITY_TOLERANCE`; undamped modes of the lossless test mode sit at 1.
+const STABILITY_TOLERANCE: f64 = 1e-6;
+
+/// Sub-steps of a tick of `dt_s` (as [`crate::Plant::step`] takes them): `ceil(dt /
+/// max_substep)`, at least 1, at most 1e6.
+pub(crate) fn substeps(dt_s: f64, max_substep_s: f64) -> u32 {
+    // The float-to-int cast saturates; the clamp bounds the work per tick.
+    (dt_s / max_substep_s).ceil().clamp(1.0, 1.0e6) as u32
+}
+
+/// Spectral radius of a small square matrix by Gelfand's formula
+/// `rho(M) = lim ||M^n||^(1/n)`, evaluated at `n = 2^48` by repeated squaring with
+/// rescaling (no eigen-decomposition; exact enough for a stability test). Non-finite
+/// entries give infinity.
+fn spectral_radius<const N: usize>(m: [[f64; N]; N]) -> f64 {
+    let norm = |a: &[[f64; N]; N]| a.iter().flatten().fold(0.0_f64, |acc, x| acc.max(x.abs()));
+    let mut a = m;
+    let (mut log_rho, mut weight) = (0.0, 1.0);
+    for _ in 0..48 {
+        if a.iter().flatten().any(|x| !x.is_finite()) {
+            return f64::INFINITY;
+        }
+        let s = norm(&a);
+        if s == 0.0 {
+            return 0.0;
+        }
+        log_rho += weight * s.ln();
+        weight *= 0.5;
+        let b = a.map(|row| row.map(|x| x / s));
+        a = std::array::from_fn(|i| {
+            std::array::from_fn(|j| (0..N).map(|k| b[i][k] * b[k][j]).sum())
+        });
+    }
+    let s = norm(&a);
+    if !s.is_finite() {
+        return f64::INFINITY;
+    }
+    if s == 0.0 {
+        return 0.0;
+    }
+    (log_rho + weight * s.ln()).exp()
+}
+
+/// One sub-step `h` of an actuator (motor current implicit in `r`, speed semi-implicit,
+/// angle from the new speed; see [`crate::DcMotor::step`]) as a linear map of
+/// `(current, speed, angle)`, with a spring of `stiffness` N m/rad on the rotor and no
+/// viscous term (viscous terms are implicit and only damp).
+fn actuator_map(l: f64, r: f64, k: f64, j: f64, stiffness: f64, h: f64) -> [[f64; 3]; 3] {
+    let den = l + h * r;
+    let (a, b) = (l / den, h * k / den);
+    let w_i = h * k * a / j;
+    let w_w = 1.0 - h * k * b / j;
+    let w_th = -h * stiffness / j;
+    [
+        [a, -b, 0.0],
+        [w_i, w_w, w_th],
+        [h * w_i, h * w_w, 1.0 + h * w_th],
+    ]
+}
+
+/// The electrical part alone: `(current, speed)` without a spring.
+fn motor_map(l: f64, r: f64, k: f64, j: f64, h: f64) -> [[f64; 2]; 2] {
+    let m = actuator_map(l, r, k, j, 0.0, h);
+    [[m[0][0], m[0][1]], [m[1][0], m[1][1]]]
+}
+
+/// Symplectic Euler of `J u' = -K phi - C u` with the damping explicit (the plant's
+/// torsion spring-damper): a linear map of `(rate, twist)`.
+fn spring_map(inertia: f64, stiffness: f64, damping: f64, h: f64) -> [[f64; 2]; 2] {
+    let u_u = 1.0 - h * damping / inertia;
+    let u_phi = -h * stiffness / inertia;
+    [[u_u, u_phi], [h * u_u, 1.0 + h * u_phi]]
+}
+
+/// Largest amplification over the actual sub-step and the safety sub-step.
+fn worst_rho<const N: usize>(h: f64, map: impl Fn(f64) -> [[f64; N]; N]) -> f64 {
+    spectral_radius(map(h)).max(spectral_radius(map(STEP_SAFETY_FACTOR * h)))
+}
+
+impl PlantParams {
+    /// Checks that the fixed-step integrator can advance these parameters stably with a
+    /// plant tick of `dt_s` seconds. Call it once at start-up, after loading, with the
+    /// tick the plant will be stepped with ([`crate::Plant::step`] itself never refuses a
+    /// tick).
+    ///
+    /// The tick is split into `ceil(dt_s / integrator.max_substep_s)` sub-steps of length
+    /// `h` (as `Plant::step` does). The explicit parts of the integrator are checked mode
+    /// by mode, each as the linear map of one sub-step, which must not amplify (spectral
+    /// radius <= 1) both at `h` and, as a safety margin, at
+    /// [`STEP_SAFETY_FACTOR`]` * h`:
+    /// - each actuator: motor current, speed and angle with the stiffest spring the
+    ///   mechanism can meet at once (contacts, diaphragm spring, detent) — the back-EMF
+    ///   and the springs are explicit, the current is implicit in `R`;
+    /// - the driveline torsion spring with its explicit damping, on the lightest inertia
+    ///   it can see (clutch open, top gear);
+    /// - the explicit viscous drags of the engine side and the input shaft, and the road
+    ///   load's slope `b + 2 c v` up to the top speed at the speed limit.
+    ///
+    /// The error names the keys that set the offending mode (the most decisive first),
+    /// `dt_s` and the sub-step. Friction contacts, Coulomb friction and viscous terms of
+    /// the actuators are implicit and need no check; the torque source is bounded.
+    pub fn check_step(&self, dt_s: f64) -> Result<(), PlantError> {
+        self.validate()?;
+        if !(dt_s.is_finite() && dt_s > 0.0 && dt_s <= MAX_TICK_S) {
+            return Err(PlantError::InvalidStep(dt_s));
+        }
+        let h = dt_s / f64::from(substeps(dt_s, self.integrator.max_substep_s));
+        let diss = self.integrator.dissipation;
+        let unstable = |keys: &[&str], mode: String, rho: f64| PlantError::UnstableStep {
+            keys: keys
+                .iter()
+                .map(|k| (*k).to_owned())
+                .chain(std::iter::once("integrator.max_substep_s".to_owned()))
+                .collect(),
+            dt_s,
+            substep_s: h,
+            mode,
+            reason: format!(
+                "one sub-step multiplies it by up to {rho:.4} (> 1; checked at the sub-step \
+                 and, as the safety margin, at {STEP_SAFETY_FACTOR} x the sub-step)"
+            ),
+        };
+
+        // Actuators.
+        let k_c = self.contact.stiffness_n_per_m;
+        for (name, motor, mech) in [
+            ("clutch", &self.motor.clutch, &self.mechanism.clutch),
+            ("select", &self.motor.select, &self.mechanism.select),
+            ("shift", &self.motor.shift, &self.mechanism.shift),
+        ] {
+            let key = |kind: &str, leaf: &str| format!("{kind}.{name}.{leaf}");
+            // Stiffest linear spring at once: an end stop, plus the diaphragm spring
+            // (clutch), a gate wall (select), or blocker ring + dog teeth + detent (shift).
+            let (contacts, extra, extra_key) = match name {
+                "clutch" => (1.0, self.clutch.spring_n_per_m, "clutch.spring_n_per_m"),
+                "select" => (2.0, 0.0, ""),
+                _ => (
+                    3.0,
+                    self.synchronizer.detent_stiffness_n_per_m,
+                    "synchronizer.detent_stiffness_n_per_m",
+                ),
+            };
+            let r_mech = mech.ratio_m_per_rad;
+            let stiffness = r_mech * r_mech * (contacts * k_c + extra);
+            let (l, k) = (motor.inductance_h, motor.torque_constant_n_m_per_a);
+            let r = if diss { motor.resistance_ohm } else { 0.0 };
+            let j = motor.rotor_inertia_kg_m2 + mech.moving_mass_kg * r_mech * r_mech;
+            let rho_motor = worst_rho(h, |h| motor_map(l, r, k, j, h));
+            if rho_motor > 1.0 + STABILITY_TOLERANCE {
+                let keys = [
+                    key("motor", "torque_constant_n_m_per_a"),
+                    key("motor", "inductance_h"),
+                    key("motor", "rotor_inertia_kg_m2"),
+                    key("motor", "resistance_ohm"),
+                ];
+                let keys: Vec<&str> = keys.iter().map(String::as_str).collect();
+                return Err(unstable(
+                    &keys,
+                    format!(
+                        "{name} motor's electromechanical mode (k / sqrt(L J) = {:.4e} rad/s)",
+                        k / (l * j).sqrt()
+                    ),
+                    rho_motor,
+                ));
+            }
+            let rho = worst_rho(h, |h| actuator_map(l, r, k, j, stiffness, h));
+            if rho > 1.0 + STABILITY_TOLERANCE {
+                let (ratio, inertia, mass) = (
+                    key("mechanism", "ratio_m_per_rad"),
+                    key("motor", "rotor_inertia_kg_m2"),
+                    key("mechanism", "moving_mass_kg"),
+                );
+                let mut keys = vec!["contact.stiffness_n_per_m"];
+                if extra > contacts * k_c {
+                    keys.insert(0, extra_key);
+                } else if extra > 0.0 {
+                    keys.push(extra_key);
+                }
+                keys.extend([ratio.as_str(), inertia.as_str(), mass.as_str()]);
+                return Err(unstable(
+                    &keys,
+                    format!(
+                        "{name} actuator's contact mode (sqrt(K / J) = {:.4e} rad/s)",
+                        (stiffness / j).sqrt()
+                    ),
+                    rho,
+                ));
+            }
+        }
+
+        // Driveline torsion spring on the lightest inertia it can see.
+        let sh = &self.shafts;
+        let v = &self.vehicle;
+        let i_fd = self.gears.final_drive_ratio;
+        // Top gear: validated ratios descend.
+        let i_min = self.gears.ratios[4];
+        let j_out = sh.output_shaft_inertia_kg_m2
+            + (v.mass_kg * v.wheel_radius_m * v.wheel_radius_m + v.wheel_inertia_kg_m2)
+                / (i_fd * i_fd);
+        let j_in = sh.input_shaft_inertia_kg_m2 * i_min * i_min;
+        let j_red = j_in * j_out / (j_in + j_out);
+        let (k_t, c_t) = (
+            sh.torsion_stiffness_n_m_per_rad,
+            if diss {
+                sh.torsion_damping_n_m_s_per_rad
+            } else {
+                0.0
+            },
+        );
+        let rho = worst_rho(h, |h| spring_map(j_red, k_t, c_t, h));
+        if rho > 1.0 + STABILITY_TOLERANCE {
+            let stiff_alone = worst_rho(h, |h| spring_map(j_red, k_t, 0.0, h));
+            let mut keys = vec![
+                "shafts.torsion_stiffness_n_m_per_rad",
+                "shafts.torsion_damping_n_m_s_per_rad",
+            ];
+            if stiff_alone <= 1.0 + STABILITY_TOLERANCE {
+                keys.swap(0, 1);
+            }
+            keys.extend(["shafts.input_shaft_inertia_kg_m2", "gears.ratios"]);
+            return Err(unstable(
+                &keys,
+                format!(
+                    "driveline torsion mode in top gear with the clutch open \
+                     (sqrt(K / J) = {:.4e} rad/s)",
+                    (k_t / j_red).sqrt()
+                ),
+                rho,
+            ));
+        }
+
+        // Explicit viscous drags: one sub-step multiplies the speed by 1 - h lambda.
+        if diss {
+            let w_os_per_mps = i_fd / v.wheel_radius_m;
+            let v_max = self.powertrain.speed_limit_rad_s / i_min / w_os_per_mps;
+            let b_term = v.road_load_b_n_per_mps;
+            let c_term = 2.0 * v.road_load_c_n_per_mps2 * v_max;
+            let road_keys = if c_term > b_term {
+                [
+                    "vehicle.road_load_c_n_per_mps2",
+                    "vehicle.road_load_b_n_per_mps",
+                ]
+            } else {
+                [
+                    "vehicle.road_load_b_n_per_mps",
+                    "vehicle.road_load_c_n_per_mps2",
+                ]
+            };
+            for (keys, mode, lambda) in [
+                (
+                    [
+                        "shafts.engine_side_damping_n_m_s_per_rad",
+                        "shafts.engine_side_inertia_kg_m2",
+                    ],
+                    "engine-side viscous drag",
+                    sh.engine_side_damping_n_m_s_per_rad / sh.engine_side_inertia_kg_m2,
+                ),
+                (
+                    [
+                        "shafts.input_shaft_damping_n_m_s_per_rad",
+                        "shafts.input_shaft_inertia_kg_m2",
+                    ],
+                    "input-shaft viscous drag",
+                    sh.input_shaft_damping_n_m_s_per_rad / sh.input_shaft_inertia_kg_m2,
+                ),
+                (
+                    road_keys,
+                    "road load up to the top speed",
+                    (b_term + c_term) / (w_os_per_mps * w_os_per_mps * j_out),
+                ),
+            ] {
+                let rho = worst_rho(h, |h| [[1.0 - h * lambda]]);
+                if rho > 1.0 + STABILITY_TOLERANCE {
+                    let mut keys = keys.to_vec();
+                    if mode.starts_with("road") {
+                        keys.push("vehicle.mass_kg");
+                    }
+                    return Err(unstable(&keys, mode.to_owned(), rho));
+                }
+            }
         }
         Ok(())
     }

@@ -33,8 +33,8 @@ use thiserror::Error;
 
 use crate::driveline::{self, DriverState, Pedals};
 use crate::motor::{DcMotor, MotorLoad, MotorState, flush_subnormal};
-use crate::params::{ParamsError, PlantParams};
-use crate::trace::SpeedTrace;
+use crate::params::{ParamsError, PlantParams, substeps};
+use crate::trace::{SpeedTrace, TraceError};
 
 /// Fault bit: an actuator voltage command was outside +-supply (or not finite) this tick.
 pub const FAULT_VOLTAGE_CLAMPED: u32 = 1 << 0;
@@ -75,8 +75,11 @@ pub enum PlantError {
     /// The initial gear is not 0..=5.
     #[error("initial gear {0} is not in 0..=5")]
     InvalidGear(i32),
-    /// The initial speed is negative or not finite.
-    #[error("initial vehicle speed {0} m/s must be finite and >= 0")]
+    /// The initial speed is negative, not finite, or above the top speed (top gear at the
+    /// powertrain speed limit).
+    #[error(
+        "initial vehicle speed {0} m/s must be finite, >= 0 and at most the top speed (top gear at the speed limit)"
+    )]
     InvalidSpeed(f64),
     /// The initial speed would over-rev the input side in that gear.
     #[error(
@@ -87,6 +90,31 @@ pub enum PlantError {
         input_rad_s: f64,
         /// Speed limit, rad/s.
         limit_rad_s: f64,
+    },
+    /// The speed trace is invalid (a target speed not finite or out of range, ...).
+    #[error(transparent)]
+    Trace(#[from] TraceError),
+    /// [`PlantParams::check_step`]: the tick is not finite, <= 0 or above [`MAX_TICK_S`].
+    #[error("plant step dt = {0} s must be finite and in (0, {MAX_TICK_S}] s")]
+    InvalidStep(f64),
+    /// [`PlantParams::check_step`]: the fixed-step integrator cannot advance these
+    /// parameters stably at this tick.
+    #[error(
+        "{}: the plant step dt = {dt_s} s (sub-step {substep_s:e} s) cannot integrate the {mode} stably: {reason}",
+        keys.join(", ")
+    )]
+    UnstableStep {
+        /// Dotted keys of the parameters that set the offending mode, the most decisive
+        /// first (`integrator.max_substep_s` last: a smaller sub-step always helps).
+        keys: Vec<String>,
+        /// The plant tick that was checked, s.
+        dt_s: f64,
+        /// The sub-step it is split into, s.
+        substep_s: f64,
+        /// Which mode of the model is unstable.
+        mode: String,
+        /// How unstable it is.
+        reason: String,
     },
 }
 
@@ -408,6 +436,7 @@ impl Plant {
         trace: SpeedTrace,
     ) -> Result<Self, PlantError> {
         params.validate()?;
+        trace.validate()?;
         let p = params.clone();
         let mech = p.mechanism.to_array();
         let motor_params = p.motor.to_array();
@@ -439,7 +468,10 @@ impl Plant {
             return Err(PlantError::InvalidGear(gear));
         }
         let speed = initial.vehicle_speed_mps;
-        if !(speed.is_finite() && speed >= 0.0) {
+        // Top speed: top gear (the ratios descend) at the speed limit; the road-load check
+        // of `PlantParams::check_step` holds up to it.
+        let top_speed = m.p.powertrain.speed_limit_rad_s / m.p.gears.ratios[4] / m.w_os_per_mps;
+        if !(speed.is_finite() && speed >= 0.0 && speed <= top_speed) {
             return Err(PlantError::InvalidSpeed(speed));
         }
         let w_os = speed * m.w_os_per_mps;
@@ -659,7 +691,9 @@ impl Plant {
 
     /// Advances the plant by one tick of `dt_s` seconds. Never allocates or panics; an
     /// invalid `dt_s` (not finite, <= 0 or > [`MAX_TICK_S`]) leaves the state unchanged and
-    /// is counted.
+    /// is counted. A non-finite voltage command is applied as 0 V (and counted like a
+    /// clamped one). Whether the parameters can be stepped stably at `dt_s` is checked once
+    /// beforehand by [`PlantParams::check_step`].
     pub fn step(&mut self, inputs: &PlantInputs, dt_s: f64) {
         if !(dt_s.is_finite() && dt_s > 0.0 && dt_s <= MAX_TICK_S) {
             self.s.counters.invalid_dt += 1;
@@ -699,10 +733,12 @@ impl Plant {
                 );
             }
             DriverMode::Fixed(pedals) => {
+                // A pedal that is not a number counts as released.
+                let pedal = |x: f64| if x.is_nan() { 0.0 } else { x.clamp(0.0, 1.0) };
                 self.s.driver.target_mps = self.trace.target_mps(t);
                 self.s.driver.pedals = Pedals {
-                    accel: pedals.accel.clamp(0.0, 1.0),
-                    brake: pedals.brake.clamp(0.0, 1.0),
+                    accel: pedal(pedals.accel),
+                    brake: pedal(pedals.brake),
                 };
             }
         }
@@ -716,10 +752,8 @@ impl Plant {
         self.s.vehicle.brake_force_n =
             self.s.driver.pedals.brake * self.m.p.vehicle.brake_force_max_n;
 
-        // dt / max_substep is at most 1 s / tiny; validated max_substep > 0 bounds it.
-        let n = (dt_s / self.m.p.integrator.max_substep_s)
-            .ceil()
-            .clamp(1.0, 1.0e6) as u32;
+        // dt <= 1 s and the validated max_substep >= 1 us bound it by 1e6.
+        let n = substeps(dt_s, self.m.p.integrator.max_substep_s);
         let h = dt_s / f64::from(n);
         let mut clash_before = self.s.sleeves.map(|x| x.clashing);
         for _ in 0..n {
@@ -974,7 +1008,8 @@ impl Plant {
         };
         for _ in 0..sweeps {
             for c in 0..3 {
-                if bounds[c] <= 0.0 {
+                // A NaN bound (from non-finite inputs) would make `clamp` panic: skip it.
+                if bounds[c].is_nan() || bounds[c] <= 0.0 {
                     continue;
                 }
                 let g = rows[c];

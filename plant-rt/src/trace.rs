@@ -1,10 +1,19 @@
 //! The driver's target speed over time: a constant or a piecewise-linear table such as the
 //! FTP-75 cycle (embedded from `data/ftp75.csv`, parsed once at start-up).
+//!
+//! Every target speed must be finite and within `0..=`[`MAX_TRACE_SPEED_MPS`]; every time
+//! finite and strictly increasing. [`SpeedTrace::from_arg`] parses the `--trace` argument,
+//! [`SpeedTrace::validate`] checks a trace built in code (the plant calls it).
 
 use thiserror::Error;
 
 /// The FTP-75 schedule as shipped in the repository (attribution in its `#` header lines).
 pub const FTP75_CSV: &str = include_str!("../../data/ftp75.csv");
+
+/// Highest target speed a trace may ask for, m/s (100 m/s = 360 km/h: above any road
+/// vehicle's top speed, so a real trace never hits it; it keeps a typo such as `1e9` from
+/// reaching the driver model). Speeds are >= 0: the plant has no reverse gear.
+pub const MAX_TRACE_SPEED_MPS: f64 = 100.0;
 
 /// A speed trace could not be built.
 #[derive(Clone, Debug, Error, PartialEq)]
@@ -26,6 +35,34 @@ pub enum TraceError {
     /// Fewer than two samples.
     #[error("a speed trace needs at least two samples")]
     TooShort,
+    /// The `--trace` argument is not `ftp75` or `constant:<m/s>` with a valid speed.
+    #[error("--trace {arg}: {reason}")]
+    Arg {
+        /// The argument as given.
+        arg: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A constant trace's speed is not finite or outside `0..=MAX_TRACE_SPEED_MPS`.
+    #[error("constant speed trace: target must be in [0, {MAX_TRACE_SPEED_MPS}] m/s, got {0}")]
+    Constant(f64),
+    /// A sample of a table built in code is invalid (a CSV reports [`TraceError::Parse`]).
+    #[error("speed trace sample {index}: {reason}")]
+    Sample {
+        /// 0-based sample index.
+        index: usize,
+        /// What is wrong with it.
+        reason: String,
+    },
+}
+
+/// `Ok` if `v` is a valid target speed.
+fn speed_ok(v: f64) -> bool {
+    v.is_finite() && (0.0..=MAX_TRACE_SPEED_MPS).contains(&v)
+}
+
+fn speed_reason(v: f64) -> String {
+    format!("target speed must be in [0, {MAX_TRACE_SPEED_MPS}] m/s, got {v}")
 }
 
 /// Driver's target speed as a function of time.
@@ -48,8 +85,71 @@ impl SpeedTrace {
         Self::from_csv(FTP75_CSV, 0, 2)
     }
 
+    /// Parses the `--trace` argument: `ftp75` or `constant:<m/s>` with a finite speed in
+    /// `0..=`[`MAX_TRACE_SPEED_MPS`]. The error names the argument
+    /// (`--trace constant:nan: target speed must be in [0, 100] m/s, got NaN`).
+    pub fn from_arg(arg: &str) -> Result<Self, TraceError> {
+        let fail = |reason: String| TraceError::Arg {
+            arg: arg.to_owned(),
+            reason,
+        };
+        if arg == "ftp75" {
+            return Self::ftp75();
+        }
+        let Some(text) = arg.strip_prefix("constant:") else {
+            return Err(fail("expected `ftp75` or `constant:<m/s>`".to_owned()));
+        };
+        let v: f64 = text
+            .trim()
+            .parse()
+            .map_err(|_| fail(format!("`{text}` is not a number")))?;
+        if !speed_ok(v) {
+            return Err(fail(speed_reason(v)));
+        }
+        Ok(Self::Constant(v))
+    }
+
+    /// Checks a trace built in code: a constant speed, or a table of at least two samples
+    /// with equal lengths, finite strictly increasing times and valid speeds.
+    pub fn validate(&self) -> Result<(), TraceError> {
+        match self {
+            Self::Constant(v) => {
+                if speed_ok(*v) {
+                    Ok(())
+                } else {
+                    Err(TraceError::Constant(*v))
+                }
+            }
+            Self::Table { time_s, speed_mps } => {
+                if time_s.len() < 2 {
+                    return Err(TraceError::TooShort);
+                }
+                if speed_mps.len() != time_s.len() {
+                    return Err(TraceError::Sample {
+                        index: time_s.len().min(speed_mps.len()),
+                        reason: format!("{} times but {} speeds", time_s.len(), speed_mps.len()),
+                    });
+                }
+                for (index, (&t, &v)) in time_s.iter().zip(speed_mps).enumerate() {
+                    let reason = if !t.is_finite() {
+                        format!("time must be finite, got {t}")
+                    } else if index > 0 && t <= time_s[index - 1] {
+                        "time must strictly increase".to_owned()
+                    } else if !speed_ok(v) {
+                        speed_reason(v)
+                    } else {
+                        continue;
+                    };
+                    return Err(TraceError::Sample { index, reason });
+                }
+                Ok(())
+            }
+        }
+    }
+
     /// Parses a CSV text: lines starting with `#` and a non-numeric header are skipped;
-    /// `time_col` and `speed_col` (0-based) hold time in s and speed in m/s.
+    /// `time_col` and `speed_col` (0-based) hold time in s and speed in m/s. A number that
+    /// is not finite, or a speed outside `0..=`[`MAX_TRACE_SPEED_MPS`], is an error.
     pub fn from_csv(text: &str, time_col: usize, speed_col: usize) -> Result<Self, TraceError> {
         let mut time_s = Vec::new();
         let mut speed_mps = Vec::new();
@@ -60,12 +160,19 @@ impl SpeedTrace {
                 continue;
             }
             let cols: Vec<&str> = line.split(',').map(str::trim).collect();
-            let parse = |c: usize| {
-                cols.get(c)
-                    .and_then(|s| s.parse::<f64>().ok())
-                    .filter(|v| v.is_finite())
-            };
+            let parse = |c: usize| cols.get(c).and_then(|s| s.parse::<f64>().ok());
             match (parse(time_col), parse(speed_col)) {
+                (Some(t), Some(v)) if !(t.is_finite() && speed_ok(v)) => {
+                    let reason = if t.is_finite() {
+                        speed_reason(v)
+                    } else {
+                        format!("time must be finite, got {t}")
+                    };
+                    return Err(TraceError::Parse {
+                        line: n + 1,
+                        reason,
+                    });
+                }
                 (Some(t), Some(v)) => {
                     if time_s.last().is_some_and(|&last| t <= last) {
                         return Err(TraceError::NonMonotonic { line: n + 1 });

@@ -43,7 +43,8 @@ fn controller(prefix: String, counted: mpsc::Sender<u64>) {
         {
             let allocs = thread_allocations() - a0;
             let samples = node.samples_sent() - s0;
-            let _ = counted.send(allocs - samples.min(allocs));
+            // Exactly one iceoryx2 allocation per sample: anything else is ours.
+            let _ = counted.send(allocs.abs_diff(samples));
             window_start = None;
         }
         if end != CtrlEnd::Running {

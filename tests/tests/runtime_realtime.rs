@@ -28,7 +28,12 @@ fn short_real_time_run_reports_plausible_histograms() {
         launch(&settings, &ShutdownFlag::new()).expect("launch")
     });
     assert!(!outcome.timed_out);
-    assert_eq!(outcome.plant.code, Some(0), "{:?}", outcome.plant);
+    assert!(!outcome.plant.died_early, "{:?}", outcome.plant);
+    assert_eq!(
+        outcome.report.extra["plant_process"]["ended"], "finished",
+        "{:?}",
+        outcome.plant
+    );
     let d = &outcome.report.extra["deadline"];
     let ticks = u(&d["ticks"]);
     assert_eq!(ticks, 1000, "every tick of the 1 s run is accounted");
@@ -41,6 +46,11 @@ fn short_real_time_run_reports_plausible_histograms() {
     let misses = u(&d["misses"]);
     let turnaround = runtime_support::metric(d, "turnaround");
     assert!(u(&turnaround["count"]) >= ticks - misses);
+    // Every deadline is accounted: the overruns the plant itself caused are deadlines too.
+    assert_eq!(
+        u(&d["deadlines"]),
+        u(&d["commands_due"]) + u(&d["plant_overruns"])
+    );
     // Causes add up to the misses.
     let causes: u64 = d["causes"]
         .as_array()
@@ -56,6 +66,7 @@ fn short_real_time_run_reports_plausible_histograms() {
         "compute",
         "command_transport",
         "turnaround",
+        "execution",
     ] {
         let m = runtime_support::metric(d, name);
         let q: Vec<u64> = ["p50_ns", "p90_ns", "p99_ns", "p999_ns", "max_ns"]
@@ -78,12 +89,10 @@ fn short_real_time_run_reports_plausible_histograms() {
             );
         }
     }
-    // The control law itself takes a measurable, sub-period time.
+    // The control law itself takes a measurable time (how long is the bench's business).
     assert!(p("compute", "p50_ns") > 0.0);
-    assert!(
-        p("compute", "p50_ns") < 1e6,
-        "PID compute median not below 1 ms"
-    );
+    // The plant's own execution time is recorded for every tick.
+    assert_eq!(u(&runtime_support::metric(d, "execution")["count"]), ticks);
 
     // The .hlog files exist and are interval logs with one tagged histogram.
     for name in ["turnaround", "wake_lateness"] {
@@ -96,13 +105,15 @@ fn short_real_time_run_reports_plausible_histograms() {
             1
         );
     }
-    // The report says which real-time settings took effect (none requested here).
+    // The report says which real-time settings took effect: none requested here but the
+    // minimal timer slack, which real-time mode always asks for.
     let rt = outcome.report.extra["plant_process"]["rt_settings"]
         .as_array()
         .expect("rt settings");
-    assert_eq!(rt.len(), 4);
-    assert!(
-        rt.iter()
-            .all(|s| s["requested"] == false && s["applied"] == false)
-    );
+    assert_eq!(rt.len(), 5);
+    for s in rt {
+        let wanted = s["name"] == "timer_slack";
+        assert_eq!(s["requested"], wanted, "{s}");
+        assert_eq!(s["applied"], wanted, "{s}");
+    }
 }

@@ -2,8 +2,23 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::config::{explain, key_at};
+
 /// The default configuration (`ctrl-rt/config/mpc.toml`), embedded at build time.
 pub const DEFAULT_MPC_TOML: &str = include_str!("../../config/mpc.toml");
+
+/// Longest prediction horizon `mpc.horizon_steps`, control steps. The QP matrices grow
+/// with its square (condensed) and the solve time with its cube; 200 steps is 0.2 s at
+/// 1 kHz, ten times the paper's horizon.
+pub const MAX_HORIZON_STEPS: usize = 200;
+
+/// Most interior-point iterations `mpc.solver.max_iterations` may allow: a solve that has
+/// not converged in 1000 iterations will not, and the cap bounds a step's worst case when
+/// no time budget is set.
+pub const MAX_SOLVER_ITERATIONS: u32 = 1000;
+
+/// Most friction faces `model.clutch.friction_faces` (wet multi-plate packs).
+pub const MAX_FRICTION_FACES: u32 = 32;
 
 /// A configuration value that failed to parse or validate; names the offending key.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
@@ -191,8 +206,14 @@ impl ControlModelParams {
             "model.clutch.kinetic_friction_coefficient",
             c.kinetic_friction_coefficient,
         )?;
-        if c.friction_faces == 0 {
-            return Err(invalid("model.clutch.friction_faces", "must be >= 1"));
+        if !(1..=MAX_FRICTION_FACES).contains(&c.friction_faces) {
+            return Err(invalid(
+                "model.clutch.friction_faces",
+                &format!(
+                    "must be in [1, {MAX_FRICTION_FACES}], got {}",
+                    c.friction_faces
+                ),
+            ));
         }
         positive("model.clutch.mean_radius_m", c.mean_radius_m)?;
         positive("model.clutch.slip_dead_band_rad_s", c.slip_dead_band_rad_s)?;
@@ -301,7 +322,7 @@ pub struct SolverSettings {
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct MpcSettings {
-    /// Prediction horizon `N`, control steps.
+    /// Prediction horizon `N`, control steps, 1..=[`MAX_HORIZON_STEPS`].
     pub horizon_steps: usize,
     /// Output weight per mm^2 of position error `[clutch, select, shift]`.
     pub output_weight_per_mm2: [f64; 3],
@@ -318,7 +339,8 @@ pub struct MpcSettings {
     pub backend: Backend,
     /// Solve time budget per step, s (0 = no check).
     pub time_budget_s: f64,
-    /// Move-blocking lengths summing to `horizon_steps`; empty = one block per step.
+    /// Move-blocking lengths, each >= 1, summing to `horizon_steps`; empty = one block per
+    /// step.
     pub move_blocks: Vec<usize>,
     /// Fallback PD law: volts per metre of position error.
     pub fallback_kp_v_per_m: [f64; 3],
@@ -340,8 +362,14 @@ impl MpcSettings {
 
     /// Checks every value; the error names the key (prefixed with `mpc.`).
     pub fn validate(&self) -> Result<(), MpcConfigError> {
-        if !(1..=200).contains(&self.horizon_steps) {
-            return Err(invalid("mpc.horizon_steps", "must be in 1..=200"));
+        if !(1..=MAX_HORIZON_STEPS).contains(&self.horizon_steps) {
+            return Err(invalid(
+                "mpc.horizon_steps",
+                &format!(
+                    "must be in 1..={MAX_HORIZON_STEPS}, got {}",
+                    self.horizon_steps
+                ),
+            ));
         }
         for i in 0..3 {
             non_negative(
@@ -372,14 +400,7 @@ impl MpcSettings {
             )?;
         }
         non_negative("mpc.time_budget_s", self.time_budget_s)?;
-        if !self.move_blocks.is_empty() {
-            if self.move_blocks.contains(&0) {
-                return Err(invalid("mpc.move_blocks", "every block must be >= 1 step"));
-            }
-            if self.move_blocks.iter().sum::<usize>() != self.horizon_steps {
-                return Err(invalid("mpc.move_blocks", "must sum to mpc.horizon_steps"));
-            }
-        }
+        self.validate_move_blocks()?;
         if matches!(self.backend, Backend::Fast | Backend::FastDense)
             && self.formulation == Formulation::Sparse
         {
@@ -388,10 +409,53 @@ impl MpcSettings {
                 "the fast backend needs \"condensed\"",
             ));
         }
-        if self.solver.max_iterations == 0 {
-            return Err(invalid("mpc.solver.max_iterations", "must be >= 1"));
+        if !(1..=MAX_SOLVER_ITERATIONS).contains(&self.solver.max_iterations) {
+            return Err(invalid(
+                "mpc.solver.max_iterations",
+                &format!(
+                    "must be in 1..={MAX_SOLVER_ITERATIONS}, got {}",
+                    self.solver.max_iterations
+                ),
+            ));
         }
         positive("mpc.solver.tolerance", self.solver.tolerance)
+    }
+
+    /// Each block in `1..=horizon_steps`, the sum (checked: no wrap-around) equal to the
+    /// horizon, so there are at most `horizon_steps` blocks.
+    fn validate_move_blocks(&self) -> Result<(), MpcConfigError> {
+        if self.move_blocks.is_empty() {
+            return Ok(());
+        }
+        let n = self.horizon_steps;
+        let mut sum: usize = 0;
+        for (i, &len) in self.move_blocks.iter().enumerate() {
+            let key = format!("mpc.move_blocks[{i}]");
+            if !(1..=n).contains(&len) {
+                return Err(invalid(
+                    &key,
+                    &format!("every block must be 1..=mpc.horizon_steps ({n}) steps, got {len}"),
+                ));
+            }
+            sum = match sum.checked_add(len) {
+                Some(s) if s <= n => s,
+                _ => {
+                    return Err(invalid(
+                        "mpc.move_blocks",
+                        &format!(
+                            "must sum to mpc.horizon_steps ({n}): blocks 0..={i} already exceed it"
+                        ),
+                    ));
+                }
+            };
+        }
+        if sum != n {
+            return Err(invalid(
+                "mpc.move_blocks",
+                &format!("must sum to mpc.horizon_steps ({n}), got {sum}"),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -408,11 +472,16 @@ pub struct MpcConfig {
 impl MpcConfig {
     /// Parses and validates a TOML document.
     pub fn from_toml_str(text: &str) -> Result<Self, MpcConfigError> {
-        let de = toml::de::Deserializer::parse(text)
-            .map_err(|e| MpcConfigError::Parse(e.message().to_owned()))?;
+        let de = toml::de::Deserializer::parse(text).map_err(|e| {
+            let key = e.span().and_then(|span| key_at(text, span.start));
+            MpcConfigError::Parse(match key {
+                Some(key) => format!("{key}: {}", e.message()),
+                None => e.message().to_owned(),
+            })
+        })?;
         let cfg: MpcConfig = serde_path_to_error::deserialize(de).map_err(|e| {
             let path = e.path().to_string();
-            let message = e.into_inner().message().to_owned();
+            let message = explain(e.into_inner().message());
             MpcConfigError::Parse(format!("{path}: {message}"))
         })?;
         cfg.validate()?;

@@ -1,5 +1,15 @@
 //! The `ctrl-rt` command line (used by `src/main.rs` and by the `amt-hil` launcher, which
 //! can run the controller process from its own executable).
+//!
+//! Exit codes ([`hil_rt::process::ExitCode`], one table for all executables):
+//! - 0 `Success`: the plant ended the run (finished, or aborted it: not the controller's
+//!   fault);
+//! - 1 `Error`: a runtime error (shared memory, writing the report);
+//! - 2 `Config`: a bad flag value, node configuration, calibration or MPC setting; all are
+//!   checked before any port is opened, so nothing was run;
+//! - 8 `PlantLost`: the plant's process is gone (see [`super::CtrlNode`]'s plant watch);
+//! - 9 `AlreadyAttached`: another controller is already attached under the run prefix;
+//! - 130 `Interrupted`: SIGINT or SIGTERM.
 
 use std::ffi::OsString;
 use std::fs;
@@ -7,25 +17,34 @@ use std::path::{Path, PathBuf};
 
 use clap::{Parser, ValueEnum};
 use hil_rt::ShutdownFlag;
+use hil_rt::ipc::IpcError;
+use hil_rt::process::ExitCode;
 
 use super::{
-    CtrlEnd, CtrlNode, CtrlNodeError, DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, WaitStrategy,
+    CtrlNode, CtrlNodeError, DEFAULT_NODE_TOML, DelaySpec, NodeConfig, NodeConfigError,
+    WaitStrategy,
 };
 use crate::mpc::{MpcConfig, MpcConfigError};
-use crate::{BudgetClock, ConfigError, ControllerKind, CtrlConfig, Tcu, TcuMode, build_controller};
-
-/// Exit code when the plant disappeared.
-pub const EXIT_PLANT_LOST: i32 = 4;
-/// Exit code for a failed run (error printed on stderr).
-pub const EXIT_ERROR: i32 = 1;
+use crate::{
+    BudgetClock, ConfigError, Controller, ControllerKind, CtrlConfig, Tcu, TcuMode,
+    build_controller,
+};
 
 /// Errors of the controller command line.
 #[derive(Debug, thiserror::Error)]
 pub enum CliError {
-    /// A file could not be read or written.
+    /// A configuration file named on the command line could not be read.
     #[error("{path}: {source}")]
-    Io {
+    Read {
         /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The output folder or the report could not be written.
+    #[error("{path}: {source}")]
+    Write {
+        /// The file or folder.
         path: PathBuf,
         /// The OS error.
         source: std::io::Error,
@@ -54,6 +73,32 @@ pub enum CliError {
     /// The report could not be serialized.
     #[error("report: {0}")]
     Json(#[from] serde_json::Error),
+}
+
+impl CliError {
+    /// The exit code for this error: configuration and usage errors are
+    /// [`ExitCode::Config`], a second controller under the run prefix is
+    /// [`ExitCode::AlreadyAttached`], anything else [`ExitCode::Error`].
+    pub fn exit_code(&self) -> ExitCode {
+        match self {
+            CliError::Read { .. }
+            | CliError::Usage(_)
+            | CliError::NodeConfig(_)
+            | CliError::Ctrl(_)
+            | CliError::MpcConfig(_)
+            | CliError::Controller(_)
+            | CliError::Node(CtrlNodeError::Config(_) | CtrlNodeError::Prefix(_)) => {
+                ExitCode::Config
+            }
+            CliError::Node(CtrlNodeError::Ipc(IpcError::AlreadyAttached { .. })) => {
+                ExitCode::AlreadyAttached
+            }
+            CliError::Write { .. }
+            | CliError::Node(_)
+            | CliError::Signal(_)
+            | CliError::Json(_) => ExitCode::Error,
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -130,10 +175,15 @@ pub struct Cli {
     /// Set real_time.cpu_dma_latency_zero.
     #[arg(long)]
     cpu_dma_latency_zero: bool,
+    /// Override rehearsal.delay_answers: delay answers on purpose to rehearse a slow
+    /// controller (counts as compute time): `off`, `fixed:<us>`,
+    /// `uniform:<min_us>..<max_us>@<seed>` or `every:<k>:<us>` (answers k, 2k, ...).
+    #[arg(long, value_name = "SPEC", value_parser = DelaySpec::parse)]
+    delay_answers: Option<DelaySpec>,
 }
 
 fn read(path: &Path) -> Result<String, CliError> {
-    fs::read_to_string(path).map_err(|source| CliError::Io {
+    fs::read_to_string(path).map_err(|source| CliError::Read {
         path: path.to_path_buf(),
         source,
     })
@@ -155,7 +205,8 @@ fn parse_mode(s: &str) -> Result<TcuMode, CliError> {
 }
 
 /// Parses `args` (program name first), runs the controller process and returns its exit
-/// code (0 = run over or stopped by a signal, 4 = plant lost, 1 = error, 2 = bad usage).
+/// code (see the [module docs](self); `--help` and `--version` give 0, a flag clap rejects
+/// gives 2 = [`ExitCode::Config`]).
 pub fn main_with_args<I, T>(args: I) -> i32
 where
     I: IntoIterator<Item = T>,
@@ -165,25 +216,73 @@ where
         Ok(cli) => cli,
         Err(e) => {
             let _ = e.print();
-            return e.exit_code();
+            return if e.use_stderr() {
+                ExitCode::Config.code()
+            } else {
+                ExitCode::Success.code()
+            };
         }
     };
     match run(&cli) {
-        Ok(code) => code,
+        Ok(code) => code.code(),
         Err(e) => {
-            eprintln!("ctrl-rt: error: {e}");
-            EXIT_ERROR
+            let code = e.exit_code();
+            if code == ExitCode::AlreadyAttached {
+                eprintln!("ctrl-rt: refused: {e}");
+            } else {
+                eprintln!("ctrl-rt: error: {e}");
+            }
+            code.code()
         }
     }
 }
 
-/// Runs the controller process for parsed flags; returns the exit code.
-pub fn run(cli: &Cli) -> Result<i32, CliError> {
+/// Runs the controller process for parsed flags; returns the exit code of a run that ended
+/// ([`super::CtrlEnd::exit_code`]). Every configuration is read and checked before any
+/// port is opened.
+pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
     if cli.print_default_config {
         print!("{DEFAULT_NODE_TOML}");
-        return Ok(0);
+        return Ok(ExitCode::Success);
     }
+    let Prepared { config, tcu } = prepare(cli)?;
+    fs::create_dir_all(&cli.out).map_err(|source| CliError::Write {
+        path: cli.out.clone(),
+        source,
+    })?;
     let shutdown = ShutdownFlag::from_signals()?;
+    let mut node = CtrlNode::new(config, &cli.run_prefix, tcu, shutdown)?;
+    node.start()?;
+    let end = node.run()?;
+    let report = node.finish(end, Some(&cli.out))?;
+    let path = cli.out.join("ctrl-report.json");
+    fs::write(&path, serde_json::to_string_pretty(&report)? + "\n").map_err(|source| {
+        CliError::Write {
+            path: path.clone(),
+            source,
+        }
+    })?;
+    eprintln!(
+        "ctrl-rt: {} after {} commands; report {}",
+        end.name(),
+        report["commands_sent"],
+        path.display()
+    );
+    Ok(end.exit_code())
+}
+
+/// Everything a run needs, checked.
+struct Prepared {
+    config: NodeConfig,
+    tcu: Tcu<Box<dyn Controller>>,
+}
+
+/// Reads and checks the run prefix, the node configuration with its overrides, the
+/// calibration, the MPC settings and the TCU mode, and builds the TCU: everything that can
+/// be wrong before a port is opened.
+fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
+    ipc_types::ServiceNames::new(&cli.run_prefix)
+        .map_err(|e| CliError::Usage(format!("--run-prefix: {e}")))?;
     let mut config = match &cli.config {
         Some(p) => NodeConfig::from_toml_str(&read(p)?)?,
         None => NodeConfig::default_embedded()?,
@@ -208,6 +307,9 @@ pub fn run(cli: &Cli) -> Result<i32, CliError> {
     }
     config.real_time.mlockall |= cli.mlockall;
     config.real_time.cpu_dma_latency_zero |= cli.cpu_dma_latency_zero;
+    if let Some(spec) = cli.delay_answers {
+        config.rehearsal.delay_answers = spec.to_string();
+    }
     config.validate()?;
 
     let ctrl = match &cli.ctrl_config {
@@ -228,30 +330,17 @@ pub fn run(cli: &Cli) -> Result<i32, CliError> {
     };
     let controller = build_controller(kind, &ctrl, &mpc, budget_clock)?;
     let tcu = Tcu::new(&ctrl, parse_mode(&cli.tcu_mode)?, controller)?;
-    fs::create_dir_all(&cli.out).map_err(|source| CliError::Io {
-        path: cli.out.clone(),
-        source,
-    })?;
-    let mut node = CtrlNode::new(config, &cli.run_prefix, tcu, shutdown)?;
-    node.start()?;
-    let end = node.run()?;
-    let report = node.finish(end, Some(&cli.out))?;
-    let path = cli.out.join("ctrl-report.json");
-    fs::write(&path, serde_json::to_string_pretty(&report)? + "\n").map_err(|source| {
-        CliError::Io {
-            path: path.clone(),
-            source,
-        }
-    })?;
-    eprintln!(
-        "ctrl-rt: {} after {} commands; report {}",
-        end.name(),
-        report["commands_sent"],
-        path.display()
-    );
-    Ok(if end == CtrlEnd::PlantLost {
-        EXIT_PLANT_LOST
-    } else {
-        0
-    })
+    Ok(Prepared { config, tcu })
+}
+
+/// Checks a ctrl-rt argument list (program name first) the way [`run`] would, without
+/// opening a port or running anything: the launcher calls it before it spawns a process.
+/// Every error it returns maps to [`ExitCode::Config`].
+pub fn check_args<I, T>(args: I) -> Result<(), CliError>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    let cli = Cli::try_parse_from(args).map_err(|e| CliError::Usage(e.to_string()))?;
+    prepare(&cli).map(|_| ())
 }

@@ -1,6 +1,10 @@
-//! Configuration of the controller process (TOML, every key required, unknown keys rejected).
+//! Configuration of the controller process (TOML, unknown keys rejected; every key of the
+//! `[wait]`, `[plant_watch]` and `[real_time]` sections is required, the `[rehearsal]`
+//! section may be left out: then no answer is delayed).
 
 use serde::Deserialize;
+
+use super::rehearsal::DelaySpec;
 
 /// The default node configuration, with the reasoning for each value.
 pub const DEFAULT_NODE_TOML: &str = r#"# ctrl-rt process configuration (the calibration lives in ctrl.toml / mpc.toml).
@@ -14,9 +18,12 @@ strategy = "event"
 event_timeout_ms = 10.0
 
 [plant_watch]
-# No state for this long once running: the plant is gone; exit with a report, ms.
+# A silence (no state) longer than this is a plant stall, ms. While the plant's process is
+# alive (its pid comes with the plant's run-control messages) the controller keeps waiting
+# and counts the stall; it exits (plant_lost) once that process is gone, or, if the plant's
+# pid never arrived, when a silence exceeds this.
 plant_timeout_ms = 2000.0
-# No first state within this long after start: exit with a report, ms.
+# No plant at all (no state, no pid) within this long after start: exit with a report, ms.
 startup_timeout_ms = 10000.0
 # Heartbeat period (the plant waits for one before it starts), ms.
 heartbeat_interval_ms = 20.0
@@ -30,6 +37,12 @@ cpu = -1
 mlockall = false
 # Hold /dev/cpu_dma_latency at 0 us while running.
 cpu_dma_latency_zero = false
+
+[rehearsal]
+# Delay answers on purpose to rehearse a slow controller (the delay counts as compute time):
+# "off", "fixed:<us>" (every answer), "uniform:<min_us>..<max_us>@<seed>" (seeded, every
+# answer), "every:<k>:<us>" (answers k, 2k, ...).
+delay_answers = "off"
 "#;
 
 pub use hil_rt::node_config::NodeConfigError;
@@ -59,9 +72,10 @@ pub struct WaitSection {
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlantWatchSection {
-    /// Plant considered gone after this long without a state, ms.
+    /// A silence longer than this is a plant stall (counted; the controller exits only if
+    /// the plant's process is gone, or its pid is unknown), ms.
     pub plant_timeout_ms: f64,
-    /// Give up waiting for the first state after this, ms.
+    /// Give up waiting for a plant (no state, no pid) after this, ms.
     pub startup_timeout_ms: f64,
     /// Heartbeat period, ms.
     pub heartbeat_interval_ms: f64,
@@ -81,6 +95,27 @@ pub struct RealTimeSection {
     pub cpu_dma_latency_zero: bool,
 }
 
+/// `[rehearsal]`: deliberate misbehaviour for rehearsing the plant's fault handling.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RehearsalSection {
+    /// How answers are delayed, as [`DelaySpec::parse`] reads it (`"off"` by default).
+    #[serde(default = "off")]
+    pub delay_answers: String,
+}
+
+fn off() -> String {
+    "off".to_owned()
+}
+
+impl Default for RehearsalSection {
+    fn default() -> Self {
+        Self {
+            delay_answers: off(),
+        }
+    }
+}
+
 /// The whole controller process configuration.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -91,6 +126,9 @@ pub struct NodeConfig {
     pub plant_watch: PlantWatchSection,
     /// `[real_time]`.
     pub real_time: RealTimeSection,
+    /// `[rehearsal]` (optional).
+    #[serde(default)]
+    pub rehearsal: RehearsalSection,
 }
 
 impl NodeConfig {
@@ -106,8 +144,17 @@ impl NodeConfig {
         Self::from_toml_str(DEFAULT_NODE_TOML)
     }
 
+    /// The parsed `rehearsal.delay_answers`; the error names the key.
+    pub fn delay_spec(&self) -> Result<DelaySpec, NodeConfigError> {
+        DelaySpec::parse(&self.rehearsal.delay_answers).map_err(|e| NodeConfigError::Invalid {
+            key: "rehearsal.delay_answers",
+            reason: e.to_string(),
+        })
+    }
+
     /// Checks every value's range; the error names the key.
     pub fn validate(&self) -> Result<(), NodeConfigError> {
+        self.delay_spec()?;
         positive("wait.event_timeout_ms", self.wait.event_timeout_ms)?;
         positive(
             "plant_watch.plant_timeout_ms",
@@ -164,5 +211,25 @@ mod tests {
         let t = DEFAULT_NODE_TOML.replace("[wait]\n", "[wait]\nspin = true\n");
         let e = NodeConfig::from_toml_str(&t).unwrap_err().to_string();
         assert!(e.contains("spin"), "{e}");
+    }
+
+    #[test]
+    fn the_delay_spec_is_read_checked_and_optional() {
+        let c = NodeConfig::default_embedded().unwrap();
+        assert_eq!(c.delay_spec().unwrap(), DelaySpec::Off);
+        let t =
+            DEFAULT_NODE_TOML.replace("delay_answers = \"off\"", "delay_answers = \"every:4:300\"");
+        let c = NodeConfig::from_toml_str(&t).unwrap();
+        assert_eq!(c.delay_spec().unwrap(), DelaySpec::Every { k: 4, us: 300 });
+        let t = DEFAULT_NODE_TOML.replace("delay_answers = \"off\"", "delay_answers = \"slow\"");
+        let e = NodeConfig::from_toml_str(&t).unwrap_err().to_string();
+        assert!(e.starts_with("rehearsal.delay_answers: `slow`"), "{e}");
+        // Configurations written before the section existed still load.
+        let cut = DEFAULT_NODE_TOML.find("[rehearsal]").unwrap();
+        let c = NodeConfig::from_toml_str(&DEFAULT_NODE_TOML[..cut]).unwrap();
+        assert_eq!(c.rehearsal, RehearsalSection::default());
+        let t = DEFAULT_NODE_TOML.replace("[rehearsal]\n", "[rehearsal]\nlate = 1\n");
+        let e = NodeConfig::from_toml_str(&t).unwrap_err().to_string();
+        assert!(e.contains("late"), "{e}");
     }
 }

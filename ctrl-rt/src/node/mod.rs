@@ -6,12 +6,24 @@
 //! publishes the [`ipc_types::ActuatorCommand`] with its compute time. Re-sent states are
 //! answered with the same command, so the TCU is stepped exactly once per state: that keeps
 //! the two-process lock-step run bit-identical to the in-process one. Exits with a report
-//! when the plant says the run is over, when the plant disappears (no state within
-//! `plant_watch.plant_timeout_ms`) or on SIGINT/SIGTERM.
+//! when the plant says the run is over, when the plant's process is gone, or on
+//! SIGINT/SIGTERM.
+//!
+//! The plant is watched by liveness, not by silence: a plant that stalls (stopped,
+//! descheduled, paused in a debugger) longer than `plant_watch.plant_timeout_ms` is counted
+//! as a stall while its process (the pid from [`ipc_types::RunControl::plant_pid`]) is
+//! alive, and the controller keeps waiting. Only a plant process that is gone, no plant at
+//! all within `plant_watch.startup_timeout_ms`, or, with the pid unknown, a silence longer
+//! than `plant_timeout_ms` ends the run as [`CtrlEnd::PlantLost`].
+//!
+//! [`rehearsal`]: answers can be delayed on purpose (`--delay-answers`) to rehearse a slow
+//! controller.
 
 pub mod cli;
 pub mod config;
+pub mod rehearsal;
 pub mod run;
 
-pub use config::{DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, WaitStrategy};
-pub use run::{CtrlEnd, CtrlNode, CtrlNodeError};
+pub use config::{DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, RehearsalSection, WaitStrategy};
+pub use rehearsal::{DelaySpec, DelaySpecError};
+pub use run::{BUSY_POLL_YIELD_EVERY, CtrlEnd, CtrlNode, CtrlNodeError, PlantWatchStats};

@@ -3,6 +3,7 @@
 use std::time::Duration;
 
 use hil_rt::ipc::{CtrlPorts, IpcError};
+use hil_rt::process::{ExitCode, process_alive};
 use hil_rt::rt::{RtGuard, RtOptions};
 use hil_rt::timing::{Metric, TimingError, TimingStats};
 use hil_rt::{ShutdownFlag, monotonic_now_ns};
@@ -11,6 +12,7 @@ use ipc_types::{
 };
 
 use super::config::{NodeConfig, WaitStrategy};
+use super::rehearsal::{DelaySpec, wait_until_ns};
 use crate::supervisor::ShiftOutcome;
 use crate::{Controller, ControllerKind, Tcu, TcuMode};
 
@@ -40,11 +42,20 @@ pub enum CtrlEnd {
     Finished,
     /// The plant said the run was aborted.
     PlantAborted,
-    /// No state for `plant_timeout_ms` (or none at all within `startup_timeout_ms`).
+    /// The plant's process is gone (or: no plant at all within `startup_timeout_ms`; or,
+    /// its pid unknown, no state for `plant_timeout_ms`).
     PlantLost,
     /// SIGINT/SIGTERM.
     Signal,
 }
+
+/// Busy-poll: yield the CPU after this many polls in a row that found no state, so a
+/// descheduled peer (the plant, on a machine with few cores) gets to run.
+pub const BUSY_POLL_YIELD_EVERY: u32 = 256;
+
+/// Longest interval between two liveness checks of a silent plant, ns (the check is two
+/// system calls; it runs only while the plant is silent for longer than the timeout).
+const LIVENESS_CHECK_INTERVAL_NS: u64 = 5_000_000;
 
 impl CtrlEnd {
     /// snake_case name for the report.
@@ -57,6 +68,31 @@ impl CtrlEnd {
             CtrlEnd::Signal => "signal",
         }
     }
+
+    /// The process exit code for this end: the plant finishing or aborting the run is a
+    /// normal end for the controller ([`ExitCode::Success`]: not its fault), a lost plant
+    /// is [`ExitCode::PlantLost`], a signal [`ExitCode::Interrupted`].
+    pub fn exit_code(self) -> ExitCode {
+        match self {
+            CtrlEnd::Running | CtrlEnd::Finished | CtrlEnd::PlantAborted => ExitCode::Success,
+            CtrlEnd::PlantLost => ExitCode::PlantLost,
+            CtrlEnd::Signal => ExitCode::Interrupted,
+        }
+    }
+}
+
+/// How the controller saw the plant: its pid, stalls, the longest silence.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PlantWatchStats {
+    /// The plant's pid from its run-control messages (`None` until one arrived).
+    pub plant_pid: Option<u32>,
+    /// Silences longer than `plant_watch.plant_timeout_ms` after the first state (each
+    /// counted once, when it passes the timeout).
+    pub plant_stalls: u64,
+    /// Longest time between two states (or since the last state, if still silent), ns.
+    pub longest_silence_ns: u64,
+    /// Liveness checks of a silent plant made.
+    pub liveness_checks: u64,
 }
 
 /// The controller process: TCU, ports and statistics.
@@ -81,10 +117,20 @@ pub struct CtrlNode {
     stale_states: u64,
     rt_guard: Option<RtGuard>,
     pid: u32,
+    watch: PlantWatchStats,
+    in_stall: bool,
+    last_liveness_check_ns: u64,
+    delay: DelaySpec,
+    answers: u64,
+    answers_delayed: u64,
+    empty_polls: u32,
+    busy_poll_yields: u64,
 }
 
 impl CtrlNode {
-    /// Opens the ports of run `run_prefix` and takes the TCU.
+    /// Opens the ports of run `run_prefix` and takes the TCU. The configuration and the run
+    /// prefix are checked before any port is opened. A second controller under the same
+    /// prefix is refused with [`IpcError::AlreadyAttached`] (inside [`CtrlNodeError::Ipc`]).
     pub fn new(
         config: NodeConfig,
         run_prefix: &str,
@@ -92,6 +138,7 @@ impl CtrlNode {
         shutdown: ShutdownFlag,
     ) -> Result<Self, CtrlNodeError> {
         config.validate()?;
+        let delay = config.delay_spec()?;
         let names = ServiceNames::new(run_prefix)?;
         let ports = CtrlPorts::open(&names)?;
         let kind = tcu.controller().kind();
@@ -117,20 +164,32 @@ impl CtrlNode {
             stale_states: 0,
             rt_guard: None,
             pid: std::process::id(),
+            watch: PlantWatchStats::default(),
+            in_stall: false,
+            last_liveness_check_ns: 0,
+            delay,
+            answers: 0,
+            answers_delayed: 0,
+            empty_polls: 0,
+            busy_poll_yields: 0,
         })
     }
 
-    /// Applies the real-time options and announces the controller. Call once.
+    /// Applies the real-time options and announces the controller. Call once, from the
+    /// thread that will poll.
+    ///
+    /// The minimum timer slack is always requested: the event waits and the rehearsal
+    /// delays are timed sleeps, which a `SCHED_OTHER` thread otherwise ends up to 50 µs
+    /// late. The report's `rt_settings` lists every setting, asked for or not.
     pub fn start(&mut self) -> Result<(), CtrlNodeError> {
         let rt = &self.config.real_time;
-        if rt.fifo_priority > 0 || rt.cpu >= 0 || rt.mlockall || rt.cpu_dma_latency_zero {
-            self.rt_guard = Some(hil_rt::rt::apply(&RtOptions {
-                fifo_priority: (rt.fifo_priority > 0).then_some(rt.fifo_priority),
-                cpu: usize::try_from(rt.cpu).ok(),
-                mlockall: rt.mlockall,
-                cpu_dma_latency_zero: rt.cpu_dma_latency_zero,
-            }));
-        }
+        self.rt_guard = Some(hil_rt::rt::apply(&RtOptions {
+            fifo_priority: (rt.fifo_priority > 0).then_some(rt.fifo_priority),
+            cpu: usize::try_from(rt.cpu).ok(),
+            mlockall: rt.mlockall,
+            cpu_dma_latency_zero: rt.cpu_dma_latency_zero,
+            min_timer_slack: true,
+        }));
         self.started_ns = monotonic_now_ns();
         self.heartbeat(self.started_ns)?;
         Ok(())
@@ -149,6 +208,27 @@ impl CtrlNode {
     /// Commands published so far.
     pub fn commands_sent(&self) -> u64 {
         self.commands_sent
+    }
+
+    /// The answer delay in force (`rehearsal.delay_answers`).
+    pub fn delay_spec(&self) -> DelaySpec {
+        self.delay
+    }
+
+    /// Answers held back on purpose so far (see [`super::rehearsal`]).
+    pub fn answers_delayed(&self) -> u64 {
+        self.answers_delayed
+    }
+
+    /// Busy-poll: times the loop yielded the CPU after [`BUSY_POLL_YIELD_EVERY`] empty
+    /// polls in a row.
+    pub fn busy_poll_yields(&self) -> u64 {
+        self.busy_poll_yields
+    }
+
+    /// The plant's pid, stalls and longest silence so far.
+    pub fn plant_watch(&self) -> PlantWatchStats {
+        self.watch
     }
 
     fn heartbeat(&mut self, now_ns: u64) -> Result<(), IpcError> {
@@ -170,6 +250,14 @@ impl CtrlNode {
             received_ns.saturating_sub(state.publish_ns),
         );
         let out = self.tcu.step(&state.sensors, state.control_dt_s);
+        // Rehearsal: hold the answer back after the control law, before publishing; the
+        // delay counts as compute time (to the plant this is a slow controller).
+        self.answers += 1;
+        let delay_ns = self.delay.delay_ns(self.answers);
+        if delay_ns > 0 {
+            self.answers_delayed += 1;
+            wait_until_ns(monotonic_now_ns().saturating_add(delay_ns));
+        }
         let done_ns = monotonic_now_ns();
         let compute_ns = done_ns.saturating_sub(received_ns);
         self.stats.record(Metric::Compute, compute_ns);
@@ -210,7 +298,17 @@ impl CtrlNode {
                     Duration::from_nanos((self.config.wait.event_timeout_ms * 1e6) as u64);
                 self.ports.wait_state_event(timeout)?;
             }
-            WaitStrategy::BusyPoll => std::hint::spin_loop(),
+            WaitStrategy::BusyPoll => {
+                if self.empty_polls >= BUSY_POLL_YIELD_EVERY {
+                    // Two busy processes on two cores plus any other load: let a
+                    // descheduled peer run instead of spinning through its time slice.
+                    self.empty_polls = 0;
+                    self.busy_poll_yields += 1;
+                    std::thread::yield_now();
+                } else {
+                    std::hint::spin_loop();
+                }
+            }
         }
         // Newest state wins: in real time an older one is already too late to answer.
         let mut newest: Option<(PlantState, u64)> = None;
@@ -218,8 +316,18 @@ impl CtrlNode {
             newest = Some((state, monotonic_now_ns()));
         }
         let now = monotonic_now_ns();
+        if newest.is_some() {
+            self.empty_polls = 0;
+        } else {
+            self.empty_polls = self.empty_polls.saturating_add(1);
+        }
         if let Some((state, received_ns)) = newest {
             self.states_received += 1;
+            if self.last_state_ns != 0 {
+                let silence = received_ns.saturating_sub(self.last_state_ns);
+                self.watch.longest_silence_ns = self.watch.longest_silence_ns.max(silence);
+            }
+            self.in_stall = false;
             self.last_state_ns = received_ns;
             if state.command_due != 0 {
                 match self.last_answered {
@@ -235,6 +343,9 @@ impl CtrlNode {
             }
         }
         if let Some(control) = self.ports.latest_control()? {
+            if control.plant_pid != 0 {
+                self.watch.plant_pid = Some(control.plant_pid);
+            }
             match control.run_state {
                 RUN_FINISHED => return Ok(CtrlEnd::Finished),
                 RUN_ABORTED => return Ok(CtrlEnd::PlantAborted),
@@ -245,20 +356,43 @@ impl CtrlNode {
         if now.saturating_sub(self.last_heartbeat_ns) >= heartbeat_ns {
             self.heartbeat(now)?;
         }
-        let silent_since = if self.last_state_ns == 0 {
+        if self.plant_lost(now) {
+            return Ok(CtrlEnd::PlantLost);
+        }
+        Ok(CtrlEnd::Running)
+    }
+
+    /// The plant watch: silence alone ends the run only while the plant's pid is unknown;
+    /// with the pid, a silence past the timeout is a stall and the process's liveness
+    /// decides (checked at most every [`LIVENESS_CHECK_INTERVAL_NS`]).
+    fn plant_lost(&mut self, now: u64) -> bool {
+        let first = self.last_state_ns == 0;
+        let silent_since = if first {
             self.started_ns
         } else {
             self.last_state_ns
         };
-        let limit_ms = if self.last_state_ns == 0 {
+        let limit_ms = if first {
             self.config.plant_watch.startup_timeout_ms
         } else {
             self.config.plant_watch.plant_timeout_ms
         };
-        if now.saturating_sub(silent_since) as f64 > limit_ms * 1e6 {
-            return Ok(CtrlEnd::PlantLost);
+        if now.saturating_sub(silent_since) as f64 <= limit_ms * 1e6 {
+            return false;
         }
-        Ok(CtrlEnd::Running)
+        let Some(pid) = self.watch.plant_pid else {
+            return true;
+        };
+        if !first && !self.in_stall {
+            self.in_stall = true;
+            self.watch.plant_stalls += 1;
+        }
+        if now.saturating_sub(self.last_liveness_check_ns) >= LIVENESS_CHECK_INTERVAL_NS {
+            self.last_liveness_check_ns = now;
+            self.watch.liveness_checks += 1;
+            return !process_alive(pid);
+        }
+        false
     }
 
     /// Polls until the run ends.
@@ -277,7 +411,14 @@ impl CtrlNode {
         end: CtrlEnd,
         hlog_dir: Option<&std::path::Path>,
     ) -> Result<serde_json::Value, CtrlNodeError> {
-        let wall_time_s = monotonic_now_ns().saturating_sub(self.started_ns) as f64 * 1e-9;
+        let now = monotonic_now_ns();
+        let wall_time_s = now.saturating_sub(self.started_ns) as f64 * 1e-9;
+        let mut watch = self.watch;
+        if self.last_state_ns != 0 {
+            watch.longest_silence_ns = watch
+                .longest_silence_ns
+                .max(now.saturating_sub(self.last_state_ns));
+        }
         let mut hlogs = Vec::new();
         if let Some(dir) = hlog_dir {
             for p in self.stats.write_hlogs(dir, "ctrl-", wall_time_s)? {
@@ -321,6 +462,7 @@ impl CtrlNode {
             })
             .collect();
         let stats = self.tcu.controller().stats();
+        let safe = self.tcu.safe_state_stats();
         let summary = self.stats.summary();
         let timing: Vec<serde_json::Value> = summary
             .metrics
@@ -346,6 +488,7 @@ impl CtrlNode {
             },
             "pid": self.pid,
             "ended": end.name(),
+            "exit_code": end.exit_code().code(),
             "wall_time_s": wall_time_s,
             "wait_strategy": match self.config.wait.strategy {
                 WaitStrategy::Event => "event",
@@ -356,6 +499,20 @@ impl CtrlNode {
             "resends_answered": self.resends_answered,
             "stale_states": self.stale_states,
             "last_answered_tick": self.last_answered,
+            "delay_answers": self.delay.to_string(),
+            "answers_delayed": self.answers_delayed,
+            "busy_poll_yields": self.busy_poll_yields,
+            "plant_watch": {
+                "plant_pid": watch.plant_pid,
+                "plant_stalls": watch.plant_stalls,
+                "longest_silence_ms": watch.longest_silence_ns as f64 * 1e-6,
+                "liveness_checks": watch.liveness_checks,
+            },
+            "safe_state": {
+                "ticks": safe.ticks,
+                "entries": safe.entries,
+                "resumptions": safe.resumptions,
+            },
             "shifts": shifts,
             "shifts_completed": log.completed(),
             "shifts_aborted": log.aborted(),

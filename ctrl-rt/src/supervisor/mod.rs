@@ -8,7 +8,10 @@
 //! engage), and close the clutch. Each move's reference positions come from a per-gear
 //! lookup table; a phase ends when its actuator is at its reference (position within
 //! tolerance, speed low) and, for the sleeve moves, the sensed engaged gear confirms it.
-//! A phase that does not end within its timeout aborts the shift to a safe state.
+//! A phase that does not end within its timeout aborts the shift to a safe state. While the
+//! plant holds its own safe state (actuators unpowered) the TCU holds the sequence
+//! ([`Sequencer::output`]) and then continues it with only controlled time counted
+//! ([`Sequencer::resume`]).
 
 mod log;
 mod phase;

@@ -405,6 +405,13 @@ impl Sequencer {
                 break;
             }
         }
+        self.output()
+    }
+
+    /// What the sequencer asks for in its present phase, without evaluating transitions or
+    /// timeouts (what [`Sequencer::step`] returns after its transitions). The TCU uses it
+    /// to hold the sequence while the plant is in its safe state.
+    pub fn output(&self) -> SequencerOutput {
         let synchronizer_gear = match (self.phase, self.active) {
             (ShiftPhase::ShiftOut, Some(a)) => a.record.from_gear,
             (ShiftPhase::ShiftIn, Some(a)) => a.to.gear,
@@ -416,6 +423,40 @@ impl Sequencer {
             torque_cut: self.phase != ShiftPhase::Idle,
             target_gear: self.target_gear(),
             synchronizer_gear,
+        }
+    }
+
+    /// Continue at TCU time `now_s` after the sequence was held since `held_from_s` while
+    /// the actuators were unpowered (the plant's safe state), without stepping in between.
+    ///
+    /// - The running phase keeps its place in the sequence, but its timeout clock is moved
+    ///   on by the time it was held (`now_s - max(held_from_s, phase start)`): only time
+    ///   under control counts against a phase, so an outage never aborts a shift by itself
+    ///   (a phase that still cannot finish once control is back times out as usual). The
+    ///   phase record keeps its real start, so its duration in the shift log includes the
+    ///   outage.
+    /// - The settle timer of the end condition restarts: the condition must hold again
+    ///   under control before the phase ends.
+    /// - A selector reference that holds a measured position (aborted safe state, or idle
+    ///   without a known gear) is re-taken from `sensors`: the selector may have drifted
+    ///   while unpowered, and moving it back would gain nothing. References from the
+    ///   lookup table stay as they are (they are where the gear and clutch must be).
+    pub fn resume(&mut self, sensors: &Sensors, held_from_s: f64, now_s: f64) {
+        if let Some(a) = self.active.as_mut() {
+            let held_s = now_s - held_from_s.max(a.phase_start_s);
+            if held_s.is_finite() && held_s > 0.0 {
+                a.phase_start_s += held_s;
+            }
+            a.condition_since_s = None;
+        }
+        let holds_measured_select = match self.phase {
+            ShiftPhase::Aborted => true,
+            ShiftPhase::Idle => self.gear(self.current_gear).is_none(),
+            _ => false,
+        };
+        let select = sensors.position_m[SELECT];
+        if holds_measured_select && select.is_finite() {
+            self.hold_select_m = select;
         }
     }
 }

@@ -6,6 +6,8 @@
 
 use ctrl_rt::config::MotorCalibration;
 
+pub mod gearbox;
+
 /// One actuator: `L di/dt = V - R i - k w`, `J dw/dt = k i - T_L - b w`, `dx/dt = k_mech w`,
 /// `T_L = k_mech (k_spring x + F_load) + T_extra`.
 #[derive(Clone, Debug)]

@@ -8,17 +8,16 @@ use std::path::{Path, PathBuf};
 
 use clap::{Parser, ValueEnum};
 use hil_rt::ShutdownFlag;
+use hil_rt::ipc::IpcError;
+use hil_rt::process::ExitCode;
+use hil_rt::safety::OverrunPolicy;
 
+use super::config::ticks_for;
 use super::{
-    CommandWait, DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, NodeError, PlantNode,
-    PlantRunSpec, RunMode, TickOutcome,
+    CommandWait, DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, NodeError, PlantEnd, PlantNode,
+    PlantRunSpec, RunMode,
 };
 use crate::{InitialCondition, ParamsError, PlantParams, SpeedTrace, TraceError};
-
-/// Exit code when the controller stopped answering (lock-step).
-pub const EXIT_CONTROLLER_LOST: i32 = 3;
-/// Exit code for a failed run (error printed on stderr).
-pub const EXIT_ERROR: i32 = 1;
 
 /// Errors of the plant command line.
 #[derive(Debug, thiserror::Error)]
@@ -73,6 +72,33 @@ enum WaitArg {
     Event,
 }
 
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum PolicyArg {
+    Hold,
+    SafeState,
+    Stop,
+}
+
+impl CliError {
+    /// The process exit code for this error: configuration and usage errors are
+    /// [`ExitCode::Config`] (nothing ran), a taken role is [`ExitCode::AlreadyAttached`].
+    pub fn exit_code(&self) -> ExitCode {
+        match self {
+            CliError::Usage(_)
+            | CliError::NodeConfig(_)
+            | CliError::Params(_)
+            | CliError::Trace(_)
+            | CliError::Node(NodeError::Config(_) | NodeError::Plant(_) | NodeError::Prefix(_)) => {
+                ExitCode::Config
+            }
+            CliError::Node(NodeError::Ipc(IpcError::AlreadyAttached { .. })) => {
+                ExitCode::AlreadyAttached
+            }
+            _ => ExitCode::Error,
+        }
+    }
+}
+
 /// The AMT plant process: publishes sensors, applies the controller's voltages.
 #[derive(Debug, Parser)]
 #[command(name = "plant-rt", version, about)]
@@ -122,9 +148,13 @@ pub struct Cli {
     /// Override run.startup_timeout_ms.
     #[arg(long)]
     startup_timeout_ms: Option<f64>,
-    /// Override real_time.command_wait.
+    /// Override the answer wait of the mode that runs (lock_step.command_wait or
+    /// real_time.command_wait).
     #[arg(long, value_enum)]
     command_wait: Option<WaitArg>,
+    /// Override safety.overrun_policy.
+    #[arg(long, value_enum)]
+    overrun_policy: Option<PolicyArg>,
     /// Override real_time.busy_wait_us.
     #[arg(long)]
     busy_wait_us: Option<f64>,
@@ -152,7 +182,9 @@ pub struct Cli {
 }
 
 /// Parses `args` (program name first), runs the plant process and returns its exit code
-/// (0 = finished or stopped by a signal, 3 = controller lost, 1 = error, 2 = bad usage).
+/// ([`ExitCode`]: 0 finished, 2 configuration, 6 ended in the safe state or lost its
+/// controller, 7 stopped by the overrun policy, 9 another plant holds the run prefix,
+/// 130 signal, 1 other errors).
 pub fn main_with_args<I, T>(args: I) -> i32
 where
     I: IntoIterator<Item = T>,
@@ -166,65 +198,34 @@ where
         }
     };
     match run(&cli) {
-        Ok(code) => code,
+        Ok(code) => code.code(),
         Err(e) => {
             eprintln!("plant-rt: error: {e}");
-            EXIT_ERROR
+            e.exit_code().code()
         }
     }
 }
 
 /// Runs the plant process for parsed flags; returns the exit code.
-pub fn run(cli: &Cli) -> Result<i32, CliError> {
+pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
     if cli.print_default_config {
         print!("{DEFAULT_NODE_TOML}");
-        return Ok(0);
+        return Ok(ExitCode::Success);
     }
     let shutdown = ShutdownFlag::from_signals()?;
-    let mut config = match &cli.config {
-        Some(p) => NodeConfig::from_toml_str(&fs::read_to_string(p).map_err(io_err(p))?)?,
-        None => NodeConfig::default_embedded()?,
-    };
-    apply_overrides(cli, &mut config);
-    config.validate()?;
-
-    let params = match &cli.plant_config {
-        Some(p) => PlantParams::from_toml_str(&fs::read_to_string(p).map_err(io_err(p))?)?,
-        None => PlantParams::default_embedded(),
-    };
-    let trace = parse_trace(&cli.trace)?;
-    let duration_s = match (cli.duration_s, &trace) {
-        (Some(d), _) => d,
-        (None, SpeedTrace::Constant(_)) => {
-            return Err(CliError::Usage(
-                "--duration-s is required with a constant trace".into(),
-            ));
-        }
-        (None, t) => t.duration_s(),
-    };
-    if !(duration_s.is_finite() && duration_s > 0.0) {
-        return Err(CliError::Usage(format!(
-            "--duration-s: must be > 0, got {duration_s}"
-        )));
-    }
-    let ticks = (duration_s * config.run.rate_hz).round() as u64;
-
+    let Prepared {
+        config,
+        params,
+        spec,
+    } = prepare(cli)?;
+    let ticks = spec.ticks;
     fs::create_dir_all(&cli.out).map_err(io_err(&cli.out))?;
-    let sink: Box<dyn Write> = if cli.no_csv {
+    let sink: Box<dyn Write + Send> = if cli.no_csv {
         Box::new(std::io::sink())
     } else {
         let path = cli.out.join("trajectory.csv");
         let file = File::create(&path).map_err(io_err(&path))?;
         Box::new(BufWriter::with_capacity(1 << 20, file))
-    };
-    let spec = PlantRunSpec {
-        initial: InitialCondition {
-            gear: cli.initial_gear,
-            vehicle_speed_mps: cli.initial_speed_mps,
-        },
-        trace,
-        ticks,
-        run_prefix: cli.run_prefix.clone(),
     };
     let (mode, rate_hz) = (config.run.mode, config.run.rate_hz);
     let mut node = PlantNode::new(&params, config, spec, sink, shutdown)?;
@@ -242,19 +243,93 @@ pub fn run(cli: &Cli) -> Result<i32, CliError> {
     fs::write(&path, json + "\n").map_err(io_err(&path))?;
     eprint!("{}", report.deadline.table());
     eprintln!(
-        "plant-rt: {} after {} ticks ({}); safe-state entries {}; report {}",
+        "plant-rt: {:?} after {} ticks ({}); safe-state entries {}; report {}",
         report.ended,
         report.ticks_run,
         report.mode,
         report.safety.safe_state_entries,
         path.display()
     );
-    Ok(if outcome == TickOutcome::ControllerLost {
-        EXIT_CONTROLLER_LOST
-    } else {
-        0
+    Ok(exit_code_for(&report))
+}
+
+/// Everything a run needs, checked.
+struct Prepared {
+    config: NodeConfig,
+    params: PlantParams,
+    spec: PlantRunSpec,
+}
+
+/// Reads and checks the configuration, the plant parameters, the trace and the run length:
+/// everything that can be wrong before a port is opened.
+fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
+    let mut config = match &cli.config {
+        Some(p) => NodeConfig::from_toml_str(&fs::read_to_string(p).map_err(io_err(p))?)?,
+        None => NodeConfig::default_embedded()?,
+    };
+    apply_overrides(cli, &mut config);
+    config.validate()?;
+    let params = match &cli.plant_config {
+        Some(p) => PlantParams::from_toml_str(&fs::read_to_string(p).map_err(io_err(p))?)?,
+        None => PlantParams::default_embedded(),
+    };
+    let trace = parse_trace(&cli.trace)?;
+    let duration_s = match (cli.duration_s, &trace) {
+        (Some(d), _) => d,
+        (None, SpeedTrace::Constant(_)) => {
+            return Err(CliError::Usage(
+                "--duration-s is required with a constant trace".into(),
+            ));
+        }
+        (None, t) => t.duration_s(),
+    };
+    let ticks = ticks_for(duration_s, config.run.rate_hz, "--duration-s")?;
+    let spec = PlantRunSpec {
+        initial: InitialCondition {
+            gear: cli.initial_gear,
+            vehicle_speed_mps: cli.initial_speed_mps,
+        },
+        trace,
+        ticks,
+        run_prefix: cli.run_prefix.clone(),
+    };
+    // Builds the model once (initial condition and parameters checked together), without
+    // opening any port.
+    crate::Plant::new(&params, &spec.initial, spec.trace.clone())
+        .map_err(|e| CliError::Node(NodeError::Plant(e)))?;
+    ipc_types::ServiceNames::new(&spec.run_prefix)
+        .map_err(|e| CliError::Node(NodeError::Prefix(e)))?;
+    Ok(Prepared {
+        config,
+        params,
+        spec,
     })
 }
+
+/// Checks a plant-rt argument list (program name first) the way [`run`] would, without
+/// running anything: the launcher calls it before it spawns a process.
+pub fn check_args<I, T>(args: I) -> Result<(), CliError>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    let cli = Cli::try_parse_from(args).map_err(|e| CliError::Usage(e.to_string()))?;
+    prepare(&cli).map(|_| ())
+}
+
+/// The plant's exit code for how its run ended.
+pub fn exit_code_for(report: &super::PlantReport) -> ExitCode {
+    match report.ended {
+        PlantEnd::Signal => ExitCode::Interrupted,
+        PlantEnd::StoppedOnMiss => ExitCode::StoppedOnMiss,
+        PlantEnd::ControllerLost => ExitCode::SafeState,
+        PlantEnd::Finished if report.safety.ended_in_safe_state => ExitCode::SafeState,
+        PlantEnd::Finished => ExitCode::Success,
+    }
+}
+
+/// Fastest constant target speed accepted, m/s (250 km/h).
+const MAX_CONSTANT_SPEED_MPS: f64 = 70.0;
 
 fn parse_trace(s: &str) -> Result<SpeedTrace, CliError> {
     if s == "ftp75" {
@@ -264,6 +339,11 @@ fn parse_trace(s: &str) -> Result<SpeedTrace, CliError> {
         let v: f64 = v
             .parse()
             .map_err(|_| CliError::Usage(format!("--trace {s}: not a speed")))?;
+        if !(v.is_finite() && (0.0..=MAX_CONSTANT_SPEED_MPS).contains(&v)) {
+            return Err(CliError::Usage(format!(
+                "--trace {s}: the speed must be a number in [0, {MAX_CONSTANT_SPEED_MPS}] m/s"
+            )));
+        }
         return Ok(SpeedTrace::Constant(v));
     }
     Err(CliError::Usage(format!(
@@ -291,9 +371,18 @@ fn apply_overrides(cli: &Cli, c: &mut NodeConfig) {
         c.run.startup_timeout_ms = v;
     }
     if let Some(w) = cli.command_wait {
-        c.real_time.command_wait = match w {
+        let wait = match w {
             WaitArg::BusyPoll => CommandWait::BusyPoll,
             WaitArg::Event => CommandWait::Event,
+        };
+        c.real_time.command_wait = wait;
+        c.lock_step.command_wait = wait;
+    }
+    if let Some(p) = cli.overrun_policy {
+        c.safety.overrun_policy = match p {
+            PolicyArg::Hold => OverrunPolicy::Hold,
+            PolicyArg::SafeState => OverrunPolicy::SafeState,
+            PolicyArg::Stop => OverrunPolicy::Stop,
         };
     }
     if let Some(v) = cli.busy_wait_us {

@@ -19,9 +19,16 @@ log_every_ticks = 1
 startup_timeout_ms = 10000.0
 
 [lock_step]
-# Re-publish the waiting state this often, so a controller that attached late gets it, ms.
+# How to wait for each answer: "busy-poll" (spin on the subscriber, yielding now and then:
+# the fastest lock-step, within a few times of one process) or "event" (sleep on the
+# iceoryx2 event: frees the core, costs a wake-up of tens of us per tick).
+command_wait = "busy-poll"
+# Re-publish the waiting state this often, so a controller that attached late gets it; the
+# controller process is also checked for life this often, ms.
 resend_interval_ms = 20.0
-# No answer for this long: the controller is gone; safe state and end the run, ms.
+# No answer for this long (the controller is alive but silent, e.g. stopped): safe state
+# and end the run, ms. A controller process that is gone is noticed within
+# resend_interval_ms.
 command_timeout_ms = 5000.0
 
 [real_time]
@@ -50,6 +57,10 @@ compute_budget_fraction = 0.5
 wake_lateness_budget_fraction = 0.2
 
 [safety]
+# What a deadline miss does: "hold" (zero-order hold; only the watchdog goes safe),
+# "safe-state" (hold, then the safe state after max_consecutive_misses in a row) or "stop"
+# (end the run at the first miss or plant overrun; the report is still written).
+overrun_policy = "safe-state"
 # Consecutive deadline misses (command held each time) before the safe state (0 V).
 max_consecutive_misses = 5
 # No valid command for this long of plant time (ticks x period, so a stall of the plant
@@ -60,6 +71,36 @@ reattach_ticks = 10
 "#;
 
 pub use hil_rt::node_config::NodeConfigError;
+
+/// Slowest plant tick rate accepted, Hz (a slower plant cannot resolve the actuators).
+pub const MIN_RATE_HZ: f64 = 1.0;
+/// Fastest plant tick rate accepted, Hz (10 us: beyond what a 1 kHz controller loop and the
+/// iceoryx2 round trip can serve).
+pub const MAX_RATE_HZ: f64 = 100_000.0;
+/// Most plant ticks a run may have (about 115 days at 1 kHz); rows are streamed to disk, so
+/// memory does not grow with the run.
+pub const MAX_TICKS: u64 = 10_000_000_000;
+
+/// Plant ticks for `duration_s` at `rate_hz`, or an error naming `key` (the duration's flag
+/// or key) when the product is not a positive number of ticks within [`MAX_TICKS`].
+pub fn ticks_for(duration_s: f64, rate_hz: f64, key: &'static str) -> Result<u64, NodeConfigError> {
+    let ticks = (duration_s * rate_hz).round();
+    if !(duration_s.is_finite() && duration_s > 0.0) {
+        return Err(NodeConfigError::Invalid {
+            key,
+            reason: format!("must be a positive number of seconds, got {duration_s}"),
+        });
+    }
+    if !(ticks >= 1.0 && ticks <= MAX_TICKS as f64) {
+        return Err(NodeConfigError::Invalid {
+            key,
+            reason: format!(
+                "{duration_s:e} s at {rate_hz} Hz is {ticks:e} ticks; a run has 1 to {MAX_TICKS}"
+            ),
+        });
+    }
+    Ok(ticks as u64)
+}
 use hil_rt::node_config::{fraction, parse_node_config, positive};
 
 /// Lock-step or real-time.
@@ -112,6 +153,8 @@ pub struct RunSection {
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LockStepSection {
+    /// How to wait for each answer.
+    pub command_wait: CommandWait,
     /// Re-publish interval of a waiting state, ms.
     pub resend_interval_ms: f64,
     /// Give up waiting for an answer after this, ms.
@@ -146,6 +189,8 @@ pub struct RealTimeSection {
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SafetySection {
+    /// What a deadline miss does.
+    pub overrun_policy: hil_rt::safety::OverrunPolicy,
     /// Consecutive misses before the safe state.
     pub max_consecutive_misses: u32,
     /// Command watchdog, ms.
@@ -183,7 +228,17 @@ impl NodeConfig {
 
     /// Checks every value's range; the error names the key.
     pub fn validate(&self) -> Result<(), NodeConfigError> {
-        positive("run.rate_hz", self.run.rate_hz)?;
+        if !(self.run.rate_hz.is_finite()
+            && (MIN_RATE_HZ..=MAX_RATE_HZ).contains(&self.run.rate_hz))
+        {
+            return Err(NodeConfigError::Invalid {
+                key: "run.rate_hz",
+                reason: format!(
+                    "must be in [{MIN_RATE_HZ}, {MAX_RATE_HZ}] Hz, got {}",
+                    self.run.rate_hz
+                ),
+            });
+        }
         if self.run.controller_divisor == 0 {
             return Err(NodeConfigError::Invalid {
                 key: "run.controller_divisor",
@@ -287,5 +342,42 @@ mod tests {
         let text = DEFAULT_NODE_TOML.replace("[safety]\n", "[safety]\nwatchdog_s = 1.0\n");
         let e = NodeConfig::from_toml_str(&text).unwrap_err().to_string();
         assert!(e.contains("watchdog_s"), "{e}");
+    }
+
+    #[test]
+    fn rates_and_run_lengths_out_of_range_are_refused_by_name() {
+        for rate in [0.0, 0.5, 1e9, f64::NAN, f64::INFINITY] {
+            let mut c = NodeConfig::default_embedded().unwrap();
+            c.run.rate_hz = rate;
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.starts_with("run.rate_hz: must be in [1, 100000]"), "{e}");
+        }
+        assert_eq!(ticks_for(4.0, 1000.0, "--duration-s").unwrap(), 4000);
+        for d in [0.0, -1.0, f64::NAN, 1e300, 1e8] {
+            let e = ticks_for(d, 1000.0, "--duration-s")
+                .unwrap_err()
+                .to_string();
+            assert!(e.starts_with("--duration-s: "), "{e}");
+        }
+        // A duration shorter than one tick is no run at all.
+        assert!(ticks_for(1e-6, 1000.0, "--duration-s").is_err());
+    }
+
+    #[test]
+    fn the_overrun_policy_and_lock_step_wait_are_read_by_name() {
+        let text = DEFAULT_NODE_TOML.replace(
+            "overrun_policy = \"safe-state\"",
+            "overrun_policy = \"stop\"",
+        );
+        let c = NodeConfig::from_toml_str(&text).unwrap();
+        assert_eq!(c.safety.overrun_policy, hil_rt::safety::OverrunPolicy::Stop);
+        let text = DEFAULT_NODE_TOML.replace(
+            "overrun_policy = \"safe-state\"",
+            "overrun_policy = \"halt\"",
+        );
+        let e = NodeConfig::from_toml_str(&text).unwrap_err().to_string();
+        assert!(e.contains("overrun_policy"), "{e}");
+        let c = NodeConfig::default_embedded().unwrap();
+        assert_eq!(c.lock_step.command_wait, CommandWait::BusyPoll);
     }
 }

@@ -6,12 +6,18 @@
 //! - **lock-step**: wait for each answer (bounded by `lock_step.command_timeout_ms`); as
 //!   fast as possible and bit-reproducible: the trajectory equals the in-process runner's.
 //! - **real-time**: absolute-deadline ticks on `CLOCK_MONOTONIC`. After publishing, the plant
-//!   waits up to `real_time.command_window_fraction` of the period for the answer; if it is
-//!   not there that is a deadline miss: the previous command is held (zero-order hold),
-//!   counted and later attributed to its cause; after `safety.max_consecutive_misses`
-//!   misses, or no command for `safety.watchdog_ms`, the plant goes to its safe state (zero
-//!   motor voltage: the clutch spring opens the clutch). `safety.reattach_ticks` on-time
-//!   answers in a row (e.g. from a restarted controller) end the safe state.
+//!   waits up to `real_time.command_window_fraction` of the period for the answer (a precise
+//!   wait, see [`hil_rt::ipc`]); an answer received after the window end is a deadline miss,
+//!   whether or not it is already queued when the plant looks (the miss definition and its
+//!   causes: [`hil_rt::timing`]). On a miss the previous command is held (zero-order hold)
+//!   and the overrun policy decides the rest ([`hil_rt::safety`]): hold, the safe state after
+//!   `safety.max_consecutive_misses` misses (zero motor voltage: the clutch spring opens the
+//!   clutch), or stop. No command for `safety.watchdog_ms` also means the safe state;
+//!   `safety.reattach_ticks` on-time answers in a row (e.g. from a restarted controller) end
+//!   it. A deadline the plant skipped itself is a plant overrun, counted first of all.
+//!
+//! The trajectory is streamed to disk by a writer thread as the run goes, so a plant that
+//! dies leaves its trajectory up to then.
 
 pub mod cli;
 pub mod config;
@@ -19,6 +25,5 @@ pub mod run;
 
 pub use config::{CommandWait, DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, RunMode};
 pub use run::{
-    NodeError, PlantNode, PlantReport, PlantRunSpec, SafetyEvent, SafetyReason, SafetyReport,
-    TickOutcome,
+    NodeError, OverrunReport, PlantEnd, PlantNode, PlantReport, PlantRunSpec, TickOutcome,
 };

@@ -4,15 +4,17 @@ use std::io::Write;
 use std::time::Duration;
 
 use hil_rt::ipc::{IpcError, PlantPorts};
+use hil_rt::process::process_alive;
 use hil_rt::rt::{RtGuard, RtOptions};
+use hil_rt::safety::{SafetyConfig, SafetyMonitor, SafetyReport, Verdict};
 use hil_rt::timing::{DeadlineBudget, Metric, MissCause, TimingError, TimingStats};
 use hil_rt::{
-    ShutdownFlag, Ticker, TrajectoryBuffer, TrajectoryError, TrajectoryRow, TrajectorySummary,
-    TrajectoryWriter, monotonic_now_ns,
+    STREAM_QUEUE_ROWS, ShutdownFlag, StreamFull, Ticker, TrajectoryError, TrajectoryRow,
+    TrajectoryStream, TrajectorySummary, monotonic_now_ns,
 };
 use ipc_types::{
-    ACTUATORS, ActuatorCommand, FAULT_COMMAND_HELD, FAULT_SAFE_STATE, FAULT_WATCHDOG, PlantState,
-    RUN_ABORTED, RUN_FINISHED, RUN_RUNNING, RUN_STARTING, RunControl, SCHEMA_VERSION, ServiceNames,
+    ACTUATORS, ActuatorCommand, PlantState, RUN_ABORTED, RUN_FINISHED, RUN_RUNNING, RUN_STARTING,
+    RunControl, SCHEMA_VERSION, ServiceNames,
 };
 
 use super::config::{CommandWait, NodeConfig, RunMode};
@@ -20,8 +22,10 @@ use crate::{InitialCondition, Plant, PlantError, PlantInputs, PlantParams, Speed
 
 /// Unattributed deadline misses remembered while their late answer may still come.
 const PENDING_MISSES: usize = 64;
-/// Safety events kept in the report (later ones are only counted).
-const MAX_SAFETY_EVENTS: usize = 64;
+/// Real-time: check the controller process for life every this many ticks while it misses.
+const LIVENESS_EVERY_TICKS: u64 = 16;
+/// Busy-poll: yield the core after this many empty polls, so a descheduled peer can run.
+const SPINS_PER_YIELD: u32 = 256;
 
 /// What the plant process runs.
 #[derive(Clone, Debug)]
@@ -62,64 +66,42 @@ pub enum NodeError {
     NoController(f64),
 }
 
-/// Why the plant entered its safe state.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+/// How the plant run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum SafetyReason {
-    /// Too many consecutive deadline misses.
-    ConsecutiveMisses,
-    /// No valid command for the watchdog time.
-    Watchdog,
-    /// Lock-step: no answer within the command timeout.
-    LockStepTimeout,
+pub enum PlantEnd {
+    /// Every planned tick ran.
+    Finished,
+    /// SIGINT / SIGTERM.
+    Signal,
+    /// The controller is gone (lock-step: it died or did not answer in time).
+    ControllerLost,
+    /// The overrun policy `stop` ended the run at a miss or overrun.
+    StoppedOnMiss,
 }
 
-/// Something the safety logic did, for the report.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct SafetyEvent {
-    /// Tick at which it happened.
-    pub tick: u64,
-    /// Simulated time, s.
-    pub time_s: f64,
-    /// `"safe_state"` or `"reattached"`.
-    pub kind: &'static str,
-    /// Why (for `safe_state`).
-    pub reason: Option<SafetyReason>,
-    /// Ticks since the last valid command was applied.
-    pub ticks_since_last_command: u64,
-    /// Controller pid whose commands were applied last (or are applied now, when
-    /// re-attached).
-    pub controller_pid: u32,
-}
-
-/// Safety section of the plant report.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
-pub struct SafetyReport {
-    /// Times the safe state was entered.
-    pub safe_state_entries: u64,
-    /// Ticks spent in the safe state.
-    pub ticks_in_safe_state: u64,
-    /// Ticks on which the previous command was held (zero-order hold after a miss).
-    pub held_ticks: u64,
-    /// Times a controller re-attached after a safe state.
-    pub reattachments: u64,
-    /// Whether the run ended in the safe state.
-    pub ended_in_safe_state: bool,
-    /// Distinct controller pids whose commands were applied, in order of first use.
-    pub controller_pids: Vec<u32>,
-    /// The events, in order (at most 64 kept).
-    pub events: Vec<SafetyEvent>,
-    /// Events not kept.
-    pub events_dropped: u64,
+/// Plant overruns: deadlines the plant skipped itself, and what they did to time.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OverrunReport {
+    /// Deadlines skipped because the plant came back a period or more late.
+    pub skipped_deadlines: u64,
+    /// Wake-ups that skipped at least one deadline.
+    pub overrun_events: u64,
+    /// How far simulated time fell behind the wall-clock schedule, s (skipped × period).
+    pub sim_time_lag_s: f64,
+    /// Wall time of the tick loop minus simulated time, s (start-up excluded).
+    pub wall_minus_sim_s: f64,
 }
 
 /// The plant process's report (`plant-report.json`).
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct PlantReport {
     /// `lock-step` or `real-time`.
-    pub mode: &'static str,
+    pub mode: String,
     /// Run prefix.
     pub run_prefix: String,
+    /// Plant process id.
+    pub pid: u32,
     /// Ticks planned.
     pub ticks_planned: u64,
     /// Ticks run.
@@ -128,20 +110,22 @@ pub struct PlantReport {
     pub sim_time_s: f64,
     /// Wall time of the tick loop, s.
     pub wall_time_s: f64,
-    /// `finished`, `signal` or `controller_lost`.
-    pub ended: &'static str,
+    /// How the run ended.
+    pub ended: PlantEnd,
     /// Plant tick rate, Hz.
     pub rate_hz: f64,
     /// Controller divisor.
     pub controller_divisor: u32,
+    /// Command window, ns after each deadline (real-time).
+    pub command_window_ns: u64,
     /// Trajectory rows, bytes and hash.
     pub trajectory: TrajectorySummary,
-    /// Rows not logged because the real-time buffer was full.
+    /// Rows not logged because the stream's queue was full (real-time only).
     pub trajectory_rows_dropped: u64,
     /// Deadline accounting.
     pub deadline: hil_rt::DeadlineSummary,
-    /// Tick deadlines skipped because the loop came back more than a period late.
-    pub ticks_skipped: u64,
+    /// Plant overruns and time drift.
+    pub overruns: OverrunReport,
     /// Lock-step re-publications of a waiting state.
     pub state_resends: u64,
     /// Real-time settings and whether each took effect.
@@ -161,8 +145,10 @@ pub enum TickOutcome {
     Finished,
     /// A stop was requested (signal).
     Stopped,
-    /// Lock-step: the controller stopped answering.
+    /// Lock-step: the controller died or stopped answering.
     ControllerLost,
+    /// The overrun policy `stop` ended the run.
+    StoppedOnMiss,
 }
 
 /// The command the plant applies, held between answers.
@@ -173,28 +159,43 @@ struct Applied {
     reference_m: [f64; ACTUATORS],
     target_gear: i32,
     phase: u8,
-    controller_pid: u32,
 }
 
 impl Applied {
-    fn from_command(c: &ActuatorCommand) -> Self {
-        Self {
-            voltage_v: c.voltage_v,
+    /// The command as applied: a voltage that is not a finite number becomes 0 V on that
+    /// motor. Returns whether any was rejected.
+    fn from_command(c: &ActuatorCommand) -> (Self, bool) {
+        let mut rejected = false;
+        let voltage_v = c.voltage_v.map(|v| {
+            if v.is_finite() {
+                v
+            } else {
+                rejected = true;
+                0.0
+            }
+        });
+        let applied = Self {
+            voltage_v,
             torque_cut: c.torque_cut != 0,
             reference_m: c.reference_m,
             target_gear: c.target_gear,
             phase: c.phase,
-            controller_pid: c.controller_pid,
-        }
+        };
+        (applied, rejected)
     }
 }
 
-enum TrajectoryLog {
-    Direct(TrajectoryWriter<Box<dyn Write>>),
-    Buffered {
-        buffer: TrajectoryBuffer,
-        writer: TrajectoryWriter<Box<dyn Write>>,
+/// What the wait for the answer to the current state found (real-time).
+enum Answer {
+    /// Received by the window end.
+    OnTime(ActuatorCommand),
+    /// Received after the window end: a miss with a known cause.
+    Late {
+        command: ActuatorCommand,
+        received_ns: u64,
     },
+    /// Not there at the window end.
+    Missing,
 }
 
 /// The plant process: plant model, ports, safety logic and statistics.
@@ -211,40 +212,44 @@ pub struct PlantNode {
     stats: TimingStats,
     budget: DeadlineBudget,
     window_ns: u64,
-    watchdog_ticks: u64,
     ticker: Option<Ticker>,
-    log: TrajectoryLog,
+    log: TrajectoryStream,
     shutdown: ShutdownFlag,
-    // Safety state.
-    in_safe_state: bool,
-    safe_reason: Option<SafetyReason>,
-    consecutive_misses: u32,
-    good_streak: u32,
-    last_command_tick: u64,
-    safety: SafetyReport,
-    pending: [Option<(u64, u64)>; PENDING_MISSES],
+    safety: SafetyMonitor,
+    /// Misses whose answer may still come: (tick, wake lateness, window end, sim time).
+    pending: [Option<PendingMiss>; PENDING_MISSES],
     pending_next: usize,
-    ticks_skipped: u64,
+    overruns: OverrunReport,
     state_resends: u64,
+    controller_pid: u32,
     rt_guard: Option<RtGuard>,
     started_ns: u64,
-    ended: &'static str,
+    ended: PlantEnd,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct PendingMiss {
+    tick: u64,
+    wake_lateness_ns: u64,
+    window_end_ns: u64,
+    sim_time_s: f64,
 }
 
 impl PlantNode {
     /// Builds the plant, opens the ports and prepares every buffer. `trajectory` receives
-    /// the CSV (use `std::io::sink()` to hash only).
+    /// the CSV through a writer thread (use `std::io::sink()` to hash only).
     pub fn new(
         params: &PlantParams,
         config: NodeConfig,
         spec: PlantRunSpec,
-        trajectory: Box<dyn Write>,
+        trajectory: Box<dyn Write + Send>,
         shutdown: ShutdownFlag,
     ) -> Result<Self, NodeError> {
         config.validate()?;
+        // Check what can be checked before any port is opened.
+        let plant = Plant::new(params, &spec.initial, spec.trace)?;
         let names = ServiceNames::new(&spec.run_prefix)?;
         let ports = PlantPorts::open(&names)?;
-        let plant = Plant::new(params, &spec.initial, spec.trace)?;
         // The same arithmetic as the in-process runner: bit-identical dt values.
         let dt_s = 1.0 / config.run.rate_hz;
         let control_dt_s = dt_s * config.run.controller_divisor as f64;
@@ -255,26 +260,24 @@ impl PlantNode {
             wake_lateness_ns: (period_ns as f64 * config.real_time.wake_lateness_budget_fraction)
                 as u64,
         };
-        let writer = TrajectoryWriter::new(trajectory)?;
-        let log = match config.run.mode {
-            RunMode::LockStep => TrajectoryLog::Direct(writer),
-            RunMode::RealTime => {
-                let rows = spec.ticks / u64::from(config.run.log_every_ticks) + 1;
-                TrajectoryLog::Buffered {
-                    buffer: TrajectoryBuffer::with_capacity(
-                        usize::try_from(rows).unwrap_or(usize::MAX),
-                    ),
-                    writer,
-                }
-            }
+        let full = match config.run.mode {
+            RunMode::LockStep => StreamFull::Block,
+            RunMode::RealTime => StreamFull::Drop,
         };
-        let mut safety = SafetyReport::default();
-        safety.events.reserve(MAX_SAFETY_EVENTS);
-        safety.controller_pids.reserve(16);
-        Ok(Self {
+        let log = TrajectoryStream::start(trajectory, STREAM_QUEUE_ROWS, full)?;
+        let safety = SafetyMonitor::new(SafetyConfig {
+            policy: config.safety.overrun_policy,
+            max_consecutive_misses: config.safety.max_consecutive_misses,
             // At least one tick, rounded up: "no command for watchdog_ms of plant time".
             watchdog_ticks: ((config.safety.watchdog_ms * 1e-3 * config.run.rate_hz).ceil() as u64)
                 .max(1),
+            reattach_ticks: config.safety.reattach_ticks,
+        });
+        let mut stats = TimingStats::new()?;
+        if config.run.mode == RunMode::RealTime {
+            stats.set_execution_budget(period_ns);
+        }
+        Ok(Self {
             config,
             spec_ticks: spec.ticks,
             run_prefix: spec.run_prefix,
@@ -284,25 +287,21 @@ impl PlantNode {
             control_dt_s,
             tick: 0,
             applied: Applied::default(),
-            stats: TimingStats::new()?,
+            stats,
             budget,
             window_ns,
             ticker: None,
             log,
             shutdown,
-            in_safe_state: false,
-            safe_reason: None,
-            consecutive_misses: 0,
-            good_streak: 0,
-            last_command_tick: 0,
             safety,
             pending: [None; PENDING_MISSES],
             pending_next: 0,
-            ticks_skipped: 0,
+            overruns: OverrunReport::default(),
             state_resends: 0,
+            controller_pid: 0,
             rt_guard: None,
             started_ns: 0,
-            ended: "finished",
+            ended: PlantEnd::Finished,
         })
     }
 
@@ -328,7 +327,7 @@ impl PlantNode {
 
     /// Whether the plant is in its safe state.
     pub fn in_safe_state(&self) -> bool {
-        self.in_safe_state
+        self.safety.in_safe_state()
     }
 
     /// Waits for a controller's heartbeat, applies the real-time options (real-time mode) and
@@ -338,7 +337,8 @@ impl PlantNode {
         let t0 = monotonic_now_ns();
         loop {
             self.publish_control(RUN_STARTING)?;
-            if self.ports.latest_heartbeat()?.is_some() {
+            if let Some(hb) = self.ports.latest_heartbeat()? {
+                self.controller_pid = hb.controller_pid;
                 break;
             }
             if self.shutdown.is_raised() {
@@ -356,6 +356,8 @@ impl PlantNode {
                 cpu: usize::try_from(rt.cpu).ok(),
                 mlockall: rt.mlockall,
                 cpu_dma_latency_zero: rt.cpu_dma_latency_zero,
+                // Without it a SCHED_OTHER plant wakes up to 50 us late on every deadline.
+                min_timer_slack: true,
             };
             self.rt_guard = Some(hil_rt::rt::apply(&options));
             self.ticker = Some(Ticker::new(
@@ -382,15 +384,7 @@ impl PlantNode {
 
     fn make_state(&self, command_due: bool, resend: bool) -> PlantState {
         let mut sensors = self.plant.sensors();
-        if self.in_safe_state {
-            sensors.fault_flags |= FAULT_SAFE_STATE;
-            if self.safe_reason == Some(SafetyReason::Watchdog) {
-                sensors.fault_flags |= FAULT_WATCHDOG;
-            }
-        }
-        if self.consecutive_misses > 0 {
-            sensors.fault_flags |= FAULT_COMMAND_HELD;
-        }
+        sensors.fault_flags |= self.safety.fault_flags();
         let time_s = self.plant.time_s();
         PlantState {
             schema_version: SCHEMA_VERSION,
@@ -423,83 +417,51 @@ impl PlantNode {
         );
     }
 
-    fn note_pid(&mut self, pid: u32) {
-        if !self.safety.controller_pids.contains(&pid) && self.safety.controller_pids.len() < 16 {
-            self.safety.controller_pids.push(pid);
-        }
-    }
-
-    fn push_event(&mut self, event: SafetyEvent) {
-        if self.safety.events.len() < MAX_SAFETY_EVENTS {
-            self.safety.events.push(event);
-        } else {
-            self.safety.events_dropped += 1;
-        }
-    }
-
-    fn enter_safe_state(&mut self, reason: SafetyReason) {
-        if self.in_safe_state {
-            return;
-        }
-        self.in_safe_state = true;
-        self.safe_reason = Some(reason);
-        self.good_streak = 0;
-        self.safety.safe_state_entries += 1;
-        let event = SafetyEvent {
-            tick: self.tick,
-            time_s: self.plant.time_s(),
-            kind: "safe_state",
-            reason: Some(reason),
-            ticks_since_last_command: self.tick.saturating_sub(self.last_command_tick),
-            controller_pid: self.applied.controller_pid,
-        };
-        self.push_event(event);
-    }
-
+    /// Applies an on-time answer (non-finite voltages rejected: 0 V on that motor).
     fn accept(&mut self, c: &ActuatorCommand) {
-        self.consecutive_misses = 0;
-        self.last_command_tick = self.tick;
-        self.applied = Applied::from_command(c);
-        self.note_pid(c.controller_pid);
-        if self.in_safe_state {
-            self.good_streak += 1;
-            if self.good_streak >= self.config.safety.reattach_ticks {
-                self.in_safe_state = false;
-                self.safe_reason = None;
-                self.safety.reattachments += 1;
-                let event = SafetyEvent {
-                    tick: self.tick,
-                    time_s: self.plant.time_s(),
-                    kind: "reattached",
-                    reason: None,
-                    ticks_since_last_command: 0,
-                    controller_pid: c.controller_pid,
-                };
-                self.push_event(event);
-            }
+        let (applied, rejected) = Applied::from_command(c);
+        if rejected {
+            self.safety.command_rejected();
         }
+        self.applied = applied;
+        self.controller_pid = c.controller_pid;
+        self.stats.deadline_met();
+        self.safety
+            .command_applied(self.tick, self.plant.time_s(), c.controller_pid);
     }
 
-    fn remember_miss(&mut self, tick: u64, lateness_ns: u64) {
+    fn remember_miss(&mut self, miss: PendingMiss) {
         let slot = self.pending_next % PENDING_MISSES;
         if let Some(old) = self.pending.get_mut(slot) {
             if old.is_some() {
                 // Its answer did not come within 64 misses: it never will.
                 self.stats.attribute(MissCause::NoCommand);
             }
-            *old = Some((tick, lateness_ns));
+            *old = Some(miss);
         }
         self.pending_next = self.pending_next.wrapping_add(1);
     }
 
-    fn attribute_late(&mut self, c: &ActuatorCommand) {
+    /// A late answer to an earlier state: find its miss and attribute the cause.
+    fn attribute_late(&mut self, c: &ActuatorCommand, received_ns: u64) {
         for slot in self.pending.iter_mut() {
-            if let Some((tick, lateness)) = *slot
-                && tick == c.answers_tick
+            if let Some(miss) = *slot
+                && miss.tick == c.answers_tick
             {
                 *slot = None;
-                let cause = self.budget.classify(c.compute_ns, lateness);
+                let cause = self.budget.classify(
+                    c.compute_ns,
+                    miss.wake_lateness_ns,
+                    c.publish_ns,
+                    miss.window_end_ns,
+                );
                 self.stats.attribute(cause);
+                self.stats.note_miss_lateness(
+                    miss.tick,
+                    miss.sim_time_s,
+                    received_ns.saturating_sub(miss.window_end_ns),
+                    Some(cause),
+                );
                 return;
             }
         }
@@ -511,26 +473,21 @@ impl PlantNode {
             return Ok(TickOutcome::Finished);
         }
         if self.shutdown.is_raised() {
-            self.ended = "signal";
+            self.ended = PlantEnd::Signal;
             return Ok(TickOutcome::Stopped);
         }
         let due = self
             .tick
             .is_multiple_of(u64::from(self.config.run.controller_divisor));
-        let outcome = match self.config.run.mode {
-            RunMode::LockStep => self.lock_step_exchange(due)?,
-            RunMode::RealTime => {
-                self.real_time_exchange(due)?;
-                TickOutcome::Continue
-            }
+        let (outcome, busy_ns) = match self.config.run.mode {
+            RunMode::LockStep => (self.lock_step_exchange(due)?, 0),
+            RunMode::RealTime => self.real_time_exchange(due)?,
         };
         if outcome != TickOutcome::Continue {
             return Ok(outcome);
         }
-        if self.in_safe_state {
-            self.safety.ticks_in_safe_state += 1;
-        }
-        let (voltage_v, torque_cut) = if self.in_safe_state {
+        let step_start_ns = monotonic_now_ns();
+        let (voltage_v, torque_cut) = if self.safety.in_safe_state() {
             // Safe state: no motor voltage. The diaphragm spring opens the clutch, the
             // detents hold the sleeves; drive torque is not cut so the driver keeps control.
             ([0.0; ACTUATORS], false)
@@ -551,12 +508,7 @@ impl PlantNode {
                 self.applied.phase,
                 self.plant.trace().target_mps(time_s),
             );
-            match &mut self.log {
-                TrajectoryLog::Direct(w) => w.write_row(&row)?,
-                TrajectoryLog::Buffered { buffer, .. } => {
-                    buffer.push(row);
-                }
-            }
+            self.log.push(row);
         }
         self.plant.step(
             &PlantInputs {
@@ -565,12 +517,33 @@ impl PlantNode {
             },
             self.dt_s,
         );
+        self.safety.end_tick(self.tick, self.plant.time_s());
+        if self.config.run.mode == RunMode::RealTime {
+            let execution = busy_ns + monotonic_now_ns().saturating_sub(step_start_ns);
+            self.stats.record_execution(execution);
+        }
         self.tick += 1;
         Ok(if self.tick >= self.spec_ticks {
             TickOutcome::Finished
         } else {
             TickOutcome::Continue
         })
+    }
+
+    fn controller_gone(&self) -> bool {
+        self.controller_pid != 0 && !process_alive(self.controller_pid)
+    }
+
+    fn lose_controller(&mut self) -> TickOutcome {
+        self.stats.deadline_missed(
+            self.tick,
+            self.plant.time_s(),
+            Some(MissCause::NoCommand),
+            None,
+        );
+        self.safety.controller_lost(self.tick, self.plant.time_s());
+        self.ended = PlantEnd::ControllerLost;
+        TickOutcome::ControllerLost
     }
 
     fn lock_step_exchange(&mut self, due: bool) -> Result<TickOutcome, NodeError> {
@@ -584,6 +557,7 @@ impl PlantNode {
         let timeout_ns = (self.config.lock_step.command_timeout_ms * 1e6) as u64;
         let t0 = monotonic_now_ns();
         let mut last_publish = t0;
+        let mut spins = 0_u32;
         loop {
             while let Some(c) = self.ports.receive_command()? {
                 if c.answers_tick == self.tick {
@@ -594,91 +568,167 @@ impl PlantNode {
                 }
             }
             if self.shutdown.is_raised() {
-                self.ended = "signal";
+                self.ended = PlantEnd::Signal;
                 return Ok(TickOutcome::Stopped);
+            }
+            match self.config.lock_step.command_wait {
+                CommandWait::BusyPoll => {
+                    spins += 1;
+                    if spins < SPINS_PER_YIELD {
+                        std::hint::spin_loop();
+                        continue;
+                    }
+                    spins = 0;
+                    std::thread::yield_now();
+                }
+                CommandWait::Event => {
+                    self.ports
+                        .wait_command_event(Duration::from_nanos(resend_ns.min(1_000_000)))?;
+                }
             }
             let now = monotonic_now_ns();
             if now.saturating_sub(t0) > timeout_ns {
-                self.stats.count_miss();
-                self.stats.attribute(MissCause::NoCommand);
-                self.enter_safe_state(SafetyReason::LockStepTimeout);
-                self.ended = "controller_lost";
-                return Ok(TickOutcome::ControllerLost);
+                return Ok(self.lose_controller());
             }
             if now.saturating_sub(last_publish) >= resend_ns {
+                if self.controller_gone() {
+                    return Ok(self.lose_controller());
+                }
                 let again = self.make_state(true, true);
                 self.ports.publish_state(again)?;
                 self.state_resends += 1;
                 last_publish = now;
             }
-            self.ports
-                .wait_command_event(Duration::from_nanos(resend_ns.min(1_000_000)))?;
         }
     }
 
-    fn real_time_exchange(&mut self, due: bool) -> Result<(), NodeError> {
+    /// One real-time tick up to the applied command; returns the outcome and the plant's
+    /// own busy time so far (publishing), ns.
+    fn real_time_exchange(&mut self, due: bool) -> Result<(TickOutcome, u64), NodeError> {
         let Some(ticker) = self.ticker.as_mut() else {
-            return Ok(());
+            return Ok((TickOutcome::Continue, 0));
         };
+        let period_ns = ticker.period_ns();
         let wake = ticker.wait();
         let lateness = wake.lateness_ns();
-        self.ticks_skipped += wake.skipped;
-        self.stats.record(Metric::WakeLateness, lateness);
+        let time_s = self.plant.time_s();
+        if wake.skipped > 0 {
+            // The plant itself came back a period or more late: overruns, its own cause.
+            self.overruns.skipped_deadlines += wake.skipped;
+            self.overruns.overrun_events += 1;
+            let behind = wake
+                .skipped
+                .saturating_mul(period_ns)
+                .saturating_add(lateness);
+            self.stats
+                .plant_overrun(self.tick, time_s, wake.skipped, behind);
+            if self.safety.plant_overrun(wake.skipped) == Verdict::Stop {
+                self.ended = PlantEnd::StoppedOnMiss;
+                return Ok((TickOutcome::StoppedOnMiss, 0));
+            }
+        }
+        self.stats.record_wake(self.tick, time_s, lateness);
         let state = self.make_state(due, false);
         self.ports.publish_state(state)?;
+        let busy_ns = monotonic_now_ns().saturating_sub(wake.woke_ns);
         self.stats.count_tick(due);
         let window_end = wake.deadline_ns.saturating_add(self.window_ns);
-        let mut answer = None;
         if due {
-            loop {
-                while let Some(c) = self.ports.receive_command()? {
-                    let now = monotonic_now_ns();
-                    if c.answers_tick == self.tick {
-                        self.record_answer(&c, now);
-                        answer = Some((c, now));
-                    } else if c.answers_tick < self.tick {
-                        // A late answer to an earlier state: time it and find its miss's cause.
-                        self.record_answer(&c, now);
-                        self.attribute_late(&c);
+            let answer = self.wait_for_answer(window_end)?;
+            let verdict = match answer {
+                Answer::OnTime(c) => {
+                    self.accept(&c);
+                    Verdict::Continue
+                }
+                Answer::Late {
+                    command,
+                    received_ns,
+                } => {
+                    let cause = self.budget.classify(
+                        command.compute_ns,
+                        lateness,
+                        command.publish_ns,
+                        window_end,
+                    );
+                    self.stats.deadline_missed(
+                        self.tick,
+                        time_s,
+                        Some(cause),
+                        Some(received_ns.saturating_sub(window_end)),
+                    );
+                    self.safety.deadline_missed(self.tick, time_s)
+                }
+                Answer::Missing => {
+                    self.stats.deadline_missed(self.tick, time_s, None, None);
+                    self.remember_miss(PendingMiss {
+                        tick: self.tick,
+                        wake_lateness_ns: lateness,
+                        window_end_ns: window_end,
+                        sim_time_s: time_s,
+                    });
+                    let verdict = self.safety.deadline_missed(self.tick, time_s);
+                    if self.safety.consecutive_misses() > 0
+                        && self.tick.is_multiple_of(LIVENESS_EVERY_TICKS)
+                        && self.controller_gone()
+                    {
+                        self.safety.controller_lost(self.tick, time_s);
                     }
+                    verdict
                 }
-                let now = monotonic_now_ns();
-                if answer.is_some() || now >= window_end {
-                    break;
-                }
-                match self.config.real_time.command_wait {
-                    CommandWait::BusyPoll => std::hint::spin_loop(),
-                    CommandWait::Event => self
-                        .ports
-                        .wait_command_event(Duration::from_nanos(window_end - now))?,
-                }
-            }
-            match answer {
-                Some((c, _)) => self.accept(&c),
-                None => {
-                    self.stats.count_miss();
-                    self.consecutive_misses += 1;
-                    self.good_streak = 0;
-                    if !self.in_safe_state {
-                        self.safety.held_ticks += 1;
-                    }
-                    self.remember_miss(self.tick, lateness);
-                    if self.consecutive_misses >= self.config.safety.max_consecutive_misses {
-                        self.enter_safe_state(SafetyReason::ConsecutiveMisses);
-                    }
-                }
+            };
+            if verdict == Verdict::Stop {
+                self.ended = PlantEnd::StoppedOnMiss;
+                return Ok((TickOutcome::StoppedOnMiss, busy_ns));
             }
         }
-        // Counted in plant ticks (simulated time), so a stall of the plant process itself is
-        // not blamed on the controller.
-        if self.tick.saturating_sub(self.last_command_tick) >= self.watchdog_ticks {
-            self.enter_safe_state(SafetyReason::Watchdog);
-        }
-        Ok(())
+        Ok((TickOutcome::Continue, busy_ns))
     }
 
-    /// Runs ticks until the scenario ends, a signal arrives or (lock-step) the controller is
-    /// lost.
+    /// Waits for the answer to the current tick until `window_end` (precise), timing late
+    /// answers to earlier ticks on the way. An answer counts as on time only if it was
+    /// received by `window_end`.
+    fn wait_for_answer(&mut self, window_end: u64) -> Result<Answer, NodeError> {
+        let mut spins = 0_u32;
+        loop {
+            while let Some(c) = self.ports.receive_command()? {
+                let now = monotonic_now_ns();
+                if c.answers_tick == self.tick {
+                    self.record_answer(&c, now);
+                    return Ok(if now <= window_end {
+                        Answer::OnTime(c)
+                    } else {
+                        Answer::Late {
+                            command: c,
+                            received_ns: now,
+                        }
+                    });
+                } else if c.answers_tick < self.tick {
+                    self.record_answer(&c, now);
+                    self.attribute_late(&c, now);
+                }
+            }
+            if monotonic_now_ns() >= window_end || self.shutdown.is_raised() {
+                return Ok(Answer::Missing);
+            }
+            match self.config.real_time.command_wait {
+                CommandWait::BusyPoll => {
+                    spins += 1;
+                    if spins >= SPINS_PER_YIELD {
+                        spins = 0;
+                        std::thread::yield_now();
+                    } else {
+                        std::hint::spin_loop();
+                    }
+                }
+                CommandWait::Event => {
+                    self.ports.wait_command_until(window_end)?;
+                }
+            }
+        }
+    }
+
+    /// Runs ticks until the scenario ends, a signal arrives, the overrun policy stops it or
+    /// (lock-step) the controller is lost.
     pub fn run(&mut self) -> Result<TickOutcome, NodeError> {
         loop {
             let outcome = self.tick()?;
@@ -688,8 +738,8 @@ impl PlantNode {
         }
     }
 
-    /// Tells the controller the run is over, writes the buffered trajectory and the `.hlog`
-    /// files into `out_dir` (when given) and returns the report.
+    /// Tells the controller the run is over, waits for the trajectory writer, writes the
+    /// `.hlog` files into `hlog_dir` (when given) and returns the report.
     pub fn finish(
         mut self,
         outcome: TickOutcome,
@@ -712,45 +762,43 @@ impl PlantNode {
                 self.stats.attribute(MissCause::NoCommand);
             }
         }
-        let (trajectory, dropped) = match self.log {
-            TrajectoryLog::Direct(w) => (w.finish()?.0, 0),
-            TrajectoryLog::Buffered { buffer, mut writer } => {
-                buffer.write_to(&mut writer)?;
-                (writer.finish()?.0, buffer.dropped())
-            }
-        };
+        let dropped = self.log.dropped();
+        let trajectory = self.log.finish()?;
         let mut hlog_files = Vec::new();
         if let Some(dir) = hlog_dir {
             for p in self.stats.write_hlogs(dir, "plant-", wall_time_s)? {
                 hlog_files.push(p.display().to_string());
             }
         }
-        self.safety.ended_in_safe_state = self.in_safe_state;
+        let period_s = self.config.period_ns() as f64 * 1e-9;
+        let sim_time_s = self.plant.time_s();
+        self.overruns.sim_time_lag_s = self.overruns.skipped_deadlines as f64 * period_s;
+        if self.config.run.mode == RunMode::RealTime {
+            self.overruns.wall_minus_sim_s = wall_time_s - sim_time_s;
+        }
         Ok(PlantReport {
-            mode: self.config.run.mode.name(),
+            mode: self.config.run.mode.name().to_owned(),
             run_prefix: self.run_prefix,
+            pid: std::process::id(),
             ticks_planned: self.spec_ticks,
             ticks_run: self.tick,
-            sim_time_s: self.plant.time_s(),
+            sim_time_s,
             wall_time_s,
-            ended: if outcome == TickOutcome::ControllerLost {
-                "controller_lost"
-            } else {
-                self.ended
-            },
+            ended: self.ended,
             rate_hz: self.config.run.rate_hz,
             controller_divisor: self.config.run.controller_divisor,
+            command_window_ns: self.window_ns,
             trajectory,
             trajectory_rows_dropped: dropped,
             deadline: self.stats.summary(),
-            ticks_skipped: self.ticks_skipped,
+            overruns: self.overruns,
             state_resends: self.state_resends,
             rt_settings: self
                 .rt_guard
                 .as_ref()
                 .map(|g| g.reports().to_vec())
                 .unwrap_or_default(),
-            safety: self.safety,
+            safety: self.safety.report(),
             hlog_files,
         })
     }

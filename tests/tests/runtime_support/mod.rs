@@ -1,7 +1,7 @@
 //! Shared helpers of the `runtime_*` tests: the process binaries and small report readers.
 //!
 //! How the tests find `plant-rt` and `ctrl-rt`: on first use they run
-//! `$CARGO build -p plant-rt -p ctrl-rt` (with `--release` when the test itself is a release
+//! `$CARGO build -p plant-rt -p ctrl-rt -p amt-hil` (with `--release` when the test itself is a release
 //! build) into the test's own target directory (derived from the test executable's path:
 //! `<target>/<profile>/deps/<test>`), then use `<target>/<profile>/{plant-rt,ctrl-rt}`. When
 //! `cargo test --workspace` already built them this is a no-op check; it never depends on
@@ -15,7 +15,7 @@ use std::sync::OnceLock;
 
 static BIN_DIR: OnceLock<PathBuf> = OnceLock::new();
 
-/// The folder holding freshly built `plant-rt` and `ctrl-rt`.
+/// The folder holding freshly built `plant-rt`, `ctrl-rt` and `amt-hil`.
 pub fn bin_dir() -> PathBuf {
     BIN_DIR
         .get_or_init(|| {
@@ -28,19 +28,21 @@ pub fn bin_dir() -> PathBuf {
             let target_dir = profile_dir.parent().expect("target dir");
             let release = profile_dir.file_name().is_some_and(|n| n == "release");
             let mut cmd = Command::new(env!("CARGO"));
-            cmd.args(["build", "--quiet", "-p", "plant-rt", "-p", "ctrl-rt"])
-                .arg("--target-dir")
-                .arg(target_dir)
-                .current_dir(env!("CARGO_MANIFEST_DIR"));
+            cmd.args([
+                "build", "--quiet", "-p", "plant-rt", "-p", "ctrl-rt", "-p", "amt-hil",
+            ])
+            .arg("--target-dir")
+            .arg(target_dir)
+            .current_dir(env!("CARGO_MANIFEST_DIR"));
             if release {
                 cmd.arg("--release");
             }
             let status = cmd.status().expect("running cargo build for the binaries");
             assert!(
                 status.success(),
-                "cargo build -p plant-rt -p ctrl-rt failed"
+                "cargo build -p plant-rt -p ctrl-rt -p amt-hil failed"
             );
-            for b in ["plant-rt", "ctrl-rt"] {
+            for b in ["plant-rt", "ctrl-rt", "amt-hil"] {
                 assert!(profile_dir.join(b).exists(), "{b} not built");
             }
             profile_dir.to_path_buf()
@@ -111,4 +113,27 @@ pub fn find_processes(needles: &[&str]) -> Vec<i32> {
         }
     }
     pids
+}
+
+/// Waits (bounded) until the log file at `path` contains `needle`.
+pub fn wait_for_log_line(path: &Path, needle: &str, limit: std::time::Duration) {
+    let t0 = std::time::Instant::now();
+    loop {
+        if std::fs::read_to_string(path).is_ok_and(|text| text.contains(needle)) {
+            return;
+        }
+        assert!(
+            t0.elapsed() < limit,
+            "{needle:?} not in {} after {limit:?}",
+            path.display()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+}
+
+/// Sends `signal` to `pid`.
+pub fn signal(pid: i32, signal: i32) {
+    // SAFETY: kill(2) on a pid of this test's own child processes.
+    let rc = unsafe { libc::kill(pid, signal) };
+    assert_eq!(rc, 0, "kill({pid}, {signal})");
 }

@@ -1,0 +1,685 @@
+//! `rt-bench`: timing of the two-process runtime's transport, printed as figures.
+//!
+//! Two measurements, each side by side with its baseline in one run (nothing here asserts a
+//! time; the figures are for reading):
+//!
+//! - `wait-accuracy`: how close a timed wait returns to its deadline when nothing notifies.
+//!   The plant's answer wait in real-time mode ends at a deadline (the end of its command
+//!   window); a wait that comes back late eats into the next tick. Three waits are timed,
+//!   interleaved, per requested length: the project's precise wait
+//!   (`hil_rt::ipc::PlantPorts::wait_command_until`, `ppoll` on the listener's socket, an
+//!   hrtimer), iceoryx2's own `Listener::timed_wait` (sleeps in `recvfrom` with
+//!   `SO_RCVTIMEO`, which the kernel rounds up to whole scheduler ticks: 4 ms at HZ = 250)
+//!   and plain `clock_nanosleep(TIMER_ABSTIME)` as the floor. Lateness = return time −
+//!   deadline on `CLOCK_MONOTONIC`. A `SCHED_OTHER` thread's default timer slack (50 µs)
+//!   shows up as lateness; `--min-timer-slack` sets it to 1 ns first.
+//! - `lockstep`: how fast the two-process lock-step runs against the in-process runner on
+//!   the same scenario: in-process, two processes with both sides busy-polling (the
+//!   launcher's lock-step default), and two processes with event waits on both sides. It
+//!   prints wall time, the ratio to in-process, ticks per second, the plant's turnaround
+//!   percentiles (publish state → receive the answer) and whether the three trajectory
+//!   hashes agree. They must: a mismatch prints `MISMATCH` and exits non-zero. Busy-poll
+//!   keeps two cores spinning; on a machine without two idle cores the spinning processes
+//!   preempt each other and the event run can be the faster one (the turnaround's p90
+//!   shows it).
+//!
+//! ```sh
+//! cargo build --release --workspace          # also builds plant-rt and ctrl-rt
+//! target/release/rt-bench wait-accuracy      # add --min-timer-slack to remove the 50 us slack
+//! target/release/rt-bench wait-accuracy --iterations 1000 --waits-us 50,200,780,3000
+//! target/release/rt-bench lockstep           # ftp75, pid, the whole cycle (~1.9 M ticks)
+//! target/release/rt-bench lockstep --scenario shift-1-2 --controller mpc
+//! target/release/rt-bench lockstep --duration-s 300
+//! ```
+//!
+//! The two-process runs start `plant-rt` and `ctrl-rt` from the folder of this executable
+//! (`target/release/`), so build them first; `--children self` instead re-runs this
+//! executable as both children (always the same code as the in-process run).
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use amt_hil::launch::{ChildPrograms, LaunchMode, LaunchOutcome, LaunchSettings};
+use amt_hil::{RunSettings, Scenario, run_in_process};
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand, ValueEnum};
+use ctrl_rt::mpc::MpcConfig;
+use ctrl_rt::{ControllerKind, CtrlConfig};
+use hdrhistogram::Histogram;
+use hil_rt::ipc::{PlantPorts, WaitOutcome};
+use hil_rt::rt::RtOptions;
+use hil_rt::timing::MetricSummary;
+use hil_rt::{Metric, ShutdownFlag, monotonic_now_ns};
+use iceoryx2::prelude::ServiceName;
+use ipc_types::ServiceNames;
+use plant_rt::PlantParams;
+
+/// Command-line flags.
+#[derive(Parser, Debug)]
+#[command(about = "Benchmark the two-process runtime: deadline-wait accuracy, lock-step speed")]
+struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Lateness of timed waits that run to their deadline: hil-rt's precise wait vs
+    /// iceoryx2's `Listener::timed_wait` vs `clock_nanosleep` (floor).
+    WaitAccuracy(WaitArgs),
+    /// Wall time of the two-process lock-step (busy-poll and event waits) vs in-process on
+    /// one scenario, with the trajectory hashes compared.
+    Lockstep(LockstepArgs),
+}
+
+/// `wait-accuracy` flags.
+#[derive(clap::Args, Debug)]
+struct WaitArgs {
+    /// Waits per requested length and method.
+    #[arg(long, default_value_t = 300)]
+    iterations: usize,
+    /// Requested wait lengths, us.
+    #[arg(long, value_delimiter = ',', default_value = "50,200,780,3000")]
+    waits_us: Vec<u64>,
+    /// Set this thread's timer slack to its minimum first (`PR_SET_TIMERSLACK`, 1 ns).
+    #[arg(long)]
+    min_timer_slack: bool,
+}
+
+/// `lockstep` flags.
+#[derive(clap::Args, Debug)]
+struct LockstepArgs {
+    /// Scenario: `ftp75` (whole drive cycle) or `shift-1-2` (single upshift).
+    #[arg(long, default_value = "ftp75")]
+    scenario: Scenario,
+    /// Actuator controller.
+    #[arg(long, value_enum, default_value_t = ControllerArg::Pid)]
+    controller: ControllerArg,
+    /// Simulated duration, s [default: the scenario's, 1874 s for ftp75].
+    #[arg(long)]
+    duration_s: Option<f64>,
+    /// Output folder of the two-process runs (one subfolder per wait mode)
+    /// [default: out/rt-bench/<scenario>-<controller>].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Which executables the two-process runs start: `dir` = plant-rt and ctrl-rt next to
+    /// this executable; `self` = this executable re-run as both.
+    #[arg(long, value_enum, default_value_t = ChildrenArg::Dir)]
+    children: ChildrenArg,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum ControllerArg {
+    Pid,
+    Mpc,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum ChildrenArg {
+    /// `plant-rt` and `ctrl-rt` from this executable's folder.
+    Dir,
+    /// This executable with first argument `plant-rt` / `ctrl-rt`.
+    #[value(name = "self")]
+    SelfExe,
+}
+
+fn main() -> ExitCode {
+    // `--children self` re-runs this executable as `rt-bench plant-rt ...` / `ctrl-rt ...`.
+    if let Some(code) = amt_hil::launch::run_child_if_requested() {
+        return ExitCode::from(u8::try_from(code).unwrap_or(1));
+    }
+    let args = Args::parse();
+    let result = match &args.command {
+        Command::WaitAccuracy(a) => wait_accuracy(a),
+        Command::Lockstep(a) => lockstep(a),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+// --- shared -------------------------------------------------------------------------------
+
+fn histogram() -> Result<Histogram<u64>> {
+    Histogram::new_with_bounds(1, 60_000_000_000, 3).context("histogram")
+}
+
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1e3
+}
+
+/// p50 / p90 / p99 / p99.9 / max of a histogram of ns, in us.
+fn percentiles_us(h: &Histogram<u64>) -> [f64; 5] {
+    [
+        us(h.value_at_quantile(0.5)),
+        us(h.value_at_quantile(0.9)),
+        us(h.value_at_quantile(0.99)),
+        us(h.value_at_quantile(0.999)),
+        us(h.max()),
+    ]
+}
+
+// --- wait-accuracy ------------------------------------------------------------------------
+
+/// The timed waits compared, in print order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum WaitMethod {
+    /// `PlantPorts::wait_command_until` (ppoll on the listener's socket).
+    Precise,
+    /// iceoryx2's `Listener::timed_wait` (recvfrom with SO_RCVTIMEO).
+    Iceoryx2,
+    /// `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`.
+    Nanosleep,
+}
+
+const WAIT_METHODS: [WaitMethod; 3] = [
+    WaitMethod::Precise,
+    WaitMethod::Iceoryx2,
+    WaitMethod::Nanosleep,
+];
+
+impl WaitMethod {
+    fn label(self) -> &'static str {
+        match self {
+            WaitMethod::Precise => "hil-rt wait_command_until",
+            WaitMethod::Iceoryx2 => "iceoryx2 Listener::timed_wait",
+            WaitMethod::Nanosleep => "clock_nanosleep abs (floor)",
+        }
+    }
+}
+
+/// Lateness of one method at one wait length.
+struct WaitRow {
+    lateness: Histogram<u64>,
+    /// Returns before the deadline (counted here, not in the histogram).
+    early: u64,
+    /// Returns that reported a notification or an interruption instead of the deadline.
+    not_deadline: u64,
+}
+
+fn wait_accuracy(args: &WaitArgs) -> Result<ExitCode> {
+    if args.waits_us.is_empty() || args.iterations == 0 {
+        bail!("--waits-us and --iterations must not be empty / zero");
+    }
+    let slack_before = timer_slack_ns();
+    // Kept alive for the whole measurement.
+    let _guard = if args.min_timer_slack {
+        let guard = hil_rt::rt::apply(&RtOptions {
+            min_timer_slack: true,
+            ..Default::default()
+        });
+        let detail = guard
+            .reports()
+            .iter()
+            .find(|r| r.name == "timer_slack")
+            .map_or_else(String::new, |r| r.detail.clone());
+        println!(
+            "--min-timer-slack: {} ({detail}); timer slack {} -> {} ns",
+            if guard.applied("timer_slack") {
+                "took effect"
+            } else {
+                "DID NOT take effect"
+            },
+            fmt_opt(slack_before),
+            fmt_opt(timer_slack_ns()),
+        );
+        Some(guard)
+    } else {
+        println!(
+            "timer slack {} ns (default; --min-timer-slack sets it to 1 ns)",
+            fmt_opt(slack_before)
+        );
+        None
+    };
+    match kernel_hz() {
+        Some(hz) => println!(
+            "kernel CONFIG_HZ = {hz} (scheduler tick {:.1} ms, the granularity of SO_RCVTIMEO)",
+            1e3 / hz as f64
+        ),
+        None => println!(
+            "kernel CONFIG_HZ unknown (no kernel config found); read the iceoryx2 rows as the tick"
+        ),
+    }
+
+    let prefix = ipc_types::unique_run_prefix();
+    let names = ServiceNames::new(&prefix)?;
+    // Nobody publishes commands under this prefix: every wait runs to its deadline.
+    let ports = PlantPorts::open(&names).context("opening the plant ports")?;
+    let node = hil_rt::ipc::create_node("rt-bench")?;
+    let baseline_name = format!("amt-hil/{prefix}/rt-bench-baseline");
+    let service = ServiceName::new(&baseline_name)
+        .map_err(|e| anyhow::anyhow!("service name {baseline_name}: {e:?}"))?;
+    let listener = node
+        .service_builder(&service)
+        .event()
+        .open_or_create()
+        .map_err(|e| anyhow::anyhow!("opening event {baseline_name}: {e:?}"))?
+        .listener_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("listener on {baseline_name}: {e:?}"))?;
+
+    let mut rows: Vec<Vec<WaitRow>> = Vec::with_capacity(args.waits_us.len());
+    for _ in &args.waits_us {
+        let mut per_method = Vec::with_capacity(WAIT_METHODS.len());
+        for _ in WAIT_METHODS {
+            per_method.push(WaitRow {
+                lateness: histogram()?,
+                early: 0,
+                not_deadline: 0,
+            });
+        }
+        rows.push(per_method);
+    }
+
+    let started = Instant::now();
+    // Interleaved (iteration, length, method) so the machine's noise falls on all alike.
+    for _ in 0..args.iterations {
+        for (wi, &wait_us) in args.waits_us.iter().enumerate() {
+            let wait_ns = wait_us.saturating_mul(1_000);
+            for (mi, method) in WAIT_METHODS.into_iter().enumerate() {
+                let deadline = monotonic_now_ns().saturating_add(wait_ns);
+                let reached = match method {
+                    WaitMethod::Precise => {
+                        ports.wait_command_until(deadline)? == WaitOutcome::DeadlineReached
+                    }
+                    WaitMethod::Iceoryx2 => {
+                        listener
+                            .timed_wait(|_| {}, Duration::from_nanos(wait_ns))
+                            .map_err(|e| anyhow::anyhow!("iceoryx2 timed_wait: {e:?}"))?
+                            == 0
+                    }
+                    WaitMethod::Nanosleep => {
+                        hil_rt::ticker::sleep_until_ns(deadline);
+                        true
+                    }
+                };
+                let returned = monotonic_now_ns();
+                let row = &mut rows[wi][mi];
+                if !reached {
+                    row.not_deadline += 1;
+                }
+                if returned < deadline {
+                    row.early += 1;
+                } else {
+                    row.lateness.saturating_record((returned - deadline).max(1));
+                }
+            }
+        }
+    }
+    let elapsed = started.elapsed().as_secs_f64();
+
+    println!(
+        "lateness = return - deadline on CLOCK_MONOTONIC, us; {} waits per length and method, \
+         interleaved, nobody notifies ({elapsed:.1} s)",
+        args.iterations
+    );
+    println!(
+        "{:>8}  {:<30} | {:>9} {:>9} {:>9} {:>9} {:>9} | {:>5} {:>6}",
+        "wait us", "method", "p50", "p90", "p99", "p99.9", "max", "early", "other"
+    );
+    for (wi, &wait_us) in args.waits_us.iter().enumerate() {
+        for (mi, method) in WAIT_METHODS.into_iter().enumerate() {
+            let r = &rows[wi][mi];
+            let [p50, p90, p99, p999, max] = percentiles_us(&r.lateness);
+            println!(
+                "{:>8}  {:<30} | {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} | {:>5} {:>6}",
+                wait_us,
+                method.label(),
+                p50,
+                p90,
+                p99,
+                p999,
+                max,
+                r.early,
+                r.not_deadline
+            );
+        }
+        let median = |m: usize| rows[wi][m].lateness.value_at_quantile(0.5).max(1) as f64;
+        println!(
+            "{:>8}  median lateness iceoryx2 / hil-rt = {:.1}x; hil-rt / clock_nanosleep = {:.2}x",
+            "",
+            median(1) / median(0),
+            median(0) / median(2),
+        );
+    }
+    println!(
+        "early = returned before the deadline (not in the percentiles); other = returned with \
+         a notification or an interruption instead of the deadline"
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The calling thread's timer slack, ns (`PR_GET_TIMERSLACK`).
+fn timer_slack_ns() -> Option<u64> {
+    // SAFETY: PR_GET_TIMERSLACK takes no pointers; the other arguments are ignored.
+    let rc = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
+    u64::try_from(rc).ok()
+}
+
+fn fmt_opt(v: Option<u64>) -> String {
+    v.map_or_else(|| "?".to_owned(), |v| v.to_string())
+}
+
+/// `CONFIG_HZ` from `/boot/config-<release>` or `/proc/config.gz` (through `zcat`), if
+/// either is there.
+fn kernel_hz() -> Option<u64> {
+    let release = std::fs::read_to_string("/proc/sys/kernel/osrelease").ok()?;
+    let text = std::fs::read_to_string(format!("/boot/config-{}", release.trim()))
+        .ok()
+        .or_else(|| {
+            let out = std::process::Command::new("zcat")
+                .arg("/proc/config.gz")
+                .output()
+                .ok()?;
+            out.status
+                .success()
+                .then(|| String::from_utf8_lossy(&out.stdout).into_owned())
+        })?;
+    text.lines()
+        .find_map(|l| l.strip_prefix("CONFIG_HZ="))
+        .and_then(|v| v.trim().parse().ok())
+}
+
+// --- lockstep -----------------------------------------------------------------------------
+
+/// The three runs, in print order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum RunKind {
+    InProcess,
+    BusyPoll,
+    Event,
+}
+
+impl RunKind {
+    fn label(self) -> &'static str {
+        match self {
+            RunKind::InProcess => "in-process",
+            RunKind::BusyPoll => "two-process busy-poll",
+            RunKind::Event => "two-process event",
+        }
+    }
+}
+
+/// What one run measured.
+struct RunFigures {
+    kind: RunKind,
+    /// Wall time of the whole call (process start-up and report merge included), s.
+    wall_s: f64,
+    /// Plant ticks run.
+    ticks: u64,
+    /// The plant's tick loop alone, s (two-process only).
+    loop_s: Option<f64>,
+    /// Plant publish → answer received (two-process only).
+    turnaround: Option<MetricSummary>,
+    trajectory_sha256: String,
+    /// Set when the run did not end cleanly (the launcher's exit code name).
+    problem: Option<String>,
+}
+
+fn lockstep(args: &LockstepArgs) -> Result<ExitCode> {
+    let controller = match args.controller {
+        ControllerArg::Pid => ControllerKind::Pid,
+        ControllerArg::Mpc => ControllerKind::Mpc,
+    };
+    let mut settings = RunSettings::new(args.scenario, controller);
+    settings.duration_s = args.duration_s;
+    settings.validate()?;
+    let programs = child_programs(args.children)?;
+    let out = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from("out").join("rt-bench").join(format!(
+            "{}-{}",
+            args.scenario.name(),
+            controller.name()
+        ))
+    });
+
+    let plant_params = PlantParams::default_embedded();
+    let ctrl_config = CtrlConfig::default_embedded().context("embedded controller config")?;
+    let mpc_config = MpcConfig::default_config().context("embedded MPC config")?;
+
+    let started = Instant::now();
+    let (report, _) = run_in_process(
+        &plant_params,
+        &ctrl_config,
+        &mpc_config,
+        &settings,
+        std::io::sink(),
+    )?;
+    let in_process_s = started.elapsed().as_secs_f64();
+    let duration_s = match settings.duration_s {
+        Some(d) => d,
+        None => args.scenario.default_duration_s()?,
+    };
+    let ticks = (duration_s * settings.plant_rate_hz).round() as u64;
+    println!(
+        "lockstep: {} with {}, {duration_s} s simulated at {} Hz ({ticks} ticks), children: {}",
+        args.scenario.name(),
+        controller.name(),
+        settings.plant_rate_hz,
+        match &programs {
+            ChildPrograms::SelfExe => "this executable".to_owned(),
+            ChildPrograms::Dir(d) => d.display().to_string(),
+        }
+    );
+    let mut runs = vec![RunFigures {
+        kind: RunKind::InProcess,
+        wall_s: in_process_s,
+        ticks,
+        loop_s: None,
+        turnaround: None,
+        trajectory_sha256: report.trajectory_sha256.clone(),
+        problem: None,
+    }];
+
+    // Ctrl-C from here on stops the children cleanly (and this benchmark after them).
+    let shutdown = ShutdownFlag::from_signals().context("installing signal handlers")?;
+    for kind in [RunKind::BusyPoll, RunKind::Event] {
+        let mut launch = LaunchSettings::new(
+            settings.clone(),
+            LaunchMode::LockStep,
+            out.join(match kind {
+                RunKind::Event => "event",
+                _ => "busy-poll",
+            }),
+        );
+        launch.programs = programs.clone();
+        if kind == RunKind::Event {
+            launch.plant_args = vec!["--command-wait".into(), "event".into()];
+            launch.ctrl_args = vec!["--wait".into(), "event".into()];
+        }
+        // A hang must end; generous, this is not a speed limit.
+        launch.run_timeout = Some(Duration::from_secs_f64(60.0 + 50.0 * in_process_s));
+        let started = Instant::now();
+        let outcome = amt_hil::launch::launch(&launch, &shutdown)
+            .with_context(|| format!("{} run", kind.label()))?;
+        let wall_s = started.elapsed().as_secs_f64();
+        runs.push(figures(kind, wall_s, &outcome));
+        if outcome.interrupted {
+            println!("interrupted: stopping");
+            return Ok(ExitCode::FAILURE);
+        }
+    }
+
+    print_lockstep(&runs);
+    println!(
+        "two-process outputs (reports, logs, .hlog): {}",
+        out.display()
+    );
+    Ok(verdict(&runs))
+}
+
+/// `plant-rt` / `ctrl-rt` from this executable's folder (checked), or this executable.
+fn child_programs(children: ChildrenArg) -> Result<ChildPrograms> {
+    if children == ChildrenArg::SelfExe {
+        return Ok(ChildPrograms::SelfExe);
+    }
+    let exe = std::env::current_exe().context("locating this executable")?;
+    let dir = exe
+        .parent()
+        .context("this executable has no parent folder")?
+        .to_path_buf();
+    let missing: Vec<String> = ["plant-rt", "ctrl-rt"]
+        .iter()
+        .filter(|name| !dir.join(name).is_file())
+        .map(|name| name.to_string())
+        .collect();
+    if !missing.is_empty() {
+        bail!(
+            "{} not found in {}: build them with `cargo build --release --workspace` (or run \
+             with `--children self`)",
+            missing.join(" and "),
+            dir.display()
+        );
+    }
+    warn_if_older(&exe, &dir);
+    Ok(ChildPrograms::Dir(dir))
+}
+
+/// Stale `plant-rt` / `ctrl-rt` binaries would time (and hash) other code than the
+/// in-process run: say so when they are older than this executable.
+fn warn_if_older(exe: &Path, dir: &Path) {
+    let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+    let Some(this) = modified(exe) else { return };
+    for name in ["plant-rt", "ctrl-rt"] {
+        if modified(&dir.join(name)).is_some_and(|t| t < this) {
+            println!(
+                "note: {name} is older than rt-bench; if its sources changed since, rebuild \
+                 with `cargo build --release --workspace` (or use --children self)"
+            );
+        }
+    }
+}
+
+fn figures(kind: RunKind, wall_s: f64, outcome: &LaunchOutcome) -> RunFigures {
+    let plant = outcome.plant_report.as_ref();
+    let problem = if outcome.exit == hil_rt::process::ExitCode::Success {
+        None
+    } else {
+        Some(format!(
+            "exit {} ({}){}",
+            outcome.exit.code(),
+            outcome.exit.name(),
+            if outcome.timed_out { ", TIMED OUT" } else { "" }
+        ))
+    };
+    RunFigures {
+        kind,
+        wall_s,
+        ticks: plant.map_or(0, |p| p.ticks_run),
+        loop_s: plant.map(|p| p.wall_time_s),
+        turnaround: plant.and_then(|p| {
+            p.deadline
+                .metrics
+                .iter()
+                .find(|m| m.name == Metric::Turnaround)
+                .cloned()
+        }),
+        trajectory_sha256: outcome.report.trajectory_sha256.clone(),
+        problem,
+    }
+}
+
+fn print_lockstep(runs: &[RunFigures]) {
+    let base = runs[0].wall_s;
+    println!(
+        "{:<22} | {:>8} {:>8} {:>9} {:>11} | {:>8} {:>11} | trajectory sha256",
+        "run", "ticks", "wall s", "/ in-proc", "ticks/s", "loop s", "loop tick/s",
+    );
+    for r in runs {
+        let (loop_s, loop_rate) = match r.loop_s {
+            Some(s) if s > 0.0 => (format!("{s:.2}"), format!("{:.0}", r.ticks as f64 / s)),
+            _ => ("-".to_owned(), "-".to_owned()),
+        };
+        println!(
+            "{:<22} | {:>8} {:>8.2} {:>8.2}x {:>11.0} | {:>8} {:>11} | {}{}",
+            r.kind.label(),
+            r.ticks,
+            r.wall_s,
+            r.wall_s / base,
+            r.ticks as f64 / r.wall_s,
+            loop_s,
+            loop_rate,
+            r.trajectory_sha256,
+            r.problem
+                .as_ref()
+                .map_or_else(String::new, |p| format!("  [{p}]")),
+        );
+    }
+    println!(
+        "wall = the whole call (two-process: spawn, run, report merge); loop = the plant's tick \
+         loop alone"
+    );
+    println!(
+        "{:<22} | {:>9} {:>9} {:>9} {:>9} {:>9} {:>10}",
+        "turnaround [us]", "count", "p50", "p90", "p99", "p99.9", "max"
+    );
+    for r in runs {
+        if let Some(m) = &r.turnaround {
+            println!(
+                "{:<22} | {:>9} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>10.1}",
+                r.kind.label(),
+                m.count,
+                us(m.p50_ns),
+                us(m.p90_ns),
+                us(m.p99_ns),
+                us(m.p999_ns),
+                us(m.max_ns)
+            );
+        } else if r.kind != RunKind::InProcess {
+            println!("{:<22} | no plant report", r.kind.label());
+        }
+    }
+}
+
+/// Prints the hash comparison and the issue's target as figures; non-zero exit on a hash
+/// mismatch or a run that did not end cleanly.
+fn verdict(runs: &[RunFigures]) -> ExitCode {
+    let reference = &runs[0].trajectory_sha256;
+    let mismatched: Vec<&RunFigures> = runs
+        .iter()
+        .filter(|r| &r.trajectory_sha256 != reference)
+        .collect();
+    let same = mismatched.is_empty();
+    if same {
+        println!("trajectory hashes: identical in all {} runs", runs.len());
+    } else {
+        for r in &mismatched {
+            println!(
+                "!!! MISMATCH !!! {} trajectory sha256 {} differs from in-process {}",
+                r.kind.label(),
+                r.trajectory_sha256,
+                reference
+            );
+        }
+    }
+    let busy = &runs[1];
+    let ratio = busy.wall_s / runs[0].wall_s;
+    println!(
+        "target (two-process lock-step within 3x of in-process, same trajectory hash): \
+         {ratio:.2}x, hash {} -> {}",
+        if busy.trajectory_sha256 == *reference {
+            "identical"
+        } else {
+            "DIFFERENT"
+        },
+        if ratio <= 3.0 && busy.trajectory_sha256 == *reference {
+            "met"
+        } else {
+            "NOT met"
+        }
+    );
+    let failed = runs.iter().any(|r| r.problem.is_some());
+    if failed {
+        println!("a two-process run did not end cleanly (see the run table)");
+    }
+    if same && !failed {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
+}

@@ -1,0 +1,411 @@
+//! Run integrity: a run that went wrong never looks like one that went right.
+//!
+//! Late answers are misses (a controller delayed on purpose), a dead plant still leaves a
+//! report that names the death, a lock-step controller's death reaches the safe state, a
+//! stopped (SIGSTOP) controller is a stall and not a death, Ctrl-C gives a partial report and
+//! its exit code, bad values are refused before anything starts, a second controller under
+//! the same run prefix is refused, and a NaN voltage over IPC is counted and never applied.
+//! No speed is asserted; every wait is bounded by a watchdog.
+
+mod runtime_support;
+
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use amt_hil::launch::{ChildPrograms, LaunchMode, LaunchOutcome, LaunchSettings, launch};
+use amt_hil::{RunSettings, Scenario};
+use ctrl_rt::ControllerKind;
+use hil_rt::ShutdownFlag;
+use hil_rt::process::ExitCode;
+use tests::with_watchdog;
+
+fn settings(name: &str, scenario: Scenario, mode: LaunchMode, duration_s: f64) -> LaunchSettings {
+    let mut run = RunSettings::new(scenario, ControllerKind::Pid);
+    run.duration_s = Some(duration_s);
+    let mut s = LaunchSettings::new(run, mode, runtime_support::out_dir(name));
+    s.programs = ChildPrograms::Dir(runtime_support::bin_dir());
+    s.run_prefix = Some(runtime_support::prefix(name));
+    s.run_timeout = Some(Duration::from_secs(150));
+    s
+}
+
+/// Launches on a thread; calls `during(out_dir)` once the plant runs; returns the outcome.
+fn launch_and(
+    settings: LaunchSettings,
+    shutdown: ShutdownFlag,
+    during: impl FnOnce(&std::path::Path) + Send + 'static,
+) -> LaunchOutcome {
+    let out = settings.out_dir.clone();
+    with_watchdog("launch", Duration::from_secs(240), move || {
+        let launcher = std::thread::spawn(move || launch(&settings, &shutdown));
+        runtime_support::wait_for_log_line(
+            &out.join("plant-rt.log"),
+            "plant-rt: running",
+            Duration::from_secs(60),
+        );
+        during(&out);
+        launcher.join().expect("launcher thread").expect("launch")
+    })
+}
+
+fn pid_of(role: &str, prefix: &str) -> i32 {
+    let pids = runtime_support::find_processes(&[role, prefix]);
+    assert_eq!(pids.len(), 1, "{role} {prefix}: {pids:?}");
+    pids[0]
+}
+
+fn u(v: &serde_json::Value) -> u64 {
+    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
+}
+
+fn cause(deadline: &serde_json::Value, name: &str) -> u64 {
+    deadline["causes"]
+        .as_array()
+        .expect("causes")
+        .iter()
+        .find(|c| c[0] == name)
+        .map(|c| u(&c[1]))
+        .unwrap_or_else(|| panic!("cause {name} missing"))
+}
+
+/// Every 10th answer is delayed past the command window (900 us of an 800 us window) but
+/// not past the period: exactly those answers are misses with the cause "compute over
+/// budget" (the delay counts as compute time), and none of them is applied as on time.
+#[test]
+fn answers_after_the_window_are_misses_and_exactly_the_delayed_ones_are_compute_misses() {
+    let mut s = settings("delayed", Scenario::Shift12, LaunchMode::RealTime, 1.5);
+    s.ctrl_args = vec!["--delay-answers".into(), "every:10:900".into()];
+    let outcome = launch_and(s, ShutdownFlag::new(), |_| {});
+    let d = &outcome.report.extra["deadline"];
+    let delayed = u(&outcome.report.extra["ctrl_process"]["answers_delayed"]);
+    assert!(delayed >= 100, "only {delayed} answers delayed");
+    let compute = cause(d, "compute_over_budget");
+    // The last delayed answer may come after the plant's end.
+    assert!(
+        compute == delayed || compute + 1 == delayed,
+        "compute-over-budget misses {compute}, delayed answers {delayed}"
+    );
+    assert!(u(&d["misses"]) >= compute);
+    // The worst miss is at least the delay minus the window late.
+    let worst = &d["worst_miss"];
+    assert!(u(&worst["lateness_ns"]) >= 50_000, "{worst}");
+    assert!(d["longest_miss_run"].as_u64().is_some());
+}
+
+/// The plant dies by SIGKILL mid-run: report.json is still built from what is known (the
+/// trajectory streamed so far, the controller's report), the plant is named as DIED, and the
+/// exit code says a child died.
+#[test]
+fn a_killed_plant_still_gives_a_report_that_names_the_death() {
+    let s = settings("plantkill", Scenario::Shift12, LaunchMode::RealTime, 4.0);
+    let prefix = s.run_prefix.clone().unwrap_or_default();
+    let outcome = launch_and(s, ShutdownFlag::new(), move |_| {
+        std::thread::sleep(Duration::from_millis(600));
+        runtime_support::signal(pid_of("plant-rt", &prefix), libc::SIGKILL);
+    });
+    assert!(outcome.plant.died_early, "{:?}", outcome.plant);
+    assert_eq!(outcome.plant.signal, Some(libc::SIGKILL));
+    assert!(
+        !outcome.ctrl.died_early,
+        "blame only the plant: {:?}",
+        outcome.ctrl
+    );
+    assert!(outcome.plant_report.is_none());
+    assert_eq!(outcome.exit, ExitCode::ChildDied);
+    // The trajectory up to the death: more than the first flush, less than the whole run.
+    let rows = outcome.report.trajectory_rows;
+    assert!((100..4000).contains(&rows), "{rows} rows");
+    let table = amt_hil::launch::deadline_table(&outcome.report);
+    assert!(table.contains("plant-rt (pid"), "{table}");
+    assert!(table.contains("DIED during the run"), "{table}");
+    assert_eq!(
+        outcome.report.extra["children"]["plant_report_missing"],
+        true
+    );
+    assert_eq!(outcome.report.extra["exit"]["name"], "child_died");
+}
+
+/// Lock-step: when the controller dies, the plant notices (its process is gone), records the
+/// loss, enters its safe state and ends the run itself; the report says so.
+#[test]
+fn a_lock_step_controller_death_reaches_the_safe_state() {
+    let s = settings("lsdeath", Scenario::Ftp75, LaunchMode::LockStep, 600.0);
+    let prefix = s.run_prefix.clone().unwrap_or_default();
+    let outcome = launch_and(s, ShutdownFlag::new(), move |_| {
+        std::thread::sleep(Duration::from_millis(300));
+        runtime_support::signal(pid_of("ctrl-rt", &prefix), libc::SIGKILL);
+    });
+    assert!(outcome.ctrl.died_early, "{:?}", outcome.ctrl);
+    assert_eq!(outcome.exit, ExitCode::ChildDied);
+    let plant = outcome.plant_report.as_ref().expect("the plant's report");
+    assert_eq!(plant.ended, plant_rt::node::PlantEnd::ControllerLost);
+    assert!(
+        !outcome.plant.stopped_by_launcher,
+        "the plant ended by itself"
+    );
+    assert_eq!(outcome.plant.code, Some(ExitCode::SafeState.code()));
+    assert_eq!(plant.safety.safe_state_entries, 1);
+    assert!(plant.safety.ended_in_safe_state);
+    assert_eq!(
+        plant.safety.events[0].reason,
+        Some(hil_rt::safety::SafetyReason::ControllerLost)
+    );
+    assert!(plant.ticks_run < plant.ticks_planned);
+}
+
+/// SIGSTOP of the controller for 50 ms and then for 2 s (real time): both stalls are
+/// counted as misses, the long one takes the plant to its safe state and it re-attaches
+/// afterwards; the controller is not reported dead and does not give up on the plant.
+#[test]
+fn a_stopped_controller_is_a_stall_with_misses_not_a_death() {
+    let s = settings("sigstop", Scenario::Shift12, LaunchMode::RealTime, 4.0);
+    let prefix = s.run_prefix.clone().unwrap_or_default();
+    let outcome = launch_and(s, ShutdownFlag::new(), move |_| {
+        let ctrl = pid_of("ctrl-rt", &prefix);
+        std::thread::sleep(Duration::from_millis(200));
+        runtime_support::signal(ctrl, libc::SIGSTOP);
+        std::thread::sleep(Duration::from_millis(50));
+        runtime_support::signal(ctrl, libc::SIGCONT);
+        std::thread::sleep(Duration::from_millis(300));
+        runtime_support::signal(ctrl, libc::SIGSTOP);
+        std::thread::sleep(Duration::from_secs(2));
+        runtime_support::signal(ctrl, libc::SIGCONT);
+    });
+    assert!(!outcome.ctrl.died_early, "{:?}", outcome.ctrl);
+    assert!(!outcome.plant.died_early, "{:?}", outcome.plant);
+    let plant = outcome.plant_report.as_ref().expect("the plant's report");
+    // 2.05 s of stops at 1 kHz: well over a thousand missed deadlines (a lower bound).
+    assert!(
+        plant.deadline.misses >= 1500,
+        "{} misses",
+        plant.deadline.misses
+    );
+    assert!(plant.deadline.longest_miss_run >= 1000);
+    assert!(plant.safety.safe_state_entries >= 1);
+    assert!(plant.safety.reattachments >= 1, "{:?}", plant.safety);
+    assert_eq!(outcome.report.extra["ctrl_process"]["ended"], "finished");
+}
+
+/// Ctrl-C (the launcher's shutdown flag, as its SIGINT handler raises it): both children stop
+/// cleanly, the partial report is written, and the exit code is 130.
+#[test]
+fn an_interrupt_gives_a_partial_report_and_its_exit_code() {
+    let s = settings("sigint", Scenario::Shift12, LaunchMode::RealTime, 30.0);
+    let shutdown = ShutdownFlag::new();
+    let flag = shutdown.clone();
+    let outcome = launch_and(s, shutdown, move |_| {
+        std::thread::sleep(Duration::from_millis(500));
+        flag.raise();
+    });
+    assert!(outcome.interrupted);
+    assert_eq!(outcome.exit, ExitCode::Interrupted);
+    assert_eq!(ExitCode::Interrupted.code(), 130);
+    let plant = outcome.plant_report.as_ref().expect("the plant's report");
+    assert_eq!(plant.ended, plant_rt::node::PlantEnd::Signal);
+    assert!(plant.ticks_run > 0 && plant.ticks_run < plant.ticks_planned);
+    assert_eq!(outcome.report.trajectory_rows, plant.trajectory.rows);
+}
+
+fn amt_hil(args: &[&str]) -> std::process::Output {
+    let out = runtime_support::out_dir(&format!("cli-{}", args.join("-").replace('/', "_")));
+    Command::new(runtime_support::bin_dir().join("amt-hil"))
+        .args(args)
+        .arg("--out")
+        .arg(&out)
+        .stdin(Stdio::null())
+        .output()
+        .expect("running amt-hil")
+}
+
+/// Bad values are refused before anything is spawned, with the key named and exit code 2.
+#[test]
+fn bad_values_are_refused_up_front_with_the_config_exit_code() {
+    // Build (or check) the binaries outside the watchdogs.
+    let _ = runtime_support::bin_dir();
+    for (args, needle) in [
+        (&["--rate-hz", "0"][..], "rate"),
+        (&["--rate-hz", "1e9"][..], "rate"),
+        (&["--controller-divisor", "0"][..], "controller_divisor"),
+        (&["--log-every", "0"][..], "log_every"),
+        (&["--duration-s", "1e300"][..], "duration"),
+        (&["--duration-s", "nan"][..], "duration"),
+        (&["--settle-s", "nan"][..], "settle_s"),
+        (&["--run-timeout-s", "-1"][..], "run-timeout-s"),
+        (&["--run-timeout-s", "nan"][..], "run-timeout-s"),
+        (&["--command-wait", "sometimes"][..], "command-wait"),
+        (&["--ctrl-fifo-priority", "200"][..], "fifo"),
+        (&["--ctrl-delay", "every:0:5"][..], "delay"),
+    ] {
+        let output = with_watchdog("amt-hil", Duration::from_secs(60), {
+            let args: Vec<String> = args.iter().map(|s| s.to_string()).collect();
+            move || amt_hil(&args.iter().map(String::as_str).collect::<Vec<_>>())
+        });
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(
+            output.status.code(),
+            Some(ExitCode::Config.code()),
+            "{args:?}: {stderr}"
+        );
+        assert!(
+            stderr.to_lowercase().contains(needle),
+            "{args:?}: {needle:?} not named in {stderr}"
+        );
+    }
+}
+
+/// The overrun policy `stop` ends the run at the first miss, writes the report, and gives its
+/// own exit code.
+#[test]
+fn the_stop_policy_ends_the_run_at_the_first_miss_with_its_exit_code() {
+    let _ = runtime_support::bin_dir();
+    let output = with_watchdog("amt-hil stop", Duration::from_secs(120), || {
+        amt_hil(&[
+            "--mode",
+            "real-time",
+            "--overrun-policy",
+            "stop",
+            "--ctrl-delay",
+            "every:50:900",
+        ])
+    });
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert_eq!(
+        output.status.code(),
+        Some(ExitCode::StoppedOnMiss.code()),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(stdout.contains("STOPPED by the overrun policy"), "{stdout}");
+}
+
+/// One controller per run prefix: a second ctrl-rt under the same prefix is refused with a
+/// clear message and its own exit code, and the first one is unaffected.
+#[test]
+fn a_second_controller_under_the_same_prefix_is_refused() {
+    let bins = runtime_support::bin_dir();
+    let out = runtime_support::out_dir("second-ctrl");
+    let prefix = runtime_support::prefix("second-ctrl");
+    let ctrl = |dir: &str| {
+        Command::new(bins.join("ctrl-rt"))
+            .args(["--run-prefix", &prefix, "--out"])
+            .arg(out.join(dir))
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("ctrl-rt")
+    };
+    let mut first = ctrl("a");
+    std::thread::sleep(Duration::from_millis(500));
+    let second = ctrl("b");
+    let output = with_watchdog("second ctrl-rt", Duration::from_secs(60), move || {
+        second.wait_with_output().expect("second ctrl-rt")
+    });
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(
+        output.status.code(),
+        Some(ExitCode::AlreadyAttached.code()),
+        "{stderr}"
+    );
+    assert!(stderr.contains("already attached"), "{stderr}");
+    assert!(first.try_wait().expect("first").is_none(), "first one died");
+    let _ = first.kill();
+    let _ = first.wait();
+}
+
+/// A controller that answers every state with a NaN clutch voltage and an infinite shift
+/// voltage: the plant node rejects both (0 V on those motors), counts every such command as
+/// invalid, logs the voltage it applied, and applies the finite select voltage as sent.
+#[test]
+fn a_non_finite_voltage_over_ipc_is_counted_and_zero_volts_applied() {
+    use hil_rt::ipc::CtrlPorts;
+    use ipc_types::{ActuatorCommand, Heartbeat, RUN_ABORTED, RUN_FINISHED, SCHEMA_VERSION};
+    use plant_rt::node::{NodeConfig, PlantNode, PlantRunSpec};
+    use plant_rt::{InitialCondition, PlantParams, SpeedTrace};
+
+    const TICKS: u64 = 300;
+    let prefix = runtime_support::prefix("nan-cmd");
+    let out = runtime_support::out_dir("nan-cmd");
+    let names = ipc_types::ServiceNames::new(&prefix).expect("prefix");
+    let ctrl_names = names.clone();
+    let controller = std::thread::spawn(move || {
+        let ports = CtrlPorts::open(&ctrl_names).expect("controller ports");
+        let mut sequence = 0;
+        loop {
+            ports
+                .publish_heartbeat(Heartbeat {
+                    schema_version: SCHEMA_VERSION,
+                    controller_pid: std::process::id(),
+                    sequence,
+                    publish_ns: hil_rt::monotonic_now_ns(),
+                    controller_kind: 1,
+                    reserved: [0; 7],
+                })
+                .expect("heartbeat");
+            while let Some(state) = ports.receive_state().expect("state") {
+                if state.command_due == 0 {
+                    continue;
+                }
+                sequence += 1;
+                ports
+                    .publish_command(ActuatorCommand {
+                        schema_version: SCHEMA_VERSION,
+                        answers_tick: state.tick,
+                        sequence,
+                        voltage_v: [f64::NAN, 1.5, f64::INFINITY],
+                        controller_pid: std::process::id(),
+                        state_publish_ns: state.publish_ns,
+                        publish_ns: hil_rt::monotonic_now_ns(),
+                        ..ActuatorCommand::default()
+                    })
+                    .expect("command");
+            }
+            if let Some(c) = ports.latest_control().expect("control")
+                && (c.run_state == RUN_FINISHED || c.run_state == RUN_ABORTED)
+            {
+                return;
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    });
+    let csv = out.join("trajectory.csv");
+    let csv_for_plant = csv.clone();
+    let report = with_watchdog("plant node", Duration::from_secs(120), move || {
+        let mut config = NodeConfig::default_embedded().expect("config");
+        config.lock_step.command_wait = plant_rt::node::CommandWait::Event;
+        let spec = PlantRunSpec {
+            initial: InitialCondition {
+                gear: 1,
+                vehicle_speed_mps: 5.0,
+            },
+            trace: SpeedTrace::Constant(5.0),
+            ticks: TICKS,
+            run_prefix: prefix,
+        };
+        let file = std::fs::File::create(&csv_for_plant).expect("csv");
+        let mut node = PlantNode::new(
+            &PlantParams::default_embedded(),
+            config,
+            spec,
+            Box::new(std::io::BufWriter::new(file)),
+            ShutdownFlag::new(),
+        )
+        .expect("plant node");
+        node.start().expect("start");
+        let outcome = node.run().expect("run");
+        node.finish(outcome, None).expect("finish")
+    });
+    controller.join().expect("controller thread");
+    assert_eq!(report.ticks_run, TICKS);
+    assert_eq!(report.safety.invalid_commands, TICKS);
+    let rows = runtime_support::rows(&csv);
+    assert_eq!(rows.len() as u64, TICKS);
+    // From the first applied command on (tick 0's row shows the initial 0 V).
+    for row in &rows[1..] {
+        assert_eq!(row.voltage_v, [0.0, 1.5, 0.0], "t = {}", row.time_s);
+    }
+    assert!(
+        rows.iter()
+            .all(|r| r.position_m.iter().all(|p| p.is_finite()))
+    );
+}
