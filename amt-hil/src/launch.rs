@@ -783,6 +783,19 @@ pub fn deadline_table(report: &Report) -> String {
             },
         );
     }
+    if let Some(c) = report.extra.get("ctrl_process").filter(|c| !c.is_null()) {
+        let _ = writeln!(
+            out,
+            "controller: answers delayed {} ({}), safe-state ticks seen {}, resumptions {}, \
+             plant stalls {} (longest silence {} ms)",
+            c["answers_delayed"],
+            c["delay_answers"].as_str().unwrap_or("off"),
+            c["safe_state"]["ticks"],
+            c["safe_state"]["resumptions"],
+            c["plant_watch"]["plant_stalls"],
+            c["plant_watch"]["longest_silence_ms"],
+        );
+    }
     if let Some(children) = report.extra.get("children") {
         for name in ["plant", "ctrl"] {
             let c = &children[name];

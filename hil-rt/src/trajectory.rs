@@ -286,6 +286,10 @@ impl<W: Write> TrajectoryWriter<W> {
 /// seconds at 1 kHz; each row is about 300 bytes).
 pub const STREAM_QUEUE_ROWS: usize = 8192;
 
+/// How often the stream's writer thread drains the queue (and flushes what it wrote): the
+/// most a dying process can leave unwritten, in time.
+pub const STREAM_POLL: std::time::Duration = std::time::Duration::from_millis(5);
+
 /// What a producer does when the queue is full.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum StreamFull {
@@ -296,8 +300,9 @@ pub enum StreamFull {
 }
 
 /// A trajectory written by a thread of its own: the tick loop hands rows to a bounded queue
-/// (allocation-free), the thread formats, hashes and writes them, and flushes whenever the
-/// queue runs empty, so a process that dies leaves its trajectory on disk up to then.
+/// (allocation-free, and never a system call), the thread drains it every [`STREAM_POLL`],
+/// formats, hashes and writes the rows and flushes, so a process that dies leaves its
+/// trajectory on disk up to a few milliseconds before.
 pub struct TrajectoryStream {
     queue: Option<std::sync::mpsc::SyncSender<TrajectoryRow>>,
     writer: Option<std::thread::JoinHandle<Result<TrajectorySummary, TrajectoryError>>>,
@@ -317,20 +322,27 @@ impl TrajectoryStream {
         let handle = std::thread::Builder::new()
             .name("trajectory".into())
             .spawn(move || {
+                // Poll rather than block: a blocked receiver would be woken (a futex call)
+                // for every row, on the tick path and competing for the cores.
                 loop {
-                    match rows.try_recv() {
-                        Ok(row) => writer.write_row(&row)?,
-                        Err(std::sync::mpsc::TryRecvError::Empty) => {
-                            writer.sink.flush()?;
-                            match rows.recv() {
-                                Ok(row) => writer.write_row(&row)?,
-                                Err(_) => break,
+                    let mut wrote = false;
+                    loop {
+                        match rows.try_recv() {
+                            Ok(row) => {
+                                writer.write_row(&row)?;
+                                wrote = true;
+                            }
+                            Err(std::sync::mpsc::TryRecvError::Empty) => break,
+                            Err(std::sync::mpsc::TryRecvError::Disconnected) => {
+                                return Ok(writer.finish()?.0);
                             }
                         }
-                        Err(std::sync::mpsc::TryRecvError::Disconnected) => break,
                     }
+                    if wrote {
+                        writer.sink.flush()?;
+                    }
+                    std::thread::sleep(STREAM_POLL);
                 }
-                Ok(writer.finish()?.0)
             })?;
         Ok(Self {
             queue: Some(queue),

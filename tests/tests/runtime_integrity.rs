@@ -409,3 +409,40 @@ fn a_non_finite_voltage_over_ipc_is_counted_and_zero_volts_applied() {
             .all(|r| r.position_m.iter().all(|p| p.is_finite()))
     );
 }
+
+/// The plant itself stalls (SIGSTOP for 2.5 s): the deadlines it skipped are plant overruns,
+/// one each, counted first and with their own cause; simulated time falls behind the wall
+/// clock by as much; and the controller, which waits while the plant's process lives, is not
+/// reported dead and ends normally.
+#[test]
+fn a_stalled_plant_is_plant_overruns_and_nobody_died() {
+    let s = settings("plantstop", Scenario::Shift12, LaunchMode::RealTime, 4.0);
+    let prefix = s.run_prefix.clone().unwrap_or_default();
+    let outcome = launch_and(s, ShutdownFlag::new(), move |_| {
+        let plant = pid_of("plant-rt", &prefix);
+        std::thread::sleep(Duration::from_millis(300));
+        runtime_support::signal(plant, libc::SIGSTOP);
+        std::thread::sleep(Duration::from_millis(2500));
+        runtime_support::signal(plant, libc::SIGCONT);
+    });
+    assert!(!outcome.ctrl.died_early, "{:?}", outcome.ctrl);
+    assert!(!outcome.plant.died_early, "{:?}", outcome.plant);
+    let plant = outcome.plant_report.as_ref().expect("the plant's report");
+    let d = &plant.deadline;
+    // 2.5 s at 1 kHz: at least 2000 skipped deadlines (a lower bound), each a miss with the
+    // cause plant_overrun, and the miss rate's denominator counts them.
+    assert!(d.plant_overruns >= 2000, "{} overruns", d.plant_overruns);
+    assert_eq!(plant.overruns.skipped_deadlines, d.plant_overruns);
+    let overrun_cause = d
+        .causes
+        .iter()
+        .find(|(c, _)| *c == hil_rt::timing::MissCause::PlantOverrun)
+        .map(|(_, n)| *n);
+    assert_eq!(overrun_cause, Some(d.plant_overruns));
+    assert_eq!(d.deadlines, d.commands_due + d.plant_overruns);
+    assert!(plant.overruns.sim_time_lag_s >= 2.0);
+    assert!(plant.overruns.wall_minus_sim_s >= 2.0);
+    // The stall is not blamed on the controller: no safe state from misses.
+    assert_eq!(plant.ended, plant_rt::node::PlantEnd::Finished);
+    assert_eq!(outcome.report.extra["ctrl_process"]["ended"], "finished");
+}

@@ -38,22 +38,6 @@ fn wait_for_process(needles: &[&str], limit: Duration) -> i32 {
     }
 }
 
-/// Waits (bounded) until the log file at `path` contains `needle`.
-fn wait_for_log_line(path: &std::path::Path, needle: &str, limit: Duration) {
-    let t0 = Instant::now();
-    loop {
-        if std::fs::read_to_string(path).is_ok_and(|text| text.contains(needle)) {
-            return;
-        }
-        assert!(
-            t0.elapsed() < limit,
-            "{needle:?} not in {} after {limit:?}",
-            path.display()
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
-}
-
 #[test]
 fn sigkill_of_the_controller_mid_shift_puts_the_plant_in_its_safe_state() {
     let bins = runtime_support::bin_dir();
@@ -75,7 +59,7 @@ fn sigkill_of_the_controller_mid_shift_puts_the_plant_in_its_safe_state() {
     // attached (so the controller is past its start-up, not killed half-way through
     // creating its ports). The forced 1->2 shift starts at t = 0 and takes ~0.9 s: kill it
     // ~0.3 s in.
-    wait_for_log_line(
+    runtime_support::wait_for_log_line(
         &out.join("plant-rt.log"),
         "plant-rt: running",
         Duration::from_secs(60),
@@ -190,7 +174,11 @@ fn a_restarted_controller_re_attaches() {
     let plant_log = out.join("plant.log");
     let result = with_watchdog("re-attach", Duration::from_secs(180), move || {
         // Kill A once the run is under way (A attached, the plant's clock runs).
-        wait_for_log_line(&plant_log, "plant-rt: running", Duration::from_secs(60));
+        runtime_support::wait_for_log_line(
+            &plant_log,
+            "plant-rt: running",
+            Duration::from_secs(60),
+        );
         std::thread::sleep(Duration::from_millis(500));
         ctrl_a.kill().expect("SIGKILL controller A");
         let _ = ctrl_a.wait();

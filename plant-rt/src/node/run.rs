@@ -26,6 +26,9 @@ const PENDING_MISSES: usize = 64;
 const LIVENESS_EVERY_TICKS: u64 = 16;
 /// Busy-poll: yield the core after this many empty polls, so a descheduled peer can run.
 const SPINS_PER_YIELD: u32 = 256;
+/// Re-publish the run state every this many ticks, so a controller that attaches mid-run
+/// learns the plant's pid (iceoryx2 keeps no history for late joiners).
+const CONTROL_EVERY_TICKS: u64 = 256;
 
 /// What the plant process runs.
 #[derive(Clone, Debug)]
@@ -475,6 +478,9 @@ impl PlantNode {
         if self.shutdown.is_raised() {
             self.ended = PlantEnd::Signal;
             return Ok(TickOutcome::Stopped);
+        }
+        if self.tick > 0 && self.tick.is_multiple_of(CONTROL_EVERY_TICKS) {
+            self.publish_control(RUN_RUNNING)?;
         }
         let due = self
             .tick
