@@ -211,6 +211,8 @@ pub fn run_with_controller<C: Controller, W: Write>(
 
     let scenario = settings.scenario;
     let trace = scenario.speed_trace()?;
+    // The explicit integrator must be stable at this step (an error names the key).
+    plant_params.check_step(dt_s)?;
     let mut plant = Plant::new(plant_params, &scenario.initial_condition(), trace.clone())?;
     let mut tcu = Tcu::new(ctrl, scenario.tcu_mode(), controller)?;
     let mut writer = TrajectoryWriter::new(trajectory)?;

@@ -446,3 +446,38 @@ fn a_stalled_plant_is_plant_overruns_and_nobody_died() {
     assert_eq!(plant.ended, plant_rt::node::PlantEnd::Finished);
     assert_eq!(outcome.report.extra["ctrl_process"]["ended"], "finished");
 }
+
+/// An output folder whose name is not UTF-8 reaches the children unchanged: the report and
+/// the children's files land in that very folder.
+#[test]
+fn a_non_utf8_output_folder_is_used_as_given() {
+    use std::os::unix::ffi::OsStrExt;
+    let bins = runtime_support::bin_dir();
+    let base = runtime_support::out_dir("non-utf8");
+    let out = base.join(std::ffi::OsStr::from_bytes(b"run-\xff\xfe"));
+    let output = with_watchdog("amt-hil non-utf8", Duration::from_secs(120), move || {
+        Command::new(bins.join("amt-hil"))
+            .args(["shift-1-2", "--duration-s", "1.2", "--out"])
+            .arg(&out)
+            .stdin(Stdio::null())
+            .output()
+            .expect("running amt-hil")
+    });
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let out = base.join(std::ffi::OsStr::from_bytes(b"run-\xff\xfe"));
+    for f in [
+        "report.json",
+        "plant-report.json",
+        "ctrl-report.json",
+        "trajectory.csv",
+    ] {
+        assert!(out.join(f).exists(), "{f} not in the non-UTF-8 folder");
+    }
+    // Nothing went to a lossily renamed sibling.
+    let entries: Vec<_> = std::fs::read_dir(&base).expect("base").collect();
+    assert_eq!(entries.len(), 1);
+}

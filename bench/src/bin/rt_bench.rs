@@ -100,7 +100,7 @@ struct LockstepArgs {
     #[arg(long)]
     duration_s: Option<f64>,
     /// Output folder of the two-process runs (one subfolder per wait mode)
-    /// [default: out/rt-bench/<scenario>-<controller>].
+    /// Default: `out/rt-bench/<scenario>-<controller>`.
     #[arg(long)]
     out: Option<PathBuf>,
     /// Which executables the two-process runs start: `dir` = plant-rt and ctrl-rt next to

@@ -273,7 +273,7 @@ fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
         Some(p) => PlantParams::from_toml_str(&fs::read_to_string(p).map_err(io_err(p))?)?,
         None => PlantParams::default_embedded(),
     };
-    let trace = parse_trace(&cli.trace)?;
+    let trace = SpeedTrace::from_arg(&cli.trace)?;
     let duration_s = match (cli.duration_s, &trace) {
         (Some(d), _) => d,
         (None, SpeedTrace::Constant(_)) => {
@@ -293,8 +293,11 @@ fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
         ticks,
         run_prefix: cli.run_prefix.clone(),
     };
-    // Builds the model once (initial condition and parameters checked together), without
-    // opening any port.
+    // Builds the model once (initial condition and parameters checked together) and checks
+    // that the integrator is stable at this rate, without opening any port.
+    params
+        .check_step(1.0 / config.run.rate_hz)
+        .map_err(|e| CliError::Node(NodeError::Plant(e)))?;
     crate::Plant::new(&params, &spec.initial, spec.trace.clone())
         .map_err(|e| CliError::Node(NodeError::Plant(e)))?;
     ipc_types::ServiceNames::new(&spec.run_prefix)
@@ -326,29 +329,6 @@ pub fn exit_code_for(report: &super::PlantReport) -> ExitCode {
         PlantEnd::Finished if report.safety.ended_in_safe_state => ExitCode::SafeState,
         PlantEnd::Finished => ExitCode::Success,
     }
-}
-
-/// Fastest constant target speed accepted, m/s (250 km/h).
-const MAX_CONSTANT_SPEED_MPS: f64 = 70.0;
-
-fn parse_trace(s: &str) -> Result<SpeedTrace, CliError> {
-    if s == "ftp75" {
-        return Ok(SpeedTrace::ftp75()?);
-    }
-    if let Some(v) = s.strip_prefix("constant:") {
-        let v: f64 = v
-            .parse()
-            .map_err(|_| CliError::Usage(format!("--trace {s}: not a speed")))?;
-        if !(v.is_finite() && (0.0..=MAX_CONSTANT_SPEED_MPS).contains(&v)) {
-            return Err(CliError::Usage(format!(
-                "--trace {s}: the speed must be a number in [0, {MAX_CONSTANT_SPEED_MPS}] m/s"
-            )));
-        }
-        return Ok(SpeedTrace::Constant(v));
-    }
-    Err(CliError::Usage(format!(
-        "--trace {s}: expected `ftp75` or `constant:<m/s>`"
-    )))
 }
 
 fn apply_overrides(cli: &Cli, c: &mut NodeConfig) {

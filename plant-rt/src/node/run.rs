@@ -250,6 +250,7 @@ impl PlantNode {
     ) -> Result<Self, NodeError> {
         config.validate()?;
         // Check what can be checked before any port is opened.
+        params.check_step(1.0 / config.run.rate_hz)?;
         let plant = Plant::new(params, &spec.initial, spec.trace)?;
         let names = ServiceNames::new(&spec.run_prefix)?;
         let ports = PlantPorts::open(&names)?;
