@@ -278,10 +278,10 @@ fn the_stop_policy_ends_the_run_at_the_first_miss_with_its_exit_code() {
     assert!(stdout.contains("STOPPED by the overrun policy"), "{stdout}");
 }
 
-/// One controller per run prefix: a second ctrl-rt under the same prefix is refused with a
+/// One controller and one plant per run prefix: a second ctrl-rt or plant-rt is refused with a
 /// clear message and its own exit code, and the first one is unaffected.
 #[test]
-fn a_second_controller_under_the_same_prefix_is_refused() {
+fn a_second_controller_or_plant_under_the_same_prefix_is_refused() {
     let bins = runtime_support::bin_dir();
     let out = runtime_support::out_dir("second-ctrl");
     let prefix = runtime_support::prefix("second-ctrl");
@@ -295,22 +295,88 @@ fn a_second_controller_under_the_same_prefix_is_refused() {
             .spawn()
             .expect("ctrl-rt")
     };
+    let plant = |dir: &str| {
+        Command::new(bins.join("plant-rt"))
+            .args([
+                "--run-prefix",
+                &prefix,
+                "--mode",
+                "real-time",
+                "--trace",
+                "constant:5",
+            ])
+            .args(["--duration-s", "3"])
+            .arg("--out")
+            .arg(out.join(dir))
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("plant-rt")
+    };
     let mut first = ctrl("a");
+    let mut first_plant = plant("plant-a");
     std::thread::sleep(Duration::from_millis(500));
-    let second = ctrl("b");
-    let output = with_watchdog("second ctrl-rt", Duration::from_secs(60), move || {
-        second.wait_with_output().expect("second ctrl-rt")
+    for (role, second) in [("controller", ctrl("b")), ("plant", plant("plant-b"))] {
+        let output = with_watchdog("second process", Duration::from_secs(60), move || {
+            second.wait_with_output().expect("second process")
+        });
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(
+            output.status.code(),
+            Some(ExitCode::AlreadyAttached.code()),
+            "{role}: {stderr}"
+        );
+        assert!(
+            stderr.contains(&format!("another {role} is already attached")),
+            "{stderr}"
+        );
+    }
+    // The first pair runs its 3 s scenario to the end, undisturbed (a noisy machine may
+    // end it in the safe state, but it finishes).
+    let status = with_watchdog("first plant", Duration::from_secs(60), move || {
+        first_plant.wait().expect("first plant")
     });
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(
-        output.status.code(),
-        Some(ExitCode::AlreadyAttached.code()),
-        "{stderr}"
+    assert!(
+        [ExitCode::Success.code(), ExitCode::SafeState.code()]
+            .contains(&status.code().unwrap_or(-1)),
+        "first plant: {status:?}"
     );
-    assert!(stderr.contains("already attached"), "{stderr}");
-    assert!(first.try_wait().expect("first").is_none(), "first one died");
     let _ = first.kill();
     let _ = first.wait();
+}
+
+/// The rest of the exit-code table: a run too short for the shift is 3, a run stopped by
+/// the run timeout is 5.
+#[test]
+fn a_short_run_and_a_timed_out_run_have_their_exit_codes() {
+    let _ = runtime_support::bin_dir();
+    let cases: [(&[&str], ExitCode); 2] = [
+        (&["--duration-s", "0.3"], ExitCode::ShiftNotCompleted),
+        (
+            &[
+                "--mode",
+                "real-time",
+                "--duration-s",
+                "60",
+                "--run-timeout-s",
+                "1.5",
+            ],
+            ExitCode::TimedOut,
+        ),
+    ];
+    for (args, want) in cases {
+        let owned: Vec<String> = args.iter().map(|s| s.to_string()).collect();
+        let output = with_watchdog("amt-hil", Duration::from_secs(120), move || {
+            amt_hil(&owned.iter().map(String::as_str).collect::<Vec<_>>())
+        });
+        assert_eq!(
+            output.status.code(),
+            Some(want.code()),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+    }
 }
 
 /// A controller that answers every state with a NaN clutch voltage and an infinite shift

@@ -199,6 +199,8 @@ enum Answer {
     },
     /// Not there at the window end.
     Missing,
+    /// A stop was requested while waiting (not a miss: the run ends).
+    Interrupted,
 }
 
 /// The plant process: plant model, ports, safety logic and statistics.
@@ -682,6 +684,10 @@ impl PlantNode {
                     }
                     verdict
                 }
+                Answer::Interrupted => {
+                    self.ended = PlantEnd::Signal;
+                    return Ok((TickOutcome::Stopped, busy_ns));
+                }
             };
             if verdict == Verdict::Stop {
                 self.ended = PlantEnd::StoppedOnMiss;
@@ -714,7 +720,10 @@ impl PlantNode {
                     self.attribute_late(&c, now);
                 }
             }
-            if monotonic_now_ns() >= window_end || self.shutdown.is_raised() {
+            if self.shutdown.is_raised() {
+                return Ok(Answer::Interrupted);
+            }
+            if monotonic_now_ns() >= window_end {
                 return Ok(Answer::Missing);
             }
             match self.config.real_time.command_wait {
