@@ -640,7 +640,6 @@ impl PlantNode {
         let state = self.make_state(due, false);
         self.ports.publish_state(state)?;
         let busy_ns = monotonic_now_ns().saturating_sub(wake.woke_ns);
-        self.stats.count_tick(due);
         let window_end = wake.deadline_ns.saturating_add(self.window_ns);
         if due {
             let answer = self.wait_for_answer(window_end)?;
@@ -689,10 +688,14 @@ impl PlantNode {
                     return Ok((TickOutcome::Stopped, busy_ns));
                 }
             };
+            // Counted once its deadline is decided (an interrupted tick is not a deadline).
+            self.stats.count_tick(due);
             if verdict == Verdict::Stop {
                 self.ended = PlantEnd::StoppedOnMiss;
                 return Ok((TickOutcome::StoppedOnMiss, busy_ns));
             }
+        } else {
+            self.stats.count_tick(due);
         }
         Ok((TickOutcome::Continue, busy_ns))
     }
