@@ -271,7 +271,7 @@ impl CtrlConfig {
             let message = e.into_inner().message().to_owned();
             ConfigError::Parse {
                 key: full_key(&path, &message),
-                message: explain(&message),
+                message: hil_rt::node_config::explain_serde_message(&message),
             }
         })?;
         config.validate()?;
@@ -560,29 +560,6 @@ fn header_of(line: &str) -> Option<(String, bool)> {
         None => (line.strip_prefix('[')?.split(']').next()?, false),
     };
     Some((inner.trim().to_owned(), array))
-}
-
-/// Rewords serde's integer-range messages (`invalid value: integer `-1`, expected usize`)
-/// into what is wrong with the value; other messages pass through.
-pub(crate) fn explain(message: &str) -> String {
-    let max = |ty: &str| match ty {
-        "u8" => Some(u64::from(u8::MAX)),
-        "u16" => Some(u64::from(u16::MAX)),
-        "u32" => Some(u64::from(u32::MAX)),
-        "u64" | "usize" => Some(u64::MAX),
-        _ => None,
-    };
-    if let Some(rest) = message.strip_prefix("invalid value: integer `")
-        && let Some((value, ty)) = rest.split_once("`, expected ")
-        && let Some(max) = max(ty)
-    {
-        return if value.starts_with('-') {
-            format!("must be a whole number >= 0, got {value}")
-        } else {
-            format!("must be a whole number in 0..={max}, got {value}")
-        };
-    }
-    message.to_owned()
 }
 
 fn invalid<T>(key: &str, reason: &str) -> Result<T, ConfigError> {

@@ -52,3 +52,27 @@ pub fn fraction(key: &'static str, v: f64) -> Result<(), NodeConfigError> {
         })
     }
 }
+
+/// Rewords serde's integer-range messages (`invalid value: integer `-1`, expected usize`)
+/// into what is wrong with the value; other messages pass through. Shared by every config
+/// loader (plant parameters, controller calibration, MPC settings).
+pub fn explain_serde_message(message: &str) -> String {
+    let max = |ty: &str| match ty {
+        "u8" => Some(u64::from(u8::MAX)),
+        "u16" => Some(u64::from(u16::MAX)),
+        "u32" => Some(u64::from(u32::MAX)),
+        "u64" | "usize" => Some(u64::MAX),
+        _ => None,
+    };
+    if let Some(rest) = message.strip_prefix("invalid value: integer `")
+        && let Some((value, ty)) = rest.split_once("`, expected ")
+        && let Some(max) = max(ty)
+    {
+        return if value.starts_with('-') {
+            format!("must be a whole number >= 0, got {value}")
+        } else {
+            format!("must be a whole number in 0..={max}, got {value}")
+        };
+    }
+    message.to_owned()
+}

@@ -529,31 +529,8 @@ fn parse_error(doc: &str, err: &toml::de::Error) -> ParamsError {
     };
     ParamsError::Parse {
         key,
-        message: explain(&message),
+        message: hil_rt::node_config::explain_serde_message(&message),
     }
-}
-
-/// Rewords serde's integer-range messages (`invalid value: integer `-1`, expected u32`)
-/// into what is wrong with the value; other messages pass through.
-fn explain(message: &str) -> String {
-    let max = |ty: &str| match ty {
-        "u8" => Some(u64::from(u8::MAX)),
-        "u16" => Some(u64::from(u16::MAX)),
-        "u32" => Some(u64::from(u32::MAX)),
-        "u64" | "usize" => Some(u64::MAX),
-        _ => None,
-    };
-    if let Some(rest) = message.strip_prefix("invalid value: integer `")
-        && let Some((value, ty)) = rest.split_once("`, expected ")
-        && let Some(max) = max(ty)
-    {
-        return if value.starts_with('-') {
-            format!("must be a whole number >= 0, got {value}")
-        } else {
-            format!("must be a whole number in 0..={max}, got {value}")
-        };
-    }
-    message.to_owned()
 }
 
 impl PlantParams {

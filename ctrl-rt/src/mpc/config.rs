@@ -2,7 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{explain, key_at};
+use crate::config::key_at;
+use hil_rt::node_config::explain_serde_message as explain;
 
 /// The default configuration (`ctrl-rt/config/mpc.toml`), embedded at build time.
 pub const DEFAULT_MPC_TOML: &str = include_str!("../../config/mpc.toml");
