@@ -221,8 +221,22 @@ fn child_flags(cli: &Cli) -> (Vec<String>, Vec<String>) {
     (plant, ctrl)
 }
 
+/// A configuration file that cannot be read: a configuration error (exit code 2).
+#[derive(Debug, thiserror::Error)]
+#[error("reading {path}")]
+struct ConfigFileError {
+    path: PathBuf,
+    source: std::io::Error,
+}
+
 fn read_config(path: &Path) -> Result<String> {
-    fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))
+    fs::read_to_string(path).map_err(|source| {
+        ConfigFileError {
+            path: path.to_path_buf(),
+            source,
+        }
+        .into()
+    })
 }
 
 fn main() -> std::process::ExitCode {
@@ -248,7 +262,8 @@ fn error_exit_code(e: &anyhow::Error) -> ExitCode {
         if let Some(launch) = cause.downcast_ref::<amt_hil::launch::LaunchError>() {
             return launch.exit_code();
         }
-        if cause.downcast_ref::<amt_hil::runner::RunError>().is_some()
+        if cause.downcast_ref::<ConfigFileError>().is_some()
+            || cause.downcast_ref::<amt_hil::runner::RunError>().is_some()
             || cause.downcast_ref::<plant_rt::ParamsError>().is_some()
             || cause.downcast_ref::<ctrl_rt::ConfigError>().is_some()
             || cause

@@ -235,6 +235,10 @@ fn bad_values_are_refused_up_front_with_the_config_exit_code() {
         (&["--command-wait", "sometimes"][..], "command-wait"),
         (&["--ctrl-fifo-priority", "200"][..], "fifo"),
         (&["--ctrl-delay", "every:0:5"][..], "delay"),
+        (
+            &["--plant-config", "/nonexistent/plant.toml"][..],
+            "/nonexistent/plant.toml",
+        ),
     ] {
         let output = with_watchdog("amt-hil", Duration::from_secs(60), {
             let args: Vec<String> = args.iter().map(|s| s.to_string()).collect();
