@@ -240,6 +240,22 @@ pub struct MetricSummary {
     pub mean_ns: f64,
 }
 
+impl MetricSummary {
+    /// count, p50, p90, p99, p99.9 and max (µs) as fixed-width table columns.
+    pub fn us_columns(&self) -> String {
+        let us = |ns: u64| ns as f64 / 1000.0;
+        format!(
+            "{:>9} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>10.1}",
+            self.count,
+            us(self.p50_ns),
+            us(self.p90_ns),
+            us(self.p99_ns),
+            us(self.p999_ns),
+            us(self.max_ns)
+        )
+    }
+}
+
 /// The `deadline` section of a report (written by the plant, read back by the launcher).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DeadlineSummary {
@@ -599,17 +615,7 @@ impl DeadlineSummary {
             "metric [us]", "count", "p50", "p90", "p99", "p99.9", "max"
         );
         for m in &self.metrics {
-            let _ = writeln!(
-                out,
-                "{:<18} {:>9} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>10.1}",
-                m.name.name(),
-                m.count,
-                us(m.p50_ns),
-                us(m.p90_ns),
-                us(m.p99_ns),
-                us(m.p999_ns),
-                us(m.max_ns)
-            );
+            let _ = writeln!(out, "{:<18} {}", m.name.name(), m.us_columns());
         }
         let _ = writeln!(
             out,

@@ -620,16 +620,7 @@ fn print_lockstep(runs: &[RunFigures]) {
     );
     for r in runs {
         if let Some(m) = &r.turnaround {
-            println!(
-                "{:<22} | {:>9} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>10.1}",
-                r.kind.label(),
-                m.count,
-                us(m.p50_ns),
-                us(m.p90_ns),
-                us(m.p99_ns),
-                us(m.p999_ns),
-                us(m.max_ns)
-            );
+            println!("{:<22} | {}", r.kind.label(), m.us_columns());
         } else if r.kind != RunKind::InProcess {
             println!("{:<22} | no plant report", r.kind.label());
         }

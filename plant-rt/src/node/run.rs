@@ -623,7 +623,6 @@ impl PlantNode {
         let time_s = self.plant.time_s();
         if wake.skipped > 0 {
             // The plant itself came back a period or more late: overruns, its own cause.
-            self.overruns.skipped_deadlines += wake.skipped;
             self.overruns.overrun_events += 1;
             let behind = wake
                 .skipped
@@ -791,6 +790,7 @@ impl PlantNode {
         }
         let period_s = self.config.period_ns() as f64 * 1e-9;
         let sim_time_s = self.plant.time_s();
+        self.overruns.skipped_deadlines = self.stats.plant_overruns();
         self.overruns.sim_time_lag_s = self.overruns.skipped_deadlines as f64 * period_s;
         if self.config.run.mode == RunMode::RealTime {
             self.overruns.wall_minus_sim_s = wall_time_s - sim_time_s;
