@@ -309,7 +309,7 @@ pub fn child_args(
         // Lock-step must be bit-reproducible, so wall time may not decide MPC fallbacks.
         "--mpc-budget-clock",
         match settings.mode {
-            LaunchMode::LockStep => "frozen",
+            LaunchMode::LockStep => "simulated",
             LaunchMode::RealTime => "monotonic",
         },
     ]);

@@ -8,9 +8,9 @@ use std::time::Duration;
 
 use amt_hil::launch::{LaunchMode, LaunchSettings};
 use amt_hil::{ReportSettings, RunSettings, Scenario, run_in_process};
+use amt_mpc::MpcConfig;
 use anyhow::{Context, Result};
 use clap::{Parser, ValueEnum};
-use ctrl_rt::mpc::MpcConfig;
 use ctrl_rt::{ControllerKind, CtrlConfig};
 use hil_rt::ShutdownFlag;
 use hil_rt::process::ExitCode;
@@ -266,9 +266,7 @@ fn error_exit_code(e: &anyhow::Error) -> ExitCode {
             || cause.downcast_ref::<amt_hil::runner::RunError>().is_some()
             || cause.downcast_ref::<plant_rt::ParamsError>().is_some()
             || cause.downcast_ref::<ctrl_rt::ConfigError>().is_some()
-            || cause
-                .downcast_ref::<ctrl_rt::mpc::MpcConfigError>()
-                .is_some()
+            || cause.downcast_ref::<amt_mpc::MpcConfigError>().is_some()
         {
             return ExitCode::Config;
         }

@@ -1,19 +1,20 @@
 //! The in-process closed loop: plant and TCU stepped tick by tick in one thread.
 //!
-//! Lock-step by construction: at plant tick `k` the TCU sees state `k` (every
-//! `controller_divisor`-th tick; the command is held in between), the row for tick `k` is
-//! logged, then the plant integrates over the tick with that command. The two-process
-//! lock-step mode follows the same order, so both give the same `trajectory_sha256`.
+//! Lock-step by construction: the loop is [`plant_rt::closed_loop::ClosedLoop`], the same
+//! step the plant process runs, with the TCU answering in the same thread, so a two-process
+//! lock-step run and an in-process run give the same `trajectory_sha256`.
 
 use std::io::Write;
 
-use ctrl_rt::mpc::MpcConfig;
+use amt_core::ManualClock;
+use amt_mpc::MpcConfig;
 use ctrl_rt::{
-    BudgetClock, ConfigError, Controller, ControllerBuildError, ControllerKind, CtrlConfig, Tcu,
-    TcuOutput, build_controller,
+    ConfigError, Controller, ControllerBuildError, ControllerKind, CtrlConfig, Tcu,
+    build_controller,
 };
-use hil_rt::{TrajectoryError, TrajectoryRow, TrajectoryWriter};
-use plant_rt::{Plant, PlantError, PlantInputs, PlantParams, TraceError};
+use hil_rt::{TrajectoryError, TrajectoryWriter};
+use plant_rt::closed_loop::{Actuation, ClosedLoop};
+use plant_rt::{Plant, PlantError, PlantParams, TraceError};
 
 use crate::report::{Report, ReportBuilder, ReportSettings, RunInfo};
 use crate::scenario::Scenario;
@@ -147,22 +148,12 @@ pub enum RunError {
     Controller(#[from] ControllerBuildError),
 }
 
-/// A TCU output before the first control step: no voltage, idle.
-fn idle_output() -> TcuOutput {
-    TcuOutput {
-        voltage_v: [0.0; ipc_types::ACTUATORS],
-        torque_cut: false,
-        phase: ctrl_rt::ShiftPhase::Idle,
-        target_gear: 0,
-        reference_m: [0.0; ipc_types::ACTUATORS],
-    }
-}
-
 /// Runs the scenario in one process, writing the trajectory CSV to `trajectory` (use
 /// [`std::io::sink`] to only hash it), and returns the report.
 ///
-/// The MPC's time budget is measured on a frozen clock here: an in-process run is
-/// deterministic and never falls back because the machine was busy.
+/// The MPC's time budget is measured on the run's simulated clock (tick × dt, standing still
+/// during a solve): an in-process run is deterministic and never falls back because the
+/// machine was busy.
 pub fn run_in_process<W: Write>(
     plant_params: &PlantParams,
     ctrl: &CtrlConfig,
@@ -171,9 +162,16 @@ pub fn run_in_process<W: Write>(
     trajectory: W,
 ) -> Result<(Report, W), RunError> {
     settings.validate()?;
-    let controller = build_controller(settings.controller, ctrl, mpc, BudgetClock::Frozen)?;
-    let (mut report, sink) =
-        run_with_controller(plant_params, ctrl, settings, controller, trajectory)?;
+    let run_clock = ManualClock::default();
+    let controller = build_controller(settings.controller, ctrl, mpc, Box::new(run_clock.clone()))?;
+    let (mut report, sink) = run_loop(
+        plant_params,
+        ctrl,
+        settings,
+        controller,
+        Some(&run_clock),
+        trajectory,
+    )?;
     if settings.controller == ControllerKind::Mpc {
         report.extra.insert("mpc".to_string(), mpc_section(mpc));
     }
@@ -192,6 +190,18 @@ pub fn run_with_controller<C: Controller, W: Write>(
     controller: C,
     trajectory: W,
 ) -> Result<(Report, W), RunError> {
+    run_loop(plant_params, ctrl, settings, controller, None, trajectory)
+}
+
+/// The loop; `run_clock`, when given, is moved to tick × dt before each control step.
+fn run_loop<C: Controller, W: Write>(
+    plant_params: &PlantParams,
+    ctrl: &CtrlConfig,
+    settings: &RunSettings,
+    controller: C,
+    run_clock: Option<&ManualClock>,
+    trajectory: W,
+) -> Result<(Report, W), RunError> {
     settings.validate()?;
     if controller.kind() != settings.controller {
         return Err(RunError::Setting {
@@ -204,46 +214,42 @@ pub fn run_with_controller<C: Controller, W: Write>(
         });
     }
     let ticks = settings.ticks()?;
-    let log_every = u64::from(settings.effective_log_every_ticks());
-    let divisor = u64::from(settings.controller_divisor);
     let dt_s = 1.0 / settings.plant_rate_hz;
-    let control_dt_s = dt_s * settings.controller_divisor as f64;
+    let dt_ns = 1e9 / settings.plant_rate_hz;
 
     let scenario = settings.scenario;
     let trace = scenario.speed_trace()?;
     // The explicit integrator must be stable at this step (an error names the key).
     plant_params.check_step(dt_s)?;
-    let mut plant = Plant::new(plant_params, &scenario.initial_condition(), trace.clone())?;
+    let plant = Plant::new(plant_params, &scenario.initial_condition(), trace)?;
+    let mut looped = ClosedLoop::new(
+        plant,
+        dt_s,
+        settings.controller_divisor,
+        settings.effective_log_every_ticks(),
+    );
     let mut tcu = Tcu::new(ctrl, scenario.tcu_mode(), controller)?;
     let mut writer = TrajectoryWriter::new(trajectory)?;
     let mut report = ReportBuilder::new(settings.report);
-    let mut command = idle_output();
+    let mut applied = Actuation::default();
     for tick in 0..ticks {
-        let sensors = plant.sensors();
-        if tick % divisor == 0 {
-            command = tcu.step(&sensors, control_dt_s);
+        if looped.control_due() {
+            if let Some(clock) = run_clock {
+                clock.set((tick as f64 * dt_ns) as u64);
+            }
+            let command = tcu.step(&looped.sensors(), looped.control_dt_s());
+            applied = Actuation {
+                voltage_v: command.voltage_v,
+                torque_cut: command.torque_cut,
+                reference_m: command.reference_m,
+                target_gear: command.target_gear,
+                phase: command.phase as u8,
+            };
         }
-        if tick % log_every == 0 {
-            let time_s = plant.time_s();
-            let row = TrajectoryRow::from_sensors(
-                time_s,
-                &sensors,
-                command.reference_m,
-                command.voltage_v,
-                command.target_gear,
-                command.phase as u8,
-                trace.target_mps(time_s),
-            );
+        if let Some(row) = looped.advance(&applied) {
             writer.write_row(&row)?;
             report.observe(&row);
         }
-        plant.step(
-            &PlantInputs {
-                voltage_v: command.voltage_v,
-                torque_cut: command.torque_cut,
-            },
-            dt_s,
-        );
     }
     let (summary, sink) = writer.finish()?;
     let mut report = report.finish(settings.run_info("in-process"), summary.sha256_hex);

@@ -1,6 +1,6 @@
 //! Benchmarks of the AMT-HIL controllers. Timing lives here, never in tests.
 //!
-//! The MPC benchmark (`mpc-bench`) times the QP backends of `ctrl_rt::mpc` on two
+//! The MPC benchmark (`mpc-bench`) times the QP backends of `amt_mpc` on two
 //! workloads: random feasible problems (random actuator states, shaft speeds and
 //! references) and a closed-loop replay of a 1 -> 2 gear shift. The replay is recorded by
 //! [`record_plant_shift`]: the `shift-1-2` scenario on the detailed plant (`plant-rt`) in
@@ -8,7 +8,7 @@
 //! `amt-hil shift-1-2 --controller mpc --mode in-process`
 //! ([`amt_hil::runner::run_with_controller`]), with a [`RecordingController`] between the
 //! TCU and the MPC. [`record_model_shift`] keeps the older stand-in replay on the MPC's own
-//! control-oriented model (`ctrl_rt::mpc::sim::ModelPlant`) for comparison. The
+//! control-oriented model (`amt_mpc::sim::ModelPlant`) for comparison. The
 //! unconstrained solve (Cholesky of the condensed Hessian) is the floor.
 //!
 //! The runtime benchmark (`rt-bench`, `src/bin/rt_bench.rs`, documented there) times the
@@ -18,14 +18,12 @@
 
 use amt_hil::runner::{RunError, RunSettings, run_with_controller};
 use amt_hil::{Report, Scenario};
-use ctrl_rt::mpc::sim::{ShiftScript, UPSHIFT_1_2, upshift_plant};
-use ctrl_rt::mpc::{
-    ControlModel, FrozenClock, InputVec, MpcBuildError, MpcConfig, MpcController, StepData,
-};
+use amt_mpc::sim::{ShiftScript, UPSHIFT_1_2, upshift_plant};
+use amt_mpc::{ControlModel, InputVec, MpcBuildError, MpcConfig, MpcController, StepData};
 use ctrl_rt::supervisor::SHIFT_SEQUENCE;
 use ctrl_rt::{
-    BudgetClock, ControlInput, Controller, ControllerBuildError, ControllerKind, ControllerStats,
-    CtrlConfig, build_controller,
+    ControlInput, Controller, ControllerBuildError, ControllerKind, ControllerStats, CtrlConfig,
+    build_controller,
 };
 use ipc_types::{ACTUATORS, Sensors};
 use plant_rt::PlantParams;
@@ -57,7 +55,7 @@ impl RecordedInput {
     /// The QP data of this input as the benchmark poses it: the model linearized and
     /// discretized at the recorded state, with no previous input (no rate term).
     pub fn step_data(&self, model: &ControlModel, cfg: &MpcConfig) -> StepData {
-        ctrl_rt::mpc::step_data(
+        amt_mpc::step_data(
             model,
             cfg.mpc.discretization,
             &self.sensors,
@@ -228,7 +226,12 @@ pub fn record_plant_shift(
     let steps =
         usize::try_from(ticks.div_ceil(divisor)).map_err(|_| ReplayError::TooLong(ticks))?;
     let dt_s = f64::from(settings.controller_divisor) / settings.plant_rate_hz;
-    let mpc_ctrl = build_controller(ControllerKind::Mpc, ctrl, mpc, BudgetClock::Frozen)?;
+    let mpc_ctrl = build_controller(
+        ControllerKind::Mpc,
+        ctrl,
+        mpc,
+        Box::new(amt_core::ManualClock::default()),
+    )?;
     let mut recording = Recording::with_capacity(steps);
     let (report, _) = run_with_controller(
         plant,
@@ -373,7 +376,7 @@ pub fn record_model_shift(
     const DT_S: f64 = 1e-3;
     let model = ControlModel::new(&cfg.model);
     let mut plant = upshift_plant(model, 5.0);
-    let mut ctrl = MpcController::new(cfg, Box::new(FrozenClock))?;
+    let mut ctrl = MpcController::new(cfg, Box::new(amt_core::ManualClock::default()))?;
     let mut script = ShiftScript::default();
     let mut inputs = Vec::with_capacity(max_steps);
     let mut voltage_v = Vec::with_capacity(max_steps);

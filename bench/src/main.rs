@@ -2,17 +2,16 @@
 
 use std::time::Instant;
 
+use amt_mpc::{
+    Backend, CondensedQp, ControlModel, Deadline, Discretization, FastRiccati, Formulation,
+    HorizonLayout, MpcConfig, MpcController, QpConstants, QpProblem, build_solver,
+};
 use anyhow::Context;
 use bench::{
     RecordedInput, ReplaySource, ShiftReplay, random_inputs, record_model_shift,
     record_plant_shift, unconstrained_solve,
 };
 use clap::{Parser, ValueEnum};
-use ctrl_rt::mpc::{
-    Backend, CondensedQp, ControlModel, Deadline, Discretization, FastRiccati, Formulation,
-    HorizonLayout, MonotonicClock, MpcConfig, MpcController, QpConstants, QpProblem, SolveClock,
-    build_solver,
-};
 use ctrl_rt::supervisor::SHIFT_SEQUENCE;
 use ctrl_rt::{Controller, CtrlConfig};
 use hdrhistogram::Histogram;
@@ -286,7 +285,7 @@ fn record_replay(base: &MpcConfig, source: ReplaySourceArg) -> anyhow::Result<Sh
 /// The thread's CPU time (`CLOCK_THREAD_CPUTIME_ID`), ns.
 struct ThreadCpuClock;
 
-impl SolveClock for ThreadCpuClock {
+impl amt_core::Clock for ThreadCpuClock {
     fn now_ns(&self) -> u64 {
         let mut ts = libc::timespec {
             tv_sec: 0,
@@ -301,11 +300,11 @@ impl SolveClock for ThreadCpuClock {
     }
 }
 
-fn clock(cpu_time: bool) -> Box<dyn SolveClock> {
+fn clock(cpu_time: bool) -> Box<dyn amt_core::Clock> {
     if cpu_time {
         Box::new(ThreadCpuClock)
     } else {
-        Box::new(MonotonicClock::new())
+        Box::new(amt_core::MonotonicClock)
     }
 }
 
@@ -442,7 +441,7 @@ fn random_row(
 
 /// The unconstrained solve by a Cholesky of the condensed Hessian.
 fn floor_row(cfg: &MpcConfig, inputs: &[RecordedInput], cpu_time: bool) -> anyhow::Result<Row> {
-    let n = HorizonLayout::new(&cfg.mpc).blocks() * ctrl_rt::mpc::model::NU;
+    let n = HorizonLayout::new(&cfg.mpc).blocks() * amt_mpc::model::NU;
     let (mut h, mut z) = (vec![0.0; n * n], vec![0.0; n]);
     time_inputs(
         cfg,

@@ -15,13 +15,13 @@
 use std::sync::mpsc;
 use std::time::Duration;
 
+use amt_mpc::model::idx;
+use amt_mpc::{
+    Backend, CondensedQp, ControlModel, Deadline, HorizonLayout, MpcConfig, QpConstants, QpProblem,
+    QpSolver, build_solver,
+};
 use bench::{RecordedInput, random_inputs, record_plant_shift};
 use ctrl_rt::CtrlConfig;
-use ctrl_rt::mpc::model::idx;
-use ctrl_rt::mpc::{
-    Backend, CondensedQp, ControlModel, Deadline, FrozenClock, HorizonLayout, MpcConfig,
-    QpConstants, QpProblem, QpSolver, build_solver,
-};
 use plant_rt::PlantParams;
 
 /// Agreement required at one solver tolerance.
@@ -73,7 +73,7 @@ fn compare(cfg: &MpcConfig, inputs: &[RecordedInput], tol: Tolerances) -> (f64, 
     };
     let (mut fast, mut clarabel) = (solver(Backend::Fast), solver(Backend::Clarabel));
     let deadline = Deadline {
-        clock: &FrozenClock,
+        clock: &amt_core::ManualClock::default(),
         at_ns: None,
     };
     let nb = layout.blocks();

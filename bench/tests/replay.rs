@@ -8,8 +8,8 @@ use std::time::Duration;
 
 use amt_hil::runner::{RunError, RunSettings, run_with_controller};
 use amt_hil::{Scenario, run_in_process};
+use amt_mpc::{MpcConfig, MpcController};
 use bench::{ReplaySource, ShiftReplay, record_model_shift, record_plant_shift};
-use ctrl_rt::mpc::{FrozenClock, MpcConfig, MpcController};
 use ctrl_rt::supervisor::SHIFT_SEQUENCE;
 use ctrl_rt::{CascadedPid, Controller, ControllerKind, CtrlConfig};
 use plant_rt::{Plant, PlantParams};
@@ -146,7 +146,8 @@ fn recording_does_not_change_the_closed_loop() {
 fn replaying_the_inputs_through_a_fresh_mpc_gives_the_same_voltages_bitwise() {
     let r = replay();
     let (_, _, mpc) = configs();
-    let mut fresh = MpcController::new(&mpc, Box::new(FrozenClock)).expect("MPC");
+    let mut fresh =
+        MpcController::new(&mpc, Box::new(amt_core::ManualClock::default())).expect("MPC");
     for (k, (input, recorded)) in r.inputs.iter().zip(&r.voltage_v).enumerate() {
         let u = fresh.update(&input.as_input());
         assert_eq!(

@@ -1,19 +1,11 @@
 //! Builds the actuator controller a run asks for, the same way in every binary.
 
-use crate::config::{ConfigError, CtrlConfig};
-use crate::controller::{Controller, ControllerKind};
-use crate::mpc::{FrozenClock, MonotonicClock, MpcBuildError, MpcConfig, MpcController};
-use crate::pid::CascadedPid;
+use amt_core::Clock;
+use amt_mpc::{MpcBuildError, MpcConfig, MpcController};
 
-/// Which clock measures the MPC's solve time against its budget.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum BudgetClock {
-    /// Never advances: the budget never triggers a fallback. For lock-step and in-process
-    /// runs, which must be bit-reproducible whatever the machine's speed.
-    Frozen,
-    /// CLOCK_MONOTONIC: real-time runs, where a late plan is a real fault.
-    Monotonic,
-}
+use crate::config::{ConfigError, CtrlConfig};
+use crate::pid::CascadedPid;
+use amt_core::controller::{Controller, ControllerKind};
 
 /// Why the controller could not be built.
 #[derive(Debug, thiserror::Error)]
@@ -27,21 +19,18 @@ pub enum ControllerBuildError {
 }
 
 /// Builds the `kind` controller: PID from `ctrl`, MPC from `mpc` with its solve time
-/// measured on `budget_clock`.
+/// measured on `budget_clock`. Lock-step and in-process runs pass a
+/// [`amt_core::ManualClock`] moved to tick × dt (it stands still during a solve, so the
+/// budget never triggers and runs stay bit-reproducible whatever the machine's speed);
+/// real-time runs pass [`amt_core::MonotonicClock`], where a late plan is a real fault.
 pub fn build_controller(
     kind: ControllerKind,
     ctrl: &CtrlConfig,
     mpc: &MpcConfig,
-    budget_clock: BudgetClock,
+    budget_clock: Box<dyn Clock>,
 ) -> Result<Box<dyn Controller>, ControllerBuildError> {
     Ok(match kind {
         ControllerKind::Pid => Box::new(CascadedPid::new(ctrl)?),
-        ControllerKind::Mpc => {
-            let clock: Box<dyn crate::mpc::SolveClock> = match budget_clock {
-                BudgetClock::Frozen => Box::new(FrozenClock),
-                BudgetClock::Monotonic => Box::new(MonotonicClock::new()),
-            };
-            Box::new(MpcController::new(mpc, clock)?)
-        }
+        ControllerKind::Mpc => Box::new(MpcController::new(mpc, budget_clock)?),
     })
 }

@@ -5,6 +5,7 @@
 //! table of actuator positions, sequencer tolerances and timeouts, the shift schedule).
 //! Every key is required; unknown keys are rejected; every error names the dotted key.
 
+use amt_core::config::key_at;
 use serde::Deserialize;
 use thiserror::Error;
 
@@ -271,7 +272,7 @@ impl CtrlConfig {
             let message = e.into_inner().message().to_owned();
             ConfigError::Parse {
                 key: full_key(&path, &message),
-                message: hil_rt::node_config::explain_serde_message(&message),
+                message: amt_core::config::explain_serde_message(&message),
             }
         })?;
         config.validate()?;
@@ -494,72 +495,6 @@ fn full_key(path: &str, message: &str) -> String {
         (Some(parent), None) => parent.to_owned(),
         (None, None) => "<document>".to_owned(),
     }
-}
-
-/// The dotted key at byte `offset` of a TOML document, for parser errors that carry only a
-/// span (`duplicate key`, syntax errors): the table the offset lies in (array-of-tables
-/// entries by index, `lookup.gears[4]`), plus the key of its `key = value` line, or the
-/// header itself when the offset lies on a header (a table defined twice).
-pub(crate) fn key_at(doc: &str, offset: usize) -> Option<String> {
-    let offset = offset.min(doc.len());
-    let mut table = String::new();
-    let mut entries: Vec<(String, usize)> = Vec::new();
-    let mut start = 0;
-    for line in doc.split_inclusive('\n') {
-        let end = start + line.len();
-        let t = line.trim();
-        let header = header_of(t).map(|(name, array)| {
-            if !array {
-                return name;
-            }
-            let count = match entries.iter_mut().find(|(n, _)| *n == name) {
-                Some((_, c)) => {
-                    *c += 1;
-                    *c
-                }
-                None => {
-                    entries.push((name.clone(), 0));
-                    0
-                }
-            };
-            format!("{name}[{count}]")
-        });
-        let on_line = offset >= start && (offset < end || end == doc.len());
-        if let Some(h) = header {
-            table = h;
-            if on_line {
-                return Some(table);
-            }
-        } else if on_line {
-            let leaf = (!t.starts_with('#'))
-                .then(|| t.split_once('='))
-                .flatten()
-                .map(|(key, _)| {
-                    key.split('.')
-                        .map(|part| part.trim().trim_matches(|c| c == '"' || c == '\''))
-                        .collect::<Vec<_>>()
-                        .join(".")
-                })
-                .filter(|key| !key.is_empty());
-            return match (table.is_empty(), leaf) {
-                (true, leaf) => leaf,
-                (false, Some(leaf)) => Some(format!("{table}.{leaf}")),
-                (false, None) => Some(table),
-            };
-        }
-        start = end;
-    }
-    (!table.is_empty()).then_some(table)
-}
-
-/// The table name of a `[table]` or `[[array]]` header line (trimmed), and whether it is
-/// an array of tables.
-fn header_of(line: &str) -> Option<(String, bool)> {
-    let (inner, array) = match line.strip_prefix("[[") {
-        Some(rest) => (rest.split("]]").next()?, true),
-        None => (line.strip_prefix('[')?.split(']').next()?, false),
-    };
-    Some((inner.trim().to_owned(), array))
 }
 
 fn invalid<T>(key: &str, reason: &str) -> Result<T, ConfigError> {

@@ -8,20 +8,22 @@
 //! - the **actuator controller** turns those reference positions into three motor voltages:
 //!   cascaded PID (position, speed and current loop per actuator: nine loops) or MPC.
 //!
-//! Everything here is plain Rust: measurements and `dt` in, voltages out. No I/O, no clocks.
+//! Everything here but [`node`] is plain Rust: measurements and `dt` in, voltages out. No
+//! I/O, no clocks. The MPC is the crate `amt-mpc`; the controller interface both implement
+//! is `amt_core::controller`. The process (`node`, `src/main.rs`: iceoryx2, the runtime)
+//! is the default feature `node`; `default-features = false` gives the TCU alone.
 
 pub mod build;
 pub mod config;
-pub mod controller;
-pub mod mpc;
+#[cfg(feature = "node")]
 pub mod node;
 pub mod pid;
 pub mod supervisor;
 pub mod tcu;
 
-pub use build::{BudgetClock, ControllerBuildError, build_controller};
+pub use amt_core::controller::{ControlInput, Controller, ControllerKind, ControllerStats};
+pub use build::{ControllerBuildError, build_controller};
 pub use config::{ConfigError, CtrlConfig, DEFAULT_CTRL_TOML};
-pub use controller::{ControlInput, Controller, ControllerKind, ControllerStats};
 pub use pid::{AntiWindup, CascadedPid, Pid, PidGains};
 pub use supervisor::{ShiftLog, ShiftPhase, ShiftRecord};
 pub use tcu::{Tcu, TcuMode, TcuOutput};

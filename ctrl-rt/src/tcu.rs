@@ -29,8 +29,8 @@
 use ipc_types::{ACTUATORS, FAULT_SAFE_STATE, Sensors};
 
 use crate::config::{ConfigError, CtrlConfig};
-use crate::controller::{ControlInput, Controller};
 use crate::supervisor::{Sequencer, ShiftLog, ShiftPhase, ShiftRequestError, ShiftSchedule};
+use amt_core::controller::{ControlInput, Controller};
 
 /// How the TCU decides on shifts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -178,11 +178,6 @@ impl<C: Controller> Tcu<C> {
     /// The actuator controller.
     pub fn controller(&self) -> &C {
         &self.controller
-    }
-
-    /// The actuator controller, mutably.
-    pub fn controller_mut(&mut self) -> &mut C {
-        &mut self.controller
     }
 
     /// The shift schedule (for its filtered pedal and lines).

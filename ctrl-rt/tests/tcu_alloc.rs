@@ -4,9 +4,9 @@
 
 mod common;
 
+use amt_mpc::{MpcConfig, MpcController};
 use common::KinematicAmt;
 use common::gearbox::{DT, Gearbox};
-use ctrl_rt::mpc::{FrozenClock, MpcConfig, MpcController};
 use ctrl_rt::{CascadedPid, Controller, CtrlConfig, ShiftPhase, Tcu, TcuMode};
 use hil_rt::alloc::{CountingAllocator, thread_allocations};
 use ipc_types::FAULT_SAFE_STATE;
@@ -86,7 +86,8 @@ fn controller_resets_do_not_allocate() {
     let config = CtrlConfig::default_embedded().expect("config");
     let mut pid = CascadedPid::new(&config).expect("pid");
     let mpc_config = MpcConfig::default_config().expect("mpc config");
-    let mut mpc = MpcController::new(&mpc_config, Box::new(FrozenClock)).expect("mpc");
+    let mut mpc =
+        MpcController::new(&mpc_config, Box::new(amt_core::ManualClock::default())).expect("mpc");
     let before = thread_allocations();
     for _ in 0..100 {
         pid.reset();

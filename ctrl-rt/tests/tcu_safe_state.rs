@@ -317,10 +317,11 @@ fn a_shift_does_not_start_while_the_plant_is_in_its_safe_state() {
 /// freshly built MPC gives for the same input (same QP, same solver, same answer).
 #[test]
 fn mpc_reset_commands_what_a_fresh_mpc_commands() {
-    use ctrl_rt::mpc::sim::upshift_plant;
-    use ctrl_rt::mpc::{ControlModel, FrozenClock, MpcConfig, MpcController};
+    use amt_mpc::sim::upshift_plant;
+    use amt_mpc::{ControlModel, MpcConfig, MpcController};
     let cfg = MpcConfig::default_config().expect("mpc config");
-    let build = || MpcController::new(&cfg, Box::new(FrozenClock)).expect("mpc");
+    let build =
+        || MpcController::new(&cfg, Box::new(amt_core::ManualClock::default())).expect("mpc");
     let mut used = build();
     let mut plant = upshift_plant(ControlModel::new(&cfg.model), 5.0);
     let reference_m = [0.0, 0.0, 0.0];

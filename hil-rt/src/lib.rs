@@ -5,7 +5,8 @@
 //! the in-process runner shares with them:
 //! - [`trajectory`]: the logged trajectory and its SHA-256, which makes runs comparable
 //!   byte for byte;
-//! - [`clock`] and [`ticker`]: monotonic time and absolute-deadline periodic ticks;
+//! - [`ticker`]: absolute-deadline periodic ticks on an injected clock ([`clock`], from
+//!   `amt-core`);
 //! - [`ipc`]: the iceoryx2 ports of the plant and controller processes;
 //! - [`rt`]: SCHED_FIFO, CPU pinning, mlockall, `/dev/cpu_dma_latency`, each reporting
 //!   whether it took effect;
@@ -15,9 +16,7 @@
 //! - [`shutdown`]: the Ctrl-C / SIGTERM flag; [`alloc`]: a counting allocator for tests.
 
 pub mod alloc;
-pub mod clock;
 pub mod ipc;
-pub mod node_config;
 pub mod process;
 pub mod rt;
 pub mod safety;
@@ -26,7 +25,9 @@ pub mod ticker;
 pub mod timing;
 pub mod trajectory;
 
-pub use clock::{Clock, ManualClock, MonotonicClock, monotonic_now_ns};
+/// Time comes from `amt-core`'s one clock seam; re-exported for the runtime's users.
+pub use amt_core::clock;
+pub use amt_core::clock::{Clock, ManualClock, MonotonicClock, WaitClock, monotonic_now_ns};
 pub use shutdown::ShutdownFlag;
 pub use ticker::{TickWake, Ticker};
 pub use timing::{DeadlineBudget, DeadlineSummary, Metric, MissCause, TimingStats};

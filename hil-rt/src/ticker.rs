@@ -1,20 +1,22 @@
-//! Absolute-time periodic ticks on `CLOCK_MONOTONIC`.
+//! Absolute-time periodic ticks on an injected clock.
 //!
 //! Deadlines are `start + k * period`, never "now + period", so lateness in one tick does not
-//! drift the schedule. The thread sleeps with `clock_nanosleep(TIMER_ABSTIME)`; optionally it
-//! wakes `busy_wait_ns` early and spins to the deadline, trading one core's time for a wake-up
-//! jitter of a few hundred ns instead of the scheduler's tens of µs.
+//! drift the schedule. On [`MonotonicClock`] the thread sleeps with
+//! `clock_nanosleep(TIMER_ABSTIME)`; optionally it wakes `busy_wait_ns` early and spins to
+//! the deadline, trading one core's time for a wake-up jitter of a few hundred ns instead of
+//! the scheduler's tens of µs. On a [`amt_core::ManualClock`] the same schedule runs without
+//! waiting (tests).
 
-use crate::clock::{monotonic_now_ns, ns_to_timespec};
+use amt_core::clock::{MonotonicClock, WaitClock};
 
 /// What one wait on the ticker found.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct TickWake {
     /// Index of the tick that was due (0 for the first).
     pub tick: u64,
-    /// When the tick was due, ns on `CLOCK_MONOTONIC`.
+    /// When the tick was due, ns on the ticker's clock.
     pub deadline_ns: u64,
-    /// When the thread actually got going again, ns on `CLOCK_MONOTONIC`.
+    /// When the thread actually got going again, ns on the ticker's clock.
     pub woke_ns: u64,
     /// Ticks skipped before this one because the caller came back more than a period late
     /// (the schedule jumps forward rather than firing a burst of catch-up ticks).
@@ -30,25 +32,30 @@ impl TickWake {
 
 /// A periodic ticker with absolute deadlines.
 #[derive(Debug)]
-pub struct Ticker {
+pub struct Ticker<C: WaitClock = MonotonicClock> {
+    clock: C,
     period_ns: u64,
     busy_wait_ns: u64,
     next_deadline_ns: u64,
     next_tick: u64,
 }
 
-impl Ticker {
-    /// A ticker whose first deadline is one period from now.
+impl Ticker<MonotonicClock> {
+    /// A ticker on `CLOCK_MONOTONIC` whose first deadline is one period from now.
+    pub fn new(period_ns: u64, busy_wait_ns: u64) -> Self {
+        Self::on_clock(MonotonicClock, period_ns, busy_wait_ns)
+    }
+}
+
+impl<C: WaitClock> Ticker<C> {
+    /// A ticker on `clock` whose first deadline is one period from its current reading.
     ///
     /// `period_ns` is clamped to at least 1; `busy_wait_ns` is clamped to the period.
-    pub fn new(period_ns: u64, busy_wait_ns: u64) -> Self {
-        Self::starting_at(monotonic_now_ns(), period_ns, busy_wait_ns)
-    }
-
-    /// A ticker whose first deadline is `start_ns + period_ns`.
-    pub fn starting_at(start_ns: u64, period_ns: u64, busy_wait_ns: u64) -> Self {
+    pub fn on_clock(clock: C, period_ns: u64, busy_wait_ns: u64) -> Self {
+        let start_ns = clock.now_ns();
         let period_ns = period_ns.max(1);
         Self {
+            clock,
             period_ns,
             busy_wait_ns: busy_wait_ns.min(period_ns),
             next_deadline_ns: start_ns.saturating_add(period_ns),
@@ -61,10 +68,15 @@ impl Ticker {
         self.period_ns
     }
 
+    /// The clock the ticker waits on.
+    pub fn clock(&self) -> &C {
+        &self.clock
+    }
+
     /// Sleeps until the next deadline and returns what happened. No allocation.
     pub fn wait(&mut self) -> TickWake {
         let mut skipped = 0;
-        let now = monotonic_now_ns();
+        let now = self.clock.now_ns();
         // More than a whole period late already: skip the deadlines that have passed so the
         // loop does not fire a burst of back-to-back ticks (each would be a deadline miss).
         if now > self.next_deadline_ns.saturating_add(self.period_ns) {
@@ -75,12 +87,12 @@ impl Ticker {
             self.next_tick = self.next_tick.saturating_add(skipped);
         }
         let deadline = self.next_deadline_ns;
-        let sleep_until = deadline.saturating_sub(self.busy_wait_ns);
-        sleep_until_ns(sleep_until);
-        let mut woke = monotonic_now_ns();
+        self.clock
+            .sleep_until_ns(deadline.saturating_sub(self.busy_wait_ns));
+        let mut woke = self.clock.now_ns();
         while woke < deadline {
             std::hint::spin_loop();
-            woke = monotonic_now_ns();
+            woke = self.clock.now_ns();
         }
         let wake = TickWake {
             tick: self.next_tick,
@@ -94,28 +106,11 @@ impl Ticker {
     }
 }
 
-/// Sleeps until `deadline_ns` on `CLOCK_MONOTONIC` (absolute), retrying on signals.
-pub fn sleep_until_ns(deadline_ns: u64) {
-    let ts = ns_to_timespec(deadline_ns);
-    loop {
-        // SAFETY: `ts` is a valid timespec; the remainder pointer may be null with
-        // TIMER_ABSTIME.
-        let rc = unsafe {
-            libc::clock_nanosleep(
-                libc::CLOCK_MONOTONIC,
-                libc::TIMER_ABSTIME,
-                &ts,
-                std::ptr::null_mut(),
-            )
-        };
-        if rc != libc::EINTR {
-            return;
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
+    use amt_core::ManualClock;
+    use amt_core::clock::Clock;
+
     use super::*;
 
     #[test]
@@ -138,16 +133,40 @@ mod tests {
     }
 
     #[test]
-    fn a_late_caller_skips_missed_deadlines_instead_of_bursting() {
-        let period = 1_000_000;
-        let mut ticker = Ticker::new(period, 0);
-        std::thread::sleep(std::time::Duration::from_millis(10));
-        let wake = ticker.wait();
-        assert!(wake.skipped >= 8, "skipped {}", wake.skipped);
-        assert_eq!(wake.tick, wake.skipped);
+    fn on_a_manual_clock_a_late_caller_skips_exactly_the_passed_deadlines() {
+        let clock = ManualClock::new(1_000);
+        let mut ticker = Ticker::on_clock(clock.clone(), 100, 0);
+        let first = ticker.wait();
+        assert_eq!(
+            (first.tick, first.deadline_ns, first.skipped),
+            (0, 1_100, 0)
+        );
+        assert_eq!(first.lateness_ns(), 0);
+        // The caller comes back at 1 550: the deadlines 1 200, 1 300 and 1 400 have passed by
+        // more than a period, so they are skipped; the tick due at 1 500 is 50 ns late.
+        clock.set(1_550);
+        let late = ticker.wait();
+        assert_eq!(late.skipped, 3);
+        assert_eq!(late.tick, 4);
+        assert_eq!(late.deadline_ns, 1_500);
+        assert_eq!(late.lateness_ns(), 50);
         let next = ticker.wait();
-        assert_eq!(next.tick, wake.tick + 1);
-        assert_eq!(next.deadline_ns, wake.deadline_ns + period);
+        assert_eq!((next.tick, next.deadline_ns, next.skipped), (5, 1_600, 0));
+        assert_eq!(clock.now_ns(), 1_600);
+    }
+
+    #[test]
+    fn on_a_manual_clock_an_on_time_loop_never_skips_and_never_drifts() {
+        let clock = ManualClock::new(0);
+        let mut ticker = Ticker::on_clock(clock.clone(), 1_000_000, 200_000);
+        for k in 0..1_000_u64 {
+            let wake = ticker.wait();
+            assert_eq!(wake.tick, k);
+            assert_eq!(wake.deadline_ns, (k + 1) * 1_000_000);
+            assert_eq!((wake.skipped, wake.lateness_ns()), (0, 0));
+            // Work for 0.9 of a period.
+            clock.advance(900_000);
+        }
     }
 
     #[test]

@@ -17,6 +17,7 @@
 //! Each payload carries [`SCHEMA_VERSION`]; its iceoryx2 type name includes the version too,
 //! so a process built from an incompatible schema cannot even open the service.
 
+#[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Index of the clutch actuator in per-actuator arrays.
@@ -47,8 +48,9 @@ pub const FAULT_WATCHDOG: u32 = 1 << 18;
 
 /// What the TCU measures on the AMT, once per tick.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("amt_hil::Sensors::v1")]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
+#[cfg_attr(feature = "iceoryx2", type_name("amt_hil::Sensors::v1"))]
 pub struct Sensors {
     /// Actuator positions `[clutch, select, shift]`, m (linear travel after the mechanism).
     pub position_m: [f64; ACTUATORS],
@@ -76,8 +78,9 @@ pub struct Sensors {
 
 /// The plant's state after tick `tick`, as published to the controller.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("amt_hil::PlantState::v1")]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
+#[cfg_attr(feature = "iceoryx2", type_name("amt_hil::PlantState::v1"))]
 pub struct PlantState {
     /// [`SCHEMA_VERSION`] of the sender.
     pub schema_version: u32,
@@ -107,8 +110,9 @@ pub struct PlantState {
 
 /// The controller's answer to one [`PlantState`].
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("amt_hil::ActuatorCommand::v1")]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
+#[cfg_attr(feature = "iceoryx2", type_name("amt_hil::ActuatorCommand::v1"))]
 pub struct ActuatorCommand {
     /// [`SCHEMA_VERSION`] of the sender.
     pub schema_version: u32,
@@ -154,8 +158,9 @@ pub const RUN_ABORTED: u32 = 3;
 
 /// The plant's run state, published on change and periodically.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("amt_hil::RunControl::v1")]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
+#[cfg_attr(feature = "iceoryx2", type_name("amt_hil::RunControl::v1"))]
 pub struct RunControl {
     /// [`SCHEMA_VERSION`] of the sender.
     pub schema_version: u32,
@@ -175,8 +180,9 @@ pub struct RunControl {
 
 /// The controller's sign of life, published at start-up and while it waits for states.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("amt_hil::Heartbeat::v1")]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
+#[cfg_attr(feature = "iceoryx2", type_name("amt_hil::Heartbeat::v1"))]
 pub struct Heartbeat {
     /// [`SCHEMA_VERSION`] of the sender.
     pub schema_version: u32,
@@ -355,6 +361,7 @@ mod tests {
         assert!(ServiceNames::new(&"x".repeat(MAX_RUN_PREFIX_LEN + 1)).is_err());
         assert!(ServiceNames::new(&unique_run_prefix()).is_ok());
         for n in all_a {
+            #[cfg(feature = "iceoryx2")]
             assert!(iceoryx2::prelude::ServiceName::new(n).is_ok(), "{n}");
         }
     }

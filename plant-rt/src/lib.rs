@@ -16,9 +16,15 @@
 //! [`Plant::step`], which neither allocates nor panics. The same inputs give bit-identical
 //! states. See [`plant`] for sign conventions and the integrator.
 
+/// One closed-loop tick, shared by the plant process and the in-process runner (it logs
+/// the runtime's trajectory row, so it comes with the `node` feature).
+#[cfg(feature = "node")]
+pub mod closed_loop;
 pub mod driveline;
 pub mod motor;
-/// The plant process (iceoryx2 node) used by `src/main.rs`; owned by the runtime.
+/// The plant process (iceoryx2 node) used by `src/main.rs`: the default feature `node`;
+/// `default-features = false` gives the plant model alone.
+#[cfg(feature = "node")]
 pub mod node;
 pub mod params;
 pub mod plant;

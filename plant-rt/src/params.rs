@@ -529,7 +529,7 @@ fn parse_error(doc: &str, err: &toml::de::Error) -> ParamsError {
     };
     ParamsError::Parse {
         key,
-        message: hil_rt::node_config::explain_serde_message(&message),
+        message: amt_core::config::explain_serde_message(&message),
     }
 }
 

@@ -93,7 +93,7 @@ fn gear_lookup_table_matches_the_plant_geometry() {
 #[test]
 fn mpc_control_model_matches_the_plant() {
     let plant = PlantParams::default_embedded();
-    let cfg = ctrl_rt::mpc::MpcConfig::default_config().expect("embedded MPC config");
+    let cfg = amt_mpc::MpcConfig::default_config().expect("embedded MPC config");
     let model = &cfg.model;
     assert!(close(model.supply_voltage_v, plant.supply.voltage_v, 1e-12));
     let pairs = [

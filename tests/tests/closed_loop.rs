@@ -4,7 +4,7 @@
 use std::time::Duration;
 
 use amt_hil::{Report, RunSettings, Scenario, run_in_process};
-use ctrl_rt::mpc::MpcConfig;
+use amt_mpc::MpcConfig;
 use ctrl_rt::{ControllerKind, CtrlConfig};
 use plant_rt::PlantParams;
 use tests::with_watchdog;

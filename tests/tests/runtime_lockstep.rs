@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use amt_hil::launch::{ChildPrograms, LaunchMode, LaunchSettings, launch};
 use amt_hil::{RunSettings, Scenario, run_in_process};
-use ctrl_rt::mpc::MpcConfig;
+use amt_mpc::MpcConfig;
 use ctrl_rt::{ControllerKind, CtrlConfig};
 use hil_rt::ShutdownFlag;
 use plant_rt::PlantParams;

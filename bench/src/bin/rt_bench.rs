@@ -42,9 +42,9 @@ use std::time::{Duration, Instant};
 
 use amt_hil::launch::{ChildPrograms, LaunchMode, LaunchOutcome, LaunchSettings};
 use amt_hil::{RunSettings, Scenario, run_in_process};
+use amt_mpc::MpcConfig;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
-use ctrl_rt::mpc::MpcConfig;
 use ctrl_rt::{ControllerKind, CtrlConfig};
 use hdrhistogram::Histogram;
 use hil_rt::ipc::{PlantPorts, WaitOutcome};
@@ -294,7 +294,7 @@ fn wait_accuracy(args: &WaitArgs) -> Result<ExitCode> {
                             == 0
                     }
                     WaitMethod::Nanosleep => {
-                        hil_rt::ticker::sleep_until_ns(deadline);
+                        hil_rt::WaitClock::sleep_until_ns(&hil_rt::MonotonicClock, deadline);
                         true
                     }
                 };

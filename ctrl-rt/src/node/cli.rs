@@ -24,11 +24,9 @@ use super::{
     CtrlNode, CtrlNodeError, DEFAULT_NODE_TOML, DelaySpec, NodeConfig, NodeConfigError,
     WaitStrategy,
 };
-use crate::mpc::{MpcConfig, MpcConfigError};
-use crate::{
-    BudgetClock, ConfigError, Controller, ControllerKind, CtrlConfig, Tcu, TcuMode,
-    build_controller,
-};
+use crate::{ConfigError, Controller, ControllerKind, CtrlConfig, Tcu, TcuMode, build_controller};
+use amt_mpc::{MpcConfig, MpcConfigError};
+use hil_rt::{Clock, ManualClock, MonotonicClock};
 
 /// Errors of the controller command line.
 #[derive(Debug, thiserror::Error)]
@@ -110,8 +108,10 @@ enum ControllerArg {
 /// Which clock measures the MPC solve against its time budget.
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum BudgetClockArg {
-    /// Never advances: no budget fallbacks (lock-step runs stay bit-reproducible).
-    Frozen,
+    /// The run's simulated time (each state's `sim_time_s`): it stands still during a
+    /// solve, so no budget fallbacks (lock-step runs stay bit-reproducible).
+    #[value(alias = "frozen")]
+    Simulated,
     /// CLOCK_MONOTONIC: a late solve falls back (real-time runs).
     Monotonic,
 }
@@ -144,8 +144,8 @@ pub struct Cli {
     /// MPC settings (TOML) [default: the embedded ctrl-rt/config/mpc.toml].
     #[arg(long)]
     mpc_config: Option<PathBuf>,
-    /// Clock for the MPC's solve-time budget: `frozen` (lock-step: no budget fallbacks, runs
-    /// stay bit-reproducible) or `monotonic` (real-time).
+    /// Clock for the MPC's solve-time budget: `simulated` (lock-step: the states' simulated
+    /// time, no budget fallbacks, runs stay bit-reproducible) or `monotonic` (real-time).
     #[arg(long, value_enum, default_value_t = BudgetClockArg::Monotonic)]
     mpc_budget_clock: BudgetClockArg,
     /// Output folder for ctrl-report.json and ctrl-*.hlog.
@@ -245,13 +245,20 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
         print!("{DEFAULT_NODE_TOML}");
         return Ok(ExitCode::Success);
     }
-    let Prepared { config, tcu } = prepare(cli)?;
+    let Prepared {
+        config,
+        tcu,
+        run_clock,
+    } = prepare(cli)?;
     fs::create_dir_all(&cli.out).map_err(|source| CliError::Write {
         path: cli.out.clone(),
         source,
     })?;
     let shutdown = ShutdownFlag::from_signals()?;
     let mut node = CtrlNode::new(config, &cli.run_prefix, tcu, shutdown)?;
+    if let Some(clock) = run_clock {
+        node = node.drive_run_clock(clock);
+    }
     node.start()?;
     let end = node.run()?;
     let report = node.finish(end, Some(&cli.out))?;
@@ -275,6 +282,8 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
 struct Prepared {
     config: NodeConfig,
     tcu: Tcu<Box<dyn Controller>>,
+    /// The MPC budget's simulated clock, for the node to drive (lock-step).
+    run_clock: Option<ManualClock>,
 }
 
 /// Reads and checks the run prefix, the node configuration with its overrides, the
@@ -324,13 +333,20 @@ fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
         ControllerArg::Pid => ControllerKind::Pid,
         ControllerArg::Mpc => ControllerKind::Mpc,
     };
-    let budget_clock = match cli.mpc_budget_clock {
-        BudgetClockArg::Frozen => BudgetClock::Frozen,
-        BudgetClockArg::Monotonic => BudgetClock::Monotonic,
+    let (budget_clock, run_clock): (Box<dyn Clock>, _) = match cli.mpc_budget_clock {
+        BudgetClockArg::Simulated => {
+            let clock = ManualClock::default();
+            (Box::new(clock.clone()), Some(clock))
+        }
+        BudgetClockArg::Monotonic => (Box::new(MonotonicClock), None),
     };
     let controller = build_controller(kind, &ctrl, &mpc, budget_clock)?;
     let tcu = Tcu::new(&ctrl, parse_mode(&cli.tcu_mode)?, controller)?;
-    Ok(Prepared { config, tcu })
+    Ok(Prepared {
+        config,
+        tcu,
+        run_clock,
+    })
 }
 
 /// Checks a ctrl-rt argument list (program name first) the way [`run`] would, without

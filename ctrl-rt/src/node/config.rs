@@ -45,8 +45,8 @@ cpu_dma_latency_zero = false
 delay_answers = "off"
 "#;
 
-pub use hil_rt::node_config::NodeConfigError;
-use hil_rt::node_config::{parse_node_config, positive};
+pub use amt_core::config::NodeConfigError;
+use amt_core::config::{parse_node_config, positive};
 
 /// How the controller waits for states.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]

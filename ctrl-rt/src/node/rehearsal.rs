@@ -225,7 +225,7 @@ const SPIN_MARGIN_NS: u64 = 200_000;
 pub fn wait_until_ns(deadline_ns: u64) {
     let now = hil_rt::monotonic_now_ns();
     if deadline_ns.saturating_sub(now) > SPIN_MARGIN_NS {
-        hil_rt::ticker::sleep_until_ns(deadline_ns - SPIN_MARGIN_NS);
+        hil_rt::WaitClock::sleep_until_ns(&hil_rt::MonotonicClock, deadline_ns - SPIN_MARGIN_NS);
     }
     while hil_rt::monotonic_now_ns() < deadline_ns {
         std::hint::spin_loop();

@@ -6,7 +6,7 @@ use hil_rt::ipc::{CtrlPorts, IpcError};
 use hil_rt::process::{ExitCode, process_alive};
 use hil_rt::rt::{RtGuard, RtOptions};
 use hil_rt::timing::{Metric, TimingError, TimingStats};
-use hil_rt::{ShutdownFlag, monotonic_now_ns};
+use hil_rt::{Clock, ManualClock, MonotonicClock, ShutdownFlag};
 use ipc_types::{
     ActuatorCommand, Heartbeat, PlantState, RUN_ABORTED, RUN_FINISHED, SCHEMA_VERSION, ServiceNames,
 };
@@ -96,7 +96,12 @@ pub struct PlantWatchStats {
 }
 
 /// The controller process: TCU, ports and statistics.
-pub struct CtrlNode {
+pub struct CtrlNode<C: Clock = MonotonicClock> {
+    /// Every timestamp (`CLOCK_MONOTONIC` in the process).
+    clock: C,
+    /// Lock-step: the simulated clock the MPC's time budget is measured on, moved to each
+    /// state's simulated time (it stands still during a solve: no budget fallbacks).
+    run_clock: Option<ManualClock>,
     config: NodeConfig,
     ports: CtrlPorts,
     tcu: Tcu<Box<dyn Controller>>,
@@ -127,11 +132,24 @@ pub struct CtrlNode {
     busy_poll_yields: u64,
 }
 
-impl CtrlNode {
+impl CtrlNode<MonotonicClock> {
     /// Opens the ports of run `run_prefix` and takes the TCU. The configuration and the run
     /// prefix are checked before any port is opened. A second controller under the same
     /// prefix is refused with [`IpcError::AlreadyAttached`] (inside [`CtrlNodeError::Ipc`]).
     pub fn new(
+        config: NodeConfig,
+        run_prefix: &str,
+        tcu: Tcu<Box<dyn Controller>>,
+        shutdown: ShutdownFlag,
+    ) -> Result<Self, CtrlNodeError> {
+        Self::with_clock(MonotonicClock, config, run_prefix, tcu, shutdown)
+    }
+}
+
+impl<C: Clock> CtrlNode<C> {
+    /// [`CtrlNode::new`] on an injected clock for its timestamps.
+    pub fn with_clock(
+        clock: C,
         config: NodeConfig,
         run_prefix: &str,
         tcu: Tcu<Box<dyn Controller>>,
@@ -144,6 +162,8 @@ impl CtrlNode {
         let kind = tcu.controller().kind();
         let mode = tcu.mode();
         Ok(Self {
+            clock,
+            run_clock: None,
             config,
             ports,
             tcu,
@@ -175,6 +195,13 @@ impl CtrlNode {
         })
     }
 
+    /// Moves `clock` to each state's simulated time before the TCU steps: pass the clock the
+    /// MPC's time budget was built on, for lock-step runs.
+    pub fn drive_run_clock(mut self, clock: ManualClock) -> Self {
+        self.run_clock = Some(clock);
+        self
+    }
+
     /// Applies the real-time options and announces the controller. Call once, from the
     /// thread that will poll.
     ///
@@ -190,7 +217,7 @@ impl CtrlNode {
             cpu_dma_latency_zero: rt.cpu_dma_latency_zero,
             min_timer_slack: true,
         }));
-        self.started_ns = monotonic_now_ns();
+        self.started_ns = self.clock.now_ns();
         self.heartbeat(self.started_ns)?;
         Ok(())
     }
@@ -249,6 +276,9 @@ impl CtrlNode {
             Metric::StateTransport,
             received_ns.saturating_sub(state.publish_ns),
         );
+        if let Some(clock) = &self.run_clock {
+            clock.set((state.sim_time_s * 1e9) as u64);
+        }
         let out = self.tcu.step(&state.sensors, state.control_dt_s);
         // Rehearsal: hold the answer back after the control law, before publishing; the
         // delay counts as compute time (to the plant this is a slow controller).
@@ -256,9 +286,9 @@ impl CtrlNode {
         let delay_ns = self.delay.delay_ns(self.answers);
         if delay_ns > 0 {
             self.answers_delayed += 1;
-            wait_until_ns(monotonic_now_ns().saturating_add(delay_ns));
+            wait_until_ns(self.clock.now_ns().saturating_add(delay_ns));
         }
-        let done_ns = monotonic_now_ns();
+        let done_ns = self.clock.now_ns();
         let compute_ns = done_ns.saturating_sub(received_ns);
         self.stats.record(Metric::Compute, compute_ns);
         self.sequence += 1;
@@ -277,7 +307,7 @@ impl CtrlNode {
             state_publish_ns: state.publish_ns,
             state_received_ns: received_ns,
             compute_ns,
-            publish_ns: monotonic_now_ns(),
+            publish_ns: self.clock.now_ns(),
         };
         self.ports.publish_command(command)?;
         self.last_command = command;
@@ -313,9 +343,9 @@ impl CtrlNode {
         // Newest state wins: in real time an older one is already too late to answer.
         let mut newest: Option<(PlantState, u64)> = None;
         while let Some(state) = self.ports.receive_state()? {
-            newest = Some((state, monotonic_now_ns()));
+            newest = Some((state, self.clock.now_ns()));
         }
-        let now = monotonic_now_ns();
+        let now = self.clock.now_ns();
         if newest.is_some() {
             self.empty_polls = 0;
         } else {
@@ -411,7 +441,7 @@ impl CtrlNode {
         end: CtrlEnd,
         hlog_dir: Option<&std::path::Path>,
     ) -> Result<serde_json::Value, CtrlNodeError> {
-        let now = monotonic_now_ns();
+        let now = self.clock.now_ns();
         let wall_time_s = now.saturating_sub(self.started_ns) as f64 * 1e-9;
         let mut watch = self.watch;
         if self.last_state_ns != 0 {

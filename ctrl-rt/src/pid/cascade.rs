@@ -4,7 +4,7 @@ use ipc_types::{ACTUATOR_NAMES, ACTUATORS};
 
 use super::{AntiWindup, Pid, PidError, Saturation};
 use crate::config::{ActuatorPidConfig, ConfigError, CtrlConfig, MotorCalibration};
-use crate::controller::{ControlInput, Controller, ControllerKind};
+use amt_core::controller::{ControlInput, Controller, ControllerKind};
 
 /// Three loops for one actuator.
 ///

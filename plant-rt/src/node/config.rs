@@ -70,7 +70,7 @@ watchdog_ms = 10.0
 reattach_ticks = 10
 "#;
 
-pub use hil_rt::node_config::NodeConfigError;
+pub use amt_core::config::NodeConfigError;
 
 /// Slowest plant tick rate accepted, Hz (a slower plant cannot resolve the actuators).
 pub const MIN_RATE_HZ: f64 = 1.0;
@@ -101,7 +101,7 @@ pub fn ticks_for(duration_s: f64, rate_hz: f64, key: &'static str) -> Result<u64
     }
     Ok(ticks as u64)
 }
-use hil_rt::node_config::{fraction, parse_node_config, positive};
+use amt_core::config::{fraction, parse_node_config, positive};
 
 /// Lock-step or real-time.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]

@@ -9,16 +9,17 @@ use hil_rt::rt::{RtGuard, RtOptions};
 use hil_rt::safety::{SafetyConfig, SafetyMonitor, SafetyReport, Verdict};
 use hil_rt::timing::{DeadlineBudget, Metric, MissCause, TimingError, TimingStats};
 use hil_rt::{
-    STREAM_QUEUE_ROWS, ShutdownFlag, StreamFull, Ticker, TrajectoryError, TrajectoryRow,
-    TrajectoryStream, TrajectorySummary, monotonic_now_ns,
+    MonotonicClock, STREAM_QUEUE_ROWS, ShutdownFlag, StreamFull, Ticker, TrajectoryError,
+    TrajectoryStream, TrajectorySummary, WaitClock,
 };
 use ipc_types::{
-    ACTUATORS, ActuatorCommand, PlantState, RUN_ABORTED, RUN_FINISHED, RUN_RUNNING, RUN_STARTING,
-    RunControl, SCHEMA_VERSION, ServiceNames,
+    ActuatorCommand, PlantState, RUN_ABORTED, RUN_FINISHED, RUN_RUNNING, RUN_STARTING, RunControl,
+    SCHEMA_VERSION, ServiceNames,
 };
 
 use super::config::{CommandWait, NodeConfig, RunMode};
-use crate::{InitialCondition, Plant, PlantError, PlantInputs, PlantParams, SpeedTrace};
+use crate::closed_loop::{Actuation, ClosedLoop};
+use crate::{InitialCondition, Plant, PlantError, PlantParams, SpeedTrace};
 
 /// Unattributed deadline misses remembered while their late answer may still come.
 const PENDING_MISSES: usize = 64;
@@ -154,40 +155,6 @@ pub enum TickOutcome {
     StoppedOnMiss,
 }
 
-/// The command the plant applies, held between answers.
-#[derive(Clone, Copy, Debug, Default)]
-struct Applied {
-    voltage_v: [f64; ACTUATORS],
-    torque_cut: bool,
-    reference_m: [f64; ACTUATORS],
-    target_gear: i32,
-    phase: u8,
-}
-
-impl Applied {
-    /// The command as applied: a voltage that is not a finite number becomes 0 V on that
-    /// motor. Returns whether any was rejected.
-    fn from_command(c: &ActuatorCommand) -> (Self, bool) {
-        let mut rejected = false;
-        let voltage_v = c.voltage_v.map(|v| {
-            if v.is_finite() {
-                v
-            } else {
-                rejected = true;
-                0.0
-            }
-        });
-        let applied = Self {
-            voltage_v,
-            torque_cut: c.torque_cut != 0,
-            reference_m: c.reference_m,
-            target_gear: c.target_gear,
-            phase: c.phase,
-        };
-        (applied, rejected)
-    }
-}
-
 /// What the wait for the answer to the current state found (real-time).
 enum Answer {
     /// Received by the window end.
@@ -204,20 +171,22 @@ enum Answer {
 }
 
 /// The plant process: plant model, ports, safety logic and statistics.
-pub struct PlantNode {
+pub struct PlantNode<C: WaitClock + Clone = MonotonicClock> {
+    /// Every timestamp and the ticker's sleep (`CLOCK_MONOTONIC` in the process).
+    clock: C,
     config: NodeConfig,
     spec_ticks: u64,
     run_prefix: String,
     ports: PlantPorts,
-    plant: Plant,
-    dt_s: f64,
-    control_dt_s: f64,
-    tick: u64,
-    applied: Applied,
+    /// The plant, its tick and the order of one closed-loop tick (shared with the
+    /// in-process runner).
+    looped: ClosedLoop,
+    /// The actuation applied, held between answers.
+    applied: Actuation,
     stats: TimingStats,
     budget: DeadlineBudget,
     window_ns: u64,
-    ticker: Option<Ticker>,
+    ticker: Option<Ticker<C>>,
     log: TrajectoryStream,
     shutdown: ShutdownFlag,
     safety: SafetyMonitor,
@@ -240,10 +209,26 @@ struct PendingMiss {
     sim_time_s: f64,
 }
 
-impl PlantNode {
+impl PlantNode<MonotonicClock> {
     /// Builds the plant, opens the ports and prepares every buffer. `trajectory` receives
     /// the CSV through a writer thread (use `std::io::sink()` to hash only).
     pub fn new(
+        params: &PlantParams,
+        config: NodeConfig,
+        spec: PlantRunSpec,
+        trajectory: Box<dyn Write + Send>,
+        shutdown: ShutdownFlag,
+    ) -> Result<Self, NodeError> {
+        Self::with_clock(MonotonicClock, params, config, spec, trajectory, shutdown)
+    }
+}
+
+impl<C: WaitClock + Clone> PlantNode<C> {
+    /// [`PlantNode::new`] on an injected clock (tests drive a [`hil_rt::ManualClock`]).
+    /// The iceoryx2 waits are kernel waits on `CLOCK_MONOTONIC`; a real-time run on another
+    /// clock only makes sense where the wait never blocks (busy-poll).
+    pub fn with_clock(
+        clock: C,
         params: &PlantParams,
         config: NodeConfig,
         spec: PlantRunSpec,
@@ -257,8 +242,12 @@ impl PlantNode {
         let names = ServiceNames::new(&spec.run_prefix)?;
         let ports = PlantPorts::open(&names)?;
         // The same arithmetic as the in-process runner: bit-identical dt values.
-        let dt_s = 1.0 / config.run.rate_hz;
-        let control_dt_s = dt_s * config.run.controller_divisor as f64;
+        let looped = ClosedLoop::new(
+            plant,
+            1.0 / config.run.rate_hz,
+            config.run.controller_divisor,
+            config.run.log_every_ticks,
+        );
         let period_ns = config.period_ns();
         let window_ns = (period_ns as f64 * config.real_time.command_window_fraction) as u64;
         let budget = DeadlineBudget {
@@ -284,15 +273,13 @@ impl PlantNode {
             stats.set_execution_budget(period_ns);
         }
         Ok(Self {
+            clock,
             config,
             spec_ticks: spec.ticks,
             run_prefix: spec.run_prefix,
             ports,
-            plant,
-            dt_s,
-            control_dt_s,
-            tick: 0,
-            applied: Applied::default(),
+            looped,
+            applied: Actuation::default(),
             stats,
             budget,
             window_ns,
@@ -318,12 +305,12 @@ impl PlantNode {
 
     /// The plant model.
     pub fn plant(&self) -> &Plant {
-        &self.plant
+        self.looped.plant()
     }
 
     /// Ticks run so far.
     pub fn ticks_run(&self) -> u64 {
-        self.tick
+        self.looped.tick()
     }
 
     /// iceoryx2 samples published so far (see [`hil_rt::ipc`] on their one allocation each).
@@ -340,7 +327,7 @@ impl PlantNode {
     /// starts the clock. Allocates (reports); call once before [`PlantNode::tick`].
     pub fn start(&mut self) -> Result<(), NodeError> {
         let timeout_ns = (self.config.run.startup_timeout_ms * 1e6) as u64;
-        let t0 = monotonic_now_ns();
+        let t0 = self.clock.now_ns();
         loop {
             self.publish_control(RUN_STARTING)?;
             if let Some(hb) = self.ports.latest_heartbeat()? {
@@ -350,7 +337,7 @@ impl PlantNode {
             if self.shutdown.is_raised() {
                 break;
             }
-            if monotonic_now_ns().saturating_sub(t0) > timeout_ns {
+            if self.clock.now_ns().saturating_sub(t0) > timeout_ns {
                 return Err(NodeError::NoController(self.config.run.startup_timeout_ms));
             }
             std::thread::sleep(Duration::from_millis(2));
@@ -366,13 +353,14 @@ impl PlantNode {
                 min_timer_slack: true,
             };
             self.rt_guard = Some(hil_rt::rt::apply(&options));
-            self.ticker = Some(Ticker::new(
+            self.ticker = Some(Ticker::on_clock(
+                self.clock.clone(),
                 self.config.period_ns(),
                 (rt.busy_wait_us * 1e3) as u64,
             ));
         }
         self.publish_control(RUN_RUNNING)?;
-        self.started_ns = monotonic_now_ns();
+        self.started_ns = self.clock.now_ns();
         Ok(())
     }
 
@@ -380,29 +368,29 @@ impl PlantNode {
         self.ports.publish_control(RunControl {
             schema_version: SCHEMA_VERSION,
             run_state,
-            tick: self.tick,
+            tick: self.looped.tick(),
             ticks_total: self.spec_ticks,
-            publish_ns: monotonic_now_ns(),
+            publish_ns: self.clock.now_ns(),
             plant_pid: std::process::id(),
             reserved: 0,
         })
     }
 
     fn make_state(&self, command_due: bool, resend: bool) -> PlantState {
-        let mut sensors = self.plant.sensors();
+        let mut sensors = self.looped.plant().sensors();
         sensors.fault_flags |= self.safety.fault_flags();
-        let time_s = self.plant.time_s();
+        let time_s = self.looped.plant().time_s();
         PlantState {
             schema_version: SCHEMA_VERSION,
             command_due: u8::from(command_due),
             resend: u8::from(resend),
             reserved: [0; 2],
-            tick: self.tick,
+            tick: self.looped.tick(),
             sim_time_s: time_s,
-            plant_dt_s: self.dt_s,
-            control_dt_s: self.control_dt_s,
-            target_speed_mps: self.plant.trace().target_mps(time_s),
-            publish_ns: monotonic_now_ns(),
+            plant_dt_s: self.looped.dt_s(),
+            control_dt_s: self.looped.control_dt_s(),
+            target_speed_mps: self.looped.plant().trace().target_mps(time_s),
+            publish_ns: self.clock.now_ns(),
             sensors,
         }
     }
@@ -425,15 +413,18 @@ impl PlantNode {
 
     /// Applies an on-time answer (non-finite voltages rejected: 0 V on that motor).
     fn accept(&mut self, c: &ActuatorCommand) {
-        let (applied, rejected) = Applied::from_command(c);
+        let (applied, rejected) = Actuation::from_command(c);
         if rejected {
             self.safety.command_rejected();
         }
         self.applied = applied;
         self.controller_pid = c.controller_pid;
         self.stats.deadline_met();
-        self.safety
-            .command_applied(self.tick, self.plant.time_s(), c.controller_pid);
+        self.safety.command_applied(
+            self.looped.tick(),
+            self.looped.plant().time_s(),
+            c.controller_pid,
+        );
     }
 
     fn remember_miss(&mut self, miss: PendingMiss) {
@@ -475,19 +466,17 @@ impl PlantNode {
 
     /// Runs one plant tick. Allocation-free after [`PlantNode::start`].
     pub fn tick(&mut self) -> Result<TickOutcome, NodeError> {
-        if self.tick >= self.spec_ticks {
+        if self.looped.tick() >= self.spec_ticks {
             return Ok(TickOutcome::Finished);
         }
         if self.shutdown.is_raised() {
             self.ended = PlantEnd::Signal;
             return Ok(TickOutcome::Stopped);
         }
-        if self.tick > 0 && self.tick.is_multiple_of(CONTROL_EVERY_TICKS) {
+        if self.looped.tick() > 0 && self.looped.tick().is_multiple_of(CONTROL_EVERY_TICKS) {
             self.publish_control(RUN_RUNNING)?;
         }
-        let due = self
-            .tick
-            .is_multiple_of(u64::from(self.config.run.controller_divisor));
+        let due = self.looped.control_due();
         let (outcome, busy_ns) = match self.config.run.mode {
             RunMode::LockStep => (self.lock_step_exchange(due)?, 0),
             RunMode::RealTime => self.real_time_exchange(due)?,
@@ -495,44 +484,22 @@ impl PlantNode {
         if outcome != TickOutcome::Continue {
             return Ok(outcome);
         }
-        let step_start_ns = monotonic_now_ns();
-        let (voltage_v, torque_cut) = if self.safety.in_safe_state() {
-            // Safe state: no motor voltage. The diaphragm spring opens the clutch, the
-            // detents hold the sleeves; drive torque is not cut so the driver keeps control.
-            ([0.0; ACTUATORS], false)
+        let step_start_ns = self.clock.now_ns();
+        let tick = self.looped.tick();
+        let applied = if self.safety.in_safe_state() {
+            self.applied.safe_state()
         } else {
-            (self.applied.voltage_v, self.applied.torque_cut)
+            self.applied
         };
-        if self
-            .tick
-            .is_multiple_of(u64::from(self.config.run.log_every_ticks))
-        {
-            let time_s = self.plant.time_s();
-            let row = TrajectoryRow::from_sensors(
-                time_s,
-                &self.plant.sensors(),
-                self.applied.reference_m,
-                voltage_v,
-                self.applied.target_gear,
-                self.applied.phase,
-                self.plant.trace().target_mps(time_s),
-            );
+        if let Some(row) = self.looped.advance(&applied) {
             self.log.push(row);
         }
-        self.plant.step(
-            &PlantInputs {
-                voltage_v,
-                torque_cut,
-            },
-            self.dt_s,
-        );
-        self.safety.end_tick(self.tick, self.plant.time_s());
+        self.safety.end_tick(tick, self.looped.plant().time_s());
         if self.config.run.mode == RunMode::RealTime {
-            let execution = busy_ns + monotonic_now_ns().saturating_sub(step_start_ns);
+            let execution = busy_ns + self.clock.now_ns().saturating_sub(step_start_ns);
             self.stats.record_execution(execution);
         }
-        self.tick += 1;
-        Ok(if self.tick >= self.spec_ticks {
+        Ok(if self.looped.tick() >= self.spec_ticks {
             TickOutcome::Finished
         } else {
             TickOutcome::Continue
@@ -545,12 +512,13 @@ impl PlantNode {
 
     fn lose_controller(&mut self) -> TickOutcome {
         self.stats.deadline_missed(
-            self.tick,
-            self.plant.time_s(),
+            self.looped.tick(),
+            self.looped.plant().time_s(),
             Some(MissCause::NoCommand),
             None,
         );
-        self.safety.controller_lost(self.tick, self.plant.time_s());
+        self.safety
+            .controller_lost(self.looped.tick(), self.looped.plant().time_s());
         self.ended = PlantEnd::ControllerLost;
         TickOutcome::ControllerLost
     }
@@ -564,13 +532,13 @@ impl PlantNode {
         }
         let resend_ns = (self.config.lock_step.resend_interval_ms * 1e6) as u64;
         let timeout_ns = (self.config.lock_step.command_timeout_ms * 1e6) as u64;
-        let t0 = monotonic_now_ns();
+        let t0 = self.clock.now_ns();
         let mut last_publish = t0;
         let mut spins = 0_u32;
         loop {
             while let Some(c) = self.ports.receive_command()? {
-                if c.answers_tick == self.tick {
-                    let now = monotonic_now_ns();
+                if c.answers_tick == self.looped.tick() {
+                    let now = self.clock.now_ns();
                     self.record_answer(&c, now);
                     self.accept(&c);
                     return Ok(TickOutcome::Continue);
@@ -595,7 +563,7 @@ impl PlantNode {
                         .wait_command_event(Duration::from_nanos(resend_ns.min(1_000_000)))?;
                 }
             }
-            let now = monotonic_now_ns();
+            let now = self.clock.now_ns();
             if now.saturating_sub(t0) > timeout_ns {
                 return Ok(self.lose_controller());
             }
@@ -620,7 +588,7 @@ impl PlantNode {
         let period_ns = ticker.period_ns();
         let wake = ticker.wait();
         let lateness = wake.lateness_ns();
-        let time_s = self.plant.time_s();
+        let time_s = self.looped.plant().time_s();
         if wake.skipped > 0 {
             // The plant itself came back a period or more late: overruns, its own cause.
             self.overruns.overrun_events += 1;
@@ -629,16 +597,16 @@ impl PlantNode {
                 .saturating_mul(period_ns)
                 .saturating_add(lateness);
             self.stats
-                .plant_overrun(self.tick, time_s, wake.skipped, behind);
+                .plant_overrun(self.looped.tick(), time_s, wake.skipped, behind);
             if self.safety.plant_overrun(wake.skipped) == Verdict::Stop {
                 self.ended = PlantEnd::StoppedOnMiss;
                 return Ok((TickOutcome::StoppedOnMiss, 0));
             }
         }
-        self.stats.record_wake(self.tick, time_s, lateness);
+        self.stats.record_wake(self.looped.tick(), time_s, lateness);
         let state = self.make_state(due, false);
         self.ports.publish_state(state)?;
-        let busy_ns = monotonic_now_ns().saturating_sub(wake.woke_ns);
+        let busy_ns = self.clock.now_ns().saturating_sub(wake.woke_ns);
         let window_end = wake.deadline_ns.saturating_add(self.window_ns);
         if due {
             let answer = self.wait_for_answer(window_end)?;
@@ -658,27 +626,28 @@ impl PlantNode {
                         window_end,
                     );
                     self.stats.deadline_missed(
-                        self.tick,
+                        self.looped.tick(),
                         time_s,
                         Some(cause),
                         Some(received_ns.saturating_sub(window_end)),
                     );
-                    self.safety.deadline_missed(self.tick, time_s)
+                    self.safety.deadline_missed(self.looped.tick(), time_s)
                 }
                 Answer::Missing => {
-                    self.stats.deadline_missed(self.tick, time_s, None, None);
+                    self.stats
+                        .deadline_missed(self.looped.tick(), time_s, None, None);
                     self.remember_miss(PendingMiss {
-                        tick: self.tick,
+                        tick: self.looped.tick(),
                         wake_lateness_ns: lateness,
                         window_end_ns: window_end,
                         sim_time_s: time_s,
                     });
-                    let verdict = self.safety.deadline_missed(self.tick, time_s);
+                    let verdict = self.safety.deadline_missed(self.looped.tick(), time_s);
                     if self.safety.consecutive_misses() > 0
-                        && self.tick.is_multiple_of(LIVENESS_EVERY_TICKS)
+                        && self.looped.tick().is_multiple_of(LIVENESS_EVERY_TICKS)
                         && self.controller_gone()
                     {
-                        self.safety.controller_lost(self.tick, time_s);
+                        self.safety.controller_lost(self.looped.tick(), time_s);
                     }
                     verdict
                 }
@@ -706,8 +675,8 @@ impl PlantNode {
         let mut spins = 0_u32;
         loop {
             while let Some(c) = self.ports.receive_command()? {
-                let now = monotonic_now_ns();
-                if c.answers_tick == self.tick {
+                let now = self.clock.now_ns();
+                if c.answers_tick == self.looped.tick() {
                     self.record_answer(&c, now);
                     return Ok(if now <= window_end {
                         Answer::OnTime(c)
@@ -717,7 +686,7 @@ impl PlantNode {
                             received_ns: now,
                         }
                     });
-                } else if c.answers_tick < self.tick {
+                } else if c.answers_tick < self.looped.tick() {
                     self.record_answer(&c, now);
                     self.attribute_late(&c, now);
                 }
@@ -725,7 +694,7 @@ impl PlantNode {
             if self.shutdown.is_raised() {
                 return Ok(Answer::Interrupted);
             }
-            if monotonic_now_ns() >= window_end {
+            if self.clock.now_ns() >= window_end {
                 return Ok(Answer::Missing);
             }
             match self.config.real_time.command_wait {
@@ -763,7 +732,7 @@ impl PlantNode {
         outcome: TickOutcome,
         hlog_dir: Option<&std::path::Path>,
     ) -> Result<PlantReport, NodeError> {
-        let wall_time_s = monotonic_now_ns().saturating_sub(self.started_ns) as f64 * 1e-9;
+        let wall_time_s = self.clock.now_ns().saturating_sub(self.started_ns) as f64 * 1e-9;
         let run_state = if outcome == TickOutcome::Finished {
             RUN_FINISHED
         } else {
@@ -789,7 +758,7 @@ impl PlantNode {
             }
         }
         let period_s = self.config.period_ns() as f64 * 1e-9;
-        let sim_time_s = self.plant.time_s();
+        let sim_time_s = self.looped.plant().time_s();
         self.overruns.skipped_deadlines = self.stats.plant_overruns();
         self.overruns.sim_time_lag_s = self.overruns.skipped_deadlines as f64 * period_s;
         if self.config.run.mode == RunMode::RealTime {
@@ -800,7 +769,7 @@ impl PlantNode {
             run_prefix: self.run_prefix,
             pid: std::process::id(),
             ticks_planned: self.spec_ticks,
-            ticks_run: self.tick,
+            ticks_run: self.looped.tick(),
             sim_time_s,
             wall_time_s,
             ended: self.ended,

@@ -4,11 +4,11 @@
 // Index loops mirror the matrix math being checked.
 #![allow(clippy::needless_range_loop)]
 
-use ctrl_rt::mpc::model::idx;
-use ctrl_rt::mpc::{
+use amt_mpc::model::idx;
+use amt_mpc::{
     Backend, CondensedQp, ControlModel, Deadline, Discretization, FastCondensed, FastRiccati,
-    Formulation, FrozenClock, HorizonLayout, InputVec, MpcConfig, QpConstants, QpProblem, QpSolver,
-    StepData, build_solver, step_data,
+    Formulation, HorizonLayout, InputVec, MpcConfig, QpConstants, QpProblem, QpSolver, StepData,
+    build_solver, step_data,
 };
 use ipc_types::Sensors;
 use nalgebra::{DMatrix, DVector};
@@ -123,7 +123,7 @@ impl Bench {
         let rep = solver.solve(
             &p,
             &Deadline {
-                clock: &FrozenClock,
+                clock: &amt_core::ManualClock::default(),
                 at_ns: None,
             },
         );

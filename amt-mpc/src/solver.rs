@@ -1,7 +1,7 @@
 //! The seam between the MPC and a QP backend.
 
-use super::clock::Deadline;
 use super::problem::{CondensedQp, HorizonLayout, QpConstants, StepData};
+use amt_core::Deadline;
 
 /// How a solve ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

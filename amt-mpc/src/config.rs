@@ -2,11 +2,11 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::key_at;
-use hil_rt::node_config::explain_serde_message as explain;
+use amt_core::config::explain_serde_message as explain;
+use amt_core::config::key_at;
 
 /// The default configuration (`ctrl-rt/config/mpc.toml`), embedded at build time.
-pub const DEFAULT_MPC_TOML: &str = include_str!("../../config/mpc.toml");
+pub const DEFAULT_MPC_TOML: &str = include_str!("../config/mpc.toml");
 
 /// Longest prediction horizon `mpc.horizon_steps`, control steps. The QP matrices grow
 /// with its square (condensed) and the solve time with its cube; 200 steps is 0.2 s at

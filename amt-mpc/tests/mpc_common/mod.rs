@@ -1,9 +1,9 @@
 //! Shared helpers of the MPC integration tests.
 #![allow(dead_code)]
 
-use ctrl_rt::mpc::sim::{ModelPlant, SleeveGears};
-use ctrl_rt::mpc::{Backend, ControlModel, Formulation, MpcConfig, MpcController, StateVec};
-use ctrl_rt::{ControlInput, Controller};
+use amt_core::{ControlInput, Controller};
+use amt_mpc::sim::{ModelPlant, SleeveGears};
+use amt_mpc::{Backend, ControlModel, Formulation, MpcConfig, MpcController, StateVec};
 
 /// Per-step values of the three actuators.
 pub type Trace = Vec<[f64; 3]>;
@@ -18,7 +18,7 @@ pub fn config(backend: Backend, formulation: Formulation) -> MpcConfig {
 
 /// A controller with a frozen clock (deterministic, budget never exceeded).
 pub fn controller(cfg: &MpcConfig) -> MpcController {
-    MpcController::new(cfg, Box::new(ctrl_rt::mpc::FrozenClock)).expect("controller")
+    MpcController::new(cfg, Box::new(amt_core::ManualClock::default())).expect("controller")
 }
 
 /// Runs `steps` control periods of 1 ms against the model plant with a fixed reference;

@@ -4,8 +4,8 @@
 // Index loops mirror the matrix math being checked.
 #![allow(clippy::needless_range_loop)]
 
-use ctrl_rt::mpc::model::{ControlModel, InputVec, StateVec, idx};
-use ctrl_rt::mpc::{DEFAULT_MPC_TOML, Discretization, MpcConfig, MpcConfigError, discretize};
+use amt_mpc::model::{ControlModel, InputVec, StateVec, idx};
+use amt_mpc::{DEFAULT_MPC_TOML, Discretization, MpcConfig, MpcConfigError, discretize};
 
 fn model() -> ControlModel {
     ControlModel::new(&MpcConfig::default_config().expect("default").model)

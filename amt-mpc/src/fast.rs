@@ -11,11 +11,11 @@
 //! The split is exact (the cross terms are exactly zero), so the result is the same QP's
 //! solution; the tests check it against Clarabel.
 
-use super::clock::Deadline;
 use super::config::SolverSettings;
 use super::model::NU;
 use super::problem::{CondensedQp, HorizonLayout};
 use super::solver::{QpProblem, QpReport, QpSolver, QpStatus, iteration_limit};
+use amt_core::Deadline;
 
 /// Dense interior point for `min 1/2 z'Hz + f'z`, `lo <= z <= hi`, `rlo <= G z <= rhi`,
 /// with buffers sized once.

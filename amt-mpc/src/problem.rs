@@ -455,9 +455,4 @@ impl CondensedQp {
         }
         acc
     }
-
-    /// Free response (zero input) of the state at stage `j` (0..=N).
-    pub fn free_response(&self, j: usize) -> Option<&StateVec> {
-        self.free.get(j)
-    }
 }

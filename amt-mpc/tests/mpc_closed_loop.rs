@@ -5,7 +5,7 @@
 
 mod mpc_common;
 
-use ctrl_rt::mpc::{Backend, Formulation};
+use amt_mpc::{Backend, Formulation};
 use mpc_common::{config, controller, plant_at, run};
 
 #[test]
@@ -43,13 +43,13 @@ fn clutch_step_of_10_mm_settles_under_constraints() {
             w_max > 250.0,
             "speed limit never approached: {w_max} (test premise)"
         );
-        assert_eq!(ctrl_rt::Controller::stats(&ctrl).fallbacks, 0);
+        assert_eq!(amt_core::Controller::stats(&ctrl).fallbacks, 0);
     }
 }
 
-use ctrl_rt::mpc::sim::{ShiftScript, UPSHIFT_1_2, upshift_plant};
-use ctrl_rt::mpc::{ControlModel, MpcController};
-use ctrl_rt::{ControlInput, Controller};
+use amt_core::{ControlInput, Controller};
+use amt_mpc::sim::{ShiftScript, UPSHIFT_1_2, upshift_plant};
+use amt_mpc::{ControlModel, MpcController};
 
 /// Runs the stand-in 1 -> 2 upshift; returns phase end steps and the voltage trace bytes.
 fn upshift(ctrl: &mut MpcController, max_steps: usize) -> ([Option<usize>; 5], Vec<u8>) {
@@ -97,7 +97,7 @@ struct SwitchClock {
     step_ns: std::rc::Rc<std::cell::Cell<u64>>,
 }
 
-impl ctrl_rt::mpc::SolveClock for SwitchClock {
+impl amt_core::Clock for SwitchClock {
     fn now_ns(&self) -> u64 {
         let t = self.now.get();
         self.now.set(t + self.step_ns.get());
@@ -150,7 +150,7 @@ fn over_budget_solves_fall_back_to_the_shifted_plan_then_pd() {
     let mut cfg_cap = cfg.clone();
     cfg_cap.mpc.solver.max_iterations = 1;
     let mut capped =
-        MpcController::new(&cfg_cap, Box::new(ctrl_rt::mpc::FrozenClock)).expect("mpc");
+        MpcController::new(&cfg_cap, Box::new(amt_core::ManualClock::default())).expect("mpc");
     capped.update(&input);
     assert_eq!(capped.stats().fallbacks_not_solved, 1);
 }

@@ -33,9 +33,9 @@
 //! Scope: no input-rate weight and no move blocking (those couple stages); the fast
 //! backend uses its dense path for them.
 
-use super::clock::Deadline;
 use super::model::{NU, NX, idx};
 use super::solver::{QpProblem, QpReport, QpStatus, iteration_limit};
+use amt_core::Deadline;
 
 /// Constraint kinds per stage and input, in their stage-major order.
 const BOX: usize = 0;

@@ -10,9 +10,9 @@ use std::cell::Cell;
 
 mod mpc_common;
 
-use ctrl_rt::mpc::sim::upshift_plant;
-use ctrl_rt::mpc::{Backend, ControlModel, Formulation};
-use ctrl_rt::{ControlInput, Controller};
+use amt_core::{ControlInput, Controller};
+use amt_mpc::sim::upshift_plant;
+use amt_mpc::{Backend, ControlModel, Formulation};
 use mpc_common::{config, controller};
 
 thread_local! {
@@ -50,7 +50,7 @@ fn count_allocations_over_steps(backend: Backend, formulation: Formulation) -> u
     let cfg = config(backend, formulation);
     let mut ctrl = controller(&cfg);
     let mut plant = upshift_plant(ControlModel::new(&cfg.model), 5.0);
-    let mut step = |ctrl: &mut ctrl_rt::mpc::MpcController, reference_m: [f64; 3]| {
+    let mut step = |ctrl: &mut amt_mpc::MpcController, reference_m: [f64; 3]| {
         let sensors = plant.sensors();
         let u = ctrl.update(&ControlInput {
             sensors: &sensors,
@@ -107,7 +107,7 @@ fn clarabel_sparse_allocates_only_its_timer_per_step() {
 /// one. Neither allocates per step.
 #[test]
 fn riccati_groups_coupled_and_joint_do_not_allocate_per_step() {
-    use ctrl_rt::mpc::model::idx;
+    use amt_mpc::model::idx;
     use ipc_types::Sensors;
     for split in [true, false] {
         let mut cfg = config(Backend::Fast, Formulation::Condensed);
@@ -128,7 +128,7 @@ fn riccati_groups_coupled_and_joint_do_not_allocate_per_step() {
             }
         };
         let mut coupled = 0;
-        let run = |ctrl: &mut ctrl_rt::mpc::MpcController, k: u32| {
+        let run = |ctrl: &mut amt_mpc::MpcController, k: u32| {
             let sensors = sensors_at(k);
             ctrl.update(&ControlInput {
                 sensors: &sensors,

@@ -10,11 +10,11 @@ use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 
-use super::clock::Deadline;
 use super::config::SolverSettings;
 use super::model::{ControlModel, NU, NX, idx};
 use super::problem::{CondensedQp, HorizonLayout, QpConstants, STRUCTURAL_COUPLING, StepData};
 use super::solver::{QpProblem, QpReport, QpSolver, QpStatus};
+use amt_core::Deadline;
 
 /// Start-up failure of a Clarabel backend.
 #[derive(Debug, thiserror::Error)]

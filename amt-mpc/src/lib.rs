@@ -1,4 +1,6 @@
-//! Linear MPC actuator controller (paper section 4).
+//! Linear MPC actuator controller of the AMT (paper section 4), as a crate of its own: plain
+//! Rust (measurements and a clock in, voltages out), usable and benchable without the
+//! runtime; `ctrl-rt` runs it as one of its two actuator controllers.
 //!
 //! Every control step the control-oriented model ([`model`]) is linearized at the measured
 //! state by analytic Jacobians (eq. 7), discretized (Euler as in eq. 8, or exact zero-order
@@ -17,7 +19,7 @@
 //! horizon (no condensing), or by a dense condensed solve with move blocking or an
 //! input-rate weight.
 //!
-//! Deadline policy: the solve gets a time budget measured on an injected [`SolveClock`]. If
+//! Deadline policy: the solve gets a time budget measured on an injected [`Clock`]. If
 //! the budget is exceeded or the solver does not report a solution, the controller applies
 //! the previous plan shifted by one step (it was optimal one step ago and still respects
 //! the voltage bounds); when that plan is used up, a saturated PD law per actuator takes
@@ -30,7 +32,6 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod clarabel_backend;
-pub mod clock;
 pub mod config;
 pub mod discretize;
 pub mod fast;
@@ -42,8 +43,8 @@ pub mod solver;
 
 use ipc_types::{ACTUATORS, Sensors};
 
+pub use amt_core::{Clock, Deadline};
 pub use clarabel_backend::{ClarabelCondensed, ClarabelSetupError, ClarabelSparse};
-pub use clock::{Deadline, FrozenClock, MonotonicClock, SolveClock, SteppingClock};
 pub use config::{
     Backend, ClutchParams, ControlModelParams, DEFAULT_MPC_TOML, Discretization, DrivelineParams,
     Formulation, FrictionParams, MotorParams, MpcConfig, MpcConfigError, MpcSettings,
@@ -55,7 +56,7 @@ pub use model::{ControlModel, InputVec, OperatingPoint, StateVec};
 pub use problem::{CondensedQp, HorizonLayout, QpConstants, StepData};
 pub use solver::{QpProblem, QpReport, QpSolver, QpStatus};
 
-use crate::controller::{ControlInput, Controller, ControllerKind, ControllerStats};
+use amt_core::controller::{ControlInput, Controller, ControllerKind, ControllerStats};
 
 /// Control period used only for Clarabel's setup-time equilibration, s.
 const NOMINAL_DT_S: f64 = 1e-3;
@@ -154,7 +155,7 @@ pub struct MpcController {
     condensed: CondensedQp,
     step: StepData,
     solver: Box<dyn QpSolver>,
-    clock: Box<dyn SolveClock>,
+    clock: Box<dyn Clock>,
     plan: Vec<[f64; ACTUATORS]>,
     plan_len: usize,
     plan_pos: usize,
@@ -165,7 +166,7 @@ pub struct MpcController {
 
 impl MpcController {
     /// Validates the configuration and builds everything the real-time path needs.
-    pub fn new(config: &MpcConfig, clock: Box<dyn SolveClock>) -> Result<Self, MpcBuildError> {
+    pub fn new(config: &MpcConfig, clock: Box<dyn Clock>) -> Result<Self, MpcBuildError> {
         config.validate()?;
         let model = ControlModel::new(&config.model);
         let layout = HorizonLayout::new(&config.mpc);
@@ -205,11 +206,6 @@ impl MpcController {
         self.layout.steps
     }
 
-    /// Name of the QP backend.
-    pub fn backend_name(&self) -> &'static str {
-        self.solver.name()
-    }
-
     /// The last step's optimization.
     pub fn last_solve(&self) -> SolveInfo {
         self.last
@@ -223,11 +219,6 @@ impl MpcController {
     /// The QP data of the last step.
     pub fn last_step(&self) -> &StepData {
         &self.step
-    }
-
-    /// The condensed QP of the last step (valid when the backend is condensed).
-    pub fn last_condensed(&self) -> &CondensedQp {
-        &self.condensed
     }
 
     fn fallback(&mut self, input: &ControlInput<'_>) -> [f64; ACTUATORS] {

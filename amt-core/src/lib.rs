@@ -1,0 +1,20 @@
+//! The seams every amt-hil crate shares, and nothing else:
+//! - [`clock`]: the one notion of time. Algorithms never read a clock of their own; a node,
+//!   the ticker and the MPC's time budget are handed a [`Clock`]. Real-time runs inject
+//!   [`MonotonicClock`]; lock-step runs and tests a [`ManualClock`] that moves only when told
+//!   (lock-step moves it to tick × dt);
+//! - [`controller`]: the interface between the supervisory layer and an actuator controller
+//!   (PID or MPC), so the MPC crate and the TCU crate need not know each other;
+//! - [`config`]: what every configuration loader shares (range checks, error wording).
+//!
+//! No iceoryx2, no I/O: the plant model, the MPC and the TCU build on it and stay usable
+//! without the runtime.
+
+pub mod clock;
+pub mod config;
+pub mod controller;
+
+pub use clock::{
+    Clock, Deadline, ManualClock, MonotonicClock, SteppingClock, WaitClock, monotonic_now_ns,
+};
+pub use controller::{ControlInput, Controller, ControllerKind, ControllerStats};

@@ -1,0 +1,208 @@
+//! One closed-loop tick, in one place: the plant process ([`crate::node`]) and the
+//! in-process runner (`amt-hil`) both step the loop through [`ClosedLoop`], so the order of
+//! operations that makes their trajectories byte-identical is written once:
+//!
+//! 1. the controller sees the plant's state at tick `k` ([`ClosedLoop::sensors`]) and, on
+//!    a control tick ([`ClosedLoop::control_due`]), answers with a new [`Actuation`] (held
+//!    in between);
+//! 2. the row for tick `k` is logged: the state at `k` beside the actuation applied over the
+//!    tick;
+//! 3. the plant integrates over the tick with that actuation ([`ClosedLoop::advance`]).
+//!
+//! Plain Rust: no I/O, no clock; the caller decides what the controller is (a TCU in the
+//! same thread, or a process across iceoryx2) and where rows go.
+
+use hil_rt::TrajectoryRow;
+use ipc_types::{ACTUATORS, ActuatorCommand, Sensors};
+
+use crate::{Plant, PlantInputs};
+
+/// What the plant applies over a tick and logs beside its state.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Actuation {
+    /// Motor voltages `[clutch, select, shift]`, V.
+    pub voltage_v: [f64; ACTUATORS],
+    /// Drive torque cut requested by the TCU.
+    pub torque_cut: bool,
+    /// Reference positions the controller tracked, m (logged only).
+    pub reference_m: [f64; ACTUATORS],
+    /// The gear the TCU is shifting to, 0 when none (logged only).
+    pub target_gear: i32,
+    /// The shift phase (`ShiftPhase as u8`; logged only).
+    pub phase: u8,
+}
+
+impl Actuation {
+    /// A command as applied: a voltage that is not a finite number becomes 0 V on that
+    /// motor. Returns whether any was rejected.
+    pub fn from_command(c: &ActuatorCommand) -> (Self, bool) {
+        let mut rejected = false;
+        let voltage_v = c.voltage_v.map(|v| {
+            if v.is_finite() {
+                v
+            } else {
+                rejected = true;
+                0.0
+            }
+        });
+        let applied = Self {
+            voltage_v,
+            torque_cut: c.torque_cut != 0,
+            reference_m: c.reference_m,
+            target_gear: c.target_gear,
+            phase: c.phase,
+        };
+        (applied, rejected)
+    }
+
+    /// What the plant applies in its safe state: no motor voltage (the diaphragm spring
+    /// opens the clutch, the detents hold the sleeves) and no torque cut, so the driver
+    /// keeps control; the logged references and phase stay those of the last command.
+    pub fn safe_state(&self) -> Self {
+        Self {
+            voltage_v: [0.0; ACTUATORS],
+            torque_cut: false,
+            ..*self
+        }
+    }
+}
+
+/// The plant with its tick counter, step and logging decimation.
+#[derive(Clone, Debug)]
+pub struct ClosedLoop {
+    plant: Plant,
+    dt_s: f64,
+    controller_divisor: u64,
+    log_every_ticks: u64,
+    tick: u64,
+}
+
+impl ClosedLoop {
+    /// A loop stepping `plant` by `dt_s`, the controller answering every
+    /// `controller_divisor`-th tick, a row logged every `log_every_ticks`-th (both >= 1;
+    /// 0 counts as 1).
+    pub fn new(plant: Plant, dt_s: f64, controller_divisor: u32, log_every_ticks: u32) -> Self {
+        Self {
+            plant,
+            dt_s,
+            controller_divisor: u64::from(controller_divisor.max(1)),
+            log_every_ticks: u64::from(log_every_ticks.max(1)),
+            tick: 0,
+        }
+    }
+
+    /// The tick about to run (ticks completed so far).
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+
+    /// The plant tick, s.
+    pub fn dt_s(&self) -> f64 {
+        self.dt_s
+    }
+
+    /// The control period, s (plant tick × controller divisor).
+    pub fn control_dt_s(&self) -> f64 {
+        self.dt_s * self.controller_divisor as f64
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// What the controller sees at this tick.
+    pub fn sensors(&self) -> Sensors {
+        self.plant.sensors()
+    }
+
+    /// Whether the controller answers at this tick.
+    pub fn control_due(&self) -> bool {
+        self.tick.is_multiple_of(self.controller_divisor)
+    }
+
+    /// Logs this tick (when due) and integrates the plant over it with `applied`; returns
+    /// the row. Allocation-free.
+    pub fn advance(&mut self, applied: &Actuation) -> Option<TrajectoryRow> {
+        let row = self.tick.is_multiple_of(self.log_every_ticks).then(|| {
+            let time_s = self.plant.time_s();
+            TrajectoryRow::from_sensors(
+                time_s,
+                &self.plant.sensors(),
+                applied.reference_m,
+                applied.voltage_v,
+                applied.target_gear,
+                applied.phase,
+                self.plant.trace().target_mps(time_s),
+            )
+        });
+        self.plant.step(
+            &PlantInputs {
+                voltage_v: applied.voltage_v,
+                torque_cut: applied.torque_cut,
+            },
+            self.dt_s,
+        );
+        self.tick += 1;
+        row
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{InitialCondition, PlantParams, SpeedTrace};
+
+    fn plant() -> Plant {
+        let params = PlantParams::default_embedded();
+        let initial = InitialCondition {
+            gear: 1,
+            vehicle_speed_mps: 3.0,
+        };
+        Plant::new(&params, &initial, SpeedTrace::Constant(3.0)).expect("plant")
+    }
+
+    #[test]
+    fn rows_are_logged_before_the_step_at_the_decimation() {
+        let mut looped = ClosedLoop::new(plant(), 1e-3, 2, 3);
+        let applied = Actuation {
+            voltage_v: [1.0, 0.0, 0.0],
+            ..Actuation::default()
+        };
+        let mut logged = Vec::new();
+        let mut due = Vec::new();
+        for _ in 0..7 {
+            due.push(looped.control_due());
+            let time_before = looped.plant().time_s();
+            if let Some(row) = looped.advance(&applied) {
+                assert_eq!(
+                    row.time_s, time_before,
+                    "the row is the state before the step"
+                );
+                assert_eq!(row.voltage_v, applied.voltage_v);
+                logged.push(looped.tick() - 1);
+            }
+        }
+        assert_eq!(logged, [0, 3, 6]);
+        assert_eq!(due, [true, false, true, false, true, false, true]);
+        assert!((looped.plant().time_s() - 7e-3).abs() < 1e-12);
+        assert!((looped.control_dt_s() - 2e-3).abs() < 1e-15);
+    }
+
+    #[test]
+    fn non_finite_voltages_are_rejected_to_zero_and_the_safe_state_is_unpowered() {
+        let command = ActuatorCommand {
+            voltage_v: [f64::NAN, 3.0, f64::INFINITY],
+            torque_cut: 1,
+            ..ActuatorCommand::default()
+        };
+        let (applied, rejected) = Actuation::from_command(&command);
+        assert!(rejected);
+        assert_eq!(applied.voltage_v, [0.0, 3.0, 0.0]);
+        assert!(applied.torque_cut);
+        let safe = applied.safe_state();
+        assert_eq!(safe.voltage_v, [0.0; ACTUATORS]);
+        assert!(!safe.torque_cut);
+        assert_eq!(safe.reference_m, applied.reference_m);
+    }
+}
