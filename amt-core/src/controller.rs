@@ -36,8 +36,8 @@ pub struct ControlInput<'a> {
     pub dt_s: f64,
 }
 
-/// Counters an actuator controller keeps for the report (all zero for PID).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+/// Counters an actuator controller keeps for the report (PID counts only its steps).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct ControllerStats {
     /// Control steps computed.
     pub steps: u64,

@@ -25,6 +25,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use ctrl_rt::TcuMode;
+use ctrl_rt::node::CtrlReport;
 use hil_rt::process::ExitCode;
 use hil_rt::{DeadlineSummary, ShutdownFlag, TrajectoryRow, TrajectoryWriter};
 use plant_rt::node::PlantReport;
@@ -315,8 +316,10 @@ pub fn child_args(
     ]);
     // Lock-step runs as fast as possible: both sides busy-poll (the plant's lock-step
     // default), unless the caller chose the controller's wait.
-    if settings.mode == LaunchMode::LockStep && !settings.ctrl_args.iter().any(|a| a == "--wait") {
-        ctrl.extend(os(&["--wait", "busy-poll"]));
+    // Given as the first override, so a user's `--set ctrl-rt.wait.strategy=...` (later)
+    // or `--wait` (a flag, applied after the configuration) still wins.
+    if settings.mode == LaunchMode::LockStep {
+        ctrl.extend(os(&["--set", "ctrl-rt.wait.strategy=busy-poll"]));
     }
     ctrl.push("--out".into());
     ctrl.push(settings.out_dir.clone().into_os_string());
@@ -426,13 +429,6 @@ impl Watched {
             stopped_by_launcher: self.stopped_by_launcher,
         }
     }
-}
-
-fn read_json(path: &Path) -> Result<Value, LaunchError> {
-    let text = fs::read_to_string(path)
-        .map_err(|e| LaunchError::ChildReport(format!("{}: {e}", path.display())))?;
-    serde_json::from_str(&text)
-        .map_err(|e| LaunchError::ChildReport(format!("{}: {e}", path.display())))
 }
 
 /// The last line of a child's log that names an error, to show when the child failed.
@@ -639,7 +635,15 @@ pub fn launch(
         })?),
         Err(_) => None,
     };
-    let ctrl_report = read_json(&settings.out_dir.join("ctrl-report.json")).unwrap_or(Value::Null);
+    // A controller that died wrote no report: its section is null, the run's report stands.
+    let ctrl_report: Option<CtrlReport> =
+        fs::read_to_string(settings.out_dir.join("ctrl-report.json"))
+            .ok()
+            .map(|text| {
+                serde_json::from_str(&text)
+                    .map_err(|e| LaunchError::ChildReport(format!("ctrl-report.json: {e}")))
+            })
+            .transpose()?;
 
     let csv_path = settings.out_dir.join("trajectory.csv");
     if plant_report.is_none() && !csv_path.exists() {
@@ -675,7 +679,9 @@ pub fn launch(
     }
     report.extra.insert(
         "controller_stats".into(),
-        ctrl_report["controller_stats"].clone(),
+        ctrl_report
+            .as_ref()
+            .map_or(Value::Null, |c| json(&c.controller_stats)),
     );
     report.extra.insert(
         "children".into(),
@@ -697,7 +703,10 @@ pub fn launch(
         "plant_process".into(),
         plant_report.as_ref().map_or(Value::Null, json),
     );
-    report.extra.insert("ctrl_process".into(), ctrl_report);
+    report.extra.insert(
+        "ctrl_process".into(),
+        ctrl_report.as_ref().map_or(Value::Null, json),
+    );
 
     let mut files = vec![csv_path, plant_report_path];
     files.extend([
@@ -783,17 +792,21 @@ pub fn deadline_table(report: &Report) -> String {
             },
         );
     }
-    if let Some(c) = report.extra.get("ctrl_process").filter(|c| !c.is_null()) {
+    let ctrl = report
+        .extra
+        .get("ctrl_process")
+        .and_then(|c| serde_json::from_value::<CtrlReport>(c.clone()).ok());
+    if let Some(c) = ctrl {
         let _ = writeln!(
             out,
             "controller: answers delayed {} ({}), safe-state ticks seen {}, resumptions {}, \
              plant stalls {} (longest silence {} ms)",
-            c["answers_delayed"],
-            c["delay_answers"].as_str().unwrap_or("off"),
-            c["safe_state"]["ticks"],
-            c["safe_state"]["resumptions"],
-            c["plant_watch"]["plant_stalls"],
-            c["plant_watch"]["longest_silence_ms"],
+            c.answers_delayed,
+            c.delay_answers,
+            c.safe_state.ticks,
+            c.safe_state.resumptions,
+            c.plant_watch.plant_stalls,
+            c.plant_watch.longest_silence_ms,
         );
     }
     if let Some(children) = report.extra.get("children") {

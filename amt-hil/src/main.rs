@@ -6,15 +6,16 @@ use std::path::{Path, PathBuf};
 
 use std::time::Duration;
 
+use amt_core::config::{SetOverride, check_documents, documents, layered};
 use amt_hil::launch::{LaunchMode, LaunchSettings};
 use amt_hil::{ReportSettings, RunSettings, Scenario, run_in_process};
-use amt_mpc::MpcConfig;
+use amt_mpc::{DEFAULT_MPC_TOML, MpcConfig};
 use anyhow::{Context, Result};
 use clap::{Parser, ValueEnum};
-use ctrl_rt::{ControllerKind, CtrlConfig};
+use ctrl_rt::{ControllerKind, CtrlConfig, DEFAULT_CTRL_TOML};
 use hil_rt::ShutdownFlag;
 use hil_rt::process::ExitCode;
-use plant_rt::PlantParams;
+use plant_rt::{DEFAULT_PLANT_TOML, PlantParams};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum ControllerArg {
@@ -73,9 +74,15 @@ struct Cli {
     /// Do not write trajectory.csv (the hash is still computed; in-process mode only).
     #[arg(long)]
     no_csv: bool,
-    /// MPC settings file (TOML) [default: the embedded ctrl-rt/config/mpc.toml].
+    /// MPC settings file (TOML) [default: the embedded amt-mpc/config/mpc.toml].
     #[arg(long)]
     mpc_config: Option<PathBuf>,
+    /// Override one configuration key: `<doc>.<key>=<value>` with doc `plant` (plant
+    /// parameters), `ctrl` (TCU calibration), `mpc` (MPC settings), or, in the two-process
+    /// modes, `plant-rt` / `ctrl-rt` (the processes' node configurations). Repeatable;
+    /// applied after the files, which hold only what they change.
+    #[arg(long = "set", value_name = "DOC.KEY=VALUE")]
+    sets: Vec<SetOverride>,
     /// Two-process modes: SCHED_FIFO priority for the plant (0 = off; needs root).
     #[arg(long)]
     fifo_priority: Option<i32>,
@@ -263,6 +270,9 @@ fn error_exit_code(e: &anyhow::Error) -> ExitCode {
             return launch.exit_code();
         }
         if cause.downcast_ref::<ConfigFileError>().is_some()
+            || cause
+                .downcast_ref::<amt_core::config::LayerError>()
+                .is_some()
             || cause.downcast_ref::<amt_hil::runner::RunError>().is_some()
             || cause.downcast_ref::<plant_rt::ParamsError>().is_some()
             || cause.downcast_ref::<ctrl_rt::ConfigError>().is_some()
@@ -275,21 +285,48 @@ fn error_exit_code(e: &anyhow::Error) -> ExitCode {
 }
 
 fn run(cli: &Cli) -> Result<ExitCode> {
-    let plant_params = match &cli.plant_config {
-        Some(path) => PlantParams::from_toml_str(&read_config(path)?)
-            .with_context(|| format!("in plant config {}", path.display()))?,
-        None => PlantParams::default_embedded(),
+    let documents_here: &[&str] = if cli.mode == ModeArg::InProcess {
+        &[documents::PLANT, documents::CTRL, documents::MPC]
+    } else {
+        &documents::ALL
     };
-    let ctrl_config = match &cli.ctrl_config {
-        Some(path) => CtrlConfig::from_toml_str(&read_config(path)?)
-            .with_context(|| format!("in controller config {}", path.display()))?,
-        None => CtrlConfig::default_embedded().context("embedded controller config")?,
+    if cli.mode == ModeArg::InProcess
+        && let Some(set) = cli
+            .sets
+            .iter()
+            .find(|s| [documents::PLANT_NODE, documents::CTRL_NODE].contains(&s.document.as_str()))
+    {
+        anyhow::bail!(amt_core::config::LayerError::BadSet {
+            arg: set.arg.clone(),
+            reason: "the processes' node configurations apply to the two-process modes \
+                     (--mode lock-step or real-time)"
+                .to_owned(),
+        });
+    }
+    check_documents(&cli.sets, documents_here)?;
+    let layer = |doc: &str, default: &str, path: &Option<PathBuf>| -> Result<String> {
+        let user = path.as_deref().map(read_config).transpose()?;
+        Ok(layered(doc, default, user.as_deref(), &cli.sets)?)
     };
-    let mpc_config = match &cli.mpc_config {
-        Some(path) => MpcConfig::from_toml_str(&read_config(path)?)
-            .with_context(|| format!("in MPC config {}", path.display()))?,
-        None => MpcConfig::default_config().context("embedded MPC config")?,
+    let origin = |what: &str, path: &Option<PathBuf>| match path {
+        Some(p) => format!("in {what} {}", p.display()),
+        None => format!("in the {what}"),
     };
+    let plant_params = PlantParams::from_toml_str(&layer(
+        documents::PLANT,
+        DEFAULT_PLANT_TOML,
+        &cli.plant_config,
+    )?)
+    .with_context(|| origin("plant config", &cli.plant_config))?;
+    let ctrl_config = CtrlConfig::from_toml_str(&layer(
+        documents::CTRL,
+        DEFAULT_CTRL_TOML,
+        &cli.ctrl_config,
+    )?)
+    .with_context(|| origin("controller config", &cli.ctrl_config))?;
+    let mpc_config =
+        MpcConfig::from_toml_str(&layer(documents::MPC, DEFAULT_MPC_TOML, &cli.mpc_config)?)
+            .with_context(|| origin("MPC config", &cli.mpc_config))?;
     let controller = match cli.controller {
         ControllerArg::Pid => ControllerKind::Pid,
         ControllerArg::Mpc => ControllerKind::Mpc,
@@ -351,6 +388,14 @@ fn run(cli: &Cli) -> Result<ExitCode> {
             launch.ctrl_config = cli.ctrl_config.clone();
             launch.mpc_config = cli.mpc_config.clone();
             (launch.plant_args, launch.ctrl_args) = child_flags(cli);
+            // Each child layers its own documents; the launcher checked them above.
+            for set in &cli.sets {
+                let args = match set.document.as_str() {
+                    documents::PLANT | documents::PLANT_NODE => &mut launch.plant_args,
+                    _ => &mut launch.ctrl_args,
+                };
+                args.extend(["--set".to_string(), set.arg.clone()]);
+            }
             launch.run_timeout = cli.run_timeout_s.map(Duration::from_secs_f64);
             let shutdown = ShutdownFlag::from_signals().context("installing signal handlers")?;
             let outcome = amt_hil::launch::launch(&launch, &shutdown)?;

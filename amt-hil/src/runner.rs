@@ -253,16 +253,9 @@ fn run_loop<C: Controller, W: Write>(
     }
     let (summary, sink) = writer.finish()?;
     let mut report = report.finish(settings.run_info("in-process"), summary.sha256_hex);
-    let stats = tcu.controller().stats();
     report.extra.insert(
         "controller_stats".to_string(),
-        serde_json::json!({
-            "steps": stats.steps,
-            "solves": stats.solves,
-            "fallbacks": stats.fallbacks,
-            "fallbacks_time_budget": stats.fallbacks_time_budget,
-            "fallbacks_not_solved": stats.fallbacks_not_solved,
-        }),
+        serde_json::to_value(tcu.controller().stats()).unwrap_or_default(),
     );
     Ok((report, sink))
 }

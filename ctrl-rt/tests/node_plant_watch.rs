@@ -50,17 +50,14 @@ fn a_stalled_plant_is_waited_for_and_a_gone_one_is_lost() {
     assert_eq!(end, CtrlEnd::PlantLost);
     assert_eq!(end.exit_code(), ExitCode::PlantLost);
     assert!(t_kill.elapsed() < WATCHDOG);
-    let watch = &report["plant_watch"];
-    assert_eq!(watch["plant_pid"], u64::from(process.id()), "{watch}");
-    assert_eq!(watch["plant_stalls"], 2, "{watch}");
-    assert!(
-        watch["longest_silence_ms"].as_f64().unwrap() >= 400.0,
-        "{watch}"
-    );
-    assert!(watch["liveness_checks"].as_u64().unwrap() >= 2, "{watch}");
-    assert_eq!(report["ended"], "plant_lost");
-    assert_eq!(report["exit_code"], 8);
-    assert_eq!(report["commands_sent"], 25);
+    let watch = &report.plant_watch;
+    assert_eq!(watch.plant_pid, Some(process.id()), "{watch:?}");
+    assert_eq!(watch.plant_stalls, 2, "{watch:?}");
+    assert!(watch.longest_silence_ms >= 400.0, "{watch:?}");
+    assert!(watch.liveness_checks >= 2, "{watch:?}");
+    assert_eq!(report.ended, "plant_lost");
+    assert_eq!(report.exit_code, 8);
+    assert_eq!(report.commands_sent, 25);
 }
 
 /// Without the plant's pid (no run-control message) a silence longer than the timeout
@@ -77,8 +74,8 @@ fn without_the_plant_pid_silence_alone_ends_the_run() {
     let (end, report) = join(ctrl);
     assert_eq!(end, CtrlEnd::PlantLost);
     assert!(t0.elapsed() >= Duration::from_millis(100));
-    assert_eq!(report["plant_watch"]["plant_pid"], serde_json::Value::Null);
-    assert_eq!(report["plant_watch"]["plant_stalls"], 0);
+    assert_eq!(report.plant_watch.plant_pid, None);
+    assert_eq!(report.plant_watch.plant_stalls, 0);
 }
 
 /// `every:3:<us>` delays answers 3, 6, 9, ... by at least the delay, and that time is
@@ -117,16 +114,16 @@ fn delayed_answers_count_as_compute_time_and_finish_is_success() {
             assert!(answer.is_multiple_of(3));
         }
     }
-    assert_eq!(report["answers_delayed"], 4);
-    assert_eq!(report["delay_answers"], format!("every:3:{delay_us}"));
-    assert_eq!(report["exit_code"], 0);
+    assert_eq!(report.answers_delayed, 4);
+    assert_eq!(report.delay_answers, format!("every:3:{delay_us}"));
+    assert_eq!(report.exit_code, 0);
     // The minimum timer slack is always requested and reported.
-    let rt = report["rt_settings"].as_array().expect("rt_settings");
-    let slack = rt
+    let slack = report
+        .rt_settings
         .iter()
-        .find(|r| r["name"] == "timer_slack")
+        .find(|r| r.name == "timer_slack")
         .expect("timer_slack entry");
-    assert_eq!(slack["requested"], true, "{slack}");
+    assert!(slack.requested, "{slack:?}");
 }
 
 fn ctrl_rt(args: &[&str]) -> i32 {
@@ -222,6 +219,6 @@ fn a_signal_ends_the_run_as_interrupted() {
     assert_eq!(end.exit_code(), ExitCode::Interrupted);
     assert_eq!(end.exit_code().code(), 130);
     let report = node.finish(end, None).expect("report");
-    assert_eq!(report["ended"], "signal");
-    assert_eq!(report["exit_code"], 130);
+    assert_eq!(report.ended, "signal");
+    assert_eq!(report.exit_code, 130);
 }

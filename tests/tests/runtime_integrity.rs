@@ -9,6 +9,7 @@
 
 mod runtime_support;
 
+use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
@@ -239,6 +240,31 @@ fn bad_values_are_refused_up_front_with_the_config_exit_code() {
             &["--plant-config", "/nonexistent/plant.toml"][..],
             "/nonexistent/plant.toml",
         ),
+        // `--set` overrides: a bad value, a misspelt key, an unknown document, a node
+        // configuration in-process, and bad values for either child's node configuration
+        // (checked by the child's own validator before anything is spawned).
+        (
+            &["--set", "plant.clutch.spring_n_per_m=-1"][..],
+            "clutch.spring_n_per_m",
+        ),
+        (&["--set", "ctrl.pid.clutch.position.kpp=3"][..], "kpp"),
+        (&["--set", "mpc.mpc.horizon_steps=0"][..], "horizon_steps"),
+        (&["--set", "plnt.clutch.x=1"][..], "plnt"),
+        (&["--set", "noequals"][..], "document.key=value"),
+        (
+            &[
+                "--mode",
+                "in-process",
+                "--set",
+                "ctrl-rt.wait.strategy=event",
+            ][..],
+            "two-process",
+        ),
+        (&["--set", "plant-rt.run.rate_hz=0"][..], "rate_hz"),
+        (
+            &["--set", "ctrl-rt.wait.strategy=sometimes"][..],
+            "sometimes",
+        ),
     ] {
         let output = with_watchdog("amt-hil", Duration::from_secs(60), {
             let args: Vec<String> = args.iter().map(|s| s.to_string()).collect();
@@ -255,6 +281,71 @@ fn bad_values_are_refused_up_front_with_the_config_exit_code() {
             "{args:?}: {needle:?} not named in {stderr}"
         );
     }
+}
+
+/// `--set` overrides reach both children: a lock-step run with the MPC's horizon and the
+/// controller's wait changed gives the same trajectory as the in-process run with the same
+/// override (and not the default one's), and the controller reports the wait it used. A
+/// partial configuration file changes only its keys.
+#[test]
+fn set_overrides_and_partial_files_reach_both_processes() {
+    let _ = runtime_support::bin_dir();
+    let dir = runtime_support::out_dir("set-overrides");
+    let file = dir.join("horizon.toml");
+    std::fs::write(&file, "[mpc]\nhorizon_steps = 10\n").expect("write");
+    // Runs amt-hil with the MPC into `dir/<name>` and returns its trajectory hash.
+    let run = |name: &str, args: &[&str]| -> (String, PathBuf) {
+        let out = dir.join(name);
+        let args: Vec<String> = ["--controller", "mpc", "--out"]
+            .iter()
+            .map(|s| s.to_string())
+            .chain([out.display().to_string()])
+            .chain(args.iter().map(|s| s.to_string()))
+            .collect();
+        let output = with_watchdog("amt-hil", Duration::from_secs(120), move || {
+            Command::new(runtime_support::bin_dir().join("amt-hil"))
+                .args(&args)
+                .stdin(Stdio::null())
+                .output()
+                .expect("running amt-hil")
+        });
+        let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(0), "{name}: {stdout}{stderr}");
+        let hash = stdout
+            .lines()
+            .find_map(|l| l.strip_prefix("trajectory_sha256 ").map(str::to_owned))
+            .expect("hash line");
+        (hash, out)
+    };
+    let (default, _) = run("default", &["--mode", "in-process"]);
+    let (in_process, _) = run(
+        "in-process",
+        &["--mode", "in-process", "--set", "mpc.mpc.horizon_steps=10"],
+    );
+    assert_ne!(in_process, default, "the override changed nothing");
+    let (lock_step, out) = run(
+        "lock-step",
+        &[
+            "--mode",
+            "lock-step",
+            "--set",
+            "mpc.mpc.horizon_steps=10",
+            "--set",
+            "ctrl-rt.wait.strategy=event",
+        ],
+    );
+    assert_eq!(lock_step, in_process);
+    let report = runtime_support::json(&out.join("report.json"));
+    assert_eq!(report["ctrl_process"]["wait_strategy"], "event");
+    assert_eq!(report["mpc"]["horizon"], 10);
+    // A file holding one key: the rest comes from the embedded defaults.
+    let file = file.display().to_string();
+    let (from_file, _) = run(
+        "from-file",
+        &["--mode", "in-process", "--mpc-config", file.as_str()],
+    );
+    assert_eq!(from_file, in_process);
 }
 
 /// The overrun policy `stop` ends the run at the first miss, writes the report, and gives its

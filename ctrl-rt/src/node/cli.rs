@@ -24,8 +24,12 @@ use super::{
     CtrlNode, CtrlNodeError, DEFAULT_NODE_TOML, DelaySpec, NodeConfig, NodeConfigError,
     WaitStrategy,
 };
-use crate::{ConfigError, Controller, ControllerKind, CtrlConfig, Tcu, TcuMode, build_controller};
-use amt_mpc::{MpcConfig, MpcConfigError};
+use crate::{
+    ConfigError, Controller, ControllerKind, CtrlConfig, DEFAULT_CTRL_TOML, Tcu, TcuMode,
+    build_controller,
+};
+use amt_core::config::{LayerError, SetOverride, check_documents, documents, layered};
+use amt_mpc::{DEFAULT_MPC_TOML, MpcConfig, MpcConfigError};
 use hil_rt::{Clock, ManualClock, MonotonicClock};
 
 /// Errors of the controller command line.
@@ -59,6 +63,9 @@ pub enum CliError {
     /// The MPC settings are invalid.
     #[error("MPC config: {0}")]
     MpcConfig(#[from] MpcConfigError),
+    /// A configuration file or a `--set` could not be layered on the defaults.
+    #[error("{0}")]
+    Layer(#[from] LayerError),
     /// The actuator controller could not be built.
     #[error("{0}")]
     Controller(#[from] crate::build::ControllerBuildError),
@@ -84,6 +91,7 @@ impl CliError {
             | CliError::NodeConfig(_)
             | CliError::Ctrl(_)
             | CliError::MpcConfig(_)
+            | CliError::Layer(_)
             | CliError::Controller(_)
             | CliError::Node(CtrlNodeError::Config(_) | CtrlNodeError::Prefix(_)) => {
                 ExitCode::Config
@@ -141,9 +149,14 @@ pub struct Cli {
     /// Controller calibration (TOML) [default: the embedded ctrl-rt/config/ctrl.toml].
     #[arg(long)]
     ctrl_config: Option<PathBuf>,
-    /// MPC settings (TOML) [default: the embedded ctrl-rt/config/mpc.toml].
+    /// MPC settings (TOML) [default: the embedded amt-mpc/config/mpc.toml].
     #[arg(long)]
     mpc_config: Option<PathBuf>,
+    /// Override one key: `ctrl.<key>=<value>` (calibration), `mpc.<key>=<value>` (MPC
+    /// settings) or `ctrl-rt.<key>=<value>` (node configuration); repeatable, applied after
+    /// the files, which hold only what they change.
+    #[arg(long = "set", value_name = "DOC.KEY=VALUE")]
+    sets: Vec<SetOverride>,
     /// Clock for the MPC's solve-time budget: `simulated` (lock-step: the states' simulated
     /// time, no budget fallbacks, runs stay bit-reproducible) or `monotonic` (real-time).
     #[arg(long, value_enum, default_value_t = BudgetClockArg::Monotonic)]
@@ -272,7 +285,7 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
     eprintln!(
         "ctrl-rt: {} after {} commands; report {}",
         end.name(),
-        report["commands_sent"],
+        report.commands_sent,
         path.display()
     );
     Ok(end.exit_code())
@@ -292,10 +305,20 @@ struct Prepared {
 fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
     ipc_types::ServiceNames::new(&cli.run_prefix)
         .map_err(|e| CliError::Usage(format!("--run-prefix: {e}")))?;
-    let mut config = match &cli.config {
-        Some(p) => NodeConfig::from_toml_str(&read(p)?)?,
-        None => NodeConfig::default_embedded()?,
+    check_documents(
+        &cli.sets,
+        &[documents::CTRL, documents::MPC, documents::CTRL_NODE],
+    )?;
+    let read_opt = |path: &Option<PathBuf>| -> Result<Option<String>, CliError> {
+        path.as_ref().map(|p| read(p)).transpose()
     };
+    let text = layered(
+        documents::CTRL_NODE,
+        DEFAULT_NODE_TOML,
+        read_opt(&cli.config)?.as_deref(),
+        &cli.sets,
+    )?;
+    let mut config = NodeConfig::from_toml_str(&text)?;
     if let Some(w) = cli.wait {
         config.wait.strategy = match w {
             WaitArg::Event => WaitStrategy::Event,
@@ -321,14 +344,18 @@ fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
     }
     config.validate()?;
 
-    let ctrl = match &cli.ctrl_config {
-        Some(p) => CtrlConfig::from_toml_str(&read(p)?)?,
-        None => CtrlConfig::default_embedded()?,
-    };
-    let mpc = match &cli.mpc_config {
-        Some(p) => MpcConfig::from_toml_str(&read(p)?)?,
-        None => MpcConfig::default_config()?,
-    };
+    let ctrl = CtrlConfig::from_toml_str(&layered(
+        documents::CTRL,
+        DEFAULT_CTRL_TOML,
+        read_opt(&cli.ctrl_config)?.as_deref(),
+        &cli.sets,
+    )?)?;
+    let mpc = MpcConfig::from_toml_str(&layered(
+        documents::MPC,
+        DEFAULT_MPC_TOML,
+        read_opt(&cli.mpc_config)?.as_deref(),
+        &cli.sets,
+    )?)?;
     let kind = match cli.controller {
         ControllerArg::Pid => ControllerKind::Pid,
         ControllerArg::Mpc => ControllerKind::Mpc,

@@ -22,8 +22,10 @@
 pub mod cli;
 pub mod config;
 pub mod rehearsal;
+pub mod report;
 pub mod run;
 
 pub use config::{DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, RehearsalSection, WaitStrategy};
 pub use rehearsal::{DelaySpec, DelaySpecError};
+pub use report::{CtrlReport, PhaseReport, PlantWatchReport, SafeStateReport, ShiftReport};
 pub use run::{BUSY_POLL_YIELD_EVERY, CtrlEnd, CtrlNode, CtrlNodeError, PlantWatchStats};

@@ -13,7 +13,7 @@ use ipc_types::{
 
 use super::config::{NodeConfig, WaitStrategy};
 use super::rehearsal::{DelaySpec, wait_until_ns};
-use crate::supervisor::ShiftOutcome;
+use super::report::{CtrlReport, PlantWatchReport, SafeStateReport, ShiftReport};
 use crate::{Controller, ControllerKind, Tcu, TcuMode};
 
 /// Errors of the controller process.
@@ -440,7 +440,7 @@ impl<C: Clock> CtrlNode<C> {
         self,
         end: CtrlEnd,
         hlog_dir: Option<&std::path::Path>,
-    ) -> Result<serde_json::Value, CtrlNodeError> {
+    ) -> Result<CtrlReport, CtrlNodeError> {
         let now = self.clock.now_ns();
         let wall_time_s = now.saturating_sub(self.started_ns) as f64 * 1e-9;
         let mut watch = self.watch;
@@ -449,113 +449,65 @@ impl<C: Clock> CtrlNode<C> {
                 .longest_silence_ns
                 .max(now.saturating_sub(self.last_state_ns));
         }
-        let mut hlogs = Vec::new();
+        let mut hlog_files = Vec::new();
         if let Some(dir) = hlog_dir {
             for p in self.stats.write_hlogs(dir, "ctrl-", wall_time_s)? {
-                hlogs.push(p.display().to_string());
+                hlog_files.push(p.display().to_string());
             }
         }
         let log = self.tcu.shift_log();
-        let shifts: Vec<serde_json::Value> = log
-            .records()
-            .iter()
-            .map(|r| {
-                let (completed, aborted_in, reason) = match r.outcome {
-                    ShiftOutcome::Completed => (true, None, None),
-                    ShiftOutcome::Aborted { phase, reason } => {
-                        (false, Some(phase.name()), Some(reason.name()))
-                    }
-                };
-                let phases: Vec<serde_json::Value> = r
-                    .phases
-                    .iter()
-                    .flatten()
-                    .map(|p| {
-                        serde_json::json!({
-                            "name": p.phase.name(),
-                            "start_s": p.start_s,
-                            "duration_s": p.duration_s(),
-                            "distance_mm": p.distance_m() * 1e3,
-                        })
-                    })
-                    .collect();
-                serde_json::json!({
-                    "from_gear": r.from_gear,
-                    "to_gear": r.to_gear,
-                    "start_s": r.start_s,
-                    "total_s": r.total_s(),
-                    "completed": completed,
-                    "aborted_in": aborted_in,
-                    "abort_reason": reason,
-                    "phases": phases,
-                })
-            })
-            .collect();
-        let stats = self.tcu.controller().stats();
         let safe = self.tcu.safe_state_stats();
-        let summary = self.stats.summary();
-        let timing: Vec<serde_json::Value> = summary
-            .metrics
-            .iter()
-            .filter(|m| m.count > 0)
-            .map(|m| serde_json::to_value(m).unwrap_or(serde_json::Value::Null))
-            .collect();
-        let rt: Vec<serde_json::Value> = self
-            .rt_guard
-            .as_ref()
-            .map(|g| {
-                g.reports()
-                    .iter()
-                    .map(|r| serde_json::to_value(r).unwrap_or(serde_json::Value::Null))
-                    .collect()
-            })
-            .unwrap_or_default();
-        Ok(serde_json::json!({
-            "controller": self.kind.name(),
-            "tcu_mode": match self.mode {
+        Ok(CtrlReport {
+            controller: self.kind.name().to_owned(),
+            tcu_mode: match self.mode {
                 TcuMode::Schedule => "schedule".to_string(),
                 TcuMode::ForcedShift { target_gear } => format!("forced-shift:{target_gear}"),
             },
-            "pid": self.pid,
-            "ended": end.name(),
-            "exit_code": end.exit_code().code(),
-            "wall_time_s": wall_time_s,
-            "wait_strategy": match self.config.wait.strategy {
+            pid: self.pid,
+            ended: end.name().to_owned(),
+            exit_code: end.exit_code().code(),
+            wall_time_s,
+            wait_strategy: match self.config.wait.strategy {
                 WaitStrategy::Event => "event",
                 WaitStrategy::BusyPoll => "busy-poll",
+            }
+            .to_owned(),
+            states_received: self.states_received,
+            commands_sent: self.commands_sent,
+            resends_answered: self.resends_answered,
+            stale_states: self.stale_states,
+            last_answered_tick: self.last_answered,
+            delay_answers: self.delay.to_string(),
+            answers_delayed: self.answers_delayed,
+            busy_poll_yields: self.busy_poll_yields,
+            plant_watch: PlantWatchReport {
+                plant_pid: watch.plant_pid,
+                plant_stalls: watch.plant_stalls,
+                longest_silence_ms: watch.longest_silence_ns as f64 * 1e-6,
+                liveness_checks: watch.liveness_checks,
             },
-            "states_received": self.states_received,
-            "commands_sent": self.commands_sent,
-            "resends_answered": self.resends_answered,
-            "stale_states": self.stale_states,
-            "last_answered_tick": self.last_answered,
-            "delay_answers": self.delay.to_string(),
-            "answers_delayed": self.answers_delayed,
-            "busy_poll_yields": self.busy_poll_yields,
-            "plant_watch": {
-                "plant_pid": watch.plant_pid,
-                "plant_stalls": watch.plant_stalls,
-                "longest_silence_ms": watch.longest_silence_ns as f64 * 1e-6,
-                "liveness_checks": watch.liveness_checks,
+            safe_state: SafeStateReport {
+                ticks: safe.ticks,
+                entries: safe.entries,
+                resumptions: safe.resumptions,
             },
-            "safe_state": {
-                "ticks": safe.ticks,
-                "entries": safe.entries,
-                "resumptions": safe.resumptions,
-            },
-            "shifts": shifts,
-            "shifts_completed": log.completed(),
-            "shifts_aborted": log.aborted(),
-            "controller_stats": {
-                "steps": stats.steps,
-                "solves": stats.solves,
-                "fallbacks": stats.fallbacks,
-                "fallbacks_time_budget": stats.fallbacks_time_budget,
-                "fallbacks_not_solved": stats.fallbacks_not_solved,
-            },
-            "timing": timing,
-            "rt_settings": rt,
-            "hlog_files": hlogs,
-        }))
+            shifts: log.records().iter().map(ShiftReport::from).collect(),
+            shifts_completed: log.completed(),
+            shifts_aborted: log.aborted(),
+            controller_stats: self.tcu.controller().stats(),
+            timing: self
+                .stats
+                .summary()
+                .metrics
+                .into_iter()
+                .filter(|m| m.count > 0)
+                .collect(),
+            rt_settings: self
+                .rt_guard
+                .as_ref()
+                .map(|g| g.reports().to_vec())
+                .unwrap_or_default(),
+            hlog_files,
+        })
     }
 }

@@ -4,7 +4,7 @@ use ipc_types::{ACTUATOR_NAMES, ACTUATORS};
 
 use super::{AntiWindup, Pid, PidError, Saturation};
 use crate::config::{ActuatorPidConfig, ConfigError, CtrlConfig, MotorCalibration};
-use amt_core::controller::{ControlInput, Controller, ControllerKind};
+use amt_core::controller::{ControlInput, Controller, ControllerKind, ControllerStats};
 
 /// Three loops for one actuator.
 ///
@@ -194,6 +194,7 @@ pub struct CascadedPid {
     actuators: [ActuatorCascade; ACTUATORS],
     supply_voltage_v: f64,
     primed: bool,
+    steps: u64,
 }
 
 impl CascadedPid {
@@ -225,6 +226,7 @@ impl CascadedPid {
             ],
             supply_voltage_v: config.supply_voltage_v,
             primed: false,
+            steps: 0,
         })
     }
 
@@ -244,6 +246,14 @@ impl Controller for CascadedPid {
         ControllerKind::Pid
     }
 
+    /// Control steps computed (a PID never solves, so never falls back).
+    fn stats(&self) -> ControllerStats {
+        ControllerStats {
+            steps: self.steps,
+            ..ControllerStats::default()
+        }
+    }
+
     /// Forget all loop states; the next update starts bumplessly from the measurements.
     fn reset(&mut self) {
         for actuator in &mut self.actuators {
@@ -253,6 +263,7 @@ impl Controller for CascadedPid {
     }
 
     fn update(&mut self, input: &ControlInput<'_>) -> [f64; ACTUATORS] {
+        self.steps += 1;
         let sensors = input.sensors;
         let mut voltage = [0.0; ACTUATORS];
         let measurements = sensors

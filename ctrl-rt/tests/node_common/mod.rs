@@ -7,7 +7,7 @@ use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use ctrl_rt::node::{CtrlEnd, CtrlNode, NodeConfig};
+use ctrl_rt::node::{CtrlEnd, CtrlNode, CtrlReport, NodeConfig};
 use ctrl_rt::{CascadedPid, Controller, CtrlConfig, Tcu, TcuMode};
 use hil_rt::ShutdownFlag;
 use hil_rt::ipc::PlantPorts;
@@ -22,10 +22,7 @@ pub fn prefix(name: &str) -> String {
 }
 
 /// A controller node on its own thread; returns its end and report.
-pub fn spawn_controller(
-    prefix: &str,
-    config: NodeConfig,
-) -> JoinHandle<(CtrlEnd, serde_json::Value)> {
+pub fn spawn_controller(prefix: &str, config: NodeConfig) -> JoinHandle<(CtrlEnd, CtrlReport)> {
     let prefix = prefix.to_owned();
     std::thread::spawn(move || {
         let ctrl = CtrlConfig::default_embedded().expect("ctrl config");
@@ -40,7 +37,7 @@ pub fn spawn_controller(
 }
 
 /// Waits for the controller's thread with a watchdog, so a hang fails instead of blocking.
-pub fn join(handle: JoinHandle<(CtrlEnd, serde_json::Value)>) -> (CtrlEnd, serde_json::Value) {
+pub fn join(handle: JoinHandle<(CtrlEnd, CtrlReport)>) -> (CtrlEnd, CtrlReport) {
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
         let _ = tx.send(handle.join());

@@ -6,6 +6,7 @@ use std::fs::{self, File};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+use amt_core::config::{LayerError, SetOverride, check_documents, documents, layered};
 use clap::{Parser, ValueEnum};
 use hil_rt::ShutdownFlag;
 use hil_rt::ipc::IpcError;
@@ -17,7 +18,9 @@ use super::{
     CommandWait, DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, NodeError, PlantEnd, PlantNode,
     PlantRunSpec, RunMode,
 };
-use crate::{InitialCondition, ParamsError, PlantParams, SpeedTrace, TraceError};
+use crate::{
+    DEFAULT_PLANT_TOML, InitialCondition, ParamsError, PlantParams, SpeedTrace, TraceError,
+};
 
 /// Errors of the plant command line.
 #[derive(Debug, thiserror::Error)]
@@ -39,6 +42,9 @@ pub enum CliError {
     /// The plant parameters are invalid.
     #[error("plant parameters: {0}")]
     Params(#[from] ParamsError),
+    /// A configuration file or a `--set` could not be layered on the defaults.
+    #[error("{0}")]
+    Layer(#[from] LayerError),
     /// The speed trace could not be loaded.
     #[error("speed trace: {0}")]
     Trace(#[from] TraceError),
@@ -87,6 +93,7 @@ impl CliError {
             CliError::Usage(_)
             | CliError::NodeConfig(_)
             | CliError::Params(_)
+            | CliError::Layer(_)
             | CliError::Trace(_)
             | CliError::Node(NodeError::Config(_) | NodeError::Plant(_) | NodeError::Prefix(_)) => {
                 ExitCode::Config
@@ -109,9 +116,14 @@ pub struct Cli {
     /// Node configuration (TOML) [default: embedded, see --print-default-config].
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Plant parameters (TOML) [default: the embedded plant-rt/config/plant.toml].
+    /// Plant parameters (TOML) [default: the embedded plant-rt/config/plant.toml]. The file
+    /// holds only what it changes; the embedded file supplies the rest.
     #[arg(long)]
     plant_config: Option<PathBuf>,
+    /// Override one key: `plant.<key>=<value>` (plant parameters) or `plant-rt.<key>=<value>`
+    /// (node configuration); repeatable, applied after the files.
+    #[arg(long = "set", value_name = "DOC.KEY=VALUE")]
+    sets: Vec<SetOverride>,
     /// Gear engaged at t = 0.
     #[arg(long, default_value_t = 1)]
     initial_gear: i32,
@@ -263,16 +275,28 @@ struct Prepared {
 /// Reads and checks the configuration, the plant parameters, the trace and the run length:
 /// everything that can be wrong before a port is opened.
 fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
-    let mut config = match &cli.config {
-        Some(p) => NodeConfig::from_toml_str(&fs::read_to_string(p).map_err(io_err(p))?)?,
-        None => NodeConfig::default_embedded()?,
+    check_documents(&cli.sets, &[documents::PLANT, documents::PLANT_NODE])?;
+    let read = |path: &Option<PathBuf>| -> Result<Option<String>, CliError> {
+        path.as_ref()
+            .map(|p| fs::read_to_string(p).map_err(io_err(p)))
+            .transpose()
     };
+    let text = layered(
+        documents::PLANT_NODE,
+        DEFAULT_NODE_TOML,
+        read(&cli.config)?.as_deref(),
+        &cli.sets,
+    )?;
+    let mut config = NodeConfig::from_toml_str(&text)?;
     apply_overrides(cli, &mut config);
     config.validate()?;
-    let params = match &cli.plant_config {
-        Some(p) => PlantParams::from_toml_str(&fs::read_to_string(p).map_err(io_err(p))?)?,
-        None => PlantParams::default_embedded(),
-    };
+    let text = layered(
+        documents::PLANT,
+        DEFAULT_PLANT_TOML,
+        read(&cli.plant_config)?.as_deref(),
+        &cli.sets,
+    )?;
+    let params = PlantParams::from_toml_str(&text)?;
     let trace = SpeedTrace::from_arg(&cli.trace)?;
     let duration_s = match (cli.duration_s, &trace) {
         (Some(d), _) => d,
