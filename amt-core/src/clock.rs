@@ -20,6 +20,17 @@ pub trait Clock {
 pub trait WaitClock: Clock {
     /// Returns once the clock reads at least `deadline_ns`. A manual clock jumps there.
     fn sleep_until_ns(&self, deadline_ns: u64);
+
+    /// Spins (never sleeps) until the clock reads at least `deadline_ns` and returns the
+    /// reading. A manual clock jumps there (it would never get there by itself).
+    fn spin_until_ns(&self, deadline_ns: u64) -> u64 {
+        let mut now = self.now_ns();
+        while now < deadline_ns {
+            std::hint::spin_loop();
+            now = self.now_ns();
+        }
+        now
+    }
 }
 
 impl<C: Clock + ?Sized> Clock for Box<C> {
@@ -136,6 +147,11 @@ impl Clock for ManualClock {
 impl WaitClock for ManualClock {
     fn sleep_until_ns(&self, deadline_ns: u64) {
         self.set(deadline_ns);
+    }
+
+    fn spin_until_ns(&self, deadline_ns: u64) -> u64 {
+        self.set(deadline_ns);
+        self.now_ns()
     }
 }
 

@@ -33,12 +33,13 @@ pub type Node = iceoryx2::node::Node<ipc::Service>;
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
     /// An operation of iceoryx2 (or of the wait on its event socket) failed.
-    #[error("iceoryx2: {what}: {message}")]
+    #[error("iceoryx2: {what}: {source}")]
     Failed {
         /// What was being done (names the service).
         what: String,
-        /// The error iceoryx2 (or the OS) gave.
-        message: String,
+        /// The typed error iceoryx2 (or the OS) gave, kept for callers that inspect it.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
     },
     /// Another process already holds this role under the same run prefix (one plant and
     /// one controller per run).
@@ -54,10 +55,10 @@ pub enum IpcError {
     },
 }
 
-fn err(what: impl Into<String>, e: impl core::fmt::Debug) -> IpcError {
+fn err(what: impl Into<String>, e: impl std::error::Error + Send + Sync + 'static) -> IpcError {
     IpcError::Failed {
         what: what.into(),
-        message: format!("{e:?}"),
+        source: Box::new(e),
     }
 }
 

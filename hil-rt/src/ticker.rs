@@ -89,11 +89,7 @@ impl<C: WaitClock> Ticker<C> {
         let deadline = self.next_deadline_ns;
         self.clock
             .sleep_until_ns(deadline.saturating_sub(self.busy_wait_ns));
-        let mut woke = self.clock.now_ns();
-        while woke < deadline {
-            std::hint::spin_loop();
-            woke = self.clock.now_ns();
-        }
+        let woke = self.clock.spin_until_ns(deadline);
         let wake = TickWake {
             tick: self.next_tick,
             deadline_ns: deadline,

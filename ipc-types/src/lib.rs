@@ -198,6 +198,29 @@ pub struct Heartbeat {
     pub reserved: [u8; 7],
 }
 
+/// A peer process speaks another message schema than this one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "{peer} speaks message schema v{theirs}, this process v{SCHEMA_VERSION}: build both \
+     from the same version"
+)]
+pub struct SchemaMismatch {
+    /// Which process sent the message (`plant-rt`, `ctrl-rt`).
+    pub peer: &'static str,
+    /// The schema version it carried.
+    pub theirs: u32,
+}
+
+/// Checks the schema version of the first message from `peer` (the attach handshake: the
+/// controller's heartbeat, the plant's run control).
+pub fn check_schema(peer: &'static str, theirs: u32) -> Result<(), SchemaMismatch> {
+    if theirs == SCHEMA_VERSION {
+        Ok(())
+    } else {
+        Err(SchemaMismatch { peer, theirs })
+    }
+}
+
 /// Longest run prefix accepted (keeps service names well inside iceoryx2's limits).
 pub const MAX_RUN_PREFIX_LEN: usize = 48;
 
@@ -317,6 +340,18 @@ mod tests {
         assert_eq!(offset_of!(RunControl, plant_pid), 32);
         assert_eq!(size_of::<Heartbeat>(), 32);
         assert_eq!(offset_of!(Heartbeat, controller_kind), 24);
+    }
+
+    #[test]
+    fn a_peer_of_another_schema_is_refused_by_name() {
+        assert!(check_schema("ctrl-rt", SCHEMA_VERSION).is_ok());
+        let e = check_schema("ctrl-rt", SCHEMA_VERSION + 1).unwrap_err();
+        assert_eq!(e.theirs, SCHEMA_VERSION + 1);
+        let text = e.to_string();
+        assert!(
+            text.contains("ctrl-rt") && text.contains("schema"),
+            "{text}"
+        );
     }
 
     #[test]

@@ -571,6 +571,64 @@ fn a_non_finite_voltage_over_ipc_is_counted_and_zero_volts_applied() {
     );
 }
 
+/// A controller of another message schema is refused at attach, by name, before a tick
+/// runs (the schema version is checked on its first heartbeat).
+#[test]
+fn a_controller_of_another_schema_is_refused_at_attach() {
+    use hil_rt::ipc::CtrlPorts;
+    use ipc_types::{Heartbeat, SCHEMA_VERSION};
+    use plant_rt::node::{NodeConfig, NodeError, PlantNode, PlantRunSpec};
+    use plant_rt::{InitialCondition, PlantParams, SpeedTrace};
+
+    let prefix = runtime_support::prefix("schema");
+    let names = ipc_types::ServiceNames::new(&prefix).expect("prefix");
+    let stop = ShutdownFlag::new();
+    let stop_controller = stop.clone();
+    let controller = std::thread::spawn(move || {
+        let ports = CtrlPorts::open(&names).expect("controller ports");
+        while !stop_controller.is_raised() {
+            ports
+                .publish_heartbeat(Heartbeat {
+                    schema_version: SCHEMA_VERSION + 1,
+                    controller_pid: std::process::id(),
+                    ..Heartbeat::default()
+                })
+                .expect("heartbeat");
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    });
+    let error = with_watchdog("plant node", Duration::from_secs(60), move || {
+        let spec = PlantRunSpec {
+            initial: InitialCondition {
+                gear: 1,
+                vehicle_speed_mps: 5.0,
+            },
+            trace: SpeedTrace::Constant(5.0),
+            ticks: 100,
+            run_prefix: prefix,
+        };
+        let mut node = PlantNode::new(
+            &PlantParams::default_embedded(),
+            NodeConfig::default_embedded().expect("config"),
+            spec,
+            Box::new(std::io::sink()),
+            ShutdownFlag::new(),
+        )
+        .expect("plant node");
+        let error = node.start().expect_err("a foreign schema must be refused");
+        assert_eq!(node.ticks_run(), 0);
+        error
+    });
+    stop.raise();
+    controller.join().expect("controller thread");
+    assert!(matches!(error, NodeError::Schema(_)), "{error:?}");
+    let text = error.to_string();
+    assert!(
+        text.contains("ctrl-rt") && text.contains("schema"),
+        "{text}"
+    );
+}
+
 /// The plant itself stalls (SIGSTOP for 2.5 s): the deadlines it skipped are plant overruns,
 /// one each, counted first and with their own cause; simulated time falls behind the wall
 /// clock by as much; and the controller, which waits while the plant's process lives, is not

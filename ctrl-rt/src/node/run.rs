@@ -31,6 +31,9 @@ pub enum CtrlNodeError {
     /// Invalid node configuration.
     #[error("{0}")]
     Config(#[from] super::config::NodeConfigError),
+    /// The plant speaks another message schema.
+    #[error("{0}")]
+    Schema(#[from] ipc_types::SchemaMismatch),
 }
 
 /// Why the controller loop ended.
@@ -373,6 +376,7 @@ impl<C: Clock> CtrlNode<C> {
             }
         }
         if let Some(control) = self.ports.latest_control()? {
+            ipc_types::check_schema("plant-rt", control.schema_version)?;
             if control.plant_pid != 0 {
                 self.watch.plant_pid = Some(control.plant_pid);
             }

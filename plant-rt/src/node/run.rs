@@ -68,6 +68,9 @@ pub enum NodeError {
     /// No controller attached in time.
     #[error("no controller attached within {0} ms")]
     NoController(f64),
+    /// The controller speaks another message schema.
+    #[error("{0}")]
+    Schema(#[from] ipc_types::SchemaMismatch),
 }
 
 /// How the plant run ended.
@@ -331,6 +334,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
         loop {
             self.publish_control(RUN_STARTING)?;
             if let Some(hb) = self.ports.latest_heartbeat()? {
+                ipc_types::check_schema("ctrl-rt", hb.schema_version)?;
                 self.controller_pid = hb.controller_pid;
                 break;
             }
