@@ -669,7 +669,11 @@ pub fn launch(
         LaunchMode::LockStep => "two-process-lock-step",
         LaunchMode::RealTime => "two-process-real-time",
     };
-    let mut report = builder.finish(settings.run.run_info(mode_name), sha);
+    let mut report = builder.finish(
+        settings.run.run_info(mode_name),
+        sha,
+        ctrl_report.as_ref().map(|c| c.shifts.clone()),
+    );
     let scenario_ok = report_scenario_ok(&report);
     let exit = exit_code(interrupted, timed_out, &plant_exit, &ctrl_exit, scenario_ok);
     if let Some(p) = &plant_report {

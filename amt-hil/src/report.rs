@@ -1,9 +1,13 @@
-//! The run report: built from the logged trajectory rows, so every mode (in-process,
-//! two-process lock-step, real-time) computes it the same way from the same data.
+//! The run report: the TCU's shift log beside figures computed from the logged trajectory
+//! rows, so every mode (in-process, two-process lock-step, real-time) computes it the same
+//! way from the same data.
 //!
 //! - **Phase table**: each shift's phases with duration and the distance its primary
 //!   actuator travelled (clutch for the clutch phases, shift for shift out/in, select for
-//!   select), as in the paper's Table 3.
+//!   select), as in the paper's Table 3. Its source is the TCU's own shift log
+//!   ([`ctrl_rt::ShiftReport`], exact to the control tick); only when there is none (the
+//!   controller died, or is not ctrl-rt) is it reconstructed from the trajectory's phase
+//!   column, into the same type ([`ShiftSource`] says which).
 //! - **Steady-state RMS error** per actuator, as in the paper's Table 4: the RMS of
 //!   `reference - position` over the samples where the actuator is holding, i.e. it is not the
 //!   actuator the current phase is moving and its reference has not changed for at least
@@ -12,9 +16,9 @@
 
 use std::fmt::Write as _;
 
-use ctrl_rt::ShiftPhase;
+use ctrl_rt::{PhaseReport, ShiftPhase, ShiftReport};
 use hil_rt::TrajectoryRow;
-use ipc_types::{ACTUATOR_NAMES, ACTUATORS};
+use ipc_types::ACTUATORS;
 use serde::Serialize;
 
 /// How the report reads the trajectory.
@@ -31,38 +35,14 @@ impl Default for ReportSettings {
     }
 }
 
-/// One phase of a shift, for the phase table.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct PhaseRecord {
-    /// Phase name (`clutch_disengage`, `shift_out`, `select`, `shift_in`, `clutch_engage`).
-    pub name: String,
-    /// Time spent in the phase, s.
-    pub duration_s: f64,
-    /// Distance travelled by the phase's primary actuator, mm.
-    pub distance_mm: f64,
-    /// Which actuator that is.
-    pub actuator: String,
-}
-
-/// One gear shift as observed in the trajectory.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct ShiftRecord {
-    /// Simulated time at which the shift started, s.
-    pub start_s: f64,
-    /// Gear engaged when the shift started.
-    pub from_gear: i32,
-    /// Gear the shift was heading for.
-    pub to_gear: i32,
-    /// Whether every phase completed and the shift returned to idle with the gear engaged.
-    pub completed: bool,
-    /// Whether the sequencer aborted the shift (phase timeout).
-    pub aborted: bool,
-    /// Name of the phase that was running when the shift aborted or the run ended.
-    pub unfinished_phase: Option<String>,
-    /// Time from the start of the shift to its end (or to the end of the run), s.
-    pub total_s: f64,
-    /// The phases in order.
-    pub phases: Vec<PhaseRecord>,
+/// Where a report's shifts come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ShiftSource {
+    /// The TCU's shift log (the controller's own record).
+    Controller,
+    /// Reconstructed from the trajectory's phase column (no controller log).
+    Trajectory,
 }
 
 /// Steady-state RMS error per actuator, mm.
@@ -137,11 +117,13 @@ pub struct Report {
     pub duration_s: f64,
     /// The first shift of the run (the scenario's shift for `shift-1-2`); `None` if no
     /// shift started.
-    pub shift: Option<ShiftRecord>,
+    pub shift: Option<ShiftReport>,
     /// Counts over all shifts.
     pub shifts: ShiftCounts,
     /// Every shift of the run.
-    pub all_shifts: Vec<ShiftRecord>,
+    pub all_shifts: Vec<ShiftReport>,
+    /// Where the shifts come from.
+    pub shifts_source: ShiftSource,
     /// Steady-state RMS tracking error per actuator.
     pub rms_error_mm: RmsErrorMm,
     /// Vehicle figures.
@@ -157,7 +139,7 @@ pub struct Report {
 
 /// A shift being observed.
 struct OpenShift {
-    record: ShiftRecord,
+    record: ShiftReport,
     phase: ShiftPhase,
     phase_start_s: f64,
     phase_start_pos_m: f64,
@@ -166,7 +148,7 @@ struct OpenShift {
 /// Folds trajectory rows into a [`Report`], one row at a time.
 pub struct ReportBuilder {
     settings: ReportSettings,
-    shifts: Vec<ShiftRecord>,
+    shifts: Vec<ShiftReport>,
     open: Option<OpenShift>,
     last_reference_m: [f64; ACTUATORS],
     reference_since_s: [f64; ACTUATORS],
@@ -252,13 +234,14 @@ impl ReportBuilder {
             }
         } else if shifting(phase) {
             self.open = Some(OpenShift {
-                record: ShiftRecord {
+                record: ShiftReport {
                     start_s: row.time_s,
                     from_gear: row.engaged_gear,
                     to_gear: row.target_gear,
                     completed: false,
                     aborted: false,
                     unfinished_phase: None,
+                    abort_reason: None,
                     total_s: 0.0,
                     phases: Vec::new(),
                 },
@@ -289,14 +272,28 @@ impl ReportBuilder {
         self.speed_samples += 1;
     }
 
-    /// Finishes the report; `trajectory_sha256` and row count come from the writer.
-    pub fn finish(mut self, info: RunInfo, trajectory_sha256: String) -> Report {
+    /// Finishes the report; `trajectory_sha256` comes from the writer. `controller_shifts`
+    /// is the TCU's shift log ([`ctrl_rt::Tcu::shift_reports`]): the report's shifts when
+    /// given; without it they are reconstructed from the trajectory.
+    pub fn finish(
+        mut self,
+        info: RunInfo,
+        trajectory_sha256: String,
+        controller_shifts: Option<Vec<ShiftReport>>,
+    ) -> Report {
         if let (Some(mut open), Some(last)) = (self.open.take(), self.previous) {
             close_phase(&mut open, &last);
             open.record.unfinished_phase = Some(open.phase.name().to_string());
             open.record.total_s = last.time_s - open.record.start_s;
             self.shifts.push(open.record);
         }
+        let shifts_source = match controller_shifts {
+            Some(shifts) => {
+                self.shifts = shifts;
+                ShiftSource::Controller
+            }
+            None => ShiftSource::Trajectory,
+        };
         let rms = |a: usize| {
             if self.error_samples[a] == 0 {
                 0.0
@@ -334,6 +331,7 @@ impl ReportBuilder {
             shift: self.shifts.first().cloned(),
             shifts,
             all_shifts: self.shifts,
+            shifts_source,
             rms_error_mm: RmsErrorMm {
                 clutch: rms(ipc_types::CLUTCH),
                 select: rms(ipc_types::SELECT),
@@ -365,13 +363,13 @@ fn primary_position(phase: ShiftPhase, row: &TrajectoryRow) -> f64 {
 }
 
 fn close_phase(open: &mut OpenShift, row: &TrajectoryRow) {
-    let actuator = open.phase.primary_actuator().unwrap_or(0);
-    open.record.phases.push(PhaseRecord {
-        name: open.phase.name().to_string(),
-        duration_s: row.time_s - open.phase_start_s,
-        distance_mm: 1e3 * (primary_position(open.phase, row) - open.phase_start_pos_m).abs(),
-        actuator: ACTUATOR_NAMES[actuator].to_string(),
-    });
+    open.record.phases.push(PhaseReport::new(
+        open.phase,
+        open.phase_start_s,
+        row.time_s,
+        open.phase_start_pos_m,
+        primary_position(open.phase, row),
+    ));
 }
 
 impl Report {

@@ -232,12 +232,15 @@ fn run_loop<C: Controller, W: Write>(
     let mut writer = TrajectoryWriter::new(trajectory)?;
     let mut report = ReportBuilder::new(settings.report);
     let mut applied = Actuation::default();
+    // What the TCU last stepped on: closes a shift still running at the end.
+    let mut last_seen = looped.sensors();
     for tick in 0..ticks {
         if looped.control_due() {
             if let Some(clock) = run_clock {
                 clock.set((tick as f64 * dt_ns) as u64);
             }
-            let command = tcu.step(&looped.sensors(), looped.control_dt_s());
+            last_seen = looped.sensors();
+            let command = tcu.step(&last_seen, looped.control_dt_s());
             applied = Actuation {
                 voltage_v: command.voltage_v,
                 torque_cut: command.torque_cut,
@@ -252,7 +255,11 @@ fn run_loop<C: Controller, W: Write>(
         }
     }
     let (summary, sink) = writer.finish()?;
-    let mut report = report.finish(settings.run_info("in-process"), summary.sha256_hex);
+    let mut report = report.finish(
+        settings.run_info("in-process"),
+        summary.sha256_hex,
+        Some(tcu.shift_reports(&last_seen)),
+    );
     report.extra.insert(
         "controller_stats".to_string(),
         serde_json::to_value(tcu.controller().stats()).unwrap_or_default(),

@@ -25,5 +25,5 @@ pub use amt_core::controller::{ControlInput, Controller, ControllerKind, Control
 pub use build::{ControllerBuildError, build_controller};
 pub use config::{ConfigError, CtrlConfig, DEFAULT_CTRL_TOML};
 pub use pid::{AntiWindup, CascadedPid, Pid, PidGains};
-pub use supervisor::{ShiftLog, ShiftPhase, ShiftRecord};
+pub use supervisor::{PhaseReport, ShiftLog, ShiftPhase, ShiftRecord, ShiftReport};
 pub use tcu::{Tcu, TcuMode, TcuOutput};

@@ -29,7 +29,9 @@
 use ipc_types::{ACTUATORS, FAULT_SAFE_STATE, Sensors};
 
 use crate::config::{ConfigError, CtrlConfig};
-use crate::supervisor::{Sequencer, ShiftLog, ShiftPhase, ShiftRequestError, ShiftSchedule};
+use crate::supervisor::{
+    Sequencer, ShiftLog, ShiftPhase, ShiftReport, ShiftRequestError, ShiftSchedule,
+};
 use amt_core::controller::{ControlInput, Controller};
 
 /// How the TCU decides on shifts.
@@ -173,6 +175,15 @@ impl<C: Controller> Tcu<C> {
     /// Shift requests the sequencer refused (e.g. a forced target equal to the engaged gear).
     pub fn shift_requests_refused(&self) -> u64 {
         self.shift_requests_refused
+    }
+
+    /// The shifts for a report: every shift of the log, then the one still in progress (if
+    /// any) closed at the TCU's time with `last_sensors`, the last measurements it stepped on.
+    pub fn shift_reports(&self, last_sensors: &Sensors) -> Vec<ShiftReport> {
+        let mut shifts: Vec<ShiftReport> =
+            self.log.records().iter().map(ShiftReport::from).collect();
+        shifts.extend(self.sequencer.unfinished_shift(last_sensors, self.time_s));
+        shifts
     }
 
     /// The actuator controller.

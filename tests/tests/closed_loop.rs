@@ -169,3 +169,49 @@ fn shift_1_2_with_mpc_completes_at_lower_controller_rates() {
         assert_eq!(stats["solves"], stats["steps"], "divisor {divisor}");
     }
 }
+
+/// The report's two sources of shifts agree: the TCU's shift log (what reports use) and
+/// the reconstruction from the trajectory's phase column (what they fall back on without a
+/// controller log) give the same phases, times and distances on a run logged every tick,
+/// and the report says which source it used.
+#[test]
+fn the_tcu_shift_log_and_the_trajectory_reconstruction_agree() {
+    use amt_hil::report::{ReportBuilder, ShiftSource};
+    use hil_rt::TrajectoryRow;
+
+    let settings = RunSettings::new(Scenario::Shift12, ControllerKind::Pid);
+    let (report, csv) = with_watchdog("closed loop", Duration::from_secs(300), {
+        let settings = settings.clone();
+        move || {
+            let plant = PlantParams::default_embedded();
+            let ctrl = CtrlConfig::default_embedded().expect("embedded controller config");
+            let mpc = MpcConfig::default_config().expect("embedded MPC config");
+            run_in_process(&plant, &ctrl, &mpc, &settings, Vec::new()).expect("run")
+        }
+    });
+    assert_eq!(report.shifts_source, ShiftSource::Controller);
+    let text = String::from_utf8(csv).expect("utf-8");
+    let mut builder = ReportBuilder::new(settings.report);
+    for line in text.lines().skip(1) {
+        builder.observe(&TrajectoryRow::parse_csv_line(line).expect("row"));
+    }
+    let rebuilt = builder.finish(settings.run_info("in-process"), String::new(), None);
+    assert_eq!(rebuilt.shifts_source, ShiftSource::Trajectory);
+    let (tcu, rows) = (
+        report.shift.as_ref().expect("TCU shift"),
+        rebuilt.shift.as_ref().expect("reconstructed shift"),
+    );
+    assert_eq!((tcu.completed, rows.completed), (true, true));
+    assert_eq!(tcu.phases.len(), rows.phases.len());
+    for (a, b) in tcu.phases.iter().zip(&rows.phases) {
+        assert_eq!((&a.name, &a.actuator), (&b.name, &b.actuator));
+        // TCU time is a sum of control periods, row time the plant's: equal to rounding.
+        assert!((a.duration_s - b.duration_s).abs() < 1e-9, "{a:?} vs {b:?}");
+        assert!(
+            (a.distance_mm - b.distance_mm).abs() < 1e-9,
+            "{a:?} vs {b:?}"
+        );
+    }
+    assert!((tcu.total_s - rows.total_s).abs() < 1e-9);
+    assert_eq!(report.rms_error_mm, rebuilt.rms_error_mm);
+}

@@ -27,5 +27,5 @@ pub mod run;
 
 pub use config::{DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, RehearsalSection, WaitStrategy};
 pub use rehearsal::{DelaySpec, DelaySpecError};
-pub use report::{CtrlReport, PhaseReport, PlantWatchReport, SafeStateReport, ShiftReport};
+pub use report::{CtrlReport, PlantWatchReport, SafeStateReport};
 pub use run::{BUSY_POLL_YIELD_EVERY, CtrlEnd, CtrlNode, CtrlNodeError, PlantWatchStats};

@@ -6,7 +6,7 @@ use hil_rt::rt::RtSettingReport;
 use hil_rt::timing::MetricSummary;
 use serde::{Deserialize, Serialize};
 
-use crate::supervisor::{ShiftOutcome, ShiftRecord};
+use crate::supervisor::ShiftReport;
 
 /// The controller process's report.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -45,7 +45,8 @@ pub struct CtrlReport {
     pub plant_watch: PlantWatchReport,
     /// What the TCU saw of the plant's safe state.
     pub safe_state: SafeStateReport,
-    /// Completed and aborted shifts, from the TCU's shift log.
+    /// Completed and aborted shifts from the TCU's shift log, then the one still running
+    /// at the end (if any).
     pub shifts: Vec<ShiftReport>,
     /// Shifts completed (stored or not).
     pub shifts_completed: u64,
@@ -83,71 +84,4 @@ pub struct SafeStateReport {
     pub entries: u64,
     /// Times the TCU resumed after it.
     pub resumptions: u64,
-}
-
-/// One shift of the TCU's log.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ShiftReport {
-    /// Gear engaged at the start.
-    pub from_gear: i32,
-    /// Gear requested.
-    pub to_gear: i32,
-    /// TCU time at the start, s.
-    pub start_s: f64,
-    /// Start to completion or abort, s.
-    pub total_s: f64,
-    /// Whether every phase reached its end condition.
-    pub completed: bool,
-    /// The phase an aborted shift was in.
-    pub aborted_in: Option<String>,
-    /// Why it was aborted (`timeout`, `invalid_sensors`).
-    pub abort_reason: Option<String>,
-    /// The phases reached, in order.
-    pub phases: Vec<PhaseReport>,
-}
-
-/// One phase of a shift of the TCU's log.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct PhaseReport {
-    /// Phase name.
-    pub name: String,
-    /// TCU time at its start, s.
-    pub start_s: f64,
-    /// Its duration, s.
-    pub duration_s: f64,
-    /// Travel of its primary actuator, mm.
-    pub distance_mm: f64,
-}
-
-impl From<&ShiftRecord> for ShiftReport {
-    fn from(r: &ShiftRecord) -> Self {
-        let (completed, aborted_in, abort_reason) = match r.outcome {
-            ShiftOutcome::Completed => (true, None, None),
-            ShiftOutcome::Aborted { phase, reason } => (
-                false,
-                Some(phase.name().to_owned()),
-                Some(reason.name().to_owned()),
-            ),
-        };
-        Self {
-            from_gear: r.from_gear,
-            to_gear: r.to_gear,
-            start_s: r.start_s,
-            total_s: r.total_s(),
-            completed,
-            aborted_in,
-            abort_reason,
-            phases: r
-                .phases
-                .iter()
-                .flatten()
-                .map(|p| PhaseReport {
-                    name: p.phase.name().to_owned(),
-                    start_s: p.start_s,
-                    duration_s: p.duration_s(),
-                    distance_mm: p.distance_m() * 1e3,
-                })
-                .collect(),
-        }
-    }
 }

@@ -8,12 +8,13 @@ use hil_rt::rt::{RtGuard, RtOptions};
 use hil_rt::timing::{Metric, TimingError, TimingStats};
 use hil_rt::{Clock, ManualClock, MonotonicClock, ShutdownFlag};
 use ipc_types::{
-    ActuatorCommand, Heartbeat, PlantState, RUN_ABORTED, RUN_FINISHED, SCHEMA_VERSION, ServiceNames,
+    ActuatorCommand, Heartbeat, PlantState, RUN_ABORTED, RUN_FINISHED, SCHEMA_VERSION, Sensors,
+    ServiceNames,
 };
 
 use super::config::{NodeConfig, WaitStrategy};
 use super::rehearsal::{DelaySpec, wait_until_ns};
-use super::report::{CtrlReport, PlantWatchReport, SafeStateReport, ShiftReport};
+use super::report::{CtrlReport, PlantWatchReport, SafeStateReport};
 use crate::{Controller, ControllerKind, Tcu, TcuMode};
 
 /// Errors of the controller process.
@@ -114,6 +115,8 @@ pub struct CtrlNode<C: Clock = MonotonicClock> {
     shutdown: ShutdownFlag,
     last_answered: Option<u64>,
     last_command: ActuatorCommand,
+    /// The measurements of the last state answered (closes a shift still running at the end).
+    last_sensors: Sensors,
     sequence: u64,
     heartbeats: u64,
     last_heartbeat_ns: u64,
@@ -176,6 +179,7 @@ impl<C: Clock> CtrlNode<C> {
             shutdown,
             last_answered: None,
             last_command: ActuatorCommand::default(),
+            last_sensors: Sensors::default(),
             sequence: 0,
             heartbeats: 0,
             last_heartbeat_ns: 0,
@@ -283,6 +287,7 @@ impl<C: Clock> CtrlNode<C> {
             clock.set((state.sim_time_s * 1e9) as u64);
         }
         let out = self.tcu.step(&state.sensors, state.control_dt_s);
+        self.last_sensors = state.sensors;
         // Rehearsal: hold the answer back after the control law, before publishing; the
         // delay counts as compute time (to the plant this is a slow controller).
         self.answers += 1;
@@ -495,7 +500,7 @@ impl<C: Clock> CtrlNode<C> {
                 entries: safe.entries,
                 resumptions: safe.resumptions,
             },
-            shifts: log.records().iter().map(ShiftReport::from).collect(),
+            shifts: self.tcu.shift_reports(&self.last_sensors),
             shifts_completed: log.completed(),
             shifts_aborted: log.aborted(),
             controller_stats: self.tcu.controller().stats(),

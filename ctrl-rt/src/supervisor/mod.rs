@@ -15,10 +15,12 @@
 
 mod log;
 mod phase;
+mod report;
 mod schedule;
 mod sequencer;
 
 pub use log::{AbortReason, PhaseRecord, ShiftLog, ShiftOutcome, ShiftRecord};
 pub use phase::{SHIFT_SEQUENCE, ShiftPhase};
+pub use report::{PhaseReport, ShiftReport};
 pub use schedule::ShiftSchedule;
 pub use sequencer::{Sequencer, SequencerOutput, ShiftRequestError};

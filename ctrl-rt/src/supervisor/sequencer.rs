@@ -5,6 +5,7 @@ use thiserror::Error;
 
 use super::log::{AbortReason, PhaseRecord, ShiftLog, ShiftOutcome, ShiftRecord};
 use super::phase::{SHIFT_SEQUENCE, ShiftPhase};
+use super::report::ShiftReport;
 use crate::config::{CtrlConfig, GearPosition, PhaseTimeouts, ToleranceConfig};
 
 /// A shift request was refused.
@@ -348,6 +349,21 @@ impl Sequencer {
             reason,
         };
         self.finish(outcome, sensors, now_s, log);
+    }
+
+    /// The shift in progress, if any, closed at `now_s` with the measurements `sensors` (the
+    /// last ones the sequencer saw): for a report at the end of a run.
+    pub fn unfinished_shift(&self, sensors: &Sensors, now_s: f64) -> Option<ShiftReport> {
+        let active = self.active.as_ref()?;
+        let mut record = active.record;
+        if let Some(i) = self.phase.sequence_index()
+            && let Some(Some(phase)) = record.phases.get_mut(i)
+        {
+            phase.end_s = now_s;
+            phase.end_position_m = self.primary_position(sensors);
+        }
+        record.end_s = now_s;
+        Some(ShiftReport::unfinished(&record, self.phase))
     }
 
     /// One sequencer step at TCU time `now_s`: phase transitions, then the references of
