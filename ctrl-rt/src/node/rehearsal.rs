@@ -19,6 +19,8 @@
 use std::fmt;
 use std::str::FromStr;
 
+use hil_rt::WaitClock;
+
 /// Longest delay accepted, µs (10 s: far beyond any deadline, short of an overflow).
 pub const MAX_DELAY_US: u64 = 10_000_000;
 
@@ -219,17 +221,15 @@ impl fmt::Display for DelaySpec {
 /// µs late even with the minimum timer slack).
 const SPIN_MARGIN_NS: u64 = 200_000;
 
-/// Waits until `deadline_ns` on `CLOCK_MONOTONIC`: sleeps while more than 200 µs are left,
-/// then spins, so it returns within a clock read of the deadline (unless descheduled).
+/// Waits until `deadline_ns` on `clock`: sleeps while more than 200 µs are left, then
+/// spins, so it returns within a clock read of the deadline (unless descheduled).
 /// Allocation-free.
-pub fn wait_until_ns(deadline_ns: u64) {
-    let now = hil_rt::monotonic_now_ns();
+pub fn wait_until_ns(clock: &impl WaitClock, deadline_ns: u64) {
+    let now = clock.now_ns();
     if deadline_ns.saturating_sub(now) > SPIN_MARGIN_NS {
-        hil_rt::WaitClock::sleep_until_ns(&hil_rt::MonotonicClock, deadline_ns - SPIN_MARGIN_NS);
+        clock.sleep_until_ns(deadline_ns - SPIN_MARGIN_NS);
     }
-    while hil_rt::monotonic_now_ns() < deadline_ns {
-        std::hint::spin_loop();
-    }
+    clock.spin_until_ns(deadline_ns);
 }
 
 #[cfg(test)]
@@ -371,10 +371,16 @@ mod tests {
 
     #[test]
     fn waiting_until_a_deadline_never_returns_early() {
+        use hil_rt::Clock;
+        let clock = hil_rt::MonotonicClock;
         for delay_ns in [0_u64, 5_000, 150_000, 600_000] {
-            let deadline = hil_rt::monotonic_now_ns() + delay_ns;
-            wait_until_ns(deadline);
-            assert!(hil_rt::monotonic_now_ns() >= deadline);
+            let deadline = clock.now_ns() + delay_ns;
+            wait_until_ns(&clock, deadline);
+            assert!(clock.now_ns() >= deadline);
         }
+        // On a manual clock the wait is a jump to the deadline.
+        let manual = hil_rt::ManualClock::new(10);
+        wait_until_ns(&manual, 1_000_000);
+        assert_eq!(manual.now_ns(), 1_000_000);
     }
 }

@@ -6,7 +6,7 @@ use hil_rt::ipc::{CtrlPorts, IpcError};
 use hil_rt::process::{ExitCode, process_alive};
 use hil_rt::rt::{RtGuard, RtOptions};
 use hil_rt::timing::{Metric, TimingError, TimingStats};
-use hil_rt::{Clock, ManualClock, MonotonicClock, ShutdownFlag};
+use hil_rt::{ManualClock, MonotonicClock, ShutdownFlag, WaitClock};
 use ipc_types::{
     ActuatorCommand, Heartbeat, PlantState, RUN_ABORTED, RUN_FINISHED, SCHEMA_VERSION, Sensors,
     ServiceNames,
@@ -100,7 +100,7 @@ pub struct PlantWatchStats {
 }
 
 /// The controller process: TCU, ports and statistics.
-pub struct CtrlNode<C: Clock = MonotonicClock> {
+pub struct CtrlNode<C: WaitClock = MonotonicClock> {
     /// Every timestamp (`CLOCK_MONOTONIC` in the process).
     clock: C,
     /// Lock-step: the simulated clock the MPC's time budget is measured on, moved to each
@@ -152,7 +152,7 @@ impl CtrlNode<MonotonicClock> {
     }
 }
 
-impl<C: Clock> CtrlNode<C> {
+impl<C: WaitClock> CtrlNode<C> {
     /// [`CtrlNode::new`] on an injected clock for its timestamps.
     pub fn with_clock(
         clock: C,
@@ -294,7 +294,7 @@ impl<C: Clock> CtrlNode<C> {
         let delay_ns = self.delay.delay_ns(self.answers);
         if delay_ns > 0 {
             self.answers_delayed += 1;
-            wait_until_ns(self.clock.now_ns().saturating_add(delay_ns));
+            wait_until_ns(&self.clock, self.clock.now_ns().saturating_add(delay_ns));
         }
         let done_ns = self.clock.now_ns();
         let compute_ns = done_ns.saturating_sub(received_ns);
