@@ -4,7 +4,8 @@ use ipc_types::{ACTUATORS, Sensors};
 
 /// Which actuator controller produced a command (carried in IPC messages and reports).
 #[repr(u8)]
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum ControllerKind {
     /// Cascaded PID: position, speed and current loop per actuator.
     Pid = 1,

@@ -24,11 +24,12 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
+use amt_core::config::{SetOverride, documents};
 use ctrl_rt::TcuMode;
-use ctrl_rt::node::CtrlReport;
+use ctrl_rt::node::{BudgetClock, CtrlReport, CtrlSpec};
 use hil_rt::process::ExitCode;
 use hil_rt::{DeadlineSummary, ShutdownFlag, TrajectoryRow, TrajectoryWriter};
-use plant_rt::node::PlantReport;
+use plant_rt::node::{PlantReport, PlantSpec, RunMode};
 use serde_json::Value;
 
 use crate::report::{Report, ReportBuilder};
@@ -109,6 +110,8 @@ pub struct LaunchSettings {
     pub plant_node_config: Option<PathBuf>,
     /// Controller process configuration (`ctrl-rt --config`).
     pub ctrl_node_config: Option<PathBuf>,
+    /// `--set` overrides; each child gets those of its documents in its run specification.
+    pub sets: Vec<SetOverride>,
     /// Extra flags for plant-rt (e.g. `--fifo-priority 80 --cpu 1`).
     pub plant_args: Vec<String>,
     /// Extra flags for ctrl-rt (e.g. `--wait busy-poll`).
@@ -135,6 +138,7 @@ impl LaunchSettings {
             mpc_config: None,
             plant_node_config: None,
             ctrl_node_config: None,
+            sets: Vec::new(),
             plant_args: Vec::new(),
             ctrl_args: Vec::new(),
             run_timeout: None,
@@ -252,89 +256,99 @@ fn tcu_mode_arg(mode: TcuMode) -> String {
     }
 }
 
-/// The plant-rt and ctrl-rt argument lists for `settings` (run prefix included). Paths are
-/// passed as they are (`OsString`), so a folder name that is not UTF-8 reaches the children
-/// unchanged.
-pub fn child_args(
-    settings: &LaunchSettings,
-    run_prefix: &str,
-) -> Result<(Vec<OsString>, Vec<OsString>), LaunchError> {
-    let run = &settings.run;
-    let scenario = run.scenario;
-    let duration_s = match run.duration_s {
-        Some(d) => d,
-        None => scenario.default_duration_s().map_err(RunError::from)?,
+/// The file in the output folder that holds the run specification.
+pub const RUN_SPEC_FILE: &str = "run-spec.json";
+
+/// What the launcher asks of both children, typed: `run-spec.json`, one section each,
+/// read by `plant-rt --spec` and `ctrl-rt --spec` with the same types.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunSpec {
+    /// The plant's section.
+    pub plant: PlantSpec,
+    /// The controller's section.
+    pub ctrl: CtrlSpec,
+}
+
+impl RunSpec {
+    /// The specification of a launch under `run_prefix`.
+    pub fn new(settings: &LaunchSettings, run_prefix: &str) -> Result<Self, LaunchError> {
+        let run = &settings.run;
+        let scenario = run.scenario;
+        let duration_s = match run.duration_s {
+            Some(d) => d,
+            None => scenario.default_duration_s().map_err(RunError::from)?,
+        };
+        let (mut plant_sets, mut ctrl_sets) = (Vec::new(), Vec::new());
+        // Lock-step runs as fast as possible: both sides busy-poll (the plant's lock-step
+        // default). Given as the first override, so the user's (later) still wins.
+        if settings.mode == LaunchMode::LockStep {
+            ctrl_sets.push("ctrl-rt.wait.strategy=busy-poll".to_string());
+        }
+        for set in &settings.sets {
+            match set.document.as_str() {
+                documents::PLANT | documents::PLANT_NODE => plant_sets.push(set.arg.clone()),
+                _ => ctrl_sets.push(set.arg.clone()),
+            }
+        }
+        Ok(Self {
+            plant: PlantSpec {
+                run_prefix: run_prefix.to_string(),
+                out: settings.out_dir.clone(),
+                mode: match settings.mode {
+                    LaunchMode::LockStep => RunMode::LockStep,
+                    LaunchMode::RealTime => RunMode::RealTime,
+                },
+                rate_hz: run.plant_rate_hz,
+                controller_divisor: run.controller_divisor,
+                log_every_ticks: run.effective_log_every_ticks(),
+                initial: scenario.initial_condition(),
+                trace: trace_arg(scenario),
+                duration_s,
+                node_config: settings.plant_node_config.clone(),
+                plant_config: settings.plant_config.clone(),
+                sets: plant_sets,
+            },
+            ctrl: CtrlSpec {
+                run_prefix: run_prefix.to_string(),
+                out: settings.out_dir.clone(),
+                controller: run.controller,
+                tcu_mode: tcu_mode_arg(scenario.tcu_mode()),
+                // Lock-step must be bit-reproducible, so wall time may not decide MPC
+                // fallbacks.
+                budget_clock: match settings.mode {
+                    LaunchMode::LockStep => BudgetClock::Simulated,
+                    LaunchMode::RealTime => BudgetClock::Monotonic,
+                },
+                node_config: settings.ctrl_node_config.clone(),
+                ctrl_config: settings.ctrl_config.clone(),
+                mpc_config: settings.mpc_config.clone(),
+                sets: ctrl_sets,
+            },
+        })
+    }
+
+    /// Writes the specification to `path` (pretty JSON).
+    pub fn write(&self, path: &Path) -> Result<(), LaunchError> {
+        let text = serde_json::to_string_pretty(self)
+            .map_err(|e| LaunchError::ChildReport(format!("{}: {e}", path.display())))?;
+        fs::write(path, text + "\n").map_err(io(format!("writing {}", path.display())))
+    }
+}
+
+/// The plant-rt and ctrl-rt argument lists: the run specification at `spec_path`, then the
+/// extra flags the caller gave each child. Paths are passed as they are (`OsString`), so a
+/// folder name that is not UTF-8 reaches the children unchanged.
+pub fn child_args(settings: &LaunchSettings, spec_path: &Path) -> (Vec<OsString>, Vec<OsString>) {
+    let with_spec = |extra: &[String]| -> Vec<OsString> {
+        [OsString::from("--spec"), spec_path.as_os_str().to_owned()]
+            .into_iter()
+            .chain(extra.iter().map(OsString::from))
+            .collect()
     };
-    let init = scenario.initial_condition();
-    let os = |items: &[&str]| -> Vec<OsString> { items.iter().map(OsString::from).collect() };
-    // f64 Display is the shortest round-trip form: the child parses back the same bits.
-    let mut plant = os(&[
-        "--run-prefix",
-        run_prefix,
-        "--mode",
-        settings.mode.name(),
-        "--initial-gear",
-        &init.gear.to_string(),
-        "--initial-speed-mps",
-        &init.vehicle_speed_mps.to_string(),
-        "--trace",
-        &trace_arg(scenario),
-        "--duration-s",
-        &duration_s.to_string(),
-        "--rate-hz",
-        &run.plant_rate_hz.to_string(),
-        "--controller-divisor",
-        &run.controller_divisor.to_string(),
-        "--log-every",
-        &run.effective_log_every_ticks().to_string(),
-        "--out",
-    ]);
-    plant.push(settings.out_dir.clone().into_os_string());
-    for (flag, path) in [
-        ("--config", &settings.plant_node_config),
-        ("--plant-config", &settings.plant_config),
-    ] {
-        if let Some(p) = path {
-            plant.push(flag.into());
-            plant.push(p.clone().into_os_string());
-        }
-    }
-    plant.extend(settings.plant_args.iter().map(OsString::from));
-    let mut ctrl = os(&[
-        "--run-prefix",
-        run_prefix,
-        "--controller",
-        run.controller.name(),
-        "--tcu-mode",
-        &tcu_mode_arg(scenario.tcu_mode()),
-        // Lock-step must be bit-reproducible, so wall time may not decide MPC fallbacks.
-        "--mpc-budget-clock",
-        match settings.mode {
-            LaunchMode::LockStep => "simulated",
-            LaunchMode::RealTime => "monotonic",
-        },
-    ]);
-    // Lock-step runs as fast as possible: both sides busy-poll (the plant's lock-step
-    // default), unless the caller chose the controller's wait.
-    // Given as the first override, so a user's `--set ctrl-rt.wait.strategy=...` (later)
-    // or `--wait` (a flag, applied after the configuration) still wins.
-    if settings.mode == LaunchMode::LockStep {
-        ctrl.extend(os(&["--set", "ctrl-rt.wait.strategy=busy-poll"]));
-    }
-    ctrl.push("--out".into());
-    ctrl.push(settings.out_dir.clone().into_os_string());
-    for (flag, path) in [
-        ("--config", &settings.ctrl_node_config),
-        ("--ctrl-config", &settings.ctrl_config),
-        ("--mpc-config", &settings.mpc_config),
-    ] {
-        if let Some(p) = path {
-            ctrl.push(flag.into());
-            ctrl.push(p.clone().into_os_string());
-        }
-    }
-    ctrl.extend(settings.ctrl_args.iter().map(OsString::from));
-    Ok((plant, ctrl))
+    (
+        with_spec(&settings.plant_args),
+        with_spec(&settings.ctrl_args),
+    )
 }
 
 /// Checks both children's argument lists with their own parsers and validators, so a bad
@@ -544,14 +558,16 @@ pub fn launch(
         .run_prefix
         .clone()
         .unwrap_or_else(ipc_types::unique_run_prefix);
-    let (plant_args, ctrl_args) = child_args(settings, &prefix)?;
-    check_child_args(&plant_args, &ctrl_args)?;
     fs::create_dir_all(&settings.out_dir)
         .map_err(io(format!("creating {}", settings.out_dir.display())))?;
     // Stale outputs of an earlier run in the same folder must not be mistaken for this one.
     for f in ["plant-report.json", "ctrl-report.json", "trajectory.csv"] {
         let _ = fs::remove_file(settings.out_dir.join(f));
     }
+    let spec_path = settings.out_dir.join(RUN_SPEC_FILE);
+    RunSpec::new(settings, &prefix)?.write(&spec_path)?;
+    let (plant_args, ctrl_args) = child_args(settings, &spec_path);
+    check_child_args(&plant_args, &ctrl_args)?;
 
     let started = Instant::now();
     let mut ctrl = Watched {

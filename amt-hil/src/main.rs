@@ -389,13 +389,7 @@ fn run(cli: &Cli) -> Result<ExitCode> {
             launch.mpc_config = cli.mpc_config.clone();
             (launch.plant_args, launch.ctrl_args) = child_flags(cli);
             // Each child layers its own documents; the launcher checked them above.
-            for set in &cli.sets {
-                let args = match set.document.as_str() {
-                    documents::PLANT | documents::PLANT_NODE => &mut launch.plant_args,
-                    _ => &mut launch.ctrl_args,
-                };
-                args.extend(["--set".to_string(), set.arg.clone()]);
-            }
+            launch.sets = cli.sets.clone();
             launch.run_timeout = cli.run_timeout_s.map(Duration::from_secs_f64);
             let shutdown = ShutdownFlag::from_signals().context("installing signal handlers")?;
             let outcome = amt_hil::launch::launch(&launch, &shutdown)?;

@@ -12,11 +12,13 @@
 //!   whether it took effect;
 //! - [`timing`]: HdrHistogram deadline accounting, miss causes and `.hlog` output;
 //! - [`safety`]: the plant's safety logic (hold, safe state, watchdog, overrun policy), pure;
+//! - [`os_path`]: paths in the run specification, exactly as the OS has them;
 //! - [`process`]: the exit-code table of all three executables and process liveness;
 //! - [`shutdown`]: the Ctrl-C / SIGTERM flag; [`alloc`]: a counting allocator for tests.
 
 pub mod alloc;
 pub mod ipc;
+pub mod os_path;
 pub mod process;
 pub mod rt;
 pub mod safety;

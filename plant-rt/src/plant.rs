@@ -58,7 +58,7 @@ pub struct PlantInputs {
 
 /// Where the plant starts: in steady state with `gear` engaged (0 = neutral) at
 /// `vehicle_speed_mps`; clutch engaged and stuck; motors at rest holding position.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct InitialCondition {
     /// Engaged gear, 0 (neutral) or 1..=5.
     pub gear: i32,

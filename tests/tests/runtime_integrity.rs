@@ -49,9 +49,9 @@ fn launch_and(
     })
 }
 
-fn pid_of(role: &str, prefix: &str) -> i32 {
-    let pids = runtime_support::find_processes(&[role, prefix]);
-    assert_eq!(pids.len(), 1, "{role} {prefix}: {pids:?}");
+fn pid_of(role: &str, run_dir: &str) -> i32 {
+    let pids = runtime_support::find_processes(&[role, run_dir]);
+    assert_eq!(pids.len(), 1, "{role} {run_dir}: {pids:?}");
     pids[0]
 }
 
@@ -99,10 +99,11 @@ fn answers_after_the_window_are_misses_and_exactly_the_delayed_ones_are_compute_
 #[test]
 fn a_killed_plant_still_gives_a_report_that_names_the_death() {
     let s = settings("plantkill", Scenario::Shift12, LaunchMode::RealTime, 4.0);
-    let prefix = s.run_prefix.clone().unwrap_or_default();
+    // The children's command line names the run by its specification's folder.
+    let run_dir = s.out_dir.display().to_string();
     let outcome = launch_and(s, ShutdownFlag::new(), move |_| {
         std::thread::sleep(Duration::from_millis(600));
-        runtime_support::signal(pid_of("plant-rt", &prefix), libc::SIGKILL);
+        runtime_support::signal(pid_of("plant-rt", &run_dir), libc::SIGKILL);
     });
     assert!(outcome.plant.died_early, "{:?}", outcome.plant);
     assert_eq!(outcome.plant.signal, Some(libc::SIGKILL));
@@ -131,10 +132,11 @@ fn a_killed_plant_still_gives_a_report_that_names_the_death() {
 #[test]
 fn a_lock_step_controller_death_reaches_the_safe_state() {
     let s = settings("lsdeath", Scenario::Ftp75, LaunchMode::LockStep, 600.0);
-    let prefix = s.run_prefix.clone().unwrap_or_default();
+    // The children's command line names the run by its specification's folder.
+    let run_dir = s.out_dir.display().to_string();
     let outcome = launch_and(s, ShutdownFlag::new(), move |_| {
         std::thread::sleep(Duration::from_millis(300));
-        runtime_support::signal(pid_of("ctrl-rt", &prefix), libc::SIGKILL);
+        runtime_support::signal(pid_of("ctrl-rt", &run_dir), libc::SIGKILL);
     });
     assert!(outcome.ctrl.died_early, "{:?}", outcome.ctrl);
     assert_eq!(outcome.exit, ExitCode::ChildDied);
@@ -160,9 +162,10 @@ fn a_lock_step_controller_death_reaches_the_safe_state() {
 #[test]
 fn a_stopped_controller_is_a_stall_with_misses_not_a_death() {
     let s = settings("sigstop", Scenario::Shift12, LaunchMode::RealTime, 4.0);
-    let prefix = s.run_prefix.clone().unwrap_or_default();
+    // The children's command line names the run by its specification's folder.
+    let run_dir = s.out_dir.display().to_string();
     let outcome = launch_and(s, ShutdownFlag::new(), move |_| {
-        let ctrl = pid_of("ctrl-rt", &prefix);
+        let ctrl = pid_of("ctrl-rt", &run_dir);
         std::thread::sleep(Duration::from_millis(200));
         runtime_support::signal(ctrl, libc::SIGSTOP);
         std::thread::sleep(Duration::from_millis(50));
@@ -636,9 +639,10 @@ fn a_controller_of_another_schema_is_refused_at_attach() {
 #[test]
 fn a_stalled_plant_is_plant_overruns_and_nobody_died() {
     let s = settings("plantstop", Scenario::Shift12, LaunchMode::RealTime, 4.0);
-    let prefix = s.run_prefix.clone().unwrap_or_default();
+    // The children's command line names the run by its specification's folder.
+    let run_dir = s.out_dir.display().to_string();
     let outcome = launch_and(s, ShutdownFlag::new(), move |_| {
-        let plant = pid_of("plant-rt", &prefix);
+        let plant = pid_of("plant-rt", &run_dir);
         std::thread::sleep(Duration::from_millis(300));
         runtime_support::signal(plant, libc::SIGSTOP);
         std::thread::sleep(Duration::from_millis(2500));
@@ -699,4 +703,85 @@ fn a_non_utf8_output_folder_is_used_as_given() {
     // Nothing went to a lossily renamed sibling.
     let entries: Vec<_> = std::fs::read_dir(&base).expect("base").collect();
     assert_eq!(entries.len(), 1);
+}
+
+/// The children are started with a typed run specification, not a list of values: the
+/// launcher's `run-spec.json` reads back as the same `RunSpec` and both children accept it;
+/// a specification with a bad field is refused by the child with the field named and the
+/// configuration exit code, and so is a run flag given beside a specification.
+#[test]
+fn the_children_get_a_typed_run_specification() {
+    use amt_hil::launch::{RUN_SPEC_FILE, RunSpec};
+
+    let bins = runtime_support::bin_dir();
+    let dir = runtime_support::out_dir("run-spec");
+    let mut settings = LaunchSettings::new(
+        RunSettings::new(Scenario::Shift12, ControllerKind::Mpc),
+        LaunchMode::LockStep,
+        dir.clone(),
+    );
+    settings.sets = vec![
+        "mpc.mpc.horizon_steps=12".parse().expect("set"),
+        "plant.clutch.spring_n_per_m=2e5".parse().expect("set"),
+    ];
+    let spec = RunSpec::new(&settings, "spec-test").expect("spec");
+    assert_eq!(spec.plant.sets, ["plant.clutch.spring_n_per_m=2e5"]);
+    assert_eq!(
+        spec.ctrl.sets,
+        [
+            "ctrl-rt.wait.strategy=busy-poll",
+            "mpc.mpc.horizon_steps=12"
+        ]
+    );
+    let path = dir.join(RUN_SPEC_FILE);
+    spec.write(&path).expect("write");
+    let text = std::fs::read_to_string(&path).expect("read");
+    let back: RunSpec = serde_json::from_str(&text).expect("parse");
+    assert_eq!(back, spec);
+    let spec_arg = path.display().to_string();
+    plant_rt::node::cli::check_args(["plant-rt", "--spec", spec_arg.as_str()])
+        .expect("the plant accepts the specification");
+    ctrl_rt::node::cli::check_args(["ctrl-rt", "--spec", spec_arg.as_str()])
+        .expect("the controller accepts the specification");
+
+    let mut bad: serde_json::Value = serde_json::from_str(&text).expect("json");
+    bad["plant"]["rate_hz"] = "fast".into();
+    bad["ctrl"]["controller"] = "fuzzy".into();
+    let bad_path = dir.join("bad-spec.json");
+    std::fs::write(&bad_path, bad.to_string()).expect("write");
+    let child = |program: &str, args: Vec<String>| {
+        let exe = bins.join(program);
+        with_watchdog(program, Duration::from_secs(60), move || {
+            Command::new(exe)
+                .args(args)
+                .stdin(Stdio::null())
+                .output()
+                .expect("running the child")
+        })
+    };
+    let bad_arg = bad_path.display().to_string();
+    for (program, needle) in [("plant-rt", "rate_hz"), ("ctrl-rt", "fuzzy")] {
+        let output = child(program, vec!["--spec".into(), bad_arg.clone()]);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(
+            output.status.code(),
+            Some(ExitCode::Config.code()),
+            "{program}: {stderr}"
+        );
+        assert!(
+            stderr.contains(needle),
+            "{program}: {needle} not named in {stderr}"
+        );
+    }
+    let output = child(
+        "plant-rt",
+        vec![
+            "--spec".into(),
+            spec_arg.clone(),
+            "--run-prefix".into(),
+            "other".into(),
+        ],
+    );
+    assert_eq!(output.status.code(), Some(ExitCode::Config.code()));
+    assert!(String::from_utf8_lossy(&output.stderr).contains("--run-prefix"));
 }

@@ -17,7 +17,7 @@ use tests::with_watchdog;
 const MAX_MISSES: u64 = 5;
 
 fn sigkill(pid: i32) {
-    // SAFETY: kill(2) on a pid found by its unique run prefix.
+    // SAFETY: kill(2) on a pid found by its unique run folder.
     let rc = unsafe { libc::kill(pid, libc::SIGKILL) };
     assert_eq!(rc, 0, "kill {pid}");
 }
@@ -54,7 +54,9 @@ fn sigkill_of_the_controller_mid_shift_puts_the_plant_in_its_safe_state() {
     settings.controller_death_grace = Duration::from_millis(1500);
     let launcher = std::thread::spawn(move || launch(&settings, &ShutdownFlag::new()));
 
-    let ctrl = wait_for_process(&["ctrl-rt", &prefix], Duration::from_secs(60));
+    // The children's command line names the run by its specification's folder.
+    let run_dir = out.display().to_string();
+    let ctrl = wait_for_process(&["ctrl-rt", &run_dir], Duration::from_secs(60));
     // Kill only once the run is under way: the plant says so when the controller has
     // attached (so the controller is past its start-up, not killed half-way through
     // creating its ports). The forced 1->2 shift starts at t = 0 and takes ~0.9 s: kill it

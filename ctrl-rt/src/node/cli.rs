@@ -20,6 +20,7 @@ use hil_rt::ShutdownFlag;
 use hil_rt::ipc::IpcError;
 use hil_rt::process::ExitCode;
 
+use super::spec::{BudgetClock, CtrlSpec, SpecError};
 use super::{
     CtrlNode, CtrlNodeError, DEFAULT_NODE_TOML, DelaySpec, NodeConfig, NodeConfigError,
     WaitStrategy,
@@ -78,6 +79,9 @@ pub enum CliError {
     /// The report could not be serialized.
     #[error("report: {0}")]
     Json(#[from] serde_json::Error),
+    /// The run specification could not be read.
+    #[error("run specification: {0}")]
+    Spec(#[from] SpecError),
 }
 
 impl CliError {
@@ -92,6 +96,7 @@ impl CliError {
             | CliError::Ctrl(_)
             | CliError::MpcConfig(_)
             | CliError::Layer(_)
+            | CliError::Spec(_)
             | CliError::Controller(_)
             | CliError::Node(CtrlNodeError::Config(_) | CtrlNodeError::Prefix(_)) => {
                 ExitCode::Config
@@ -113,17 +118,6 @@ enum ControllerArg {
     Mpc,
 }
 
-/// Which clock measures the MPC solve against its time budget.
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum BudgetClockArg {
-    /// The run's simulated time (each state's `sim_time_s`): it stands still during a
-    /// solve, so no budget fallbacks (lock-step runs stay bit-reproducible).
-    #[value(alias = "frozen")]
-    Simulated,
-    /// CLOCK_MONOTONIC: a late solve falls back (real-time runs).
-    Monotonic,
-}
-
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum WaitArg {
     Event,
@@ -134,9 +128,17 @@ enum WaitArg {
 #[derive(Debug, Parser)]
 #[command(name = "ctrl-rt", version, about)]
 pub struct Cli {
+    /// The run specification (`run-spec.json`, section `ctrl`) the launcher writes: the run
+    /// prefix, output folder, controller, TCU mode, budget clock, files and overrides,
+    /// typed, in place of the flags that give them. Node-configuration flags still apply.
+    #[arg(long, conflicts_with_all = [
+        "run_prefix", "out", "controller", "tcu_mode", "mpc_budget_clock", "config",
+        "ctrl_config", "mpc_config",
+    ])]
+    spec: Option<PathBuf>,
     /// iceoryx2 run prefix shared with plant-rt.
-    #[arg(long)]
-    run_prefix: String,
+    #[arg(long, required_unless_present_any = ["spec", "print_default_config"])]
+    run_prefix: Option<String>,
     /// Actuator controller.
     #[arg(long, value_enum, default_value_t = ControllerArg::Pid)]
     controller: ControllerArg,
@@ -159,11 +161,11 @@ pub struct Cli {
     sets: Vec<SetOverride>,
     /// Clock for the MPC's solve-time budget: `simulated` (lock-step: the states' simulated
     /// time, no budget fallbacks, runs stay bit-reproducible) or `monotonic` (real-time).
-    #[arg(long, value_enum, default_value_t = BudgetClockArg::Monotonic)]
-    mpc_budget_clock: BudgetClockArg,
+    #[arg(long, value_enum, default_value_t = BudgetClock::Monotonic)]
+    mpc_budget_clock: BudgetClock,
     /// Output folder for ctrl-report.json and ctrl-*.hlog.
-    #[arg(long)]
-    out: PathBuf,
+    #[arg(long, required_unless_present_any = ["spec", "print_default_config"])]
+    out: Option<PathBuf>,
     /// Print the default node configuration and exit.
     #[arg(long)]
     print_default_config: bool,
@@ -262,20 +264,22 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
         config,
         tcu,
         run_clock,
+        run_prefix,
+        out,
     } = prepare(cli)?;
-    fs::create_dir_all(&cli.out).map_err(|source| CliError::Write {
-        path: cli.out.clone(),
+    fs::create_dir_all(&out).map_err(|source| CliError::Write {
+        path: out.clone(),
         source,
     })?;
     let shutdown = ShutdownFlag::from_signals()?;
-    let mut node = CtrlNode::new(config, &cli.run_prefix, tcu, shutdown)?;
+    let mut node = CtrlNode::new(config, &run_prefix, tcu, shutdown)?;
     if let Some(clock) = run_clock {
         node = node.drive_run_clock(clock);
     }
     node.start()?;
     let end = node.run()?;
-    let report = node.finish(end, Some(&cli.out))?;
-    let path = cli.out.join("ctrl-report.json");
+    let report = node.finish(end, Some(&out))?;
+    let path = out.join("ctrl-report.json");
     fs::write(&path, serde_json::to_string_pretty(&report)? + "\n").map_err(|source| {
         CliError::Write {
             path: path.clone(),
@@ -297,16 +301,47 @@ struct Prepared {
     tcu: Tcu<Box<dyn Controller>>,
     /// The MPC budget's simulated clock, for the node to drive (lock-step).
     run_clock: Option<ManualClock>,
+    run_prefix: String,
+    out: PathBuf,
+}
+
+/// What to run, from the run specification (`--spec`) or from the flags that give it.
+fn run_spec(cli: &Cli) -> Result<CtrlSpec, CliError> {
+    let Some(path) = &cli.spec else {
+        return Ok(CtrlSpec {
+            run_prefix: cli.run_prefix.clone().unwrap_or_default(),
+            out: cli.out.clone().unwrap_or_default(),
+            controller: match cli.controller {
+                ControllerArg::Pid => ControllerKind::Pid,
+                ControllerArg::Mpc => ControllerKind::Mpc,
+            },
+            tcu_mode: cli.tcu_mode.clone(),
+            budget_clock: cli.mpc_budget_clock,
+            node_config: cli.config.clone(),
+            ctrl_config: cli.ctrl_config.clone(),
+            mpc_config: cli.mpc_config.clone(),
+            sets: Vec::new(),
+        });
+    };
+    Ok(CtrlSpec::read(path)?)
 }
 
 /// Reads and checks the run prefix, the node configuration with its overrides, the
 /// calibration, the MPC settings and the TCU mode, and builds the TCU: everything that can
 /// be wrong before a port is opened.
 fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
-    ipc_types::ServiceNames::new(&cli.run_prefix)
+    let spec = run_spec(cli)?;
+    // The specification's overrides first, so a flag's `--set` wins.
+    let mut sets = spec
+        .sets
+        .iter()
+        .map(|s| s.parse::<SetOverride>())
+        .collect::<Result<Vec<_>, _>>()?;
+    sets.extend(cli.sets.iter().cloned());
+    ipc_types::ServiceNames::new(&spec.run_prefix)
         .map_err(|e| CliError::Usage(format!("--run-prefix: {e}")))?;
     check_documents(
-        &cli.sets,
+        &sets,
         &[documents::CTRL, documents::MPC, documents::CTRL_NODE],
     )?;
     let read_opt = |path: &Option<PathBuf>| -> Result<Option<String>, CliError> {
@@ -315,8 +350,8 @@ fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
     let text = layered(
         documents::CTRL_NODE,
         DEFAULT_NODE_TOML,
-        read_opt(&cli.config)?.as_deref(),
-        &cli.sets,
+        read_opt(&spec.node_config)?.as_deref(),
+        &sets,
     )?;
     let mut config = NodeConfig::from_toml_str(&text)?;
     if let Some(w) = cli.wait {
@@ -347,32 +382,30 @@ fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
     let ctrl = CtrlConfig::from_toml_str(&layered(
         documents::CTRL,
         DEFAULT_CTRL_TOML,
-        read_opt(&cli.ctrl_config)?.as_deref(),
-        &cli.sets,
+        read_opt(&spec.ctrl_config)?.as_deref(),
+        &sets,
     )?)?;
     let mpc = MpcConfig::from_toml_str(&layered(
         documents::MPC,
         DEFAULT_MPC_TOML,
-        read_opt(&cli.mpc_config)?.as_deref(),
-        &cli.sets,
+        read_opt(&spec.mpc_config)?.as_deref(),
+        &sets,
     )?)?;
-    let kind = match cli.controller {
-        ControllerArg::Pid => ControllerKind::Pid,
-        ControllerArg::Mpc => ControllerKind::Mpc,
-    };
-    let (budget_clock, run_clock): (Box<dyn Clock>, _) = match cli.mpc_budget_clock {
-        BudgetClockArg::Simulated => {
+    let (budget_clock, run_clock): (Box<dyn Clock>, _) = match spec.budget_clock {
+        BudgetClock::Simulated => {
             let clock = ManualClock::default();
             (Box::new(clock.clone()), Some(clock))
         }
-        BudgetClockArg::Monotonic => (Box::new(MonotonicClock), None),
+        BudgetClock::Monotonic => (Box::new(MonotonicClock), None),
     };
-    let controller = build_controller(kind, &ctrl, &mpc, budget_clock)?;
-    let tcu = Tcu::new(&ctrl, parse_mode(&cli.tcu_mode)?, controller)?;
+    let controller = build_controller(spec.controller, &ctrl, &mpc, budget_clock)?;
+    let tcu = Tcu::new(&ctrl, parse_mode(&spec.tcu_mode)?, controller)?;
     Ok(Prepared {
         config,
         tcu,
         run_clock,
+        run_prefix: spec.run_prefix,
+        out: spec.out,
     })
 }
 

@@ -24,8 +24,10 @@ pub mod config;
 pub mod rehearsal;
 pub mod report;
 pub mod run;
+pub mod spec;
 
 pub use config::{DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, RehearsalSection, WaitStrategy};
 pub use rehearsal::{DelaySpec, DelaySpecError};
 pub use report::{CtrlReport, PlantWatchReport, SafeStateReport};
 pub use run::{BUSY_POLL_YIELD_EVERY, CtrlEnd, CtrlNode, CtrlNodeError, PlantWatchStats};
+pub use spec::{BudgetClock, CtrlSpec, SpecError};

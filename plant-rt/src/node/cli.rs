@@ -14,6 +14,7 @@ use hil_rt::process::ExitCode;
 use hil_rt::safety::OverrunPolicy;
 
 use super::config::ticks_for;
+use super::spec::{PlantSpec, SpecError};
 use super::{
     CommandWait, DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, NodeError, PlantEnd, PlantNode,
     PlantRunSpec, RunMode,
@@ -57,6 +58,9 @@ pub enum CliError {
     /// The report could not be serialized.
     #[error("report: {0}")]
     Json(#[from] serde_json::Error),
+    /// The run specification could not be read.
+    #[error("run specification: {0}")]
+    Spec(#[from] SpecError),
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> CliError + '_ {
@@ -94,6 +98,7 @@ impl CliError {
             | CliError::NodeConfig(_)
             | CliError::Params(_)
             | CliError::Layer(_)
+            | CliError::Spec(_)
             | CliError::Trace(_)
             | CliError::Node(NodeError::Config(_) | NodeError::Plant(_) | NodeError::Prefix(_)) => {
                 ExitCode::Config
@@ -110,9 +115,17 @@ impl CliError {
 #[derive(Debug, Parser)]
 #[command(name = "plant-rt", version, about)]
 pub struct Cli {
+    /// The run specification (`run-spec.json`, section `plant`) the launcher writes: the run
+    /// prefix, output folder, start, trace, duration, rates, files and overrides, typed, in
+    /// place of the flags that give them. Node-configuration flags still apply on top.
+    #[arg(long, conflicts_with_all = [
+        "run_prefix", "out", "initial_gear", "initial_speed_mps", "trace", "duration_s",
+        "config", "plant_config",
+    ])]
+    spec: Option<PathBuf>,
     /// iceoryx2 run prefix shared with ctrl-rt (1-48 chars of A-Z a-z 0-9 _ - .).
-    #[arg(long)]
-    run_prefix: String,
+    #[arg(long, required_unless_present_any = ["spec", "print_default_config"])]
+    run_prefix: Option<String>,
     /// Node configuration (TOML) [default: embedded, see --print-default-config].
     #[arg(long)]
     config: Option<PathBuf>,
@@ -137,8 +150,8 @@ pub struct Cli {
     #[arg(long)]
     duration_s: Option<f64>,
     /// Output folder for trajectory.csv, plant-report.json and plant-*.hlog.
-    #[arg(long)]
-    out: PathBuf,
+    #[arg(long, required_unless_present_any = ["spec", "print_default_config"])]
+    out: Option<PathBuf>,
     /// Hash the trajectory but do not write trajectory.csv.
     #[arg(long)]
     no_csv: bool,
@@ -229,13 +242,14 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
         config,
         params,
         spec,
+        out,
     } = prepare(cli)?;
     let ticks = spec.ticks;
-    fs::create_dir_all(&cli.out).map_err(io_err(&cli.out))?;
+    fs::create_dir_all(&out).map_err(io_err(&out))?;
     let sink: Box<dyn Write + Send> = if cli.no_csv {
         Box::new(std::io::sink())
     } else {
-        let path = cli.out.join("trajectory.csv");
+        let path = out.join("trajectory.csv");
         let file = File::create(&path).map_err(io_err(&path))?;
         Box::new(BufWriter::with_capacity(1 << 20, file))
     };
@@ -249,8 +263,8 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
         mode.name()
     );
     let outcome = node.run()?;
-    let report = node.finish(outcome, Some(&cli.out))?;
-    let path = cli.out.join("plant-report.json");
+    let report = node.finish(outcome, Some(&out))?;
+    let path = out.join("plant-report.json");
     let json = serde_json::to_string_pretty(&report)?;
     fs::write(&path, json + "\n").map_err(io_err(&path))?;
     eprint!("{}", report.deadline.table());
@@ -270,12 +284,15 @@ struct Prepared {
     config: NodeConfig,
     params: PlantParams,
     spec: PlantRunSpec,
+    /// The output folder.
+    out: PathBuf,
 }
 
 /// Reads and checks the configuration, the plant parameters, the trace and the run length:
 /// everything that can be wrong before a port is opened.
 fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
-    check_documents(&cli.sets, &[documents::PLANT, documents::PLANT_NODE])?;
+    let run = RunArgs::of(cli)?;
+    check_documents(&run.sets, &[documents::PLANT, documents::PLANT_NODE])?;
     let read = |path: &Option<PathBuf>| -> Result<Option<String>, CliError> {
         path.as_ref()
             .map(|p| fs::read_to_string(p).map_err(io_err(p)))
@@ -284,21 +301,22 @@ fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
     let text = layered(
         documents::PLANT_NODE,
         DEFAULT_NODE_TOML,
-        read(&cli.config)?.as_deref(),
-        &cli.sets,
+        read(&run.node_config)?.as_deref(),
+        &run.sets,
     )?;
     let mut config = NodeConfig::from_toml_str(&text)?;
+    run.apply_to(&mut config);
     apply_overrides(cli, &mut config);
     config.validate()?;
     let text = layered(
         documents::PLANT,
         DEFAULT_PLANT_TOML,
-        read(&cli.plant_config)?.as_deref(),
-        &cli.sets,
+        read(&run.plant_config)?.as_deref(),
+        &run.sets,
     )?;
     let params = PlantParams::from_toml_str(&text)?;
-    let trace = SpeedTrace::from_arg(&cli.trace)?;
-    let duration_s = match (cli.duration_s, &trace) {
+    let trace = SpeedTrace::from_arg(&run.trace)?;
+    let duration_s = match (run.duration_s, &trace) {
         (Some(d), _) => d,
         (None, SpeedTrace::Constant(_)) => {
             return Err(CliError::Usage(
@@ -309,13 +327,10 @@ fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
     };
     let ticks = ticks_for(duration_s, config.run.rate_hz, "--duration-s")?;
     let spec = PlantRunSpec {
-        initial: InitialCondition {
-            gear: cli.initial_gear,
-            vehicle_speed_mps: cli.initial_speed_mps,
-        },
+        initial: run.initial,
         trace,
         ticks,
-        run_prefix: cli.run_prefix.clone(),
+        run_prefix: run.run_prefix,
     };
     // Builds the model once (initial condition and parameters checked together) and checks
     // that the integrator is stable at this rate, without opening any port.
@@ -330,7 +345,72 @@ fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
         config,
         params,
         spec,
+        out: run.out,
     })
+}
+
+/// What to run, from the run specification (`--spec`) or from the flags that give it.
+struct RunArgs {
+    run_prefix: String,
+    out: PathBuf,
+    initial: InitialCondition,
+    trace: String,
+    duration_s: Option<f64>,
+    node_config: Option<PathBuf>,
+    plant_config: Option<PathBuf>,
+    sets: Vec<SetOverride>,
+    /// The specification's run settings (mode, rates, logging), applied to the node
+    /// configuration before the flags.
+    spec: Option<PlantSpec>,
+}
+
+impl RunArgs {
+    fn of(cli: &Cli) -> Result<Self, CliError> {
+        let Some(path) = &cli.spec else {
+            return Ok(Self {
+                run_prefix: cli.run_prefix.clone().unwrap_or_default(),
+                out: cli.out.clone().unwrap_or_default(),
+                initial: InitialCondition {
+                    gear: cli.initial_gear,
+                    vehicle_speed_mps: cli.initial_speed_mps,
+                },
+                trace: cli.trace.clone(),
+                duration_s: cli.duration_s,
+                node_config: cli.config.clone(),
+                plant_config: cli.plant_config.clone(),
+                sets: cli.sets.clone(),
+                spec: None,
+            });
+        };
+        let spec = PlantSpec::read(path)?;
+        // The specification's overrides first, so a flag's `--set` wins.
+        let mut sets = spec
+            .sets
+            .iter()
+            .map(|s| s.parse::<SetOverride>())
+            .collect::<Result<Vec<_>, _>>()?;
+        sets.extend(cli.sets.iter().cloned());
+        Ok(Self {
+            run_prefix: spec.run_prefix.clone(),
+            out: spec.out.clone(),
+            initial: spec.initial,
+            trace: spec.trace.clone(),
+            duration_s: Some(spec.duration_s),
+            node_config: spec.node_config.clone(),
+            plant_config: spec.plant_config.clone(),
+            sets,
+            spec: Some(spec),
+        })
+    }
+
+    fn apply_to(&self, config: &mut NodeConfig) {
+        if let Some(spec) = &self.spec {
+            config.run.mode = spec.mode;
+            config.run.rate_hz = spec.rate_hz;
+            config.run.controller_divisor = spec.controller_divisor;
+            config.run.log_every_ticks = spec.log_every_ticks;
+        }
+    }
 }
 
 /// Checks a plant-rt argument list (program name first) the way [`run`] would, without

@@ -104,7 +104,7 @@ pub fn ticks_for(duration_s: f64, rate_hz: f64, key: &'static str) -> Result<u64
 use amt_core::config::{fraction, parse_node_config, positive};
 
 /// Lock-step or real-time.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum RunMode {
     /// Publish, wait for the answer, step: deterministic, as fast as possible.

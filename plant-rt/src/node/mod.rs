@@ -22,8 +22,10 @@
 pub mod cli;
 pub mod config;
 pub mod run;
+pub mod spec;
 
 pub use config::{CommandWait, DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, RunMode};
 pub use run::{
     NodeError, OverrunReport, PlantEnd, PlantNode, PlantReport, PlantRunSpec, TickOutcome,
 };
+pub use spec::{PlantSpec, SpecError};

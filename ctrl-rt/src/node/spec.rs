@@ -1,0 +1,97 @@
+//! The controller's part of the run specification the launcher writes (`run-spec.json`,
+//! section `ctrl`): what to run, typed, instead of a list of command-line strings.
+//!
+//! `ctrl-rt --spec <file>` reads it; flags given beside it still override the node
+//! configuration (the launcher passes the user's real-time flags that way).
+
+use std::path::{Path, PathBuf};
+
+use amt_core::ControllerKind;
+use serde::{Deserialize, Serialize};
+
+/// Which clock measures the MPC's solve time against its budget (`--mpc-budget-clock`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum BudgetClock {
+    /// The run's simulated time (each state's `sim_time_s`): it stands still during a
+    /// solve, so no budget fallbacks (lock-step runs stay bit-reproducible).
+    #[value(alias = "frozen")]
+    Simulated,
+    /// CLOCK_MONOTONIC: a late solve falls back (real-time runs).
+    Monotonic,
+}
+
+/// What the controller process runs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CtrlSpec {
+    /// iceoryx2 run prefix shared with the plant.
+    pub run_prefix: String,
+    /// Output folder (report, `.hlog`s).
+    #[serde(with = "hil_rt::os_path")]
+    pub out: PathBuf,
+    /// The actuator controller.
+    pub controller: ControllerKind,
+    /// TCU mode: `schedule` or `forced-shift:<gear>`.
+    pub tcu_mode: String,
+    /// The clock of the MPC's time budget.
+    pub budget_clock: BudgetClock,
+    /// The node configuration file, if any (it holds only what it changes).
+    #[serde(with = "hil_rt::os_path::option")]
+    pub node_config: Option<PathBuf>,
+    /// The TCU calibration file, if any.
+    #[serde(with = "hil_rt::os_path::option")]
+    pub ctrl_config: Option<PathBuf>,
+    /// The MPC settings file, if any.
+    #[serde(with = "hil_rt::os_path::option")]
+    pub mpc_config: Option<PathBuf>,
+    /// `--set` overrides of the controller's documents (`ctrl.*`, `mpc.*`, `ctrl-rt.*`).
+    pub sets: Vec<String>,
+}
+
+/// `run-spec.json` as the controller reads it: its own section (the plant's is ignored).
+#[derive(Deserialize)]
+struct CtrlSection {
+    ctrl: CtrlSpec,
+}
+
+/// Why a run specification could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum SpecError {
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The file is not a run specification with a valid `ctrl` section.
+    #[error("{path}: {field}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The field, dotted (`plant.rate_hz`).
+        field: String,
+        /// What is wrong with it.
+        message: String,
+    },
+}
+
+impl CtrlSpec {
+    /// Reads the `ctrl` section of a run specification.
+    pub fn read(path: &Path) -> Result<Self, SpecError> {
+        let text = std::fs::read_to_string(path).map_err(|source| SpecError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let mut json = serde_json::Deserializer::from_str(&text);
+        serde_path_to_error::deserialize::<_, CtrlSection>(&mut json)
+            .map(|s| s.ctrl)
+            .map_err(|e| SpecError::Parse {
+                path: path.to_path_buf(),
+                field: e.path().to_string(),
+                message: e.into_inner().to_string(),
+            })
+    }
+}

@@ -1,0 +1,93 @@
+//! The plant's part of the run specification the launcher writes (`run-spec.json`,
+//! section `plant`): what to run, typed, instead of a list of command-line strings.
+//!
+//! `plant-rt --spec <file>` reads it and resolves it into a [`super::PlantRunSpec`] (ticks
+//! counted, trace loaded); flags given beside it still override the node configuration
+//! (the launcher passes the user's real-time flags that way).
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::config::RunMode;
+use crate::InitialCondition;
+
+/// What the plant process runs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantSpec {
+    /// iceoryx2 run prefix shared with the controller.
+    pub run_prefix: String,
+    /// Output folder (trajectory, report, `.hlog`s).
+    #[serde(with = "hil_rt::os_path")]
+    pub out: PathBuf,
+    /// Lock-step or real-time (`run.mode`).
+    pub mode: RunMode,
+    /// Plant tick rate, Hz (`run.rate_hz`).
+    pub rate_hz: f64,
+    /// Controller rate = plant rate / this (`run.controller_divisor`).
+    pub controller_divisor: u32,
+    /// Log a row every this many ticks (`run.log_every_ticks`).
+    pub log_every_ticks: u32,
+    /// Where the plant starts.
+    pub initial: InitialCondition,
+    /// The driver's target: `ftp75` or `constant:<m/s>`.
+    pub trace: String,
+    /// Simulated duration, s.
+    pub duration_s: f64,
+    /// The node configuration file, if any (it holds only what it changes).
+    #[serde(with = "hil_rt::os_path::option")]
+    pub node_config: Option<PathBuf>,
+    /// The plant parameter file, if any.
+    #[serde(with = "hil_rt::os_path::option")]
+    pub plant_config: Option<PathBuf>,
+    /// `--set` overrides of the plant's documents (`plant.*`, `plant-rt.*`).
+    pub sets: Vec<String>,
+}
+
+/// `run-spec.json` as the plant reads it: its own section (the controller's is ignored).
+#[derive(Deserialize)]
+struct PlantSection {
+    plant: PlantSpec,
+}
+
+/// Why a run specification could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum SpecError {
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The file is not a run specification with a valid `plant` section.
+    #[error("{path}: {field}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The field, dotted (`plant.rate_hz`).
+        field: String,
+        /// What is wrong with it.
+        message: String,
+    },
+}
+
+impl PlantSpec {
+    /// Reads the `plant` section of a run specification.
+    pub fn read(path: &Path) -> Result<Self, SpecError> {
+        let text = std::fs::read_to_string(path).map_err(|source| SpecError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let mut json = serde_json::Deserializer::from_str(&text);
+        serde_path_to_error::deserialize::<_, PlantSection>(&mut json)
+            .map(|s| s.plant)
+            .map_err(|e| SpecError::Parse {
+                path: path.to_path_buf(),
+                field: e.path().to_string(),
+                message: e.into_inner().to_string(),
+            })
+    }
+}
