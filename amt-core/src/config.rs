@@ -1,63 +1,126 @@
-//! What every configuration loader shares: the node-configuration error type (naming the
-//! key), range checks, the key at a parser error's position and the rewording of serde's
-//! messages.
+//! What every configuration loader shares: the one error type (naming the dotted key),
+//! the one parser ([`parse_document`]), the range checks, and the layering of a user's file
+//! and `--set` overrides on the embedded defaults ([`layered`], [`load_document`]).
+
+use std::fmt::Display;
 
 use serde::de::DeserializeOwned;
 
-/// Errors of a process's node configuration.
-#[derive(Debug, thiserror::Error)]
-pub enum NodeConfigError {
-    /// Not valid TOML, a missing key or an unknown key (the message names the process and
-    /// the key).
-    #[error("{0}")]
-    Parse(String),
-    /// A value out of range.
+/// The key named when a parser error cannot be located in the document.
+pub const UNLOCATED: &str = "<document>";
+
+/// A configuration value that could not be read or is not acceptable. Every error names
+/// the dotted key (`clutch.spring_n_per_m`, `lookup.gears[4].gear`), so that the message
+/// reads `key: what is wrong`.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum ConfigError {
+    /// Not valid TOML, or not the document's schema: a missing, unknown or duplicate key, a
+    /// value of the wrong type.
+    #[error("{key}: {message}")]
+    Parse {
+        /// The dotted key, as far as the parser located it ([`UNLOCATED`] when it could
+        /// not).
+        key: String,
+        /// What the parser said (serde's integer-range messages reworded).
+        message: String,
+    },
+    /// A value that parsed but is out of range or inconsistent with another.
     #[error("{key}: {reason}")]
     Invalid {
-        /// Dotted key.
-        key: &'static str,
-        /// What is wrong.
+        /// The dotted key.
+        key: String,
+        /// What the value must satisfy.
         reason: String,
     },
 }
 
-/// Parses a node configuration of process `node` (`"plant"`, `"ctrl"`); unknown keys are
-/// rejected by the target type's `deny_unknown_fields`.
-pub fn parse_node_config<T: DeserializeOwned>(
-    node: &str,
-    text: &str,
-) -> Result<T, NodeConfigError> {
-    toml::from_str(text).map_err(|e| NodeConfigError::Parse(format!("{node} node config: {e}")))
-}
+impl ConfigError {
+    /// A [`ConfigError::Invalid`] for `key`.
+    pub fn invalid(key: impl Into<String>, reason: impl Into<String>) -> Self {
+        Self::Invalid {
+            key: key.into(),
+            reason: reason.into(),
+        }
+    }
 
-/// `v` must be finite and > 0.
-pub fn positive(key: &'static str, v: f64) -> Result<(), NodeConfigError> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(NodeConfigError::Invalid {
-            key,
-            reason: format!("must be > 0, got {v}"),
-        })
+    /// A [`ConfigError::Parse`] for `key`.
+    pub fn parse(key: impl Into<String>, message: impl Into<String>) -> Self {
+        Self::Parse {
+            key: key.into(),
+            message: message.into(),
+        }
+    }
+
+    /// The dotted key the error names.
+    pub fn key(&self) -> &str {
+        match self {
+            Self::Parse { key, .. } | Self::Invalid { key, .. } => key,
+        }
+    }
+
+    /// This error as found in configuration `document` (one of [`documents`]).
+    pub fn in_document(self, document: &'static str) -> DocumentError {
+        DocumentError {
+            document,
+            error: self,
+        }
     }
 }
 
-/// `v` must lie in (0, 1].
-pub fn fraction(key: &'static str, v: f64) -> Result<(), NodeConfigError> {
-    if v.is_finite() && v > 0.0 && v <= 1.0 {
-        Ok(())
-    } else {
-        Err(NodeConfigError::Invalid {
-            key,
-            reason: format!("must be in (0, 1], got {v}"),
-        })
+/// A [`ConfigError`] with the document it was found in: `plant: clutch.spring_n_per_m:
+/// must be in [1000, 1e8], got -1`. What a command line reports for any configuration
+/// problem.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{document}: {error}")]
+pub struct DocumentError {
+    /// The document, one of [`documents`].
+    pub document: &'static str,
+    /// What is wrong, by key. Not the error's `source`: the message already carries it, and
+    /// a chain printed with its sources would say it twice.
+    pub error: ConfigError,
+}
+
+/// Parses a configuration document into `T` (every loader's one parser): unknown keys are
+/// rejected by the target type's `deny_unknown_fields`, and every error names the dotted
+/// key. Syntax errors and duplicate keys (the parser reports only their position) are
+/// located by the key at that position; schema errors carry their path, completed with the
+/// field's name for a missing field (serde reports it at the parent table).
+pub fn parse_document<T: DeserializeOwned>(text: &str) -> Result<T, ConfigError> {
+    let deserializer = toml::de::Deserializer::parse(text).map_err(|e| syntax_error(text, &e))?;
+    serde_path_to_error::deserialize(deserializer).map_err(|e| {
+        let path = e.path().to_string();
+        let message = e.into_inner().message().to_owned();
+        ConfigError::parse(full_key(&path, &message), explain_serde_message(&message))
+    })
+}
+
+/// A TOML syntax error (or duplicate key) of `text`, named by the key at its position.
+fn syntax_error(text: &str, e: &toml::de::Error) -> ConfigError {
+    let key = e
+        .span()
+        .and_then(|span| key_at(text, span.start))
+        .unwrap_or_else(|| UNLOCATED.to_owned());
+    ConfigError::parse(key, e.message())
+}
+
+/// The dotted key of a deserialization error: serde reports a missing field at its parent
+/// table, so the field name is taken from the message (`missing field `x``).
+fn full_key(path: &str, message: &str) -> String {
+    let parent = (!path.is_empty() && path != ".").then_some(path);
+    let missing = message
+        .strip_prefix("missing field `")
+        .and_then(|rest| rest.split('`').next());
+    match (parent, missing) {
+        (Some(parent), Some(field)) => format!("{parent}.{field}"),
+        (None, Some(field)) => field.to_owned(),
+        (Some(parent), None) => parent.to_owned(),
+        (None, None) => UNLOCATED.to_owned(),
     }
 }
 
 /// Rewords serde's integer-range messages (`invalid value: integer `-1`, expected usize`)
-/// into what is wrong with the value; other messages pass through. Shared by every config
-/// loader (plant parameters, controller calibration, MPC settings).
-pub fn explain_serde_message(message: &str) -> String {
+/// into what is wrong with the value; other messages pass through.
+fn explain_serde_message(message: &str) -> String {
     let max = |ty: &str| match ty {
         "u8" => Some(u64::from(u8::MAX)),
         "u16" => Some(u64::from(u16::MAX)),
@@ -78,11 +141,110 @@ pub fn explain_serde_message(message: &str) -> String {
     message.to_owned()
 }
 
+/// Short form of a bound or value in a message: plain for 1e-3..1e6, else scientific
+/// (`1e10`), so a range reads `[1000, 1e8]`.
+fn num(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() || (1e-3..1e6).contains(&v.abs()) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
+/// `Ok` when `ok`, else an [`ConfigError::Invalid`] for `key` saying `must be <rule>, got
+/// <v>`.
+fn require(key: &str, ok: bool, rule: &str, v: f64) -> Result<(), ConfigError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ConfigError::invalid(
+            key,
+            format!("must be {rule}, got {}", num(v)),
+        ))
+    }
+}
+
+/// `v` must be a finite number.
+pub fn finite(key: &str, v: f64) -> Result<(), ConfigError> {
+    require(key, v.is_finite(), "finite", v)
+}
+
+/// `v` must be finite and > 0.
+pub fn positive(key: &str, v: f64) -> Result<(), ConfigError> {
+    require(key, v.is_finite() && v > 0.0, "> 0", v)
+}
+
+/// `v` must be finite and >= 0.
+pub fn non_negative(key: &str, v: f64) -> Result<(), ConfigError> {
+    require(key, v.is_finite() && v >= 0.0, ">= 0", v)
+}
+
+/// `v` must lie in (0, 1].
+pub fn fraction(key: &str, v: f64) -> Result<(), ConfigError> {
+    require(key, v.is_finite() && v > 0.0 && v <= 1.0, "in (0, 1]", v)
+}
+
+/// `v` must be a number in `[lo, hi]` (inclusive; NaN and infinities are outside every
+/// finite range).
+pub fn in_range(key: &str, v: f64, (lo, hi): (f64, f64)) -> Result<(), ConfigError> {
+    let rule = format!("in [{}, {}]", num(lo), num(hi));
+    require(key, (lo..=hi).contains(&v), &rule, v)
+}
+
+/// Whole number `v` must lie in `[lo, hi]` (counts, sizes, iteration caps).
+pub fn whole_in_range<T: PartialOrd + Display + Copy>(
+    key: &str,
+    v: T,
+    (lo, hi): (T, T),
+) -> Result<(), ConfigError> {
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(ConfigError::invalid(
+            key,
+            format!("must be in [{lo}, {hi}], got {v}"),
+        ))
+    }
+}
+
+/// A `SCHED_FIFO` priority setting: 0 (normal scheduling) or 1..=99.
+pub fn fifo_priority(key: &str, v: i32) -> Result<(), ConfigError> {
+    if (0..=99).contains(&v) {
+        Ok(())
+    } else {
+        Err(ConfigError::invalid(
+            key,
+            format!("must be 0 (off) or 1..=99, got {v}"),
+        ))
+    }
+}
+
+/// A CPU to pin to: -1 (no pinning) or a CPU index.
+pub fn cpu_index(key: &str, v: i64) -> Result<(), ConfigError> {
+    if v >= -1 {
+        Ok(())
+    } else {
+        Err(ConfigError::invalid(
+            key,
+            format!("must be -1 (none) or a CPU index, got {v}"),
+        ))
+    }
+}
+
+/// Count `v` must be at least 1 (a divisor, a number of ticks or misses).
+pub fn at_least_one(key: &str, v: u32) -> Result<(), ConfigError> {
+    if v >= 1 {
+        Ok(())
+    } else {
+        Err(ConfigError::invalid(key, format!("must be >= 1, got {v}")))
+    }
+}
+
 /// The dotted key at byte `offset` of a TOML document, for parser errors that carry only a
 /// span (`duplicate key`, syntax errors): the table the offset lies in (array-of-tables
 /// entries by index, `lookup.gears[4]`), plus the key of its `key = value` line, or the
 /// header itself when the offset lies on a header (a table defined twice).
-pub fn key_at(doc: &str, offset: usize) -> Option<String> {
+fn key_at(doc: &str, offset: usize) -> Option<String> {
     let offset = offset.min(doc.len());
     let mut table = String::new();
     let mut entries: Vec<(String, usize)> = Vec::new();
@@ -160,35 +322,15 @@ pub mod documents {
     pub const ALL: [&str; 5] = [PLANT, PLANT_NODE, CTRL, MPC, CTRL_NODE];
 }
 
-/// A configuration problem found while layering a user's file and `--set` overrides on the
-/// embedded defaults.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-pub enum LayerError {
-    /// The user's file is not valid TOML.
-    #[error("{key}: {message}")]
-    Syntax {
-        /// The dotted key where the parser stopped (`<document>` when unknown).
-        key: String,
-        /// The parser's message.
-        message: String,
-    },
-    /// A `--set` argument is not `document.key=value`, or names no known document.
-    #[error("--set {arg}: {reason}")]
-    BadSet {
-        /// The argument as given.
-        arg: String,
-        /// What is wrong.
-        reason: String,
-    },
-    /// A user's file or `--set` puts a table where the defaults have a value, or a value
-    /// under a key whose parent is not a table.
-    #[error("{key}: {reason}")]
-    Shape {
-        /// The dotted key.
-        key: String,
-        /// What is wrong.
-        reason: String,
-    },
+/// A `--set` argument that is not `document.key=value`, or that names a document the
+/// program does not read. A flag error, not an error inside a document.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("--set {arg}: {reason}")]
+pub struct SetError {
+    /// The argument as given.
+    pub arg: String,
+    /// What is wrong.
+    pub reason: String,
 }
 
 /// One `--set document.key=value` override: `plant.clutch.spring_n_per_m=2e5`,
@@ -209,10 +351,10 @@ pub struct SetOverride {
 }
 
 impl std::str::FromStr for SetOverride {
-    type Err = LayerError;
+    type Err = SetError;
 
     fn from_str(arg: &str) -> Result<Self, Self::Err> {
-        let bad = |reason: &str| LayerError::BadSet {
+        let bad = |reason: &str| SetError {
             arg: arg.to_owned(),
             reason: reason.to_owned(),
         };
@@ -243,12 +385,12 @@ impl std::str::FromStr for SetOverride {
 }
 
 /// Checks that every override names one of `documents` (the error lists them).
-pub fn check_documents(sets: &[SetOverride], documents: &[&str]) -> Result<(), LayerError> {
+pub fn check_documents(sets: &[SetOverride], documents: &[&str]) -> Result<(), SetError> {
     match sets
         .iter()
         .find(|s| !documents.contains(&s.document.as_str()))
     {
-        Some(s) => Err(LayerError::BadSet {
+        Some(s) => Err(SetError {
             arg: s.arg.clone(),
             reason: format!(
                 "unknown document `{}` here (known: {})",
@@ -272,19 +414,14 @@ pub fn layered(
     default_text: &str,
     user_text: Option<&str>,
     sets: &[SetOverride],
-) -> Result<String, LayerError> {
+) -> Result<String, ConfigError> {
     let mine: Vec<&SetOverride> = sets.iter().filter(|s| s.document == document).collect();
     if user_text.is_none() && mine.is_empty() {
         return Ok(default_text.to_owned());
     }
-    let parse = |text: &str| -> Result<toml::Table, LayerError> {
-        text.parse::<toml::Table>().map_err(|e| LayerError::Syntax {
-            key: e
-                .span()
-                .and_then(|span| key_at(text, span.start))
-                .unwrap_or_else(|| "<document>".to_owned()),
-            message: e.message().to_owned(),
-        })
+    let parse = |text: &str| -> Result<toml::Table, ConfigError> {
+        text.parse::<toml::Table>()
+            .map_err(|e| syntax_error(text, &e))
     };
     let mut table = parse(default_text)?;
     if let Some(text) = user_text {
@@ -296,7 +433,22 @@ pub fn layered(
     Ok(table.to_string())
 }
 
-fn overlay(base: &mut toml::Table, user: toml::Table, prefix: &str) -> Result<(), LayerError> {
+/// Loads configuration `document`: the [`layered`] text, read by `load` (the document's
+/// `from_toml_str`: [`parse_document`] and its validation). Every error, from the layering
+/// or the loader, is named by the document.
+pub fn load_document<T>(
+    document: &'static str,
+    default_text: &str,
+    user_text: Option<&str>,
+    sets: &[SetOverride],
+    load: impl FnOnce(&str) -> Result<T, ConfigError>,
+) -> Result<T, DocumentError> {
+    layered(document, default_text, user_text, sets)
+        .and_then(|text| load(&text))
+        .map_err(|e| e.in_document(document))
+}
+
+fn overlay(base: &mut toml::Table, user: toml::Table, prefix: &str) -> Result<(), ConfigError> {
     for (key, value) in user {
         let path = if prefix.is_empty() {
             key.clone()
@@ -306,10 +458,10 @@ fn overlay(base: &mut toml::Table, user: toml::Table, prefix: &str) -> Result<()
         match (base.get_mut(&key), value) {
             (Some(toml::Value::Table(b)), toml::Value::Table(u)) => overlay(b, u, &path)?,
             (Some(b), toml::Value::Table(_)) if !b.is_table() => {
-                return Err(LayerError::Shape {
-                    key: path,
-                    reason: "is a value in the defaults, not a table".to_owned(),
-                });
+                return Err(ConfigError::invalid(
+                    path,
+                    "is a value in the defaults, not a table",
+                ));
             }
             (_, value) => {
                 base.insert(key, value);
@@ -319,7 +471,7 @@ fn overlay(base: &mut toml::Table, user: toml::Table, prefix: &str) -> Result<()
     Ok(())
 }
 
-fn set_key(table: &mut toml::Table, key: &str, value: toml::Value) -> Result<(), LayerError> {
+fn set_key(table: &mut toml::Table, key: &str, value: toml::Value) -> Result<(), ConfigError> {
     let mut parts: Vec<&str> = key.split('.').collect();
     let leaf = parts.pop().unwrap_or_default();
     let mut node = table;
@@ -335,10 +487,10 @@ fn set_key(table: &mut toml::Table, key: &str, value: toml::Value) -> Result<(),
         node = match entry {
             toml::Value::Table(t) => t,
             _ => {
-                return Err(LayerError::Shape {
-                    key: path,
-                    reason: "is a value, not a table: cannot set a key under it".to_owned(),
-                });
+                return Err(ConfigError::invalid(
+                    path,
+                    "is a value, not a table: cannot set a key under it",
+                ));
             }
         };
     }
@@ -433,5 +585,82 @@ mod layer_tests {
             .unwrap_err()
             .to_string();
         assert!(e.starts_with("top:"), "{e}");
+    }
+}
+
+#[cfg(test)]
+mod parse_tests {
+    use super::*;
+
+    #[derive(Debug, serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)] // Read only by the parser under test.
+    struct Doc {
+        top: u32,
+        table: Table,
+        entries: Vec<Table>,
+    }
+
+    #[derive(Debug, serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
+    struct Table {
+        x: f64,
+        n: usize,
+    }
+
+    const GOOD: &str = "top = 1\n[table]\nx = 1.5\nn = 2\n[[entries]]\nx = 1.0\nn = 1\n[[entries]]\nx = 2.0\nn = 2\n";
+
+    fn key_and_message(text: &str) -> (String, String) {
+        match parse_document::<Doc>(text).expect_err(text) {
+            ConfigError::Parse { key, message } => (key, message),
+            other => panic!("not a parse error: {other}"),
+        }
+    }
+
+    #[test]
+    fn every_kind_of_parse_error_names_the_dotted_key() {
+        assert!(parse_document::<Doc>(GOOD).is_ok());
+        // Missing: serde reports it at the parent table; the field's name completes the key.
+        let (key, message) = key_and_message(&GOOD.replace("[table]\nx = 1.5\n", "[table]\n"));
+        assert_eq!(key, "table.x", "{message}");
+        // Unknown, wrong type, array-of-tables entries.
+        let (key, _) = key_and_message(&GOOD.replace("[table]\n", "[table]\ny = 1\n"));
+        assert_eq!(key, "table.y");
+        let (key, _) = key_and_message(&GOOD.replace("x = 2.0", "x = \"fast\""));
+        assert_eq!(key, "entries[1].x");
+        // Duplicates and syntax errors carry only a position: located by `key_at`.
+        let (key, message) = key_and_message(&GOOD.replace("n = 2\n[[", "n = 2\nn = 3\n[["));
+        assert_eq!(
+            (key.as_str(), message.as_str()),
+            ("table.n", "duplicate key")
+        );
+        let (key, _) = key_and_message(&GOOD.replace("x = 1.5", "x = = 1.5"));
+        assert_eq!(key, "table.x");
+        // Integer ranges are reworded into what is wrong with the value.
+        let e = parse_document::<Doc>(&GOOD.replace("top = 1", "top = -1")).expect_err("-1");
+        assert_eq!(e.to_string(), "top: must be a whole number >= 0, got -1");
+    }
+
+    #[test]
+    fn validators_and_the_document_name_read_key_then_reason() {
+        assert_eq!(
+            positive("a.b", -1.0).expect_err("-1").to_string(),
+            "a.b: must be > 0, got -1"
+        );
+        assert_eq!(
+            in_range("a.b", 1e9, (1.0, 1e8))
+                .expect_err("1e9")
+                .to_string(),
+            "a.b: must be in [1, 1e8], got 1e9"
+        );
+        assert!(non_negative("k", f64::NAN).is_err() && fraction("k", 0.0).is_err());
+        assert!(whole_in_range("k", 0usize, (1, 3)).is_err() && at_least_one("k", 1).is_ok());
+        let e = ConfigError::invalid("clutch.spring_n_per_m", "must be > 0");
+        assert_eq!(e.key(), "clutch.spring_n_per_m");
+        assert_eq!(
+            e.in_document(documents::PLANT).to_string(),
+            "plant: clutch.spring_n_per_m: must be > 0"
+        );
     }
 }

@@ -1,10 +1,16 @@
-//! The seam between the supervisory layer and an actuator controller (PID or MPC).
+//! The seam between the supervisory layer and an actuator controller (PID or MPC): the
+//! interface, and the actuator calibration both controllers are built from.
 
 use ipc_types::{ACTUATORS, Sensors};
+use serde::Deserialize;
+
+use crate::config::{ConfigError, positive};
 
 /// Which actuator controller produced a command (carried in IPC messages and reports).
+/// With the `clap` feature it is a command-line value (`pid`, `mpc`).
 #[repr(u8)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum ControllerKind {
     /// Cascaded PID: position, speed and current loop per actuator.
     Pid = 1,
@@ -19,6 +25,75 @@ impl ControllerKind {
             ControllerKind::Pid => "pid",
             ControllerKind::Mpc => "mpc",
         }
+    }
+}
+
+/// The TCU's model of one actuator's PMDC motor and mechanism: what the PID tunes and
+/// feeds forward with, and what the MPC's control model is built from.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MotorCalibration {
+    /// Armature resistance `R_a`, ohm.
+    pub resistance_ohm: f64,
+    /// Armature inductance `L_a`, H (the PID's current loop; the MPC's model neglects it).
+    pub inductance_h: f64,
+    /// Back-EMF constant `k_e`, V s/rad. In SI units it equals the torque constant `k_t`
+    /// in N m/A, so one value serves both ([`Self::torque_constant_n_m_per_a`]).
+    pub back_emf_v_per_rad_s: f64,
+    /// Rotor plus gear-train inertia at the motor shaft `J_m`, kg m^2.
+    pub inertia_kg_m2: f64,
+    /// Mechanism ratio `k_mech`: actuator travel per motor angle, m/rad.
+    pub mechanism_m_per_rad: f64,
+}
+
+impl MotorCalibration {
+    /// Torque constant `k_t`, N m/A: the back-EMF constant, which has the same value in SI
+    /// units (power balance of an ideal PMDC motor: `k_t i w = k_e w i`).
+    pub fn torque_constant_n_m_per_a(&self) -> f64 {
+        self.back_emf_v_per_rad_s
+    }
+}
+
+/// The actuators as the TCU is calibrated for them (the `[actuators]` table of the TCU
+/// calibration, `ctrl.toml`): the supply voltage and each actuator's motor and mechanism.
+/// One calibration serves both actuator controllers, so the PID and the MPC cannot disagree
+/// about the hardware they drive.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActuatorCalibration {
+    /// Actuator supply voltage, V: every motor voltage is limited to +- this.
+    pub supply_voltage_v: f64,
+    /// Clutch actuator.
+    pub clutch: MotorCalibration,
+    /// Synchro-select actuator.
+    pub select: MotorCalibration,
+    /// Synchro-shift actuator.
+    pub shift: MotorCalibration,
+}
+
+impl ActuatorCalibration {
+    /// The table the calibration is read from; the prefix of every key its errors name.
+    pub const TABLE: &str = "actuators";
+
+    /// The motors in actuator order `[clutch, select, shift]`.
+    pub fn motors(&self) -> [MotorCalibration; ACTUATORS] {
+        [self.clutch, self.select, self.shift]
+    }
+
+    /// Every value must be finite and > 0; the error names the key
+    /// (`actuators.clutch.resistance_ohm`).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let table = Self::TABLE;
+        positive(&format!("{table}.supply_voltage_v"), self.supply_voltage_v)?;
+        for (name, m) in ipc_types::ACTUATOR_NAMES.iter().zip(self.motors()) {
+            let key = |leaf: &str| format!("{table}.{name}.{leaf}");
+            positive(&key("resistance_ohm"), m.resistance_ohm)?;
+            positive(&key("inductance_h"), m.inductance_h)?;
+            positive(&key("back_emf_v_per_rad_s"), m.back_emf_v_per_rad_s)?;
+            positive(&key("inertia_kg_m2"), m.inertia_kg_m2)?;
+            positive(&key("mechanism_m_per_rad"), m.mechanism_m_per_rad)?;
+        }
+        Ok(())
     }
 }
 
@@ -73,7 +148,7 @@ pub trait Controller {
     }
 }
 
-/// A boxed controller is a controller (lets [`crate::Tcu`] hold `Box<dyn Controller>`).
+/// A boxed controller is a controller (lets the TCU, `ctrl_rt::Tcu`, hold `Box<dyn Controller>`).
 impl<C: Controller + ?Sized> Controller for Box<C> {
     fn kind(&self) -> ControllerKind {
         (**self).kind()

@@ -4,8 +4,10 @@
 //!   [`MonotonicClock`]; lock-step runs and tests a [`ManualClock`] that moves only when told
 //!   (lock-step moves it to tick × dt);
 //! - [`controller`]: the interface between the supervisory layer and an actuator controller
-//!   (PID or MPC), so the MPC crate and the TCU crate need not know each other;
-//! - [`config`]: what every configuration loader shares (range checks, error wording).
+//!   (PID or MPC), and the actuator calibration both are built from, so the MPC crate and
+//!   the TCU crate need not know each other;
+//! - [`config`]: what every configuration loader shares (the error type, the parser, range
+//!   checks, layering).
 //!
 //! No iceoryx2, no I/O: the plant model, the MPC and the TCU build on it and stay usable
 //! without the runtime.
@@ -17,4 +19,7 @@ pub mod controller;
 pub use clock::{
     Clock, Deadline, ManualClock, MonotonicClock, SteppingClock, WaitClock, monotonic_now_ns,
 };
-pub use controller::{ControlInput, Controller, ControllerKind, ControllerStats};
+pub use controller::{
+    ActuatorCalibration, ControlInput, Controller, ControllerKind, ControllerStats,
+    MotorCalibration,
+};

@@ -24,6 +24,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
+use amt_core::config::DocumentError;
 use ctrl_rt::TcuMode;
 use ctrl_rt::node::CtrlReport;
 use hil_rt::process::ExitCode;
@@ -201,7 +202,11 @@ pub enum LaunchError {
     /// A child's report is missing or unreadable.
     #[error("{0}")]
     ChildReport(String),
-    /// A child's arguments are invalid (checked before anything is spawned).
+    /// A child's configuration document is invalid (checked before anything is spawned);
+    /// the error names the document (`ctrl-rt: real_time.fifo_priority: ...`).
+    #[error(transparent)]
+    Config(#[from] DocumentError),
+    /// A child's other arguments are invalid (checked before anything is spawned).
     #[error("{role}: {message}")]
     ChildConfig {
         /// `plant-rt` or `ctrl-rt`.
@@ -215,7 +220,9 @@ impl LaunchError {
     /// The launcher's exit code for this error.
     pub fn exit_code(&self) -> ExitCode {
         match self {
-            LaunchError::Run(_) | LaunchError::ChildConfig { .. } => ExitCode::Config,
+            LaunchError::Run(_) | LaunchError::Config(_) | LaunchError::ChildConfig { .. } => {
+                ExitCode::Config
+            }
             LaunchError::Io { .. } | LaunchError::ChildReport(_) => ExitCode::Error,
         }
     }
@@ -340,19 +347,29 @@ pub fn child_args(
 /// Checks both children's argument lists with their own parsers and validators, so a bad
 /// value is refused with the child's message before any process is started.
 pub fn check_child_args(plant: &[OsString], ctrl: &[OsString]) -> Result<(), LaunchError> {
+    use ctrl_rt::node::cli::CliError as CtrlCliError;
+    use plant_rt::node::cli::CliError as PlantCliError;
+    // A document error already names the document (and so the child); anything else is
+    // prefixed with the child's role.
     plant_rt::node::cli::check_args(
         std::iter::once(OsString::from(PLANT_CHILD_ARG)).chain(plant.iter().cloned()),
     )
-    .map_err(|e| LaunchError::ChildConfig {
-        role: PLANT_CHILD_ARG,
-        message: e.to_string(),
+    .map_err(|e| match e {
+        PlantCliError::Config(e) => LaunchError::Config(e),
+        e => LaunchError::ChildConfig {
+            role: PLANT_CHILD_ARG,
+            message: e.to_string(),
+        },
     })?;
     ctrl_rt::node::cli::check_args(
         std::iter::once(OsString::from(CTRL_CHILD_ARG)).chain(ctrl.iter().cloned()),
     )
-    .map_err(|e| LaunchError::ChildConfig {
-        role: CTRL_CHILD_ARG,
-        message: e.to_string(),
+    .map_err(|e| match e {
+        CtrlCliError::Config(e) => LaunchError::Config(e),
+        e => LaunchError::ChildConfig {
+            role: CTRL_CHILD_ARG,
+            message: e.to_string(),
+        },
     })?;
     Ok(())
 }

@@ -6,23 +6,24 @@ use std::path::{Path, PathBuf};
 
 use std::time::Duration;
 
-use amt_core::config::{SetOverride, check_documents, documents, layered};
+use amt_core::config::{
+    ConfigError, DocumentError, SetError, SetOverride, check_documents, documents, load_document,
+};
 use amt_hil::launch::{LaunchMode, LaunchSettings};
 use amt_hil::{ReportSettings, RunSettings, Scenario, run_in_process};
 use amt_mpc::{DEFAULT_MPC_TOML, MpcConfig};
 use anyhow::{Context, Result};
 use clap::{Parser, ValueEnum};
+use ctrl_rt::node::WaitStrategy;
 use ctrl_rt::{ControllerKind, CtrlConfig, DEFAULT_CTRL_TOML};
 use hil_rt::ShutdownFlag;
 use hil_rt::process::ExitCode;
+use hil_rt::safety::OverrunPolicy;
+use plant_rt::node::CommandWait;
 use plant_rt::{DEFAULT_PLANT_TOML, PlantParams};
 
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum ControllerArg {
-    Pid,
-    Mpc,
-}
-
+/// How plant and controller run: the launcher's two-process modes ([`LaunchMode`]) and the
+/// in-process runner, which has no mode enum of its own.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 enum ModeArg {
     /// Plant and controller stepped in one process (deterministic).
@@ -42,8 +43,8 @@ struct Cli {
     #[arg(default_value = "shift-1-2")]
     scenario: Scenario,
     /// Actuator controller.
-    #[arg(long, value_enum, default_value_t = ControllerArg::Pid)]
-    controller: ControllerArg,
+    #[arg(long, value_enum, default_value_t = ControllerKind::Pid)]
+    controller: ControllerKind,
     /// How plant and controller run.
     #[arg(long, value_enum, default_value_t = ModeArg::LockStep)]
     mode: ModeArg,
@@ -107,15 +108,15 @@ struct Cli {
     /// Two-process modes: how the plant waits for each answer [default: busy-poll in
     /// lock-step, event in real-time].
     #[arg(long, value_enum)]
-    command_wait: Option<WaitArg>,
+    command_wait: Option<CommandWait>,
     /// Two-process modes: how the controller waits for states [default: busy-poll in
     /// lock-step, event in real-time].
     #[arg(long, value_enum)]
-    ctrl_wait: Option<WaitArg>,
+    ctrl_wait: Option<WaitStrategy>,
     /// Real-time mode: what a deadline miss does: `hold`, `safe-state` (after the plant's
     /// safety.max_consecutive_misses) or `stop` (end the run, report written).
     #[arg(long, value_enum)]
-    overrun_policy: Option<PolicyArg>,
+    overrun_policy: Option<OverrunPolicy>,
     /// Rehearse a slow controller: delay its answers, `fixed:<us>`,
     /// `uniform:<min_us>..<max_us>@<seed>` or `every:<k>:<us>` (counts as compute time).
     #[arg(long)]
@@ -125,38 +126,13 @@ struct Cli {
     run_timeout_s: Option<f64>,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-enum WaitArg {
-    /// Spin on the subscriber (lowest latency, one core busy).
-    BusyPoll,
-    /// Sleep on the iceoryx2 event.
-    Event,
-}
-
-impl WaitArg {
-    fn flag_value(self) -> &'static str {
-        match self {
-            WaitArg::BusyPoll => "busy-poll",
-            WaitArg::Event => "event",
-        }
-    }
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-enum PolicyArg {
-    Hold,
-    SafeState,
-    Stop,
-}
-
-impl PolicyArg {
-    fn flag_value(self) -> &'static str {
-        match self {
-            PolicyArg::Hold => "hold",
-            PolicyArg::SafeState => "safe-state",
-            PolicyArg::Stop => "stop",
-        }
-    }
+/// A value as the child's command line spells it: the children parse the same enums with
+/// clap, so its name is their spelling too.
+fn flag_value(value: impl ValueEnum) -> String {
+    value
+        .to_possible_value()
+        .map(|v| v.get_name().to_owned())
+        .unwrap_or_default()
 }
 
 /// Longest run timeout accepted, s (a week).
@@ -200,21 +176,9 @@ fn child_flags(cli: &Cli) -> (Vec<String>, Vec<String>) {
         cli.busy_wait_us.map(|v| v.to_string()),
         None,
     );
-    both(
-        "--command-wait",
-        cli.command_wait.map(|w| w.flag_value().to_owned()),
-        None,
-    );
-    both(
-        "--wait",
-        None,
-        cli.ctrl_wait.map(|w| w.flag_value().to_owned()),
-    );
-    both(
-        "--overrun-policy",
-        cli.overrun_policy.map(|p| p.flag_value().to_owned()),
-        None,
-    );
+    both("--command-wait", cli.command_wait.map(flag_value), None);
+    both("--wait", None, cli.ctrl_wait.map(flag_value));
+    both("--overrun-policy", cli.overrun_policy.map(flag_value), None);
     both("--delay-answers", None, cli.ctrl_delay.clone());
     for (on, flag) in [
         (cli.mlockall, "--mlockall"),
@@ -270,13 +234,10 @@ fn error_exit_code(e: &anyhow::Error) -> ExitCode {
             return launch.exit_code();
         }
         if cause.downcast_ref::<ConfigFileError>().is_some()
-            || cause
-                .downcast_ref::<amt_core::config::LayerError>()
-                .is_some()
+            || cause.downcast_ref::<DocumentError>().is_some()
+            || cause.downcast_ref::<ConfigError>().is_some()
+            || cause.downcast_ref::<SetError>().is_some()
             || cause.downcast_ref::<amt_hil::runner::RunError>().is_some()
-            || cause.downcast_ref::<plant_rt::ParamsError>().is_some()
-            || cause.downcast_ref::<ctrl_rt::ConfigError>().is_some()
-            || cause.downcast_ref::<amt_mpc::MpcConfigError>().is_some()
         {
             return ExitCode::Config;
         }
@@ -296,7 +257,7 @@ fn run(cli: &Cli) -> Result<ExitCode> {
             .iter()
             .find(|s| [documents::PLANT_NODE, documents::CTRL_NODE].contains(&s.document.as_str()))
     {
-        anyhow::bail!(amt_core::config::LayerError::BadSet {
+        anyhow::bail!(SetError {
             arg: set.arg.clone(),
             reason: "the processes' node configurations apply to the two-process modes \
                      (--mode lock-step or real-time)"
@@ -304,33 +265,29 @@ fn run(cli: &Cli) -> Result<ExitCode> {
         });
     }
     check_documents(&cli.sets, documents_here)?;
-    let layer = |doc: &str, default: &str, path: &Option<PathBuf>| -> Result<String> {
-        let user = path.as_deref().map(read_config).transpose()?;
-        Ok(layered(doc, default, user.as_deref(), &cli.sets)?)
-    };
-    let origin = |what: &str, path: &Option<PathBuf>| match path {
-        Some(p) => format!("in {what} {}", p.display()),
-        None => format!("in the {what}"),
-    };
-    let plant_params = PlantParams::from_toml_str(&layer(
+    let read = |path: &Option<PathBuf>| path.as_deref().map(read_config).transpose();
+    let plant_params = load_document(
         documents::PLANT,
         DEFAULT_PLANT_TOML,
-        &cli.plant_config,
-    )?)
-    .with_context(|| origin("plant config", &cli.plant_config))?;
-    let ctrl_config = CtrlConfig::from_toml_str(&layer(
+        read(&cli.plant_config)?.as_deref(),
+        &cli.sets,
+        PlantParams::from_toml_str,
+    )?;
+    let ctrl_config = load_document(
         documents::CTRL,
         DEFAULT_CTRL_TOML,
-        &cli.ctrl_config,
-    )?)
-    .with_context(|| origin("controller config", &cli.ctrl_config))?;
-    let mpc_config =
-        MpcConfig::from_toml_str(&layer(documents::MPC, DEFAULT_MPC_TOML, &cli.mpc_config)?)
-            .with_context(|| origin("MPC config", &cli.mpc_config))?;
-    let controller = match cli.controller {
-        ControllerArg::Pid => ControllerKind::Pid,
-        ControllerArg::Mpc => ControllerKind::Mpc,
-    };
+        read(&cli.ctrl_config)?.as_deref(),
+        &cli.sets,
+        CtrlConfig::from_toml_str,
+    )?;
+    let mpc_config = load_document(
+        documents::MPC,
+        DEFAULT_MPC_TOML,
+        read(&cli.mpc_config)?.as_deref(),
+        &cli.sets,
+        MpcConfig::from_toml_str,
+    )?;
+    let controller = cli.controller;
     let settings = RunSettings {
         scenario: cli.scenario,
         controller,

@@ -7,10 +7,12 @@
 use std::io::Write;
 
 use amt_core::ManualClock;
+use amt_core::config::{
+    ConfigError, DocumentError, at_least_one, documents, in_range, non_negative,
+};
 use amt_mpc::MpcConfig;
 use ctrl_rt::{
-    ConfigError, Controller, ControllerBuildError, ControllerKind, CtrlConfig, Tcu,
-    build_controller,
+    Controller, ControllerBuildError, ControllerKind, CtrlConfig, Tcu, build_controller,
 };
 use hil_rt::{TrajectoryError, TrajectoryWriter};
 use plant_rt::closed_loop::{Actuation, ClosedLoop};
@@ -58,12 +60,8 @@ impl RunSettings {
             Some(d) => d,
             None => self.scenario.default_duration_s()?,
         };
-        plant_rt::node::config::ticks_for(duration, self.plant_rate_hz, "duration_s").map_err(|e| {
-            RunError::Setting {
-                key: "duration_s",
-                reason: e.to_string(),
-            }
-        })
+        plant_rt::node::config::ticks_for(duration, self.plant_rate_hz, "duration_s")
+            .map_err(RunError::Setting)
     }
 
     /// The logging decimation in force.
@@ -75,36 +73,15 @@ impl RunSettings {
     /// Checks every setting; the error names it.
     pub fn validate(&self) -> Result<(), RunError> {
         use plant_rt::node::config::{MAX_RATE_HZ, MIN_RATE_HZ};
-        if !(self.plant_rate_hz.is_finite()
-            && (MIN_RATE_HZ..=MAX_RATE_HZ).contains(&self.plant_rate_hz))
-        {
-            return Err(RunError::Setting {
-                key: "plant_rate_hz",
-                reason: format!(
-                    "must be in [{MIN_RATE_HZ}, {MAX_RATE_HZ}] Hz, got {}",
-                    self.plant_rate_hz
-                ),
-            });
-        }
-        if !(self.report.settle_s.is_finite() && self.report.settle_s >= 0.0) {
-            return Err(RunError::Setting {
-                key: "settle_s",
-                reason: format!("must be a number >= 0 s, got {}", self.report.settle_s),
-            });
-        }
-        if self.controller_divisor == 0 {
-            return Err(RunError::Setting {
-                key: "controller_divisor",
-                reason: "must be >= 1".to_string(),
-            });
-        }
-        if self.effective_log_every_ticks() == 0 {
-            return Err(RunError::Setting {
-                key: "log_every_ticks",
-                reason: "must be >= 1".to_string(),
-            });
-        }
-        Ok(())
+        in_range(
+            "plant_rate_hz",
+            self.plant_rate_hz,
+            (MIN_RATE_HZ, MAX_RATE_HZ),
+        )
+        .and_then(|()| non_negative("settle_s", self.report.settle_s))
+        .and_then(|()| at_least_one("controller_divisor", self.controller_divisor))
+        .and_then(|()| at_least_one("log_every_ticks", self.effective_log_every_ticks()))
+        .map_err(RunError::Setting)
     }
 
     /// The run description that goes into the report.
@@ -123,17 +100,12 @@ impl RunSettings {
 /// Why a run could not be carried out.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    /// A run setting is invalid.
-    #[error("invalid setting `{key}`: {reason}")]
-    Setting {
-        /// The setting's name.
-        key: &'static str,
-        /// What is wrong.
-        reason: String,
-    },
-    /// The controller configuration is invalid.
-    #[error("controller configuration: {0}")]
-    CtrlConfig(#[from] ConfigError),
+    /// A run setting is invalid (the error names it).
+    #[error("invalid setting {0}")]
+    Setting(ConfigError),
+    /// A configuration document is invalid (the TCU checks its calibration).
+    #[error(transparent)]
+    Config(#[from] DocumentError),
     /// The plant could not be built.
     #[error("plant: {0}")]
     Plant(#[from] PlantError),
@@ -204,14 +176,14 @@ fn run_loop<C: Controller, W: Write>(
 ) -> Result<(Report, W), RunError> {
     settings.validate()?;
     if controller.kind() != settings.controller {
-        return Err(RunError::Setting {
-            key: "controller",
-            reason: format!(
+        return Err(RunError::Setting(ConfigError::invalid(
+            "controller",
+            format!(
                 "the supplied controller is `{}` but the settings name `{}`",
                 controller.kind().name(),
                 settings.controller.name()
             ),
-        });
+        )));
     }
     let ticks = settings.ticks()?;
     let dt_s = 1.0 / settings.plant_rate_hz;
@@ -228,7 +200,8 @@ fn run_loop<C: Controller, W: Write>(
         settings.controller_divisor,
         settings.effective_log_every_ticks(),
     );
-    let mut tcu = Tcu::new(ctrl, scenario.tcu_mode(), controller)?;
+    let mut tcu = Tcu::new(ctrl, scenario.tcu_mode(), controller)
+        .map_err(|e| e.in_document(documents::CTRL))?;
     let mut writer = TrajectoryWriter::new(trajectory)?;
     let mut report = ReportBuilder::new(settings.report);
     let mut applied = Actuation::default();

@@ -1,9 +1,11 @@
-//! Parameters of the control-oriented model and the MPC settings, read from TOML.
+//! What the MPC alone needs, read from TOML (`mpc.toml`): the control-oriented model's
+//! clutch, synchronizer, friction and driveline, the motor limits of the QP and the MPC
+//! settings. The supply voltage and the motor and mechanism constants are the TCU's
+//! calibration ([`amt_core::controller::ActuatorCalibration`], `ctrl.toml`), which the
+//! PID uses too; [`crate::MpcController::new`] takes both.
 
+use amt_core::config::{ConfigError, non_negative, parse_document, positive, whole_in_range};
 use serde::{Deserialize, Serialize};
-
-use amt_core::config::explain_serde_message as explain;
-use amt_core::config::key_at;
 
 /// The default configuration (`ctrl-rt/config/mpc.toml`), embedded at build time.
 pub const DEFAULT_MPC_TOML: &str = include_str!("../config/mpc.toml");
@@ -21,80 +23,47 @@ pub const MAX_SOLVER_ITERATIONS: u32 = 1000;
 /// Most friction faces `model.clutch.friction_faces` (wet multi-plate packs).
 pub const MAX_FRICTION_FACES: u32 = 32;
 
-/// A configuration value that failed to parse or validate; names the offending key.
-#[derive(Debug, thiserror::Error, PartialEq, Eq)]
-pub enum MpcConfigError {
-    /// The TOML did not parse or did not match the schema (unknown or missing key).
-    #[error("mpc config: {0}")]
-    Parse(String),
-    /// A value is out of its allowed range.
-    #[error("{key}: {reason}")]
-    Invalid {
-        /// Dotted key, e.g. `model.clutch.spring_stiffness_n_per_m`.
-        key: String,
-        /// What the value must satisfy.
-        reason: String,
-    },
-}
-
-fn invalid(key: &str, reason: &str) -> MpcConfigError {
-    MpcConfigError::Invalid {
-        key: key.to_string(),
-        reason: reason.to_string(),
-    }
-}
-
-fn positive(key: &str, v: f64) -> Result<(), MpcConfigError> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(invalid(key, "must be > 0"))
-    }
-}
-
-fn non_negative(key: &str, v: f64) -> Result<(), MpcConfigError> {
-    if v.is_finite() && v >= 0.0 {
-        Ok(())
-    } else {
-        Err(invalid(key, "must be >= 0"))
-    }
-}
-
-/// One PMDC actuator motor and its linear mechanism (eq. 1 and 5).
+/// One motor's limits in the QP.
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
-pub struct MotorParams {
-    /// Armature resistance `R_a`, ohm.
-    pub resistance_ohm: f64,
-    /// Torque (and back-EMF) constant `k_t`, N m/A (= V s/rad).
-    pub torque_constant_n_m_per_a: f64,
-    /// Rotor and gear inertia at the motor shaft `J_m`, kg m^2.
-    pub inertia_kg_m2: f64,
-    /// Linear travel per motor radian `k_mech`, m/rad.
-    pub mechanism_m_per_rad: f64,
+pub struct MotorLimits {
     /// Motor speed limit (eq. 13-14), rad/s.
-    pub speed_limit_rad_s: f64,
+    pub motor_speed_rad_s: f64,
     /// Motor torque limit (eq. 15-17), N m.
-    pub torque_limit_n_m: f64,
+    pub motor_torque_n_m: f64,
 }
 
-impl MotorParams {
-    fn validate(&self, prefix: &str) -> Result<(), MpcConfigError> {
-        positive(&format!("{prefix}.resistance_ohm"), self.resistance_ohm)?;
-        positive(
-            &format!("{prefix}.torque_constant_n_m_per_a"),
-            self.torque_constant_n_m_per_a,
-        )?;
-        positive(&format!("{prefix}.inertia_kg_m2"), self.inertia_kg_m2)?;
-        positive(
-            &format!("{prefix}.mechanism_m_per_rad"),
-            self.mechanism_m_per_rad,
-        )?;
-        positive(
-            &format!("{prefix}.speed_limit_rad_s"),
-            self.speed_limit_rad_s,
-        )?;
-        positive(&format!("{prefix}.torque_limit_n_m"), self.torque_limit_n_m)
+/// The motor limits of the three actuators (`[limits]`).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ActuatorLimits {
+    /// Clutch actuator motor.
+    pub clutch: MotorLimits,
+    /// Synchro-select actuator motor.
+    pub select: MotorLimits,
+    /// Synchro-shift actuator motor.
+    pub shift: MotorLimits,
+}
+
+impl ActuatorLimits {
+    /// Limits in actuator order `[clutch, select, shift]`.
+    pub fn motors(&self) -> [MotorLimits; 3] {
+        [self.clutch, self.select, self.shift]
+    }
+
+    /// Checks every value; the error names the key (prefixed with `limits.`).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        for (name, m) in ipc_types::ACTUATOR_NAMES.iter().zip(self.motors()) {
+            positive(
+                &format!("limits.{name}.motor_speed_rad_s"),
+                m.motor_speed_rad_s,
+            )?;
+            positive(
+                &format!("limits.{name}.motor_torque_n_m"),
+                m.motor_torque_n_m,
+            )?;
+        }
+        Ok(())
     }
 }
 
@@ -164,18 +133,11 @@ pub struct DrivelineParams {
     pub road_load_f2_n_per_mps2: f64,
 }
 
-/// Everything the control-oriented model (paper section 4.1) needs.
+/// What the control-oriented model (paper section 4.1) needs besides the actuator
+/// calibration (supply voltage, motors and mechanisms).
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct ControlModelParams {
-    /// Actuator supply voltage: the input bound of eq. 12, V.
-    pub supply_voltage_v: f64,
-    /// Clutch actuator motor.
-    pub clutch_motor: MotorParams,
-    /// Synchro-select actuator motor.
-    pub select_motor: MotorParams,
-    /// Synchro-shift actuator motor.
-    pub shift_motor: MotorParams,
     /// Dry clutch.
     pub clutch: ClutchParams,
     /// Synchronizer.
@@ -187,17 +149,8 @@ pub struct ControlModelParams {
 }
 
 impl ControlModelParams {
-    /// Motors in actuator order `[clutch, select, shift]`.
-    pub fn motors(&self) -> [MotorParams; 3] {
-        [self.clutch_motor, self.select_motor, self.shift_motor]
-    }
-
     /// Checks every value; the error names the key (prefixed with `model.`).
-    pub fn validate(&self) -> Result<(), MpcConfigError> {
-        positive("model.supply_voltage_v", self.supply_voltage_v)?;
-        self.clutch_motor.validate("model.clutch_motor")?;
-        self.select_motor.validate("model.select_motor")?;
-        self.shift_motor.validate("model.shift_motor")?;
+    pub fn validate(&self) -> Result<(), ConfigError> {
         let c = &self.clutch;
         positive(
             "model.clutch.spring_stiffness_n_per_m",
@@ -207,15 +160,11 @@ impl ControlModelParams {
             "model.clutch.kinetic_friction_coefficient",
             c.kinetic_friction_coefficient,
         )?;
-        if !(1..=MAX_FRICTION_FACES).contains(&c.friction_faces) {
-            return Err(invalid(
-                "model.clutch.friction_faces",
-                &format!(
-                    "must be in [1, {MAX_FRICTION_FACES}], got {}",
-                    c.friction_faces
-                ),
-            ));
-        }
+        whole_in_range(
+            "model.clutch.friction_faces",
+            c.friction_faces,
+            (1, MAX_FRICTION_FACES),
+        )?;
         positive("model.clutch.mean_radius_m", c.mean_radius_m)?;
         positive("model.clutch.slip_dead_band_rad_s", c.slip_dead_band_rad_s)?;
         let s = &self.synchronizer;
@@ -227,7 +176,7 @@ impl ControlModelParams {
         non_negative("model.synchronizer.drag_n_s_per_m", s.drag_n_s_per_m)?;
         non_negative("model.synchronizer.contact_start_m", s.contact_start_m)?;
         if !(s.contact_end_m.is_finite() && s.contact_end_m > s.contact_start_m) {
-            return Err(invalid(
+            return Err(ConfigError::invalid(
                 "model.synchronizer.contact_end_m",
                 "must be > model.synchronizer.contact_start_m",
             ));
@@ -249,7 +198,10 @@ impl ControlModelParams {
             d.output_shaft_inertia_kg_m2,
         )?;
         if d.gear_ratios.is_empty() {
-            return Err(invalid("model.driveline.gear_ratios", "must not be empty"));
+            return Err(ConfigError::invalid(
+                "model.driveline.gear_ratios",
+                "must not be empty",
+            ));
         }
         for (i, r) in d.gear_ratios.iter().enumerate() {
             positive(&format!("model.driveline.gear_ratios[{i}]"), *r)?;
@@ -362,31 +314,24 @@ impl MpcSettings {
     }
 
     /// Checks every value; the error names the key (prefixed with `mpc.`).
-    pub fn validate(&self) -> Result<(), MpcConfigError> {
-        if !(1..=MAX_HORIZON_STEPS).contains(&self.horizon_steps) {
-            return Err(invalid(
-                "mpc.horizon_steps",
-                &format!(
-                    "must be in 1..={MAX_HORIZON_STEPS}, got {}",
-                    self.horizon_steps
-                ),
-            ));
-        }
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        whole_in_range(
+            "mpc.horizon_steps",
+            self.horizon_steps,
+            (1, MAX_HORIZON_STEPS),
+        )?;
         for i in 0..3 {
             non_negative(
                 &format!("mpc.output_weight_per_mm2[{i}]"),
                 self.output_weight_per_mm2[i],
             )?;
-            positive(
-                &format!("mpc.input_weight_per_v2[{i}]"),
-                self.input_weight_per_v2[i],
-            )
-            .map_err(|_| {
-                invalid(
-                    &format!("mpc.input_weight_per_v2[{i}]"),
-                    "must be > 0 (keeps the QP strictly convex)",
-                )
-            })?;
+            let input_weight = self.input_weight_per_v2[i];
+            if !(input_weight.is_finite() && input_weight > 0.0) {
+                return Err(ConfigError::invalid(
+                    format!("mpc.input_weight_per_v2[{i}]"),
+                    format!("must be > 0 (keeps the QP strictly convex), got {input_weight}"),
+                ));
+            }
             non_negative(
                 &format!("mpc.input_rate_weight_per_v2[{i}]"),
                 self.input_rate_weight_per_v2[i],
@@ -405,26 +350,22 @@ impl MpcSettings {
         if matches!(self.backend, Backend::Fast | Backend::FastDense)
             && self.formulation == Formulation::Sparse
         {
-            return Err(invalid(
+            return Err(ConfigError::invalid(
                 "mpc.formulation",
                 "the fast backend needs \"condensed\"",
             ));
         }
-        if !(1..=MAX_SOLVER_ITERATIONS).contains(&self.solver.max_iterations) {
-            return Err(invalid(
-                "mpc.solver.max_iterations",
-                &format!(
-                    "must be in 1..={MAX_SOLVER_ITERATIONS}, got {}",
-                    self.solver.max_iterations
-                ),
-            ));
-        }
+        whole_in_range(
+            "mpc.solver.max_iterations",
+            self.solver.max_iterations,
+            (1, MAX_SOLVER_ITERATIONS),
+        )?;
         positive("mpc.solver.tolerance", self.solver.tolerance)
     }
 
     /// Each block in `1..=horizon_steps`, the sum (checked: no wrap-around) equal to the
     /// horizon, so there are at most `horizon_steps` blocks.
-    fn validate_move_blocks(&self) -> Result<(), MpcConfigError> {
+    fn validate_move_blocks(&self) -> Result<(), ConfigError> {
         if self.move_blocks.is_empty() {
             return Ok(());
         }
@@ -433,17 +374,17 @@ impl MpcSettings {
         for (i, &len) in self.move_blocks.iter().enumerate() {
             let key = format!("mpc.move_blocks[{i}]");
             if !(1..=n).contains(&len) {
-                return Err(invalid(
-                    &key,
-                    &format!("every block must be 1..=mpc.horizon_steps ({n}) steps, got {len}"),
+                return Err(ConfigError::invalid(
+                    key,
+                    format!("every block must be 1..=mpc.horizon_steps ({n}) steps, got {len}"),
                 ));
             }
             sum = match sum.checked_add(len) {
                 Some(s) if s <= n => s,
                 _ => {
-                    return Err(invalid(
+                    return Err(ConfigError::invalid(
                         "mpc.move_blocks",
-                        &format!(
+                        format!(
                             "must sum to mpc.horizon_steps ({n}): blocks 0..={i} already exceed it"
                         ),
                     ));
@@ -451,52 +392,44 @@ impl MpcSettings {
             };
         }
         if sum != n {
-            return Err(invalid(
+            return Err(ConfigError::invalid(
                 "mpc.move_blocks",
-                &format!("must sum to mpc.horizon_steps ({n}), got {sum}"),
+                format!("must sum to mpc.horizon_steps ({n}), got {sum}"),
             ));
         }
         Ok(())
     }
 }
 
-/// The whole MPC configuration file: `[model]` and `[mpc]`.
+/// The whole MPC configuration file: `[model]`, `[limits]` and `[mpc]`.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct MpcConfig {
-    /// Control-oriented model parameters.
+    /// Control-oriented model parameters (besides the actuator calibration).
     pub model: ControlModelParams,
+    /// Motor limits of the QP.
+    pub limits: ActuatorLimits,
     /// MPC settings.
     pub mpc: MpcSettings,
 }
 
 impl MpcConfig {
     /// Parses and validates a TOML document.
-    pub fn from_toml_str(text: &str) -> Result<Self, MpcConfigError> {
-        let de = toml::de::Deserializer::parse(text).map_err(|e| {
-            let key = e.span().and_then(|span| key_at(text, span.start));
-            MpcConfigError::Parse(match key {
-                Some(key) => format!("{key}: {}", e.message()),
-                None => e.message().to_owned(),
-            })
-        })?;
-        let cfg: MpcConfig = serde_path_to_error::deserialize(de).map_err(|e| {
-            let path = e.path().to_string();
-            let message = explain(e.into_inner().message());
-            MpcConfigError::Parse(format!("{path}: {message}"))
-        })?;
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let cfg: MpcConfig = parse_document(text)?;
         cfg.validate()?;
         Ok(cfg)
     }
 
     /// The embedded default ([`DEFAULT_MPC_TOML`]).
-    pub fn default_config() -> Result<Self, MpcConfigError> {
+    pub fn default_config() -> Result<Self, ConfigError> {
         Self::from_toml_str(DEFAULT_MPC_TOML)
     }
 
-    /// Validates both sections.
-    pub fn validate(&self) -> Result<(), MpcConfigError> {
+    /// Validates every section.
+    pub fn validate(&self) -> Result<(), ConfigError> {
         self.model.validate()?;
+        self.limits.validate()?;
         self.mpc.validate()
     }
 }

@@ -46,8 +46,8 @@ use ipc_types::{ACTUATORS, Sensors};
 pub use amt_core::{Clock, Deadline};
 pub use clarabel_backend::{ClarabelCondensed, ClarabelSetupError, ClarabelSparse};
 pub use config::{
-    Backend, ClutchParams, ControlModelParams, DEFAULT_MPC_TOML, Discretization, DrivelineParams,
-    Formulation, FrictionParams, MotorParams, MpcConfig, MpcConfigError, MpcSettings,
+    ActuatorLimits, Backend, ClutchParams, ControlModelParams, DEFAULT_MPC_TOML, Discretization,
+    DrivelineParams, Formulation, FrictionParams, MotorLimits, MpcConfig, MpcSettings,
     SolverSettings, SynchronizerParams,
 };
 pub use discretize::{DiscreteModel, discretize};
@@ -56,7 +56,10 @@ pub use model::{ControlModel, InputVec, OperatingPoint, StateVec};
 pub use problem::{CondensedQp, HorizonLayout, QpConstants, StepData};
 pub use solver::{QpProblem, QpReport, QpSolver, QpStatus};
 
-use amt_core::controller::{ControlInput, Controller, ControllerKind, ControllerStats};
+use amt_core::config::ConfigError;
+use amt_core::controller::{
+    ActuatorCalibration, ControlInput, Controller, ControllerKind, ControllerStats,
+};
 
 /// Control period used only for Clarabel's setup-time equilibration, s.
 const NOMINAL_DT_S: f64 = 1e-3;
@@ -64,9 +67,9 @@ const NOMINAL_DT_S: f64 = 1e-3;
 /// Start-up failure of the MPC.
 #[derive(Debug, thiserror::Error)]
 pub enum MpcBuildError {
-    /// Invalid configuration.
+    /// Invalid configuration or actuator calibration.
     #[error(transparent)]
-    Config(#[from] MpcConfigError),
+    Config(#[from] ConfigError),
     /// Clarabel could not be set up.
     #[error(transparent)]
     Clarabel(#[from] ClarabelSetupError),
@@ -165,12 +168,18 @@ pub struct MpcController {
 }
 
 impl MpcController {
-    /// Validates the configuration and builds everything the real-time path needs.
-    pub fn new(config: &MpcConfig, clock: Box<dyn Clock>) -> Result<Self, MpcBuildError> {
+    /// Validates the configuration and the actuator calibration (the TCU's: supply voltage,
+    /// motors and mechanisms) and builds everything the real-time path needs.
+    pub fn new(
+        config: &MpcConfig,
+        calibration: &ActuatorCalibration,
+        clock: Box<dyn Clock>,
+    ) -> Result<Self, MpcBuildError> {
+        calibration.validate()?;
         config.validate()?;
-        let model = ControlModel::new(&config.model);
+        let model = ControlModel::new(&config.model, calibration);
         let layout = HorizonLayout::new(&config.mpc);
-        let constants = QpConstants::new(&config.model, &config.mpc);
+        let constants = QpConstants::new(config, calibration);
         let solver = build_solver(config, &layout, &constants, &model)?;
         Ok(Self {
             condensed: CondensedQp::new(&layout),
@@ -227,7 +236,7 @@ impl MpcController {
             self.plan_pos += 1;
             return u;
         }
-        let vs = self.config.model.supply_voltage_v;
+        let vs = self.constants.supply_v;
         let s = &self.config.mpc;
         let mut u = [0.0; ACTUATORS];
         for (a, out) in u.iter_mut().enumerate() {

@@ -15,6 +15,7 @@
 //! - with a gear engaged the two shafts turn as one body (the torsional spring of eq. 4 is far
 //!   stiffer than anything the actuators do); in neutral there is no torsional path.
 
+use amt_core::controller::ActuatorCalibration;
 use nalgebra::{SMatrix, SVector};
 
 use super::config::ControlModelParams;
@@ -111,19 +112,22 @@ struct MotorCoeffs {
 #[derive(Clone, Debug)]
 pub struct ControlModel {
     params: ControlModelParams,
+    calibration: ActuatorCalibration,
     motors: [MotorCoeffs; 3],
     /// `mu n R_mean k_spring`: slip torque per metre of clutch travel, N m/m.
     clutch_torque_per_m: f64,
 }
 
 impl ControlModel {
-    /// Builds the model; `params` should already be validated.
-    pub fn new(params: &ControlModelParams) -> Self {
-        let motors = params.motors().map(|m| {
+    /// Builds the model from its own parameters and the TCU's actuator calibration (motors
+    /// and mechanisms); both should already be validated.
+    pub fn new(params: &ControlModelParams, calibration: &ActuatorCalibration) -> Self {
+        let motors = calibration.motors().map(|m| {
+            let k_t = m.torque_constant_n_m_per_a();
             let rj = m.resistance_ohm * m.inertia_kg_m2;
             MotorCoeffs {
-                volt_gain: m.torque_constant_n_m_per_a / rj,
-                emf_damping: m.torque_constant_n_m_per_a * m.torque_constant_n_m_per_a / rj,
+                volt_gain: k_t / rj,
+                emf_damping: k_t * k_t / rj,
                 inv_inertia: 1.0 / m.inertia_kg_m2,
                 mech: m.mechanism_m_per_rad,
             }
@@ -131,6 +135,7 @@ impl ControlModel {
         let c = &params.clutch;
         Self {
             params: params.clone(),
+            calibration: *calibration,
             motors,
             clutch_torque_per_m: c.kinetic_friction_coefficient
                 * f64::from(c.friction_faces)
@@ -142,6 +147,11 @@ impl ControlModel {
     /// The parameters this model was built from.
     pub fn params(&self) -> &ControlModelParams {
         &self.params
+    }
+
+    /// The actuator calibration this model was built from.
+    pub fn calibration(&self) -> &ActuatorCalibration {
+        &self.calibration
     }
 
     /// Ratio of gear `gear` (1-based), or 0 when out of range / neutral.
@@ -383,12 +393,12 @@ impl ControlModel {
         reference_m: &[f64; 3],
     ) -> InputVec {
         let p = &self.params;
-        let motors = p.motors();
+        let motors = self.calibration.motors();
         let spring_n = p.clutch.spring_stiffness_n_per_m * reference_m[0].max(0.0);
         let (_, k_sleeve) = self.gains(op);
         let sleeve_n = k_sleeve * Self::slip_sync(op, x);
-        let volts = |m: &super::config::MotorParams, load_n: f64| {
-            m.resistance_ohm / m.torque_constant_n_m_per_a * m.mechanism_m_per_rad * load_n
+        let volts = |m: &amt_core::controller::MotorCalibration, load_n: f64| {
+            m.resistance_ohm / m.torque_constant_n_m_per_a() * m.mechanism_m_per_rad * load_n
         };
         InputVec::from([
             volts(&motors[0], spring_n),

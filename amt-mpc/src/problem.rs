@@ -5,7 +5,9 @@
 //! `[-1, 1]`), ordered per actuator then per move block: `z[m * nb + b]`. Constraint rows are
 //! scaled by their limits. The cost is `1/2 z' H z + f' z`.
 
-use super::config::{ControlModelParams, MpcSettings};
+use amt_core::controller::ActuatorCalibration;
+
+use super::config::{MpcConfig, MpcSettings};
 use super::discretize::DiscreteModel;
 use super::model::{InputMatrix, InputVec, NU, StateVec, idx};
 
@@ -86,17 +88,19 @@ pub struct QpConstants {
 }
 
 impl QpConstants {
-    /// From validated configuration.
-    pub fn new(model: &ControlModelParams, settings: &MpcSettings) -> Self {
-        let motors = model.motors();
+    /// From a validated configuration and actuator calibration.
+    pub fn new(config: &MpcConfig, calibration: &ActuatorCalibration) -> Self {
+        let settings = &config.mpc;
+        let limits = config.limits.motors();
+        let motors = calibration.motors();
         Self {
-            supply_v: model.supply_voltage_v,
+            supply_v: calibration.supply_voltage_v,
             output_weight_per_m2: settings.output_weight_per_mm2.map(|q| q * 1e6),
             input_weight_per_v2: settings.input_weight_per_v2,
             rate_weight_per_v2: settings.input_rate_weight_per_v2,
-            speed_limit_rad_s: motors.map(|m| m.speed_limit_rad_s),
-            torque_limit_n_m: motors.map(|m| m.torque_limit_n_m),
-            torque_constant: motors.map(|m| m.torque_constant_n_m_per_a),
+            speed_limit_rad_s: limits.map(|m| m.motor_speed_rad_s),
+            torque_limit_n_m: limits.map(|m| m.motor_torque_n_m),
+            torque_constant: motors.map(|m| m.torque_constant_n_m_per_a()),
             resistance_ohm: motors.map(|m| m.resistance_ohm),
         }
     }

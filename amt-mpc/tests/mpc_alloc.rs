@@ -13,7 +13,7 @@ mod mpc_common;
 use amt_core::{ControlInput, Controller};
 use amt_mpc::sim::upshift_plant;
 use amt_mpc::{Backend, ControlModel, Formulation};
-use mpc_common::{config, controller};
+use mpc_common::{calibration, config, controller};
 
 thread_local! {
     static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
@@ -49,7 +49,7 @@ fn allocations() -> u64 {
 fn count_allocations_over_steps(backend: Backend, formulation: Formulation) -> u64 {
     let cfg = config(backend, formulation);
     let mut ctrl = controller(&cfg);
-    let mut plant = upshift_plant(ControlModel::new(&cfg.model), 5.0);
+    let mut plant = upshift_plant(ControlModel::new(&cfg.model, &calibration()), 5.0);
     let mut step = |ctrl: &mut amt_mpc::MpcController, reference_m: [f64; 3]| {
         let sensors = plant.sensors();
         let u = ctrl.update(&ControlInput {

@@ -6,7 +6,7 @@
 mod mpc_common;
 
 use amt_mpc::{Backend, Formulation};
-use mpc_common::{config, controller, plant_at, run};
+use mpc_common::{calibration, config, controller, plant_at, run};
 
 #[test]
 fn clutch_step_of_10_mm_settles_under_constraints() {
@@ -54,7 +54,7 @@ use amt_mpc::{ControlModel, MpcController};
 /// Runs the stand-in 1 -> 2 upshift; returns phase end steps and the voltage trace bytes.
 fn upshift(ctrl: &mut MpcController, max_steps: usize) -> ([Option<usize>; 5], Vec<u8>) {
     let cfg = ctrl.config().clone();
-    let mut plant = upshift_plant(ControlModel::new(&cfg.model), 5.0);
+    let mut plant = upshift_plant(ControlModel::new(&cfg.model, &calibration()), 5.0);
     let mut script = ShiftScript::default();
     let mut bytes = Vec::new();
     for step in 0..max_steps {
@@ -114,7 +114,7 @@ fn over_budget_solves_fall_back_to_the_shifted_plan_then_pd() {
         now: std::cell::Cell::new(0),
         step_ns: step_ns.clone(),
     };
-    let mut ctrl = MpcController::new(&cfg, Box::new(clock)).expect("mpc");
+    let mut ctrl = MpcController::new(&cfg, &calibration(), Box::new(clock)).expect("mpc");
     let plant = plant_at(&cfg, 0.0, 0.0, 0.0);
     let sensors = plant.sensors();
     let input = ControlInput {
@@ -149,8 +149,7 @@ fn over_budget_solves_fall_back_to_the_shifted_plan_then_pd() {
     // A solver that cannot converge counts as "not solved".
     let mut cfg_cap = cfg.clone();
     cfg_cap.mpc.solver.max_iterations = 1;
-    let mut capped =
-        MpcController::new(&cfg_cap, Box::new(amt_core::ManualClock::default())).expect("mpc");
+    let mut capped = controller(&cfg_cap);
     capped.update(&input);
     assert_eq!(capped.stats().fallbacks_not_solved, 1);
 }

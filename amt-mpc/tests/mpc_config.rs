@@ -2,6 +2,7 @@
 //! the dotted key, and move blocks whose lengths would overflow are refused instead of
 //! wrapping around.
 
+use amt_core::config::documents;
 use amt_mpc::{DEFAULT_MPC_TOML, MpcConfig};
 
 fn replace_once(text: &str, from: &str, to: &str) -> String {
@@ -26,16 +27,19 @@ fn duplicate_keys_are_named() {
         "horizon_steps = 20\n",
         "horizon_steps = 20\nhorizon_steps = 30\n",
     );
-    assert_eq!(error(&text), "mpc config: mpc.horizon_steps: duplicate key");
+    assert_eq!(error(&text), "mpc.horizon_steps: duplicate key");
+    // A command line names the document in front of the key.
+    let in_document = MpcConfig::from_toml_str(&text)
+        .expect_err("duplicate")
+        .in_document(documents::MPC)
+        .to_string();
+    assert_eq!(in_document, "mpc: mpc.horizon_steps: duplicate key");
     let text = replace_once(
         DEFAULT_MPC_TOML,
         "friction_faces = 2\n",
         "friction_faces = 2\nfriction_faces = 4\n",
     );
-    assert_eq!(
-        error(&text),
-        "mpc config: model.clutch.friction_faces: duplicate key"
-    );
+    assert_eq!(error(&text), "model.clutch.friction_faces: duplicate key");
 }
 
 #[test]
@@ -43,7 +47,7 @@ fn negative_unsigned_values_name_the_key_and_the_problem() {
     let text = replace_once(DEFAULT_MPC_TOML, "horizon_steps = 20", "horizon_steps = -1");
     assert_eq!(
         error(&text),
-        "mpc config: mpc.horizon_steps: must be a whole number >= 0, got -1"
+        "mpc.horizon_steps: must be a whole number >= 0, got -1"
     );
     let text = replace_once(
         DEFAULT_MPC_TOML,
@@ -52,7 +56,7 @@ fn negative_unsigned_values_name_the_key_and_the_problem() {
     );
     assert_eq!(
         error(&text),
-        "mpc config: mpc.move_blocks[1]: must be a whole number >= 0, got -10"
+        "mpc.move_blocks[1]: must be a whole number >= 0, got -10"
     );
     let text = replace_once(
         DEFAULT_MPC_TOML,
@@ -61,7 +65,7 @@ fn negative_unsigned_values_name_the_key_and_the_problem() {
     );
     assert_eq!(
         error(&text),
-        "mpc config: mpc.solver.max_iterations: must be a whole number >= 0, got -5"
+        "mpc.solver.max_iterations: must be a whole number >= 0, got -5"
     );
 }
 

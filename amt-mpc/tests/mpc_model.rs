@@ -4,11 +4,18 @@
 // Index loops mirror the matrix math being checked.
 #![allow(clippy::needless_range_loop)]
 
+mod mpc_common;
+
+use amt_core::config::ConfigError;
 use amt_mpc::model::{ControlModel, InputVec, StateVec, idx};
-use amt_mpc::{DEFAULT_MPC_TOML, Discretization, MpcConfig, MpcConfigError, discretize};
+use amt_mpc::{DEFAULT_MPC_TOML, Discretization, MpcConfig, discretize};
+use mpc_common::calibration;
 
 fn model() -> ControlModel {
-    ControlModel::new(&MpcConfig::default_config().expect("default").model)
+    ControlModel::new(
+        &MpcConfig::default_config().expect("default").model,
+        &calibration(),
+    )
 }
 
 /// Operating points covering the model's modes: synchronizing in neutral with a slipping
@@ -165,11 +172,11 @@ fn default_config_parses_and_bad_values_name_their_key() {
     let err = MpcConfig::from_toml_str(&bad).expect_err("negative stiffness rejected");
     assert_eq!(
         err.to_string(),
-        "model.clutch.spring_stiffness_n_per_m: must be > 0"
+        "model.clutch.spring_stiffness_n_per_m: must be > 0, got -1"
     );
     let bad = DEFAULT_MPC_TOML.replace("horizon_steps = 20", "horizon_steps = 20\nhorizon = 3");
     match MpcConfig::from_toml_str(&bad) {
-        Err(MpcConfigError::Parse(msg)) => assert!(msg.contains("horizon"), "{msg}"),
+        Err(e @ ConfigError::Parse { .. }) => assert!(e.to_string().contains("horizon"), "{e}"),
         other => panic!("unknown key accepted: {other:?}"),
     }
     let bad = DEFAULT_MPC_TOML.replace("move_blocks = []", "move_blocks = [5, 5]");

@@ -4,6 +4,8 @@
 // Index loops mirror the matrix math being checked.
 #![allow(clippy::needless_range_loop)]
 
+mod mpc_common;
+
 use amt_mpc::model::idx;
 use amt_mpc::{
     Backend, CondensedQp, ControlModel, Deadline, Discretization, FastCondensed, FastRiccati,
@@ -11,6 +13,7 @@ use amt_mpc::{
     build_solver, step_data,
 };
 use ipc_types::Sensors;
+use mpc_common::calibration;
 use nalgebra::{DMatrix, DVector};
 
 struct Rng(u64);
@@ -86,9 +89,10 @@ struct Bench {
 impl Bench {
     fn new(cfg: MpcConfig) -> Self {
         let layout = HorizonLayout::new(&cfg.mpc);
+        let calibration = calibration();
         Self {
-            model: ControlModel::new(&cfg.model),
-            constants: QpConstants::new(&cfg.model, &cfg.mpc),
+            model: ControlModel::new(&cfg.model, &calibration),
+            constants: QpConstants::new(&cfg, &calibration),
             qp: CondensedQp::new(&layout),
             layout,
             cfg,

@@ -16,6 +16,7 @@
 //! precise wait against iceoryx2's `Listener::timed_wait` and `clock_nanosleep`), and the
 //! two-process lock-step against the in-process runner on one scenario, hashes compared.
 
+use amt_core::controller::ActuatorCalibration;
 use amt_hil::runner::{RunError, RunSettings, run_with_controller};
 use amt_hil::{Report, Scenario};
 use amt_mpc::sim::{ShiftScript, UPSHIFT_1_2, upshift_plant};
@@ -317,10 +318,16 @@ impl SplitMix64 {
     }
 }
 
-/// Random controller inputs over the actuators' working ranges.
-pub fn random_inputs(cfg: &MpcConfig, count: usize, seed: u64) -> Vec<RecordedInput> {
-    let model = ControlModel::new(&cfg.model);
-    let motors = cfg.model.motors();
+/// Random controller inputs over the actuators' working ranges (motor speeds up to 80 % of
+/// the MPC's speed limits).
+pub fn random_inputs(
+    cfg: &MpcConfig,
+    calibration: &ActuatorCalibration,
+    count: usize,
+    seed: u64,
+) -> Vec<RecordedInput> {
+    let model = ControlModel::new(&cfg.model, calibration);
+    let limits = cfg.limits.motors();
     let sync_end = cfg.model.synchronizer.contact_end_m;
     let mut rng = SplitMix64::new(seed);
     (0..count)
@@ -337,7 +344,7 @@ pub fn random_inputs(cfg: &MpcConfig, count: usize, seed: u64) -> Vec<RecordedIn
             let w_os = rng.uniform(0.0, 150.0);
             let w_ics = model.gear_ratio(target) * w_os + rng.uniform(-150.0, 150.0);
             let speeds: [f64; 3] =
-                std::array::from_fn(|a| rng.uniform(-0.8, 0.8) * motors[a].speed_limit_rad_s);
+                std::array::from_fn(|a| rng.uniform(-0.8, 0.8) * limits[a].motor_speed_rad_s);
             let sensors = Sensors {
                 position_m: [rng.uniform(0.0, 10e-3), rng.uniform(0.0, 18e-3), x_sh],
                 motor_speed_rad_s: speeds,
@@ -367,16 +374,18 @@ pub fn random_inputs(cfg: &MpcConfig, count: usize, seed: u64) -> Vec<RecordedIn
 /// Records the controller inputs of a closed-loop 1 -> 2 upshift on the stand-in plant
 /// (the MPC's own control-oriented model, stepped with 10 Euler substeps, sequenced by
 /// [`ShiftScript`]), for at most `max_steps` 1 ms steps, kept up to `hold_steps` after the
-/// last phase.
+/// last phase. The MPC and the stand-in plant's motors both come from `calibration`.
 pub fn record_model_shift(
     cfg: &MpcConfig,
+    calibration: &ActuatorCalibration,
     max_steps: usize,
     hold_steps: usize,
 ) -> Result<ShiftReplay, ReplayError> {
     const DT_S: f64 = 1e-3;
-    let model = ControlModel::new(&cfg.model);
+    let model = ControlModel::new(&cfg.model, calibration);
     let mut plant = upshift_plant(model, 5.0);
-    let mut ctrl = MpcController::new(cfg, Box::new(amt_core::ManualClock::default()))?;
+    let mut ctrl =
+        MpcController::new(cfg, calibration, Box::new(amt_core::ManualClock::default()))?;
     let mut script = ShiftScript::default();
     let mut inputs = Vec::with_capacity(max_steps);
     let mut voltage_v = Vec::with_capacity(max_steps);

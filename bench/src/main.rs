@@ -2,6 +2,7 @@
 
 use std::time::Instant;
 
+use amt_core::controller::ActuatorCalibration;
 use amt_mpc::{
     Backend, CondensedQp, ControlModel, Deadline, Discretization, FastRiccati, Formulation,
     HorizonLayout, MpcConfig, MpcController, QpConstants, QpProblem, build_solver,
@@ -156,6 +157,7 @@ fn doubling_blocks(horizon: usize) -> Vec<usize> {
 /// Runs the `--ablation` variants at every horizon and prints them.
 fn ablation(
     base: &MpcConfig,
+    calibration: &ActuatorCalibration,
     horizons: &[usize],
     random: &[RecordedInput],
     replay: &[RecordedInput],
@@ -168,8 +170,8 @@ fn ablation(
     for &n in horizons {
         let mut reference: [Option<(f64, f64)>; 2] = [None, None];
         let floor_cfg = config_for(base, "fast", n, &[])?;
-        let floor = floor_row(&floor_cfg, random, cpu_time)?;
-        let lqr_floor = riccati_floor_row(&floor_cfg, random, cpu_time)?;
+        let floor = floor_row(&floor_cfg, calibration, random, cpu_time)?;
+        let lqr_floor = riccati_floor_row(&floor_cfg, calibration, random, cpu_time)?;
         for v in &VARIANTS {
             let mut cfg = base.clone();
             cfg.mpc.horizon_steps = n;
@@ -177,9 +179,9 @@ fn ablation(
             let blocks = cfg.mpc.move_blocks.clone();
             let mut cfg = config_for(&cfg, v.backend, n, &blocks)?;
             cfg.mpc.time_budget_s = 0.0;
-            let mut rows = vec![random_row(&cfg, random, v.backend, cpu_time)?];
+            let mut rows = vec![random_row(&cfg, calibration, random, v.backend, cpu_time)?];
             if !replay.is_empty() {
-                rows.push(replay_row(&cfg, replay, v.backend, cpu_time)?);
+                rows.push(replay_row(&cfg, calibration, replay, v.backend, cpu_time)?);
             }
             for (slot, r) in rows.iter().enumerate() {
                 let (p50, p99) = (us(&r.solve, 0.5), us(&r.solve, 0.99));
@@ -235,20 +237,24 @@ enum ReplaySourceArg {
 const REPLAY_HOLD_S: f64 = 0.2;
 
 /// Records the replay and prints its header line.
-fn record_replay(base: &MpcConfig, source: ReplaySourceArg) -> anyhow::Result<ShiftReplay> {
+fn record_replay(
+    base: &MpcConfig,
+    ctrl: &CtrlConfig,
+    source: ReplaySourceArg,
+) -> anyhow::Result<ShiftReplay> {
     let replay = match source {
-        ReplaySourceArg::Plant => {
-            let ctrl = CtrlConfig::default_embedded().context("embedded controller config")?;
-            record_plant_shift(
-                &plant_rt::PlantParams::default_embedded(),
-                &ctrl,
-                base,
-                REPLAY_HOLD_S,
-            )?
-        }
-        ReplaySourceArg::Model => {
-            record_model_shift(base, 4000, (REPLAY_HOLD_S / 1e-3).round() as usize)?
-        }
+        ReplaySourceArg::Plant => record_plant_shift(
+            &plant_rt::PlantParams::default_embedded(),
+            ctrl,
+            base,
+            REPLAY_HOLD_S,
+        )?,
+        ReplaySourceArg::Model => record_model_shift(
+            base,
+            &ctrl.actuators,
+            4000,
+            (REPLAY_HOLD_S / 1e-3).round() as usize,
+        )?,
     };
     let what = match replay.source {
         ReplaySource::Plant => {
@@ -357,6 +363,7 @@ struct Outcome {
 #[allow(clippy::too_many_arguments)]
 fn time_inputs(
     cfg: &MpcConfig,
+    calibration: &ActuatorCalibration,
     inputs: &[RecordedInput],
     backend: &str,
     setup_us: f64,
@@ -364,9 +371,9 @@ fn time_inputs(
     cpu_time: bool,
     mut solve: impl FnMut(&QpProblem<'_>, &Deadline<'_>) -> Outcome,
 ) -> anyhow::Result<Row> {
-    let model = ControlModel::new(&cfg.model);
+    let model = ControlModel::new(&cfg.model, calibration);
     let layout = HorizonLayout::new(&cfg.mpc);
-    let constants = QpConstants::new(&cfg.model, &cfg.mpc);
+    let constants = QpConstants::new(cfg, calibration);
     let mut qp = CondensedQp::new(&layout);
     let clock = clock(cpu_time);
     let deadline = Deadline {
@@ -411,19 +418,21 @@ fn time_inputs(
 /// A backend on random problems.
 fn random_row(
     cfg: &MpcConfig,
+    calibration: &ActuatorCalibration,
     inputs: &[RecordedInput],
     name: &str,
     cpu_time: bool,
 ) -> anyhow::Result<Row> {
-    let model = ControlModel::new(&cfg.model);
+    let model = ControlModel::new(&cfg.model, calibration);
     let layout = HorizonLayout::new(&cfg.mpc);
-    let constants = QpConstants::new(&cfg.model, &cfg.mpc);
+    let constants = QpConstants::new(cfg, calibration);
     let t = Instant::now();
     let mut solver = build_solver(cfg, &layout, &constants, &model)?;
     let setup_us = t.elapsed().as_secs_f64() * 1e6;
     let condense = solver.needs_condensed();
     time_inputs(
         cfg,
+        calibration,
         inputs,
         name,
         setup_us,
@@ -440,11 +449,17 @@ fn random_row(
 }
 
 /// The unconstrained solve by a Cholesky of the condensed Hessian.
-fn floor_row(cfg: &MpcConfig, inputs: &[RecordedInput], cpu_time: bool) -> anyhow::Result<Row> {
+fn floor_row(
+    cfg: &MpcConfig,
+    calibration: &ActuatorCalibration,
+    inputs: &[RecordedInput],
+    cpu_time: bool,
+) -> anyhow::Result<Row> {
     let n = HorizonLayout::new(&cfg.mpc).blocks() * amt_mpc::model::NU;
     let (mut h, mut z) = (vec![0.0; n * n], vec![0.0; n]);
     time_inputs(
         cfg,
+        calibration,
         inputs,
         "unconstrained",
         0.0,
@@ -463,15 +478,17 @@ fn floor_row(cfg: &MpcConfig, inputs: &[RecordedInput], cpu_time: bool) -> anyho
 /// The unconstrained solve by one Riccati pass per group (the fast backend's own floor).
 fn riccati_floor_row(
     cfg: &MpcConfig,
+    calibration: &ActuatorCalibration,
     inputs: &[RecordedInput],
     cpu_time: bool,
 ) -> anyhow::Result<Row> {
     let layout = HorizonLayout::new(&cfg.mpc);
-    let constants = QpConstants::new(&cfg.model, &cfg.mpc);
+    let constants = QpConstants::new(cfg, calibration);
     let mut riccati = FastRiccati::new(&layout, &constants, &cfg.mpc.solver)
         .context("the Riccati floor needs an unblocked horizon without a rate weight")?;
     time_inputs(
         cfg,
+        calibration,
         inputs,
         "unconstrained-lqr",
         0.0,
@@ -489,12 +506,13 @@ fn riccati_floor_row(
 
 fn replay_row(
     cfg: &MpcConfig,
+    calibration: &ActuatorCalibration,
     inputs: &[RecordedInput],
     name: &str,
     cpu_time: bool,
 ) -> anyhow::Result<Row> {
     let t = Instant::now();
-    let mut ctrl = MpcController::new(cfg, clock(cpu_time))?;
+    let mut ctrl = MpcController::new(cfg, calibration, clock(cpu_time))?;
     let setup_us = t.elapsed().as_secs_f64() * 1e6;
     let mut row = Row {
         horizon: cfg.mpc.horizon_steps,
@@ -583,6 +601,9 @@ fn main() -> anyhow::Result<()> {
         println!("pinned to core {core}: {pinned}");
     }
     let mut base = MpcConfig::default_config()?;
+    // The MPC takes the supply voltage and the motors from the TCU's calibration.
+    let ctrl = CtrlConfig::default_embedded().context("embedded controller config")?;
+    let calibration = &ctrl.actuators;
     base.mpc.discretization = match args.discretization.as_str() {
         "euler" => Discretization::Euler,
         "exact" => Discretization::Exact,
@@ -592,15 +613,22 @@ fn main() -> anyhow::Result<()> {
         base.mpc.solver.tolerance = t;
     }
     let blocks = parse_blocks(&args.move_blocks)?;
-    let random = random_inputs(&base, args.samples, args.seed);
+    let random = random_inputs(&base, calibration, args.samples, args.seed);
     let replay = if args.no_replay {
         Vec::new()
     } else {
-        record_replay(&base, args.replay_source)?.inputs
+        record_replay(&base, &ctrl, args.replay_source)?.inputs
     };
     if args.ablation {
         print_clock_line(&args, &base, replay.len());
-        return ablation(&base, &args.horizons, &random, &replay, args.cpu_time);
+        return ablation(
+            &base,
+            calibration,
+            &args.horizons,
+            &random,
+            &replay,
+            args.cpu_time,
+        );
     }
     let mut rows = Vec::new();
     for &n in &args.horizons {
@@ -610,15 +638,20 @@ fn main() -> anyhow::Result<()> {
             .map(|(_, b)| b.clone())
             .unwrap_or_default();
         let floor_cfg = config_for(&base, "fast", n, &blk)?;
-        rows.push(floor_row(&floor_cfg, &random, args.cpu_time)?);
+        rows.push(floor_row(&floor_cfg, calibration, &random, args.cpu_time)?);
         if blk.is_empty() {
-            rows.push(riccati_floor_row(&floor_cfg, &random, args.cpu_time)?);
+            rows.push(riccati_floor_row(
+                &floor_cfg,
+                calibration,
+                &random,
+                args.cpu_time,
+            )?);
         }
         for b in &args.backends {
             let cfg = config_for(&base, b, n, &blk)?;
-            rows.push(random_row(&cfg, &random, b, args.cpu_time)?);
+            rows.push(random_row(&cfg, calibration, &random, b, args.cpu_time)?);
             if !replay.is_empty() {
-                rows.push(replay_row(&cfg, &replay, b, args.cpu_time)?);
+                rows.push(replay_row(&cfg, calibration, &replay, b, args.cpu_time)?);
             }
         }
     }

@@ -15,6 +15,7 @@
 use std::sync::mpsc;
 use std::time::Duration;
 
+use amt_core::controller::ActuatorCalibration;
 use amt_mpc::model::idx;
 use amt_mpc::{
     Backend, CondensedQp, ControlModel, Deadline, HorizonLayout, MpcConfig, QpConstants, QpProblem,
@@ -58,13 +59,18 @@ fn with_watchdog<T: Send + 'static>(limit: Duration, f: impl FnOnce() -> T + Sen
 
 /// Solves every input with the fast backend and Clarabel (condensed); returns the worst
 /// first-input difference (scaled) and how many steps were coupled.
-fn compare(cfg: &MpcConfig, inputs: &[RecordedInput], tol: Tolerances) -> (f64, usize) {
+fn compare(
+    cfg: &MpcConfig,
+    calibration: &ActuatorCalibration,
+    inputs: &[RecordedInput],
+    tol: Tolerances,
+) -> (f64, usize) {
     let mut cfg = cfg.clone();
     cfg.mpc.solver.tolerance = tol.solver;
     let cfg = &cfg;
-    let model = ControlModel::new(&cfg.model);
+    let model = ControlModel::new(&cfg.model, calibration);
     let layout = HorizonLayout::new(&cfg.mpc);
-    let constants = QpConstants::new(&cfg.model, &cfg.mpc);
+    let constants = QpConstants::new(cfg, calibration);
     let mut qp = CondensedQp::new(&layout);
     let solver = |backend: Backend| -> Box<dyn QpSolver> {
         let mut c = cfg.clone();
@@ -121,9 +127,10 @@ fn compare(cfg: &MpcConfig, inputs: &[RecordedInput], tol: Tolerances) -> (f64, 
 fn fast_backend_matches_clarabel_on_the_random_workload() {
     let (worst, coupled) = with_watchdog(Duration::from_secs(120), || {
         let cfg = MpcConfig::default_config().expect("embedded MPC config");
-        let inputs = random_inputs(&cfg, 150, 7);
-        let tight = compare(&cfg, &inputs, TIGHT).0;
-        let (default, coupled) = compare(&cfg, &inputs, DEFAULT);
+        let ctrl = CtrlConfig::default_embedded().expect("embedded ctrl config");
+        let inputs = random_inputs(&cfg, &ctrl.actuators, 150, 7);
+        let tight = compare(&cfg, &ctrl.actuators, &inputs, TIGHT).0;
+        let (default, coupled) = compare(&cfg, &ctrl.actuators, &inputs, DEFAULT);
         (default.max(tight), coupled)
     });
     eprintln!(
@@ -144,8 +151,8 @@ fn fast_backend_matches_clarabel_on_the_plant_replay() {
         assert!(replay.completed);
         // Every 4th step of the shift and its hold (a shift's worth of operating points).
         let sample: Vec<RecordedInput> = replay.inputs.iter().step_by(4).copied().collect();
-        let tight = compare(&mpc, &sample, TIGHT).0;
-        let default = compare(&mpc, &sample, DEFAULT).0;
+        let tight = compare(&mpc, &ctrl.actuators, &sample, TIGHT).0;
+        let default = compare(&mpc, &ctrl.actuators, &sample, DEFAULT).0;
         eprintln!(
             "plant replay: worst first-input difference {:.2e} V at 1e-8, {:.2e} V at 1e-10",
             default * 24.0,

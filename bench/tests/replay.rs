@@ -145,9 +145,13 @@ fn recording_does_not_change_the_closed_loop() {
 #[test]
 fn replaying_the_inputs_through_a_fresh_mpc_gives_the_same_voltages_bitwise() {
     let r = replay();
-    let (_, _, mpc) = configs();
-    let mut fresh =
-        MpcController::new(&mpc, Box::new(amt_core::ManualClock::default())).expect("MPC");
+    let (_, ctrl, mpc) = configs();
+    let mut fresh = MpcController::new(
+        &mpc,
+        &ctrl.actuators,
+        Box::new(amt_core::ManualClock::default()),
+    )
+    .expect("MPC");
     for (k, (input, recorded)) in r.inputs.iter().zip(&r.voltage_v).enumerate() {
         let u = fresh.update(&input.as_input());
         assert_eq!(
@@ -162,9 +166,9 @@ fn replaying_the_inputs_through_a_fresh_mpc_gives_the_same_voltages_bitwise() {
 
 #[test]
 fn model_replay_is_still_available_and_completes() {
-    let (_, _, mpc) = configs();
+    let (_, ctrl, mpc) = configs();
     let r = with_watchdog(Duration::from_secs(300), move || {
-        record_model_shift(&mpc, 4000, 200).expect("record")
+        record_model_shift(&mpc, &ctrl.actuators, 4000, 200).expect("record")
     });
     assert_eq!(r.source, ReplaySource::Model);
     assert!(r.completed, "{:?}", r.phase_end_s);
@@ -181,13 +185,7 @@ fn injected_controller_must_match_the_settings() {
     let err = run_with_controller(&plant, &ctrl, &settings, pid, std::io::sink())
         .expect_err("a PID labelled as MPC must be refused");
     assert!(
-        matches!(
-            err,
-            RunError::Setting {
-                key: "controller",
-                ..
-            }
-        ),
+        matches!(&err, RunError::Setting(e) if e.key() == "controller"),
         "{err}"
     );
 }

@@ -1,11 +1,12 @@
 //! Builds the actuator controller a run asks for, the same way in every binary.
 
 use amt_core::Clock;
+use amt_core::config::ConfigError;
+use amt_core::controller::{Controller, ControllerKind};
 use amt_mpc::{MpcBuildError, MpcConfig, MpcController};
 
-use crate::config::{ConfigError, CtrlConfig};
+use crate::config::CtrlConfig;
 use crate::pid::CascadedPid;
-use amt_core::controller::{Controller, ControllerKind};
 
 /// Why the controller could not be built.
 #[derive(Debug, thiserror::Error)]
@@ -18,8 +19,9 @@ pub enum ControllerBuildError {
     Mpc(#[from] MpcBuildError),
 }
 
-/// Builds the `kind` controller: PID from `ctrl`, MPC from `mpc` with its solve time
-/// measured on `budget_clock`. Lock-step and in-process runs pass a
+/// Builds the `kind` controller: PID from `ctrl`, MPC from `mpc` and `ctrl`'s actuator
+/// calibration (the one source of the supply voltage and the motor constants for both),
+/// with its solve time measured on `budget_clock`. Lock-step and in-process runs pass a
 /// [`amt_core::ManualClock`] moved to tick × dt (it stands still during a solve, so the
 /// budget never triggers and runs stay bit-reproducible whatever the machine's speed);
 /// real-time runs pass [`amt_core::MonotonicClock`], where a late plan is a real fault.
@@ -31,6 +33,6 @@ pub fn build_controller(
 ) -> Result<Box<dyn Controller>, ControllerBuildError> {
     Ok(match kind {
         ControllerKind::Pid => Box::new(CascadedPid::new(ctrl)?),
-        ControllerKind::Mpc => Box::new(MpcController::new(mpc, budget_clock)?),
+        ControllerKind::Mpc => Box::new(MpcController::new(mpc, &ctrl.actuators, budget_clock)?),
     })
 }

@@ -1,13 +1,14 @@
 //! The controller's own calibration, loaded from TOML (`config/ctrl.toml`).
 //!
 //! ctrl-rt does not read the plant's parameters: like a real TCU it carries its own
-//! calibration (motor figures for tuning and feed-forward, PID gains, the per-gear lookup
-//! table of actuator positions, sequencer tolerances and timeouts, the shift schedule).
-//! Every key is required; unknown keys are rejected; every error names the dotted key.
+//! calibration (the actuators' supply voltage and motor figures, which both actuator
+//! controllers use, the PID gains, the per-gear lookup table of actuator positions,
+//! sequencer tolerances and timeouts, the shift schedule). Every key is required; unknown
+//! keys are rejected; every error names the dotted key.
 
-use amt_core::config::key_at;
+use amt_core::config::{ConfigError, finite, non_negative, parse_document, positive};
+use amt_core::controller::ActuatorCalibration;
 use serde::Deserialize;
-use thiserror::Error;
 
 use crate::pid::{AntiWindup, PidGains};
 
@@ -19,33 +20,14 @@ pub const DEFAULT_CTRL_TOML: &str = include_str!("../config/ctrl.toml");
 /// driving at one shift per second; the FTP-75 cycle needs ~130.
 pub const MAX_SHIFT_LOG_CAPACITY: usize = 100_000;
 
-/// A controller configuration could not be loaded.
-#[derive(Clone, Debug, Error, PartialEq)]
-pub enum ConfigError {
-    /// The TOML did not parse or did not match the schema (missing/unknown key, wrong type).
-    #[error("{key}: {message}")]
-    Parse {
-        /// Dotted path of the offending key (`<document>` for syntax errors).
-        key: String,
-        /// What the parser said.
-        message: String,
-    },
-    /// A value parsed but is out of range or inconsistent with another.
-    #[error("{key}: {reason}")]
-    Invalid {
-        /// Dotted path of the offending key.
-        key: String,
-        /// Why it is invalid.
-        reason: String,
-    },
-}
-
 /// The whole controller calibration.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CtrlConfig {
-    /// Actuator supply voltage, V: the current loops saturate at +- this value.
-    pub supply_voltage_v: f64,
+    /// The actuators' supply voltage and motor and mechanism constants (`[actuators]`): the
+    /// PID's current loops saturate at the supply and tune and feed forward with the
+    /// motors; the MPC builds its model and input bounds from the same values.
+    pub actuators: ActuatorCalibration,
     /// Cascaded PID actuator controller.
     pub pid: PidConfig,
     /// Per-gear actuator reference positions.
@@ -104,23 +86,6 @@ impl PidConfig {
     }
 }
 
-/// The controller's model of one actuator motor and mechanism (for tuning, feed-forward,
-/// bumpless start-up and converting motor speed to actuator speed).
-#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct MotorCalibration {
-    /// Armature resistance R_a, ohm.
-    pub resistance_ohm: f64,
-    /// Armature inductance L_a, H.
-    pub inductance_h: f64,
-    /// Back-EMF constant = torque constant k, V s/rad = N m/A.
-    pub back_emf_v_per_rad_s: f64,
-    /// Rotor plus reflected mechanism inertia J_m, kg m^2.
-    pub inertia_kg_m2: f64,
-    /// Mechanism ratio k_mech: actuator travel per motor angle, m/rad.
-    pub mechanism_m_per_rad: f64,
-}
-
 /// One actuator's cascade: position loop -> speed loop -> current loop.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -129,8 +94,6 @@ pub struct ActuatorPidConfig {
     pub max_speed_rad_s: f64,
     /// Limit on the current reference the speed loop may ask for, A.
     pub max_current_a: f64,
-    /// Motor and mechanism calibration.
-    pub motor: MotorCalibration,
     /// Position loop: error in m, output speed reference in rad/s
     /// (kp in (rad/s)/m, ki in (rad/s)/(m s), kd in (rad/s)/(m/s)).
     pub position: PidGains,
@@ -259,22 +222,7 @@ pub struct ScheduleConfig {
 impl CtrlConfig {
     /// Parse and validate a TOML document.
     pub fn from_toml_str(toml_text: &str) -> Result<Self, ConfigError> {
-        let deserializer =
-            toml::de::Deserializer::parse(toml_text).map_err(|e| ConfigError::Parse {
-                key: e
-                    .span()
-                    .and_then(|span| key_at(toml_text, span.start))
-                    .unwrap_or_else(|| "<document>".to_owned()),
-                message: e.message().to_owned(),
-            })?;
-        let config: CtrlConfig = serde_path_to_error::deserialize(deserializer).map_err(|e| {
-            let path = e.path().to_string();
-            let message = e.into_inner().message().to_owned();
-            ConfigError::Parse {
-                key: full_key(&path, &message),
-                message: amt_core::config::explain_serde_message(&message),
-            }
-        })?;
+        let config: CtrlConfig = parse_document(toml_text)?;
         config.validate()?;
         Ok(config)
     }
@@ -286,7 +234,7 @@ impl CtrlConfig {
 
     /// Check ranges and consistency; every error names the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        positive("supply_voltage_v", self.supply_voltage_v)?;
+        self.actuators.validate()?;
         self.validate_pid()?;
         self.validate_lookup()?;
         self.validate_sequencer()?;
@@ -302,12 +250,6 @@ impl CtrlConfig {
             let key = |leaf: &str| format!("pid.{name}.{leaf}");
             positive(&key("max_speed_rad_s"), actuator.max_speed_rad_s)?;
             positive(&key("max_current_a"), actuator.max_current_a)?;
-            let m = &actuator.motor;
-            positive(&key("motor.resistance_ohm"), m.resistance_ohm)?;
-            positive(&key("motor.inductance_h"), m.inductance_h)?;
-            positive(&key("motor.back_emf_v_per_rad_s"), m.back_emf_v_per_rad_s)?;
-            positive(&key("motor.inertia_kg_m2"), m.inertia_kg_m2)?;
-            positive(&key("motor.mechanism_m_per_rad"), m.mechanism_m_per_rad)?;
             for (loop_name, gains) in [
                 ("position", &actuator.position),
                 ("speed", &actuator.speed),
@@ -332,37 +274,43 @@ impl CtrlConfig {
         finite("lookup.shift_neutral_m", l.shift_neutral_m)?;
         let tol = &self.sequencer.tolerance;
         if (l.clutch_engaged_m - l.clutch_disengaged_m).abs() <= 2.0 * tol.clutch_m {
-            return invalid(
+            return Err(ConfigError::invalid(
                 "lookup.clutch_disengaged_m",
                 "must differ from lookup.clutch_engaged_m by more than twice \
                  sequencer.tolerance.clutch_m",
-            );
+            ));
         }
         if l.gears.is_empty() {
-            return invalid("lookup.gears", "needs at least one gear");
+            return Err(ConfigError::invalid(
+                "lookup.gears",
+                "needs at least one gear",
+            ));
         }
         for (index, gear) in l.gears.iter().enumerate() {
             let key = |leaf: &str| format!("lookup.gears[{index}].{leaf}");
             if l.gears.iter().take(index).any(|g| g.gear == gear.gear) {
-                return invalid(&key("gear"), "each gear must appear exactly once");
+                return Err(ConfigError::invalid(
+                    key("gear"),
+                    "each gear must appear exactly once",
+                ));
             }
             if gear.gear < 1 || gear.gear as usize > l.gears.len() {
-                return invalid(
-                    &key("gear"),
-                    &format!(
+                return Err(ConfigError::invalid(
+                    key("gear"),
+                    format!(
                         "must be within 1..={} (gears numbered from 1)",
                         l.gears.len()
                     ),
-                );
+                ));
             }
             finite(&key("select_m"), gear.select_m)?;
             finite(&key("shift_m"), gear.shift_m)?;
             if (gear.shift_m - l.shift_neutral_m).abs() <= 2.0 * tol.shift_m {
-                return invalid(
-                    &key("shift_m"),
+                return Err(ConfigError::invalid(
+                    key("shift_m"),
                     "must be further from lookup.shift_neutral_m than twice \
                      sequencer.tolerance.shift_m",
-                );
+                ));
             }
         }
         Ok(())
@@ -389,17 +337,20 @@ impl CtrlConfig {
         ] {
             positive(key, value)?;
             if value <= s.settle_time_s {
-                return invalid(key, "must be longer than sequencer.settle_time_s");
+                return Err(ConfigError::invalid(
+                    key,
+                    "must be longer than sequencer.settle_time_s",
+                ));
             }
         }
         if !(1..=MAX_SHIFT_LOG_CAPACITY).contains(&s.shift_log_capacity) {
-            return invalid(
+            return Err(ConfigError::invalid(
                 "sequencer.shift_log_capacity",
-                &format!(
+                format!(
                     "must be in [1, {MAX_SHIFT_LOG_CAPACITY}] (records allocated at start-up), got {}",
                     s.shift_log_capacity
                 ),
-            );
+            ));
         }
         Ok(())
     }
@@ -415,22 +366,22 @@ impl CtrlConfig {
         ];
         for (key, table) in tables {
             if table.len() != lines {
-                return invalid(
+                return Err(ConfigError::invalid(
                     key,
-                    &format!(
+                    format!(
                         "needs one speed per gear step ({lines} for {} gears), got {}",
                         self.lookup.gears.len(),
                         table.len()
                     ),
-                );
+                ));
             }
             for (index, &value) in table.iter().enumerate() {
                 positive(&format!("{key}[{index}]"), value)?;
                 if index > 0 && value <= table[index - 1] {
-                    return invalid(
-                        &format!("{key}[{index}]"),
+                    return Err(ConfigError::invalid(
+                        format!("{key}[{index}]"),
                         "must be above the previous gear step's speed",
-                    );
+                    ));
                 }
             }
         }
@@ -450,9 +401,9 @@ impl CtrlConfig {
                 ),
             ] {
                 if down[index] >= up[index] {
-                    return invalid(
-                        &format!("{down_key}[{index}]"),
-                        &format!(
+                    return Err(ConfigError::invalid(
+                        format!("{down_key}[{index}]"),
+                        format!(
                             "must be below {up_key}[{index}] (hysteresis: the downshift \
                              {}->{} line lies below the upshift {}->{} line)",
                             index + 2,
@@ -460,7 +411,7 @@ impl CtrlConfig {
                             index + 1,
                             index + 2
                         ),
-                    );
+                    ));
                 }
             }
         }
@@ -468,62 +419,12 @@ impl CtrlConfig {
         if let Some(&first_down) = s.downshift_mps_pedal0.first()
             && s.standstill_mps >= first_down
         {
-            return invalid(
+            return Err(ConfigError::invalid(
                 "schedule.standstill_mps",
                 "must be below schedule.downshift_mps_pedal0[0]",
-            );
+            ));
         }
         non_negative("schedule.min_interval_s", s.min_interval_s)?;
         non_negative("schedule.pedal_filter_time_s", s.pedal_filter_time_s)
-    }
-}
-
-/// The dotted key of a deserialization error: serde reports a missing field at its parent
-/// table, so the field name is taken from the message (`missing field `x``).
-fn full_key(path: &str, message: &str) -> String {
-    let parent = if path.is_empty() || path == "." {
-        None
-    } else {
-        Some(path)
-    };
-    let missing = message
-        .strip_prefix("missing field `")
-        .and_then(|rest| rest.split('`').next());
-    match (parent, missing) {
-        (Some(parent), Some(field)) => format!("{parent}.{field}"),
-        (None, Some(field)) => field.to_owned(),
-        (Some(parent), None) => parent.to_owned(),
-        (None, None) => "<document>".to_owned(),
-    }
-}
-
-fn invalid<T>(key: &str, reason: &str) -> Result<T, ConfigError> {
-    Err(ConfigError::Invalid {
-        key: key.to_owned(),
-        reason: reason.to_owned(),
-    })
-}
-
-fn finite(key: &str, value: f64) -> Result<(), ConfigError> {
-    if value.is_finite() {
-        Ok(())
-    } else {
-        invalid(key, &format!("must be finite (got {value})"))
-    }
-}
-
-fn positive(key: &str, value: f64) -> Result<(), ConfigError> {
-    if value.is_finite() && value > 0.0 {
-        Ok(())
-    } else {
-        invalid(key, &format!("must be > 0 (got {value})"))
-    }
-}
-
-fn non_negative(key: &str, value: f64) -> Result<(), ConfigError> {
-    if value.is_finite() && value >= 0.0 {
-        Ok(())
-    } else {
-        invalid(key, &format!("must be >= 0 (got {value})"))
     }
 }

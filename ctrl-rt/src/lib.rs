@@ -23,7 +23,7 @@ pub mod tcu;
 
 pub use amt_core::controller::{ControlInput, Controller, ControllerKind, ControllerStats};
 pub use build::{ControllerBuildError, build_controller};
-pub use config::{ConfigError, CtrlConfig, DEFAULT_CTRL_TOML};
+pub use config::{CtrlConfig, DEFAULT_CTRL_TOML};
 pub use pid::{AntiWindup, CascadedPid, Pid, PidGains};
 pub use supervisor::{ShiftLog, ShiftPhase, ShiftRecord};
 pub use tcu::{Tcu, TcuMode, TcuOutput};

@@ -28,8 +28,9 @@
 
 use ipc_types::{ACTUATORS, FAULT_SAFE_STATE, Sensors};
 
-use crate::config::{ConfigError, CtrlConfig};
+use crate::config::CtrlConfig;
 use crate::supervisor::{Sequencer, ShiftLog, ShiftPhase, ShiftRequestError, ShiftSchedule};
+use amt_core::config::ConfigError;
 use amt_core::controller::{ControlInput, Controller};
 
 /// How the TCU decides on shifts.
@@ -105,10 +106,10 @@ impl<C: Controller> Tcu<C> {
         if let TcuMode::ForcedShift { target_gear } = mode
             && config.lookup.gear(target_gear).is_none()
         {
-            return Err(ConfigError::Invalid {
-                key: "mode.target_gear".to_owned(),
-                reason: format!("gear {target_gear} is not in lookup.gears"),
-            });
+            return Err(ConfigError::invalid(
+                "mode.target_gear",
+                format!("gear {target_gear} is not in lookup.gears"),
+            ));
         }
         Ok(Self {
             controller,
@@ -116,7 +117,7 @@ impl<C: Controller> Tcu<C> {
             schedule: ShiftSchedule::new(&config.schedule, config.lookup.top_gear()),
             mode,
             log: ShiftLog::with_capacity(config.sequencer.shift_log_capacity),
-            supply_voltage_v: config.supply_voltage_v,
+            supply_voltage_v: config.actuators.supply_voltage_v,
             min_interval_s: config.schedule.min_interval_s,
             time_s: 0.0,
             last_shift_end_s: f64::NEG_INFINITY,

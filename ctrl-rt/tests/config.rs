@@ -1,7 +1,8 @@
 //! Configuration loading: the embedded default, errors that name the key, and the default
 //! gains following the stated tuning rules.
 
-use ctrl_rt::config::{ConfigError, CtrlConfig, DEFAULT_CTRL_TOML};
+use amt_core::config::ConfigError;
+use ctrl_rt::config::{CtrlConfig, DEFAULT_CTRL_TOML};
 use ctrl_rt::pid::tuning::{DEFAULT_TUNING, design};
 
 fn error_key(toml_text: &str) -> String {
@@ -24,7 +25,7 @@ fn replace_once(text: &str, from: &str, to: &str) -> String {
 fn embedded_default_loads() {
     let config = CtrlConfig::default_embedded().expect("embedded config loads");
     assert_eq!(config.lookup.top_gear(), 5);
-    assert_eq!(config.supply_voltage_v, 24.0);
+    assert_eq!(config.actuators.supply_voltage_v, 24.0);
 }
 
 #[test]
@@ -59,7 +60,7 @@ fn invalid_values_are_named() {
         (
             "supply_voltage_v = 24.0",
             "supply_voltage_v = -1.0",
-            "supply_voltage_v",
+            "actuators.supply_voltage_v",
         ),
         (
             "max_current_a = 10.0",
@@ -70,7 +71,7 @@ fn invalid_values_are_named() {
         (
             "resistance_ohm = 0.36",
             "resistance_ohm = 0.0",
-            "pid.clutch.motor.resistance_ohm",
+            "actuators.clutch.resistance_ohm",
         ),
         (
             "clutch_engage_s = 1.5",
@@ -122,8 +123,13 @@ fn invalid_values_are_named() {
 #[test]
 fn default_gains_follow_the_stated_tuning_rules() {
     let config = CtrlConfig::default_embedded().expect("embedded config loads");
-    for (name, actuator) in ipc_types::ACTUATOR_NAMES.iter().zip(config.pid.actuators()) {
-        let designed = design(&actuator.motor, &DEFAULT_TUNING);
+    let motors = config.actuators.motors();
+    for ((name, actuator), motor) in ipc_types::ACTUATOR_NAMES
+        .iter()
+        .zip(config.pid.actuators())
+        .zip(&motors)
+    {
+        let designed = design(motor, &DEFAULT_TUNING);
         for (loop_name, configured, derived) in [
             ("position", actuator.position, designed.position),
             ("speed", actuator.speed, designed.speed),

@@ -18,8 +18,8 @@ fn config() -> CtrlConfig {
 }
 
 fn actuator_model(config: &CtrlConfig, index: usize) -> TestActuator {
-    let motor = config.pid.actuators()[index].motor;
-    let mut model = TestActuator::from_calibration(&motor, config.supply_voltage_v);
+    let motor = config.actuators.motors()[index];
+    let mut model = TestActuator::from_calibration(&motor, config.actuators.supply_voltage_v);
     if index == CLUTCH {
         // Diaphragm spring from 0 and the released stop at 0, as in plant-rt.
         model.spring_n_per_m = CLUTCH_SPRING_N_PER_M;
@@ -31,7 +31,8 @@ fn actuator_model(config: &CtrlConfig, index: usize) -> TestActuator {
 fn cascade(config: &CtrlConfig, index: usize) -> ActuatorCascade {
     ActuatorCascade::new(
         config.pid.actuators()[index],
-        config.supply_voltage_v,
+        config.actuators.motors()[index],
+        config.actuators.supply_voltage_v,
         config.pid.anti_windup(),
         config.pid.back_emf_feedforward,
     )

@@ -86,8 +86,12 @@ fn controller_resets_do_not_allocate() {
     let config = CtrlConfig::default_embedded().expect("config");
     let mut pid = CascadedPid::new(&config).expect("pid");
     let mpc_config = MpcConfig::default_config().expect("mpc config");
-    let mut mpc =
-        MpcController::new(&mpc_config, Box::new(amt_core::ManualClock::default())).expect("mpc");
+    let mut mpc = MpcController::new(
+        &mpc_config,
+        &config.actuators,
+        Box::new(amt_core::ManualClock::default()),
+    )
+    .expect("mpc");
     let before = thread_allocations();
     for _ in 0..100 {
         pid.reset();

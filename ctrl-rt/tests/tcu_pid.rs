@@ -52,7 +52,7 @@ fn pid_tcu_completes_a_1_2_shift_on_the_test_gearbox() {
     // ShiftIn includes the synchronizer's hold time.
     let shift_in = record.phase(ShiftPhase::ShiftIn).expect("shift in");
     assert!(shift_in.duration_s() > SYNC_TIME_S);
-    assert!(max_v <= config.supply_voltage_v);
+    assert!(max_v <= config.actuators.supply_voltage_v);
     assert_eq!(gearbox.engaged_gear(), 2);
     // Then the clutch is held at the engaged position against its spring.
     for _ in 0..500 {

@@ -34,7 +34,7 @@ fn max_abs(v: &[f64; 3]) -> f64 {
 #[test]
 fn pid_tcu_holds_a_shift_through_the_safe_state_and_resumes_without_wind_up() {
     let config = config();
-    let supply = config.supply_voltage_v;
+    let supply = config.actuators.supply_voltage_v;
     let mut gearbox = Gearbox::new(&config);
     let pid = CascadedPid::new(&config).expect("pid");
     let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 2 }, pid).expect("tcu");
@@ -320,10 +320,17 @@ fn mpc_reset_commands_what_a_fresh_mpc_commands() {
     use amt_mpc::sim::upshift_plant;
     use amt_mpc::{ControlModel, MpcConfig, MpcController};
     let cfg = MpcConfig::default_config().expect("mpc config");
-    let build =
-        || MpcController::new(&cfg, Box::new(amt_core::ManualClock::default())).expect("mpc");
+    let calibration = config().actuators;
+    let build = || {
+        MpcController::new(
+            &cfg,
+            &calibration,
+            Box::new(amt_core::ManualClock::default()),
+        )
+        .expect("mpc")
+    };
     let mut used = build();
-    let mut plant = upshift_plant(ControlModel::new(&cfg.model), 5.0);
+    let mut plant = upshift_plant(ControlModel::new(&cfg.model, &calibration), 5.0);
     let reference_m = [0.0, 0.0, 0.0];
     for _ in 0..60 {
         let sensors = plant.sensors();

@@ -20,8 +20,10 @@ pub const MAX_SAFETY_EVENTS: usize = 64;
 /// Distinct controller pids remembered.
 pub const MAX_CONTROLLER_PIDS: usize = 16;
 
-/// What a deadline miss or plant overrun does.
+/// What a deadline miss or plant overrun does (`--overrun-policy hold|safe-state|stop`
+/// with the `clap` feature).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum OverrunPolicy {
     /// Zero-order hold; only the watchdog leads to the safe state.

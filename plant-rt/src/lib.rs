@@ -32,7 +32,7 @@ pub mod trace;
 
 pub use driveline::{DriverState, Pedals};
 pub use motor::{DcMotor, MotorLoad, MotorState};
-pub use params::{DEFAULT_PLANT_TOML, ParamsError, PlantParams, STEP_SAFETY_FACTOR};
+pub use params::{DEFAULT_PLANT_TOML, PlantParams, STEP_SAFETY_FACTOR};
 pub use plant::{
     ActuatorEnergy, ActuatorState, ClutchMode, ClutchState, Counters, DriverMode, EnergyBreakdown,
     FAULT_DOG_CLASH, FAULT_INVALID_DT, FAULT_VOLTAGE_CLAMPED, InitialCondition, MAX_TICK_S, Plant,

@@ -9,35 +9,13 @@
 //! Whether a valid set can be stepped stably at a given plant tick is a second check,
 //! [`PlantParams::check_step`], made once at start-up by whoever picks the tick.
 
+use amt_core::config::{ConfigError, in_range, parse_document, whole_in_range};
 use serde::Deserialize;
-use thiserror::Error;
 
 use crate::plant::{MAX_TICK_S, PlantError};
 
 /// The default plant, embedded at build time.
 pub const DEFAULT_PLANT_TOML: &str = include_str!("../config/plant.toml");
-
-/// A plant parameter file could not be loaded.
-#[derive(Clone, Debug, Error, PartialEq)]
-pub enum ParamsError {
-    /// The TOML did not parse or did not match the schema (missing/unknown key, wrong type).
-    #[error("{key}: {message}")]
-    Parse {
-        /// Dotted path of the offending key, as far as the parser located it
-        /// (`<document>` when it could not be located).
-        key: String,
-        /// What the parser said.
-        message: String,
-    },
-    /// A value parsed but is out of range or inconsistent with another value.
-    #[error("{key}: {reason}")]
-    Invalid {
-        /// Dotted path of the offending key.
-        key: String,
-        /// Why it is invalid.
-        reason: String,
-    },
-}
 
 /// All parameters of the detailed AMT plant.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
@@ -322,13 +300,6 @@ pub struct IntegratorParams {
     pub dissipation: bool,
 }
 
-fn invalid(key: &str, reason: impl Into<String>) -> ParamsError {
-    ParamsError::Invalid {
-        key: key.to_owned(),
-        reason: reason.into(),
-    }
-}
-
 /// The physical range of every numeric parameter, inclusive `(min, max)`, checked by
 /// [`PlantParams::validate`]. The bounds are plausible engineering limits for the parts of
 /// an AMT actuator and a road vehicle's driveline, generous (one to three decades around
@@ -439,104 +410,10 @@ pub mod range {
     pub const FRICTION_ITERATIONS: (u32, u32) = (1, 64);
 }
 
-/// `v` must be a number in `range` (inclusive); the error names `key`.
-fn in_range(key: &str, v: f64, (lo, hi): (f64, f64)) -> Result<(), ParamsError> {
-    // `contains` is false for NaN; infinities are outside every finite range.
-    if (lo..=hi).contains(&v) {
-        Ok(())
-    } else {
-        Err(invalid(
-            key,
-            format!("must be in [{}, {}], got {}", num(lo), num(hi), num(v)),
-        ))
-    }
-}
-
-/// Short form of a bound or value: plain for 1e-3..1e6, else scientific (`1e10`).
-fn num(v: f64) -> String {
-    if v == 0.0 || !v.is_finite() || (1e-3..1e6).contains(&v.abs()) {
-        format!("{v}")
-    } else {
-        format!("{v:e}")
-    }
-}
-
-/// The line of `doc` that contains byte `offset` (without its line break).
-fn line_at(doc: &str, offset: usize) -> &str {
-    let offset = offset.min(doc.len());
-    let start = doc
-        .get(..offset)
-        .and_then(|head| head.rfind('\n'))
-        .map_or(0, |n| n + 1);
-    let end = doc
-        .get(offset..)
-        .and_then(|rest| rest.find('\n'))
-        .map_or(doc.len(), |n| offset + n);
-    doc.get(start..end).unwrap_or("")
-}
-
-/// Dotted section path of the table that contains byte `offset` of `doc`
-/// (the last `[header]` before it), used to name the key in parser errors.
-fn section_at(doc: &str, offset: usize) -> Option<String> {
-    // The parser points a missing field at its table header: include that line.
-    let offset = offset.min(doc.len());
-    let line_end = doc
-        .get(offset..)
-        .and_then(|rest| rest.find('\n'))
-        .map_or(doc.len(), |n| offset + n);
-    let head = doc.get(..line_end)?;
-    head.lines().rev().find_map(|line| {
-        let t = line.trim();
-        (t.starts_with('[') && t.ends_with(']'))
-            .then(|| t.trim_matches(|c| c == '[' || c == ']').trim().to_owned())
-    })
-}
-
-/// The key of a `key = value` line, if the line holds one (not a header or a comment).
-fn key_of_line(line: &str) -> Option<String> {
-    let t = line.trim();
-    if t.starts_with('[') || t.starts_with('#') {
-        return None;
-    }
-    let (key, _) = t.split_once('=')?;
-    let key: String = key
-        .split('.')
-        .map(|part| part.trim().trim_matches(|c| c == '"' || c == '\''))
-        .collect::<Vec<_>>()
-        .join(".");
-    (!key.is_empty()).then_some(key)
-}
-
-fn parse_error(doc: &str, err: &toml::de::Error) -> ParamsError {
-    let message = err.message().to_owned();
-    let start = err.span().map(|span| span.start);
-    let section = start.and_then(|s| section_at(doc, s));
-    // A wrong value, a duplicate or an unknown key: the parser points into the line that
-    // holds the key. A missing field: it points at the table header and serde names the
-    // field in backticks (`missing field `x``). Other messages quote the *value* in
-    // backticks (`invalid value: integer `-1``), which must not be taken for the key.
-    let line_key = start.and_then(|s| key_of_line(line_at(doc, s)));
-    let missing = message
-        .strip_prefix("missing field `")
-        .and_then(|rest| rest.split('`').next())
-        .map(str::to_owned);
-    let leaf = line_key.or(missing);
-    let key = match (section, leaf) {
-        (Some(s), Some(f)) => format!("{s}.{f}"),
-        (Some(s), None) => s,
-        (None, Some(f)) => f,
-        (None, None) => "<document>".to_owned(),
-    };
-    ParamsError::Parse {
-        key,
-        message: amt_core::config::explain_serde_message(&message),
-    }
-}
-
 impl PlantParams {
     /// Parses and validates a plant parameter file.
-    pub fn from_toml_str(s: &str) -> Result<Self, ParamsError> {
-        let params: PlantParams = toml::from_str(s).map_err(|e| parse_error(s, &e))?;
+    pub fn from_toml_str(s: &str) -> Result<Self, ConfigError> {
+        let params: PlantParams = parse_document(s)?;
         params.validate()?;
         Ok(params)
     }
@@ -553,7 +430,7 @@ impl PlantParams {
     /// Every numeric parameter must lie in its physical range (the constants of [`range`],
     /// which say why each bound is where it is); then the relations between parameters
     /// are checked (stops enclose the gates, synchronizer positions increase, ...).
-    pub fn validate(&self) -> Result<(), ParamsError> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         use range as r;
         in_range("supply.voltage_v", self.supply.voltage_v, r::SUPPLY_V)?;
         for (name, m) in [
@@ -605,7 +482,10 @@ impl PlantParams {
             in_range(&key("stop_min_m"), m.stop_min_m, r::POSITION_M)?;
             in_range(&key("stop_max_m"), m.stop_max_m, r::POSITION_M)?;
             if m.stop_max_m <= m.stop_min_m {
-                return Err(invalid(&key("stop_max_m"), "must be > stop_min_m"));
+                return Err(ConfigError::invalid(
+                    key("stop_max_m"),
+                    "must be > stop_min_m",
+                ));
             }
         }
         in_range(
@@ -628,7 +508,10 @@ impl PlantParams {
         in_range("clutch.mu_static", c.mu_static, r::FRICTION_COEFFICIENT)?;
         in_range("clutch.mu_kinetic", c.mu_kinetic, r::FRICTION_COEFFICIENT)?;
         if c.mu_kinetic > c.mu_static {
-            return Err(invalid("clutch.mu_kinetic", "must be <= clutch.mu_static"));
+            return Err(ConfigError::invalid(
+                "clutch.mu_kinetic",
+                "must be <= clutch.mu_static",
+            ));
         }
         in_range("clutch.faces", c.faces, r::CLUTCH_FACES)?;
         in_range("clutch.mean_radius_m", c.mean_radius_m, r::RADIUS_M)?;
@@ -640,7 +523,7 @@ impl PlantParams {
         if c.engaged_position_m >= self.mechanism.clutch.stop_max_m
             || self.mechanism.clutch.stop_min_m > 0.0
         {
-            return Err(invalid(
+            return Err(ConfigError::invalid(
                 "clutch.engaged_position_m",
                 "must lie inside mechanism.clutch.stop_min_m..stop_max_m (and stop_min_m <= 0)",
             ));
@@ -659,7 +542,7 @@ impl PlantParams {
         for g in 1..3 {
             let (a, b) = (s.gate_positions_m[g - 1], s.gate_positions_m[g]);
             if b - a <= 2.0 * s.gate_half_width_m {
-                return Err(invalid(
+                return Err(ConfigError::invalid(
                     "select.gate_positions_m",
                     "gates must be strictly increasing and more than 2 * gate_half_width_m apart",
                 ));
@@ -669,7 +552,7 @@ impl PlantParams {
         if s.gate_positions_m[0] - s.gate_half_width_m < sel.stop_min_m
             || s.gate_positions_m[2] + s.gate_half_width_m > sel.stop_max_m
         {
-            return Err(invalid(
+            return Err(ConfigError::invalid(
                 "mechanism.select.stop_min_m",
                 "end stops must enclose every gate",
             ));
@@ -680,7 +563,7 @@ impl PlantParams {
             in_range(&format!("gears.ratios[{k}]"), *ratio, r::GEAR_RATIO)?;
         }
         if g.ratios.windows(2).any(|w| w[1] >= w[0]) {
-            return Err(invalid(
+            return Err(ConfigError::invalid(
                 "gears.ratios",
                 "must be strictly descending (gear 1 lowest)",
             ));
@@ -699,12 +582,17 @@ impl PlantParams {
                 let slot = usize::try_from(gear).ok().and_then(|i| seen.get_mut(i));
                 match slot {
                     Some(n) => *n += 1,
-                    None => return Err(invalid(key, format!("gear {gear} is not in 0..=5"))),
+                    None => {
+                        return Err(ConfigError::invalid(
+                            key,
+                            format!("gear {gear} is not in 0..=5"),
+                        ));
+                    }
                 }
             }
         }
         if seen[1..].iter().any(|&n| n != 1) {
-            return Err(invalid(
+            return Err(ConfigError::invalid(
                 "gears.sleeve_plus_gear",
                 "each gear 1..=5 must sit on exactly one sleeve side",
             ));
@@ -738,7 +626,7 @@ impl PlantParams {
             r::SLIP_RAD_S,
         )?;
         if y.clash_speed_rad_s < y.sync_speed_tolerance_rad_s {
-            return Err(invalid(
+            return Err(ConfigError::invalid(
                 "synchronizer.clash_speed_rad_s",
                 "must be >= sync_speed_tolerance_rad_s",
             ));
@@ -764,7 +652,7 @@ impl PlantParams {
         for w in order.windows(2) {
             let ((_, a), (kb, b)) = (w[0], w[1]);
             if b <= a {
-                return Err(invalid(
+                return Err(ConfigError::invalid(
                     kb,
                     format!(
                         "must be > {} (positions along the sleeve travel must increase)",
@@ -774,14 +662,14 @@ impl PlantParams {
             }
         }
         if s.shift_neutral_window_m > y.detent_width_m {
-            return Err(invalid(
+            return Err(ConfigError::invalid(
                 "select.shift_neutral_window_m",
                 "must be <= synchronizer.detent_width_m",
             ));
         }
         let sh = &self.mechanism.shift;
         if sh.stop_min_m > -y.end_stop_m || sh.stop_max_m < y.end_stop_m {
-            return Err(invalid(
+            return Err(ConfigError::invalid(
                 "mechanism.shift.stop_max_m",
                 "shift stops must not be inside +- synchronizer.end_stop_m",
             ));
@@ -878,7 +766,7 @@ impl PlantParams {
             r::SPEED_LIMIT_RAD_S,
         )?;
         if p.speed_limit_rad_s <= p.engine_idle_rad_s {
-            return Err(invalid(
+            return Err(ConfigError::invalid(
                 "powertrain.speed_limit_rad_s",
                 "must be > engine_idle_rad_s",
             ));
@@ -922,14 +810,11 @@ impl PlantParams {
             i.max_substep_s,
             r::MAX_SUBSTEP_S,
         )?;
-        let (lo, hi) = r::FRICTION_ITERATIONS;
-        if !(lo..=hi).contains(&i.friction_iterations) {
-            return Err(invalid(
-                "integrator.friction_iterations",
-                format!("must be in [{lo}, {hi}], got {}", i.friction_iterations),
-            ));
-        }
-        Ok(())
+        whole_in_range(
+            "integrator.friction_iterations",
+            i.friction_iterations,
+            r::FRICTION_ITERATIONS,
+        )
     }
 }
 

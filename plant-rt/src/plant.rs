@@ -33,8 +33,9 @@ use thiserror::Error;
 
 use crate::driveline::{self, DriverState, Pedals};
 use crate::motor::{DcMotor, MotorLoad, MotorState, flush_subnormal};
-use crate::params::{ParamsError, PlantParams, substeps};
+use crate::params::{PlantParams, substeps};
 use crate::trace::{SpeedTrace, TraceError};
+use amt_core::config::ConfigError;
 
 /// Fault bit: an actuator voltage command was outside +-supply (or not finite) this tick.
 pub const FAULT_VOLTAGE_CLAMPED: u32 = 1 << 0;
@@ -71,7 +72,7 @@ pub struct InitialCondition {
 pub enum PlantError {
     /// The parameters are invalid.
     #[error(transparent)]
-    Params(#[from] ParamsError),
+    Params(#[from] ConfigError),
     /// The initial gear is not 0..=5.
     #[error("initial gear {0} is not in 0..=5")]
     InvalidGear(i32),

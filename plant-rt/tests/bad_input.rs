@@ -2,14 +2,14 @@
 //! range, parameters outside their physical range (every numeric key), integer keys given
 //! a negative value, duplicate keys.
 
+use amt_core::config::ConfigError;
 use plant_rt::{
-    DEFAULT_PLANT_TOML, InitialCondition, ParamsError, Plant, PlantError, PlantParams, SpeedTrace,
-    TraceError,
+    DEFAULT_PLANT_TOML, InitialCondition, Plant, PlantError, PlantParams, SpeedTrace, TraceError,
 };
 
-fn key_of(err: &ParamsError) -> &str {
+fn key_of(err: &ConfigError) -> &str {
     match err {
-        ParamsError::Parse { key, .. } | ParamsError::Invalid { key, .. } => key,
+        ConfigError::Parse { key, .. } | ConfigError::Invalid { key, .. } => key,
     }
 }
 
@@ -158,13 +158,10 @@ fn every_numeric_parameter_has_a_finite_range_and_errors_name_its_key() {
             text.replace_range(range.clone(), bad);
             let err =
                 PlantParams::from_toml_str(&text).expect_err(&format!("{key} = {bad} accepted"));
-            // Gear numbers are integers checked against 0..=5 by their list's key.
-            let expected = key
-                .strip_suffix("[0]")
-                .filter(|k| k.starts_with("gears.sleeve"))
-                .unwrap_or(key);
-            assert_eq!(key_of(&err), expected, "{key} = {bad}: {err}");
-            assert!(err.to_string().starts_with(expected), "{err}");
+            // Gear numbers are integers: a float there is a type error, named by the element
+            // (`gears.sleeve_plus_gear[0]`) like every other array entry.
+            assert_eq!(key_of(&err), key, "{key} = {bad}: {err}");
+            assert!(err.to_string().starts_with(key.as_str()), "{err}");
         }
     }
 }

@@ -1,11 +1,12 @@
 //! Parameter loading: the embedded default parses; missing, unknown and invalid keys are
 //! rejected with the dotted key in the message.
 
-use plant_rt::{DEFAULT_PLANT_TOML, ParamsError, PlantParams};
+use amt_core::config::ConfigError;
+use plant_rt::{DEFAULT_PLANT_TOML, PlantParams};
 
-fn key_of(err: ParamsError) -> String {
+fn key_of(err: ConfigError) -> String {
     match err {
-        ParamsError::Parse { key, .. } | ParamsError::Invalid { key, .. } => key,
+        ConfigError::Parse { key, .. } | ConfigError::Invalid { key, .. } => key,
     }
 }
 

@@ -1,6 +1,7 @@
 //! The TCU carries its own calibration (it never reads the plant's files), so nothing but
-//! this test keeps the two in step: the default controller calibration must describe the
-//! default plant.
+//! this test keeps the two in step: the default controller calibration (the actuators both
+//! controllers use, the lookup table) and the MPC's own model must describe the default
+//! plant.
 
 use ctrl_rt::CtrlConfig;
 use plant_rt::PlantParams;
@@ -10,20 +11,20 @@ fn close(a: f64, b: f64, rel: f64) -> bool {
 }
 
 #[test]
-fn pid_motor_calibration_matches_the_plant() {
+fn actuator_calibration_matches_the_plant() {
     let plant = PlantParams::default_embedded();
     let ctrl = CtrlConfig::default_embedded().expect("embedded controller config");
-    assert!(close(ctrl.supply_voltage_v, plant.supply.voltage_v, 1e-12));
+    let cal = &ctrl.actuators;
+    assert!(close(cal.supply_voltage_v, plant.supply.voltage_v, 1e-12));
     let plant_motors = [&plant.motor.clutch, &plant.motor.select, &plant.motor.shift];
     let plant_mechs = [
         &plant.mechanism.clutch,
         &plant.mechanism.select,
         &plant.mechanism.shift,
     ];
-    for (a, cal) in ctrl.pid.actuators().iter().enumerate() {
+    for (a, c) in cal.motors().iter().enumerate() {
         let name = ipc_types::ACTUATOR_NAMES[a];
         let (m, mech) = (plant_motors[a], plant_mechs[a]);
-        let c = &cal.motor;
         assert!(close(c.resistance_ohm, m.resistance_ohm, 1e-9), "{name} R");
         assert!(close(c.inductance_h, m.inductance_h, 1e-9), "{name} L");
         assert!(
@@ -95,45 +96,14 @@ fn mpc_control_model_matches_the_plant() {
     let plant = PlantParams::default_embedded();
     let cfg = amt_mpc::MpcConfig::default_config().expect("embedded MPC config");
     let model = &cfg.model;
-    assert!(close(model.supply_voltage_v, plant.supply.voltage_v, 1e-12));
-    let pairs = [
-        (
-            &model.clutch_motor,
-            &plant.motor.clutch,
-            &plant.mechanism.clutch,
-        ),
-        (
-            &model.select_motor,
-            &plant.motor.select,
-            &plant.mechanism.select,
-        ),
-        (
-            &model.shift_motor,
-            &plant.motor.shift,
-            &plant.mechanism.shift,
-        ),
-    ];
-    for (a, (m, pm, mech)) in pairs.into_iter().enumerate() {
+    // The motors are the TCU's calibration (checked above); the limits are the MPC's own.
+    let plant_motors = [&plant.motor.clutch, &plant.motor.select, &plant.motor.shift];
+    for (a, (limit, pm)) in cfg.limits.motors().iter().zip(plant_motors).enumerate() {
         let name = ipc_types::ACTUATOR_NAMES[a];
-        assert!(close(m.resistance_ohm, pm.resistance_ohm, 1e-9), "{name} R");
-        assert!(
-            close(
-                m.torque_constant_n_m_per_a,
-                pm.torque_constant_n_m_per_a,
-                1e-6
-            ),
-            "{name} k"
-        );
-        assert!(
-            close(m.mechanism_m_per_rad, mech.ratio_m_per_rad, 1e-9),
-            "{name} k_mech"
-        );
-        let reflected = pm.rotor_inertia_kg_m2 + mech.moving_mass_kg * mech.ratio_m_per_rad.powi(2);
-        assert!(close(m.inertia_kg_m2, reflected, 5e-3), "{name} J");
         // The torque limit must be reachable: below the stall torque k V / R.
         let stall = pm.torque_constant_n_m_per_a * plant.supply.voltage_v / pm.resistance_ohm;
         assert!(
-            m.torque_limit_n_m > 0.0 && m.torque_limit_n_m < stall,
+            limit.motor_torque_n_m > 0.0 && limit.motor_torque_n_m < stall,
             "{name} torque limit"
         );
     }

@@ -1,6 +1,7 @@
 //! Shared helpers of the MPC integration tests.
 #![allow(dead_code)]
 
+use amt_core::controller::ActuatorCalibration;
 use amt_core::{ControlInput, Controller};
 use amt_mpc::sim::{ModelPlant, SleeveGears};
 use amt_mpc::{Backend, ControlModel, Formulation, MpcConfig, MpcController, StateVec};
@@ -16,9 +17,22 @@ pub fn config(backend: Backend, formulation: Formulation) -> MpcConfig {
     c
 }
 
+/// The TCU's embedded actuator calibration (supply voltage and motors), which the MPC is
+/// built from.
+pub fn calibration() -> ActuatorCalibration {
+    ctrl_rt::CtrlConfig::default_embedded()
+        .expect("embedded TCU calibration")
+        .actuators
+}
+
 /// A controller with a frozen clock (deterministic, budget never exceeded).
 pub fn controller(cfg: &MpcConfig) -> MpcController {
-    MpcController::new(cfg, Box::new(amt_core::ManualClock::default())).expect("controller")
+    MpcController::new(
+        cfg,
+        &calibration(),
+        Box::new(amt_core::ManualClock::default()),
+    )
+    .expect("controller")
 }
 
 /// Runs `steps` control periods of 1 ms against the model plant with a fixed reference;
@@ -55,7 +69,7 @@ pub fn plant_at(cfg: &MpcConfig, x_cl: f64, x_sel: f64, x_sh: f64) -> ModelPlant
     x[3] = x_sel;
     x[5] = x_sh;
     ModelPlant::new(
-        ControlModel::new(&cfg.model),
+        ControlModel::new(&cfg.model, &calibration()),
         x,
         SleeveGears {
             positive: 1,

@@ -94,8 +94,8 @@ struct LockstepArgs {
     #[arg(long, default_value = "ftp75")]
     scenario: Scenario,
     /// Actuator controller.
-    #[arg(long, value_enum, default_value_t = ControllerArg::Pid)]
-    controller: ControllerArg,
+    #[arg(long, value_enum, default_value_t = ControllerKind::Pid)]
+    controller: ControllerKind,
     /// Simulated duration, s [default: the scenario's, 1874 s for ftp75].
     #[arg(long)]
     duration_s: Option<f64>,
@@ -107,12 +107,6 @@ struct LockstepArgs {
     /// this executable; `self` = this executable re-run as both.
     #[arg(long, value_enum, default_value_t = ChildrenArg::Dir)]
     children: ChildrenArg,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-enum ControllerArg {
-    Pid,
-    Mpc,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -422,10 +416,7 @@ struct RunFigures {
 }
 
 fn lockstep(args: &LockstepArgs) -> Result<ExitCode> {
-    let controller = match args.controller {
-        ControllerArg::Pid => ControllerKind::Pid,
-        ControllerArg::Mpc => ControllerKind::Mpc,
-    };
+    let controller = args.controller;
     let mut settings = RunSettings::new(args.scenario, controller);
     settings.duration_s = args.duration_s;
     settings.validate()?;

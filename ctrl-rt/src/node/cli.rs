@@ -20,16 +20,12 @@ use hil_rt::ShutdownFlag;
 use hil_rt::ipc::IpcError;
 use hil_rt::process::ExitCode;
 
-use super::{
-    CtrlNode, CtrlNodeError, DEFAULT_NODE_TOML, DelaySpec, NodeConfig, NodeConfigError,
-    WaitStrategy,
-};
+use super::{CtrlNode, CtrlNodeError, DEFAULT_NODE_TOML, DelaySpec, NodeConfig, WaitStrategy};
 use crate::{
-    ConfigError, Controller, ControllerKind, CtrlConfig, DEFAULT_CTRL_TOML, Tcu, TcuMode,
-    build_controller,
+    Controller, ControllerKind, CtrlConfig, DEFAULT_CTRL_TOML, Tcu, TcuMode, build_controller,
 };
-use amt_core::config::{LayerError, SetOverride, check_documents, documents, layered};
-use amt_mpc::{DEFAULT_MPC_TOML, MpcConfig, MpcConfigError};
+use amt_core::config::{DocumentError, SetOverride, check_documents, documents, load_document};
+use amt_mpc::{DEFAULT_MPC_TOML, MpcConfig};
 use hil_rt::{Clock, ManualClock, MonotonicClock};
 
 /// Errors of the controller command line.
@@ -51,21 +47,14 @@ pub enum CliError {
         /// The OS error.
         source: std::io::Error,
     },
-    /// A flag value is wrong.
+    /// A flag value is wrong (a `--set` included).
     #[error("{0}")]
     Usage(String),
-    /// The node configuration is invalid.
-    #[error("{0}")]
-    NodeConfig(#[from] NodeConfigError),
-    /// The controller calibration is invalid.
-    #[error("controller config: {0}")]
-    Ctrl(#[from] ConfigError),
-    /// The MPC settings are invalid.
-    #[error("MPC config: {0}")]
-    MpcConfig(#[from] MpcConfigError),
-    /// A configuration file or a `--set` could not be layered on the defaults.
-    #[error("{0}")]
-    Layer(#[from] LayerError),
+    /// A configuration document (the calibration, the MPC settings or the node
+    /// configuration, with the user's file and `--set` overrides layered on it) is invalid;
+    /// the error names the document and the key.
+    #[error(transparent)]
+    Config(#[from] DocumentError),
     /// The actuator controller could not be built.
     #[error("{0}")]
     Controller(#[from] crate::build::ControllerBuildError),
@@ -88,10 +77,7 @@ impl CliError {
         match self {
             CliError::Read { .. }
             | CliError::Usage(_)
-            | CliError::NodeConfig(_)
-            | CliError::Ctrl(_)
-            | CliError::MpcConfig(_)
-            | CliError::Layer(_)
+            | CliError::Config(_)
             | CliError::Controller(_)
             | CliError::Node(CtrlNodeError::Config(_) | CtrlNodeError::Prefix(_)) => {
                 ExitCode::Config
@@ -107,12 +93,6 @@ impl CliError {
     }
 }
 
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum ControllerArg {
-    Pid,
-    Mpc,
-}
-
 /// Which clock measures the MPC solve against its time budget.
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum BudgetClockArg {
@@ -124,12 +104,6 @@ enum BudgetClockArg {
     Monotonic,
 }
 
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum WaitArg {
-    Event,
-    BusyPoll,
-}
-
 /// The AMT controller process: answers plant states with motor voltages.
 #[derive(Debug, Parser)]
 #[command(name = "ctrl-rt", version, about)]
@@ -138,8 +112,8 @@ pub struct Cli {
     #[arg(long)]
     run_prefix: String,
     /// Actuator controller.
-    #[arg(long, value_enum, default_value_t = ControllerArg::Pid)]
-    controller: ControllerArg,
+    #[arg(long, value_enum, default_value_t = ControllerKind::Pid)]
+    controller: ControllerKind,
     /// TCU mode: `schedule` or `forced-shift:<gear>` (shift at t = 0, no schedule).
     #[arg(long, default_value = "schedule")]
     tcu_mode: String,
@@ -169,7 +143,7 @@ pub struct Cli {
     print_default_config: bool,
     /// Override wait.strategy.
     #[arg(long, value_enum)]
-    wait: Option<WaitArg>,
+    wait: Option<WaitStrategy>,
     /// Override plant_watch.plant_timeout_ms.
     #[arg(long)]
     plant_timeout_ms: Option<f64>,
@@ -308,22 +282,20 @@ fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
     check_documents(
         &cli.sets,
         &[documents::CTRL, documents::MPC, documents::CTRL_NODE],
-    )?;
+    )
+    .map_err(|e| CliError::Usage(e.to_string()))?;
     let read_opt = |path: &Option<PathBuf>| -> Result<Option<String>, CliError> {
         path.as_ref().map(|p| read(p)).transpose()
     };
-    let text = layered(
+    let mut config = load_document(
         documents::CTRL_NODE,
         DEFAULT_NODE_TOML,
         read_opt(&cli.config)?.as_deref(),
         &cli.sets,
+        NodeConfig::from_toml_str,
     )?;
-    let mut config = NodeConfig::from_toml_str(&text)?;
-    if let Some(w) = cli.wait {
-        config.wait.strategy = match w {
-            WaitArg::Event => WaitStrategy::Event,
-            WaitArg::BusyPoll => WaitStrategy::BusyPoll,
-        };
+    if let Some(strategy) = cli.wait {
+        config.wait.strategy = strategy;
     }
     if let Some(v) = cli.plant_timeout_ms {
         config.plant_watch.plant_timeout_ms = v;
@@ -342,24 +314,25 @@ fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
     if let Some(spec) = cli.delay_answers {
         config.rehearsal.delay_answers = spec.to_string();
     }
-    config.validate()?;
+    // The flags override the document's keys, so their values are checked by those keys.
+    config
+        .validate()
+        .map_err(|e| e.in_document(documents::CTRL_NODE))?;
 
-    let ctrl = CtrlConfig::from_toml_str(&layered(
+    let ctrl = load_document(
         documents::CTRL,
         DEFAULT_CTRL_TOML,
         read_opt(&cli.ctrl_config)?.as_deref(),
         &cli.sets,
-    )?)?;
-    let mpc = MpcConfig::from_toml_str(&layered(
+        CtrlConfig::from_toml_str,
+    )?;
+    let mpc = load_document(
         documents::MPC,
         DEFAULT_MPC_TOML,
         read_opt(&cli.mpc_config)?.as_deref(),
         &cli.sets,
-    )?)?;
-    let kind = match cli.controller {
-        ControllerArg::Pid => ControllerKind::Pid,
-        ControllerArg::Mpc => ControllerKind::Mpc,
-    };
+        MpcConfig::from_toml_str,
+    )?;
     let (budget_clock, run_clock): (Box<dyn Clock>, _) = match cli.mpc_budget_clock {
         BudgetClockArg::Simulated => {
             let clock = ManualClock::default();
@@ -367,8 +340,10 @@ fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
         }
         BudgetClockArg::Monotonic => (Box::new(MonotonicClock), None),
     };
-    let controller = build_controller(kind, &ctrl, &mpc, budget_clock)?;
-    let tcu = Tcu::new(&ctrl, parse_mode(&cli.tcu_mode)?, controller)?;
+    let controller = build_controller(cli.controller, &ctrl, &mpc, budget_clock)?;
+    // The forced gear is checked against the calibration's lookup table.
+    let tcu = Tcu::new(&ctrl, parse_mode(&cli.tcu_mode)?, controller)
+        .map_err(|e| e.in_document(documents::CTRL))?;
     Ok(Prepared {
         config,
         tcu,

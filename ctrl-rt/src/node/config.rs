@@ -45,11 +45,10 @@ cpu_dma_latency_zero = false
 delay_answers = "off"
 "#;
 
-pub use amt_core::config::NodeConfigError;
-use amt_core::config::{parse_node_config, positive};
+use amt_core::config::{ConfigError, cpu_index, fifo_priority, parse_document, positive};
 
-/// How the controller waits for states.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+/// How the controller waits for states (`--wait event|busy-poll`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum WaitStrategy {
     /// Sleep on the iceoryx2 state event.
@@ -133,27 +132,25 @@ pub struct NodeConfig {
 
 impl NodeConfig {
     /// Parses and validates a TOML document.
-    pub fn from_toml_str(text: &str) -> Result<Self, NodeConfigError> {
-        let config: NodeConfig = parse_node_config("ctrl", text)?;
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let config: NodeConfig = parse_document(text)?;
         config.validate()?;
         Ok(config)
     }
 
     /// The embedded default.
-    pub fn default_embedded() -> Result<Self, NodeConfigError> {
+    pub fn default_embedded() -> Result<Self, ConfigError> {
         Self::from_toml_str(DEFAULT_NODE_TOML)
     }
 
     /// The parsed `rehearsal.delay_answers`; the error names the key.
-    pub fn delay_spec(&self) -> Result<DelaySpec, NodeConfigError> {
-        DelaySpec::parse(&self.rehearsal.delay_answers).map_err(|e| NodeConfigError::Invalid {
-            key: "rehearsal.delay_answers",
-            reason: e.to_string(),
-        })
+    pub fn delay_spec(&self) -> Result<DelaySpec, ConfigError> {
+        DelaySpec::parse(&self.rehearsal.delay_answers)
+            .map_err(|e| ConfigError::invalid("rehearsal.delay_answers", e.to_string()))
     }
 
     /// Checks every value's range; the error names the key.
-    pub fn validate(&self) -> Result<(), NodeConfigError> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         self.delay_spec()?;
         positive("wait.event_timeout_ms", self.wait.event_timeout_ms)?;
         positive(
@@ -168,25 +165,8 @@ impl NodeConfig {
             "plant_watch.heartbeat_interval_ms",
             self.plant_watch.heartbeat_interval_ms,
         )?;
-        if !(0..=99).contains(&self.real_time.fifo_priority) {
-            return Err(NodeConfigError::Invalid {
-                key: "real_time.fifo_priority",
-                reason: format!(
-                    "must be 0 (off) or 1..=99, got {}",
-                    self.real_time.fifo_priority
-                ),
-            });
-        }
-        if self.real_time.cpu < -1 {
-            return Err(NodeConfigError::Invalid {
-                key: "real_time.cpu",
-                reason: format!(
-                    "must be -1 (none) or a CPU index, got {}",
-                    self.real_time.cpu
-                ),
-            });
-        }
-        Ok(())
+        fifo_priority("real_time.fifo_priority", self.real_time.fifo_priority)?;
+        cpu_index("real_time.cpu", self.real_time.cpu)
     }
 }
 

@@ -25,7 +25,7 @@ pub mod rehearsal;
 pub mod report;
 pub mod run;
 
-pub use config::{DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, RehearsalSection, WaitStrategy};
+pub use config::{DEFAULT_NODE_TOML, NodeConfig, RehearsalSection, WaitStrategy};
 pub use rehearsal::{DelaySpec, DelaySpecError};
 pub use report::{CtrlReport, PhaseReport, PlantWatchReport, SafeStateReport, ShiftReport};
 pub use run::{BUSY_POLL_YIELD_EVERY, CtrlEnd, CtrlNode, CtrlNodeError, PlantWatchStats};

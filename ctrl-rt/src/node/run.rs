@@ -2,6 +2,7 @@
 
 use std::time::Duration;
 
+use amt_core::config::{DocumentError, documents};
 use hil_rt::ipc::{CtrlPorts, IpcError};
 use hil_rt::process::{ExitCode, process_alive};
 use hil_rt::rt::{RtGuard, RtOptions};
@@ -29,8 +30,8 @@ pub enum CtrlNodeError {
     #[error("{0}")]
     Prefix(#[from] ipc_types::RunPrefixError),
     /// Invalid node configuration.
-    #[error("{0}")]
-    Config(#[from] super::config::NodeConfigError),
+    #[error(transparent)]
+    Config(#[from] DocumentError),
 }
 
 /// Why the controller loop ended.
@@ -155,8 +156,12 @@ impl<C: Clock> CtrlNode<C> {
         tcu: Tcu<Box<dyn Controller>>,
         shutdown: ShutdownFlag,
     ) -> Result<Self, CtrlNodeError> {
-        config.validate()?;
-        let delay = config.delay_spec()?;
+        config
+            .validate()
+            .map_err(|e| e.in_document(documents::CTRL_NODE))?;
+        let delay = config
+            .delay_spec()
+            .map_err(|e| e.in_document(documents::CTRL_NODE))?;
         let names = ServiceNames::new(run_prefix)?;
         let ports = CtrlPorts::open(&names)?;
         let kind = tcu.controller().kind();

@@ -3,8 +3,11 @@
 use ipc_types::{ACTUATOR_NAMES, ACTUATORS};
 
 use super::{AntiWindup, Pid, PidError, Saturation};
-use crate::config::{ActuatorPidConfig, ConfigError, CtrlConfig, MotorCalibration};
-use amt_core::controller::{ControlInput, Controller, ControllerKind, ControllerStats};
+use crate::config::{ActuatorPidConfig, CtrlConfig};
+use amt_core::config::ConfigError;
+use amt_core::controller::{
+    ControlInput, Controller, ControllerKind, ControllerStats, MotorCalibration,
+};
 
 /// Three loops for one actuator.
 ///
@@ -31,9 +34,10 @@ pub struct ActuatorCascade {
 }
 
 impl ActuatorCascade {
-    /// Build the three loops from one actuator's settings.
+    /// Build the three loops from one actuator's settings and its motor's calibration.
     pub fn new(
         config: &ActuatorPidConfig,
+        motor: MotorCalibration,
         supply_voltage_v: f64,
         anti_windup: AntiWindup,
         back_emf_feedforward: bool,
@@ -63,7 +67,7 @@ impl ActuatorCascade {
             position,
             speed,
             current,
-            motor: config.motor,
+            motor,
             back_emf_feedforward,
             speed_reference_rad_s: 0.0,
             current_reference_a: 0.0,
@@ -203,28 +207,32 @@ impl CascadedPid {
         config.validate()?;
         let pid = &config.pid;
         let anti_windup = pid.anti_windup();
-        let build = |index: usize, actuator: &ActuatorPidConfig| {
+        let calibration = &config.actuators;
+        let build = |index: usize, actuator: &ActuatorPidConfig, motor: MotorCalibration| {
             ActuatorCascade::new(
                 actuator,
-                config.supply_voltage_v,
+                motor,
+                calibration.supply_voltage_v,
                 anti_windup,
                 pid.back_emf_feedforward,
             )
-            .map_err(|(loop_name, e)| ConfigError::Invalid {
-                key: format!(
-                    "pid.{}.{loop_name}",
-                    ACTUATOR_NAMES.get(index).copied().unwrap_or("?")
-                ),
-                reason: e.to_string(),
+            .map_err(|(loop_name, e)| {
+                ConfigError::invalid(
+                    format!(
+                        "pid.{}.{loop_name}",
+                        ACTUATOR_NAMES.get(index).copied().unwrap_or("?")
+                    ),
+                    e.to_string(),
+                )
             })
         };
         Ok(Self {
             actuators: [
-                build(0, &pid.clutch)?,
-                build(1, &pid.select)?,
-                build(2, &pid.shift)?,
+                build(0, &pid.clutch, calibration.clutch)?,
+                build(1, &pid.select, calibration.select)?,
+                build(2, &pid.shift, calibration.shift)?,
             ],
-            supply_voltage_v: config.supply_voltage_v,
+            supply_voltage_v: calibration.supply_voltage_v,
             primed: false,
             steps: 0,
         })

@@ -16,7 +16,7 @@
 //!   speed-loop integrator holds the load torque, so a constant load gives zero
 //!   steady-state position error.
 
-use crate::config::MotorCalibration;
+use amt_core::controller::MotorCalibration;
 
 use super::PidGains;
 

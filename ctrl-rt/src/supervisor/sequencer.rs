@@ -90,18 +90,13 @@ impl Sequencer {
     /// A sequencer with the lookup table, tolerances and timeouts of `config` (assumed
     /// validated). It takes the engaged gear and selector position from the first sensors.
     pub fn new(config: &CtrlConfig) -> Self {
-        let pid = &config.pid;
         Self {
             gears: config.lookup.gears.clone(),
             clutch_engaged_m: config.lookup.clutch_engaged_m,
             clutch_disengaged_m: config.lookup.clutch_disengaged_m,
             shift_neutral_m: config.lookup.shift_neutral_m,
             tolerance: config.sequencer.tolerance,
-            mechanism_m_per_rad: [
-                pid.clutch.motor.mechanism_m_per_rad,
-                pid.select.motor.mechanism_m_per_rad,
-                pid.shift.motor.mechanism_m_per_rad,
-            ],
+            mechanism_m_per_rad: config.actuators.motors().map(|m| m.mechanism_m_per_rad),
             settle_time_s: config.sequencer.settle_time_s,
             timeout: config.sequencer.timeout,
             phase: ShiftPhase::Idle,

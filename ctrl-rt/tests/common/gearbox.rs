@@ -28,8 +28,8 @@ impl Gearbox {
     pub fn new(config: &CtrlConfig) -> Self {
         let mut actuators = [0, 1, 2].map(|i| {
             TestActuator::from_calibration(
-                &config.pid.actuators()[i].motor,
-                config.supply_voltage_v,
+                &config.actuators.motors()[i],
+                config.actuators.supply_voltage_v,
             )
         });
         actuators[CLUTCH].spring_n_per_m = 4.0e5;

@@ -4,7 +4,7 @@
 
 #![allow(dead_code)]
 
-use ctrl_rt::config::MotorCalibration;
+use amt_core::controller::MotorCalibration;
 
 pub mod gearbox;
 
@@ -176,7 +176,7 @@ impl KinematicAmt {
     /// At rest in `gear` (clutch engaged) with the default calibration's geometry.
     pub fn in_gear(config: &ctrl_rt::CtrlConfig, gear: i32) -> Self {
         let g = config.lookup.gear(gear).copied();
-        let k = config.pid.actuators().map(|a| a.motor.mechanism_m_per_rad);
+        let k = config.actuators.motors().map(|m| m.mechanism_m_per_rad);
         Self {
             position_m: [
                 config.lookup.clutch_engaged_m,

@@ -6,8 +6,8 @@ use std::fs::{self, File};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use amt_core::config::{LayerError, SetOverride, check_documents, documents, layered};
-use clap::{Parser, ValueEnum};
+use amt_core::config::{DocumentError, SetOverride, check_documents, documents, load_document};
+use clap::Parser;
 use hil_rt::ShutdownFlag;
 use hil_rt::ipc::IpcError;
 use hil_rt::process::ExitCode;
@@ -15,12 +15,10 @@ use hil_rt::safety::OverrunPolicy;
 
 use super::config::ticks_for;
 use super::{
-    CommandWait, DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, NodeError, PlantEnd, PlantNode,
-    PlantRunSpec, RunMode,
+    CommandWait, DEFAULT_NODE_TOML, NodeConfig, NodeError, PlantEnd, PlantNode, PlantRunSpec,
+    RunMode,
 };
-use crate::{
-    DEFAULT_PLANT_TOML, InitialCondition, ParamsError, PlantParams, SpeedTrace, TraceError,
-};
+use crate::{DEFAULT_PLANT_TOML, InitialCondition, PlantParams, SpeedTrace, TraceError};
 
 /// Errors of the plant command line.
 #[derive(Debug, thiserror::Error)]
@@ -33,18 +31,14 @@ pub enum CliError {
         /// The OS error.
         source: std::io::Error,
     },
-    /// A flag value is wrong.
+    /// A flag value is wrong (a `--set` included).
     #[error("{0}")]
     Usage(String),
-    /// The node configuration is invalid.
-    #[error("{0}")]
-    NodeConfig(#[from] NodeConfigError),
-    /// The plant parameters are invalid.
-    #[error("plant parameters: {0}")]
-    Params(#[from] ParamsError),
-    /// A configuration file or a `--set` could not be layered on the defaults.
-    #[error("{0}")]
-    Layer(#[from] LayerError),
+    /// A configuration document (the plant parameters or the node configuration, with the
+    /// user's file and `--set` overrides layered on it) is invalid; the error names the
+    /// document and the key.
+    #[error(transparent)]
+    Config(#[from] DocumentError),
     /// The speed trace could not be loaded.
     #[error("speed trace: {0}")]
     Trace(#[from] TraceError),
@@ -66,34 +60,13 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> CliError + '_ {
     }
 }
 
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum ModeArg {
-    LockStep,
-    RealTime,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum WaitArg {
-    BusyPoll,
-    Event,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum PolicyArg {
-    Hold,
-    SafeState,
-    Stop,
-}
-
 impl CliError {
     /// The process exit code for this error: configuration and usage errors are
     /// [`ExitCode::Config`] (nothing ran), a taken role is [`ExitCode::AlreadyAttached`].
     pub fn exit_code(&self) -> ExitCode {
         match self {
             CliError::Usage(_)
-            | CliError::NodeConfig(_)
-            | CliError::Params(_)
-            | CliError::Layer(_)
+            | CliError::Config(_)
             | CliError::Trace(_)
             | CliError::Node(NodeError::Config(_) | NodeError::Plant(_) | NodeError::Prefix(_)) => {
                 ExitCode::Config
@@ -147,7 +120,7 @@ pub struct Cli {
     print_default_config: bool,
     /// Override run.mode.
     #[arg(long, value_enum)]
-    mode: Option<ModeArg>,
+    mode: Option<RunMode>,
     /// Override run.rate_hz.
     #[arg(long)]
     rate_hz: Option<f64>,
@@ -163,10 +136,10 @@ pub struct Cli {
     /// Override the answer wait of the mode that runs (lock_step.command_wait or
     /// real_time.command_wait).
     #[arg(long, value_enum)]
-    command_wait: Option<WaitArg>,
+    command_wait: Option<CommandWait>,
     /// Override safety.overrun_policy.
     #[arg(long, value_enum)]
-    overrun_policy: Option<PolicyArg>,
+    overrun_policy: Option<OverrunPolicy>,
     /// Override real_time.busy_wait_us.
     #[arg(long)]
     busy_wait_us: Option<f64>,
@@ -275,28 +248,32 @@ struct Prepared {
 /// Reads and checks the configuration, the plant parameters, the trace and the run length:
 /// everything that can be wrong before a port is opened.
 fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
-    check_documents(&cli.sets, &[documents::PLANT, documents::PLANT_NODE])?;
+    check_documents(&cli.sets, &[documents::PLANT, documents::PLANT_NODE])
+        .map_err(|e| CliError::Usage(e.to_string()))?;
     let read = |path: &Option<PathBuf>| -> Result<Option<String>, CliError> {
         path.as_ref()
             .map(|p| fs::read_to_string(p).map_err(io_err(p)))
             .transpose()
     };
-    let text = layered(
+    let mut config = load_document(
         documents::PLANT_NODE,
         DEFAULT_NODE_TOML,
         read(&cli.config)?.as_deref(),
         &cli.sets,
+        NodeConfig::from_toml_str,
     )?;
-    let mut config = NodeConfig::from_toml_str(&text)?;
     apply_overrides(cli, &mut config);
-    config.validate()?;
-    let text = layered(
+    // The flags override the document's keys, so their values are checked by those keys.
+    config
+        .validate()
+        .map_err(|e| e.in_document(documents::PLANT_NODE))?;
+    let params = load_document(
         documents::PLANT,
         DEFAULT_PLANT_TOML,
         read(&cli.plant_config)?.as_deref(),
         &cli.sets,
+        PlantParams::from_toml_str,
     )?;
-    let params = PlantParams::from_toml_str(&text)?;
     let trace = SpeedTrace::from_arg(&cli.trace)?;
     let duration_s = match (cli.duration_s, &trace) {
         (Some(d), _) => d,
@@ -307,7 +284,8 @@ fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
         }
         (None, t) => t.duration_s(),
     };
-    let ticks = ticks_for(duration_s, config.run.rate_hz, "--duration-s")?;
+    let ticks = ticks_for(duration_s, config.run.rate_hz, "--duration-s")
+        .map_err(|e| CliError::Usage(e.to_string()))?;
     let spec = PlantRunSpec {
         initial: InitialCondition {
             gear: cli.initial_gear,
@@ -356,11 +334,8 @@ pub fn exit_code_for(report: &super::PlantReport) -> ExitCode {
 }
 
 fn apply_overrides(cli: &Cli, c: &mut NodeConfig) {
-    if let Some(m) = cli.mode {
-        c.run.mode = match m {
-            ModeArg::LockStep => RunMode::LockStep,
-            ModeArg::RealTime => RunMode::RealTime,
-        };
+    if let Some(mode) = cli.mode {
+        c.run.mode = mode;
     }
     if let Some(v) = cli.rate_hz {
         c.run.rate_hz = v;
@@ -374,20 +349,12 @@ fn apply_overrides(cli: &Cli, c: &mut NodeConfig) {
     if let Some(v) = cli.startup_timeout_ms {
         c.run.startup_timeout_ms = v;
     }
-    if let Some(w) = cli.command_wait {
-        let wait = match w {
-            WaitArg::BusyPoll => CommandWait::BusyPoll,
-            WaitArg::Event => CommandWait::Event,
-        };
+    if let Some(wait) = cli.command_wait {
         c.real_time.command_wait = wait;
         c.lock_step.command_wait = wait;
     }
-    if let Some(p) = cli.overrun_policy {
-        c.safety.overrun_policy = match p {
-            PolicyArg::Hold => OverrunPolicy::Hold,
-            PolicyArg::SafeState => OverrunPolicy::SafeState,
-            PolicyArg::Stop => OverrunPolicy::Stop,
-        };
+    if let Some(policy) = cli.overrun_policy {
+        c.safety.overrun_policy = policy;
     }
     if let Some(v) = cli.busy_wait_us {
         c.real_time.busy_wait_us = v;

@@ -1,5 +1,9 @@
 //! Configuration of the plant process (TOML, every key required, unknown keys rejected).
 
+use amt_core::config::{
+    ConfigError, at_least_one, cpu_index, fifo_priority, fraction, in_range, non_negative,
+    parse_document, positive,
+};
 use serde::Deserialize;
 
 /// The default node configuration, with the reasoning for each value.
@@ -70,8 +74,6 @@ watchdog_ms = 10.0
 reattach_ticks = 10
 "#;
 
-pub use amt_core::config::NodeConfigError;
-
 /// Slowest plant tick rate accepted, Hz (a slower plant cannot resolve the actuators).
 pub const MIN_RATE_HZ: f64 = 1.0;
 /// Fastest plant tick rate accepted, Hz (10 us: beyond what a 1 kHz controller loop and the
@@ -83,28 +85,27 @@ pub const MAX_TICKS: u64 = 10_000_000_000;
 
 /// Plant ticks for `duration_s` at `rate_hz`, or an error naming `key` (the duration's flag
 /// or key) when the product is not a positive number of ticks within [`MAX_TICKS`].
-pub fn ticks_for(duration_s: f64, rate_hz: f64, key: &'static str) -> Result<u64, NodeConfigError> {
+pub fn ticks_for(duration_s: f64, rate_hz: f64, key: &str) -> Result<u64, ConfigError> {
     let ticks = (duration_s * rate_hz).round();
     if !(duration_s.is_finite() && duration_s > 0.0) {
-        return Err(NodeConfigError::Invalid {
+        return Err(ConfigError::invalid(
             key,
-            reason: format!("must be a positive number of seconds, got {duration_s}"),
-        });
+            format!("must be a positive number of seconds, got {duration_s}"),
+        ));
     }
     if !(ticks >= 1.0 && ticks <= MAX_TICKS as f64) {
-        return Err(NodeConfigError::Invalid {
+        return Err(ConfigError::invalid(
             key,
-            reason: format!(
+            format!(
                 "{duration_s:e} s at {rate_hz} Hz is {ticks:e} ticks; a run has 1 to {MAX_TICKS}"
             ),
-        });
+        ));
     }
     Ok(ticks as u64)
 }
-use amt_core::config::{fraction, parse_node_config, positive};
 
-/// Lock-step or real-time.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+/// Lock-step or real-time (`--mode lock-step|real-time`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum RunMode {
     /// Publish, wait for the answer, step: deterministic, as fast as possible.
@@ -123,8 +124,8 @@ impl RunMode {
     }
 }
 
-/// How the real-time plant waits for the answer.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+/// How the plant waits for the answer (`--command-wait busy-poll|event`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum CommandWait {
     /// Spin on the subscriber.
@@ -215,42 +216,22 @@ pub struct NodeConfig {
 
 impl NodeConfig {
     /// Parses and validates a TOML document.
-    pub fn from_toml_str(text: &str) -> Result<Self, NodeConfigError> {
-        let config: NodeConfig = parse_node_config("plant", text)?;
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let config: NodeConfig = parse_document(text)?;
         config.validate()?;
         Ok(config)
     }
 
     /// The embedded default.
-    pub fn default_embedded() -> Result<Self, NodeConfigError> {
+    pub fn default_embedded() -> Result<Self, ConfigError> {
         Self::from_toml_str(DEFAULT_NODE_TOML)
     }
 
     /// Checks every value's range; the error names the key.
-    pub fn validate(&self) -> Result<(), NodeConfigError> {
-        if !(self.run.rate_hz.is_finite()
-            && (MIN_RATE_HZ..=MAX_RATE_HZ).contains(&self.run.rate_hz))
-        {
-            return Err(NodeConfigError::Invalid {
-                key: "run.rate_hz",
-                reason: format!(
-                    "must be in [{MIN_RATE_HZ}, {MAX_RATE_HZ}] Hz, got {}",
-                    self.run.rate_hz
-                ),
-            });
-        }
-        if self.run.controller_divisor == 0 {
-            return Err(NodeConfigError::Invalid {
-                key: "run.controller_divisor",
-                reason: "must be >= 1".into(),
-            });
-        }
-        if self.run.log_every_ticks == 0 {
-            return Err(NodeConfigError::Invalid {
-                key: "run.log_every_ticks",
-                reason: "must be >= 1".into(),
-            });
-        }
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        in_range("run.rate_hz", self.run.rate_hz, (MIN_RATE_HZ, MAX_RATE_HZ))?;
+        at_least_one("run.controller_divisor", self.run.controller_divisor)?;
+        at_least_one("run.log_every_ticks", self.run.log_every_ticks)?;
         positive("run.startup_timeout_ms", self.run.startup_timeout_ms)?;
         positive(
             "lock_step.resend_interval_ms",
@@ -265,24 +246,9 @@ impl NodeConfig {
             "real_time.command_window_fraction",
             rt.command_window_fraction,
         )?;
-        if !(rt.busy_wait_us.is_finite() && rt.busy_wait_us >= 0.0) {
-            return Err(NodeConfigError::Invalid {
-                key: "real_time.busy_wait_us",
-                reason: format!("must be >= 0, got {}", rt.busy_wait_us),
-            });
-        }
-        if !(0..=99).contains(&rt.fifo_priority) {
-            return Err(NodeConfigError::Invalid {
-                key: "real_time.fifo_priority",
-                reason: format!("must be 0 (off) or 1..=99, got {}", rt.fifo_priority),
-            });
-        }
-        if rt.cpu < -1 {
-            return Err(NodeConfigError::Invalid {
-                key: "real_time.cpu",
-                reason: format!("must be -1 (none) or a CPU index, got {}", rt.cpu),
-            });
-        }
+        non_negative("real_time.busy_wait_us", rt.busy_wait_us)?;
+        fifo_priority("real_time.fifo_priority", rt.fifo_priority)?;
+        cpu_index("real_time.cpu", rt.cpu)?;
         fraction(
             "real_time.compute_budget_fraction",
             rt.compute_budget_fraction,
@@ -291,20 +257,12 @@ impl NodeConfig {
             "real_time.wake_lateness_budget_fraction",
             rt.wake_lateness_budget_fraction,
         )?;
-        if self.safety.max_consecutive_misses == 0 {
-            return Err(NodeConfigError::Invalid {
-                key: "safety.max_consecutive_misses",
-                reason: "must be >= 1".into(),
-            });
-        }
+        at_least_one(
+            "safety.max_consecutive_misses",
+            self.safety.max_consecutive_misses,
+        )?;
         positive("safety.watchdog_ms", self.safety.watchdog_ms)?;
-        if self.safety.reattach_ticks == 0 {
-            return Err(NodeConfigError::Invalid {
-                key: "safety.reattach_ticks",
-                reason: "must be >= 1".into(),
-            });
-        }
-        Ok(())
+        at_least_one("safety.reattach_ticks", self.safety.reattach_ticks)
     }
 
     /// Plant period, ns (rounded).

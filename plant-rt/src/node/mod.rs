@@ -23,7 +23,7 @@ pub mod cli;
 pub mod config;
 pub mod run;
 
-pub use config::{CommandWait, DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, RunMode};
+pub use config::{CommandWait, DEFAULT_NODE_TOML, NodeConfig, RunMode};
 pub use run::{
     NodeError, OverrunReport, PlantEnd, PlantNode, PlantReport, PlantRunSpec, TickOutcome,
 };

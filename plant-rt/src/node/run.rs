@@ -3,6 +3,7 @@
 use std::io::Write;
 use std::time::Duration;
 
+use amt_core::config::{DocumentError, documents};
 use hil_rt::ipc::{IpcError, PlantPorts};
 use hil_rt::process::process_alive;
 use hil_rt::rt::{RtGuard, RtOptions};
@@ -63,8 +64,8 @@ pub enum NodeError {
     #[error("{0}")]
     Prefix(#[from] ipc_types::RunPrefixError),
     /// Invalid node configuration.
-    #[error("{0}")]
-    Config(#[from] super::config::NodeConfigError),
+    #[error(transparent)]
+    Config(#[from] DocumentError),
     /// No controller attached in time.
     #[error("no controller attached within {0} ms")]
     NoController(f64),
@@ -235,7 +236,9 @@ impl<C: WaitClock + Clone> PlantNode<C> {
         trajectory: Box<dyn Write + Send>,
         shutdown: ShutdownFlag,
     ) -> Result<Self, NodeError> {
-        config.validate()?;
+        config
+            .validate()
+            .map_err(|e| e.in_document(documents::PLANT_NODE))?;
         // Check what can be checked before any port is opened.
         params.check_step(1.0 / config.run.rate_hz)?;
         let plant = Plant::new(params, &spec.initial, spec.trace)?;
