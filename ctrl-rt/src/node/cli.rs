@@ -15,22 +15,18 @@ use std::ffi::OsString;
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use clap::{Parser, ValueEnum};
+use clap::Parser;
 use hil_rt::ShutdownFlag;
 use hil_rt::ipc::IpcError;
 use hil_rt::process::ExitCode;
 
 use super::spec::{BudgetClock, CtrlSpec, SpecError};
-use super::{
-    CtrlNode, CtrlNodeError, DEFAULT_NODE_TOML, DelaySpec, NodeConfig, NodeConfigError,
-    WaitStrategy,
-};
+use super::{CtrlNode, CtrlNodeError, DEFAULT_NODE_TOML, DelaySpec, NodeConfig, WaitStrategy};
 use crate::{
-    ConfigError, Controller, ControllerKind, CtrlConfig, DEFAULT_CTRL_TOML, Tcu, TcuMode,
-    build_controller,
+    Controller, ControllerKind, CtrlConfig, DEFAULT_CTRL_TOML, Tcu, TcuMode, build_controller,
 };
-use amt_core::config::{LayerError, SetOverride, check_documents, documents, layered};
-use amt_mpc::{DEFAULT_MPC_TOML, MpcConfig, MpcConfigError};
+use amt_core::config::{DocumentError, SetOverride, check_documents, documents, load_document};
+use amt_mpc::{DEFAULT_MPC_TOML, MpcConfig};
 use hil_rt::{Clock, ManualClock, MonotonicClock};
 
 /// Errors of the controller command line.
@@ -52,21 +48,14 @@ pub enum CliError {
         /// The OS error.
         source: std::io::Error,
     },
-    /// A flag value is wrong.
+    /// A flag value is wrong (a `--set` included).
     #[error("{0}")]
     Usage(String),
-    /// The node configuration is invalid.
-    #[error("{0}")]
-    NodeConfig(#[from] NodeConfigError),
-    /// The controller calibration is invalid.
-    #[error("controller config: {0}")]
-    Ctrl(#[from] ConfigError),
-    /// The MPC settings are invalid.
-    #[error("MPC config: {0}")]
-    MpcConfig(#[from] MpcConfigError),
-    /// A configuration file or a `--set` could not be layered on the defaults.
-    #[error("{0}")]
-    Layer(#[from] LayerError),
+    /// A configuration document (the calibration, the MPC settings or the node
+    /// configuration, with the user's file and `--set` overrides layered on it) is invalid;
+    /// the error names the document and the key.
+    #[error(transparent)]
+    Config(#[from] DocumentError),
     /// The actuator controller could not be built.
     #[error("{0}")]
     Controller(#[from] crate::build::ControllerBuildError),
@@ -92,10 +81,7 @@ impl CliError {
         match self {
             CliError::Read { .. }
             | CliError::Usage(_)
-            | CliError::NodeConfig(_)
-            | CliError::Ctrl(_)
-            | CliError::MpcConfig(_)
-            | CliError::Layer(_)
+            | CliError::Config(_)
             | CliError::Spec(_)
             | CliError::Controller(_)
             | CliError::Node(CtrlNodeError::Config(_) | CtrlNodeError::Prefix(_)) => {
@@ -110,18 +96,6 @@ impl CliError {
             | CliError::Json(_) => ExitCode::Error,
         }
     }
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum ControllerArg {
-    Pid,
-    Mpc,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum WaitArg {
-    Event,
-    BusyPoll,
 }
 
 /// The AMT controller process: answers plant states with motor voltages.
@@ -140,8 +114,8 @@ pub struct Cli {
     #[arg(long, required_unless_present_any = ["spec", "print_default_config"])]
     run_prefix: Option<String>,
     /// Actuator controller.
-    #[arg(long, value_enum, default_value_t = ControllerArg::Pid)]
-    controller: ControllerArg,
+    #[arg(long, value_enum, default_value_t = ControllerKind::Pid)]
+    controller: ControllerKind,
     /// TCU mode: `schedule` or `forced-shift:<gear>` (shift at t = 0, no schedule).
     #[arg(long, default_value = "schedule")]
     tcu_mode: String,
@@ -171,7 +145,7 @@ pub struct Cli {
     print_default_config: bool,
     /// Override wait.strategy.
     #[arg(long, value_enum)]
-    wait: Option<WaitArg>,
+    wait: Option<WaitStrategy>,
     /// Override plant_watch.plant_timeout_ms.
     #[arg(long)]
     plant_timeout_ms: Option<f64>,
@@ -311,10 +285,7 @@ fn run_spec(cli: &Cli) -> Result<CtrlSpec, CliError> {
         return Ok(CtrlSpec {
             run_prefix: cli.run_prefix.clone().unwrap_or_default(),
             out: cli.out.clone().unwrap_or_default(),
-            controller: match cli.controller {
-                ControllerArg::Pid => ControllerKind::Pid,
-                ControllerArg::Mpc => ControllerKind::Mpc,
-            },
+            controller: cli.controller,
             tcu_mode: cli.tcu_mode.clone(),
             budget_clock: cli.mpc_budget_clock,
             node_config: cli.config.clone(),
@@ -336,29 +307,28 @@ fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
         .sets
         .iter()
         .map(|s| s.parse::<SetOverride>())
-        .collect::<Result<Vec<_>, _>>()?;
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| CliError::Usage(e.to_string()))?;
     sets.extend(cli.sets.iter().cloned());
     ipc_types::ServiceNames::new(&spec.run_prefix)
         .map_err(|e| CliError::Usage(format!("--run-prefix: {e}")))?;
     check_documents(
         &sets,
         &[documents::CTRL, documents::MPC, documents::CTRL_NODE],
-    )?;
+    )
+    .map_err(|e| CliError::Usage(e.to_string()))?;
     let read_opt = |path: &Option<PathBuf>| -> Result<Option<String>, CliError> {
         path.as_ref().map(|p| read(p)).transpose()
     };
-    let text = layered(
+    let mut config = load_document(
         documents::CTRL_NODE,
         DEFAULT_NODE_TOML,
         read_opt(&spec.node_config)?.as_deref(),
         &sets,
+        NodeConfig::from_toml_str,
     )?;
-    let mut config = NodeConfig::from_toml_str(&text)?;
-    if let Some(w) = cli.wait {
-        config.wait.strategy = match w {
-            WaitArg::Event => WaitStrategy::Event,
-            WaitArg::BusyPoll => WaitStrategy::BusyPoll,
-        };
+    if let Some(strategy) = cli.wait {
+        config.wait.strategy = strategy;
     }
     if let Some(v) = cli.plant_timeout_ms {
         config.plant_watch.plant_timeout_ms = v;
@@ -377,20 +347,25 @@ fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
     if let Some(spec) = cli.delay_answers {
         config.rehearsal.delay_answers = spec.to_string();
     }
-    config.validate()?;
+    // The flags override the document's keys, so their values are checked by those keys.
+    config
+        .validate()
+        .map_err(|e| e.in_document(documents::CTRL_NODE))?;
 
-    let ctrl = CtrlConfig::from_toml_str(&layered(
+    let ctrl = load_document(
         documents::CTRL,
         DEFAULT_CTRL_TOML,
         read_opt(&spec.ctrl_config)?.as_deref(),
         &sets,
-    )?)?;
-    let mpc = MpcConfig::from_toml_str(&layered(
+        CtrlConfig::from_toml_str,
+    )?;
+    let mpc = load_document(
         documents::MPC,
         DEFAULT_MPC_TOML,
         read_opt(&spec.mpc_config)?.as_deref(),
         &sets,
-    )?)?;
+        MpcConfig::from_toml_str,
+    )?;
     let (budget_clock, run_clock): (Box<dyn Clock>, _) = match spec.budget_clock {
         BudgetClock::Simulated => {
             let clock = ManualClock::default();
@@ -399,7 +374,9 @@ fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
         BudgetClock::Monotonic => (Box::new(MonotonicClock), None),
     };
     let controller = build_controller(spec.controller, &ctrl, &mpc, budget_clock)?;
-    let tcu = Tcu::new(&ctrl, parse_mode(&spec.tcu_mode)?, controller)?;
+    // The forced gear is checked against the calibration's lookup table.
+    let tcu = Tcu::new(&ctrl, parse_mode(&spec.tcu_mode)?, controller)
+        .map_err(|e| e.in_document(documents::CTRL))?;
     Ok(Prepared {
         config,
         tcu,

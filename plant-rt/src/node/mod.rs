@@ -24,7 +24,7 @@ pub mod config;
 pub mod run;
 pub mod spec;
 
-pub use config::{CommandWait, DEFAULT_NODE_TOML, NodeConfig, NodeConfigError, RunMode};
+pub use config::{CommandWait, DEFAULT_NODE_TOML, NodeConfig, RunMode};
 pub use run::{
     NodeError, OverrunReport, PlantEnd, PlantNode, PlantReport, PlantRunSpec, TickOutcome,
 };
