@@ -16,8 +16,7 @@
 //! [`Plant::step`], which neither allocates nor panics. The same inputs give bit-identical
 //! states. See [`plant`] for sign conventions and the integrator.
 
-/// One closed-loop tick, shared by the plant process and the in-process runner (it logs
-/// the runtime's trajectory row, so it comes with the `node` feature).
+// It logs the runtime's trajectory row, so it comes with the `node` feature.
 #[cfg(feature = "node")]
 pub mod closed_loop;
 pub mod driveline;
