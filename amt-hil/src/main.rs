@@ -266,27 +266,35 @@ fn run(cli: &Cli) -> Result<ExitCode> {
     }
     check_documents(&cli.sets, documents_here)?;
     let read = |path: &Option<PathBuf>| path.as_deref().map(read_config).transpose();
+    // A bad value in a user's file: say which file, beside the document and key.
+    let in_file = |flag: &str, path: &Option<PathBuf>, e: DocumentError| match path {
+        Some(p) => anyhow::Error::new(e).context(format!("{flag} {}", p.display())),
+        None => anyhow::Error::new(e),
+    };
     let plant_params = load_document(
         documents::PLANT,
         DEFAULT_PLANT_TOML,
         read(&cli.plant_config)?.as_deref(),
         &cli.sets,
         PlantParams::from_toml_str,
-    )?;
+    )
+    .map_err(|e| in_file("--plant-config", &cli.plant_config, e))?;
     let ctrl_config = load_document(
         documents::CTRL,
         DEFAULT_CTRL_TOML,
         read(&cli.ctrl_config)?.as_deref(),
         &cli.sets,
         CtrlConfig::from_toml_str,
-    )?;
+    )
+    .map_err(|e| in_file("--ctrl-config", &cli.ctrl_config, e))?;
     let mpc_config = load_document(
         documents::MPC,
         DEFAULT_MPC_TOML,
         read(&cli.mpc_config)?.as_deref(),
         &cli.sets,
         MpcConfig::from_toml_str,
-    )?;
+    )
+    .map_err(|e| in_file("--mpc-config", &cli.mpc_config, e))?;
     let controller = cli.controller;
     let settings = RunSettings {
         scenario: cli.scenario,
