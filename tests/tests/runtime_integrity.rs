@@ -349,6 +349,28 @@ fn set_overrides_and_partial_files_reach_both_processes() {
         &["--mode", "in-process", "--mpc-config", file.as_str()],
     );
     assert_eq!(from_file, in_process);
+    // A bad value in the user's file names the file, the document and the key.
+    let bad = dir.join("bad-plant.toml");
+    std::fs::write(&bad, "[clutch]\nspring_n_per_m = -1\n").expect("write");
+    let bad_arg = bad.display().to_string();
+    let output = with_watchdog("amt-hil", Duration::from_secs(60), move || {
+        Command::new(runtime_support::bin_dir().join("amt-hil"))
+            .args(["--mode", "in-process", "--plant-config", bad_arg.as_str()])
+            .stdin(Stdio::null())
+            .output()
+            .expect("running amt-hil")
+    });
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(
+        output.status.code(),
+        Some(ExitCode::Config.code()),
+        "{stderr}"
+    );
+    let named = format!(
+        "--plant-config {}: plant: clutch.spring_n_per_m",
+        bad.display()
+    );
+    assert!(stderr.contains(&named), "{named:?} not in {stderr}");
 }
 
 /// The overrun policy `stop` ends the run at the first miss, writes the report, and gives its
