@@ -12,7 +12,8 @@
 //!   whether it took effect;
 //! - [`timing`]: HdrHistogram deadline accounting, miss causes and `.hlog` output;
 //! - [`safety`]: the plant's safety logic (hold, safe state, watchdog, overrun policy), pure;
-//! - [`os_path`]: paths in the run specification, exactly as the OS has them;
+//! - [`spec`] and [`os_path`]: reading the launcher's run specification, paths exactly as
+//!   the OS has them;
 //! - [`process`]: the exit-code table of all three executables and process liveness;
 //! - [`shutdown`]: the Ctrl-C / SIGTERM flag; [`alloc`]: a counting allocator for tests.
 
@@ -23,6 +24,7 @@ pub mod process;
 pub mod rt;
 pub mod safety;
 pub mod shutdown;
+pub mod spec;
 pub mod ticker;
 pub mod timing;
 pub mod trajectory;

@@ -9,6 +9,8 @@ use std::path::{Path, PathBuf};
 use amt_core::ControllerKind;
 use serde::{Deserialize, Serialize};
 
+pub use hil_rt::spec::SpecError;
+
 /// Which clock measures the MPC's solve time against its budget (`--mpc-budget-clock`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
@@ -49,49 +51,9 @@ pub struct CtrlSpec {
     pub sets: Vec<String>,
 }
 
-/// `run-spec.json` as the controller reads it: its own section (the plant's is ignored).
-#[derive(Deserialize)]
-struct CtrlSection {
-    ctrl: CtrlSpec,
-}
-
-/// Why a run specification could not be read.
-#[derive(Debug, thiserror::Error)]
-pub enum SpecError {
-    /// The file could not be read.
-    #[error("{path}: {source}")]
-    Read {
-        /// The file.
-        path: PathBuf,
-        /// The OS error.
-        source: std::io::Error,
-    },
-    /// The file is not a run specification with a valid `ctrl` section.
-    #[error("{path}: {field}: {message}")]
-    Parse {
-        /// The file.
-        path: PathBuf,
-        /// The field, dotted (`plant.rate_hz`).
-        field: String,
-        /// What is wrong with it.
-        message: String,
-    },
-}
-
 impl CtrlSpec {
     /// Reads the `ctrl` section of a run specification.
     pub fn read(path: &Path) -> Result<Self, SpecError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SpecError::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let mut json = serde_json::Deserializer::from_str(&text);
-        serde_path_to_error::deserialize::<_, CtrlSection>(&mut json)
-            .map(|s| s.ctrl)
-            .map_err(|e| SpecError::Parse {
-                path: path.to_path_buf(),
-                field: e.path().to_string(),
-                message: e.into_inner().to_string(),
-            })
+        hil_rt::spec::read_section(path, "ctrl")
     }
 }

@@ -12,6 +12,8 @@ use serde::{Deserialize, Serialize};
 use super::config::RunMode;
 use crate::InitialCondition;
 
+pub use hil_rt::spec::SpecError;
+
 /// What the plant process runs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -45,49 +47,9 @@ pub struct PlantSpec {
     pub sets: Vec<String>,
 }
 
-/// `run-spec.json` as the plant reads it: its own section (the controller's is ignored).
-#[derive(Deserialize)]
-struct PlantSection {
-    plant: PlantSpec,
-}
-
-/// Why a run specification could not be read.
-#[derive(Debug, thiserror::Error)]
-pub enum SpecError {
-    /// The file could not be read.
-    #[error("{path}: {source}")]
-    Read {
-        /// The file.
-        path: PathBuf,
-        /// The OS error.
-        source: std::io::Error,
-    },
-    /// The file is not a run specification with a valid `plant` section.
-    #[error("{path}: {field}: {message}")]
-    Parse {
-        /// The file.
-        path: PathBuf,
-        /// The field, dotted (`plant.rate_hz`).
-        field: String,
-        /// What is wrong with it.
-        message: String,
-    },
-}
-
 impl PlantSpec {
     /// Reads the `plant` section of a run specification.
     pub fn read(path: &Path) -> Result<Self, SpecError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SpecError::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let mut json = serde_json::Deserializer::from_str(&text);
-        serde_path_to_error::deserialize::<_, PlantSection>(&mut json)
-            .map(|s| s.plant)
-            .map_err(|e| SpecError::Parse {
-                path: path.to_path_buf(),
-                field: e.path().to_string(),
-                message: e.into_inner().to_string(),
-            })
+        hil_rt::spec::read_section(path, "plant")
     }
 }
