@@ -384,6 +384,20 @@ impl std::str::FromStr for SetOverride {
     }
 }
 
+/// The overrides in force: `first` (as written in a run specification), then `then` (the
+/// command line's), so a later one for the same key wins.
+pub fn overrides_in_order(
+    first: &[String],
+    then: &[SetOverride],
+) -> Result<Vec<SetOverride>, SetError> {
+    let mut sets = first
+        .iter()
+        .map(|s| s.parse::<SetOverride>())
+        .collect::<Result<Vec<_>, _>>()?;
+    sets.extend(then.iter().cloned());
+    Ok(sets)
+}
+
 /// Checks that every override names one of `documents` (the error lists them).
 pub fn check_documents(sets: &[SetOverride], documents: &[&str]) -> Result<(), SetError> {
     match sets
@@ -558,6 +572,16 @@ mod layer_tests {
         ] {
             assert_eq!(t[k].as_float().map(f64::to_bits), Some(v.to_bits()), "{k}");
         }
+    }
+
+    #[test]
+    fn command_line_overrides_come_after_the_specifications() {
+        let spec = ["d.a.x=1".to_string()];
+        let all = overrides_in_order(&spec, &sets(&["d.a.x=2"])).unwrap();
+        let text = layered("d", DEFAULTS, None, &all).unwrap();
+        let t: toml::Table = text.parse().unwrap();
+        assert_eq!(t["a"]["x"].as_integer(), Some(2));
+        assert!(overrides_in_order(&["nokey".to_string()], &[]).is_err());
     }
 
     #[test]

@@ -25,7 +25,9 @@ use super::{CtrlNode, CtrlNodeError, DEFAULT_NODE_TOML, DelaySpec, NodeConfig, W
 use crate::{
     Controller, ControllerKind, CtrlConfig, DEFAULT_CTRL_TOML, Tcu, TcuMode, build_controller,
 };
-use amt_core::config::{DocumentError, SetOverride, check_documents, documents, load_document};
+use amt_core::config::{
+    DocumentError, SetOverride, check_documents, documents, load_document, overrides_in_order,
+};
 use amt_mpc::{DEFAULT_MPC_TOML, MpcConfig};
 use hil_rt::{Clock, ManualClock, MonotonicClock};
 
@@ -303,13 +305,8 @@ fn run_spec(cli: &Cli) -> Result<CtrlSpec, CliError> {
 fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
     let spec = run_spec(cli)?;
     // The specification's overrides first, so a flag's `--set` wins.
-    let mut sets = spec
-        .sets
-        .iter()
-        .map(|s| s.parse::<SetOverride>())
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| CliError::Usage(e.to_string()))?;
-    sets.extend(cli.sets.iter().cloned());
+    let sets =
+        overrides_in_order(&spec.sets, &cli.sets).map_err(|e| CliError::Usage(e.to_string()))?;
     ipc_types::ServiceNames::new(&spec.run_prefix)
         .map_err(|e| CliError::Usage(format!("--run-prefix: {e}")))?;
     check_documents(

@@ -6,7 +6,9 @@ use std::fs::{self, File};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use amt_core::config::{DocumentError, SetOverride, check_documents, documents, load_document};
+use amt_core::config::{
+    DocumentError, SetOverride, check_documents, documents, load_document, overrides_in_order,
+};
 use clap::Parser;
 use hil_rt::ShutdownFlag;
 use hil_rt::ipc::IpcError;
@@ -362,13 +364,8 @@ impl RunArgs {
         };
         let spec = PlantSpec::read(path)?;
         // The specification's overrides first, so a flag's `--set` wins.
-        let mut sets = spec
-            .sets
-            .iter()
-            .map(|s| s.parse::<SetOverride>())
-            .collect::<Result<Vec<_>, _>>()
+        let sets = overrides_in_order(&spec.sets, &cli.sets)
             .map_err(|e| CliError::Usage(e.to_string()))?;
-        sets.extend(cli.sets.iter().cloned());
         Ok(Self {
             run_prefix: spec.run_prefix.clone(),
             out: spec.out.clone(),
