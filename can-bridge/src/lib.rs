@@ -1,5 +1,12 @@
-//! can-bridge: the SocketCAN bridge that will emulate the actuator ECU bus (DBC-described
-//! frames with an E2E alive counter and CRC, tested on vcan inside a small VM).
+//! can-bridge: the actuator-ECU bus of the AMT, in the loop.
 //!
-//! Not implemented yet: this crate only reserves its place in the workspace until its issue
-//! is taken up. Nothing in the workspace depends on it.
+//! `ctrl-rt ⇄ TCU gateway ⇄ CAN FD ⇄ actuator-ECU emulator ⇄ plant-rt`
+//!
+//! The pure parts (no I/O, no clock reads): [`frame`] (one CAN / CAN FD frame),
+//! the bus definition read from the DBC, the E2E protection and its receiver state machine,
+//! the fault injector and the candump log format. The transports (SocketCAN, an in-memory
+//! bus for unit tests) sit behind one trait.
+
+pub mod frame;
+
+pub use frame::{CanFrame, FrameError};
