@@ -7,6 +7,9 @@
 //! the fault injector and the candump log format. The transports (SocketCAN, an in-memory
 //! bus for unit tests) sit behind one trait.
 
+pub mod bus;
+pub mod busload;
+pub mod codec;
 pub mod frame;
 
 pub use frame::{CanFrame, FrameError};
