@@ -8,6 +8,7 @@
 //! bus for unit tests) sit behind one trait.
 
 pub mod e2e;
+pub mod faults;
 pub mod frame;
 
 pub use frame::{CanFrame, FrameError};
