@@ -7,6 +7,7 @@
 //! the fault injector and the candump log format. The transports (SocketCAN, an in-memory
 //! bus for unit tests) sit behind one trait.
 
+pub mod candump;
 pub mod e2e;
 pub mod faults;
 pub mod frame;
