@@ -9,7 +9,10 @@
 
 pub mod bus;
 pub mod busload;
+pub mod candump;
 pub mod codec;
+pub mod e2e;
+pub mod faults;
 pub mod frame;
 
 pub use frame::{CanFrame, FrameError};
