@@ -8,5 +8,6 @@
 //! bus for unit tests) sit behind one trait.
 
 pub mod frame;
+pub mod transport;
 
 pub use frame::{CanFrame, FrameError};
