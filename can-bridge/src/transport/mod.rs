@@ -5,8 +5,8 @@
 //!
 //! - [`memory::MemoryBus`]: an in-process bus for unit tests and single-process runs;
 //!   its timestamps come from an injected [`Clock`](amt_core::clock::Clock);
-//! - a Linux SocketCAN raw socket (`vcan0`, `can0`) in CAN FD mode, with kernel receive
-//!   timestamps and error frames.
+//! - [`socketcan::SocketCanTransport`]: a Linux SocketCAN raw socket (`vcan0`, `can0`)
+//!   in CAN FD mode, with kernel receive timestamps and error frames.
 //!
 //! Both pass one shared test suite, [`conformance`], which states the contract in code:
 //! frames arrive bit-exact and in order at every *other* endpoint, waits end at their
@@ -28,8 +28,10 @@ use crate::frame::CanFrame;
 #[doc(hidden)]
 pub mod conformance;
 pub mod memory;
+pub mod socketcan;
 
 pub use memory::{MemoryBus, MemoryEndpoint};
+pub use socketcan::{SocketCanOpenError, SocketCanTransport};
 
 /// How long [`CanTransport::receive`] may wait for an event.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -51,7 +53,7 @@ pub struct ReceivedFrame {
     /// When the frame arrived at this endpoint, ns (the clock of [`Wait::Until`]).
     ///
     /// SocketCAN: the kernel's receive timestamp, converted from the wall clock to
-    /// `CLOCK_MONOTONIC` (see the SocketCAN transport for the caveat); the time of
+    /// `CLOCK_MONOTONIC` (see [`socketcan::SocketCanTransport`] for the caveat); the time of
     /// the read when the kernel gave none. Memory bus: the bus clock when the frame was
     /// queued. Never decreases from one frame to the next on one endpoint, and is never
     /// later than the read that returned it.

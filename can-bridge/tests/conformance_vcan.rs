@@ -1,0 +1,234 @@
+//! The transport conformance suite on SocketCAN over `vcan0`, and the interplay with
+//! can-utils (`cansend`, `candump`).
+//!
+//! The development and CI machines run a kernel without CAN, so every test that needs
+//! `vcan0` is ignored here and runs in the VM (whose kernel has SocketCAN and `vcan0`):
+//! `tools/vcan-vm/run`, with `-- --ignored --test-threads=1` (the tests share `vcan0`, and
+//! a test would see another's frames). One test runs everywhere: opening a missing
+//! interface gives an error that names it and says what to do.
+//!
+//! Own test binary: it installs a counting global allocator (counting per thread).
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use amt_core::clock::monotonic_now_ns;
+use can_bridge::CanFrame;
+use can_bridge::transport::socketcan::VM_RUNNER;
+use can_bridge::transport::{
+    BusEvent, CanTransport, SocketCanOpenError, SocketCanTransport, Wait, conformance,
+};
+
+const IFACE: &str = "vcan0";
+
+fn vcan_pair() -> (SocketCanTransport, SocketCanTransport) {
+    let open = || SocketCanTransport::open(IFACE).unwrap_or_else(|e| panic!("{e}"));
+    (open(), open())
+}
+
+can_bridge::transport_conformance_tests!(
+    vcan_pair,
+    #[ignore = "needs SocketCAN vcan0: run in the VM (tools/vcan-vm/run), see README"]
+);
+
+/// Runs on every machine: with SocketCAN the error is "no such interface, create it like
+/// this"; on a kernel without CAN (this project's development machines) it is "no
+/// SocketCAN, use the VM". Both name the interface.
+#[test]
+fn opening_a_missing_interface_names_it_and_says_what_to_do() {
+    let err = SocketCanTransport::open("nosuch0").expect_err("nosuch0 does not exist");
+    let message = err.to_string();
+    println!("{message}");
+    assert!(message.contains("`nosuch0`"), "{message}");
+    match err {
+        SocketCanOpenError::NoSuchInterface { iface } => {
+            assert_eq!(iface, "nosuch0");
+            assert!(
+                message.contains(
+                    "modprobe vcan; ip link add dev nosuch0 type vcan; ip link set up nosuch0"
+                ),
+                "{message}"
+            );
+        }
+        SocketCanOpenError::NoSocketCan { iface, source } => {
+            assert_eq!(iface, "nosuch0");
+            assert!(message.contains("no SocketCAN"), "{message}");
+            assert!(message.contains(VM_RUNNER), "{message}");
+            // socket(AF_CAN) on a kernel built without CAN.
+            assert_eq!(source.raw_os_error(), Some(libc::EAFNOSUPPORT), "{source}");
+        }
+        other => panic!("unexpected error: {other}"),
+    }
+}
+
+/// In the VM (which has SocketCAN) a missing interface is exactly `NoSuchInterface`, and
+/// an existing interface that is not CAN is `NotCan`.
+#[test]
+#[ignore = "needs SocketCAN vcan0: run in the VM (tools/vcan-vm/run), see README"]
+fn with_socketcan_a_missing_interface_is_no_such_interface() {
+    match SocketCanTransport::open("nosuch0") {
+        Err(SocketCanOpenError::NoSuchInterface { iface }) => assert_eq!(iface, "nosuch0"),
+        other => panic!("expected NoSuchInterface, got {other:?}"),
+    }
+    match SocketCanTransport::open("lo") {
+        Err(SocketCanOpenError::NotCan { iface }) => assert_eq!(iface, "lo"),
+        other => panic!("expected NotCan for lo, got {other:?}"),
+    }
+    let t = SocketCanTransport::open(IFACE).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(t.name(), IFACE);
+    assert!(t.is_fd_capable(), "vcan0 has the CAN FD MTU");
+}
+
+#[test]
+#[ignore = "needs SocketCAN vcan0: run in the VM (tools/vcan-vm/run), see README"]
+fn send_and_receive_do_not_allocate() {
+    let before = thread_allocations();
+    drop(std::hint::black_box(Vec::<u8>::with_capacity(8)));
+    assert!(thread_allocations() > before, "the counter counts");
+    conformance::run("send_and_receive_do_not_allocate", vcan_pair, |a, b| {
+        conformance::send_and_receive_do_not_allocate(a, b, thread_allocations)
+    });
+}
+
+/// Frames sent by can-utils' `cansend` (classic, and FD with bit rate switch) arrive.
+#[test]
+#[ignore = "needs SocketCAN vcan0: run in the VM (tools/vcan-vm/run), see README"]
+fn a_frame_sent_with_cansend_is_received() {
+    let mut t = SocketCanTransport::open(IFACE).unwrap_or_else(|e| panic!("{e}"));
+    let cases = [
+        (
+            "123#DEADBEEF",
+            CanFrame::classic(0x123, false, &[0xDE, 0xAD, 0xBE, 0xEF]),
+        ),
+        ("12345678#01", CanFrame::classic(0x1234_5678, true, &[0x01])),
+        (
+            "124##1DEADBEEF",
+            CanFrame::fd(0x124, false, true, &[0xDE, 0xAD, 0xBE, 0xEF]),
+        ),
+    ];
+    for (arg, want) in cases {
+        let want = want.unwrap_or_else(|e| panic!("{e}"));
+        let before = monotonic_now_ns();
+        let status = Command::new("cansend")
+            .args([IFACE, arg])
+            .status()
+            .unwrap_or_else(|e| panic!("cannot run cansend (can-utils): {e}"));
+        assert!(status.success(), "cansend {IFACE} {arg}: {status}");
+        let deadline = monotonic_now_ns() + 5_000_000_000;
+        match t.receive(Wait::Until(deadline)) {
+            Ok(Some(BusEvent::Frame(r))) => {
+                assert_eq!(r.frame, want, "cansend {arg}");
+                assert!(r.frame.bit_rate_switch() == want.bit_rate_switch());
+                let after = monotonic_now_ns();
+                assert!(
+                    r.rx_ns + conformance::TIMESTAMP_TOLERANCE_NS >= before && r.rx_ns <= after,
+                    "rx_ns {} outside [{before}, {after}]",
+                    r.rx_ns
+                );
+            }
+            other => panic!("cansend {arg}: received {other:?}"),
+        }
+    }
+}
+
+/// A frame the transport sends is what can-utils' `candump` sees (classic and FD with
+/// bit rate switch, in candump's log format).
+#[test]
+#[ignore = "needs SocketCAN vcan0: run in the VM (tools/vcan-vm/run), see README"]
+fn a_frame_sent_by_the_transport_is_seen_by_candump() {
+    let mut t = SocketCanTransport::open(IFACE).unwrap_or_else(|e| panic!("{e}"));
+    let cases = [
+        (CanFrame::classic(0x321, false, &[0xCA, 0xFE]), "321#CAFE"),
+        (
+            CanFrame::fd(0x322, false, true, &[0x11; 12]),
+            "322##1111111111111111111111111",
+        ),
+        (CanFrame::classic(0x0ABC_DEF0, true, &[]), "0ABCDEF0#"),
+    ];
+    for (frame, want) in cases {
+        let frame = frame.unwrap_or_else(|e| panic!("{e}"));
+        let mut candump = Command::new("candump")
+            .args(["-L", "-n", "1", IFACE])
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot run candump (can-utils): {e}"));
+        // candump needs a moment to open its socket: send until it has seen one frame.
+        let deadline = monotonic_now_ns() + 10_000_000_000;
+        loop {
+            t.send(&frame).unwrap_or_else(|e| panic!("send: {e}"));
+            std::thread::sleep(Duration::from_millis(50));
+            if candump.try_wait().ok().flatten().is_some() {
+                break;
+            }
+            assert!(monotonic_now_ns() < deadline, "candump saw nothing");
+        }
+        let out = candump.wait_with_output().unwrap_or_else(|e| panic!("{e}"));
+        let line = String::from_utf8_lossy(&out.stdout);
+        // `(1712345678.123456) vcan0 321#CAFE`
+        let logged = line.split_whitespace().nth(2).unwrap_or("");
+        assert_eq!(without_fdf(logged), want, "candump printed {line:?}");
+        // Drain what candump did not need, so the next case starts clean.
+        while let Ok(Some(_)) = t.receive(Wait::Poll) {}
+    }
+}
+
+/// A candump log frame with the CAN FD flags nibble (`id##<flags><data>`) less the FDF
+/// bit (0x4): the transport marks its FD frames with `CANFD_FDF`, as kernels from 6.2 on
+/// do for every FD frame they send, so candump prints `##5` for BRS where `cansend`'s
+/// own frames on an older kernel read `##1`.
+fn without_fdf(logged: &str) -> String {
+    match logged.split_once("##") {
+        Some((id, rest)) if !rest.is_empty() => {
+            let (flags, data) = rest.split_at(1);
+            let flags = u8::from_str_radix(flags, 16).unwrap_or(0xF) & !0x4;
+            format!("{id}##{flags:X}{data}")
+        }
+        _ => logged.to_string(),
+    }
+}
+
+thread_local! {
+    // `const` init and a `Copy` type: touching it from the allocator cannot recurse.
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+fn thread_allocations() -> u64 {
+    ALLOCATIONS.try_with(Cell::get).unwrap_or(0)
+}
+
+struct Counting;
+
+fn count() {
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
+
+// SAFETY: every call is forwarded unchanged to `System`.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        count();
+        // SAFETY: same layout as given to us.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        count();
+        // SAFETY: same layout as given to us.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: `ptr` was allocated by `System` with `layout`.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        count();
+        // SAFETY: `ptr` was allocated by `System` with `layout`.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
