@@ -14,5 +14,6 @@ pub mod codec;
 pub mod e2e;
 pub mod faults;
 pub mod frame;
+pub mod transport;
 
 pub use frame::{CanFrame, FrameError};
