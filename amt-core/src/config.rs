@@ -318,8 +318,10 @@ pub mod documents {
     pub const MPC: &str = "mpc";
     /// The controller process's node configuration.
     pub const CTRL_NODE: &str = "ctrl-rt";
+    /// The CAN bridge's configuration (`can.toml`: bit rates, E2E, ECU, faults, logs).
+    pub const CAN: &str = "can";
     /// Every document, in the order the README lists them.
-    pub const ALL: [&str; 5] = [PLANT, PLANT_NODE, CTRL, MPC, CTRL_NODE];
+    pub const ALL: [&str; 6] = [PLANT, PLANT_NODE, CTRL, MPC, CTRL_NODE, CAN];
 }
 
 /// A `--set` argument that is not `document.key=value`, or that names a document the

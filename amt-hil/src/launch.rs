@@ -25,6 +25,8 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use amt_core::config::{DocumentError, SetOverride, documents};
+use can_bridge::node::CanSpec;
+use can_bridge::node::spec::BridgeMode;
 use ctrl_rt::TcuMode;
 use ctrl_rt::node::{BudgetClock, CtrlReport, CtrlSpec};
 use hil_rt::process::ExitCode;
@@ -40,6 +42,10 @@ use crate::scenario::Scenario;
 pub const PLANT_CHILD_ARG: &str = "plant-rt";
 /// First argument that makes the `amt-hil` executable act as the controller process.
 pub const CTRL_CHILD_ARG: &str = "ctrl-rt";
+/// First argument that makes the `amt-hil` executable act as the actuator-ECU emulator.
+pub const ECU_CHILD_ARG: &str = "can-ecu";
+/// First argument that makes the `amt-hil` executable act as the TCU gateway.
+pub const GATEWAY_CHILD_ARG: &str = "can-gateway";
 
 /// If this process was started as a launcher child (`amt-hil plant-rt ...` or
 /// `amt-hil ctrl-rt ...`), runs that process and returns its exit code. Call it first in
@@ -53,6 +59,16 @@ pub fn run_child_if_requested() -> Option<i32> {
         Some(plant_rt::node::cli::main_with_args(rest))
     } else if role == CTRL_CHILD_ARG {
         Some(ctrl_rt::node::cli::main_with_args(rest))
+    } else if role == ECU_CHILD_ARG || role == GATEWAY_CHILD_ARG {
+        let sub = if role == ECU_CHILD_ARG {
+            "ecu"
+        } else {
+            "gateway"
+        };
+        let mut rest = rest;
+        let program = rest.next().unwrap_or_default();
+        let args = [program, OsString::from(sub)].into_iter().chain(rest);
+        Some(can_bridge::node::cli::main_with_args(args))
     } else {
         None
     }
@@ -116,6 +132,9 @@ pub struct LaunchSettings {
     pub plant_args: Vec<String>,
     /// Extra flags for ctrl-rt (e.g. `--wait busy-poll`).
     pub ctrl_args: Vec<String>,
+    /// Run the loop over a CAN bus: the ECU emulator and the TCU gateway between the plant
+    /// and the controller.
+    pub can: Option<CanSettings>,
     /// Stop both children if the run takes longer than this (a hang must not last forever).
     pub run_timeout: Option<Duration>,
     /// After the controller died, let the plant run this long (to reach and report its safe
@@ -141,6 +160,7 @@ impl LaunchSettings {
             sets: Vec::new(),
             plant_args: Vec::new(),
             ctrl_args: Vec::new(),
+            can: None,
             run_timeout: None,
             controller_death_grace: match mode {
                 LaunchMode::LockStep => Duration::from_secs(2),
@@ -148,6 +168,15 @@ impl LaunchSettings {
             },
         }
     }
+}
+
+/// The bus of a run over CAN (`--can <iface>`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct CanSettings {
+    /// The interface (`vcan0`, `can0`).
+    pub interface: String,
+    /// The user's `can` configuration file (`--can-config`).
+    pub config: Option<PathBuf>,
 }
 
 /// How a child ended.
@@ -244,7 +273,18 @@ fn program(programs: &ChildPrograms, role: &str) -> Result<Command, LaunchError>
             c.arg(role);
             c
         }
-        ChildPrograms::Dir(dir) => Command::new(dir.join(role)),
+        ChildPrograms::Dir(dir) => match role {
+            ECU_CHILD_ARG | GATEWAY_CHILD_ARG => {
+                let mut c = Command::new(dir.join("can-bridge"));
+                c.arg(if role == ECU_CHILD_ARG {
+                    "ecu"
+                } else {
+                    "gateway"
+                });
+                c
+            }
+            _ => Command::new(dir.join(role)),
+        },
     })
 }
 
@@ -273,6 +313,9 @@ pub struct RunSpec {
     pub plant: PlantSpec,
     /// The controller's section.
     pub ctrl: CtrlSpec,
+    /// The CAN bridge's section (runs over a bus only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub can: Option<CanSpec>,
 }
 
 impl RunSpec {
@@ -290,12 +333,38 @@ impl RunSpec {
         if settings.mode == LaunchMode::LockStep {
             ctrl_sets.push("ctrl-rt.wait.strategy=busy-poll".to_string());
         }
+        let mut can_sets = Vec::new();
         for set in &settings.sets {
             match set.document.as_str() {
                 documents::PLANT | documents::PLANT_NODE => plant_sets.push(set.arg.clone()),
+                documents::CAN => can_sets.push(set.arg.clone()),
                 _ => ctrl_sets.push(set.arg.clone()),
             }
         }
+        if settings.can.is_none() && !can_sets.is_empty() {
+            return Err(LaunchError::ChildConfig {
+                role: "can-bridge",
+                message: "--set can.* applies to runs over a bus (--can <iface>)".to_owned(),
+            });
+        }
+        let can = settings.can.as_ref().map(|c| CanSpec {
+            run_prefix: run_prefix.to_string(),
+            out: settings.out_dir.clone(),
+            interface: c.interface.clone(),
+            mode: match settings.mode {
+                LaunchMode::LockStep => BridgeMode::LockStep,
+                LaunchMode::RealTime => BridgeMode::RealTime,
+            },
+            plant_rate_hz: run.plant_rate_hz,
+            controller_divisor: run.controller_divisor,
+            config: c.config.clone(),
+            sets: can_sets,
+        });
+        // Over the bus the controller lives on its own services, which the gateway serves.
+        let ctrl_prefix = match &can {
+            Some(_) => can_bridge::node::tcu_run_prefix(run_prefix),
+            None => run_prefix.to_string(),
+        };
         Ok(Self {
             plant: PlantSpec {
                 run_prefix: run_prefix.to_string(),
@@ -315,7 +384,7 @@ impl RunSpec {
                 sets: plant_sets,
             },
             ctrl: CtrlSpec {
-                run_prefix: run_prefix.to_string(),
+                run_prefix: ctrl_prefix,
                 out: settings.out_dir.clone(),
                 controller: run.controller,
                 tcu_mode: tcu_mode_arg(scenario.tcu_mode()),
@@ -330,6 +399,7 @@ impl RunSpec {
                 mpc_config: settings.mpc_config.clone(),
                 sets: ctrl_sets,
             },
+            can,
         })
     }
 
@@ -580,12 +650,43 @@ pub fn launch(
     for f in ["plant-report.json", "ctrl-report.json", "trajectory.csv"] {
         let _ = fs::remove_file(settings.out_dir.join(f));
     }
+    for f in ["can-ecu-report.json", "can-gateway-report.json"] {
+        let _ = fs::remove_file(settings.out_dir.join(f));
+    }
     let spec_path = settings.out_dir.join(RUN_SPEC_FILE);
-    RunSpec::new(settings, &prefix)?.write(&spec_path)?;
+    let spec = RunSpec::new(settings, &prefix)?;
+    spec.write(&spec_path)?;
     let (plant_args, ctrl_args) = child_args(settings, &spec_path);
     check_child_args(&plant_args, &ctrl_args)?;
+    let bus_load = match &spec.can {
+        Some(can) => Some(check_bus(can)?),
+        None => None,
+    };
 
     let started = Instant::now();
+    // The bridges first: they serve the services the controller and the plant attach to.
+    let mut bridges = Vec::new();
+    if spec.can.is_some() {
+        let args = [OsString::from("--spec"), spec_path.as_os_str().to_owned()];
+        for role in [ECU_CHILD_ARG, GATEWAY_CHILD_ARG] {
+            match spawn(settings, role, &args) {
+                Ok(child) => bridges.push(Watched {
+                    name: role,
+                    child,
+                    status: None,
+                    stopped_by_launcher: false,
+                    term_sent: None,
+                }),
+                Err(e) => {
+                    for b in &mut bridges {
+                        let _ = b.child.kill();
+                        let _ = b.child.wait();
+                    }
+                    return Err(e);
+                }
+            }
+        }
+    }
     let mut ctrl = Watched {
         name: CTRL_CHILD_ARG,
         child: spawn(settings, CTRL_CHILD_ARG, &ctrl_args)?,
@@ -613,11 +714,40 @@ pub fn launch(
     let mut timed_out = false;
     let mut ctrl_died_at: Option<Instant> = None;
     let mut plant_done_at: Option<Instant> = None;
+    let mut both_done_at: Option<Instant> = None;
     loop {
         let plant_done = plant.poll()?;
         let ctrl_done = ctrl.poll()?;
+        let mut bridges_done = true;
+        for b in &mut bridges {
+            bridges_done &= b.poll()?;
+        }
         if plant_done && ctrl_done {
-            break;
+            if bridges_done {
+                break;
+            }
+            // The bridges follow the plant's end of the run by themselves; a stuck one is
+            // stopped.
+            let at = *both_done_at.get_or_insert_with(Instant::now);
+            if at.elapsed() > Duration::from_secs(2) {
+                for b in &mut bridges {
+                    b.stop(grace);
+                }
+            }
+        }
+        if !(bridges_done || plant_done && ctrl_done) {
+            // A bridge that died leaves the loop open: the plant notices the missing
+            // answers (lock-step: within its resend interval) and ends the run.
+            if bridges
+                .iter()
+                .any(|b| b.status.is_some_and(|s| !s.success()))
+            {
+                let at = *ctrl_died_at.get_or_insert_with(Instant::now);
+                if at.elapsed() > settings.controller_death_grace + Duration::from_secs(3) {
+                    plant.stop(grace);
+                    ctrl.stop(grace);
+                }
+            }
         }
         if shutdown.is_raised() {
             interrupted = true;
@@ -630,6 +760,9 @@ pub fn launch(
         if interrupted || timed_out {
             plant.stop(grace);
             ctrl.stop(grace);
+            for b in &mut bridges {
+                b.stop(grace);
+            }
         }
         if ctrl_done && !plant_done {
             // The controller went away while the plant still runs. A clean exit is its
@@ -658,6 +791,10 @@ pub fn launch(
 
     let plant_exit = plant.exit(died(plant.status, plant.stopped_by_launcher));
     let ctrl_exit = ctrl.exit(died(ctrl.status, ctrl.stopped_by_launcher));
+    let bridge_exits: Vec<ChildExit> = bridges
+        .iter()
+        .map(|b| b.exit(died(b.status, b.stopped_by_launcher)))
+        .collect();
     let plant_log = settings.out_dir.join("plant-rt.log");
     let ctrl_log = settings.out_dir.join("ctrl-rt.log");
     let plant_report_path = settings.out_dir.join("plant-report.json");
@@ -707,7 +844,32 @@ pub fn launch(
         ctrl_report.as_ref().map(|c| c.shifts.clone()),
     );
     let scenario_ok = report_scenario_ok(&report);
-    let exit = exit_code(interrupted, timed_out, &plant_exit, &ctrl_exit, scenario_ok);
+    let mut exit = exit_code(interrupted, timed_out, &plant_exit, &ctrl_exit, scenario_ok);
+    if exit == ExitCode::Success
+        && bridge_exits
+            .iter()
+            .any(|b| b.died_early || b.code != Some(0))
+    {
+        exit = ExitCode::ChildDied;
+    }
+    if spec.can.is_some() {
+        let read = |name: &str| -> Value {
+            fs::read_to_string(settings.out_dir.join(name))
+                .ok()
+                .and_then(|t| serde_json::from_str(&t).ok())
+                .unwrap_or(Value::Null)
+        };
+        report.extra.insert(
+            "can".into(),
+            serde_json::json!({
+                "interface": spec.can.as_ref().map(|c| c.interface.clone()),
+                "bus_load": bus_load.as_ref().map(json),
+                "ecu": read("can-ecu-report.json"),
+                "gateway": read("can-gateway-report.json"),
+                "bridges": bridge_exits,
+            }),
+        );
+    }
     if let Some(p) = &plant_report {
         report.extra.insert("deadline".into(), json(&p.deadline));
         report.extra.insert("safety".into(), json(&p.safety));
@@ -768,6 +930,22 @@ pub fn launch(
         exit,
         files,
     })
+}
+
+/// Checks a run's bus before anything starts: its configuration, the load with worst-case
+/// stuffing (refused above 100 %) and that the interface exists and speaks CAN FD.
+fn check_bus(can: &CanSpec) -> Result<can_bridge::busload::BusLoad, LaunchError> {
+    let to_err = |e: can_bridge::node::cli::CliError| match e {
+        can_bridge::node::cli::CliError::Config(e) => LaunchError::Config(e),
+        e => LaunchError::ChildConfig {
+            role: "can-bridge",
+            message: e.to_string(),
+        },
+    };
+    let (_, load) = can_bridge::node::cli::check_spec(can).map_err(to_err)?;
+    can_bridge::transport::SocketCanTransport::open(&can.interface)
+        .map_err(|e| to_err(e.into()))?;
+    Ok(load)
 }
 
 /// Whether the scenario succeeded: the forced shift completed, or (schedule) no shift was

@@ -121,6 +121,14 @@ struct Cli {
     /// `uniform:<min_us>..<max_us>@<seed>` or `every:<k>:<us>` (counts as compute time).
     #[arg(long)]
     ctrl_delay: Option<String>,
+    /// Two-process modes: run the loop over this CAN interface (`vcan0`, `can0`): the
+    /// actuator-ECU emulator and the TCU gateway go between plant and controller (CAN FD,
+    /// frames from can-bridge/dbc/amt_actuators.dbc). The interface must exist.
+    #[arg(long, value_name = "IFACE")]
+    can: Option<String>,
+    /// With --can: the bridge's configuration file (`can.toml`, only what it changes).
+    #[arg(long, requires = "can")]
+    can_config: Option<PathBuf>,
     /// Two-process modes: stop both processes if the run takes longer than this, s.
     #[arg(long, value_parser = parse_run_timeout, allow_hyphen_values = true)]
     run_timeout_s: Option<f64>,
@@ -246,10 +254,25 @@ fn error_exit_code(e: &anyhow::Error) -> ExitCode {
 }
 
 fn run(cli: &Cli) -> Result<ExitCode> {
+    if cli.mode == ModeArg::InProcess && cli.can.is_some() {
+        anyhow::bail!(
+            "--can runs the loop over a bus between two processes: use --mode lock-step or \
+             real-time"
+        );
+    }
+    let two_process = [
+        documents::PLANT,
+        documents::PLANT_NODE,
+        documents::CTRL,
+        documents::MPC,
+        documents::CTRL_NODE,
+    ];
     let documents_here: &[&str] = if cli.mode == ModeArg::InProcess {
         &[documents::PLANT, documents::CTRL, documents::MPC]
-    } else {
+    } else if cli.can.is_some() {
         &documents::ALL
+    } else {
+        &two_process
     };
     if cli.mode == ModeArg::InProcess
         && let Some(set) = cli
@@ -356,6 +379,13 @@ fn run(cli: &Cli) -> Result<ExitCode> {
             // Each child layers its own documents; the launcher checked them above.
             launch.sets = cli.sets.clone();
             launch.run_timeout = cli.run_timeout_s.map(Duration::from_secs_f64);
+            launch.can = cli
+                .can
+                .clone()
+                .map(|interface| amt_hil::launch::CanSettings {
+                    interface,
+                    config: cli.can_config.clone(),
+                });
             let shutdown = ShutdownFlag::from_signals().context("installing signal handlers")?;
             let outcome = amt_hil::launch::launch(&launch, &shutdown)?;
             deadline_text = Some(amt_hil::launch::deadline_table(&outcome.report));

@@ -291,7 +291,9 @@ impl BusDefinition {
                     reason,
                 };
                 if s.byte_order != ByteOrder::LittleEndian {
-                    return Err(bad_signal("only little-endian (@1) signals are used".into()));
+                    return Err(bad_signal(
+                        "only little-endian (@1) signals are used".into(),
+                    ));
                 }
                 if s.multiplexer_indicator != can_dbc::MultiplexIndicator::Plain {
                     return Err(bad_signal("multiplexed signals are not used".into()));
@@ -338,8 +340,8 @@ impl BusDefinition {
             }
             for (i, a) in signals.iter().enumerate() {
                 for b in &signals[i + 1..] {
-                    let overlap = a.start_bit < b.start_bit + b.size
-                        && b.start_bit < a.start_bit + a.size;
+                    let overlap =
+                        a.start_bit < b.start_bit + b.size && b.start_bit < a.start_bit + a.size;
                     if overlap {
                         return Err(bad(format!("signals {} and {} overlap", a.name, b.name)));
                     }
@@ -404,7 +406,10 @@ mod tests {
         let cmd = bus.message("TCU_ActuatorCmd").expect("cmd");
         assert_eq!((cmd.id, cmd.len, cmd.cycle_time_ms), (0x100, 32, 1));
         let v = cmd.signal("VoltageShift").expect("voltage");
-        assert_eq!((v.kind, v.start_bit, v.min, v.max), (SignalKind::Double, 192, -24.0, 24.0));
+        assert_eq!(
+            (v.kind, v.start_bit, v.min, v.max),
+            (SignalKind::Double, 192, -24.0, 24.0)
+        );
         assert_eq!(v.unit, "V");
         assert!(!bus.message("TCU_Alive").expect("alive").tick_frame);
     }
@@ -447,7 +452,8 @@ mod tests {
         let overlapping = EMBEDDED_DBC.replace("SG_ TargetGear : 28|4", "SG_ TargetGear : 27|4");
         let e = BusDefinition::parse(&overlapping).unwrap_err();
         assert!(e.to_string().contains("overlap"), "{e}");
-        let too_long = EMBEDDED_DBC.replace("BO_ 257 TCU_ShiftInfo: 48", "BO_ 257 TCU_ShiftInfo: 49");
+        let too_long =
+            EMBEDDED_DBC.replace("BO_ 257 TCU_ShiftInfo: 48", "BO_ 257 TCU_ShiftInfo: 49");
         let e = BusDefinition::parse(&too_long).unwrap_err();
         assert!(e.to_string().contains("TCU_ShiftInfo"), "{e}");
         assert!(BusDefinition::parse("not a dbc").is_err());

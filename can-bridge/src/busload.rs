@@ -198,7 +198,9 @@ mod tests {
             nominal_bit_s: 1e6,
             data_bit_s: 5e6,
         };
-        let load = BusLoad::compute(&bus, fast, 1e-3).check().expect("fits at 1 kHz");
+        let load = BusLoad::compute(&bus, fast, 1e-3)
+            .check()
+            .expect("fits at 1 kHz");
         assert!(load.total > 0.5 && load.total < 0.8, "{}", load.table());
         // Each tick frame's share is its frame time over the period.
         let cmd = &load.messages[0];

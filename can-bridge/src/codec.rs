@@ -440,8 +440,7 @@ impl BusCodec {
 
     /// Decodes the actuator status.
     pub fn decode_status(&self, f: &CanFrame) -> Result<ActuatorStatus, DecodeError> {
-        let [safe, reason, tick, p0, p1, p2, w0, w1, w2, faults, gear] =
-            self.status.decode(f)?;
+        let [safe, reason, tick, p0, p1, p2, w0, w1, w2, faults, gear] = self.status.decode(f)?;
         let safe_reason = if flag(safe) {
             match SafeReason::from_code(reason) {
                 // Safe with no reason given: still safe.
@@ -551,7 +550,10 @@ mod tests {
         let used = c.signal_names();
         assert_eq!(used.len(), bus.messages.len());
         for m in &bus.messages {
-            let (_, names) = used.iter().find(|(n, _)| *n == m.name).expect("message used");
+            let (_, names) = used
+                .iter()
+                .find(|(n, _)| *n == m.name)
+                .expect("message used");
             for s in &m.signals {
                 let header = s.name == "E2E_CRC" || s.name == "E2E_Counter";
                 assert_eq!(
@@ -596,7 +598,10 @@ mod tests {
             reference_m: [0.01, 0.0, -0.0095],
             compute_ns: 123_456,
         };
-        assert_eq!(c.decode_shift_info(&c.encode_shift_info(&info)).unwrap(), info);
+        assert_eq!(
+            c.decode_shift_info(&c.encode_shift_info(&info)).unwrap(),
+            info
+        );
         let cur = ActuatorCurrent {
             tick: 3,
             motor_current_a: [12.5, -0.25, 0.0],
@@ -630,8 +635,16 @@ mod tests {
         });
         assert_eq!((f.id(), f.len(), f.is_fd()), (0x100, 32, true));
         assert_eq!(f.data()[3], 0b0000_0001, "Enable is bit 24");
-        assert_eq!(&f.data()[4..8], &[4, 3, 2, 1], "Tick is little-endian at byte 4");
-        assert_eq!(&f.data()[8..16], &1.0_f64.to_le_bytes(), "VoltageClutch at byte 8");
+        assert_eq!(
+            &f.data()[4..8],
+            &[4, 3, 2, 1],
+            "Tick is little-endian at byte 4"
+        );
+        assert_eq!(
+            &f.data()[8..16],
+            &1.0_f64.to_le_bytes(),
+            "VoltageClutch at byte 8"
+        );
         assert_eq!(&f.data()[..3], &[0, 0, 0], "E2E header left to the sender");
     }
 
@@ -644,15 +657,27 @@ mod tests {
                 ..ActuatorCmd::default()
             });
             assert!(
-                matches!(c.decode_command(&f), Err(DecodeError::OutOfRange { signal: 6, .. })),
+                matches!(
+                    c.decode_command(&f),
+                    Err(DecodeError::OutOfRange { signal: 6, .. })
+                ),
                 "{bad}"
             );
         }
         let status = c.encode_status(&ActuatorStatus::default());
-        assert!(matches!(c.decode_command(&status), Err(DecodeError::WrongId { .. })));
+        assert!(matches!(
+            c.decode_command(&status),
+            Err(DecodeError::WrongId { .. })
+        ));
         let short = CanFrame::fd(0x100, false, true, &[0; 24]).unwrap();
-        assert!(matches!(c.decode_command(&short), Err(DecodeError::WrongLayout { .. })));
+        assert!(matches!(
+            c.decode_command(&short),
+            Err(DecodeError::WrongLayout { .. })
+        ));
         let classic = CanFrame::classic(0x110, false, &[0; 8]).unwrap();
-        assert!(matches!(c.decode_alive(&classic), Err(DecodeError::WrongLayout { .. })));
+        assert!(matches!(
+            c.decode_alive(&classic),
+            Err(DecodeError::WrongLayout { .. })
+        ));
     }
 }

@@ -173,6 +173,9 @@ mod tests {
         assert_eq!(f.len(), 32);
         assert!(f.data().iter().all(|&b| b == 1));
         assert!(f.is_fd() && f.bit_rate_switch() && !f.is_extended());
-        assert_eq!(format!("{:?}", CanFrame::classic(0x7, false, &[0xAB]).unwrap()), "007#AB");
+        assert_eq!(
+            format!("{:?}", CanFrame::classic(0x7, false, &[0xAB]).unwrap()),
+            "007#AB"
+        );
     }
 }

@@ -14,6 +14,8 @@ pub mod codec;
 pub mod e2e;
 pub mod faults;
 pub mod frame;
+#[cfg(feature = "node")]
+pub mod node;
 pub mod transport;
 
 pub use frame::{CanFrame, FrameError};

@@ -416,6 +416,30 @@ impl CtrlPorts {
     }
 }
 
+/// A watcher of a run's state: the run-control subscriber alone (the CAN gateway follows
+/// the plant's run state without taking a role).
+pub struct RunWatch {
+    /// The node (keeps the port alive).
+    pub node: Node,
+    control: Subscriber<ipc::Service, RunControl, ()>,
+}
+
+impl RunWatch {
+    /// Subscribes to the run control of the run named by `names`, as node `node_name`.
+    pub fn open(names: &ServiceNames, node_name: &str) -> Result<Self, IpcError> {
+        let node = create_node(node_name)?;
+        Ok(Self {
+            control: subscriber(&node, &names.control)?,
+            node,
+        })
+    }
+
+    /// The newest run-control message, if any arrived since the last call.
+    pub fn latest_control(&self) -> Result<Option<RunControl>, IpcError> {
+        latest(&self.control)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,0 +1,269 @@
+//! The `can-bridge` command line: the two bridge processes, the bus-load check and the
+//! candump decoder (used by `src/main.rs` and by the `amt-hil` launcher).
+
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+
+use amt_core::config::{
+    DocumentError, SetOverride, check_documents, documents, load_document, overrides_in_order,
+};
+use clap::{Parser, Subcommand};
+use hil_rt::ShutdownFlag;
+use hil_rt::process::ExitCode;
+
+use super::config::{CanConfig, DEFAULT_CAN_TOML};
+use super::ecu::EcuNode;
+use super::endpoint::BridgeError;
+use super::gateway::GatewayNode;
+use super::spec::{CanSpec, SpecError};
+use crate::bus::{BusDefinition, BusDefinitionError};
+use crate::busload::{BusLoad, BusOverloaded};
+use crate::candump::CandumpReader;
+use crate::transport::{SocketCanOpenError, SocketCanTransport};
+
+/// Errors of the bridge command line.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// A flag is wrong.
+    #[error("{0}")]
+    Usage(String),
+    /// The `can` document is invalid (names the key).
+    #[error(transparent)]
+    Config(#[from] DocumentError),
+    /// The run specification could not be read.
+    #[error("run specification: {0}")]
+    Spec(#[from] SpecError),
+    /// The DBC is not usable.
+    #[error("{0}")]
+    Bus(#[from] BusDefinitionError),
+    /// The schedule does not fit the bus.
+    #[error("{0}")]
+    Overloaded(#[from] BusOverloaded),
+    /// The interface cannot be opened (names it and says how to create it).
+    #[error("{0}")]
+    Open(#[from] SocketCanOpenError),
+    /// The bridge failed while running.
+    #[error("{0}")]
+    Bridge(#[from] BridgeError),
+    /// A file.
+    #[error("{path}: {message}")]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+}
+
+impl CliError {
+    /// The process exit code: configuration problems (nothing ran) are [`ExitCode::Config`].
+    pub fn exit_code(&self) -> ExitCode {
+        match self {
+            CliError::Usage(_)
+            | CliError::Config(_)
+            | CliError::Spec(_)
+            | CliError::Bus(_)
+            | CliError::Overloaded(_)
+            | CliError::Open(_) => ExitCode::Config,
+            _ => ExitCode::Error,
+        }
+    }
+}
+
+/// The AMT actuator bus: bridge processes and tools.
+#[derive(Debug, Parser)]
+#[command(name = "can-bridge", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// The actuator-ECU emulator (in front of plant-rt), from a run specification.
+    Ecu {
+        /// `run-spec.json` (section `can`), as the amt-hil launcher writes it.
+        #[arg(long)]
+        spec: PathBuf,
+    },
+    /// The TCU gateway (in front of ctrl-rt), from a run specification.
+    Gateway {
+        /// `run-spec.json` (section `can`).
+        #[arg(long)]
+        spec: PathBuf,
+    },
+    /// Prints the bus load with worst-case bit stuffing; exit code 2 if above 100 %.
+    Busload {
+        /// Control rate, Hz (the tick frames go once per control period).
+        #[arg(long, default_value_t = 1000.0)]
+        rate_hz: f64,
+        /// A `can` configuration file (only what it changes).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Override one key: `can.<key>=<value>`.
+        #[arg(long = "set", value_name = "can.KEY=VALUE")]
+        sets: Vec<SetOverride>,
+    },
+    /// Decodes a candump log (`candump -L`, or a bridge's own) with the DBC.
+    Decode {
+        /// The log file.
+        log: PathBuf,
+    },
+    /// Prints the shipped DBC.
+    PrintDbc,
+    /// Prints the default `can` configuration.
+    PrintDefaultConfig,
+}
+
+/// Loads the `can` document: the embedded default, the user's file, then `sets`.
+pub fn load_config(file: Option<&Path>, sets: &[SetOverride]) -> Result<CanConfig, CliError> {
+    check_documents(sets, &[documents::CAN]).map_err(|e| CliError::Usage(e.to_string()))?;
+    let text = match file {
+        Some(path) => Some(std::fs::read_to_string(path).map_err(|e| CliError::File {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?),
+        None => None,
+    };
+    Ok(load_document(
+        documents::CAN,
+        DEFAULT_CAN_TOML,
+        text.as_deref(),
+        sets,
+        CanConfig::from_toml_str,
+    )?)
+}
+
+/// The configuration of a run: the spec's file and overrides.
+pub fn spec_config(spec: &CanSpec) -> Result<CanConfig, CliError> {
+    let sets = overrides_in_order(&spec.sets, &[]).map_err(|e| CliError::Usage(e.to_string()))?;
+    load_config(spec.config.as_deref(), &sets)
+}
+
+/// Checks a run's bus before anything starts: the configuration and the load.
+pub fn check_spec(spec: &CanSpec) -> Result<(CanConfig, BusLoad), CliError> {
+    let config = spec_config(spec)?;
+    let bus = BusDefinition::embedded()?;
+    let load = BusLoad::compute(&bus, config.bus, spec.control_dt_s()).check()?;
+    Ok((config, load))
+}
+
+fn write_report<R: serde::Serialize>(dir: &Path, name: &str, report: &R) -> Result<(), CliError> {
+    let path = dir.join(name);
+    let text = serde_json::to_string_pretty(report).map_err(|e| CliError::File {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
+    std::fs::write(&path, text + "\n").map_err(|e| CliError::File {
+        path,
+        message: e.to_string(),
+    })
+}
+
+fn run(cli: &Cli) -> Result<ExitCode, CliError> {
+    match &cli.command {
+        Command::Ecu { spec } | Command::Gateway { spec } => {
+            let is_ecu = matches!(cli.command, Command::Ecu { .. });
+            let spec = CanSpec::read(spec)?;
+            let (config, _) = check_spec(&spec)?;
+            let shutdown =
+                ShutdownFlag::from_signals().map_err(|e| CliError::Usage(e.to_string()))?;
+            let transport = SocketCanTransport::open(&spec.interface)?;
+            let out = spec.out.clone();
+            if is_ecu {
+                let mut node = EcuNode::new(spec, config, transport)?;
+                let result = node.run(&shutdown);
+                // The report is written whatever happened: nothing is lost on a fault.
+                write_report(&out, "can-ecu-report.json", &node.report())?;
+                result?;
+            } else {
+                let mut node = GatewayNode::new(spec, config, transport)?;
+                let result = node.run(&shutdown);
+                write_report(&out, "can-gateway-report.json", &node.report())?;
+                result?;
+            }
+            Ok(ExitCode::Success)
+        }
+        Command::Busload {
+            rate_hz,
+            config,
+            sets,
+        } => {
+            let config = load_config(config.as_deref(), sets)?;
+            let bus = BusDefinition::embedded()?;
+            let load = BusLoad::compute(&bus, config.bus, 1.0 / rate_hz);
+            print!("{}", load.table());
+            load.check()?;
+            Ok(ExitCode::Success)
+        }
+        Command::Decode { log } => {
+            decode(log)?;
+            Ok(ExitCode::Success)
+        }
+        Command::PrintDbc => {
+            print!("{}", crate::bus::EMBEDDED_DBC);
+            Ok(ExitCode::Success)
+        }
+        Command::PrintDefaultConfig => {
+            print!("{DEFAULT_CAN_TOML}");
+            Ok(ExitCode::Success)
+        }
+    }
+}
+
+fn decode(log: &Path) -> Result<(), CliError> {
+    let file = std::fs::File::open(log).map_err(|e| CliError::File {
+        path: log.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let bus = BusDefinition::embedded()?;
+    let reader = CandumpReader::new(std::io::BufReader::new(file));
+    for entry in reader {
+        let entry = entry.map_err(|e| CliError::File {
+            path: log.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let (ts, iface, frame) = (entry.timestamp_ns, entry.iface, entry.frame);
+        let secs = ts / 1_000_000_000;
+        let micros = (ts % 1_000_000_000) / 1000;
+        let mut line = format!("({secs}.{micros:06}) {iface} {:03X}", frame.id());
+        match bus.message_by_id(frame.id()) {
+            Some(m) => {
+                line.push_str(&format!(" {}", m.name));
+                for s in &m.signals {
+                    let v = s.decode(frame.data());
+                    line.push_str(&format!(" {}={}{}", s.name, v, s.unit));
+                }
+            }
+            None => line.push_str(" (not in the DBC)"),
+        }
+        println!("{line}");
+    }
+    Ok(())
+}
+
+/// Runs the command line `args` (program name first); returns the exit code.
+pub fn main_with_args<I, T>(args: I) -> i32
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    let cli = match Cli::try_parse_from(args) {
+        Ok(cli) => cli,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() {
+                ExitCode::Config.code()
+            } else {
+                ExitCode::Success.code()
+            };
+        }
+    };
+    match run(&cli) {
+        Ok(code) => code.code(),
+        Err(e) => {
+            eprintln!("can-bridge: error: {e}");
+            e.exit_code().code()
+        }
+    }
+}

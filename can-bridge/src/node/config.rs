@@ -1,0 +1,146 @@
+//! The `can` configuration document (`can-bridge/config/can.toml`).
+
+use amt_core::config::{ConfigError, at_least_one, in_range, parse_document, positive};
+use serde::Deserialize;
+
+use crate::busload::BitRates;
+
+/// The default configuration, with the reasoning for each value.
+pub const DEFAULT_CAN_TOML: &str = include_str!("../../config/can.toml");
+
+/// `[e2e]`.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct E2eSection {
+    /// Largest accepted jump of the alive counter.
+    pub max_delta_counter: u8,
+    /// Rejected frames in a row before a receiver turns invalid.
+    pub max_consecutive_errors: u32,
+    /// Good frames in a row that make it valid again.
+    pub min_ok_to_recover: u32,
+}
+
+/// `[ecu]`.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EcuSection {
+    /// No valid command for this long: safe state, ms.
+    pub command_timeout_ms: f64,
+}
+
+/// `[wait]`.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WaitSection {
+    /// Longest single blocking wait, ms.
+    pub slice_ms: f64,
+    /// Lock-step: how long the gateway waits for a tick's status frames, ms.
+    pub lock_step_status_timeout_ms: f64,
+}
+
+/// `[log]`.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LogSection {
+    /// Write a candump log per bridge process.
+    pub candump: bool,
+}
+
+/// `[faults]`: seeded fault injection on the frames a bridge sends.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultSection {
+    /// Seed of the fault sequence.
+    pub seed: u64,
+    /// Probability that a frame is dropped.
+    pub drop: f64,
+    /// Probability that one bit of a frame is flipped.
+    pub corrupt: f64,
+    /// Probability that a frame is sent twice.
+    pub duplicate: f64,
+    /// Probability that a frame is held back by `delay_ms`.
+    pub delay: f64,
+    /// How long a delayed frame is held, ms.
+    pub delay_ms: f64,
+}
+
+impl FaultSection {
+    /// Whether any fault is configured.
+    pub fn any(&self) -> bool {
+        self.drop > 0.0 || self.corrupt > 0.0 || self.duplicate > 0.0 || self.delay > 0.0
+    }
+}
+
+/// The whole `can` document.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CanConfig {
+    /// `[bus]`: bit rates.
+    pub bus: BitRates,
+    /// `[e2e]`.
+    pub e2e: E2eSection,
+    /// `[ecu]`.
+    pub ecu: EcuSection,
+    /// `[wait]`.
+    pub wait: WaitSection,
+    /// `[log]`.
+    pub log: LogSection,
+    /// `[faults]`.
+    pub faults: FaultSection,
+}
+
+impl CanConfig {
+    /// Parses and validates a `can` document; errors name the key.
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let c: Self = parse_document(text)?;
+        positive("bus.nominal_bit_s", c.bus.nominal_bit_s)?;
+        positive("bus.data_bit_s", c.bus.data_bit_s)?;
+        if c.e2e.max_delta_counter == 0 || c.e2e.max_delta_counter == u8::MAX {
+            return Err(ConfigError::invalid(
+                "e2e.max_delta_counter",
+                format!("must be in [1, 254], got {}", c.e2e.max_delta_counter),
+            ));
+        }
+        at_least_one("e2e.max_consecutive_errors", c.e2e.max_consecutive_errors)?;
+        at_least_one("e2e.min_ok_to_recover", c.e2e.min_ok_to_recover)?;
+        positive("ecu.command_timeout_ms", c.ecu.command_timeout_ms)?;
+        positive("wait.slice_ms", c.wait.slice_ms)?;
+        positive(
+            "wait.lock_step_status_timeout_ms",
+            c.wait.lock_step_status_timeout_ms,
+        )?;
+        in_range("faults.drop", c.faults.drop, (0.0, 1.0))?;
+        in_range("faults.corrupt", c.faults.corrupt, (0.0, 1.0))?;
+        in_range("faults.duplicate", c.faults.duplicate, (0.0, 1.0))?;
+        in_range("faults.delay", c.faults.delay, (0.0, 1.0))?;
+        amt_core::config::non_negative("faults.delay_ms", c.faults.delay_ms)?;
+        Ok(c)
+    }
+
+    /// The shipped default.
+    pub fn embedded() -> Result<Self, ConfigError> {
+        Self::from_toml_str(DEFAULT_CAN_TOML)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_loads_and_bad_values_are_named() {
+        let c = CanConfig::embedded().expect("default");
+        assert_eq!(c.bus.data_bit_s, 5e6);
+        assert!(!c.faults.any());
+        let bad = DEFAULT_CAN_TOML.replace("drop = 0.0", "drop = 1.5");
+        let e = CanConfig::from_toml_str(&bad).unwrap_err();
+        assert_eq!(e.key(), "faults.drop");
+        let bad = DEFAULT_CAN_TOML.replace("max_delta_counter = 3", "max_delta_counter = 0");
+        assert_eq!(
+            CanConfig::from_toml_str(&bad).unwrap_err().key(),
+            "e2e.max_delta_counter"
+        );
+        let unknown = format!("{DEFAULT_CAN_TOML}\n[extra]\nx = 1\n");
+        assert!(CanConfig::from_toml_str(&unknown).is_err());
+    }
+}

@@ -1,0 +1,189 @@
+//! What the bridge processes report (`can-ecu-report.json`, `can-gateway-report.json`).
+
+use std::collections::BTreeMap;
+
+use hdrhistogram::Histogram;
+use serde::{Serialize, Serializer};
+
+use crate::codec::{DecodeError, SafeReason};
+use crate::transport::BusErrorKind;
+
+/// A latency distribution (HDR histogram, 1 ns to 60 s, 3 significant digits), reported
+/// as percentiles in µs.
+#[derive(Clone, Debug)]
+pub struct Latency {
+    histogram: Option<Histogram<u64>>,
+}
+
+impl Default for Latency {
+    fn default() -> Self {
+        Self {
+            histogram: Histogram::new_with_bounds(1, 60_000_000_000, 3).ok(),
+        }
+    }
+}
+
+impl Latency {
+    /// Records one latency, ns (saturated into the histogram's range; no allocation).
+    pub fn record(&mut self, ns: u64) {
+        if let Some(h) = &mut self.histogram {
+            let _ = h.record(ns.clamp(1, h.high()));
+        }
+    }
+
+    /// Values recorded.
+    pub fn count(&self) -> u64 {
+        self.histogram.as_ref().map_or(0, Histogram::len)
+    }
+}
+
+#[derive(Serialize)]
+struct LatencySummary {
+    count: u64,
+    p50_us: f64,
+    p99_us: f64,
+    p999_us: f64,
+    max_us: f64,
+}
+
+impl Serialize for Latency {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let us = |ns: u64| ns as f64 / 1e3;
+        let summary = match &self.histogram {
+            Some(h) if !h.is_empty() => LatencySummary {
+                count: h.len(),
+                p50_us: us(h.value_at_quantile(0.5)),
+                p99_us: us(h.value_at_quantile(0.99)),
+                p999_us: us(h.value_at_quantile(0.999)),
+                max_us: us(h.max()),
+            },
+            _ => LatencySummary {
+                count: 0,
+                p50_us: 0.0,
+                p99_us: 0.0,
+                p999_us: 0.0,
+                max_us: 0.0,
+            },
+        };
+        summary.serialize(s)
+    }
+}
+
+/// Frames in and out of one bridge, and everything rejected.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct BridgeTraffic {
+    /// The interface (`vcan0`, `memory`).
+    pub interface: String,
+    /// Frames handed to the transport.
+    pub frames_sent: u64,
+    /// Frames the transport refused (TX queue full).
+    pub tx_queue_full: u64,
+    /// Frames received.
+    pub frames_received: u64,
+    /// Frames with an id this bridge does not read.
+    pub foreign_frames: u64,
+    /// Frames that passed E2E but not the DBC (wrong layout, out of range), by message id.
+    pub decode_errors: BTreeMap<String, u64>,
+    /// Error frames by kind (real interfaces only).
+    pub bus_errors: BTreeMap<String, u64>,
+    /// Frames the receive queue dropped (memory bus; SocketCAN's own counter).
+    pub rx_dropped: u64,
+    /// E2E receiver counters, by message name.
+    pub e2e: BTreeMap<String, serde_json::Value>,
+    /// Injected faults, in total and by message id (`null` when fault injection is off).
+    pub faults_injected: Option<serde_json::Value>,
+    /// The candump log, if one was written.
+    pub candump_log: Option<String>,
+}
+
+impl BridgeTraffic {
+    /// Counts an error frame.
+    pub fn record_bus_error(&mut self, kind: BusErrorKind) {
+        let name = match kind {
+            BusErrorKind::BusOff => "bus-off".to_owned(),
+            BusErrorKind::ErrorPassive => "error-passive".to_owned(),
+            BusErrorKind::ErrorWarning => "error-warning".to_owned(),
+            BusErrorKind::Restarted => "restarted".to_owned(),
+            BusErrorKind::ErrorActive => "error-active".to_owned(),
+            BusErrorKind::Other { class, .. } => format!("other-{class:#x}"),
+        };
+        *self.bus_errors.entry(name).or_default() += 1;
+    }
+
+    /// Counts a frame that failed its DBC checks.
+    pub fn record_decode_error(&mut self, id: u32, error: DecodeError) {
+        let kind = match error {
+            DecodeError::WrongId { .. } => "wrong-id",
+            DecodeError::WrongLayout { .. } => "wrong-layout",
+            DecodeError::OutOfRange { .. } => "out-of-range",
+        };
+        *self
+            .decode_errors
+            .entry(format!("{id:#05x} {kind}"))
+            .or_default() += 1;
+    }
+}
+
+/// The ECU emulator's report.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct EcuReport {
+    /// How the loop ended (`finished`, `plant-aborted`, `signal`).
+    pub end: String,
+    /// Plant states received (due or not).
+    pub states_received: u64,
+    /// Status frame sets sent (one per due state, re-sends included).
+    pub status_sets_sent: u64,
+    /// Commands forwarded to the plant (the ECU's own 0 V answers included).
+    pub commands_forwarded: u64,
+    /// Of those, 0 V answers of the ECU's safe state.
+    pub safe_answers: u64,
+    /// Times the ECU entered its safe state.
+    pub safe_state_entries: u64,
+    /// Times it left it (valid commands again).
+    pub safe_state_exits: u64,
+    /// Why it last entered it.
+    pub last_safe_reason: SafeReason,
+    /// Commands out of their DBC range (rejected).
+    pub bad_commands: u64,
+    /// Valid commands that arrived while no state was waiting.
+    pub commands_without_state: u64,
+    /// Valid commands for another tick than the waiting one.
+    pub commands_for_other_ticks: u64,
+    /// Commands whose `TCU_ShiftInfo` of the same tick had not arrived (the last one's
+    /// phase and references were used).
+    pub shift_info_missing: u64,
+    /// Status frames sent → command received (kernel timestamp): both bus legs, the
+    /// gateway and the controller.
+    pub bus_round_trip: Latency,
+    /// Frames and errors.
+    pub traffic: BridgeTraffic,
+}
+
+/// The TCU gateway's report.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct GatewayReport {
+    /// How the loop ended.
+    pub end: String,
+    /// States published to the controller.
+    pub states_published: u64,
+    /// Of those, the same tick again (the plant re-sent it).
+    pub states_republished: u64,
+    /// Ticks whose status frames did not all arrive before the next tick's.
+    pub incomplete_ticks: u64,
+    /// States the ECU marked as in its safe state.
+    pub ecu_safe_ticks: u64,
+    /// Commands sent on the bus.
+    pub commands_sent: u64,
+    /// Controller answers to a tick that was already answered or superseded.
+    pub commands_stale: u64,
+    /// Controller commands with no state waiting.
+    pub commands_unasked: u64,
+    /// Controller heartbeats forwarded as `TCU_Alive`.
+    pub heartbeats_forwarded: u64,
+    /// First to last status frame of one tick (kernel timestamps).
+    pub status_assembly: Latency,
+    /// State published → the controller's answer received.
+    pub controller_turnaround: Latency,
+    /// Frames and errors.
+    pub traffic: BridgeTraffic,
+}
