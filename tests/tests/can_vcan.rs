@@ -5,7 +5,7 @@
 //! They use the statically built `amt-hil` next to this test binary (`.ci/run` builds it
 //! first: the VM has no cargo), which runs all four processes from its own executable.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
@@ -61,7 +61,7 @@ fn run(args: Vec<String>) -> (std::process::Output, serde_json::Value) {
     (output, report)
 }
 
-fn args(out: &PathBuf, extra: &[&str]) -> Vec<String> {
+fn args(out: &Path, extra: &[&str]) -> Vec<String> {
     let mut a: Vec<String> = ["shift-1-2", "--mode", "lock-step", "--duration-s", "1.5"]
         .iter()
         .map(|s| s.to_string())
