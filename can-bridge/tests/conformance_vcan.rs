@@ -9,8 +9,7 @@
 //!
 //! Own test binary: it installs a counting global allocator (counting per thread).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+use hil_rt::alloc::thread_allocations;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
@@ -189,46 +188,7 @@ fn without_fdf(logged: &str) -> String {
     }
 }
 
-thread_local! {
-    // `const` init and a `Copy` type: touching it from the allocator cannot recurse.
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn thread_allocations() -> u64 {
-    ALLOCATIONS.try_with(Cell::get).unwrap_or(0)
-}
-
-struct Counting;
-
-fn count() {
-    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-}
-
-// SAFETY: every call is forwarded unchanged to `System`.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        // SAFETY: same layout as given to us.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        count();
-        // SAFETY: same layout as given to us.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` was allocated by `System` with `layout`.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        // SAFETY: `ptr` was allocated by `System` with `layout`.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
+// The workspace's counting allocator (per-thread counts: the harness's threads do not
+// disturb them).
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: hil_rt::alloc::CountingAllocator = hil_rt::alloc::CountingAllocator;

@@ -3,8 +3,7 @@
 //! candump writer. Counted by a global allocator; this file is its own test binary and the
 //! count is per thread, so the harness's other threads do not disturb it.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+use hil_rt::alloc::thread_allocations;
 use std::io::Write;
 
 use can_bridge::CanFrame;
@@ -12,50 +11,15 @@ use can_bridge::candump::CandumpWriter;
 use can_bridge::e2e::{E2eReceiver, E2eReceiverConfig, E2eSender};
 use can_bridge::faults::{FaultConfig, FaultInjector, FaultRates};
 
-thread_local! {
-    // `const` and `Copy`: touching it from the allocator cannot allocate.
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-struct Counting;
-
-fn count() {
-    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-}
-
-// SAFETY: every call is forwarded unchanged to `System`; only a counter is added.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        // SAFETY: the caller's layout, as required by `System`.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        count();
-        // SAFETY: the caller's layout, as required by `System`.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` came from `System` with `layout`.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        // SAFETY: `ptr` came from `System` with `layout`.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
+// The workspace's counting allocator (per-thread counts: the harness's threads do not
+// disturb them).
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: hil_rt::alloc::CountingAllocator = hil_rt::alloc::CountingAllocator;
 
 fn allocations_during(f: impl FnOnce()) -> u64 {
-    let before = ALLOCATIONS.with(Cell::get);
+    let before = thread_allocations();
     f();
-    ALLOCATIONS.with(Cell::get) - before
+    thread_allocations() - before
 }
 
 #[test]
