@@ -715,6 +715,7 @@ pub fn launch(
     let mut ctrl_died_at: Option<Instant> = None;
     let mut plant_done_at: Option<Instant> = None;
     let mut both_done_at: Option<Instant> = None;
+    let mut bridge_died_at: Option<Instant> = None;
     loop {
         let plant_done = plant.poll()?;
         let ctrl_done = ctrl.poll()?;
@@ -742,7 +743,7 @@ pub fn launch(
                 .iter()
                 .any(|b| b.status.is_some_and(|s| !s.success()))
             {
-                let at = *ctrl_died_at.get_or_insert_with(Instant::now);
+                let at = *bridge_died_at.get_or_insert_with(Instant::now);
                 if at.elapsed() > settings.controller_death_grace + Duration::from_secs(3) {
                     plant.stop(grace);
                     ctrl.stop(grace);

@@ -260,19 +260,14 @@ fn run(cli: &Cli) -> Result<ExitCode> {
              real-time"
         );
     }
-    let two_process = [
-        documents::PLANT,
-        documents::PLANT_NODE,
-        documents::CTRL,
-        documents::MPC,
-        documents::CTRL_NODE,
-    ];
-    let documents_here: &[&str] = if cli.mode == ModeArg::InProcess {
-        &[documents::PLANT, documents::CTRL, documents::MPC]
-    } else if cli.can.is_some() {
-        &documents::ALL
+    let documents_here: Vec<&str> = if cli.mode == ModeArg::InProcess {
+        vec![documents::PLANT, documents::CTRL, documents::MPC]
     } else {
-        &two_process
+        // The bridge's document only with a bus.
+        documents::ALL
+            .into_iter()
+            .filter(|d| *d != documents::CAN || cli.can.is_some())
+            .collect()
     };
     if cli.mode == ModeArg::InProcess
         && let Some(set) = cli
@@ -287,7 +282,7 @@ fn run(cli: &Cli) -> Result<ExitCode> {
                 .to_owned(),
         });
     }
-    check_documents(&cli.sets, documents_here)?;
+    check_documents(&cli.sets, &documents_here)?;
     let read = |path: &Option<PathBuf>| path.as_deref().map(read_config).transpose();
     // A bad value in a user's file: say which file, beside the document and key.
     let in_file = |flag: &str, path: &Option<PathBuf>, e: DocumentError| match path {

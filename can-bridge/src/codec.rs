@@ -51,6 +51,8 @@ pub struct MessageCodec<const N: usize> {
     /// The message.
     pub layout: MessageLayout,
     signals: [SignalLayout; N],
+    /// The message's frame with a zero payload: `encode` fills a copy.
+    empty: CanFrame,
 }
 
 impl<const N: usize> MessageCodec<N> {
@@ -68,7 +70,22 @@ impl<const N: usize> MessageCodec<N> {
         let signals: [SignalLayout; N] = signals
             .try_into()
             .map_err(|_| BusDefinitionError::MissingMessage(message.to_owned()))?;
-        Ok(Self { layout, signals })
+        let zeros = [0_u8; crate::frame::FD_MAX_LEN];
+        let payload = zeros.get(..layout.len).unwrap_or(&zeros);
+        let empty = if layout.fd {
+            CanFrame::fd(layout.id, false, layout.bit_rate_switch, payload)
+        } else {
+            CanFrame::classic(layout.id, false, payload)
+        }
+        .map_err(|e| BusDefinitionError::Message {
+            message: message.to_owned(),
+            reason: e.to_string(),
+        })?;
+        Ok(Self {
+            layout,
+            signals,
+            empty,
+        })
     }
 
     /// The signals, in the codec's order.
@@ -78,18 +95,11 @@ impl<const N: usize> MessageCodec<N> {
 
     /// A frame carrying `values` (physical, in the codec's order), E2E header zero.
     pub fn encode(&self, values: &[f64; N]) -> CanFrame {
-        let mut payload = [0_u8; crate::frame::FD_MAX_LEN];
-        let data = &mut payload[..self.layout.len];
+        let mut frame = self.empty;
         for (s, &v) in self.signals.iter().zip(values) {
-            s.encode(data, v);
+            s.encode(frame.data_mut(), v);
         }
-        let built = if self.layout.fd {
-            CanFrame::fd(self.layout.id, false, self.layout.bit_rate_switch, data)
-        } else {
-            CanFrame::classic(self.layout.id, false, data)
-        };
-        // The layout was validated against the frame rules when the DBC was read.
-        built.unwrap_or_else(|_| unreachable_frame())
+        frame
     }
 
     /// The physical values of `frame`, checked against the DBC.
@@ -126,13 +136,6 @@ impl<const N: usize> MessageCodec<N> {
     pub fn signal_name(&self, index: usize) -> &str {
         self.signals.get(index).map_or("?", |s| s.name.as_str())
     }
-}
-
-#[cold]
-fn unreachable_frame() -> CanFrame {
-    // Only reachable with a layout that skipped `BusDefinition::parse`'s checks: an empty
-    // classic frame is a safe, always-rejected value.
-    CanFrame::classic(0, false, &[]).unwrap_or_else(|_| unreachable!())
 }
 
 fn flag(v: f64) -> bool {

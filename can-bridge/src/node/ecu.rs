@@ -17,7 +17,7 @@ use ipc_types::{
 };
 
 use super::config::CanConfig;
-use super::endpoint::{BridgeError, Endpoint, tick_from_low_bits};
+use super::endpoint::{BridgeError, Endpoint, TxSide, tick_from_low_bits};
 use super::report::EcuReport;
 use super::spec::{BridgeMode, CanSpec};
 use crate::codec::{
@@ -29,6 +29,8 @@ use crate::transport::{BusEvent, CanTransport, ReceivedFrame, Wait};
 #[derive(Clone, Copy, Debug)]
 struct Pending {
     tick: u64,
+    /// ECU time of the state (see [`EcuNode::ecu_time_ns`]), ns.
+    ecu_time_ns: u64,
     state_publish_ns: u64,
     state_received_ns: u64,
     status_sent_ns: u64,
@@ -176,6 +178,7 @@ impl<T: CanTransport> EcuNode<T> {
         self.report.status_sets_sent += 1;
         self.pending = Some(Pending {
             tick: state.tick,
+            ecu_time_ns: now,
             state_publish_ns: state.publish_ns,
             state_received_ns: received_ns,
             status_sent_ns: amt_core::clock::monotonic_now_ns(),
@@ -318,7 +321,8 @@ impl<T: CanTransport> EcuNode<T> {
             .bus_round_trip
             .record(rx.rx_ns.saturating_sub(p.status_sent_ns));
         self.last_valid_command_ns = Some(match self.spec.mode {
-            BridgeMode::LockStep => (p.tick as f64 * self.spec.plant_dt_s() * 1e9) as u64,
+            // The command answers the waiting state: in control ticks, it came at its time.
+            BridgeMode::LockStep => p.ecu_time_ns,
             BridgeMode::RealTime => rx.rx_ns,
         });
         if !cmd.enable {
@@ -332,12 +336,11 @@ impl<T: CanTransport> EcuNode<T> {
         }
         self.pending = None;
         self.controller_kind = cmd.controller_kind;
-        let phase = if tick_from_low_bits(p.tick, self.last_shift.tick) == p.tick {
-            self.last_shift.phase
-        } else {
+        if tick_from_low_bits(p.tick, self.last_shift.tick) != p.tick {
+            // Logged values only: the last phase and references stand in.
             self.report.shift_info_missing += 1;
-            self.last_shift.phase
-        };
+        }
+        let phase = self.last_shift.phase;
         self.publish(
             p,
             cmd.voltage_v,
@@ -352,32 +355,5 @@ impl<T: CanTransport> EcuNode<T> {
         let mut r = self.report.clone();
         r.traffic = self.bus.traffic_report();
         r
-    }
-}
-
-/// Which frames a bridge sends (and so which it receives).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum TxSide {
-    /// The ECU emulator: status frames out, commands in.
-    Ecu,
-    /// The TCU gateway: commands out, status frames in.
-    Tcu,
-}
-
-impl TxSide {
-    /// The messages this side sends.
-    pub fn sends(self, codec: &BusCodec) -> Vec<u32> {
-        match self {
-            TxSide::Ecu => vec![
-                codec.status.layout.id,
-                codec.current.layout.id,
-                codec.driveline.layout.id,
-            ],
-            TxSide::Tcu => vec![
-                codec.command.layout.id,
-                codec.shift_info.layout.id,
-                codec.alive.layout.id,
-            ],
-        }
     }
 }

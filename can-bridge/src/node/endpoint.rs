@@ -9,7 +9,6 @@ use std::path::PathBuf;
 use hil_rt::ipc::IpcError;
 
 use super::config::CanConfig;
-use super::ecu::TxSide;
 use super::report::BridgeTraffic;
 use super::spec::CanSpec;
 use crate::bus::BusDefinitionError;
@@ -51,6 +50,33 @@ pub enum BridgeError {
     Setup(String),
 }
 
+/// Which frames a bridge sends (and so which it receives).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TxSide {
+    /// The ECU emulator: status frames out, commands in.
+    Ecu,
+    /// The TCU gateway: commands out, status frames in.
+    Tcu,
+}
+
+impl TxSide {
+    /// The messages this side sends.
+    pub fn sends(self, codec: &BusCodec) -> [u32; 3] {
+        match self {
+            TxSide::Ecu => [
+                codec.status.layout.id,
+                codec.current.layout.id,
+                codec.driveline.layout.id,
+            ],
+            TxSide::Tcu => [
+                codec.command.layout.id,
+                codec.shift_info.layout.id,
+                codec.alive.layout.id,
+            ],
+        }
+    }
+}
+
 /// The full tick whose low 32 bits are `low`, nearest to `reference` (frames carry the low
 /// 32 bits of the plant tick; a run would need 49 days at 1 kHz to wrap them once).
 pub fn tick_from_low_bits(reference: u64, low: u32) -> u64 {
@@ -85,6 +111,7 @@ pub struct Endpoint<T: CanTransport> {
     faults: Option<FaultInjector>,
     log: Option<(CandumpWriter<BufWriter<File>>, PathBuf)>,
     interface: String,
+    wall_offset_ns: u64,
     /// Counters the bridge logic adds to.
     pub traffic: BridgeTraffic,
 }
@@ -169,6 +196,7 @@ impl<T: CanTransport> Endpoint<T> {
                 ..BridgeTraffic::default()
             },
             interface,
+            wall_offset_ns: wall_offset_ns(),
         })
     }
 
@@ -196,40 +224,33 @@ impl<T: CanTransport> Endpoint<T> {
         let Some(faults) = &mut self.faults else {
             return Ok(());
         };
-        let mut out: [Option<CanFrame>; 16] = [None; 16];
-        let mut n = 0;
+        let mut wire = Wire {
+            transport: &mut self.transport,
+            traffic: &mut self.traffic,
+            log: &mut self.log,
+            interface: &self.interface,
+            wall_offset_ns: self.wall_offset_ns,
+        };
+        let mut failed = None;
         faults.release(now_ns, |f| {
-            if n < out.len() {
-                out[n] = Some(f);
-                n += 1;
+            if failed.is_none() {
+                failed = wire.transmit(&f, now_ns).err();
             }
         });
-        for f in out.into_iter().flatten() {
-            self.transmit(&f, now_ns)?;
-        }
-        Ok(())
+        failed.map_or(Ok(()), Err)
     }
 
     fn transmit(&mut self, frame: &CanFrame, now_ns: u64) -> Result<(), BridgeError> {
-        match self.transport.send(frame) {
-            Ok(()) => {
-                self.traffic.frames_sent += 1;
-                self.log_frame(now_ns, frame);
-                Ok(())
-            }
-            Err(TransportError::TxQueueFull) => {
-                self.traffic.tx_queue_full += 1;
-                Ok(())
-            }
-            Err(e) => Err(e.into()),
-        }
+        self.wire().transmit(frame, now_ns)
     }
 
-    fn log_frame(&mut self, mono_ns: u64, frame: &CanFrame) {
-        if let Some((w, _)) = &mut self.log {
-            // candump logs carry wall-clock time.
-            let wall = wall_clock_ns(mono_ns);
-            let _ = w.write(wall, &self.interface, frame);
+    fn wire(&mut self) -> Wire<'_, T> {
+        Wire {
+            transport: &mut self.transport,
+            traffic: &mut self.traffic,
+            log: &mut self.log,
+            interface: &self.interface,
+            wall_offset_ns: self.wall_offset_ns,
         }
     }
 
@@ -238,7 +259,7 @@ impl<T: CanTransport> Endpoint<T> {
         let event = self.transport.receive(wait)?;
         if let Some(BusEvent::Frame(rx)) = &event {
             self.traffic.frames_received += 1;
-            self.log_frame(rx.rx_ns, &rx.frame);
+            self.wire().log_frame(rx.rx_ns, &rx.frame);
         }
         Ok(event)
     }
@@ -277,29 +298,60 @@ impl<T: CanTransport> Endpoint<T> {
         t.e2e = self
             .receivers
             .iter()
-            .map(|r| {
-                (
-                    r.name.clone(),
-                    serde_json::to_value(r.e2e.counters()).unwrap_or_default(),
-                )
-            })
+            .map(|r| (r.name.clone(), *r.e2e.counters()))
             .collect::<BTreeMap<_, _>>();
-        t.faults_injected = self
-            .faults
-            .as_ref()
-            .and_then(|f| serde_json::to_value(f.report()).ok());
+        t.faults_injected = self.faults.as_ref().map(FaultInjector::report);
         t.candump_log = self.log.as_ref().map(|(_, p)| p.display().to_string());
         t
     }
 }
 
-/// `mono_ns` (CLOCK_MONOTONIC) as wall-clock ns since the epoch, for logs.
-fn wall_clock_ns(mono_ns: u64) -> u64 {
-    let now_mono = amt_core::clock::monotonic_now_ns();
-    let now_wall = std::time::SystemTime::now()
+/// The transport with what a frame on the wire is counted and logged by (borrowed apart
+/// from the fault injector, which hands it its released frames).
+struct Wire<'a, T> {
+    transport: &'a mut T,
+    traffic: &'a mut BridgeTraffic,
+    log: &'a mut Option<(CandumpWriter<BufWriter<File>>, PathBuf)>,
+    interface: &'a str,
+    wall_offset_ns: u64,
+}
+
+impl<T: CanTransport> Wire<'_, T> {
+    fn transmit(&mut self, frame: &CanFrame, now_ns: u64) -> Result<(), BridgeError> {
+        match self.transport.send(frame) {
+            Ok(()) => {
+                self.traffic.frames_sent += 1;
+                self.log_frame(now_ns, frame);
+                Ok(())
+            }
+            Err(TransportError::TxQueueFull) => {
+                self.traffic.tx_queue_full += 1;
+                Ok(())
+            }
+            Err(e) => Err(e.into()),
+        }
+    }
+
+    fn log_frame(&mut self, mono_ns: u64, frame: &CanFrame) {
+        if let Some((w, _)) = self.log {
+            // candump logs carry wall-clock time.
+            let _ = w.write(
+                mono_ns.saturating_add(self.wall_offset_ns),
+                self.interface,
+                frame,
+            );
+        }
+    }
+}
+
+/// Wall clock minus CLOCK_MONOTONIC, ns, sampled once (a log's timestamps then keep the
+/// monotonic clock's spacing even if the wall clock is stepped during the run).
+fn wall_offset_ns() -> u64 {
+    let mono = amt_core::clock::monotonic_now_ns();
+    let wall = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX));
-    now_wall.saturating_sub(now_mono.saturating_sub(mono_ns))
+    wall.saturating_sub(mono)
 }
 
 #[cfg(test)]

@@ -12,8 +12,7 @@ use ipc_types::{
 };
 
 use super::config::CanConfig;
-use super::ecu::TxSide;
-use super::endpoint::{BridgeError, Endpoint, tick_from_low_bits};
+use super::endpoint::{BridgeError, Endpoint, TxSide, tick_from_low_bits};
 use super::report::GatewayReport;
 use super::spec::CanSpec;
 use super::tcu_run_prefix;
@@ -230,8 +229,10 @@ impl<T: CanTransport> GatewayNode<T> {
             }
         };
         let tick = tick_from_low_bits(reference, tick_low);
-        if tick != self.assembly.tick || self.assembly_empty() {
-            if !self.assembly_empty() && tick != self.assembly.tick {
+        let empty = self.assembly_empty();
+        if empty || tick != self.assembly.tick {
+            if !empty {
+                // A newer tick began before this one's three frames were in.
                 self.report.incomplete_ticks += 1;
             }
             self.assembly = Assembly {

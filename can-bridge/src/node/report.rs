@@ -6,6 +6,8 @@ use hdrhistogram::Histogram;
 use serde::{Serialize, Serializer};
 
 use crate::codec::{DecodeError, SafeReason};
+use crate::e2e::E2eCounters;
+use crate::faults::FaultReport;
 use crate::transport::BusErrorKind;
 
 /// A latency distribution (HDR histogram, 1 ns to 60 s, 3 significant digits), reported
@@ -69,6 +71,25 @@ impl Serialize for Latency {
     }
 }
 
+/// Error frames seen, by kind.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct BusErrorCounts {
+    /// The controller went bus-off.
+    pub bus_off: u64,
+    /// It became error-passive.
+    pub error_passive: u64,
+    /// An error counter reached the warning level.
+    pub error_warning: u64,
+    /// It was restarted after bus-off.
+    pub restarted: u64,
+    /// It is back to error-active.
+    pub error_active: u64,
+    /// Any other error report.
+    pub other: u64,
+    /// The error class bits of the last other one.
+    pub last_other_class: u32,
+}
+
 /// Frames in and out of one bridge, and everything rejected.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct BridgeTraffic {
@@ -85,29 +106,33 @@ pub struct BridgeTraffic {
     /// Frames that passed E2E but not the DBC (wrong layout, out of range), by message id.
     pub decode_errors: BTreeMap<String, u64>,
     /// Error frames by kind (real interfaces only).
-    pub bus_errors: BTreeMap<String, u64>,
+    pub bus_errors: BusErrorCounts,
     /// Frames the receive queue dropped (memory bus; SocketCAN's own counter).
     pub rx_dropped: u64,
     /// E2E receiver counters, by message name.
-    pub e2e: BTreeMap<String, serde_json::Value>,
+    pub e2e: BTreeMap<String, E2eCounters>,
     /// Injected faults, in total and by message id (`null` when fault injection is off).
-    pub faults_injected: Option<serde_json::Value>,
+    pub faults_injected: Option<FaultReport>,
     /// The candump log, if one was written.
     pub candump_log: Option<String>,
 }
 
 impl BridgeTraffic {
-    /// Counts an error frame.
+    /// Counts an error frame (no allocation: a troubled bus sends many).
     pub fn record_bus_error(&mut self, kind: BusErrorKind) {
-        let name = match kind {
-            BusErrorKind::BusOff => "bus-off".to_owned(),
-            BusErrorKind::ErrorPassive => "error-passive".to_owned(),
-            BusErrorKind::ErrorWarning => "error-warning".to_owned(),
-            BusErrorKind::Restarted => "restarted".to_owned(),
-            BusErrorKind::ErrorActive => "error-active".to_owned(),
-            BusErrorKind::Other { class, .. } => format!("other-{class:#x}"),
+        let e = &mut self.bus_errors;
+        let counter = match kind {
+            BusErrorKind::BusOff => &mut e.bus_off,
+            BusErrorKind::ErrorPassive => &mut e.error_passive,
+            BusErrorKind::ErrorWarning => &mut e.error_warning,
+            BusErrorKind::Restarted => &mut e.restarted,
+            BusErrorKind::ErrorActive => &mut e.error_active,
+            BusErrorKind::Other { class, .. } => {
+                e.last_other_class = class;
+                &mut e.other
+            }
         };
-        *self.bus_errors.entry(name).or_default() += 1;
+        *counter += 1;
     }
 
     /// Counts a frame that failed its DBC checks.
