@@ -9,6 +9,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
+use can_bridge::CanFrame;
+use can_bridge::candump::{CandumpReader, CandumpRecord};
+use can_bridge::transport::{BusEvent, CanTransport, SocketCanTransport, Wait};
 use tests::with_watchdog;
 
 const VM_ONLY: &str = "needs SocketCAN vcan0: run in the VM (tools/vcan-vm/run), see README";
@@ -82,7 +85,10 @@ fn a_lock_step_shift_over_vcan_equals_the_run_without_the_bus() {
     let (plain, plain_report) = run(args(&plain_out, &[]));
     assert!(plain.status.success(), "{plain:?}");
     let bus_out = out_dir("vcan");
+    // can-utils' candump watches the whole run.
+    let watch = CandumpWatch::start(&bus_out.join("candump-L.log"));
     let (bus, bus_report) = run(args(&bus_out, &["--can", "vcan0"]));
+    let watched = watch.stop();
     assert!(
         bus.status.success(),
         "stdout:\n{}\nstderr:\n{}",
@@ -126,4 +132,209 @@ fn a_lock_step_shift_over_vcan_equals_the_run_without_the_bus() {
         }
     }
     assert!(can["bus_load"]["total"].as_f64().expect("load") < 1.0);
+
+    // `candump -L` of the run parses with the bridge's reader, and holds every frame both
+    // bridges sent, bit-exact, in the order the ECU's own log has them.
+    let sent = ecu["traffic"]["frames_sent"].as_u64().unwrap_or(0)
+        + gateway["traffic"]["frames_sent"].as_u64().unwrap_or(0);
+    assert_eq!(watched.len() as u64, sent, "candump saw every frame");
+    let ecu_log = read_log(&bus_out.join("candump-ecu.log"));
+    assert_eq!(
+        ecu_log.len() as u64,
+        sent,
+        "the ECU logs what it sent and received"
+    );
+    let frames = |log: &[CandumpRecord]| -> Vec<CanFrame> { log.iter().map(|r| r.frame).collect() };
+    // The same frames; the ECU logs a received frame when it reads it, so the order of
+    // frames crossing each other on the bus may differ.
+    let sorted = |mut f: Vec<CanFrame>| {
+        f.sort_by_key(|f| (f.id(), f.data().to_vec()));
+        f
+    };
+    assert_eq!(sorted(frames(&watched)), sorted(frames(&ecu_log)));
+
+    // The bridge's own log replays with canplayer: the frames come back on vcan0 as logged.
+    let mut bus = SocketCanTransport::open("vcan0").expect("vcan0");
+    let mut player = Command::new("canplayer")
+        .arg("-I")
+        .arg(bus_out.join("candump-ecu.log"))
+        .spawn()
+        .expect("canplayer");
+    let mut replayed = Vec::new();
+    while replayed.len() < ecu_log.len() {
+        let deadline = amt_core::clock::monotonic_now_ns() + 20_000_000_000;
+        match bus.receive(Wait::Until(deadline)).expect("receive") {
+            Some(BusEvent::Frame(rx)) => replayed.push(rx.frame),
+            Some(BusEvent::Error(_)) => {}
+            None => break,
+        }
+    }
+    assert!(player.wait().expect("canplayer").success());
+    assert_eq!(replayed, frames(&ecu_log), "canplayer replayed the log");
+}
+
+/// A 1→2 shift under 1 % drop, corruption and duplication and 1 % of frames held 5 ms, on
+/// both directions: it completes (or ends in the safe state), every injected fault is
+/// detected and counted where the frame arrives, and no rejected frame reached the plant.
+#[test]
+#[ignore = "needs SocketCAN vcan0: run in the VM (tools/vcan-vm/run), see README"]
+fn injected_faults_are_what_the_receivers_count_and_the_shift_survives_them() {
+    let out = out_dir("faults");
+    let (output, report) = run(args(
+        &out,
+        &[
+            "--can",
+            "vcan0",
+            "--set",
+            "can.faults.seed=7",
+            "--set",
+            "can.faults.drop=0.01",
+            "--set",
+            "can.faults.corrupt=0.01",
+            "--set",
+            "can.faults.duplicate=0.01",
+            "--set",
+            "can.faults.delay=0.01",
+            "--set",
+            "can.faults.delay_ms=5.0",
+        ],
+    ));
+    let code = output.status.code();
+    let can = &report["can"];
+    let (ecu, gateway) = (&can["ecu"], &can["gateway"]);
+    let ecu_safe = ecu["safe_state_entries"].as_u64().unwrap_or(0) > 0;
+    assert!(
+        report["shift"]["completed"] == true || ecu_safe,
+        "neither completed nor safe: exit {code:?}, can: {can}"
+    );
+    assert!(matches!(code, Some(0) | Some(3)), "exit {code:?}");
+    for (sender, receiver) in [(ecu, gateway), (gateway, ecu)] {
+        let injected = &sender["traffic"]["faults_injected"]["total"];
+        let n = |v: &serde_json::Value| v.as_u64().unwrap_or(0);
+        let (corrupted, dropped, duplicated, delayed) = (
+            n(&injected["corrupted"]),
+            n(&injected["dropped"]),
+            n(&injected["duplicated"]),
+            n(&injected["delayed"]),
+        );
+        // About 1 % of some thousand frames each: the injector really ran.
+        for (what, count) in [
+            ("corrupted", corrupted),
+            ("dropped", dropped),
+            ("duplicated", duplicated),
+            ("delayed", delayed),
+        ] {
+            assert!(count >= 5, "{what} {count}: {injected}");
+        }
+        // vcan loses nothing: what one side put on the wire the other received (but the
+        // last few frames, still queued when the run ended).
+        let (sent, received) = (
+            n(&sender["traffic"]["frames_sent"]),
+            n(&receiver["traffic"]["frames_received"]),
+        );
+        assert!(received <= sent && sent - received <= 8, "{can}");
+        let e2e = receiver["traffic"]["e2e"].as_object().expect("e2e");
+        let sum = |key: &str| e2e.values().map(|c| n(&c[key])).sum::<u64>();
+        // A flipped bit is always a CRC error (a duplicated corrupted frame is two).
+        assert!(
+            sum("crc_errors") >= corrupted && sum("crc_errors") <= 2 * corrupted,
+            "crc {} for {corrupted} corrupted",
+            sum("crc_errors")
+        );
+        // An intact duplicate repeats its counter.
+        assert!(
+            sum("repeated") >= 1 && sum("repeated") <= duplicated,
+            "{e2e:?}"
+        );
+        // Drops show as counter gaps.
+        assert!(
+            sum("frames_lost") + sum("wrong_sequence") >= 1,
+            "no loss detected for {dropped} dropped"
+        );
+    }
+    // The rejected frames never became voltages: the ECU forwarded one command per state it
+    // waited on, and every command it forwarded passed E2E.
+    assert!(
+        ecu["commands_forwarded"].as_u64().unwrap_or(0) >= 1400,
+        "{ecu}"
+    );
+}
+
+/// No command on the bus (everything dropped): the ECU drives its motors to 0 V on its own
+/// after its command timeout and says why.
+#[test]
+#[ignore = "needs SocketCAN vcan0: run in the VM (tools/vcan-vm/run), see README"]
+fn a_silent_tcu_drives_the_ecu_to_its_safe_state() {
+    let out = out_dir("timeout");
+    // Only the commands are lost: the TCU's heartbeat still reaches the plant, so the run
+    // starts.
+    let config = out.join("silent-tcu.toml");
+    std::fs::write(&config, "[[faults.messages]]\nid = 256\ndrop = 1.0\n").expect("config");
+    let config = config.display().to_string();
+    let mut a = args(
+        &out,
+        &[
+            "--can",
+            "vcan0",
+            "--can-config",
+            &config,
+            "--run-timeout-s",
+            "120",
+        ],
+    );
+    // Real time: the ECU's timeout is on the clock (in lock-step nothing would move).
+    a[2] = "real-time".into();
+    let (_output, report) = run(a);
+    let ecu = &report["can"]["ecu"];
+    assert!(
+        ecu["safe_state_entries"].as_u64().unwrap_or(0) >= 1,
+        "{ecu}"
+    );
+    assert_eq!(ecu["last_safe_reason"], "command-timeout", "{ecu}");
+    assert!(ecu["safe_answers"].as_u64().unwrap_or(0) > 0, "{ecu}");
+    assert_eq!(
+        ecu["commands_forwarded"], ecu["safe_answers"],
+        "only 0 V went out"
+    );
+}
+
+fn read_log(path: &Path) -> Vec<CandumpRecord> {
+    let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    CandumpReader::new(std::io::BufReader::new(file))
+        .map(|r| r.expect("candump line"))
+        .collect()
+}
+
+/// `candump -L vcan0 > file` while a run goes on.
+struct CandumpWatch {
+    child: std::process::Child,
+    path: PathBuf,
+}
+
+impl CandumpWatch {
+    fn start(path: &Path) -> Self {
+        let file = std::fs::File::create(path).expect("candump output");
+        let child = Command::new("candump")
+            .args(["-L", "vcan0"])
+            .stdout(file)
+            .spawn()
+            .expect("candump (can-utils)");
+        // Let it bind before the run starts.
+        std::thread::sleep(Duration::from_millis(300));
+        Self {
+            child,
+            path: path.to_path_buf(),
+        }
+    }
+
+    /// Stops candump (SIGINT: it flushes its output) and reads what it wrote.
+    fn stop(mut self) -> Vec<CandumpRecord> {
+        std::thread::sleep(Duration::from_millis(300));
+        if let Ok(pid) = libc::pid_t::try_from(self.child.id()) {
+            // SAFETY: kill(2) on our own child, not yet reaped.
+            unsafe { libc::kill(pid, libc::SIGINT) };
+        }
+        let _ = self.child.wait();
+        read_log(&self.path)
+    }
 }

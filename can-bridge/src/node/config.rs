@@ -4,6 +4,25 @@ use amt_core::config::{ConfigError, at_least_one, in_range, parse_document, posi
 use serde::Deserialize;
 
 use crate::busload::BitRates;
+use crate::faults::{FaultConfig, FaultRates, MessageFaults};
+
+impl From<&FaultSection> for FaultConfig {
+    /// The injector's configuration of a `[faults]` section (every message of the bus;
+    /// each bridge keeps the overrides of the messages it sends).
+    fn from(f: &FaultSection) -> Self {
+        FaultConfig {
+            default: FaultRates {
+                drop: f.drop,
+                corrupt: f.corrupt,
+                duplicate: f.duplicate,
+                delay: f.delay,
+                delay_ns: (f.delay_ms * 1e6) as u64,
+            },
+            messages: f.messages.clone(),
+            ..FaultConfig::pass_through(f.seed)
+        }
+    }
+}
 
 /// The default configuration, with the reasoning for each value.
 pub const DEFAULT_CAN_TOML: &str = include_str!("../../config/can.toml");
@@ -47,7 +66,7 @@ pub struct LogSection {
 }
 
 /// `[faults]`: seeded fault injection on the frames a bridge sends.
-#[derive(Clone, Copy, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct FaultSection {
     /// Seed of the fault sequence.
@@ -62,17 +81,31 @@ pub struct FaultSection {
     pub delay: f64,
     /// How long a delayed frame is held, ms.
     pub delay_ms: f64,
+    /// Per-message rates that differ from the ones above (`[[faults.messages]]` with `id`
+    /// and any of `drop`, `corrupt`, `duplicate`, `delay`, `delay_ns`), e.g. to drop only
+    /// `TCU_ActuatorCmd` (id 256).
+    #[serde(default)]
+    pub messages: Vec<MessageFaults>,
 }
 
 impl FaultSection {
     /// Whether any fault is configured.
     pub fn any(&self) -> bool {
-        self.drop > 0.0 || self.corrupt > 0.0 || self.duplicate > 0.0 || self.delay > 0.0
+        let rates = |d: f64, c: f64, u: f64, l: f64| d > 0.0 || c > 0.0 || u > 0.0 || l > 0.0;
+        rates(self.drop, self.corrupt, self.duplicate, self.delay)
+            || self.messages.iter().any(|m| {
+                rates(
+                    m.drop.unwrap_or(0.0),
+                    m.corrupt.unwrap_or(0.0),
+                    m.duplicate.unwrap_or(0.0),
+                    m.delay.unwrap_or(0.0),
+                )
+            })
     }
 }
 
 /// The whole `can` document.
-#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CanConfig {
     /// `[bus]`: bit rates.
@@ -114,6 +147,30 @@ impl CanConfig {
         in_range("faults.duplicate", c.faults.duplicate, (0.0, 1.0))?;
         in_range("faults.delay", c.faults.delay, (0.0, 1.0))?;
         amt_core::config::non_negative("faults.delay_ms", c.faults.delay_ms)?;
+        let bus = crate::bus::BusDefinition::embedded()
+            .map_err(|e| ConfigError::invalid("faults.messages", e.to_string()))?;
+        for (i, m) in c.faults.messages.iter().enumerate() {
+            if bus.message_by_id(m.id).is_none() {
+                return Err(ConfigError::invalid(
+                    format!("faults.messages[{i}].id"),
+                    format!(
+                        "{} is not a message of the bus (see can-bridge print-dbc)",
+                        m.id
+                    ),
+                ));
+            }
+        }
+        // The injector's own checks (rates in [0, 1], a delay with a duration, one override
+        // per message), with the key named as in this document.
+        crate::faults::FaultConfig::from(&c.faults)
+            .validate()
+            .map_err(|e| {
+                let message = e.to_string();
+                let reason = message
+                    .strip_prefix(&format!("{}: ", e.key()))
+                    .unwrap_or(&message);
+                ConfigError::invalid(format!("faults.{}", e.key()), reason)
+            })?;
         Ok(c)
     }
 
@@ -142,5 +199,21 @@ mod tests {
         );
         let unknown = format!("{DEFAULT_CAN_TOML}\n[extra]\nx = 1\n");
         assert!(CanConfig::from_toml_str(&unknown).is_err());
+        // One message's faults: a bus message, rates checked and named.
+        let one = format!("{DEFAULT_CAN_TOML}\n[[faults.messages]]\nid = 256\ndrop = 1.0\n");
+        assert!(
+            CanConfig::from_toml_str(&one)
+                .expect("override")
+                .faults
+                .any()
+        );
+        let foreign = one.replace("id = 256", "id = 7");
+        assert_eq!(
+            CanConfig::from_toml_str(&foreign).unwrap_err().key(),
+            "faults.messages[0].id"
+        );
+        let bad = one.replace("drop = 1.0", "drop = 2.0");
+        let e = CanConfig::from_toml_str(&bad).unwrap_err();
+        assert!(e.key().starts_with("faults.messages"), "{e}");
     }
 }

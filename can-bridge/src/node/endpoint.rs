@@ -15,7 +15,7 @@ use crate::bus::BusDefinitionError;
 use crate::candump::CandumpWriter;
 use crate::codec::BusCodec;
 use crate::e2e::{E2eReceiver, E2eReceiverConfig, E2eSender, E2eState};
-use crate::faults::{FaultConfig, FaultInjector, FaultRates};
+use crate::faults::{FaultConfig, FaultInjector};
 use crate::frame::CanFrame;
 use crate::transport::{BusEvent, CanTransport, TransportError, Wait};
 
@@ -156,17 +156,8 @@ impl<T: CanTransport> Endpoint<T> {
         let ids: Vec<u32> = receivers.iter().map(|r| r.id).collect();
         transport.set_filters(&ids)?;
         let faults = if config.faults.any() {
-            let f = &config.faults;
-            let fault_config = FaultConfig {
-                default: FaultRates {
-                    drop: f.drop,
-                    corrupt: f.corrupt,
-                    duplicate: f.duplicate,
-                    delay: f.delay,
-                    delay_ns: (f.delay_ms * 1e6) as u64,
-                },
-                ..FaultConfig::pass_through(f.seed)
-            };
+            let mut fault_config = FaultConfig::from(&config.faults);
+            fault_config.messages.retain(|m| sends.contains(&m.id));
             Some(
                 FaultInjector::new(&fault_config, &sends)
                     .map_err(|e| BridgeError::Setup(format!("faults: {e}")))?,
