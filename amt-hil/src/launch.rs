@@ -650,7 +650,12 @@ pub fn launch(
     for f in ["plant-report.json", "ctrl-report.json", "trajectory.csv"] {
         let _ = fs::remove_file(settings.out_dir.join(f));
     }
-    for f in ["can-ecu-report.json", "can-gateway-report.json"] {
+    for f in [
+        "can-ecu-report.json",
+        "can-gateway-report.json",
+        can_bridge::node::legs::ECU_LEGS_FILE,
+        can_bridge::node::legs::GATEWAY_LEGS_FILE,
+    ] {
         let _ = fs::remove_file(settings.out_dir.join(f));
     }
     let spec_path = settings.out_dir.join(RUN_SPEC_FILE);
@@ -867,6 +872,8 @@ pub fn launch(
                 "bus_load": bus_load.as_ref().map(json),
                 "ecu": read("can-ecu-report.json"),
                 "gateway": read("can-gateway-report.json"),
+                // The legs of each tick, joined from both bridges' records.
+                "legs": can_bridge::node::legs::join_files(&settings.out_dir).as_ref().map(json),
                 "bridges": bridge_exits,
             }),
         );
@@ -1022,6 +1029,25 @@ pub fn deadline_table(report: &Report) -> String {
             c.safe_state.resumptions,
             c.plant_watch.plant_stalls,
             c.plant_watch.longest_silence_ms,
+        );
+    }
+    if let Some(legs) = report.extra.get("can").map(|c| &c["legs"])
+        && legs.is_object()
+    {
+        let leg = |name: &str| {
+            let l = &legs[name];
+            format!(
+                "{name} p50 {} p99 {} max {}",
+                l["p50_us"], l["p99_us"], l["max_us"]
+            )
+        };
+        let _ = writeln!(
+            out,
+            "CAN legs (us, {} ticks): {}; {}; {}",
+            legs["ticks_joined"],
+            leg("bus_ecu_to_tcu"),
+            leg("tcu_turnaround"),
+            leg("bus_tcu_to_ecu")
         );
     }
     if let Some(children) = report.extra.get("children") {

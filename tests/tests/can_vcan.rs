@@ -132,6 +132,14 @@ fn a_lock_step_shift_over_vcan_equals_the_run_without_the_bus() {
         }
     }
     assert!(can["bus_load"]["total"].as_f64().expect("load") < 1.0);
+    // Every tick (1.5 s at 1 kHz) is in both bridges' leg records, and each leg has all of
+    // them. (Answers to the plant's re-sent states are extra records of a tick already
+    // joined: `ticks_unmatched`.)
+    let legs = &can["legs"];
+    assert_eq!(legs["ticks_joined"].as_u64(), Some(1500), "{legs}");
+    for leg in ["bus_ecu_to_tcu", "tcu_turnaround", "bus_tcu_to_ecu"] {
+        assert_eq!(legs[leg]["count"].as_u64(), Some(1500), "{leg}");
+    }
 
     // `candump -L` of the run parses with the bridge's reader, and holds every frame both
     // bridges sent, bit-exact, in the order the ECU's own log has them.

@@ -17,13 +17,18 @@ use ipc_types::{
 };
 
 use super::config::CanConfig;
-use super::endpoint::{BridgeError, Endpoint, TxSide, tick_from_low_bits};
+use super::endpoint::{BridgeError, Endpoint, TxSide, legs_error, legs_writer, tick_from_low_bits};
+use super::legs::{ECU_LEGS_FILE, LegRecord, LegWriter};
 use super::report::EcuReport;
 use super::spec::{BridgeMode, CanSpec};
 use crate::codec::{
     ActuatorCurrent, ActuatorStatus, BusCodec, DecodeError, Driveline, SafeReason, ShiftInfo,
 };
 use crate::transport::{BusEvent, CanTransport, ReceivedFrame, Wait};
+
+/// How long a bridge keeps reading the bus after the end of the run: longer than the
+/// gateway's last sends (it stops sending at the end), ns.
+pub const DRAIN_NS: u64 = 300_000_000;
 
 /// A due state the ECU has reported on the bus and waits to answer.
 #[derive(Clone, Copy, Debug)]
@@ -54,6 +59,7 @@ pub struct EcuNode<T: CanTransport> {
     /// command, ns.
     last_valid_command_ns: Option<u64>,
     bad_commands_in_row: u32,
+    legs: LegWriter,
     report: EcuReport,
 }
 
@@ -64,6 +70,7 @@ impl<T: CanTransport> EcuNode<T> {
         let names = ServiceNames::new(&spec.run_prefix)?;
         let ports = CtrlPorts::open(&names)?;
         let bus = Endpoint::new(transport, &codec, &config, &spec, "ecu", TxSide::Ecu)?;
+        let legs = legs_writer(&spec.out.join(ECU_LEGS_FILE))?;
         Ok(Self {
             spec,
             config,
@@ -79,6 +86,7 @@ impl<T: CanTransport> EcuNode<T> {
             safe: SafeReason::None,
             last_valid_command_ns: None,
             bad_commands_in_row: 0,
+            legs,
             report: EcuReport::default(),
         })
     }
@@ -101,14 +109,13 @@ impl<T: CanTransport> EcuNode<T> {
             if let Some(c) = self.ports.latest_control()?
                 && (c.run_state == RUN_FINISHED || c.run_state == RUN_ABORTED)
             {
-                {
-                    self.report.end = if c.run_state == RUN_FINISHED {
-                        "finished".into()
-                    } else {
-                        "plant-aborted".into()
-                    };
-                    break;
-                }
+                self.report.end = if c.run_state == RUN_FINISHED {
+                    "finished".into()
+                } else {
+                    "plant-aborted".into()
+                };
+                self.drain(shutdown)?;
+                break;
             }
             // Every state queued (the newest due one counts; re-sends too).
             while let Some(state) = self.ports.receive_state()? {
@@ -134,6 +141,19 @@ impl<T: CanTransport> EcuNode<T> {
                 .release_delayed(amt_core::clock::monotonic_now_ns())?;
         }
         self.bus.flush()?;
+        self.legs.flush().map_err(|e| legs_error(&self.legs, e))
+    }
+
+    /// After the end of the run: reads (counts and logs) what is still on its way for
+    /// [`DRAIN_NS`], so the traffic counters and the log hold every frame the gateway
+    /// sent; nothing more is sent or forwarded.
+    fn drain(&mut self, shutdown: &ShutdownFlag) -> Result<(), BridgeError> {
+        let until = amt_core::clock::monotonic_now_ns() + DRAIN_NS;
+        while !shutdown.is_raised() && amt_core::clock::monotonic_now_ns() < until {
+            if let Some(BusEvent::Error(kind)) = self.bus.receive(Wait::Until(until))? {
+                self.bus.traffic.record_bus_error(kind);
+            }
+        }
         Ok(())
     }
 
@@ -172,6 +192,7 @@ impl<T: CanTransport> EcuNode<T> {
             accel_pedal: s.accel_pedal,
             brake_pedal: s.brake_pedal,
         });
+        let status_sent_ns = amt_core::clock::monotonic_now_ns();
         for frame in [status, current, driveline] {
             self.bus.send(frame)?;
         }
@@ -181,7 +202,7 @@ impl<T: CanTransport> EcuNode<T> {
             ecu_time_ns: now,
             state_publish_ns: state.publish_ns,
             state_received_ns: received_ns,
-            status_sent_ns: amt_core::clock::monotonic_now_ns(),
+            status_sent_ns,
         });
         if self.safe != SafeReason::None {
             // The ECU's own decision: 0 V now, whatever the TCU sends.
@@ -320,6 +341,14 @@ impl<T: CanTransport> EcuNode<T> {
         self.report
             .bus_round_trip
             .record(rx.rx_ns.saturating_sub(p.status_sent_ns));
+        let record = LegRecord {
+            tick: p.tick,
+            first_ns: p.status_sent_ns,
+            second_ns: rx.rx_ns,
+        };
+        self.legs
+            .write(record)
+            .map_err(|e| legs_error(&self.legs, e))?;
         self.last_valid_command_ns = Some(match self.spec.mode {
             // The command answers the waiting state: in control ticks, it came at its time.
             BridgeMode::LockStep => p.ecu_time_ns,

@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use hil_rt::ipc::IpcError;
 
 use super::config::CanConfig;
+use super::legs::LegWriter;
 use super::report::BridgeTraffic;
 use super::spec::CanSpec;
 use crate::bus::BusDefinitionError;
@@ -48,6 +49,22 @@ pub enum BridgeError {
     /// The E2E or fault configuration is invalid.
     #[error("{0}")]
     Setup(String),
+}
+
+/// Creates a bridge's leg record file.
+pub fn legs_writer(path: &std::path::Path) -> Result<LegWriter, BridgeError> {
+    LegWriter::create(path).map_err(|source| BridgeError::Io {
+        what: format!("creating {}", path.display()),
+        source,
+    })
+}
+
+/// A failed write of the leg records.
+pub fn legs_error(legs: &LegWriter, source: std::io::Error) -> BridgeError {
+    BridgeError::Io {
+        what: format!("writing {}", legs.path().display()),
+        source,
+    }
 }
 
 /// Which frames a bridge sends (and so which it receives).

@@ -12,7 +12,8 @@ use ipc_types::{
 };
 
 use super::config::CanConfig;
-use super::endpoint::{BridgeError, Endpoint, TxSide, tick_from_low_bits};
+use super::endpoint::{BridgeError, Endpoint, TxSide, legs_error, legs_writer, tick_from_low_bits};
+use super::legs::{GATEWAY_LEGS_FILE, LegRecord, LegWriter};
 use super::report::GatewayReport;
 use super::spec::CanSpec;
 use super::tcu_run_prefix;
@@ -37,6 +38,8 @@ struct Assembly {
 struct Awaiting {
     tick: u64,
     published_ns: u64,
+    /// Kernel receive time of the status frame that completed the tick.
+    status_rx_ns: u64,
 }
 
 /// The TCU gateway process.
@@ -50,6 +53,7 @@ pub struct GatewayNode<T: CanTransport> {
     assembly: Assembly,
     awaiting: Option<Awaiting>,
     last_published_tick: Option<u64>,
+    legs: LegWriter,
     report: GatewayReport,
 }
 
@@ -63,6 +67,7 @@ impl<T: CanTransport> GatewayNode<T> {
         let ports = PlantPorts::open(&tcu_names)?;
         let plant_run = RunWatch::open(&plant_names, "can-gateway")?;
         let bus = Endpoint::new(transport, &codec, &config, &spec, "gateway", TxSide::Tcu)?;
+        let legs = legs_writer(&spec.out.join(GATEWAY_LEGS_FILE))?;
         Ok(Self {
             spec,
             config,
@@ -73,6 +78,7 @@ impl<T: CanTransport> GatewayNode<T> {
             assembly: Assembly::default(),
             awaiting: None,
             last_published_tick: None,
+            legs,
             report: GatewayReport::default(),
         })
     }
@@ -107,6 +113,19 @@ impl<T: CanTransport> GatewayNode<T> {
             if ended_at.is_some_and(|t| now.saturating_sub(t) > 200_000_000) {
                 break;
             }
+            if ended_at.is_some() {
+                // The run is over: nothing more goes on the bus (the ECU reads what is on its
+                // way); what still arrives is read, counted and logged.
+                while self.ports.receive_command()?.is_some() {
+                    self.report.commands_after_end += 1;
+                }
+                if let Some(BusEvent::Error(kind)) =
+                    self.bus.receive(Wait::Until(now + slice_ns))?
+                {
+                    self.bus.traffic.record_bus_error(kind);
+                }
+                continue;
+            }
             if let Some(hb) = self.ports.latest_heartbeat()? {
                 ipc_types::check_schema("ctrl-rt", hb.schema_version)?;
                 let frame = self.codec.encode_alive(&TcuAlive {
@@ -137,7 +156,7 @@ impl<T: CanTransport> GatewayNode<T> {
                 .release_delayed(amt_core::clock::monotonic_now_ns())?;
         }
         self.bus.flush()?;
-        Ok(())
+        self.legs.flush().map_err(|e| legs_error(&self.legs, e))
     }
 
     fn on_command(&mut self, c: &ipc_types::ActuatorCommand) -> Result<(), BridgeError> {
@@ -170,8 +189,17 @@ impl<T: CanTransport> GatewayNode<T> {
             tick,
             voltage_v: c.voltage_v,
         });
+        let command_tx_ns = amt_core::clock::monotonic_now_ns();
         self.bus.send(info)?;
         self.bus.send(cmd)?;
+        let record = LegRecord {
+            tick: a.tick,
+            first_ns: a.status_rx_ns,
+            second_ns: command_tx_ns,
+        };
+        self.legs
+            .write(record)
+            .map_err(|e| legs_error(&self.legs, e))?;
         self.report.commands_sent += 1;
         self.awaiting = None;
         Ok(())
@@ -254,7 +282,7 @@ impl<T: CanTransport> GatewayNode<T> {
             self.report
                 .status_assembly
                 .record(rx.rx_ns.saturating_sub(self.assembly.first_rx_ns));
-            self.publish_state(tick, &status, &current, &driveline)?;
+            self.publish_state(tick, rx.rx_ns, &status, &current, &driveline)?;
             self.assembly = Assembly::default();
         }
         Ok(())
@@ -269,6 +297,7 @@ impl<T: CanTransport> GatewayNode<T> {
     fn publish_state(
         &mut self,
         tick: u64,
+        status_rx_ns: u64,
         status: &ActuatorStatus,
         current: &ActuatorCurrent,
         driveline: &Driveline,
@@ -313,7 +342,11 @@ impl<T: CanTransport> GatewayNode<T> {
             self.report.states_republished += 1;
         }
         self.last_published_tick = Some(tick);
-        self.awaiting = Some(Awaiting { tick, published_ns });
+        self.awaiting = Some(Awaiting {
+            tick,
+            published_ns,
+            status_rx_ns,
+        });
         Ok(())
     }
 

@@ -17,6 +17,7 @@ pub mod config;
 pub mod ecu;
 pub mod endpoint;
 pub mod gateway;
+pub mod legs;
 pub mod report;
 pub mod spec;
 

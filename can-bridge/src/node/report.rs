@@ -203,6 +203,8 @@ pub struct GatewayReport {
     pub commands_stale: u64,
     /// Controller commands with no state waiting.
     pub commands_unasked: u64,
+    /// Controller commands that came after the end of the run (not sent).
+    pub commands_after_end: u64,
     /// Controller heartbeats forwarded as `TCU_Alive`.
     pub heartbeats_forwarded: u64,
     /// First to last status frame of one tick (kernel timestamps).
