@@ -59,6 +59,10 @@ pub fn run_child_if_requested() -> Option<i32> {
         Some(plant_rt::node::cli::main_with_args(rest))
     } else if role == CTRL_CHILD_ARG {
         Some(ctrl_rt::node::cli::main_with_args(rest))
+    } else if role == "can-bridge" {
+        // The bridge's tools (`amt-hil can-bridge busload|replay|decode|...`): one executable
+        // carries everything.
+        Some(can_bridge::node::cli::main_with_args(rest))
     } else if role == ECU_CHILD_ARG || role == GATEWAY_CHILD_ARG {
         let sub = if role == ECU_CHILD_ARG {
             "ecu"

@@ -12,8 +12,10 @@ pub mod busload;
 pub mod candump;
 pub mod codec;
 pub mod e2e;
+pub mod ecu;
 pub mod faults;
 pub mod frame;
+pub mod inbox;
 #[cfg(feature = "node")]
 pub mod node;
 pub mod transport;

@@ -161,6 +161,29 @@ fn a_lock_step_shift_over_vcan_equals_the_run_without_the_bus() {
     };
     assert_eq!(sorted(frames(&watched)), sorted(frames(&ecu_log)));
 
+    // Record == replay: the ECU's log fed back through the ECU logic (on the tick clock, as
+    // the lock-step run) gives the run's decisions again.
+    let replay = Command::new(amt_hil())
+        .args(["can-bridge", "replay", "--clock", "ticks"])
+        .arg(bus_out.join("candump-ecu.log"))
+        .output()
+        .expect("amt-hil can-bridge replay");
+    assert!(replay.status.success(), "{replay:?}");
+    let replayed: serde_json::Value = serde_json::from_slice(&replay.stdout).expect("replay JSON");
+    assert_eq!(
+        replayed["applied"].as_u64(),
+        Some(forwarded - ecu["safe_answers"].as_u64().unwrap_or(0)),
+        "{replayed}"
+    );
+    for key in [
+        "commands_without_state",
+        "commands_for_other_ticks",
+        "safe_state_entries",
+    ] {
+        assert_eq!(replayed["decisions"][key], ecu[key], "{key}");
+    }
+    assert_eq!(replayed["e2e"], ecu["traffic"]["e2e"]);
+
     // The bridge's own log replays with canplayer: the frames come back on vcan0 as logged.
     let mut bus = SocketCanTransport::open("vcan0").expect("vcan0");
     let mut player = Command::new("canplayer")

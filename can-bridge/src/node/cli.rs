@@ -104,6 +104,31 @@ enum Command {
         #[arg(long = "set", value_name = "can.KEY=VALUE")]
         sets: Vec<SetOverride>,
     },
+    /// Feeds a recorded log back through the actuator-ECU logic and prints its decisions
+    /// (JSON): which commands it applied, which it rejected and why, its safe states. The
+    /// log must hold the ECU side's traffic (`candump-ecu.log`, or `candump -L` of the bus):
+    /// the ECU's `ACT_Status` frames say which tick it waited on.
+    Replay {
+        /// The log file.
+        log: PathBuf,
+        /// The ECU's clock: `ticks` (status tick k at k control periods, as lock-step:
+        /// replaying a lock-step run's log gives its decisions again) or `log` (the log's
+        /// timestamps, as real time).
+        #[arg(long, value_enum, default_value_t = ReplayClockArg::Ticks)]
+        clock: ReplayClockArg,
+        /// Control rate of the recorded run, Hz (`--clock ticks`).
+        #[arg(long, default_value_t = 1000.0)]
+        rate_hz: f64,
+        /// A `can` configuration file (the ECU's timeout and E2E settings).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Override one key: `can.<key>=<value>`.
+        #[arg(long = "set", value_name = "can.KEY=VALUE")]
+        sets: Vec<SetOverride>,
+        /// Also write every decision to this CSV file (`tick,decision,voltage_clutch,...`).
+        #[arg(long)]
+        decisions_csv: Option<PathBuf>,
+    },
     /// Decodes a candump log (`candump -L`, or a bridge's own) with the DBC.
     Decode {
         /// The log file.
@@ -113,6 +138,72 @@ enum Command {
     PrintDbc,
     /// Prints the default `can` configuration.
     PrintDefaultConfig,
+}
+
+/// The clock of `can-bridge replay`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ReplayClockArg {
+    /// Control ticks (lock-step).
+    Ticks,
+    /// The log's timestamps (real time).
+    Log,
+}
+
+/// What `can-bridge replay` prints.
+#[derive(Debug, serde::Serialize)]
+pub struct ReplaySummary {
+    /// Frames read from the log.
+    pub frames: u64,
+    /// Commands the ECU applied.
+    pub applied: u64,
+    /// Ticks it answered with 0 V (its safe state).
+    pub safe_answers: u64,
+    /// Its decisions counted (safe-state entries and reasons, rejected commands).
+    pub decisions: crate::ecu::EcuCounters,
+    /// E2E receiver counters, by message.
+    pub e2e: std::collections::BTreeMap<String, crate::e2e::E2eCounters>,
+    /// Frames that passed E2E but not the DBC.
+    pub decode_errors: crate::inbox::DecodeErrorCounts,
+}
+
+/// Replays the candump log at `log` through a fresh ECU logic set up by `config`.
+pub fn replay(
+    log: &Path,
+    config: &CanConfig,
+    clock: crate::ecu::ReplayClock,
+    mut on_decision: impl FnMut(&crate::ecu::EcuDecision) -> std::io::Result<()>,
+) -> Result<ReplaySummary, CliError> {
+    use crate::ecu::{EcuDecision, EcuLogic, EcuReplay};
+    let file_error = |message: String| CliError::File {
+        path: log.to_path_buf(),
+        message,
+    };
+    let file = std::fs::File::open(log).map_err(|e| file_error(e.to_string()))?;
+    let codec = crate::codec::BusCodec::embedded()?;
+    let logic =
+        EcuLogic::new(codec, config.ecu_settings()).map_err(|e| CliError::Usage(e.to_string()))?;
+    let mut replay = EcuReplay::new(logic, clock);
+    let (mut frames, mut applied, mut safe_answers) = (0, 0, 0);
+    for record in CandumpReader::new(std::io::BufReader::new(file)) {
+        let record = record.map_err(|e| file_error(e.to_string()))?;
+        frames += 1;
+        let decision = replay.feed(&record.frame, record.timestamp_ns);
+        match decision {
+            EcuDecision::Apply { .. } => applied += 1,
+            EcuDecision::SafeAnswer { .. } => safe_answers += 1,
+            _ => {}
+        }
+        on_decision(&decision).map_err(|e| file_error(format!("decisions: {e}")))?;
+    }
+    let logic = replay.logic();
+    Ok(ReplaySummary {
+        frames,
+        applied,
+        safe_answers,
+        decisions: logic.counters(),
+        e2e: logic.e2e_counters(),
+        decode_errors: logic.decode_errors(),
+    })
 }
 
 /// Loads the `can` document: the embedded default, the user's file, then `sets`.
@@ -194,6 +285,70 @@ fn run(cli: &Cli) -> Result<ExitCode, CliError> {
             let load = BusLoad::compute(&bus, config.bus, 1.0 / rate_hz);
             print!("{}", load.table());
             load.check()?;
+            Ok(ExitCode::Success)
+        }
+        Command::Replay {
+            log,
+            clock,
+            rate_hz,
+            config,
+            sets,
+            decisions_csv,
+        } => {
+            use crate::ecu::{EcuDecision, ReplayClock};
+            use std::io::Write as _;
+            let config = load_config(config.as_deref(), sets)?;
+            let clock = match clock {
+                ReplayClockArg::Log => ReplayClock::Log,
+                ReplayClockArg::Ticks => {
+                    if !(rate_hz.is_finite() && *rate_hz > 0.0) {
+                        return Err(CliError::Usage(format!(
+                            "--rate-hz: must be a positive rate, got {rate_hz}"
+                        )));
+                    }
+                    ReplayClock::Ticks {
+                        control_period_ns: (1e9 / rate_hz).round() as u64,
+                    }
+                }
+            };
+            let mut csv = match decisions_csv {
+                Some(path) => {
+                    let file = std::fs::File::create(path).map_err(|e| CliError::File {
+                        path: path.clone(),
+                        message: e.to_string(),
+                    })?;
+                    let mut w = std::io::BufWriter::new(file);
+                    writeln!(
+                        w,
+                        "tick,decision,voltage_clutch_v,voltage_select_v,voltage_shift_v"
+                    )
+                    .map_err(|e| CliError::File {
+                        path: path.clone(),
+                        message: e.to_string(),
+                    })?;
+                    Some(w)
+                }
+                None => None,
+            };
+            let summary = replay(log, &config, clock, |d| match (&mut csv, d) {
+                (Some(w), EcuDecision::Apply { tick, command, .. }) => {
+                    let [a, b, c] = command.voltage_v;
+                    writeln!(w, "{tick},apply,{a},{b},{c}")
+                }
+                (Some(w), EcuDecision::SafeAnswer { tick }) => writeln!(w, "{tick},safe,0,0,0"),
+                _ => Ok(()),
+            })?;
+            if let (Some(mut w), Some(path)) = (csv, decisions_csv) {
+                w.flush().map_err(|e| CliError::File {
+                    path: path.clone(),
+                    message: e.to_string(),
+                })?;
+            }
+            let text = serde_json::to_string_pretty(&summary).map_err(|e| CliError::File {
+                path: log.clone(),
+                message: e.to_string(),
+            })?;
+            println!("{text}");
             Ok(ExitCode::Success)
         }
         Command::Decode { log } => {

@@ -4,6 +4,8 @@ use amt_core::config::{ConfigError, at_least_one, in_range, parse_document, posi
 use serde::Deserialize;
 
 use crate::busload::BitRates;
+use crate::e2e::E2eReceiverConfig;
+use crate::ecu::EcuSettings;
 use crate::faults::{FaultConfig, FaultRates, MessageFaults};
 
 impl From<&FaultSection> for FaultConfig {
@@ -172,6 +174,28 @@ impl CanConfig {
                 ConfigError::invalid(format!("faults.{}", e.key()), reason)
             })?;
         Ok(c)
+    }
+
+    /// The E2E receivers' settings. The bridges own their timeouts (the ECU's command
+    /// timeout, the plant's watchdog), so the receivers' own never fires (it would also
+    /// depend on the clock's origin: boot for a live bridge, the epoch for a replayed log).
+    pub fn e2e_receiver_config(&self) -> E2eReceiverConfig {
+        E2eReceiverConfig {
+            max_delta_counter: self.e2e.max_delta_counter,
+            timeout_ns: u64::MAX,
+            max_consecutive_errors: self.e2e.max_consecutive_errors,
+            min_ok_to_recover: self.e2e.min_ok_to_recover,
+        }
+    }
+
+    /// The actuator ECU's settings.
+    pub fn ecu_settings(&self) -> EcuSettings {
+        EcuSettings {
+            e2e: self.e2e_receiver_config(),
+            command_timeout_ns: (self.ecu.command_timeout_ms * 1e6) as u64,
+            // Out-of-range commands are rejected frames like E2E failures: the same limit.
+            max_bad_commands_in_row: self.e2e.max_consecutive_errors,
+        }
     }
 
     /// The shipped default.

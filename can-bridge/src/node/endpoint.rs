@@ -1,7 +1,6 @@
 //! One bridge's end of the bus: the transport with E2E protection on what it sends, E2E
 //! checks on what it receives, optional seeded fault injection and a candump log.
 
-use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::PathBuf;
@@ -15,7 +14,7 @@ use super::spec::CanSpec;
 use crate::bus::BusDefinitionError;
 use crate::candump::CandumpWriter;
 use crate::codec::BusCodec;
-use crate::e2e::{E2eReceiver, E2eReceiverConfig, E2eSender, E2eState};
+use crate::e2e::E2eSender;
 use crate::faults::{FaultConfig, FaultInjector};
 use crate::frame::CanFrame;
 use crate::transport::{BusEvent, CanTransport, TransportError, Wait};
@@ -94,27 +93,6 @@ impl TxSide {
     }
 }
 
-/// The full tick whose low 32 bits are `low`, nearest to `reference` (frames carry the low
-/// 32 bits of the plant tick; a run would need 49 days at 1 kHz to wrap them once).
-pub fn tick_from_low_bits(reference: u64, low: u32) -> u64 {
-    let base = reference & !0xFFFF_FFFF;
-    let candidates = [
-        base.wrapping_sub(1 << 32) | u64::from(low),
-        base | u64::from(low),
-        base.wrapping_add(1 << 32) | u64::from(low),
-    ];
-    candidates
-        .into_iter()
-        .min_by_key(|&c| c.abs_diff(reference))
-        .unwrap_or(u64::from(low))
-}
-
-struct Receiver {
-    id: u32,
-    name: String,
-    e2e: E2eReceiver,
-}
-
 struct Sender {
     id: u32,
     e2e: E2eSender,
@@ -124,7 +102,6 @@ struct Sender {
 pub struct Endpoint<T: CanTransport> {
     transport: T,
     senders: Vec<Sender>,
-    receivers: Vec<Receiver>,
     faults: Option<FaultInjector>,
     log: Option<(CandumpWriter<BufWriter<File>>, PathBuf)>,
     interface: String,
@@ -134,9 +111,9 @@ pub struct Endpoint<T: CanTransport> {
 }
 
 impl<T: CanTransport> Endpoint<T> {
-    /// E2E for every message `side` sends and receives, faults and the log as configured.
+    /// E2E protection for every message `side` sends, faults and the log as configured.
     pub fn new(
-        mut transport: T,
+        transport: T,
         codec: &BusCodec,
         config: &CanConfig,
         spec: &CanSpec,
@@ -145,15 +122,6 @@ impl<T: CanTransport> Endpoint<T> {
     ) -> Result<Self, BridgeError> {
         let sends = side.sends(codec);
         let mut senders = Vec::new();
-        let mut receivers = Vec::new();
-        let rx_config = E2eReceiverConfig {
-            max_delta_counter: config.e2e.max_delta_counter,
-            // The bridges own their timeouts (the ECU's command timeout, the plant's
-            // watchdog); a receiver's own would only duplicate them: an hour.
-            timeout_ns: 3_600_000_000_000,
-            max_consecutive_errors: config.e2e.max_consecutive_errors,
-            min_ok_to_recover: config.e2e.min_ok_to_recover,
-        };
         for m in codec.layouts() {
             if sends.contains(&m.id) {
                 senders.push(Sender {
@@ -161,17 +129,8 @@ impl<T: CanTransport> Endpoint<T> {
                     e2e: E2eSender::new(m.e2e_data_id, m.len)
                         .map_err(|e| BridgeError::Setup(format!("{}: {e}", m.name)))?,
                 });
-            } else {
-                receivers.push(Receiver {
-                    id: m.id,
-                    name: m.name.clone(),
-                    e2e: E2eReceiver::new(m.e2e_data_id, m.len, rx_config, 0)
-                        .map_err(|e| BridgeError::Setup(format!("{}: {e}", m.name)))?,
-                });
             }
         }
-        let ids: Vec<u32> = receivers.iter().map(|r| r.id).collect();
-        transport.set_filters(&ids)?;
         let faults = if config.faults.any() {
             let mut fault_config = FaultConfig::from(&config.faults);
             fault_config.messages.retain(|m| sends.contains(&m.id));
@@ -196,7 +155,6 @@ impl<T: CanTransport> Endpoint<T> {
         Ok(Self {
             transport,
             senders,
-            receivers,
             faults,
             log,
             traffic: BridgeTraffic {
@@ -272,22 +230,6 @@ impl<T: CanTransport> Endpoint<T> {
         Ok(event)
     }
 
-    /// Whether `frame` passes its E2E check (counted either way).
-    pub fn accept(&mut self, frame: &CanFrame, rx_ns: u64) -> bool {
-        match self.receivers.iter_mut().find(|r| r.id == frame.id()) {
-            Some(r) => r.e2e.check(frame.data(), rx_ns).accepted(),
-            None => false,
-        }
-    }
-
-    /// Whether the receiver of message `id` is in its invalid state (too many errors).
-    pub fn receiver_invalid(&self, id: u32) -> bool {
-        self.receivers
-            .iter()
-            .find(|r| r.id == id)
-            .is_some_and(|r| r.e2e.state() == E2eState::Invalid)
-    }
-
     /// Flushes the log.
     pub fn flush(&mut self) -> Result<(), BridgeError> {
         if let Some((w, path)) = &mut self.log {
@@ -299,15 +241,11 @@ impl<T: CanTransport> Endpoint<T> {
         Ok(())
     }
 
-    /// The traffic counters with the E2E and fault counters.
+    /// The traffic counters with the fault counters (the receiving side adds its E2E
+    /// counters).
     pub fn traffic_report(&self) -> BridgeTraffic {
         let mut t = self.traffic.clone();
         t.rx_dropped = self.transport.rx_dropped();
-        t.e2e = self
-            .receivers
-            .iter()
-            .map(|r| (r.name.clone(), *r.e2e.counters()))
-            .collect::<BTreeMap<_, _>>();
         t.faults_injected = self.faults.as_ref().map(FaultInjector::report);
         t.candump_log = self.log.as_ref().map(|(_, p)| p.display().to_string());
         t
@@ -360,19 +298,4 @@ fn wall_offset_ns() -> u64 {
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX));
     wall.saturating_sub(mono)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_full_tick_is_recovered_from_its_low_bits() {
-        assert_eq!(tick_from_low_bits(0, 0), 0);
-        assert_eq!(tick_from_low_bits(41, 42), 42);
-        assert_eq!(tick_from_low_bits(42, 42), 42);
-        let near_wrap = (1_u64 << 32) - 2;
-        assert_eq!(tick_from_low_bits(near_wrap, 1), (1 << 32) + 1);
-        assert_eq!(tick_from_low_bits((1 << 32) + 1, u32::MAX), (1 << 32) - 1);
-    }
 }

@@ -12,7 +12,7 @@ use ipc_types::{
 };
 
 use super::config::CanConfig;
-use super::endpoint::{BridgeError, Endpoint, TxSide, legs_error, legs_writer, tick_from_low_bits};
+use super::endpoint::{BridgeError, Endpoint, TxSide, legs_error, legs_writer};
 use super::legs::{GATEWAY_LEGS_FILE, LegRecord, LegWriter};
 use super::report::GatewayReport;
 use super::spec::CanSpec;
@@ -21,6 +21,8 @@ use crate::codec::{
     ActuatorCmd, ActuatorCurrent, ActuatorStatus, BusCodec, Driveline, SafeReason, ShiftInfo,
     TcuAlive,
 };
+use crate::ecu::tick_from_low_bits;
+use crate::inbox::Inbox;
 use crate::transport::{BusEvent, CanTransport, ReceivedFrame, Wait};
 
 /// One tick's status frames as they come in.
@@ -48,6 +50,7 @@ pub struct GatewayNode<T: CanTransport> {
     config: CanConfig,
     codec: BusCodec,
     bus: Endpoint<T>,
+    inbox: Inbox,
     ports: PlantPorts,
     plant_run: RunWatch,
     assembly: Assembly,
@@ -60,8 +63,18 @@ pub struct GatewayNode<T: CanTransport> {
 impl<T: CanTransport> GatewayNode<T> {
     /// Opens the controller-side ports (run prefix `<P>.tcu`) and the watch on the plant's
     /// run control, and takes `transport` as the bus.
-    pub fn new(spec: CanSpec, config: CanConfig, transport: T) -> Result<Self, BridgeError> {
+    pub fn new(spec: CanSpec, config: CanConfig, mut transport: T) -> Result<Self, BridgeError> {
         let codec = BusCodec::embedded()?;
+        let inbox = Inbox::new(
+            [
+                &codec.status.layout,
+                &codec.current.layout,
+                &codec.driveline.layout,
+            ],
+            config.e2e_receiver_config(),
+        )
+        .map_err(|e| BridgeError::Setup(e.to_string()))?;
+        transport.set_filters(&inbox.ids())?;
         let plant_names = ServiceNames::new(&spec.run_prefix)?;
         let tcu_names = ServiceNames::new(&tcu_run_prefix(&spec.run_prefix))?;
         let ports = PlantPorts::open(&tcu_names)?;
@@ -73,6 +86,7 @@ impl<T: CanTransport> GatewayNode<T> {
             config,
             codec,
             bus,
+            inbox,
             ports,
             plant_run,
             assembly: Assembly::default(),
@@ -227,7 +241,7 @@ impl<T: CanTransport> GatewayNode<T> {
             self.bus.traffic.foreign_frames += 1;
             return Ok(());
         }
-        if !self.bus.accept(&f, rx.rx_ns) {
+        if !self.inbox.accept(&f, rx.rx_ns) {
             return Ok(());
         }
         let reference = self.last_published_tick.unwrap_or(0);
@@ -235,7 +249,7 @@ impl<T: CanTransport> GatewayNode<T> {
             match self.codec.decode_status(&f) {
                 Ok(s) => (s.tick, Decoded::Status(s)),
                 Err(e) => {
-                    self.bus.traffic.record_decode_error(id, e);
+                    self.bus.traffic.decode_errors.record(e);
                     return Ok(());
                 }
             }
@@ -243,7 +257,7 @@ impl<T: CanTransport> GatewayNode<T> {
             match self.codec.decode_current(&f) {
                 Ok(c) => (c.tick, Decoded::Current(c)),
                 Err(e) => {
-                    self.bus.traffic.record_decode_error(id, e);
+                    self.bus.traffic.decode_errors.record(e);
                     return Ok(());
                 }
             }
@@ -251,7 +265,7 @@ impl<T: CanTransport> GatewayNode<T> {
             match self.codec.decode_driveline(&f) {
                 Ok(d) => (d.tick, Decoded::Driveline(d)),
                 Err(e) => {
-                    self.bus.traffic.record_decode_error(id, e);
+                    self.bus.traffic.decode_errors.record(e);
                     return Ok(());
                 }
             }
@@ -354,6 +368,7 @@ impl<T: CanTransport> GatewayNode<T> {
     pub fn report(&self) -> GatewayReport {
         let mut r = self.report.clone();
         r.traffic = self.bus.traffic_report();
+        r.traffic.e2e = self.inbox.counters();
         r
     }
 }

@@ -5,9 +5,10 @@ use std::collections::BTreeMap;
 use hdrhistogram::Histogram;
 use serde::{Serialize, Serializer};
 
-use crate::codec::{DecodeError, SafeReason};
 use crate::e2e::E2eCounters;
+use crate::ecu::EcuCounters;
 use crate::faults::FaultReport;
+use crate::inbox::DecodeErrorCounts;
 use crate::transport::BusErrorKind;
 
 /// A latency distribution (HDR histogram, 1 ns to 60 s, 3 significant digits), reported
@@ -103,8 +104,8 @@ pub struct BridgeTraffic {
     pub frames_received: u64,
     /// Frames with an id this bridge does not read.
     pub foreign_frames: u64,
-    /// Frames that passed E2E but not the DBC (wrong layout, out of range), by message id.
-    pub decode_errors: BTreeMap<String, u64>,
+    /// Frames that passed E2E but not the DBC (wrong layout, out of range).
+    pub decode_errors: DecodeErrorCounts,
     /// Error frames by kind (real interfaces only).
     pub bus_errors: BusErrorCounts,
     /// Frames the receive queue dropped (memory bus; SocketCAN's own counter).
@@ -134,19 +135,6 @@ impl BridgeTraffic {
         };
         *counter += 1;
     }
-
-    /// Counts a frame that failed its DBC checks.
-    pub fn record_decode_error(&mut self, id: u32, error: DecodeError) {
-        let kind = match error {
-            DecodeError::WrongId { .. } => "wrong-id",
-            DecodeError::WrongLayout { .. } => "wrong-layout",
-            DecodeError::OutOfRange { .. } => "out-of-range",
-        };
-        *self
-            .decode_errors
-            .entry(format!("{id:#05x} {kind}"))
-            .or_default() += 1;
-    }
 }
 
 /// The ECU emulator's report.
@@ -162,21 +150,9 @@ pub struct EcuReport {
     pub commands_forwarded: u64,
     /// Of those, 0 V answers of the ECU's safe state.
     pub safe_answers: u64,
-    /// Times the ECU entered its safe state.
-    pub safe_state_entries: u64,
-    /// Times it left it (valid commands again).
-    pub safe_state_exits: u64,
-    /// Why it last entered it.
-    pub last_safe_reason: SafeReason,
-    /// Commands out of their DBC range (rejected).
-    pub bad_commands: u64,
-    /// Valid commands that arrived while no state was waiting.
-    pub commands_without_state: u64,
-    /// Valid commands for another tick than the waiting one.
-    pub commands_for_other_ticks: u64,
-    /// Commands whose `TCU_ShiftInfo` of the same tick had not arrived (the last one's
-    /// phase and references were used).
-    pub shift_info_missing: u64,
+    /// The ECU logic's decisions (safe state entries and reasons, rejected commands).
+    #[serde(flatten)]
+    pub decisions: EcuCounters,
     /// Status frames sent → command received (kernel timestamp): both bus legs, the
     /// gateway and the controller.
     pub bus_round_trip: Latency,
