@@ -2,10 +2,12 @@
 //!
 //! `ctrl-rt ⇄ TCU gateway ⇄ CAN FD ⇄ actuator-ECU emulator ⇄ plant-rt`
 //!
-//! The pure parts (no I/O, no clock reads): [`frame`] (one CAN / CAN FD frame),
-//! the bus definition read from the DBC, the E2E protection and its receiver state machine,
-//! the fault injector and the candump log format. The transports (SocketCAN, an in-memory
-//! bus for unit tests) sit behind one trait.
+//! The pure parts (no I/O, no clock reads): [`frame`] (one CAN / CAN FD frame), [`bus`]
+//! (the bus definition read from the DBC), [`codec`], [`busload`], [`e2e`] (AUTOSAR profile 5
+//! and the receiver state machine), [`inbox`], [`ecu`] (the actuator ECU's decisions, and
+//! their replay from a log), [`faults`] and [`candump`]. The transports ([`transport`]:
+//! SocketCAN, an in-memory bus for unit tests) sit behind one trait; the two processes are
+//! `node` (default feature `node`).
 
 pub mod bus;
 pub mod busload;
