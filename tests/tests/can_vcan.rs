@@ -11,6 +11,10 @@ use std::time::Duration;
 
 use can_bridge::CanFrame;
 use can_bridge::candump::{CandumpReader, CandumpRecord};
+use can_bridge::codec::{BusCodec, TcuAlive};
+use can_bridge::e2e::E2eSender;
+use can_bridge::ecu::{EcuDecision, EcuLogic};
+use can_bridge::node::CanConfig;
 use can_bridge::transport::{BusEvent, CanTransport, SocketCanTransport, Wait};
 use tests::with_watchdog;
 
@@ -327,6 +331,62 @@ fn a_silent_tcu_drives_the_ecu_to_its_safe_state() {
         ecu["commands_forwarded"], ecu["safe_answers"],
         "only 0 V went out"
     );
+}
+
+/// A frame written by hand with can-utils' `cansend` (as from another node on the bus) is
+/// decoded by the bridge's ECU logic; the same frame with one bit flipped is rejected by
+/// E2E and counted.
+#[test]
+#[ignore = "needs SocketCAN vcan0: run in the VM (tools/vcan-vm/run), see README"]
+fn a_frame_sent_with_cansend_is_decoded_by_the_bridge() {
+    let codec = BusCodec::embedded().expect("codec");
+    let layout = codec.alive.layout.clone();
+    let mut e2e = E2eSender::new(layout.e2e_data_id, layout.len).expect("sender");
+    let mut frame = codec.encode_alive(&TcuAlive {
+        controller_kind: 2,
+        controller_pid: 31_337,
+    });
+    e2e.protect(frame.data_mut()).expect("protect");
+    let mut corrupted = frame;
+    corrupted.data_mut()[5] ^= 0x08;
+    let mut logic = EcuLogic::new(
+        codec.clone(),
+        CanConfig::embedded().expect("can config").ecu_settings(),
+    )
+    .expect("ecu logic");
+    let mut bus = SocketCanTransport::open("vcan0").expect("vcan0");
+    let mut decisions = Vec::new();
+    for f in [frame, corrupted] {
+        // `<id>##<flags><data>`: CAN FD with bit-rate switch, as the DBC says.
+        let hex: String = f.data().iter().map(|b| format!("{b:02X}")).collect();
+        let arg = format!("{:03X}##1{hex}", f.id());
+        let sent = Command::new("cansend").args(["vcan0", &arg]).status();
+        assert!(
+            sent.expect("cansend (can-utils)").success(),
+            "cansend {arg}"
+        );
+        let deadline = amt_core::clock::monotonic_now_ns() + 10_000_000_000;
+        let rx = loop {
+            match bus.receive(Wait::Until(deadline)).expect("receive") {
+                Some(BusEvent::Frame(rx)) => break rx,
+                Some(BusEvent::Error(_)) => {}
+                None => panic!("the cansend frame never arrived"),
+            }
+        };
+        assert_eq!(rx.frame, f, "bit-exact through cansend");
+        decisions.push(logic.on_frame(&rx.frame, rx.rx_ns, rx.rx_ns));
+    }
+    assert_eq!(
+        decisions,
+        [
+            EcuDecision::TcuAlive(TcuAlive {
+                controller_kind: 2,
+                controller_pid: 31_337
+            }),
+            EcuDecision::Nothing
+        ]
+    );
+    assert_eq!(logic.e2e_counters()["TCU_Alive"].crc_errors, 1);
 }
 
 fn read_log(path: &Path) -> Vec<CandumpRecord> {
