@@ -130,6 +130,49 @@ fn is_zombie(pid: u32) -> bool {
     }
 }
 
+/// The body of a process's `main`: parses `args` (program name first) with clap (`--help`
+/// and `--version` give 0, a flag clap rejects [`ExitCode::Config`]), runs it, and turns an
+/// error into its exit code with one line on stderr: `<program>: error: ...`, or
+/// `<program>: refused: ...` for [`ExitCode::AlreadyAttached`].
+#[cfg(feature = "clap")]
+pub fn cli_main<C, E, I, T>(
+    program: &str,
+    args: I,
+    run: impl FnOnce(&C) -> Result<ExitCode, E>,
+    exit_code: impl FnOnce(&E) -> ExitCode,
+) -> i32
+where
+    C: clap::Parser,
+    E: std::fmt::Display,
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    let cli = match C::try_parse_from(args) {
+        Ok(cli) => cli,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() {
+                ExitCode::Config.code()
+            } else {
+                ExitCode::Success.code()
+            };
+        }
+    };
+    match run(&cli) {
+        Ok(code) => code.code(),
+        Err(e) => {
+            let code = exit_code(&e);
+            let verb = if code == ExitCode::AlreadyAttached {
+                "refused"
+            } else {
+                "error"
+            };
+            eprintln!("{program}: {verb}: {e}");
+            code.code()
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

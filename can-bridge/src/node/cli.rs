@@ -403,22 +403,5 @@ where
     I: IntoIterator<Item = T>,
     T: Into<OsString> + Clone,
 {
-    let cli = match Cli::try_parse_from(args) {
-        Ok(cli) => cli,
-        Err(e) => {
-            let _ = e.print();
-            return if e.use_stderr() {
-                ExitCode::Config.code()
-            } else {
-                ExitCode::Success.code()
-            };
-        }
-    };
-    match run(&cli) {
-        Ok(code) => code.code(),
-        Err(e) => {
-            eprintln!("can-bridge: error: {e}");
-            e.exit_code().code()
-        }
-    }
+    hil_rt::process::cli_main("can-bridge", args, run, CliError::exit_code)
 }

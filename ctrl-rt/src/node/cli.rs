@@ -203,29 +203,7 @@ where
     I: IntoIterator<Item = T>,
     T: Into<OsString> + Clone,
 {
-    let cli = match Cli::try_parse_from(args) {
-        Ok(cli) => cli,
-        Err(e) => {
-            let _ = e.print();
-            return if e.use_stderr() {
-                ExitCode::Config.code()
-            } else {
-                ExitCode::Success.code()
-            };
-        }
-    };
-    match run(&cli) {
-        Ok(code) => code.code(),
-        Err(e) => {
-            let code = e.exit_code();
-            if code == ExitCode::AlreadyAttached {
-                eprintln!("ctrl-rt: refused: {e}");
-            } else {
-                eprintln!("ctrl-rt: error: {e}");
-            }
-            code.code()
-        }
-    }
+    hil_rt::process::cli_main("ctrl-rt", args, run, CliError::exit_code)
 }
 
 /// Runs the controller process for parsed flags; returns the exit code of a run that ended

@@ -190,20 +190,7 @@ where
     I: IntoIterator<Item = T>,
     T: Into<OsString> + Clone,
 {
-    let cli = match Cli::try_parse_from(args) {
-        Ok(cli) => cli,
-        Err(e) => {
-            let _ = e.print();
-            return e.exit_code();
-        }
-    };
-    match run(&cli) {
-        Ok(code) => code.code(),
-        Err(e) => {
-            eprintln!("plant-rt: error: {e}");
-            e.exit_code().code()
-        }
-    }
+    hil_rt::process::cli_main("plant-rt", args, run, CliError::exit_code)
 }
 
 /// Runs the plant process for parsed flags; returns the exit code.
