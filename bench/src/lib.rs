@@ -23,7 +23,9 @@
 //! same problems (`mpc-bench --export-qps <dir>`).
 
 pub mod export;
+pub mod environment;
 pub mod ipc;
+pub mod sweep;
 
 use amt_core::controller::ActuatorCalibration;
 use amt_hil::runner::{RunError, RunSettings, run_with_controller};

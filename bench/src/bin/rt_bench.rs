@@ -90,6 +90,74 @@ enum Command {
     /// The echo side of `ipc` (started by it).
     #[command(name = "ipc-echo", hide = true)]
     IpcEcho(IpcEchoArgs),
+    /// Closed-loop shift-1-2 over MPC horizons N x controller rates (and the PID):
+    /// lock-step runs for control quality, real-time runs for deadline misses, and the
+    /// report (Markdown, JSON, SVG) in one folder.
+    Sweep(SweepArgs),
+    /// Writes the report of a finished (or interrupted) sweep again from its `sweep.json`.
+    Report(ReportArgs),
+}
+
+/// `sweep` flags.
+#[derive(clap::Args, Debug)]
+struct SweepArgs {
+    /// MPC horizons N, control steps.
+    #[arg(long, value_delimiter = ',', default_value = "5,10,15,20,30,40,50")]
+    horizons: Vec<usize>,
+    /// Controller rates, Hz (the PID and every N at each).
+    #[arg(long, value_delimiter = ',', default_value = "80,100,200,500,1000,2000")]
+    rates_hz: Vec<f64>,
+    /// Leave the PID out.
+    #[arg(long)]
+    no_pid: bool,
+    /// Wall-clock length of each real-time run, s (0 = no real-time runs).
+    #[arg(long, default_value_t = 10.0)]
+    real_time_s: f64,
+    /// Simulated length of each lock-step run, s.
+    #[arg(long, default_value_t = 4.0)]
+    lock_step_s: f64,
+    /// Skip the lock-step runs (deadline misses only).
+    #[arg(long)]
+    no_lock_step: bool,
+    /// Run every cell's plant at this rate, Hz [default: per controller rate, the smallest
+    /// whole multiple at or above 1 kHz].
+    #[arg(long)]
+    plant_rate_hz: Option<f64>,
+    /// What a deadline miss does in the real-time runs: hold, safe-state or stop.
+    #[arg(long, default_value = "hold")]
+    overrun_policy: String,
+    /// A cell misses when its miss rate is above this (for the frontier).
+    #[arg(long, default_value_t = 1e-3)]
+    miss_rate_threshold: f64,
+    /// Controller rate of the Table 3 analogue and the Figures 6/7, Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    figure_rate_hz: f64,
+    /// MPC horizon of the Table 3 analogue and the Figures 6/7.
+    #[arg(long, default_value_t = 20)]
+    figure_horizon: usize,
+    /// Extra flag for plant-rt in the real-time runs (repeatable, e.g.
+    /// `--plant-arg=--fifo-priority --plant-arg=80`).
+    #[arg(long = "plant-arg", allow_hyphen_values = true)]
+    plant_args: Vec<String>,
+    /// Extra flag for ctrl-rt in the real-time runs (repeatable).
+    #[arg(long = "ctrl-arg", allow_hyphen_values = true)]
+    ctrl_args: Vec<String>,
+    /// Output folder.
+    #[arg(long, default_value = "out/sweep")]
+    out: PathBuf,
+    /// Which executables the real-time runs start (as for `lockstep`).
+    #[arg(long, value_enum, default_value_t = ChildrenArg::Dir)]
+    children: ChildrenArg,
+    /// No progress bar (one line per run instead).
+    #[arg(long)]
+    no_progress: bool,
+}
+
+/// `report` flags.
+#[derive(clap::Args, Debug)]
+struct ReportArgs {
+    /// The sweep's folder (holds `sweep.json`).
+    dir: PathBuf,
 }
 
 /// `ipc` flags.
@@ -182,6 +250,8 @@ fn main() -> ExitCode {
         Command::Lockstep(a) => lockstep(a),
         Command::Ipc(a) => ipc(a),
         Command::IpcEcho(a) => ipc_echo(a),
+        Command::Sweep(a) => sweep(a),
+        Command::Report(a) => sweep_report_again(a),
     };
     match result {
         Ok(code) => code,
@@ -750,4 +820,144 @@ fn verdict(runs: &[RunFigures]) -> ExitCode {
     } else {
         ExitCode::FAILURE
     }
+}
+
+// --- sweep --------------------------------------------------------------------------------
+
+/// A progress bar over the planned runs, its length in expected seconds so that its
+/// estimate of the time left weighs a 10 s real-time run against a 0.2 s lock-step one.
+struct SweepBar {
+    bar: indicatif::ProgressBar,
+    plan: Vec<(usize, &'static str, f64)>,
+    cells: Vec<bench::sweep::CellSpec>,
+    next: usize,
+    lines: bool,
+}
+
+impl SweepBar {
+    fn new(spec: &bench::sweep::SweepSpec, lines: bool) -> Result<Self> {
+        let cells = spec.cells()?;
+        let plan = bench::sweep::planned_runs(spec, &cells);
+        let total_ms: f64 = plan.iter().map(|p| p.2 * 1e3).sum();
+        let bar = if lines {
+            indicatif::ProgressBar::hidden()
+        } else {
+            let bar = indicatif::ProgressBar::new(total_ms as u64);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{elapsed_precise} [{wide_bar}] {percent:>3}% ETA {eta} {msg}",
+                )
+                .context("progress bar template")?
+                .progress_chars("=> "),
+            );
+            bar
+        };
+        Ok(Self {
+            bar,
+            plan,
+            cells,
+            next: 0,
+            lines,
+        })
+    }
+}
+
+impl bench::sweep::SweepProgress for SweepBar {
+    fn start(&mut self, cell: &bench::sweep::CellSpec, what: &str) {
+        self.bar.set_message(format!("{} {what}", cell.id()));
+    }
+
+    fn done(&mut self, cell: &bench::sweep::CellSpec, what: &str, summary: &str) {
+        // Advance by the planned cost of the run just finished.
+        if let Some((i, kind, cost)) = self.plan.get(self.next).copied() {
+            if self.cells.get(i) == Some(cell) && kind == what {
+                self.bar.inc((cost * 1e3) as u64);
+            }
+            self.next += 1;
+        }
+        let line = format!("{:<18} {what:<9} {summary}", cell.id());
+        if self.lines {
+            println!("{line}");
+        } else {
+            self.bar.println(line);
+        }
+    }
+}
+
+fn sweep(args: &SweepArgs) -> Result<ExitCode> {
+    let spec = bench::sweep::SweepSpec {
+        horizons: args.horizons.clone(),
+        rates_hz: args.rates_hz.clone(),
+        pid: !args.no_pid,
+        lock_step: !args.no_lock_step,
+        lock_step_s: args.lock_step_s,
+        real_time_s: (args.real_time_s != 0.0).then_some(args.real_time_s),
+        plant_rate_hz: args.plant_rate_hz,
+        overrun_policy: args.overrun_policy.clone(),
+        miss_rate_threshold: args.miss_rate_threshold,
+        figure_rate_hz: args.figure_rate_hz,
+        figure_horizon: args.figure_horizon,
+        plant_args: args.plant_args.clone(),
+        ctrl_args: args.ctrl_args.clone(),
+    };
+    spec.validate()?;
+    let programs = if spec.real_time_s.is_some() {
+        child_programs(args.children)?
+    } else {
+        ChildPrograms::SelfExe
+    };
+    let config = bench::sweep::SweepConfig::embedded()?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let shutdown = ShutdownFlag::from_signals().context("installing signal handlers")?;
+    let mut bar = SweepBar::new(&spec, args.no_progress)?;
+    let results = bench::sweep::run_sweep(&spec, &config, &programs, &args.out, &shutdown, &mut bar);
+    bar.bar.finish_and_clear();
+    let results = results?;
+    write_json(&args.out, "sweep.json", &results)?;
+    write_json(&args.out, "lockstep.json", &results.lock_step_view())?;
+    write_sweep_report(&results, &args.out)?;
+    Ok(if results.interrupted {
+        println!("sweep interrupted: the report covers the cells that ran");
+        ExitCode::from(130)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+/// Writes `value` as pretty JSON to `out/name`.
+fn write_json<T: serde::Serialize>(out: &Path, name: &str, value: &T) -> Result<()> {
+    let path = out.join(name);
+    let text = serde_json::to_string_pretty(value).context("serializing")?;
+    std::fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))
+}
+
+/// The report (`report.md`, `report.json`, SVGs) and the terminal summary; a sweep's
+/// histogram files are checked against its tick counts.
+fn write_sweep_report(results: &bench::sweep::SweepResults, out: &Path) -> Result<()> {
+    let first_rt = results.cells.iter().find_map(|c| c.real_time.as_ref());
+    let environment = bench::environment::Environment::probe(
+        first_rt.map_or(&[][..], |r| &r.plant_rt_settings),
+        first_rt.map_or(&[][..], |r| &r.ctrl_rt_settings),
+    );
+    let output = bench::sweep_report::write_report(results, &environment, out)?;
+    print!("{}", output.terminal);
+    for p in bench::sweep_report::check_histograms(results, out) {
+        println!("histogram check: {p}");
+    }
+    println!("report: {}", out.join("report.md").display());
+    Ok(())
+}
+
+fn sweep_report_again(args: &ReportArgs) -> Result<ExitCode> {
+    let path = args.dir.join("sweep.json");
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let results: bench::sweep::SweepResults =
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    if results.format != bench::sweep::SWEEP_FORMAT {
+        bail!("{}: not a sweep file (format {:?})", path.display(), results.format);
+    }
+    write_sweep_report(&results, &args.dir)?;
+    Ok(ExitCode::SUCCESS)
 }
