@@ -24,6 +24,7 @@
 
 pub mod export;
 pub mod ipc;
+pub mod plot;
 
 use amt_core::controller::ActuatorCalibration;
 use amt_hil::runner::{RunError, RunSettings, run_with_controller};
