@@ -88,8 +88,8 @@ impl Environment {
         let preempt_rt = read_trim("/sys/kernel/realtime").as_deref() == Some("1")
             || version.as_deref().is_some_and(|v| v.contains("PREEMPT_RT"));
         let hz = release.as_deref().and_then(|r| {
-            let config = std::fs::read_to_string(Path::new("/boot").join(format!("config-{r}")))
-                .ok()?;
+            let config =
+                std::fs::read_to_string(Path::new("/boot").join(format!("config-{r}"))).ok()?;
             config
                 .lines()
                 .find_map(|l| l.strip_prefix("CONFIG_HZ="))
@@ -110,9 +110,10 @@ impl Environment {
                 "/sys/devices/system/cpu/cpu0/cpufreq/scaling_governor",
             )),
             sched_rt_runtime_us: unknown(read_trim("/proc/sys/kernel/sched_rt_runtime_us")),
-            load_average: unknown(read_trim("/proc/loadavg").map(|l| {
-                l.split_whitespace().take(3).collect::<Vec<_>>().join(" ")
-            })),
+            load_average: unknown(
+                read_trim("/proc/loadavg")
+                    .map(|l| l.split_whitespace().take(3).collect::<Vec<_>>().join(" ")),
+            ),
             git_commit: git_commit(),
             plant_rt_settings: describe_rt_settings(plant),
             ctrl_rt_settings: describe_rt_settings(ctrl),
@@ -134,7 +135,8 @@ impl Environment {
             ),
             (
                 "HZ",
-                self.hz.map_or_else(|| "unknown".to_owned(), |h| h.to_string()),
+                self.hz
+                    .map_or_else(|| "unknown".to_owned(), |h| h.to_string()),
             ),
             ("clock source", self.clock_source.clone()),
             (
@@ -217,7 +219,10 @@ mod tests {
     fn the_probe_reads_this_machine() {
         let env = Environment::probe(&[], &[]);
         assert!(env.cpus >= 1);
-        assert_ne!(env.kernel_release, "unknown", "Linux has /proc/sys/kernel/osrelease");
+        assert_ne!(
+            env.kernel_release, "unknown",
+            "Linux has /proc/sys/kernel/osrelease"
+        );
         let md = env.markdown("abc");
         assert!(md.contains("| config sha256 | abc |"), "{md}");
     }

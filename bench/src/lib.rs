@@ -22,10 +22,12 @@
 //! the project's solutions beside them, so an external solver can be timed on exactly the
 //! same problems (`mpc-bench --export-qps <dir>`).
 
-pub mod export;
 pub mod environment;
+pub mod export;
 pub mod ipc;
+pub mod plot;
 pub mod sweep;
+pub mod sweep_report;
 
 use amt_core::controller::ActuatorCalibration;
 use amt_hil::runner::{RunError, RunSettings, run_with_controller};

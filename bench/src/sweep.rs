@@ -158,10 +158,7 @@ impl SweepSpec {
         }
         for &r in &self.rates_hz {
             if !(r.is_finite() && r > 0.0) {
-                return Err(setting(
-                    "--rates-hz",
-                    format!("must be positive, got {r}"),
-                ));
+                return Err(setting("--rates-hz", format!("must be positive, got {r}")));
             }
             plant_rate_for(r, self.plant_rate_hz)?;
         }
@@ -171,8 +168,7 @@ impl SweepSpec {
                 "with --real-time-s 0 nothing would run",
             ));
         }
-        if !(self.lock_step_s.is_finite() && self.lock_step_s > 0.0 && self.lock_step_s <= 3600.0)
-        {
+        if !(self.lock_step_s.is_finite() && self.lock_step_s > 0.0 && self.lock_step_s <= 3600.0) {
             return Err(setting(
                 "--lock-step-s",
                 format!("must be in (0, 3600], got {}", self.lock_step_s),
@@ -189,7 +185,10 @@ impl SweepSpec {
         if !["hold", "safe-state", "stop"].contains(&self.overrun_policy.as_str()) {
             return Err(setting(
                 "--overrun-policy",
-                format!("must be hold, safe-state or stop, got {}", self.overrun_policy),
+                format!(
+                    "must be hold, safe-state or stop, got {}",
+                    self.overrun_policy
+                ),
             ));
         }
         if !(0.0..1.0).contains(&self.miss_rate_threshold) {
@@ -247,7 +246,9 @@ pub fn plant_rate_for(rate_hz: f64, fixed: Option<f64>) -> Result<(f64, u32), Sw
             if d < 1.0 || ((d * rate_hz) - plant).abs() > 1e-9 * plant {
                 return Err(setting(
                     "--plant-rate-hz",
-                    format!("{plant} Hz is not a whole multiple of the controller rate {rate_hz} Hz"),
+                    format!(
+                        "{plant} Hz is not a whole multiple of the controller rate {rate_hz} Hz"
+                    ),
                 ));
             }
             (plant, d)
@@ -295,7 +296,9 @@ mod controller_name {
         match name.as_str() {
             "pid" => Ok(ControllerKind::Pid),
             "mpc" => Ok(ControllerKind::Mpc),
-            other => Err(serde::de::Error::custom(format!("unknown controller {other}"))),
+            other => Err(serde::de::Error::custom(format!(
+                "unknown controller {other}"
+            ))),
         }
     }
 }
@@ -476,7 +479,8 @@ impl SweepConfig {
             cell: "-".to_owned(),
             message: format!("embedded {what}: {e}"),
         };
-        let node = plant_rt::node::NodeConfig::default_embedded().map_err(|e| bad("plant-rt", &e))?;
+        let node =
+            plant_rt::node::NodeConfig::default_embedded().map_err(|e| bad("plant-rt", &e))?;
         Ok(Self {
             plant: PlantParams::default_embedded(),
             ctrl: CtrlConfig::default_embedded().map_err(|e| bad("ctrl", &e))?,
@@ -520,9 +524,9 @@ pub fn planned_runs(spec: &SweepSpec, cells: &[CellSpec]) -> Vec<(usize, &'stati
             // Simulated seconds at about 20 kHz of plant ticks for the PID; an MPC step
             // costs about N µs more (measured order of magnitude, only for the estimate).
             let ticks = spec.lock_step_s * cell.plant_rate_hz;
-            let mpc_s = cell.horizon.map_or(0.0, |n| {
-                spec.lock_step_s * cell.rate_hz * (n as f64) * 2e-6
-            });
+            let mpc_s = cell
+                .horizon
+                .map_or(0.0, |n| spec.lock_step_s * cell.rate_hz * (n as f64) * 2e-6);
             runs.push((i, "lock-step", ticks / 20_000.0 + mpc_s + 0.05));
         }
         if let Some(s) = spec.real_time_s {
@@ -558,7 +562,11 @@ pub fn run_sweep(
     };
     let cells_dir = out_dir.join("cells");
     for cell in &cells {
-        if !results.bounds.iter().any(|b| b.plant_rate_hz == cell.plant_rate_hz) {
+        if !results
+            .bounds
+            .iter()
+            .any(|b| b.plant_rate_hz == cell.plant_rate_hz)
+        {
             let initial = Scenario::Shift12.initial_condition();
             let bound = time_optimal_report(
                 &config.plant,
@@ -608,13 +616,16 @@ pub fn run_sweep(
             && !shutdown.is_raised()
         {
             progress.start(cell, "real-time");
-            let r = run_real_time(spec, config, cell, duration_s, programs, &cell_dir, out_dir, shutdown)?;
+            let r = run_real_time(
+                spec, config, cell, duration_s, programs, &cell_dir, out_dir, shutdown,
+            )?;
             let line = format!(
                 "{} misses of {} ({:.3} %), compute p99.9 {:.1} us",
                 r.deadline.misses,
                 r.deadline.deadlines,
                 r.deadline.miss_rate * 100.0,
-                metric(&r.deadline, hil_rt::Metric::Compute).map_or(0.0, |m| m.p999_ns as f64 / 1e3)
+                metric(&r.deadline, hil_rt::Metric::Compute)
+                    .map_or(0.0, |m| m.p999_ns as f64 / 1e3)
             );
             progress.done(cell, "real-time", &line);
             let stopped = r.exit_name == "interrupted";
@@ -687,15 +698,25 @@ fn run_lock_step(
         std::fs::create_dir_all(&dir).map_err(io_error(&dir))?;
         let path = dir.join("trajectory.csv");
         let file = File::create(&path).map_err(io_error(&path))?;
-        let (report, mut sink) =
-            run_in_process(&config.plant, &config.ctrl, &mpc, &settings, BufWriter::new(file))
-                .map_err(failed)?;
+        let (report, mut sink) = run_in_process(
+            &config.plant,
+            &config.ctrl,
+            &mpc,
+            &settings,
+            BufWriter::new(file),
+        )
+        .map_err(failed)?;
         sink.flush().map_err(io_error(&path))?;
         (report, Some(relative(&path, out_dir)))
     } else {
-        let (report, _) =
-            run_in_process(&config.plant, &config.ctrl, &mpc, &settings, std::io::sink())
-                .map_err(failed)?;
+        let (report, _) = run_in_process(
+            &config.plant,
+            &config.ctrl,
+            &mpc,
+            &settings,
+            std::io::sink(),
+        )
+        .map_err(failed)?;
         (report, None)
     };
     let shift = report
@@ -764,14 +785,17 @@ fn run_real_time(
         cell: cell.id(),
         message: format!("real-time: {e}"),
     })?;
-    let plant = outcome.plant_report.as_ref().ok_or_else(|| SweepError::Run {
-        cell: cell.id(),
-        message: format!(
-            "real-time: the plant wrote no report (exit {} {})",
-            outcome.exit.code(),
-            outcome.exit.name()
-        ),
-    })?;
+    let plant = outcome
+        .plant_report
+        .as_ref()
+        .ok_or_else(|| SweepError::Run {
+            cell: cell.id(),
+            message: format!(
+                "real-time: the plant wrote no report (exit {} {})",
+                outcome.exit.code(),
+                outcome.exit.name()
+            ),
+        })?;
     let mut hlogs = BTreeMap::new();
     for file in &plant.hlog_files {
         let path = PathBuf::from(file);

@@ -243,7 +243,8 @@ pub fn table3(results: &SweepResults) -> Vec<PhaseRow> {
         .map(|name| {
             let p = phase(pid, name);
             let m = phase(mpc, name);
-            let b = bound.and_then(|b| b.phases.iter().find(|q| &q.name == name).map(|q| q.bound_s));
+            let b =
+                bound.and_then(|b| b.phases.iter().find(|q| &q.name == name).map(|q| q.bound_s));
             PhaseRow {
                 phase: name.clone(),
                 pid_s: p.map(|x| x.0),
@@ -277,7 +278,8 @@ fn timing_columns(cell: &CellResult) -> Option<TimingColumns> {
     let m = |which| metric(d, which).cloned();
     let compute = m(Metric::Compute);
     let turnaround = m(Metric::Turnaround);
-    let get = |s: &Option<hil_rt::timing::MetricSummary>, f: fn(&hil_rt::timing::MetricSummary) -> u64| {
+    let get = |s: &Option<hil_rt::timing::MetricSummary>,
+               f: fn(&hil_rt::timing::MetricSummary) -> u64| {
         s.as_ref().map_or(0.0, |s| us(f(s)))
     };
     Some(TimingColumns {
@@ -356,7 +358,8 @@ pub fn frontier(results: &SweepResults) -> Vec<FrontierRow> {
             .and_then(|c| c.spec.horizon);
         let first_compute = mpc.iter().find(|c| {
             c.real_time.as_ref().is_some_and(|r| {
-                metric(&r.deadline, Metric::Compute).is_some_and(|m| m.p999_ns > r.command_window_ns)
+                metric(&r.deadline, Metric::Compute)
+                    .is_some_and(|m| m.p999_ns > r.command_window_ns)
             })
         });
         rows.push(FrontierRow {
@@ -447,7 +450,8 @@ pub fn table4_markdown(rows: &[Table4Row]) -> String {
                 t.turnaround_p999_us,
                 causes_short(&t.causes),
                 t.longest_miss_run,
-                t.fallbacks.map_or_else(|| "–".to_owned(), |f| f.to_string()),
+                t.fallbacks
+                    .map_or_else(|| "–".to_owned(), |f| f.to_string()),
             ),
             None => "– | – | – | – | – | – | – | –".to_owned(),
         };
@@ -456,7 +460,8 @@ pub fn table4_markdown(rows: &[Table4Row]) -> String {
             r.controller,
             format_rate(r.rate_hz),
             format_rate(r.plant_rate_hz),
-            r.shift_s.map_or_else(|| "not completed".to_owned(), |s| format!("{s:.3}")),
+            r.shift_s
+                .map_or_else(|| "not completed".to_owned(), |s| format!("{s:.3}")),
             rms,
             rt
         ));
@@ -611,8 +616,8 @@ fn figures_6_7(
         .filter_map(|x| x.as_ref().map(|x| x.1))
         .fold(0.0_f64, f64::max)
         + 0.3;
-    let series = |t: &Trajectory, values: &[f64], label: &str, style: LineStyle, colour: usize| {
-        Series {
+    let series =
+        |t: &Trajectory, values: &[f64], label: &str, style: LineStyle, colour: usize| Series {
             label: label.to_owned(),
             points: t
                 .time_s
@@ -623,8 +628,7 @@ fn figures_6_7(
                 .collect(),
             style,
             colour,
-        }
-    };
+        };
     let mpc_label = format!("MPC N={}", results.spec.figure_horizon);
     let mut positions = Vec::new();
     let mut voltages = Vec::new();
@@ -632,12 +636,24 @@ fn figures_6_7(
         let mut pos = Vec::new();
         let mut volt = Vec::new();
         if let Some((t, _)) = &mpc {
-            pos.push(series(t, &t.ref_mm[a], "MPC reference", LineStyle::Dashed, 0));
+            pos.push(series(
+                t,
+                &t.ref_mm[a],
+                "MPC reference",
+                LineStyle::Dashed,
+                0,
+            ));
             pos.push(series(t, &t.pos_mm[a], &mpc_label, LineStyle::Solid, 0));
             volt.push(series(t, &t.volts[a], &mpc_label, LineStyle::Solid, 0));
         }
         if let Some((t, _)) = &pid {
-            pos.push(series(t, &t.ref_mm[a], "PID reference", LineStyle::Dashed, 1));
+            pos.push(series(
+                t,
+                &t.ref_mm[a],
+                "PID reference",
+                LineStyle::Dashed,
+                1,
+            ));
             pos.push(series(t, &t.pos_mm[a], "PID", LineStyle::Solid, 1));
             volt.push(series(t, &t.volts[a], "PID", LineStyle::Solid, 1));
         }
@@ -664,12 +680,14 @@ fn figures_6_7(
         "1→2 shift at {} Hz: actuator positions and references (Figure 6 analogue)",
         format_rate(rate)
     );
-    let fig6 = stacked_panels(&title, &positions, 900, 260).map_err(|e| plot_error("fig6-positions.svg", e))?;
+    let fig6 = stacked_panels(&title, &positions, 900, 260)
+        .map_err(|e| plot_error("fig6-positions.svg", e))?;
     let title = format!(
         "1→2 shift at {} Hz: motor voltages (Figure 7 analogue)",
         format_rate(rate)
     );
-    let fig7 = stacked_panels(&title, &voltages, 900, 260).map_err(|e| plot_error("fig7-voltages.svg", e))?;
+    let fig7 = stacked_panels(&title, &voltages, 900, 260)
+        .map_err(|e| plot_error("fig7-voltages.svg", e))?;
     Ok(Some((fig6, fig7)))
 }
 
@@ -771,7 +789,13 @@ pub fn write_report(
                 log: true,
             },
             |c| c.real_time.as_ref().map(|r| r.deadline.miss_rate * 100.0),
-            |v| if v == 0.0 { "0".to_owned() } else { format!("{v:.2}%") },
+            |v| {
+                if v == 0.0 {
+                    "0".to_owned()
+                } else {
+                    format!("{v:.2}%")
+                }
+            },
         );
         svgs.push((
             "miss-map.svg".to_owned(),
@@ -805,7 +829,10 @@ pub fn write_report(
             svgs.push((
                 "latency-compute.svg".to_owned(),
                 percentile_curves(
-                    &format!("Controller compute time at {} Hz (real time)", format_rate(rate)),
+                    &format!(
+                        "Controller compute time at {} Hz (real time)",
+                        format_rate(rate)
+                    ),
                     "compute (µs)",
                     &curves,
                     true,
@@ -963,7 +990,10 @@ fn markdown(
     md.push_str(&env.markdown(&results.config_sha256));
     if !report.frontier.is_empty() {
         md.push_str("\n## Where misses begin\n\n");
-        md.push_str(&frontier_lines(&report.frontier, report.miss_rate_threshold));
+        md.push_str(&frontier_lines(
+            &report.frontier,
+            report.miss_rate_threshold,
+        ));
     }
     md.push_str(&format!(
         "\n## Time per gear-shift phase (Table 3 analogue, {} Hz, lock-step)\n\n",
@@ -1002,7 +1032,10 @@ fn markdown(
     if svgs.iter().any(|(n, _)| n.starts_with("latency-")) {
         md.push_str("\n## Latency distributions\n");
         md.push_str(&figure("latency-compute.svg", "compute percentiles"));
-        md.push_str(&figure("latency-transport.svg", "turnaround and wake-up percentiles"));
+        md.push_str(&figure(
+            "latency-transport.svg",
+            "turnaround and wake-up percentiles",
+        ));
         md.push_str(
             "\nEach real-time cell's HdrHistogram interval logs (ns) are in \
              `cells/<cell>/real-time/plant-*.hlog`, for standard HdrHistogram tools.\n",
@@ -1016,12 +1049,17 @@ fn terminal_summary(results: &SweepResults, report: &SweepReport) -> String {
     let mut out = format!(
         "sweep: {} cells{}; {} × {}, kernel {}{}, HZ {}\n",
         results.cells.len(),
-        if results.interrupted { " (INTERRUPTED)" } else { "" },
+        if results.interrupted {
+            " (INTERRUPTED)"
+        } else {
+            ""
+        },
         env.cpus,
         env.cpu_model,
         env.kernel_release,
         if env.preempt_rt { " PREEMPT_RT" } else { "" },
-        env.hz.map_or_else(|| "unknown".to_owned(), |h| h.to_string()),
+        env.hz
+            .map_or_else(|| "unknown".to_owned(), |h| h.to_string()),
     );
     out.push_str(&format!(
         "{:<12} {:>6} {:>9} {:>22} {:>11} {:>11} {:>9}\n",
@@ -1044,7 +1082,8 @@ fn terminal_summary(results: &SweepResults, report: &SweepReport) -> String {
             "{:<12} {:>6} {:>9} {:>22} {:>11} {:>11} {:>9}\n",
             r.controller,
             format_rate(r.rate_hz),
-            r.shift_s.map_or_else(|| "–".to_owned(), |s| format!("{s:.3}")),
+            r.shift_s
+                .map_or_else(|| "–".to_owned(), |s| format!("{s:.3}")),
             rms,
             miss,
             p999,
@@ -1053,7 +1092,10 @@ fn terminal_summary(results: &SweepResults, report: &SweepReport) -> String {
     }
     if !report.frontier.is_empty() {
         out.push_str("where misses begin:\n");
-        out.push_str(&frontier_lines(&report.frontier, report.miss_rate_threshold));
+        out.push_str(&frontier_lines(
+            &report.frontier,
+            report.miss_rate_threshold,
+        ));
     }
     out
 }

@@ -71,8 +71,8 @@ fn check_svgs(dir: &Path, report: &Value) -> Vec<String> {
         .collect();
     for name in &files {
         let text = std::fs::read_to_string(dir.join(name)).expect("figure");
-        let doc = roxmltree::Document::parse(&text)
-            .unwrap_or_else(|e| panic!("{name} is not XML: {e}"));
+        let doc =
+            roxmltree::Document::parse(&text).unwrap_or_else(|e| panic!("{name} is not XML: {e}"));
         let root = doc.root_element();
         assert_eq!(root.tag_name().name(), "svg", "{name}");
         for attr in ["width", "height"] {
@@ -91,7 +91,10 @@ fn check_svgs(dir: &Path, report: &Value) -> Vec<String> {
 fn check_tables(results: &SweepResults, report: &Value) {
     for cell in &results.cells {
         let Some(ls) = &cell.lock_step else { continue };
-        let shift = ls.shift.as_ref().unwrap_or_else(|| panic!("{}: no 1->2 shift", cell.id));
+        let shift = ls
+            .shift
+            .as_ref()
+            .unwrap_or_else(|| panic!("{}: no 1->2 shift", cell.id));
         assert!(shift.completed, "{}: the shift did not complete", cell.id);
         let sum: f64 = shift.phases.iter().map(|p| p.duration_s).sum();
         assert!(
@@ -103,28 +106,51 @@ fn check_tables(results: &SweepResults, report: &Value) {
         assert_eq!(shift.phases.len(), 5, "{}", cell.id);
     }
     let table4 = report["table4"].as_array().expect("table4");
-    assert_eq!(table4.len(), results.cells.len(), "one Table 4 row per cell");
+    assert_eq!(
+        table4.len(),
+        results.cells.len(),
+        "one Table 4 row per cell"
+    );
     for (row, cell) in table4.iter().zip(&results.cells) {
         assert_eq!(row["id"], cell.id.as_str());
         if let Some(shift) = cell.lock_step.as_ref().and_then(|l| l.shift.as_ref()) {
             assert_eq!(row["shift_s"].as_f64(), Some(shift.total_s), "{}", cell.id);
         }
-        assert_eq!(row["real_time"].is_null(), cell.real_time.is_none(), "{}", cell.id);
+        assert_eq!(
+            row["real_time"].is_null(),
+            cell.real_time.is_none(),
+            "{}",
+            cell.id
+        );
     }
     let table3 = report["table3"].as_array().expect("table3");
     assert_eq!(table3.len(), 6, "five phases and the total");
     let total = &table3[5];
     assert_eq!(total["phase"], "total");
-    let phase_sum: f64 = table3[..5].iter().map(|r| r["pid_s"].as_f64().expect("pid_s")).sum();
+    let phase_sum: f64 = table3[..5]
+        .iter()
+        .map(|r| r["pid_s"].as_f64().expect("pid_s"))
+        .sum();
     let pid_total = total["pid_s"].as_f64().expect("PID total");
-    assert!((phase_sum - pid_total).abs() < 1e-9, "{phase_sum} vs {pid_total}");
-    let bound_sum: f64 = table3[..5].iter().map(|r| r["bound_s"].as_f64().expect("bound")).sum();
+    assert!(
+        (phase_sum - pid_total).abs() < 1e-9,
+        "{phase_sum} vs {pid_total}"
+    );
+    let bound_sum: f64 = table3[..5]
+        .iter()
+        .map(|r| r["bound_s"].as_f64().expect("bound"))
+        .sum();
     let bound_total = total["bound_s"].as_f64().expect("bound total");
-    assert!((bound_sum - bound_total).abs() < 1e-9, "{bound_sum} vs {bound_total}");
+    assert!(
+        (bound_sum - bound_total).abs() < 1e-9,
+        "{bound_sum} vs {bound_total}"
+    );
     for r in &table3[..5] {
         // Nothing beats the time-optimal stroke.
         for key in ["pid_ratio", "mpc_ratio"] {
-            let ratio = r[key].as_f64().unwrap_or_else(|| panic!("{key} of {}", r["phase"]));
+            let ratio = r[key]
+                .as_f64()
+                .unwrap_or_else(|| panic!("{key} of {}", r["phase"]));
             assert!(ratio >= 1.0, "{} {key} {ratio} below the bound", r["phase"]);
         }
     }
@@ -176,7 +202,12 @@ fn a_lock_step_sweep_is_bit_reproducible_and_its_report_consistent() {
         "no miss map without real-time runs"
     );
     let md = std::fs::read_to_string(dir.join("a/report.md")).expect("report.md");
-    for heading in ["## Environment", "Table 3 analogue", "Table 4 analogue", "fig6-positions.svg"] {
+    for heading in [
+        "## Environment",
+        "Table 3 analogue",
+        "Table 4 analogue",
+        "fig6-positions.svg",
+    ] {
         assert!(md.contains(heading), "report.md lacks {heading}");
     }
     assert!(stdout.contains("mpc-n10-1000hz"), "{stdout}");
@@ -227,7 +258,11 @@ fn a_real_time_sweep_has_a_histogram_per_cell_matching_its_ticks() {
             cell.id
         );
         let by_cause: u64 = rt.deadline.causes.iter().map(|(_, n)| n).sum();
-        assert_eq!(by_cause, rt.deadline.misses, "{}: causes add up to the misses", cell.id);
+        assert_eq!(
+            by_cause, rt.deadline.misses,
+            "{}: causes add up to the misses",
+            cell.id
+        );
         for metric in ["wake_lateness", "compute", "turnaround"] {
             let file = rt
                 .hlogs
@@ -236,14 +271,19 @@ fn a_real_time_sweep_has_a_histogram_per_cell_matching_its_ticks() {
             assert!(out.join(file).is_file(), "{}: {file}", cell.id);
         }
         // Controller answers every controller tick: compute samples = commands due.
-        let compute = bench::sweep::metric(&rt.deadline, hil_rt::Metric::Compute)
-            .expect("compute summary");
+        let compute =
+            bench::sweep::metric(&rt.deadline, hil_rt::Metric::Compute).expect("compute summary");
         assert!(compute.count <= rt.deadline.commands_due, "{}", cell.id);
     }
     let report = read_json(&out.join("report.json"));
     check_tables(&results, &report);
     let files = check_svgs(&out, &report);
-    for f in ["miss-map.svg", "compute-map.svg", "latency-compute.svg", "latency-transport.svg"] {
+    for f in [
+        "miss-map.svg",
+        "compute-map.svg",
+        "latency-compute.svg",
+        "latency-transport.svg",
+    ] {
         assert!(files.iter().any(|n| n == f), "{f} missing from {files:?}");
     }
     // Every heat-map cell has a value: one cell rectangle per sweep cell (PID + N=5 at two
@@ -251,14 +291,28 @@ fn a_real_time_sweep_has_a_histogram_per_cell_matching_its_ticks() {
     let map = std::fs::read_to_string(out.join("miss-map.svg")).expect("miss map");
     for cell in &results.cells {
         let rate = cell.real_time.as_ref().expect("rt").deadline.miss_rate * 100.0;
-        let text = if rate == 0.0 { "0".to_owned() } else { format!("{rate:.2}%") };
-        assert!(map.contains(&format!(">{text}<")), "{}: {text} not in the map", cell.id);
+        let text = if rate == 0.0 {
+            "0".to_owned()
+        } else {
+            format!("{rate:.2}%")
+        };
+        assert!(
+            map.contains(&format!(">{text}<")),
+            "{}: {text} not in the map",
+            cell.id
+        );
     }
-    assert_eq!(report["frontier"].as_array().map(Vec::len), Some(2), "one frontier row per rate");
+    assert_eq!(
+        report["frontier"].as_array().map(Vec::len),
+        Some(2),
+        "one frontier row per rate"
+    );
     let env = &report["environment"];
     assert!(env["cpus"].as_u64().is_some_and(|n| n >= 1));
     assert!(
-        env["plant_rt_settings"].as_array().is_some_and(|a| !a.is_empty()),
+        env["plant_rt_settings"]
+            .as_array()
+            .is_some_and(|a| !a.is_empty()),
         "the settings the plant obtained are reported"
     );
 

@@ -105,7 +105,11 @@ struct SweepArgs {
     #[arg(long, value_delimiter = ',', default_value = "5,10,15,20,30,40,50")]
     horizons: Vec<usize>,
     /// Controller rates, Hz (the PID and every N at each).
-    #[arg(long, value_delimiter = ',', default_value = "80,100,200,500,1000,2000")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "80,100,200,500,1000,2000"
+    )]
     rates_hz: Vec<f64>,
     /// Leave the PID out.
     #[arg(long)]
@@ -911,7 +915,8 @@ fn sweep(args: &SweepArgs) -> Result<ExitCode> {
         .with_context(|| format!("creating {}", args.out.display()))?;
     let shutdown = ShutdownFlag::from_signals().context("installing signal handlers")?;
     let mut bar = SweepBar::new(&spec, args.no_progress)?;
-    let results = bench::sweep::run_sweep(&spec, &config, &programs, &args.out, &shutdown, &mut bar);
+    let results =
+        bench::sweep::run_sweep(&spec, &config, &programs, &args.out, &shutdown, &mut bar);
     bar.bar.finish_and_clear();
     let results = results?;
     write_json(&args.out, "sweep.json", &results)?;
@@ -956,7 +961,11 @@ fn sweep_report_again(args: &ReportArgs) -> Result<ExitCode> {
     let results: bench::sweep::SweepResults =
         serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
     if results.format != bench::sweep::SWEEP_FORMAT {
-        bail!("{}: not a sweep file (format {:?})", path.display(), results.format);
+        bail!(
+            "{}: not a sweep file (format {:?})",
+            path.display(),
+            results.format
+        );
     }
     write_sweep_report(&results, &args.dir)?;
     Ok(ExitCode::SUCCESS)
