@@ -24,8 +24,8 @@ use serde::Serialize;
 
 use crate::environment::Environment;
 use crate::plot::{
-    ColourScale, HeatMap, LinePlot, LineStyle, PercentileCurve, Series, heat_map, line_chart,
-    percentile_curves, percentile_points, stacked_panels,
+    ColourScale, HeatMap, LinePlot, LineStyle, PercentileCurve, PercentilePlot, Series, heat_map,
+    line_chart, percentile_curves, percentile_plot, percentile_points, stacked_panels,
 };
 use crate::sweep::{CellResult, SweepResults, format_rate, metric};
 
@@ -139,9 +139,11 @@ pub struct FrontierRow {
     pub rate_hz: f64,
     /// The PID's miss rate at this rate (the machine's floor).
     pub pid_miss_rate: Option<f64>,
-    /// The largest N such that it and every smaller N stayed at or under the threshold.
+    /// The largest N such that it and every smaller N stayed at or under the limit: the
+    /// threshold above the PID's miss rate at this rate (the machine's floor), or the
+    /// threshold alone without a PID cell.
     pub clean_up_to_n: Option<usize>,
-    /// The smallest N above the threshold.
+    /// The smallest N above that limit.
     pub first_missing_n: Option<usize>,
     /// The smallest N whose compute p99.9 exceeded the command window.
     pub first_compute_over_budget_n: Option<usize>,
@@ -350,10 +352,13 @@ pub fn frontier(results: &SweepResults) -> Vec<FrontierRow> {
         }
         mpc.sort_by_key(|c| c.spec.horizon);
         let miss_rate = |c: &CellResult| c.real_time.as_ref().map_or(0.0, |r| r.deadline.miss_rate);
-        let first_missing = mpc.iter().find(|c| miss_rate(c) > threshold);
+        // The machine's own floor at this rate (the PID computes next to nothing) is not
+        // the MPC's doing: a cell misses when it is above that floor by the threshold.
+        let limit = threshold + pid.unwrap_or(0.0);
+        let first_missing = mpc.iter().find(|c| miss_rate(c) > limit);
         let clean_up_to_n = mpc
             .iter()
-            .take_while(|c| miss_rate(c) <= threshold)
+            .take_while(|c| miss_rate(c) <= limit)
             .last()
             .and_then(|c| c.spec.horizon);
         let first_compute = mpc.iter().find(|c| {
@@ -473,7 +478,7 @@ fn frontier_lines(rows: &[FrontierRow], threshold: f64) -> String {
     let mut out = String::new();
     for f in rows {
         let begins = match (f.clean_up_to_n, f.first_missing_n) {
-            (_, None) => "no MPC cell above the threshold".to_owned(),
+            (_, None) => "no MPC cell above the limit".to_owned(),
             (None, Some(n)) => format!("misses from N = {n} (the smallest horizon swept)"),
             (Some(c), Some(n)) => format!("clean up to N = {c}, misses from N = {n}"),
         };
@@ -482,10 +487,10 @@ fn frontier_lines(rows: &[FrontierRow], threshold: f64) -> String {
             |n| format!("compute p99.9 over the window from N = {n}"),
         );
         out.push_str(&format!(
-            "- {} Hz: {begins} (threshold {}); {compute}; PID miss rate {}\n",
+            "- {} Hz: {begins} (limit: the PID's miss rate {} + {}); {compute}\n",
             format_rate(f.rate_hz),
+            f.pid_miss_rate.map_or_else(|| "–".to_owned(), percent),
             percent(threshold),
-            f.pid_miss_rate.map_or_else(|| "–".to_owned(), percent)
         ));
     }
     out
@@ -698,6 +703,20 @@ fn plot_error(name: &str, e: impl std::fmt::Display) -> ReportError {
     }
 }
 
+/// The command window at `rate` as a reference line, µs.
+fn window_line(results: &SweepResults, rate: f64) -> Option<(String, f64)> {
+    let window_ns = results
+        .cells
+        .iter()
+        .filter(|c| c.spec.rate_hz == rate)
+        .find_map(|c| c.real_time.as_ref())?
+        .command_window_ns;
+    Some((
+        format!("command window {:.0} µs", us(window_ns)),
+        us(window_ns),
+    ))
+}
+
 /// Percentile curves of one metric for the cells at one rate.
 fn latency_curves(
     results: &SweepResults,
@@ -828,14 +847,17 @@ pub fn write_report(
         if !curves.is_empty() {
             svgs.push((
                 "latency-compute.svg".to_owned(),
-                percentile_curves(
-                    &format!(
-                        "Controller compute time at {} Hz (real time)",
-                        format_rate(rate)
-                    ),
-                    "compute (µs)",
-                    &curves,
-                    true,
+                percentile_plot(
+                    &PercentilePlot {
+                        title: format!(
+                            "Controller compute time at {} Hz (real time)",
+                            format_rate(rate)
+                        ),
+                        y_label: "compute (µs)".to_owned(),
+                        curves,
+                        log_y: true,
+                        reference_lines: window_line(results, rate).into_iter().collect(),
+                    },
                     900,
                     520,
                 )

@@ -289,6 +289,12 @@ fn a_real_time_sweep_has_a_histogram_per_cell_matching_its_ticks() {
     // Every heat-map cell has a value: one cell rectangle per sweep cell (PID + N=5 at two
     // rates) carrying its text.
     let map = std::fs::read_to_string(out.join("miss-map.svg")).expect("miss map");
+    let doc = roxmltree::Document::parse(&map).expect("miss map XML");
+    let texts: Vec<String> = doc
+        .descendants()
+        .filter(|n| n.has_tag_name("text"))
+        .map(|n| n.text().unwrap_or("").trim().to_owned())
+        .collect();
     for cell in &results.cells {
         let rate = cell.real_time.as_ref().expect("rt").deadline.miss_rate * 100.0;
         let text = if rate == 0.0 {
@@ -297,8 +303,8 @@ fn a_real_time_sweep_has_a_histogram_per_cell_matching_its_ticks() {
             format!("{rate:.2}%")
         };
         assert!(
-            map.contains(&format!(">{text}<")),
-            "{}: {text} not in the map",
+            texts.contains(&text),
+            "{}: {text} not in the map {texts:?}",
             cell.id
         );
     }

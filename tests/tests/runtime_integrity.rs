@@ -701,6 +701,8 @@ fn a_stalled_plant_is_plant_overruns_and_nobody_died() {
     // cause plant_overrun, and the miss rate's denominator counts them.
     assert!(d.plant_overruns >= 2000, "{} overruns", d.plant_overruns);
     assert_eq!(plant.overruns.skipped_deadlines, d.plant_overruns);
+    // Divisor 1: a skipped tick is a skipped controller deadline.
+    assert_eq!(plant.overruns.skipped_ticks, d.plant_overruns);
     let overrun_cause = d
         .causes
         .iter()

@@ -92,14 +92,31 @@ pub enum PlantEnd {
 /// Plant overruns: deadlines the plant skipped itself, and what they did to time.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct OverrunReport {
-    /// Deadlines skipped because the plant came back a period or more late.
+    /// Plant ticks skipped because the plant came back a period or more late.
+    pub skipped_ticks: u64,
+    /// Controller deadlines those skipped ticks cost: with a controller divisor d, every d
+    /// skipped plant ticks are one (the same as `skipped_ticks` at d = 1). These are the
+    /// `plant_overrun` misses of the deadline section.
     pub skipped_deadlines: u64,
-    /// Wake-ups that skipped at least one deadline.
+    /// Wake-ups that skipped at least one tick.
     pub overrun_events: u64,
-    /// How far simulated time fell behind the wall-clock schedule, s (skipped × period).
+    /// How far simulated time fell behind the wall-clock schedule, s (skipped ticks ×
+    /// period).
     pub sim_time_lag_s: f64,
     /// Wall time of the tick loop minus simulated time, s (start-up excluded).
     pub wall_minus_sim_s: f64,
+}
+
+/// How many controller deadlines `skipped` plant ticks cost when the controller runs every
+/// `divisor`-th tick: the wall time lost counted in controller periods, the fraction carried
+/// in `remainder` to the next overrun, so that over a run the overruns weigh in the miss
+/// rate as the share of controller deadlines whose time was lost (at divisor 1, one per
+/// tick).
+pub fn controller_deadlines_skipped(remainder: &mut u64, skipped: u64, divisor: u32) -> u64 {
+    let divisor = u64::from(divisor.max(1));
+    let total = remainder.saturating_add(skipped);
+    *remainder = total % divisor;
+    total / divisor
 }
 
 /// The plant process's report (`plant-report.json`).
@@ -201,6 +218,9 @@ pub struct PlantNode<C: WaitClock + Clone = MonotonicClock> {
     pending: [Option<PendingMiss>; PENDING_MISSES],
     pending_next: usize,
     overruns: OverrunReport,
+    /// Skipped plant ticks not yet worth a whole controller deadline (see
+    /// [`controller_deadlines_skipped`]).
+    skipped_tick_remainder: u64,
     state_resends: u64,
     controller_pid: u32,
     rt_guard: Option<RtGuard>,
@@ -299,6 +319,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
             pending: [None; PENDING_MISSES],
             pending_next: 0,
             overruns: OverrunReport::default(),
+            skipped_tick_remainder: 0,
             state_resends: 0,
             controller_pid: 0,
             rt_guard: None,
@@ -605,12 +626,18 @@ impl<C: WaitClock + Clone> PlantNode<C> {
         if wake.skipped > 0 {
             // The plant itself came back a period or more late: overruns, its own cause.
             self.overruns.overrun_events += 1;
+            self.overruns.skipped_ticks += wake.skipped;
             let behind = wake
                 .skipped
                 .saturating_mul(period_ns)
                 .saturating_add(lateness);
+            let lost = controller_deadlines_skipped(
+                &mut self.skipped_tick_remainder,
+                wake.skipped,
+                self.config.run.controller_divisor,
+            );
             self.stats
-                .plant_overrun(self.looped.tick(), time_s, wake.skipped, behind);
+                .plant_overrun(self.looped.tick(), time_s, lost, behind);
             if self.safety.plant_overrun(wake.skipped) == Verdict::Stop {
                 self.ended = PlantEnd::StoppedOnMiss;
                 return Ok((TickOutcome::StoppedOnMiss, 0));
@@ -773,7 +800,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
         let period_s = self.config.period_ns() as f64 * 1e-9;
         let sim_time_s = self.looped.plant().time_s();
         self.overruns.skipped_deadlines = self.stats.plant_overruns();
-        self.overruns.sim_time_lag_s = self.overruns.skipped_deadlines as f64 * period_s;
+        self.overruns.sim_time_lag_s = self.overruns.skipped_ticks as f64 * period_s;
         if self.config.run.mode == RunMode::RealTime {
             self.overruns.wall_minus_sim_s = wall_time_s - sim_time_s;
         }
@@ -803,5 +830,32 @@ impl<C: WaitClock + Clone> PlantNode<C> {
             shift_quality: self.looped.quality_report(),
             hlog_files,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::controller_deadlines_skipped;
+
+    #[test]
+    fn skipped_ticks_cost_one_deadline_per_controller_period() {
+        let mut rest = 0;
+        // Divisor 1: one deadline per skipped tick.
+        assert_eq!(controller_deadlines_skipped(&mut rest, 7, 1), 7);
+        assert_eq!(rest, 0);
+        // Divisor 10: 25 skipped ticks are 2 deadlines and 5 ticks carried; 5 more make a
+        // third.
+        assert_eq!(controller_deadlines_skipped(&mut rest, 25, 10), 2);
+        assert_eq!(rest, 5);
+        assert_eq!(controller_deadlines_skipped(&mut rest, 5, 10), 1);
+        assert_eq!(rest, 0);
+        // Over many small overruns the total is the skipped time in controller periods.
+        let total: u64 = (0..1000)
+            .map(|_| controller_deadlines_skipped(&mut rest, 3, 10))
+            .sum();
+        assert_eq!(total, 300);
+        // A divisor of 0 (invalid, refused by the configuration) is treated as 1.
+        let mut rest = 0;
+        assert_eq!(controller_deadlines_skipped(&mut rest, 4, 0), 4);
     }
 }
