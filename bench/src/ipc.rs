@@ -29,8 +29,6 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use hdrhistogram::Histogram;
-use hdrhistogram::serialization::V2Serializer;
-use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
 use hil_rt::ipc::{CtrlPorts, IpcError, PlantPorts};
 use hil_rt::monotonic_now_ns;
 use ipc_types::{ActuatorCommand, PlantState, ServiceNames};
@@ -130,9 +128,12 @@ pub enum IpcBenchError {
         /// Its exit status or what happened.
         detail: String,
     },
-    /// A histogram or `.hlog` operation failed.
+    /// A histogram could not be made.
     #[error("histogram: {0}")]
     Histogram(String),
+    /// A `.hlog` file could not be written.
+    #[error(transparent)]
+    Hlog(#[from] crate::hlog::HlogError),
 }
 
 fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> IpcBenchError {
@@ -280,35 +281,17 @@ impl IpcBenchReport {
         let mut written = Vec::with_capacity(self.runs.len());
         for r in &self.runs {
             let path = dir.join(format!("ipc-{}.hlog", r.transport.name()));
-            let mut bytes = Vec::new();
-            {
-                let hist_err =
-                    |e: String| IpcBenchError::Histogram(format!("{}: {e}", r.transport.name()));
-                let mut serializer = V2Serializer::new();
-                let now = std::time::SystemTime::now();
-                let mut writer = IntervalLogWriterBuilder::new()
-                    .add_comment(&format!(
-                        "amt-hil rt-bench ipc {} round trip (ns), {} samples in one interval",
-                        r.transport.name(),
-                        r.round_trip.len()
-                    ))
-                    .with_start_time(now)
-                    .with_base_time(now)
-                    .with_max_value_divisor(1000.0)
-                    .begin_log_with(&mut bytes, &mut serializer)
-                    .map_err(|e| hist_err(e.to_string()))?;
-                let tag =
-                    Tag::new(r.transport.name()).ok_or_else(|| hist_err("bad tag".to_owned()))?;
-                writer
-                    .write_histogram(
-                        &r.round_trip,
-                        Duration::ZERO,
-                        Duration::from_secs_f64(r.elapsed_s.max(0.0)),
-                        Some(tag),
-                    )
-                    .map_err(|e| hist_err(format!("{e:?}")))?;
-            }
-            std::fs::write(&path, &bytes).map_err(io(format!("writing {}", path.display())))?;
+            crate::hlog::write_interval_log(
+                &path,
+                &r.round_trip,
+                &format!(
+                    "amt-hil rt-bench ipc {} round trip (ns), {} samples in one interval",
+                    r.transport.name(),
+                    r.round_trip.len()
+                ),
+                r.transport.name(),
+                Duration::from_secs_f64(r.elapsed_s.max(0.0)),
+            )?;
             written.push(path);
         }
         Ok(written)

@@ -23,6 +23,7 @@
 //! same problems (`mpc-bench --export-qps <dir>`).
 
 pub mod export;
+pub mod hlog;
 pub mod ipc;
 
 use amt_core::controller::ActuatorCalibration;
