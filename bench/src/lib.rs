@@ -25,6 +25,7 @@
 pub mod export;
 pub mod hlog;
 pub mod ipc;
+pub mod tick;
 
 use amt_core::controller::ActuatorCalibration;
 use amt_hil::runner::{RunError, RunSettings, run_with_controller};

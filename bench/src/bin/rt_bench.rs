@@ -87,6 +87,9 @@ enum Command {
     /// Round trip of a plant-shaped message between two processes: iceoryx2 busy-poll and
     /// event waits vs Unix-domain datagram and UDP-loopback sockets.
     Ipc(IpcArgs),
+    /// Periodic wake-up lateness at a chosen rate, per real-time option (SCHED_FIFO,
+    /// pinning, mlockall, PM QoS, timer slack, final spin), in the manner of cyclictest.
+    Tick(TickArgs),
     /// The echo side of `ipc` (started by it).
     #[command(name = "ipc-echo", hide = true)]
     IpcEcho(IpcEchoArgs),
@@ -110,6 +113,48 @@ struct IpcArgs {
     /// Write one HdrHistogram interval log per transport (`ipc-<transport>.hlog`) here.
     #[arg(long)]
     hlog_dir: Option<PathBuf>,
+}
+
+/// `tick` flags.
+#[derive(clap::Args, Debug)]
+struct TickArgs {
+    /// Tick rate, Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    rate_hz: f64,
+    /// Length of each configuration's loop, s.
+    #[arg(long, default_value_t = 10.0)]
+    duration_s: f64,
+    /// Configurations, run one after the other: `baseline`, `all`, or a `+`-joined set of
+    /// timer-slack, pin, mlockall, pm-qos, fifo, spin, nanosleep (e.g. `fifo+pin`).
+    #[arg(long, value_delimiter = ',', default_value = bench::tick::DEFAULT_CONFIGS)]
+    options: Vec<String>,
+    /// Upper end of the 1 us histogram, us; later wakes count as overflows.
+    #[arg(long, default_value_t = 1000)]
+    histogram_us: usize,
+    /// Lateness budget, us [default: 20 % of the period, the plant's late-wake-up budget].
+    #[arg(long)]
+    budget_us: Option<f64>,
+    /// CPU of the `pin` option [default: the last CPU].
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// SCHED_FIFO priority of the `fifo` option (1..=99).
+    #[arg(long, default_value_t = 80)]
+    fifo_priority: i32,
+    /// Spin margin of the `spin` option: sleep to deadline - this, busy-wait the rest, us.
+    #[arg(long, default_value_t = 100.0)]
+    spin_us: f64,
+    /// Write every figure (and the 1 us histograms) as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Write one HdrHistogram interval log per configuration (`tick-<name>.hlog`) here.
+    #[arg(long)]
+    hlog_dir: Option<PathBuf>,
+    /// Write the 1 us histograms as text, in the layout of cyclictest's `-h` output.
+    #[arg(long)]
+    histogram_file: Option<PathBuf>,
+    /// Afterwards, also time the project's timed waits (`wait-accuracy --min-timer-slack`).
+    #[arg(long)]
+    waits: bool,
 }
 
 /// `ipc-echo` flags (hidden; set by `ipc`).
@@ -181,6 +226,7 @@ fn main() -> ExitCode {
         Command::WaitAccuracy(a) => wait_accuracy(a),
         Command::Lockstep(a) => lockstep(a),
         Command::Ipc(a) => ipc(a),
+        Command::Tick(a) => tick(a),
         Command::IpcEcho(a) => ipc_echo(a),
     };
     match result {
@@ -432,6 +478,70 @@ fn kernel_hz() -> Option<u64> {
     text.lines()
         .find_map(|l| l.strip_prefix("CONFIG_HZ="))
         .and_then(|v| v.trim().parse().ok())
+}
+
+// --- tick -------------------------------------------------------------------------------
+
+fn tick(args: &TickArgs) -> Result<ExitCode> {
+    let us_to_ns = |us: f64, flag: &str| -> Result<u64> {
+        if !(us.is_finite() && us >= 0.0) {
+            bail!("{flag} {us} must be a finite value >= 0");
+        }
+        Ok((us * 1e3).round() as u64)
+    };
+    let settings = bench::tick::TickSettings {
+        rate_hz: args.rate_hz,
+        duration_s: args.duration_s,
+        configs: bench::tick::parse_configs(&args.options)?,
+        histogram_us: args.histogram_us,
+        budget_ns: args
+            .budget_us
+            .map(|b| us_to_ns(b, "--budget-us"))
+            .transpose()?,
+        cpu: args.cpu,
+        fifo_priority: args.fifo_priority,
+        spin_ns: us_to_ns(args.spin_us, "--spin-us")?,
+    };
+    settings.validate()?;
+    let report = bench::tick::run(&settings, |config| {
+        eprintln!("tick: {} ({} s)", config.name, settings.duration_s);
+    })?;
+    let summary = report.summary();
+    print!("{}", summary.header());
+    print!("{}", summary.table());
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(&summary).context("encoding the JSON")?;
+        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+        println!("json: {}", path.display());
+    }
+    if let Some(path) = &args.histogram_file {
+        std::fs::write(path, summary.histogram_text())
+            .with_context(|| format!("writing {}", path.display()))?;
+        println!("histogram: {}", path.display());
+    }
+    if let Some(dir) = &args.hlog_dir {
+        for p in report.write_hlogs(dir)? {
+            println!("hlog: {}", p.display());
+        }
+    }
+    if args.waits {
+        // The same code path as `rt-bench wait-accuracy --min-timer-slack` with its
+        // defaults (the plant always sets the minimum timer slack in real time).
+        let Args {
+            command: Command::WaitAccuracy(wait),
+        } = Args::try_parse_from(["rt-bench", "wait-accuracy", "--min-timer-slack"])?
+        else {
+            bail!("internal: wait-accuracy arguments did not parse as wait-accuracy");
+        };
+        println!();
+        println!("the project's timed waits (rt-bench wait-accuracy --min-timer-slack):");
+        return wait_accuracy(&wait);
+    }
+    println!(
+        "the project's timed waits (the plant's answer wait to its window end): \
+         rt-bench wait-accuracy, or add --waits"
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 // --- ipc --------------------------------------------------------------------------------
