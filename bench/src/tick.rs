@@ -5,24 +5,33 @@
 //! configurations are compared on the same machine state. Each loop has absolute deadlines
 //! `start + k * period` on `CLOCK_MONOTONIC` and records, per tick, the **lateness** = wake
 //! time − deadline. By default the loop is the plant's own wait, [`hil_rt::Ticker`]
-//! (`clock_nanosleep(TIMER_ABSTIME)` to the deadline, optionally to `deadline − spin` and a
-//! busy-wait from there), so the figures describe what `plant-rt` does; the `nanosleep`
-//! option replaces it with a plain `clock_nanosleep` loop written out here (the cyclictest
-//! floor, which never skips a deadline).
+//! (`clock_nanosleep(TIMER_ABSTIME)` to the deadline, or to `deadline − spin` and a
+//! busy-wait from there), so the figures describe what `plant-rt` does. The `nanosleep`
+//! option replaces it with a plain `clock_nanosleep` loop written out here, the floor: no
+//! clock reading before the sleep and no skipping, one wake per deadline (after a stall the
+//! passed deadlines come back to back, each counted late, which weighs a stall more heavily
+//! in the percentiles than the ticker's skip does).
 //!
 //! A configuration is a `+`-joined set of [`TickOption`]s (`fifo+pin`), or `baseline`
-//! (nothing: `SCHED_OTHER`, the default 50 µs timer slack) or `all` (every real-time option
-//! and the final spin). The real-time options go through [`hil_rt::rt::apply`] on a fresh
-//! thread per configuration, so nothing leaks from one configuration into the next (FIFO,
-//! pinning and timer slack are per thread; the `cpu_dma_latency` request ends with its
-//! guard; `mlockall` is process-wide and is undone with `munlockall` afterwards). Each
-//! setting reports whether it really took effect.
+//! (nothing: `SCHED_OTHER`, the default 50 µs timer slack); `all` stands for every
+//! real-time option and the final spin (`nanosleep+all`: the same on the plain loop). The
+//! real-time options go through [`hil_rt::rt::apply`] on a fresh thread per configuration,
+//! so nothing leaks from one configuration into the next (FIFO, pinning and timer slack are
+//! per thread; the `cpu_dma_latency` request ends with its guard; `mlockall` is
+//! process-wide and is undone with `munlockall` afterwards). Each setting reports whether
+//! it really took effect.
+//!
+//! `SCHED_FIFO` and the final spin: RT throttling (`sched_rt_runtime_us`, 95 % by default)
+//! freezes a FIFO thread that spins 100 % of the time for ~50 ms per second. The `spin`
+//! option only spins the final margin of each period (10 % at 1 kHz with 100 µs), so it is
+//! never throttled; the header prints the machine's throttling setting.
 //!
 //! Per configuration: cyclictest's summary line (`T: … Min Act Avg Max`, integer µs),
 //! HDR percentiles (p50, p90, p99, p99.9, max; never a mean alone), misses, a histogram in
 //! 1 µs buckets with an overflow count (cyclictest's `-h`), the first overflowing tick
 //! numbers, the p99 and max over the reference configuration's (`baseline` if present,
-//! else the first), and the thread's CPU time (the cost of spinning).
+//! else the first), the thread's CPU time (the cost of spinning) and the hypervisor's steal
+//! time meanwhile (on a VM, stalls no option can prevent).
 //!
 //! **Misses.** A wake whose lateness is at least one period came after the next tick's
 //! deadline: the tick overran (`late_over_period`). When the ticker finds itself more than a
@@ -65,8 +74,8 @@ pub enum TickError {
     Settings(String),
     /// A configuration name is not understood.
     #[error(
-        "configuration {spec:?}: {reason} (options: baseline, all, or a +-joined set of \
-         timer-slack, pin, mlockall, pm-qos, fifo, spin, nanosleep)"
+        "configuration {spec:?}: {reason} (baseline, or a +-joined set of timer-slack, pin, \
+         mlockall, pm-qos, fifo, spin, nanosleep, all)"
     )]
     Config {
         /// The configuration as written.
@@ -169,40 +178,46 @@ pub struct TickConfig {
 }
 
 impl TickConfig {
-    /// Parses `baseline`, `all` or `opt+opt+…` (`all` and `baseline` only alone).
+    /// Parses `baseline` (alone) or `opt+opt+…`, where `all` stands for every option but
+    /// `nanosleep` (so `nanosleep+all` is everything on the plain loop).
     pub fn parse(spec: &str) -> Result<Self, TickError> {
         let err = |reason: String| TickError::Config {
             spec: spec.to_owned(),
             reason,
         };
         let name = spec.trim();
-        let options = match name {
-            "" => return Err(err("empty".to_owned())),
-            BASELINE => Vec::new(),
-            // Every real-time option and the final spin, on the plant's ticker.
-            "all" => TICK_OPTIONS
-                .into_iter()
-                .filter(|o| *o != TickOption::Nanosleep)
-                .collect(),
-            _ => {
-                let mut options = Vec::new();
-                for part in name.split('+') {
-                    let option = match part {
-                        "all" | BASELINE => {
-                            return Err(err(format!("{part} cannot be combined")));
-                        }
-                        _ => TickOption::from_name(part)
-                            .ok_or_else(|| err(format!("unknown option {part:?}")))?,
-                    };
-                    if options.contains(&option) {
-                        return Err(err(format!("{part} twice")));
-                    }
-                    options.push(option);
+        if name.is_empty() {
+            return Err(err("empty".to_owned()));
+        }
+        if name == BASELINE {
+            return Ok(Self {
+                name: name.to_owned(),
+                options: Vec::new(),
+            });
+        }
+        let mut options = Vec::new();
+        for part in name.split('+') {
+            let adds: Vec<TickOption> = match part {
+                BASELINE => return Err(err(format!("{BASELINE} cannot be combined"))),
+                // Every real-time option and the final spin (the loop stays the ticker
+                // unless `nanosleep` is named too).
+                "all" => TICK_OPTIONS
+                    .into_iter()
+                    .filter(|o| *o != TickOption::Nanosleep)
+                    .collect(),
+                _ => vec![
+                    TickOption::from_name(part)
+                        .ok_or_else(|| err(format!("unknown option {part:?}")))?,
+                ],
+            };
+            for option in adds {
+                if options.contains(&option) {
+                    return Err(err(format!("{} twice", option.name())));
                 }
-                options.sort_by_key(|o| TICK_OPTIONS.iter().position(|x| x == o));
-                options
+                options.push(option);
             }
-        };
+        }
+        options.sort_by_key(|o| TICK_OPTIONS.iter().position(|x| x == o));
         Ok(Self {
             name: name.to_owned(),
             options,
@@ -530,6 +545,9 @@ pub struct ThreadFacts {
     pub elapsed_s: f64,
     /// CPU time of the thread in the loop, s.
     pub cpu_s: f64,
+    /// Steal time of all CPUs while the loop ran, ms (`/proc/stat`, 10 ms resolution): the
+    /// hypervisor ran something else, which no option here can prevent.
+    pub steal_ms: Option<f64>,
 }
 
 /// One configuration's loop.
@@ -568,6 +586,8 @@ pub struct TickReport {
     pub sched_rt_runtime_us: Option<i64>,
     /// `/proc/sys/kernel/sched_rt_period_us`.
     pub sched_rt_period_us: Option<i64>,
+    /// `/proc/loadavg`'s 1, 5 and 15 minute load averages when the run started.
+    pub loadavg: Option<String>,
     /// Per configuration, in run order.
     pub runs: Vec<ConfigRun>,
 }
@@ -588,6 +608,9 @@ pub fn run(
             .max()
             .unwrap_or(0),
     };
+    let loadavg = std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "));
     let mut runs = Vec::with_capacity(settings.configs.len());
     for config in &settings.configs {
         on_start(config);
@@ -610,6 +633,7 @@ pub fn run(
         fifo_priority: settings.fifo_priority,
         sched_rt_runtime_us: proc_i64("/proc/sys/kernel/sched_rt_runtime_us"),
         sched_rt_period_us: proc_i64("/proc/sys/kernel/sched_rt_period_us"),
+        loadavg,
         runs,
     })
 }
@@ -634,6 +658,7 @@ pub fn run_config(
         config: config.name.clone(),
         detail,
     };
+    let steal_before = steal_ms_now();
     let handle = std::thread::Builder::new()
         .name(format!("tick-{}", config.name))
         .spawn(move || {
@@ -676,6 +701,7 @@ pub fn run_config(
                 settings,
                 elapsed_s: elapsed_ns as f64 / 1e9,
                 cpu_s: cpu_ns as f64 / 1e9,
+                steal_ms: None,
             };
             (rec, facts)
         })
@@ -686,7 +712,10 @@ pub fn run_config(
         // SAFETY: plain system call without arguments.
         unsafe { libc::munlockall() };
     }
-    let (recorder, facts) = joined?;
+    let (recorder, mut facts) = joined?;
+    facts.steal_ms = steal_before
+        .zip(steal_ms_now())
+        .map(|(before, after)| (after - before).max(0.0));
     Ok(ConfigRun {
         config: config.clone(),
         recorder,
@@ -735,6 +764,22 @@ fn timer_slack_ns() -> Option<u64> {
     // SAFETY: PR_GET_TIMERSLACK takes no pointers; the other arguments are ignored.
     let rc = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
     u64::try_from(rc).ok()
+}
+
+/// Steal time of all CPUs, ms, from the text of `/proc/stat` (the eighth value of the
+/// `cpu` line, in `clk_tck` ticks per second).
+pub fn parse_steal_ms(stat: &str, clk_tck: u64) -> Option<f64> {
+    let line = stat
+        .lines()
+        .find(|l| l.split_whitespace().next() == Some("cpu"))?;
+    let steal: u64 = line.split_whitespace().nth(8)?.parse().ok()?;
+    (clk_tck > 0).then(|| steal as f64 * 1e3 / clk_tck as f64)
+}
+
+fn steal_ms_now() -> Option<f64> {
+    // SAFETY: sysconf with a constant name.
+    let clk_tck = u64::try_from(unsafe { libc::sysconf(libc::_SC_CLK_TCK) }).ok()?;
+    parse_steal_ms(&std::fs::read_to_string("/proc/stat").ok()?, clk_tck)
 }
 
 /// CPU time of the calling thread, ns.
@@ -830,6 +875,8 @@ pub struct ConfigSummary {
     pub elapsed_s: f64,
     /// CPU time of the loop's thread, s.
     pub cpu_s: f64,
+    /// Hypervisor steal time of all CPUs during the loop, ms (10 ms resolution).
+    pub steal_ms: Option<f64>,
 }
 
 /// The machine-readable result (`--json`).
@@ -857,6 +904,8 @@ pub struct TickSummary {
     pub sched_rt_runtime_us: Option<i64>,
     /// `sched_rt_period_us`.
     pub sched_rt_period_us: Option<i64>,
+    /// Load averages (1, 5, 15 min) when the run started.
+    pub loadavg: Option<String>,
     /// The configuration the ratios divide by.
     pub reference: String,
     /// Per configuration, in run order.
@@ -919,6 +968,7 @@ impl ConfigRun {
             },
             elapsed_s: self.facts.elapsed_s,
             cpu_s: self.facts.cpu_s,
+            steal_ms: self.facts.steal_ms,
         }
     }
 }
@@ -950,6 +1000,7 @@ impl TickReport {
             fifo_priority: self.fifo_priority,
             sched_rt_runtime_us: self.sched_rt_runtime_us,
             sched_rt_period_us: self.sched_rt_period_us,
+            loadavg: self.loadavg.clone(),
             reference: reference.map_or_else(String::new, |r| r.config.name.clone()),
             configs: self
                 .runs
@@ -1086,11 +1137,13 @@ impl TickSummary {
         };
         let _ = writeln!(
             out,
-            "pin: cpu {}; fifo: priority {}; spin: margin {:.1} us; RT throttling {}",
+            "pin: cpu {}; fifo: priority {}; spin: margin {:.1} us; RT throttling {}; load \
+             average at the start {}",
             self.cpu,
             self.fifo_priority,
             us(self.spin_ns),
-            throttling
+            throttling,
+            self.loadavg.as_deref().unwrap_or("?")
         );
         for c in &self.configs {
             let _ = writeln!(out, "{}", c.settings_line());
@@ -1112,7 +1165,7 @@ impl TickSummary {
         let _ = writeln!(
             out,
             "{:<width$} | {:>8} {:>5} | {:>7} {:>7} {:>7} {:>7} {:>7} {:>8} | {:>6} {:>7} {:>8} | \
-             {:>8} {:>8} | {:>5} | applied",
+             {:>8} {:>8} | {:>5} {:>5} | applied",
             "lateness [us]",
             "count",
             "skip",
@@ -1128,6 +1181,7 @@ impl TickSummary {
             "p99/ref",
             "max/ref",
             "cpu %",
+            "steal",
         );
         for c in &self.configs {
             let cpu_pct = if c.elapsed_s > 0.0 {
@@ -1138,7 +1192,7 @@ impl TickSummary {
             let _ = writeln!(
                 out,
                 "{:<width$} | {:>8} {:>5} | {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>8.1} | \
-                 {:>6} {:>7} {:>8} | {:>7.2}x {:>7.2}x | {:>5.1} | {}",
+                 {:>6} {:>7} {:>8} | {:>7.2}x {:>7.2}x | {:>5.1} {:>5} | {}",
                 c.name,
                 c.count,
                 c.skipped,
@@ -1154,6 +1208,8 @@ impl TickSummary {
                 c.p99_ratio,
                 c.max_ratio,
                 cpu_pct,
+                c.steal_ms
+                    .map_or_else(|| "?".to_owned(), |v| format!("{v:.0}")),
                 if c.all_applied { "yes" } else { "NO" },
             );
         }
@@ -1161,7 +1217,8 @@ impl TickSummary {
             out,
             "misses = wakes >= {:.0} us late + skipped deadlines; >budget = wakes >= {:.1} us \
              late; overflow = wakes >= {} us (past the histogram); ref = {}; cpu % = the \
-             loop thread's CPU time over its wall time",
+             loop thread's CPU time over its wall time; steal = ms the hypervisor took from \
+             this VM's CPUs meanwhile",
             us(self.period_ns),
             us(self.budget_ns),
             self.histogram_us,
@@ -1272,6 +1329,9 @@ mod tests {
             TickConfig::parse("nanosleep+spin").unwrap().loop_kind(),
             LoopKind::Nanosleep
         );
+        let floor = TickConfig::parse("nanosleep+all").unwrap();
+        assert_eq!(floor.options.len(), 7);
+        assert_eq!(floor.loop_kind(), LoopKind::Nanosleep);
 
         for bad in [
             "",
@@ -1380,6 +1440,7 @@ mod tests {
             }],
             elapsed_s: 1.0,
             cpu_s: 0.1,
+            steal_ms: Some(20.0),
         }
     }
 
@@ -1396,6 +1457,7 @@ mod tests {
             fifo_priority: 80,
             sched_rt_runtime_us: Some(950_000),
             sched_rt_period_us: Some(1_000_000),
+            loadavg: Some("0.50 0.40 0.30".to_owned()),
             runs,
         }
     }
@@ -1488,6 +1550,16 @@ mod tests {
             settle_rt_timer_slack(&mut s, slack, prio);
             assert!(!s[0].applied, "{slack:?} {prio}");
         }
+    }
+
+    #[test]
+    fn steal_time_is_read_from_the_cpu_line_of_proc_stat() {
+        let stat = "cpu  447049 0 33623 34486 418 0 175 2235 0 0\n\
+                    cpu0 221874 0 16528 19272 178 0 24 1114 0 0\n";
+        assert_eq!(parse_steal_ms(stat, 100), Some(22_350.0));
+        assert_eq!(parse_steal_ms("cpu0 1 2 3 4 5 6 7 8\n", 100), None);
+        assert_eq!(parse_steal_ms("cpu  1 2 3\n", 100), None);
+        assert_eq!(parse_steal_ms(stat, 0), None);
     }
 
     #[test]

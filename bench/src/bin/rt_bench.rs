@@ -124,8 +124,9 @@ struct TickArgs {
     /// Length of each configuration's loop, s.
     #[arg(long, default_value_t = 10.0)]
     duration_s: f64,
-    /// Configurations, run one after the other: `baseline`, `all`, or a `+`-joined set of
-    /// timer-slack, pin, mlockall, pm-qos, fifo, spin, nanosleep (e.g. `fifo+pin`).
+    /// Configurations, run one after the other: `baseline` or a `+`-joined set of
+    /// timer-slack, pin, mlockall, pm-qos, fifo, spin, nanosleep, all (`all` = every option
+    /// but nanosleep), e.g. `fifo+pin` or `nanosleep+all`.
     #[arg(long, value_delimiter = ',', default_value = bench::tick::DEFAULT_CONFIGS)]
     options: Vec<String>,
     /// Upper end of the 1 us histogram, us; later wakes count as overflows.
