@@ -16,7 +16,9 @@
 //! precise wait against iceoryx2's `Listener::timed_wait` and `clock_nanosleep`), and the
 //! two-process lock-step against the in-process runner on one scenario, hashes compared,
 //! and ([`ipc`]) the round trip of a plant-shaped message between two processes over
-//! iceoryx2 (busy-poll and event waits) against Unix-domain and UDP-loopback sockets.
+//! iceoryx2 (busy-poll and event waits) against Unix-domain and UDP-loopback sockets, and
+//! ([`tick`]) the periodic wake-up lateness of the plant's ticker per real-time option, in
+//! the manner of cyclictest. [`hlog`] writes their `.hlog` files.
 //!
 //! [`export`] writes the benchmark's QPs (both workloads) to a documented JSON format with
 //! the project's solutions beside them, so an external solver can be timed on exactly the

@@ -1,6 +1,6 @@
-//! `rt-bench`: timing of the two-process runtime's transport, printed as figures.
+//! `rt-bench`: timing of the two-process runtime's waits and transport, printed as figures.
 //!
-//! Two measurements, each side by side with its baseline in one run (nothing here asserts a
+//! Four measurements, each side by side with its baseline in one run (nothing here asserts a
 //! time; the figures are for reading):
 //!
 //! - `wait-accuracy`: how close a timed wait returns to its deadline when nothing notifies.
@@ -31,6 +31,18 @@
 //!   one's p50 and p99 over the iceoryx2 busy-poll figures; `--json` writes the same
 //!   numbers, `--hlog-dir` one `.hlog` per transport.
 //!
+//! - `tick`: periodic wake-up lateness at a chosen rate (default 1 kHz, 10 s each), in the
+//!   manner of cyclictest, on the plant's own wait (`hil_rt::Ticker`), once per
+//!   configuration of real-time options, one after the other (`bench::tick`): `baseline`,
+//!   `timer-slack`, `pin`, `mlockall`, `pm-qos`, `fifo`, `spin` (the final spin), `all`, and
+//!   `+`-joined sets; `nanosleep` swaps the ticker for a plain `clock_nanosleep` loop (the
+//!   floor). Each setting says whether it was applied. It prints cyclictest's summary line
+//!   per configuration, then p50 … max, misses (wakes a period late, skipped deadlines),
+//!   wakes over `--budget-us`, histogram overflows, p99 and max over the baseline's, CPU and
+//!   steal time; `--json` adds the 1 µs histograms, `--histogram-file` writes them in
+//!   cyclictest's `-h` layout, `--hlog-dir` one `.hlog` per configuration. `--waits` runs
+//!   `wait-accuracy` afterwards (the accuracy of the project's timed waits).
+//!
 //! ```sh
 //! cargo build --release --workspace          # also builds plant-rt and ctrl-rt
 //! target/release/rt-bench wait-accuracy      # add --min-timer-slack to remove the 50 us slack
@@ -40,6 +52,10 @@
 //! target/release/rt-bench lockstep --duration-s 300
 //! target/release/rt-bench ipc                # 100 000 round trips per transport
 //! target/release/rt-bench ipc --samples 20000 --pin --json ipc.json --hlog-dir out/ipc
+//! target/release/rt-bench tick               # 8 configurations x 10 s at 1 kHz
+//! target/release/rt-bench tick --options baseline,fifo,all,nanosleep+all --duration-s 60 \
+//!     --json tick.json --hlog-dir out/tick --histogram-file tick-hist.txt --waits
+//! target/release/rt-bench tick --rate-hz 4000 --options fifo+pin,fifo+pin+spin --spin-us 50
 //! ```
 //!
 //! The two-process runs start `plant-rt` and `ctrl-rt` from the folder of this executable
@@ -69,7 +85,7 @@ use plant_rt::PlantParams;
 #[derive(Parser, Debug)]
 #[command(
     about = "Benchmark the two-process runtime: deadline-wait accuracy, lock-step speed, IPC \
-             round trip"
+             round trip, periodic tick lateness"
 )]
 struct Args {
     #[command(subcommand)]
