@@ -17,8 +17,6 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use hdrhistogram::Histogram;
-use hdrhistogram::serialization::Deserializer;
-use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
 use hil_rt::{Metric, MissCause};
 use serde::Serialize;
 
@@ -183,26 +181,7 @@ pub struct ReportOutput {
 
 /// Reads an HdrHistogram interval log and adds up its intervals.
 pub fn read_hlog(path: &Path) -> Result<Histogram<u64>, ReportError> {
-    use base64::Engine as _;
-    let bytes = std::fs::read(path).map_err(|e| file_error(path, e))?;
-    let mut total: Option<Histogram<u64>> = None;
-    let mut deserializer = Deserializer::new();
-    for entry in IntervalLogIterator::new(&bytes) {
-        let entry = entry.map_err(|e| file_error(path, format!("{e:?}")))?;
-        if let LogEntry::Interval(interval) = entry {
-            let raw = base64::engine::general_purpose::STANDARD
-                .decode(interval.encoded_histogram())
-                .map_err(|e| file_error(path, e))?;
-            let h: Histogram<u64> = deserializer
-                .deserialize(&mut std::io::Cursor::new(raw))
-                .map_err(|e| file_error(path, format!("{e:?}")))?;
-            match &mut total {
-                Some(t) => t.add(&h).map_err(|e| file_error(path, format!("{e:?}")))?,
-                None => total = Some(h),
-            }
-        }
-    }
-    total.ok_or_else(|| file_error(path, "no interval in the log"))
+    crate::hlog::read_interval_log(path).map_err(|e| file_error(path, e))
 }
 
 fn us(ns: u64) -> f64 {

@@ -1,6 +1,6 @@
-//! `rt-bench`: timing of the two-process runtime's transport, printed as figures.
+//! `rt-bench`: timing of the two-process runtime's waits and transport, printed as figures.
 //!
-//! Two measurements, each side by side with its baseline in one run (nothing here asserts a
+//! Four measurements, each side by side with its baseline in one run (nothing here asserts a
 //! time; the figures are for reading):
 //!
 //! - `wait-accuracy`: how close a timed wait returns to its deadline when nothing notifies.
@@ -31,6 +31,18 @@
 //!   one's p50 and p99 over the iceoryx2 busy-poll figures; `--json` writes the same
 //!   numbers, `--hlog-dir` one `.hlog` per transport.
 //!
+//! - `tick`: periodic wake-up lateness at a chosen rate (default 1 kHz, 10 s each), in the
+//!   manner of cyclictest, on the plant's own wait (`hil_rt::Ticker`), once per
+//!   configuration of real-time options, one after the other (`bench::tick`): `baseline`,
+//!   `timer-slack`, `pin`, `mlockall`, `pm-qos`, `fifo`, `spin` (the final spin), `all`, and
+//!   `+`-joined sets; `nanosleep` swaps the ticker for a plain `clock_nanosleep` loop (the
+//!   floor). Each setting says whether it was applied. It prints cyclictest's summary line
+//!   per configuration, then p50 … max, misses (wakes a period late, skipped deadlines),
+//!   wakes over `--budget-us`, histogram overflows, p99 and max over the baseline's, CPU and
+//!   steal time; `--json` adds the 1 µs histograms, `--histogram-file` writes them in
+//!   cyclictest's `-h` layout, `--hlog-dir` one `.hlog` per configuration. `--waits` runs
+//!   `wait-accuracy` afterwards (the accuracy of the project's timed waits).
+//!
 //! ```sh
 //! cargo build --release --workspace          # also builds plant-rt and ctrl-rt
 //! target/release/rt-bench wait-accuracy      # add --min-timer-slack to remove the 50 us slack
@@ -40,6 +52,10 @@
 //! target/release/rt-bench lockstep --duration-s 300
 //! target/release/rt-bench ipc                # 100 000 round trips per transport
 //! target/release/rt-bench ipc --samples 20000 --pin --json ipc.json --hlog-dir out/ipc
+//! target/release/rt-bench tick               # 8 configurations x 10 s at 1 kHz
+//! target/release/rt-bench tick --options baseline,fifo,all,nanosleep+all --duration-s 60 \
+//!     --json tick.json --hlog-dir out/tick --histogram-file tick-hist.txt --waits
+//! target/release/rt-bench tick --rate-hz 4000 --options fifo+pin,fifo+pin+spin --spin-us 50
 //! ```
 //!
 //! The two-process runs start `plant-rt` and `ctrl-rt` from the folder of this executable
@@ -69,7 +85,7 @@ use plant_rt::PlantParams;
 #[derive(Parser, Debug)]
 #[command(
     about = "Benchmark the two-process runtime: deadline-wait accuracy, lock-step speed, IPC \
-             round trip"
+             round trip, periodic tick lateness"
 )]
 struct Args {
     #[command(subcommand)]
@@ -87,6 +103,9 @@ enum Command {
     /// Round trip of a plant-shaped message between two processes: iceoryx2 busy-poll and
     /// event waits vs Unix-domain datagram and UDP-loopback sockets.
     Ipc(IpcArgs),
+    /// Periodic wake-up lateness at a chosen rate, per real-time option (SCHED_FIFO,
+    /// pinning, mlockall, PM QoS, timer slack, final spin), in the manner of cyclictest.
+    Tick(TickArgs),
     /// The echo side of `ipc` (started by it).
     #[command(name = "ipc-echo", hide = true)]
     IpcEcho(IpcEchoArgs),
@@ -184,6 +203,49 @@ struct IpcArgs {
     hlog_dir: Option<PathBuf>,
 }
 
+/// `tick` flags.
+#[derive(clap::Args, Debug)]
+struct TickArgs {
+    /// Tick rate, Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    rate_hz: f64,
+    /// Length of each configuration's loop, s.
+    #[arg(long, default_value_t = 10.0)]
+    duration_s: f64,
+    /// Configurations, run one after the other: `baseline` or a `+`-joined set of
+    /// timer-slack, pin, mlockall, pm-qos, fifo, spin, nanosleep, all (`all` = every option
+    /// but nanosleep), e.g. `fifo+pin` or `nanosleep+all`.
+    #[arg(long, value_delimiter = ',', default_value = bench::tick::DEFAULT_CONFIGS)]
+    options: Vec<String>,
+    /// Upper end of the 1 us histogram, us; later wakes count as overflows.
+    #[arg(long, default_value_t = 1000)]
+    histogram_us: usize,
+    /// Lateness budget, us [default: 20 % of the period, the plant's late-wake-up budget].
+    #[arg(long)]
+    budget_us: Option<f64>,
+    /// CPU of the `pin` option [default: the last CPU].
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// SCHED_FIFO priority of the `fifo` option (1..=99).
+    #[arg(long, default_value_t = 80)]
+    fifo_priority: i32,
+    /// Spin margin of the `spin` option: sleep to deadline - this, busy-wait the rest, us.
+    #[arg(long, default_value_t = 100.0)]
+    spin_us: f64,
+    /// Write every figure (and the 1 us histograms) as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Write one HdrHistogram interval log per configuration (`tick-<name>.hlog`) here.
+    #[arg(long)]
+    hlog_dir: Option<PathBuf>,
+    /// Write the 1 us histograms as text, in the layout of cyclictest's `-h` output.
+    #[arg(long)]
+    histogram_file: Option<PathBuf>,
+    /// Afterwards, also time the project's timed waits (`wait-accuracy --min-timer-slack`).
+    #[arg(long)]
+    waits: bool,
+}
+
 /// `ipc-echo` flags (hidden; set by `ipc`).
 #[derive(clap::Args, Debug)]
 struct IpcEchoArgs {
@@ -253,6 +315,7 @@ fn main() -> ExitCode {
         Command::WaitAccuracy(a) => wait_accuracy(a),
         Command::Lockstep(a) => lockstep(a),
         Command::Ipc(a) => ipc(a),
+        Command::Tick(a) => tick(a),
         Command::IpcEcho(a) => ipc_echo(a),
         Command::Sweep(a) => sweep(a),
         Command::Report(a) => sweep_report_again(a),
@@ -506,6 +569,70 @@ fn kernel_hz() -> Option<u64> {
     text.lines()
         .find_map(|l| l.strip_prefix("CONFIG_HZ="))
         .and_then(|v| v.trim().parse().ok())
+}
+
+// --- tick -------------------------------------------------------------------------------
+
+fn tick(args: &TickArgs) -> Result<ExitCode> {
+    let us_to_ns = |us: f64, flag: &str| -> Result<u64> {
+        if !(us.is_finite() && us >= 0.0) {
+            bail!("{flag} {us} must be a finite value >= 0");
+        }
+        Ok((us * 1e3).round() as u64)
+    };
+    let settings = bench::tick::TickSettings {
+        rate_hz: args.rate_hz,
+        duration_s: args.duration_s,
+        configs: bench::tick::parse_configs(&args.options)?,
+        histogram_us: args.histogram_us,
+        budget_ns: args
+            .budget_us
+            .map(|b| us_to_ns(b, "--budget-us"))
+            .transpose()?,
+        cpu: args.cpu,
+        fifo_priority: args.fifo_priority,
+        spin_ns: us_to_ns(args.spin_us, "--spin-us")?,
+    };
+    settings.validate()?;
+    let report = bench::tick::run(&settings, |config| {
+        eprintln!("tick: {} ({} s)", config.name, settings.duration_s);
+    })?;
+    let summary = report.summary();
+    print!("{}", summary.header());
+    print!("{}", summary.table());
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(&summary).context("encoding the JSON")?;
+        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+        println!("json: {}", path.display());
+    }
+    if let Some(path) = &args.histogram_file {
+        std::fs::write(path, summary.histogram_text())
+            .with_context(|| format!("writing {}", path.display()))?;
+        println!("histogram: {}", path.display());
+    }
+    if let Some(dir) = &args.hlog_dir {
+        for p in report.write_hlogs(dir)? {
+            println!("hlog: {}", p.display());
+        }
+    }
+    if args.waits {
+        // The same code path as `rt-bench wait-accuracy --min-timer-slack` with its
+        // defaults (the plant always sets the minimum timer slack in real time).
+        let Args {
+            command: Command::WaitAccuracy(wait),
+        } = Args::try_parse_from(["rt-bench", "wait-accuracy", "--min-timer-slack"])?
+        else {
+            bail!("internal: wait-accuracy arguments did not parse as wait-accuracy");
+        };
+        println!();
+        println!("the project's timed waits (rt-bench wait-accuracy --min-timer-slack):");
+        return wait_accuracy(&wait);
+    }
+    println!(
+        "the project's timed waits (the plant's answer wait to its window end): \
+         rt-bench wait-accuracy, or add --waits"
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 // --- ipc --------------------------------------------------------------------------------
