@@ -679,7 +679,6 @@ pub fn run_config(
             let tid = unsafe { libc::gettid() };
             let priority = fifo_priority_now();
             let timer_slack_ns = timer_slack_ns();
-            settle_rt_timer_slack(&mut settings, timer_slack_ns, priority);
             let cpu0 = thread_cpu_ns();
             let t0 = monotonic_now_ns();
             match loop_kind {
@@ -721,29 +720,6 @@ pub fn run_config(
         recorder,
         facts,
     })
-}
-
-/// Under `SCHED_FIFO` the kernel gives a thread no timer slack at all (Linux ≥ 6.8 ignores
-/// `PR_SET_TIMERSLACK` for RT threads and reads back 0), which `hil_rt::rt` reports as "not
-/// applied" because it expects 1 ns. Slack 0 is what the option is for: report it applied,
-/// saying why.
-pub fn settle_rt_timer_slack(
-    settings: &mut [RtSettingReport],
-    timer_slack_ns: Option<u64>,
-    fifo_priority: i32,
-) {
-    if fifo_priority <= 0 || timer_slack_ns != Some(0) {
-        return;
-    }
-    for s in settings.iter_mut() {
-        if s.name == "timer_slack" && s.requested && !s.applied {
-            s.applied = true;
-            s.detail = format!(
-                "0 ns: SCHED_FIFO threads get no timer slack (hil-rt read back 0, not 1: {})",
-                s.detail
-            );
-        }
-    }
 }
 
 /// The calling thread's `SCHED_FIFO` priority, 0 under any other policy.
@@ -1531,25 +1507,6 @@ mod tests {
             "{text}"
         );
         assert!(text.contains("# Thread 0 (baseline): 2\n"), "{text}");
-    }
-
-    #[test]
-    fn zero_timer_slack_under_fifo_counts_as_applied_and_nothing_else_changes() {
-        let report = |applied: bool| RtSettingReport {
-            name: "timer_slack".to_owned(),
-            requested: true,
-            applied,
-            detail: "asked for 1 ns, reads 0 ns".to_owned(),
-        };
-        let mut s = vec![report(false)];
-        settle_rt_timer_slack(&mut s, Some(0), 80);
-        assert!(s[0].applied && s[0].detail.contains("SCHED_FIFO"), "{s:?}");
-        // Not under FIFO, or a non-zero slack: the failure stands.
-        for (slack, prio) in [(Some(0), 0), (Some(50_000), 80), (None, 80)] {
-            let mut s = vec![report(false)];
-            settle_rt_timer_slack(&mut s, slack, prio);
-            assert!(!s[0].applied, "{slack:?} {prio}");
-        }
     }
 
     #[test]

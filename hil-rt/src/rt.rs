@@ -168,9 +168,22 @@ fn set_min_timer_slack() -> RtSettingReport {
     let now = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
     if now == 1 {
         ok("timer_slack", "1 ns".to_owned())
+    } else if now == 0 && realtime_policy() {
+        // The kernel gives SCHED_FIFO/RR threads no slack at all and reads back 0.
+        ok(
+            "timer_slack",
+            "0 ns: a real-time (SCHED_FIFO/RR) thread has no timer slack".to_owned(),
+        )
     } else {
         failed("timer_slack", format!("asked for 1 ns, reads {now} ns"))
     }
+}
+
+/// The calling thread runs under `SCHED_FIFO` or `SCHED_RR`.
+fn realtime_policy() -> bool {
+    // SAFETY: no arguments; returns the calling thread's policy or -1.
+    let policy = unsafe { libc::sched_getscheduler(0) };
+    policy == libc::SCHED_FIFO || policy == libc::SCHED_RR
 }
 
 fn hold_cpu_dma_latency_zero() -> std::io::Result<File> {
