@@ -23,7 +23,7 @@ pub struct Environment {
     pub kernel_version: String,
     /// The kernel is PREEMPT_RT (from `/sys/kernel/realtime` or the version string).
     pub preempt_rt: bool,
-    /// `CONFIG_HZ` from `/boot/config-<release>`, if readable.
+    /// `CONFIG_HZ` from `/boot/config-<release>` or `/proc/config.gz`, if readable.
     pub hz: Option<u32>,
     /// `/sys/devices/system/clocksource/clocksource0/current_clocksource`.
     pub clock_source: String,
@@ -64,7 +64,7 @@ pub fn describe_rt_settings(settings: &[RtSettingReport]) -> Vec<String> {
                 (true, true) => "applied",
                 (true, false) => "REQUESTED, NOT APPLIED",
             };
-            if s.detail.is_empty() {
+            if s.detail.is_empty() || s.detail == "not requested" {
                 format!("{}: {state}", s.name)
             } else {
                 format!("{}: {state} ({})", s.name, s.detail)
@@ -87,14 +87,7 @@ impl Environment {
         let version = read_trim("/proc/sys/kernel/version");
         let preempt_rt = read_trim("/sys/kernel/realtime").as_deref() == Some("1")
             || version.as_deref().is_some_and(|v| v.contains("PREEMPT_RT"));
-        let hz = release.as_deref().and_then(|r| {
-            let config =
-                std::fs::read_to_string(Path::new("/boot").join(format!("config-{r}"))).ok()?;
-            config
-                .lines()
-                .find_map(|l| l.strip_prefix("CONFIG_HZ="))
-                .and_then(|v| v.trim().parse().ok())
-        });
+        let hz = release.as_deref().and_then(kernel_hz);
         Self {
             cpu_model: unknown(cpu_model),
             cpus,
@@ -165,6 +158,25 @@ impl Environment {
         }
         out
     }
+}
+
+/// `CONFIG_HZ` from `/boot/config-<release>`, else from `/proc/config.gz`.
+fn kernel_hz(release: &str) -> Option<u32> {
+    use std::io::Read as _;
+    let config = std::fs::read_to_string(Path::new("/boot").join(format!("config-{release}")))
+        .ok()
+        .or_else(|| {
+            let file = std::fs::File::open("/proc/config.gz").ok()?;
+            let mut text = String::new();
+            flate2::read::GzDecoder::new(file)
+                .read_to_string(&mut text)
+                .ok()?;
+            Some(text)
+        })?;
+    config
+        .lines()
+        .find_map(|l| l.strip_prefix("CONFIG_HZ="))
+        .and_then(|v| v.trim().parse().ok())
 }
 
 fn git_commit() -> String {
