@@ -28,6 +28,13 @@ pub enum ClarabelSetupError {
 }
 
 fn settings(s: &SolverSettings) -> Result<DefaultSettings<f64>, ClarabelSetupError> {
+    let ldl = s.clarabel_direct_solve_method;
+    // Clarabel panics on a method it was built without; refuse it here instead.
+    if !ldl.is_available() {
+        return Err(ClarabelSetupError::Settings(format!(
+            "direct_solve_method \"{ldl}\" is not compiled in (amt-mpc feature `clarabel-faer`)"
+        )));
+    }
     DefaultSettingsBuilder::default()
         .verbose(false)
         .presolve_enable(false)
@@ -38,6 +45,8 @@ fn settings(s: &SolverSettings) -> Result<DefaultSettings<f64>, ClarabelSetupErr
         .tol_feas(s.tolerance)
         .iterative_refinement_enable(s.clarabel_iterative_refinement)
         .equilibrate_enable(s.clarabel_equilibrate)
+        .direct_solve_method(ldl.name().to_string())
+        .static_regularization_constant(s.clarabel_static_regularization)
         .build()
         .map_err(|e| ClarabelSetupError::Settings(e.to_string()))
 }

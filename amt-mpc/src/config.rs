@@ -307,6 +307,45 @@ pub enum Backend {
     FastDense,
 }
 
+/// Which sparse LDL factorization Clarabel runs on its KKT system
+/// (`mpc.solver.clarabel_direct_solve_method`; Clarabel's `direct_solve_method`).
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ClarabelLdl {
+    /// QDLDL, Clarabel's own simplicial LDL (always compiled in).
+    Qdldl,
+    /// faer's supernodal LDL (pure Rust); needs amt-mpc's `clarabel-faer` feature.
+    Faer,
+    /// Clarabel's choice at setup: faer when it is compiled in and the factor is dense
+    /// enough (at least 40 flops per factor non-zero), else QDLDL.
+    Auto,
+}
+
+impl ClarabelLdl {
+    /// Every choice, in the order the config file lists them.
+    pub const ALL: [ClarabelLdl; 3] = [ClarabelLdl::Qdldl, ClarabelLdl::Faer, ClarabelLdl::Auto];
+
+    /// The spelling in `mpc.toml` and Clarabel's `direct_solve_method`.
+    pub fn name(self) -> &'static str {
+        match self {
+            ClarabelLdl::Qdldl => "qdldl",
+            ClarabelLdl::Faer => "faer",
+            ClarabelLdl::Auto => "auto",
+        }
+    }
+
+    /// Whether this build of amt-mpc has the factorization compiled in.
+    pub fn is_available(self) -> bool {
+        !matches!(self, ClarabelLdl::Faer) || cfg!(feature = "clarabel-faer")
+    }
+}
+
+impl std::fmt::Display for ClarabelLdl {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// Solver tolerances and limits.
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -319,6 +358,13 @@ pub struct SolverSettings {
     pub clarabel_iterative_refinement: bool,
     /// Clarabel: Ruiz equilibration of the problem data.
     pub clarabel_equilibrate: bool,
+    /// Clarabel: the sparse LDL factorization of its KKT system.
+    pub clarabel_direct_solve_method: ClarabelLdl,
+    /// Clarabel: the constant of the static regularization added to the KKT diagonal
+    /// before each factorization (`static_regularization_constant`; Clarabel's default
+    /// 1e-8). Smaller perturbs the Newton steps less (matters without iterative
+    /// refinement), too small fails factorizations.
+    pub clarabel_static_regularization: f64,
     /// Fast backend: solve the groups of actuators the linearized model couples as
     /// separate QPs (exact; `false` solves one joint QP, to measure what the split buys).
     pub fast_split_groups: bool,
@@ -413,7 +459,21 @@ impl MpcSettings {
             self.solver.max_iterations,
             (1, MAX_SOLVER_ITERATIONS),
         )?;
-        positive("mpc.solver.tolerance", self.solver.tolerance)
+        positive("mpc.solver.tolerance", self.solver.tolerance)?;
+        non_negative(
+            "mpc.solver.clarabel_static_regularization",
+            self.solver.clarabel_static_regularization,
+        )?;
+        let ldl = self.solver.clarabel_direct_solve_method;
+        if !ldl.is_available() {
+            return Err(ConfigError::invalid(
+                "mpc.solver.clarabel_direct_solve_method",
+                format!(
+                    "\"{ldl}\" is not compiled in (build amt-mpc with the `clarabel-faer` feature)"
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// Each block in `1..=horizon_steps`, the sum (checked: no wrap-around) equal to the

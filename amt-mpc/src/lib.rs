@@ -46,9 +46,9 @@ use ipc_types::{ACTUATORS, Sensors};
 pub use amt_core::{Clock, Deadline};
 pub use clarabel_backend::{ClarabelCondensed, ClarabelSetupError, ClarabelSparse};
 pub use config::{
-    ActuatorLimits, Backend, ClutchParams, ControlModelParams, DEFAULT_MPC_TOML, Discretization,
-    DrivelineParams, Formulation, FrictionParams, MotorLimits, MpcConfig, MpcSettings,
-    SolverSettings, SynchronizerParams,
+    ActuatorLimits, Backend, ClarabelLdl, ClutchParams, ControlModelParams, DEFAULT_MPC_TOML,
+    Discretization, DrivelineParams, Formulation, FrictionParams, MotorLimits, MpcConfig,
+    MpcSettings, SolverSettings, SynchronizerParams,
 };
 pub use discretize::{DiscreteModel, discretize};
 pub use fast::{FastCondensed, FastRiccati};

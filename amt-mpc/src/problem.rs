@@ -446,6 +446,26 @@ impl CondensedQp {
         }
     }
 
+    /// Largest constraint violation of a candidate, in the QP's scaled units (a voltage
+    /// as a fraction of the supply, a speed or torque row as a fraction of its limit): the
+    /// most any `z` or `G z` lies outside its bounds, 0 when `z` is feasible, infinite
+    /// when `z` is not finite.
+    pub fn max_violation(&self, z: &[f64]) -> f64 {
+        let n = self.n;
+        if z.len() != n || z.iter().any(|v| !v.is_finite()) {
+            return f64::INFINITY;
+        }
+        let mut worst = 0.0f64;
+        for v in 0..n {
+            worst = worst.max(z[v] - self.hi[v]).max(self.lo[v] - z[v]);
+        }
+        for r in 0..self.m {
+            let gz: f64 = (0..n).map(|c| self.g[r * n + c] * z[c]).sum();
+            worst = worst.max(gz - self.row_hi[r]).max(self.row_lo[r] - gz);
+        }
+        worst
+    }
+
     /// Cost `1/2 z'Hz + f'z` of a candidate.
     pub fn objective(&self, z: &[f64]) -> f64 {
         let n = self.n;

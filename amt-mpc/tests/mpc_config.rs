@@ -142,3 +142,49 @@ fn sizes_and_counts_taken_from_the_config_are_bounded() {
         );
     }
 }
+
+#[test]
+fn clarabel_settings_name_their_key() {
+    let text = replace_once(
+        DEFAULT_MPC_TOML,
+        "clarabel_direct_solve_method = \"qdldl\"",
+        "clarabel_direct_solve_method = \"pardiso\"",
+    );
+    let message = error(&text);
+    assert!(
+        message.starts_with("mpc.solver.clarabel_direct_solve_method: "),
+        "{message}"
+    );
+    // faer parses; it is refused, with the key named, only where it is not compiled in.
+    let text = replace_once(
+        DEFAULT_MPC_TOML,
+        "clarabel_direct_solve_method = \"qdldl\"",
+        "clarabel_direct_solve_method = \"faer\"",
+    );
+    match MpcConfig::from_toml_str(&text) {
+        Ok(cfg) => {
+            assert!(cfg!(feature = "clarabel-faer"));
+            assert_eq!(
+                cfg.mpc.solver.clarabel_direct_solve_method,
+                amt_mpc::ClarabelLdl::Faer
+            );
+        }
+        Err(e) => {
+            assert!(!cfg!(feature = "clarabel-faer"), "{e}");
+            assert!(
+                e.to_string()
+                    .starts_with("mpc.solver.clarabel_direct_solve_method: "),
+                "{e}"
+            );
+        }
+    }
+    let text = replace_once(
+        DEFAULT_MPC_TOML,
+        "clarabel_static_regularization = 1.0e-8",
+        "clarabel_static_regularization = -1.0e-8",
+    );
+    assert_eq!(
+        error(&text),
+        "mpc.solver.clarabel_static_regularization: must be >= 0, got -1e-8"
+    );
+}

@@ -21,9 +21,14 @@
 //! [`export`] writes the benchmark's QPs (both workloads) to a documented JSON format with
 //! the project's solutions beside them, so an external solver can be timed on exactly the
 //! same problems (`mpc-bench --export-qps <dir>`).
+//!
+//! [`tune`] finds Clarabel's fastest settings on the benchmark's own problems among those
+//! whose solutions still agree with a tight reference (`mpc-bench --clarabel-tune`, and the
+//! `clarabel-fastest` anchor row of the backend table).
 
 pub mod export;
 pub mod ipc;
+pub mod tune;
 
 use amt_core::controller::ActuatorCalibration;
 use amt_hil::runner::{RunError, RunSettings, run_with_controller};

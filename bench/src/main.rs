@@ -9,6 +9,7 @@ use amt_mpc::{
 };
 use anyhow::Context;
 use bench::export::QpSource;
+use bench::tune::{self, CRITERIA, ClarabelChoice, EntryResult};
 use bench::{
     RecordedInput, ReplaySource, ShiftReplay, random_inputs, record_model_shift,
     record_plant_shift, unconstrained_solve,
@@ -29,11 +30,13 @@ struct Args {
     #[arg(long, default_value_t = 2000)]
     samples: usize,
     /// Backends: fast (Riccati path when eligible), fast-dense, clarabel-condensed,
-    /// clarabel-sparse.
+    /// clarabel-sparse (both at the project's Clarabel settings: the defaults),
+    /// clarabel-fastest (Clarabel at the fastest settings that still agree with the
+    /// reference: tuned per horizon on the `--tune-samples` subset, or `--clarabel-settings`).
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "fast,fast-dense,clarabel-condensed,clarabel-sparse"
+        default_value = "fast,fast-dense,clarabel-condensed,clarabel-sparse,clarabel-fastest"
     )]
     backends: Vec<String>,
     /// Discretization: euler or exact.
@@ -74,6 +77,21 @@ struct Args {
     /// the `amt-hil-qp` format (docs/mpc.md), with the fast and Clarabel solutions.
     #[arg(long)]
     export_qps: Option<std::path::PathBuf>,
+    /// Instead of the backend table, time the grid of Clarabel settings (formulation x
+    /// equilibration x iterative refinement x LDL x tolerance) with the fast backend beside
+    /// it on the tuning subset, print each with its agreement with the reference, and name
+    /// the fastest that agrees.
+    #[arg(long)]
+    clarabel_tune: bool,
+    /// Size of the tuning subset: this many of the random problems (the first ones) plus
+    /// this many replay steps spread evenly over the replay.
+    #[arg(long, default_value_t = 40)]
+    tune_samples: usize,
+    /// Settings of the clarabel-fastest row instead of tuning them, in the form the tuning
+    /// prints: "formulation=sparse,equilibrate=off,iterative_refinement=off,
+    /// direct_solve_method=qdldl,static_regularization=1e-10,tolerance=1e-8".
+    #[arg(long)]
+    clarabel_settings: Option<ClarabelChoice>,
 }
 
 /// One configuration of the `--ablation` table.
@@ -329,6 +347,8 @@ struct Row {
     iters: Histogram<u64>,
     unsolved: usize,
     setup_us: f64,
+    /// Clarabel's settings, spelled out (Clarabel rows only).
+    settings: Option<String>,
 }
 
 fn hist() -> anyhow::Result<Histogram<u64>> {
@@ -395,6 +415,7 @@ fn time_inputs(
         iters: hist()?,
         unsolved: 0,
         setup_us,
+        settings: clarabel_settings(cfg),
     };
     for inp in inputs {
         let t0 = clock.now_ns();
@@ -529,6 +550,7 @@ fn replay_row(
         iters: hist()?,
         unsolved: 0,
         setup_us,
+        settings: clarabel_settings(cfg),
     };
     for inp in inputs {
         ctrl.update(&inp.as_input());
@@ -541,6 +563,11 @@ fn replay_row(
         }
     }
     Ok(row)
+}
+
+/// Clarabel's settings of a configuration in words, for a Clarabel backend.
+fn clarabel_settings(cfg: &MpcConfig) -> Option<String> {
+    (cfg.mpc.backend == Backend::Clarabel).then(|| ClarabelChoice::of(cfg).describe())
 }
 
 fn us(h: &Histogram<u64>, q: f64) -> f64 {
@@ -564,7 +591,14 @@ fn print_rows(rows: &[Row]) {
         "setup us",
         "unsolved"
     );
+    let mut legend: Vec<(String, String)> = Vec::new();
     for r in rows {
+        if let Some(s) = &r.settings {
+            let key = format!("N = {} {}", r.horizon, r.backend);
+            if !legend.iter().any(|(k, _)| *k == key) {
+                legend.push((key, s.clone()));
+            }
+        }
         println!(
             "{:>3} {:<19} {:<8} {:>6} | {:>9.1} {:>9.1} {:>9.1} {:>9.1} | {:>5} {:>5} | {:>9.1} {:>10.0} {:>8}",
             r.horizon,
@@ -580,6 +614,71 @@ fn print_rows(rows: &[Row]) {
             us(&r.build, 0.5),
             r.setup_us,
             r.unsolved
+        );
+    }
+    if !legend.is_empty() {
+        println!("clarabel settings of the rows above:");
+        for (key, s) in legend {
+            println!("  {key}: {s}");
+        }
+    }
+}
+
+/// The ratios of the Clarabel anchors (defaults = `clarabel-condensed`, fastest =
+/// `clarabel-fastest`) to the fast backend, per horizon and workload, from one run.
+fn print_ratios(rows: &[Row]) {
+    let find = |n: usize, w: &str, b: &str| {
+        rows.iter()
+            .find(|r| r.horizon == n && r.workload == w && r.backend == b)
+    };
+    let mut header = false;
+    let mut seen: Vec<(usize, &str)> = Vec::new();
+    for r in rows {
+        if seen.contains(&(r.horizon, r.workload)) {
+            continue;
+        }
+        seen.push((r.horizon, r.workload));
+        let Some(fast) = find(r.horizon, r.workload, "fast") else {
+            continue;
+        };
+        let defaults = find(r.horizon, r.workload, "clarabel-condensed");
+        let fastest = find(r.horizon, r.workload, "clarabel-fastest");
+        if defaults.is_none() && fastest.is_none() {
+            continue;
+        }
+        if !header {
+            println!(
+                "ratios in this run (Clarabel's solve time / the fast backend's; defaults = clarabel-condensed):"
+            );
+            println!(
+                "{:>3} {:<8} | {:>9} {:>9} | {:>17} | {:>17} | {:>17}",
+                "N",
+                "workload",
+                "fast p50",
+                "fast p99",
+                "defaults p50 p99",
+                "fastest p50 p99",
+                "defaults/fastest"
+            );
+            header = true;
+        }
+        let ratio = |a: Option<&Row>, b: Option<&Row>| match (a, b) {
+            (Some(a), Some(b)) => format!(
+                "{:>7.1}x {:>7.1}x",
+                us(&a.solve, 0.5) / us(&b.solve, 0.5),
+                us(&a.solve, 0.99) / us(&b.solve, 0.99)
+            ),
+            _ => format!("{:>17}", "-"),
+        };
+        println!(
+            "{:>3} {:<8} | {:>9.1} {:>9.1} | {} | {} | {}",
+            r.horizon,
+            r.workload,
+            us(&fast.solve, 0.5),
+            us(&fast.solve, 0.99),
+            ratio(defaults, Some(fast)),
+            ratio(fastest, Some(fast)),
+            ratio(defaults, fastest)
         );
     }
 }
@@ -628,6 +727,15 @@ fn main() -> anyhow::Result<()> {
     if let Some(dir) = &args.export_qps {
         return export_qps(&args, &base, calibration, &blocks, &random, &replay, dir);
     }
+    if args.clarabel_tune {
+        print_clock_line(&args, &base, replay.len());
+        for &n in &args.horizons {
+            let blk = blocks_for(&blocks, n);
+            let tuned = tune_clarabel(&args, &base, calibration, n, &blk, &random, &replay)?;
+            print_tune_table(n, &tuned);
+        }
+        return Ok(());
+    }
     if args.ablation {
         print_clock_line(&args, &base, replay.len());
         return ablation(
@@ -640,12 +748,22 @@ fn main() -> anyhow::Result<()> {
         );
     }
     let mut rows = Vec::new();
+    let mut notes = Vec::new();
     for &n in &args.horizons {
-        let blk: Vec<usize> = blocks
-            .iter()
-            .find(|(h, _)| *h == n)
-            .map(|(_, b)| b.clone())
-            .unwrap_or_default();
+        let blk = blocks_for(&blocks, n);
+        let fastest = if !args.backends.iter().any(|b| b == "clarabel-fastest") {
+            None
+        } else if let Some(choice) = args.clarabel_settings {
+            notes.push(format!(
+                "N = {n}: clarabel-fastest = {} (given by --clarabel-settings; not tuned)",
+                choice.describe()
+            ));
+            Some(choice)
+        } else {
+            let tuned = tune_clarabel(&args, &base, calibration, n, &blk, &random, &replay)?;
+            notes.push(tune_note(n, &tuned));
+            Some(tuned.choice())
+        };
         let floor_cfg = config_for(&base, "fast", n, &blk)?;
         rows.push(floor_row(&floor_cfg, calibration, &random, args.cpu_time)?);
         if blk.is_empty() {
@@ -657,7 +775,14 @@ fn main() -> anyhow::Result<()> {
             )?);
         }
         for b in &args.backends {
-            let cfg = config_for(&base, b, n, &blk)?;
+            let cfg = match (b.as_str(), fastest) {
+                ("clarabel-fastest", Some(choice)) => {
+                    let c = choice.apply(&config_for(&base, "clarabel-condensed", n, &blk)?);
+                    c.validate()?;
+                    c
+                }
+                _ => config_for(&base, b, n, &blk)?,
+            };
             rows.push(random_row(&cfg, calibration, &random, b, args.cpu_time)?);
             if !replay.is_empty() {
                 rows.push(replay_row(&cfg, calibration, &replay, b, args.cpu_time)?);
@@ -665,8 +790,197 @@ fn main() -> anyhow::Result<()> {
         }
     }
     print_clock_line(&args, &base, replay.len());
+    for note in &notes {
+        println!("{note}");
+    }
     print_rows(&rows);
+    print_ratios(&rows);
     Ok(())
+}
+
+/// The move blocks given for horizon `n` (empty: unblocked).
+fn blocks_for(blocks: &[(usize, Vec<usize>)], n: usize) -> Vec<usize> {
+    blocks
+        .iter()
+        .find(|(h, _)| *h == n)
+        .map(|(_, b)| b.clone())
+        .unwrap_or_default()
+}
+
+/// What one horizon's tuning measured: the grid and the fast backend beside it.
+struct Tuned {
+    /// The candidates, in grid order (the project's settings among them).
+    candidates: Vec<ClarabelChoice>,
+    /// Their results, same order.
+    results: Vec<EntryResult>,
+    /// The fast backend on the same problems, interleaved with them.
+    fast: EntryResult,
+    /// Index of the project's Clarabel settings in `candidates`.
+    defaults: usize,
+    /// Index of the fastest candidate that agrees with the reference.
+    best: usize,
+    /// Random problems and replay steps in the subset.
+    problems: (usize, usize),
+}
+
+impl Tuned {
+    fn choice(&self) -> ClarabelChoice {
+        self.candidates[self.best]
+    }
+}
+
+/// Times the grid of Clarabel settings (and the fast backend) on the tuning subset at
+/// horizon `n` and picks the fastest that agrees with the reference.
+fn tune_clarabel(
+    args: &Args,
+    base: &MpcConfig,
+    calibration: &ActuatorCalibration,
+    n: usize,
+    blk: &[usize],
+    random: &[RecordedInput],
+    replay: &[RecordedInput],
+) -> anyhow::Result<Tuned> {
+    anyhow::ensure!(args.tune_samples > 0, "--tune-samples must be at least 1");
+    let clarabel = config_for(base, "clarabel-condensed", n, blk)?;
+    let defaults_choice = ClarabelChoice::of(&clarabel);
+    let mut candidates = ClarabelChoice::grid();
+    let defaults = match candidates.iter().position(|c| *c == defaults_choice) {
+        Some(i) => i,
+        None => {
+            candidates.insert(0, defaults_choice);
+            0
+        }
+    };
+    let subset = tune::tune_subset(random, replay, args.tune_samples);
+    let problems = (
+        args.tune_samples.min(random.len()),
+        args.tune_samples.min(replay.len()),
+    );
+    let reference = tune::reference_objectives(&clarabel, calibration, &subset, &CRITERIA)
+        .with_context(|| format!("reference solves at N = {n}"))?;
+    let mut configs: Vec<MpcConfig> = candidates.iter().map(|c| c.apply(&clarabel)).collect();
+    configs.push(config_for(base, "fast", n, blk)?);
+    let clock = clock(args.cpu_time);
+    let mut results =
+        tune::time_interleaved(&configs, calibration, &subset, &reference, clock.as_ref())?;
+    let fast = results.pop().context("the fast backend's result")?;
+    let best = tune::fastest(&results, &CRITERIA).with_context(|| {
+        format!("N = {n}: no Clarabel setting agrees with the reference, not even the defaults")
+    })?;
+    Ok(Tuned {
+        candidates,
+        results,
+        fast,
+        defaults,
+        best,
+        problems,
+    })
+}
+
+/// One line per horizon above the backend table: which settings the clarabel-fastest row
+/// runs and how the tuning found them.
+fn tune_note(n: usize, t: &Tuned) -> String {
+    let (b, d) = (&t.results[t.best], &t.results[t.defaults]);
+    let agreeing = t
+        .results
+        .iter()
+        .filter(|r| r.agreement.passes(&CRITERIA))
+        .count();
+    format!(
+        "N = {n}: clarabel-fastest = {} [{}]: fastest of {agreeing} agreeing settings of {} on \
+         {} random + {} replay problems (tuning p50 / p99 {:.1} / {:.1} us, defaults {:.1} / {:.1} us, \
+         fast {:.1} / {:.1} us)",
+        t.choice().describe(),
+        t.choice(),
+        t.candidates.len(),
+        t.problems.0,
+        t.problems.1,
+        b.quantile_us(0.5),
+        b.quantile_us(0.99),
+        d.quantile_us(0.5),
+        d.quantile_us(0.99),
+        t.fast.quantile_us(0.5),
+        t.fast.quantile_us(0.99),
+    )
+}
+
+/// `--clarabel-tune`: every candidate of one horizon, fastest first.
+fn print_tune_table(n: usize, t: &Tuned) {
+    println!(
+        "N = {n}: {} Clarabel settings and the fast backend, interleaved on {} random + {} replay \
+         problems; agreement with Clarabel condensed (project settings) at {:e}: objective within \
+         {:e} relative to 1 + |J|, violation <= {:e}, every solve solved (almost = AlmostSolved, counted as solved and checked)",
+        t.candidates.len(),
+        t.problems.0,
+        t.problems.1,
+        CRITERIA.reference_tolerance,
+        CRITERIA.objective_rel,
+        CRITERIA.violation
+    );
+    println!(
+        "{:>3} {:<110} | {:>9} {:>9} | {:>4} | {:>9} {:>9} {:>6} {:>6} | {:<5} | {:>9}",
+        "N",
+        "settings",
+        "p50 us",
+        "p99 us",
+        "it50",
+        "obj rel",
+        "viol",
+        "almost",
+        "failed",
+        "agree",
+        "vs defaults p50"
+    );
+    let d50 = t.results[t.defaults].quantile_us(0.5);
+    let mut order: Vec<usize> = (0..t.results.len()).collect();
+    order.sort_by(|&a, &b| {
+        t.results[a]
+            .quantile_us(0.5)
+            .partial_cmp(&t.results[b].quantile_us(0.5))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    let line = |label: &str, r: &EntryResult, mark: &str| {
+        println!(
+            "{:>3} {:<110} | {:>9.1} {:>9.1} | {:>4} | {:>9.1e} {:>9.1e} {:>6} {:>6} | {:<5} | {:>8.2}x{}",
+            n,
+            label,
+            r.quantile_us(0.5),
+            r.quantile_us(0.99),
+            r.median_iterations(),
+            r.agreement.worst_objective_rel,
+            r.agreement.worst_violation,
+            r.agreement.almost_solved,
+            r.agreement.unsolved,
+            if r.agreement.passes(&CRITERIA) {
+                "yes"
+            } else {
+                "no"
+            },
+            d50 / r.quantile_us(0.5),
+            mark
+        );
+    };
+    line("fast backend (Riccati), project settings", &t.fast, "");
+    for i in order {
+        let mark = match (i == t.best, i == t.defaults) {
+            (true, true) => "  <- fastest; the defaults",
+            (true, false) => "  <- fastest",
+            (false, true) => "  <- defaults",
+            (false, false) => "",
+        };
+        line(&t.candidates[i].describe(), &t.results[i], mark);
+    }
+    println!("N = {n}: clarabel fastest = {}", t.choice().describe());
+    println!("N = {n}: --clarabel-settings {}", t.choice());
+    println!(
+        "N = {n}: in mpc.toml:\n{}",
+        t.choice()
+            .toml()
+            .lines()
+            .map(|l| format!("    {l}"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
 }
 
 /// `--export-qps`: writes one file per workload and horizon and prints what it wrote.
@@ -685,11 +999,7 @@ fn export_qps(
         ReplaySourceArg::Model => "model",
     };
     for &n in &args.horizons {
-        let blk: Vec<usize> = blocks
-            .iter()
-            .find(|(h, _)| *h == n)
-            .map(|(_, b)| b.clone())
-            .unwrap_or_default();
+        let blk = blocks_for(blocks, n);
         let cfg = config_for(base, "fast", n, &blk)?;
         let sets = [
             ("random", random, QpSource::Random { seed: args.seed }),
