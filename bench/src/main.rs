@@ -83,10 +83,14 @@ struct Args {
     /// the fastest that agrees.
     #[arg(long)]
     clarabel_tune: bool,
-    /// Size of the tuning subset: this many of the random problems (the first ones) plus
-    /// this many replay steps spread evenly over the replay.
-    #[arg(long, default_value_t = 40)]
+    /// Size of the timed tuning subset: this many of the random problems (the first ones)
+    /// plus this many replay steps spread evenly over the replay.
+    #[arg(long, default_value_t = 20)]
     tune_samples: usize,
+    /// Size of the tuning's verification set (untimed, same construction): the candidates
+    /// that agree on the timed subset are checked on it, fastest first, until one agrees.
+    #[arg(long, default_value_t = 200)]
+    tune_verify: usize,
     /// Settings of the clarabel-fastest row instead of tuning them, in the form the tuning
     /// prints: "formulation=sparse,equilibrate=off,iterative_refinement=off,
     /// direct_solve_method=qdldl,static_regularization=1e-10,tolerance=1e-8".
@@ -624,61 +628,64 @@ fn print_rows(rows: &[Row]) {
     }
 }
 
-/// The ratios of the Clarabel anchors (defaults = `clarabel-condensed`, fastest =
-/// `clarabel-fastest`) to the fast backend, per horizon and workload, from one run.
-fn print_ratios(rows: &[Row]) {
-    let find = |n: usize, w: &str, b: &str| {
-        rows.iter()
-            .find(|r| r.horizon == n && r.workload == w && r.backend == b)
-    };
-    let mut header = false;
-    let mut seen: Vec<(usize, &str)> = Vec::new();
-    for r in rows {
-        if seen.contains(&(r.horizon, r.workload)) {
-            continue;
-        }
-        seen.push((r.horizon, r.workload));
-        let Some(fast) = find(r.horizon, r.workload, "fast") else {
+/// The anchors timed interleaved on the whole workloads (fast, Clarabel defaults, Clarabel
+/// fastest, each problem solved by the three in turn): medians, p99 and their ratios.
+fn print_ratios(anchors: &[(usize, &str, Vec<EntryResult>)]) {
+    if anchors.is_empty() {
+        return;
+    }
+    println!(
+        "anchors interleaved on the whole workloads (each problem solved by fast, clarabel \
+         defaults = clarabel-condensed, clarabel fastest in turn; ratio = Clarabel's time / fast's):"
+    );
+    println!(
+        "{:>3} {:<8} | {:>9} {:>9} | {:>9} {:>9} | {:>9} {:>9} | {:>17} | {:>17} | {:>17} | {}",
+        "N",
+        "workload",
+        "fast p50",
+        "fast p99",
+        "dflt p50",
+        "dflt p99",
+        "fstst p50",
+        "fstst p99",
+        "defaults/fast",
+        "fastest/fast",
+        "defaults/fastest",
+        "unsolved / worst violation (fast, defaults, fastest)"
+    );
+    for (n, workload, r) in anchors {
+        let [fast, defaults, fastest] = &r[..] else {
             continue;
         };
-        let defaults = find(r.horizon, r.workload, "clarabel-condensed");
-        let fastest = find(r.horizon, r.workload, "clarabel-fastest");
-        if defaults.is_none() && fastest.is_none() {
-            continue;
-        }
-        if !header {
-            println!(
-                "ratios in this run (Clarabel's solve time / the fast backend's; defaults = clarabel-condensed):"
-            );
-            println!(
-                "{:>3} {:<8} | {:>9} {:>9} | {:>17} | {:>17} | {:>17}",
-                "N",
-                "workload",
-                "fast p50",
-                "fast p99",
-                "defaults p50 p99",
-                "fastest p50 p99",
-                "defaults/fastest"
-            );
-            header = true;
-        }
-        let ratio = |a: Option<&Row>, b: Option<&Row>| match (a, b) {
-            (Some(a), Some(b)) => format!(
+        let ratio = |a: &EntryResult, b: &EntryResult| {
+            format!(
                 "{:>7.1}x {:>7.1}x",
-                us(&a.solve, 0.5) / us(&b.solve, 0.5),
-                us(&a.solve, 0.99) / us(&b.solve, 0.99)
-            ),
-            _ => format!("{:>17}", "-"),
+                a.quantile_us(0.5) / b.quantile_us(0.5),
+                a.quantile_us(0.99) / b.quantile_us(0.99)
+            )
+        };
+        let health = |e: &EntryResult| {
+            format!(
+                "{} / {:.0e}",
+                e.agreement.unsolved, e.agreement.worst_violation
+            )
         };
         println!(
-            "{:>3} {:<8} | {:>9.1} {:>9.1} | {} | {} | {}",
-            r.horizon,
-            r.workload,
-            us(&fast.solve, 0.5),
-            us(&fast.solve, 0.99),
-            ratio(defaults, Some(fast)),
-            ratio(fastest, Some(fast)),
-            ratio(defaults, fastest)
+            "{:>3} {:<8} | {:>9.1} {:>9.1} | {:>9.1} {:>9.1} | {:>9.1} {:>9.1} | {} | {} | {} | {}, {}, {}",
+            n,
+            workload,
+            fast.quantile_us(0.5),
+            fast.quantile_us(0.99),
+            defaults.quantile_us(0.5),
+            defaults.quantile_us(0.99),
+            fastest.quantile_us(0.5),
+            fastest.quantile_us(0.99),
+            ratio(defaults, fast),
+            ratio(fastest, fast),
+            ratio(defaults, fastest),
+            health(fast),
+            health(defaults),
+            health(fastest),
         );
     }
 }
@@ -749,6 +756,7 @@ fn main() -> anyhow::Result<()> {
     }
     let mut rows = Vec::new();
     let mut notes = Vec::new();
+    let mut anchors = Vec::new();
     for &n in &args.horizons {
         let blk = blocks_for(&blocks, n);
         let fastest = if !args.backends.iter().any(|b| b == "clarabel-fastest") {
@@ -765,6 +773,19 @@ fn main() -> anyhow::Result<()> {
             Some(tuned.choice())
         };
         let floor_cfg = config_for(&base, "fast", n, &blk)?;
+        if let Some(choice) = fastest {
+            let defaults = config_for(&base, "clarabel-condensed", n, &blk)?;
+            let configs = [floor_cfg.clone(), defaults.clone(), choice.apply(&defaults)];
+            let clock = clock(args.cpu_time);
+            for (workload, inputs) in [("random", &random), ("replay", &replay)] {
+                if inputs.is_empty() {
+                    continue;
+                }
+                let r =
+                    tune::time_interleaved(&configs, calibration, inputs, None, clock.as_ref())?;
+                anchors.push((n, workload, r));
+            }
+        }
         rows.push(floor_row(&floor_cfg, calibration, &random, args.cpu_time)?);
         if blk.is_empty() {
             rows.push(riccati_floor_row(
@@ -794,7 +815,7 @@ fn main() -> anyhow::Result<()> {
         println!("{note}");
     }
     print_rows(&rows);
-    print_ratios(&rows);
+    print_ratios(&anchors);
     Ok(())
 }
 
@@ -819,8 +840,14 @@ struct Tuned {
     defaults: usize,
     /// Index of the fastest candidate that agrees with the reference.
     best: usize,
-    /// Random problems and replay steps in the subset.
+    /// Random problems and replay steps in the timed subset.
     problems: (usize, usize),
+    /// Agreement on the verification set of the candidates checked there, by index.
+    verified: Vec<Option<tune::Agreement>>,
+    /// The fast backend's agreement on the verification set.
+    fast_verified: tune::Agreement,
+    /// Random problems and replay steps in the verification set.
+    verify_problems: (usize, usize),
 }
 
 impl Tuned {
@@ -861,12 +888,39 @@ fn tune_clarabel(
     let mut configs: Vec<MpcConfig> = candidates.iter().map(|c| c.apply(&clarabel)).collect();
     configs.push(config_for(base, "fast", n, blk)?);
     let clock = clock(args.cpu_time);
-    let mut results =
-        tune::time_interleaved(&configs, calibration, &subset, &reference, clock.as_ref())?;
+    let mut results = tune::time_interleaved(
+        &configs,
+        calibration,
+        &subset,
+        Some(&reference),
+        clock.as_ref(),
+    )?;
     let fast = results.pop().context("the fast backend's result")?;
-    let best = tune::fastest(&results, &CRITERIA).with_context(|| {
+    // Verify the candidates that agree on the timed subset, fastest first, on the larger
+    // untimed set.
+    let verify = tune::tune_subset(random, replay, args.tune_verify);
+    let verify_problems = (
+        args.tune_verify.min(random.len()),
+        args.tune_verify.min(replay.len()),
+    );
+    let verify_reference =
+        tune::reference_objectives(&clarabel, calibration, &verify, &CRITERIA)
+            .with_context(|| format!("reference solves of the verification set at N = {n}"))?;
+    let mut verified = vec![None; candidates.len()];
+    let mut best = None;
+    for i in tune::agreeing_fastest_first(&results, &CRITERIA) {
+        let a = tune::agreement_of(&configs[i], calibration, &verify, &verify_reference)?;
+        verified[i] = Some(a);
+        if a.passes(&CRITERIA) {
+            best = Some(i);
+            break;
+        }
+    }
+    let best = best.with_context(|| {
         format!("N = {n}: no Clarabel setting agrees with the reference, not even the defaults")
     })?;
+    let fast_cfg = configs.last().context("the fast backend's config")?;
+    let fast_verified = tune::agreement_of(fast_cfg, calibration, &verify, &verify_reference)?;
     Ok(Tuned {
         candidates,
         results,
@@ -874,6 +928,9 @@ fn tune_clarabel(
         defaults,
         best,
         problems,
+        verified,
+        fast_verified,
+        verify_problems,
     })
 }
 
@@ -887,14 +944,16 @@ fn tune_note(n: usize, t: &Tuned) -> String {
         .filter(|r| r.agreement.passes(&CRITERIA))
         .count();
     format!(
-        "N = {n}: clarabel-fastest = {} [{}]: fastest of {agreeing} agreeing settings of {} on \
-         {} random + {} replay problems (tuning p50 / p99 {:.1} / {:.1} us, defaults {:.1} / {:.1} us, \
-         fast {:.1} / {:.1} us)",
+        "N = {n}: clarabel-fastest = {} [{}]: {} settings timed on {} random + {} replay problems, \
+         {agreeing} agreed there, the fastest of them that also agreed on {} + {} more is this one \
+         (tuning p50 / p99 {:.1} / {:.1} us, defaults {:.1} / {:.1} us, fast {:.1} / {:.1} us)",
         t.choice().describe(),
         t.choice(),
         t.candidates.len(),
         t.problems.0,
         t.problems.1,
+        t.verify_problems.0,
+        t.verify_problems.1,
         b.quantile_us(0.5),
         b.quantile_us(0.99),
         d.quantile_us(0.5),
@@ -909,16 +968,20 @@ fn print_tune_table(n: usize, t: &Tuned) {
     println!(
         "N = {n}: {} Clarabel settings and the fast backend, interleaved on {} random + {} replay \
          problems; agreement with Clarabel condensed (project settings) at {:e}: objective within \
-         {:e} relative to 1 + |J|, violation <= {:e}, every solve solved (almost = AlmostSolved, counted as solved and checked)",
+         {:e} relative to 1 + |J|, violation <= {:e}, every solve solved (almost = AlmostSolved, \
+         counted as solved and checked); those that agree are verified fastest first on {} random \
+         + {} replay problems until one agrees (verified: the worst objective / violation there)",
         t.candidates.len(),
         t.problems.0,
         t.problems.1,
         CRITERIA.reference_tolerance,
         CRITERIA.objective_rel,
-        CRITERIA.violation
+        CRITERIA.violation,
+        t.verify_problems.0,
+        t.verify_problems.1,
     );
     println!(
-        "{:>3} {:<110} | {:>9} {:>9} | {:>4} | {:>9} {:>9} {:>6} {:>6} | {:<5} | {:>9}",
+        "{:>3} {:<110} | {:>9} {:>9} | {:>4} | {:>9} {:>9} {:>6} {:>6} | {:<5} | {:>9} | {}",
         "N",
         "settings",
         "p50 us",
@@ -929,7 +992,8 @@ fn print_tune_table(n: usize, t: &Tuned) {
         "almost",
         "failed",
         "agree",
-        "vs defaults p50"
+        "vs defaults p50",
+        "verified"
     );
     let d50 = t.results[t.defaults].quantile_us(0.5);
     let mut order: Vec<usize> = (0..t.results.len()).collect();
@@ -939,9 +1003,22 @@ fn print_tune_table(n: usize, t: &Tuned) {
             .partial_cmp(&t.results[b].quantile_us(0.5))
             .unwrap_or(std::cmp::Ordering::Equal)
     });
-    let line = |label: &str, r: &EntryResult, mark: &str| {
+    let line = |label: &str, r: &EntryResult, verified: Option<tune::Agreement>, mark: &str| {
+        let verified = verified.map_or(String::new(), |a| {
+            format!(
+                "{} {:.1e} / {:.1e}{}",
+                if a.passes(&CRITERIA) { "yes" } else { "no" },
+                a.worst_objective_rel,
+                a.worst_violation,
+                if a.unsolved > 0 {
+                    format!(", {} failed", a.unsolved)
+                } else {
+                    String::new()
+                }
+            )
+        });
         println!(
-            "{:>3} {:<110} | {:>9.1} {:>9.1} | {:>4} | {:>9.1e} {:>9.1e} {:>6} {:>6} | {:<5} | {:>8.2}x{}",
+            "{:>3} {:<110} | {:>9.1} {:>9.1} | {:>4} | {:>9.1e} {:>9.1e} {:>6} {:>6} | {:<5} | {:>14.2}x | {}{}",
             n,
             label,
             r.quantile_us(0.5),
@@ -957,10 +1034,16 @@ fn print_tune_table(n: usize, t: &Tuned) {
                 "no"
             },
             d50 / r.quantile_us(0.5),
+            verified,
             mark
         );
     };
-    line("fast backend (Riccati), project settings", &t.fast, "");
+    line(
+        "fast backend (Riccati), project settings",
+        &t.fast,
+        Some(t.fast_verified),
+        "",
+    );
     for i in order {
         let mark = match (i == t.best, i == t.defaults) {
             (true, true) => "  <- fastest; the defaults",
@@ -968,7 +1051,12 @@ fn print_tune_table(n: usize, t: &Tuned) {
             (false, true) => "  <- defaults",
             (false, false) => "",
         };
-        line(&t.candidates[i].describe(), &t.results[i], mark);
+        line(
+            &t.candidates[i].describe(),
+            &t.results[i],
+            t.verified[i],
+            mark,
+        );
     }
     println!("N = {n}: clarabel fastest = {}", t.choice().describe());
     println!("N = {n}: --clarabel-settings {}", t.choice());

@@ -9,9 +9,11 @@
 //! rotates from problem to problem), so that a noisy machine slows them alike.
 //!
 //! "Fastest" means: the smallest median solve time among the candidates whose every
-//! solution agrees with the reference ([`CRITERIA`]). The reference is Clarabel on the
+//! solution agrees with the reference ([`CRITERIA`]), both on the timed subset and on a
+//! larger verification set (untimed: the candidates that agree on the timed subset are
+//! checked there fastest first until one agrees). The reference is Clarabel on the
 //! condensed QP at the project's settings and tolerance 1e-10. A candidate agrees when,
-//! on every problem of the subset,
+//! on every problem of the set,
 //! - it reports a solution (`Solved` or `AlmostSolved`),
 //! - its objective `1/2 z'Hz + f'z` is within 1e-6 of the reference's, relative to
 //!   `1 + |reference|` (the bound `bench/tests/agreement.rs` holds the fast backend to at
@@ -433,19 +435,23 @@ pub fn reference_objectives(
 
 /// Solves every input with every configuration, one configuration after the other on each
 /// problem (starting one further along at every problem), timing each `solve` on `clock`,
-/// and compares each solution with `reference` (from [`reference_objectives`]). The
-/// configurations must pose the same QPs (horizon, move blocks, discretization, model).
+/// and compares each solution with `reference` (from [`reference_objectives`]; `None`:
+/// only the solve status and the violation are checked, the objective difference stays
+/// 0). The configurations must pose the same QPs (horizon, move blocks, discretization,
+/// model).
 pub fn time_interleaved(
     configs: &[MpcConfig],
     calibration: &ActuatorCalibration,
     inputs: &[RecordedInput],
-    reference: &[f64],
+    reference: Option<&[f64]>,
     clock: &dyn Clock,
 ) -> Result<Vec<EntryResult>, TuneError> {
     let Some(first) = configs.first() else {
         return Ok(Vec::new());
     };
-    if reference.len() != inputs.len() {
+    if let Some(reference) = reference
+        && reference.len() != inputs.len()
+    {
         return Err(TuneError::ReferenceLength {
             references: reference.len(),
             inputs: inputs.len(),
@@ -495,7 +501,8 @@ pub fn time_interleaved(
     let deadline = Deadline { clock, at_ns: None };
     let mut qp = CondensedQp::new(&layout);
     let count = solvers.len();
-    for (k, (inp, &j_ref)) in inputs.iter().zip(reference).enumerate() {
+    for (k, inp) in inputs.iter().enumerate() {
+        let j_ref = reference.map(|r| r[k]);
         let step = inp.step_data(&model, first);
         qp.build(&layout, &constants, &step);
         let problem = QpProblem {
@@ -520,13 +527,15 @@ pub fn time_interleaved(
                 continue;
             }
             a.almost_solved += usize::from(report.status == QpStatus::AlmostSolved);
-            let rel = (qp.objective(z) - j_ref).abs() / (1.0 + j_ref.abs());
-            // A NaN objective must fail the criteria, not vanish in `max`.
-            a.worst_objective_rel = if rel.is_nan() {
-                f64::INFINITY
-            } else {
-                a.worst_objective_rel.max(rel)
-            };
+            if let Some(j_ref) = j_ref {
+                let rel = (qp.objective(z) - j_ref).abs() / (1.0 + j_ref.abs());
+                // A NaN objective must fail the criteria, not vanish in `max`.
+                a.worst_objective_rel = if rel.is_nan() {
+                    f64::INFINITY
+                } else {
+                    a.worst_objective_rel.max(rel)
+                };
+            }
             a.worst_violation = a.worst_violation.max(qp.max_violation(z));
         }
     }
@@ -537,20 +546,41 @@ pub fn time_interleaved(
     Ok(results)
 }
 
-/// The index of the fastest result that agrees under `criteria`: smallest median, then
-/// smallest p99. `None` when none agrees.
-pub fn fastest(results: &[EntryResult], criteria: &Criteria) -> Option<usize> {
+/// The indices of the results that agree under `criteria`, fastest first: smallest
+/// median, then smallest p99.
+pub fn agreeing_fastest_first(results: &[EntryResult], criteria: &Criteria) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..results.len())
+        .filter(|&i| results[i].agreement.passes(criteria))
+        .collect();
+    let key = |i: usize| (results[i].quantile_us(0.5), results[i].quantile_us(0.99));
+    order.sort_by(|&a, &b| {
+        key(a)
+            .partial_cmp(&key(b))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    order
+}
+
+/// How one configuration's solutions of `inputs` agree with `reference` (from
+/// [`reference_objectives`]); untimed.
+pub fn agreement_of(
+    config: &MpcConfig,
+    calibration: &ActuatorCalibration,
+    inputs: &[RecordedInput],
+    reference: &[f64],
+) -> Result<Agreement, TuneError> {
+    let clock = amt_core::ManualClock::default();
+    let results = time_interleaved(
+        std::slice::from_ref(config),
+        calibration,
+        inputs,
+        Some(reference),
+        &clock,
+    )?;
     results
-        .iter()
-        .enumerate()
-        .filter(|(_, r)| r.agreement.passes(criteria))
-        .min_by(|(_, a), (_, b)| {
-            let key = |r: &EntryResult| (r.quantile_us(0.5), r.quantile_us(0.99));
-            key(a)
-                .partial_cmp(&key(b))
-                .unwrap_or(std::cmp::Ordering::Equal)
-        })
-        .map(|(i, _)| i)
+        .first()
+        .map(|r| r.agreement)
+        .ok_or_else(|| TuneError::Mismatch("no result".to_string()))
 }
 
 /// The tuning subset: the first `count` random problems and `count` replay steps spread

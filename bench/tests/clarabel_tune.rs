@@ -1,7 +1,8 @@
 //! Clarabel's fastest settings (`mpc-bench --clarabel-tune` and the `clarabel-fastest` row)
 //! end to end through the built binary: the output names the settings it picked, in words
 //! and in the `--clarabel-settings` form; those settings, solved in this process on
-//! problems the tuning did not see, agree with the reference under the stated criteria; the
+//! problems the tuning did not see, agree with the reference under the stated criteria (the
+//! tuning itself verified them on a larger set than it timed); the
 //! backend table carries the `clarabel-fastest` row with its settings spelled out and the
 //! ratios to the fast backend. Behaviour only: no time is asserted. A watchdog kills the
 //! benchmark if it hangs, and the test fails.
@@ -74,15 +75,7 @@ fn agreement(choice: &ClarabelChoice, n: usize, inputs: &[RecordedInput]) -> tun
     let ctrl = CtrlConfig::default_embedded().expect("embedded ctrl config");
     let reference = tune::reference_objectives(&cfg, &ctrl.actuators, inputs, &CRITERIA)
         .expect("reference solves");
-    let results = tune::time_interleaved(
-        &[choice.apply(&cfg)],
-        &ctrl.actuators,
-        inputs,
-        &reference,
-        &amt_core::ManualClock::default(),
-    )
-    .expect("solves");
-    results[0].agreement
+    tune::agreement_of(&choice.apply(&cfg), &ctrl.actuators, inputs, &reference).expect("solves")
 }
 
 #[test]
@@ -96,7 +89,9 @@ fn tuned_settings_are_named_and_agree_with_the_reference() {
             "--samples",
             "20",
             "--tune-samples",
-            "15",
+            "10",
+            "--tune-verify",
+            "30",
             "--replay-source",
             "model",
         ],
@@ -148,6 +143,8 @@ fn backend_table_has_the_fastest_anchor_with_its_settings_and_ratios() {
             "10",
             "--tune-samples",
             "4",
+            "--tune-verify",
+            "20",
             "--replay-source",
             "model",
             "--backends",
@@ -185,7 +182,7 @@ fn backend_table_has_the_fastest_anchor_with_its_settings_and_ratios() {
         choice.describe()
     );
     // The ratio lines, one per workload.
-    assert!(stdout.contains("ratios in this run"), "{stdout}");
+    assert!(stdout.contains("anchors interleaved"), "{stdout}");
     for workload in ["random", "replay"] {
         assert!(
             stdout.lines().any(|l| {
