@@ -155,7 +155,8 @@ fn clarabel_settings_name_their_key() {
         message.starts_with("mpc.solver.clarabel_direct_solve_method: "),
         "{message}"
     );
-    // faer parses; it is refused, with the key named, only where it is not compiled in.
+    // faer parses; it is refused, with the key named, only where it is not compiled in
+    // (amt-mpc's `clarabel-faer` feature; on when built together with the bench).
     let text = replace_once(
         DEFAULT_MPC_TOML,
         "clarabel_direct_solve_method = \"qdldl\"",
@@ -163,14 +164,14 @@ fn clarabel_settings_name_their_key() {
     );
     match MpcConfig::from_toml_str(&text) {
         Ok(cfg) => {
-            assert!(cfg!(feature = "clarabel-faer"));
+            assert!(amt_mpc::ClarabelLdl::Faer.is_available());
             assert_eq!(
                 cfg.mpc.solver.clarabel_direct_solve_method,
                 amt_mpc::ClarabelLdl::Faer
             );
         }
         Err(e) => {
-            assert!(!cfg!(feature = "clarabel-faer"), "{e}");
+            assert!(!amt_mpc::ClarabelLdl::Faer.is_available(), "{e}");
             assert!(
                 e.to_string()
                     .starts_with("mpc.solver.clarabel_direct_solve_method: "),

@@ -639,7 +639,7 @@ fn print_ratios(anchors: &[(usize, &str, Vec<EntryResult>)]) {
          defaults = clarabel-condensed, clarabel fastest in turn; ratio = Clarabel's time / fast's):"
     );
     println!(
-        "{:>3} {:<8} | {:>9} {:>9} | {:>9} {:>9} | {:>9} {:>9} | {:>17} | {:>17} | {:>17} | {}",
+        "{:>3} {:<8} | {:>9} {:>9} | {:>9} {:>9} | {:>9} {:>9} | {:>17} | {:>17} | {:>17} | unsolved / worst violation (fast, defaults, fastest)",
         "N",
         "workload",
         "fast p50",
@@ -651,7 +651,6 @@ fn print_ratios(anchors: &[(usize, &str, Vec<EntryResult>)]) {
         "defaults/fast",
         "fastest/fast",
         "defaults/fastest",
-        "unsolved / worst violation (fast, defaults, fastest)"
     );
     for (n, workload, r) in anchors {
         let [fast, defaults, fastest] = &r[..] else {
@@ -981,7 +980,7 @@ fn print_tune_table(n: usize, t: &Tuned) {
         t.verify_problems.1,
     );
     println!(
-        "{:>3} {:<110} | {:>9} {:>9} | {:>4} | {:>9} {:>9} {:>6} {:>6} | {:<5} | {:>9} | {}",
+        "{:>3} {:<110} | {:>9} {:>9} | {:>4} | {:>9} {:>9} {:>6} {:>6} | {:<5} | {:>9} | verified",
         "N",
         "settings",
         "p50 us",
@@ -993,7 +992,6 @@ fn print_tune_table(n: usize, t: &Tuned) {
         "failed",
         "agree",
         "vs defaults p50",
-        "verified"
     );
     let d50 = t.results[t.defaults].quantile_us(0.5);
     let mut order: Vec<usize> = (0..t.results.len()).collect();
