@@ -370,6 +370,8 @@ pub struct RealTimeResult {
     pub controller_stats: Option<ControllerStats>,
     /// The plant's `.hlog` files (relative to the sweep folder), by metric name.
     pub hlogs: BTreeMap<String, String>,
+    /// The plant's safety section: safe-state entries and ticks, held ticks, re-attachments.
+    pub safety: hil_rt::safety::SafetyReport,
     /// Real-time settings the plant obtained.
     pub plant_rt_settings: Vec<RtSettingReport>,
     /// Real-time settings the controller obtained.
@@ -820,6 +822,7 @@ fn run_real_time(
         command_window_ns: plant.command_window_ns,
         controller_stats: ctrl_stats,
         hlogs,
+        safety: plant.safety.clone(),
         plant_rt_settings: plant.rt_settings.clone(),
         ctrl_rt_settings,
         folder: relative(&dir, out_dir),

@@ -105,6 +105,10 @@ pub struct TimingColumns {
     pub longest_miss_run: u64,
     /// MPC fallbacks in the controller process (time budget or not solved).
     pub fallbacks: Option<u64>,
+    /// Plant ticks spent in the safe state (0 V: the controller was not in charge).
+    pub safe_state_ticks: u64,
+    /// Plant ticks of the run.
+    pub ticks: u64,
     /// The run's exit code name.
     pub exit: String,
 }
@@ -143,6 +147,9 @@ pub struct FrontierRow {
     pub clean_up_to_n: Option<usize>,
     /// The smallest N above that limit.
     pub first_missing_n: Option<usize>,
+    /// The smallest N whose `compute_over_budget` misses alone (the controller's own doing)
+    /// are above the threshold.
+    pub first_compute_miss_n: Option<usize>,
     /// The smallest N whose compute p99.9 exceeded the command window.
     pub first_compute_over_budget_n: Option<usize>,
 }
@@ -281,6 +288,8 @@ fn timing_columns(cell: &CellResult) -> Option<TimingColumns> {
             .collect(),
         longest_miss_run: d.longest_miss_run,
         fallbacks: rt.controller_stats.map(|s| s.fallbacks),
+        safe_state_ticks: rt.safety.ticks_in_safe_state,
+        ticks: d.ticks,
         exit: rt.exit_name.clone(),
     })
 }
@@ -346,8 +355,20 @@ pub fn frontier(results: &SweepResults) -> Vec<FrontierRow> {
                     .is_some_and(|m| m.p999_ns > r.command_window_ns)
             })
         });
+        let first_compute_miss = mpc.iter().find(|c| {
+            c.real_time.as_ref().is_some_and(|r| {
+                let d = &r.deadline;
+                let own = d
+                    .causes
+                    .iter()
+                    .find(|(cause, _)| *cause == MissCause::ComputeOverBudget)
+                    .map_or(0, |(_, n)| *n);
+                d.deadlines > 0 && own as f64 / d.deadlines as f64 > threshold
+            })
+        });
         rows.push(FrontierRow {
             rate_hz: rate,
+            first_compute_miss_n: first_compute_miss.and_then(|c| c.spec.horizon),
             pid_miss_rate: pid,
             clean_up_to_n,
             first_missing_n: first_missing.and_then(|c| c.spec.horizon),
@@ -412,7 +433,7 @@ fn causes_short(causes: &BTreeMap<String, u64>) -> String {
 /// The Table 4 analogue as Markdown.
 pub fn table4_markdown(rows: &[Table4Row]) -> String {
     let mut out = String::from(
-        "| controller | rate (Hz) | plant (Hz) | shift (s) | RMS cl / sel / sh (mm) | misses | miss rate | compute p50 / p99 / p99.9 / max (µs) | budget (µs) | turnaround p50 / p99.9 (µs) | causes | longest run | fallbacks |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| controller | rate (Hz) | plant (Hz) | shift (s) | RMS cl / sel / sh (mm) | misses | miss rate | compute p50 / p99 / p99.9 / max (µs) | budget (µs) | turnaround p50 / p99.9 (µs) | causes | longest run | fallbacks | safe-state ticks |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         let rms = r.rms_error_mm.map_or_else(
@@ -421,7 +442,7 @@ pub fn table4_markdown(rows: &[Table4Row]) -> String {
         );
         let rt = match &r.real_time {
             Some(t) => format!(
-                "{} of {} | {} | {:.1} / {:.1} / {:.1} / {:.1} | {:.0} | {:.1} / {:.1} | {} | {} | {}",
+                "{} of {} | {} | {:.1} / {:.1} / {:.1} / {:.1} | {:.0} | {:.1} / {:.1} | {} | {} | {} | {}",
                 t.misses,
                 t.deadlines,
                 percent(t.miss_rate),
@@ -436,8 +457,9 @@ pub fn table4_markdown(rows: &[Table4Row]) -> String {
                 t.longest_miss_run,
                 t.fallbacks
                     .map_or_else(|| "–".to_owned(), |f| f.to_string()),
+                t.safe_state_ticks,
             ),
-            None => "– | – | – | – | – | – | – | –".to_owned(),
+            None => "– | – | – | – | – | – | – | – | –".to_owned(),
         };
         out.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} |\n",
@@ -461,12 +483,16 @@ fn frontier_lines(rows: &[FrontierRow], threshold: f64) -> String {
             (None, Some(n)) => format!("misses from N = {n} (the smallest horizon swept)"),
             (Some(c), Some(n)) => format!("clean up to N = {c}, misses from N = {n}"),
         };
+        let own = f.first_compute_miss_n.map_or_else(
+            || "compute-over-budget misses within the threshold everywhere".to_owned(),
+            |n| format!("compute-over-budget misses above the threshold from N = {n}"),
+        );
         let compute = f.first_compute_over_budget_n.map_or_else(
             || "compute p99.9 within the window everywhere".to_owned(),
             |n| format!("compute p99.9 over the window from N = {n}"),
         );
         out.push_str(&format!(
-            "- {} Hz: {begins} (limit: the PID's miss rate {} + {}); {compute}\n",
+            "- {} Hz: {begins} (limit: the PID's miss rate {} + {}); {own}; {compute}\n",
             format_rate(f.rate_hz),
             f.pid_miss_rate.map_or_else(|| "–".to_owned(), percent),
             percent(threshold),

@@ -225,11 +225,11 @@ fn a_real_time_sweep_has_a_histogram_per_cell_matching_its_ticks() {
             "--horizons",
             "5",
             "--rates-hz",
-            "200,1000",
+            "80,1000",
             "--real-time-s",
             "0.5",
             "--lock-step-s",
-            "2.0",
+            "2.6",
             "--figure-horizon",
             "5",
             "--children",
@@ -251,6 +251,22 @@ fn a_real_time_sweep_has_a_histogram_per_cell_matching_its_ticks() {
             .as_ref()
             .unwrap_or_else(|| panic!("{}: no real-time run", cell.id));
         assert!(rt.deadline.ticks > 0, "{}", cell.id);
+        // The controller was in charge: a controller slower than the plant's watchdog time
+        // (80 Hz against 10 ms) must not spend the run in the safe state between answers.
+        assert!(
+            rt.safety.ticks_in_safe_state < rt.deadline.ticks / 2,
+            "{}: {} of {} ticks in the safe state",
+            cell.id,
+            rt.safety.ticks_in_safe_state,
+            rt.deadline.ticks
+        );
+        let steps = rt.controller_stats.map_or(0, |s| s.steps);
+        assert!(
+            steps >= rt.deadline.commands_due / 2,
+            "{}: the actuator controller stepped {steps} times for {} commands due",
+            cell.id,
+            rt.deadline.commands_due
+        );
         assert_eq!(
             rt.deadline.deadlines,
             rt.deadline.commands_due + rt.deadline.plant_overruns,

@@ -1041,7 +1041,9 @@ fn sweep(args: &SweepArgs) -> Result<ExitCode> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let shutdown = ShutdownFlag::from_signals().context("installing signal handlers")?;
-    let mut bar = SweepBar::new(&spec, args.no_progress)?;
+    // Without a terminal (a log file, CI) the bar would draw nothing: one line per run.
+    let lines = args.no_progress || !std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let mut bar = SweepBar::new(&spec, lines)?;
     let results =
         bench::sweep::run_sweep(&spec, &config, &programs, &args.out, &shutdown, &mut bar);
     bar.bar.finish_and_clear();

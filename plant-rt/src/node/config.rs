@@ -68,7 +68,8 @@ overrun_policy = "safe-state"
 # Consecutive deadline misses (command held each time) before the safe state (0 V).
 max_consecutive_misses = 5
 # No valid command for this long of plant time (ticks x period, so a stall of the plant
-# process itself does not count against the controller): safe state, ms.
+# process itself does not count against the controller): safe state, ms. With a controller
+# divisor d > 1 it is at least 2d ticks (two controller periods).
 watchdog_ms = 10.0
 # After a safe state, this many consecutive on-time answers re-attach the controller.
 reattach_ticks = 10
@@ -82,6 +83,22 @@ pub const MAX_RATE_HZ: f64 = 100_000.0;
 /// Most plant ticks a run may have (about 115 days at 1 kHz); rows are streamed to disk, so
 /// memory does not grow with the run.
 pub const MAX_TICKS: u64 = 10_000_000_000;
+
+/// The command watchdog in plant ticks: `watchdog_ms` of plant time, rounded up, at least
+/// one tick, and with a controller divisor d > 1 at least two controller periods (2d
+/// ticks): a
+/// controller running every d-th tick leaves d ticks between two on-time answers by design,
+/// so a watchdog shorter than that would take the safe state between every two of them (a
+/// 80 Hz controller against the default 10 ms), and one of d ticks would on the first late
+/// answer.
+pub fn watchdog_ticks(watchdog_ms: f64, rate_hz: f64, controller_divisor: u32) -> u64 {
+    let from_time = (watchdog_ms * 1e-3 * rate_hz).ceil().max(1.0) as u64;
+    if controller_divisor > 1 {
+        from_time.max(2 * u64::from(controller_divisor))
+    } else {
+        from_time
+    }
+}
 
 /// Plant ticks for `duration_s` at `rate_hz`, or an error naming `key` (the duration's flag
 /// or key) when the product is not a positive number of ticks within [`MAX_TICKS`].
@@ -274,6 +291,19 @@ impl NodeConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_watchdog_spans_at_least_two_controller_periods() {
+        // 10 ms at 1 kHz, controller every tick: 10 ticks.
+        assert_eq!(watchdog_ticks(10.0, 1000.0, 1), 10);
+        // 100 Hz on a 1 kHz plant: answers 10 ticks apart; two periods.
+        assert_eq!(watchdog_ticks(10.0, 1000.0, 10), 20);
+        // 80 Hz on a 1040 Hz plant (13 ticks apart): 26, not 11.
+        assert_eq!(watchdog_ticks(10.0, 1040.0, 13), 26);
+        // A long watchdog stays as configured; a tiny one is one tick.
+        assert_eq!(watchdog_ticks(100.0, 1000.0, 10), 100);
+        assert_eq!(watchdog_ticks(0.001, 1000.0, 1), 1);
+    }
 
     #[test]
     fn embedded_default_parses() {

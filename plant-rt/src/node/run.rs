@@ -292,9 +292,11 @@ impl<C: WaitClock + Clone> PlantNode<C> {
         let safety = SafetyMonitor::new(SafetyConfig {
             policy: config.safety.overrun_policy,
             max_consecutive_misses: config.safety.max_consecutive_misses,
-            // At least one tick, rounded up: "no command for watchdog_ms of plant time".
-            watchdog_ticks: ((config.safety.watchdog_ms * 1e-3 * config.run.rate_hz).ceil() as u64)
-                .max(1),
+            watchdog_ticks: super::config::watchdog_ticks(
+                config.safety.watchdog_ms,
+                config.run.rate_hz,
+                config.run.controller_divisor,
+            ),
             reattach_ticks: config.safety.reattach_ticks,
         });
         let mut stats = TimingStats::new()?;
