@@ -42,6 +42,11 @@
 //!   steal time; `--json` adds the 1 µs histograms, `--histogram-file` writes them in
 //!   cyclictest's `-h` layout, `--hlog-dir` one `.hlog` per configuration. `--waits` runs
 //!   `wait-accuracy` afterwards (the accuracy of the project's timed waits).
+//! - `sweep`: the closed-loop `shift-1-2` over MPC horizons N × controller rates (and the
+//!   PID), lock-step for control quality and real time for deadline misses, with a progress
+//!   bar, and the report (Markdown, JSON, SVG, the cells' `.hlog` files) in one folder
+//!   (`bench::sweep`, `bench::sweep_report`; docs/bench.md). `report DIR` writes the report
+//!   of a finished sweep again from its `sweep.json`.
 //!
 //! ```sh
 //! cargo build --release --workspace          # also builds plant-rt and ctrl-rt
@@ -52,6 +57,9 @@
 //! target/release/rt-bench lockstep --duration-s 300
 //! target/release/rt-bench ipc                # 100 000 round trips per transport
 //! target/release/rt-bench ipc --samples 20000 --pin --json ipc.json --hlog-dir out/ipc
+//! target/release/rt-bench sweep              # the whole grid: out/sweep/report.md
+//! target/release/rt-bench sweep --horizons 10,20 --rates-hz 100,1000 --real-time-s 5
+//! target/release/rt-bench report out/sweep
 //! target/release/rt-bench tick               # 8 configurations x 10 s at 1 kHz
 //! target/release/rt-bench tick --options baseline,fifo,all,nanosleep+all --duration-s 60 \
 //!     --json tick.json --hlog-dir out/tick --histogram-file tick-hist.txt --waits
