@@ -141,11 +141,10 @@ pub struct FrontierRow {
     pub rate_hz: f64,
     /// The PID's miss rate at this rate (the machine's floor).
     pub pid_miss_rate: Option<f64>,
-    /// The largest N such that it and every smaller N stayed at or under the limit: the
-    /// threshold above the PID's miss rate at this rate (the machine's floor), or the
-    /// threshold alone without a PID cell.
+    /// The largest N such that it and every smaller N did not miss more than the machine's
+    /// floor ([`above_floor`]: the PID's miss rate at this rate, or 0 without a PID cell).
     pub clean_up_to_n: Option<usize>,
-    /// The smallest N above that limit.
+    /// The smallest N that missed more than the floor ([`above_floor`]).
     pub first_missing_n: Option<usize>,
     /// The smallest N whose `compute_over_budget` misses alone (the controller's own doing)
     /// are above the threshold.
@@ -318,6 +317,21 @@ pub fn table4(results: &SweepResults) -> Vec<Table4Row> {
         .collect()
 }
 
+/// Whether `misses` of `deadlines` are more than the machine's floor: above the floor rate
+/// (the PID's at the same rate, which computes next to nothing, so its misses are not the
+/// controller's doing) by `threshold`, and by more than chance: more than three standard
+/// deviations of a Poisson count at the floor (at least 1). One late wake-up in the 800
+/// deadlines of an 80 Hz cell is 0.125 %, above a 0.1 % threshold, but not a frontier.
+pub fn above_floor(misses: u64, deadlines: u64, floor_rate: f64, threshold: f64) -> bool {
+    if deadlines == 0 {
+        return false;
+    }
+    let n = deadlines as f64;
+    let expected = floor_rate * n;
+    let excess = misses as f64 - expected;
+    excess > threshold * n && excess > 3.0 * expected.max(1.0).sqrt()
+}
+
 /// Where misses begin, per rate.
 pub fn frontier(results: &SweepResults) -> Vec<FrontierRow> {
     let threshold = results.spec.miss_rate_threshold;
@@ -339,14 +353,16 @@ pub fn frontier(results: &SweepResults) -> Vec<FrontierRow> {
             continue;
         }
         mpc.sort_by_key(|c| c.spec.horizon);
-        let miss_rate = |c: &CellResult| c.real_time.as_ref().map_or(0.0, |r| r.deadline.miss_rate);
-        // The machine's own floor at this rate (the PID computes next to nothing) is not
-        // the MPC's doing: a cell misses when it is above that floor by the threshold.
-        let limit = threshold + pid.unwrap_or(0.0);
-        let first_missing = mpc.iter().find(|c| miss_rate(c) > limit);
+        let floor = pid.unwrap_or(0.0);
+        let misses = |c: &CellResult| {
+            c.real_time.as_ref().is_some_and(|r| {
+                above_floor(r.deadline.misses, r.deadline.deadlines, floor, threshold)
+            })
+        };
+        let first_missing = mpc.iter().find(|c| misses(c));
         let clean_up_to_n = mpc
             .iter()
-            .take_while(|c| miss_rate(c) <= limit)
+            .take_while(|c| !misses(c))
             .last()
             .and_then(|c| c.spec.horizon);
         let first_compute = mpc.iter().find(|c| {
@@ -479,7 +495,7 @@ fn frontier_lines(rows: &[FrontierRow], threshold: f64) -> String {
     let mut out = String::new();
     for f in rows {
         let begins = match (f.clean_up_to_n, f.first_missing_n) {
-            (_, None) => "no MPC cell above the limit".to_owned(),
+            (_, None) => "no MPC cell above the floor".to_owned(),
             (None, Some(n)) => format!("misses from N = {n} (the smallest horizon swept)"),
             (Some(c), Some(n)) => format!("clean up to N = {c}, misses from N = {n}"),
         };
@@ -492,7 +508,7 @@ fn frontier_lines(rows: &[FrontierRow], threshold: f64) -> String {
             |n| format!("compute p99.9 over the window from N = {n}"),
         );
         out.push_str(&format!(
-            "- {} Hz: {begins} (limit: the PID's miss rate {} + {}); {own}; {compute}\n",
+            "- {} Hz: {begins} (floor: the PID's miss rate {}, + {} and 3 sigma); {own}; {compute}\n",
             format_rate(f.rate_hz),
             f.pid_miss_rate.map_or_else(|| "–".to_owned(), percent),
             percent(threshold),
@@ -1125,4 +1141,23 @@ fn terminal_summary(results: &SweepResults, report: &SweepReport) -> String {
         ));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::above_floor;
+
+    #[test]
+    fn a_cell_misses_only_above_the_floor_by_the_threshold_and_by_more_than_chance() {
+        // One miss in 800 deadlines with a clean PID: 0.125 % > 0.1 %, but chance.
+        assert!(!above_floor(1, 800, 0.0, 1e-3));
+        // Ten in 800: a frontier.
+        assert!(above_floor(10, 800, 0.0, 1e-3));
+        // 30 in 20 000 against a PID at 0.16 % (32 expected): the machine, not the MPC.
+        assert!(!above_floor(30, 20_000, 0.0016, 1e-3));
+        // 200 in 20 000 against the same floor: well above it.
+        assert!(above_floor(200, 20_000, 0.0016, 1e-3));
+        // Nothing due: nothing missed.
+        assert!(!above_floor(0, 0, 0.0, 1e-3));
+    }
 }
