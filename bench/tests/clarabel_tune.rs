@@ -7,8 +7,9 @@
 //! ratios to the fast backend. Behaviour only: no time is asserted. A watchdog kills the
 //! benchmark if it hangs, and the test fails.
 
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+mod support;
+
+use std::time::Duration;
 
 use amt_mpc::{ClarabelLdl, Formulation, MpcConfig};
 use bench::tune::{self, CRITERIA, ChoiceParseError, ClarabelChoice};
@@ -23,25 +24,13 @@ const WATCHDOG: Duration = Duration::from_secs(300);
 fn run_bench(test: &str, args: &[&str]) -> String {
     let out_path =
         std::env::temp_dir().join(format!("bench-tune-{test}-{}.stdout", std::process::id()));
-    let out = std::fs::File::create(&out_path).expect("stdout file");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_mpc-bench"))
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(out)
-        .spawn()
-        .expect("starting mpc-bench");
-    let limit = Instant::now() + WATCHDOG;
-    let status = loop {
-        if let Some(status) = child.try_wait().expect("waiting for mpc-bench") {
-            break status;
-        }
-        if Instant::now() > limit {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("watchdog: mpc-bench {args:?} did not finish within {WATCHDOG:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let status = support::run_with_watchdog(
+        env!("CARGO_BIN_EXE_mpc-bench"),
+        args,
+        &out_path,
+        None,
+        WATCHDOG,
+    );
     let stdout = std::fs::read_to_string(&out_path).expect("reading stdout");
     let _ = std::fs::remove_file(&out_path);
     assert!(

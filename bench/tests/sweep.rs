@@ -8,9 +8,10 @@
 //!
 //! Structure only: no time is asserted. A watchdog kills a sweep that hangs and fails.
 
+mod support;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use bench::sweep::SweepResults;
 use serde_json::Value;
@@ -27,25 +28,8 @@ fn scratch_dir(test: &str) -> PathBuf {
 
 /// Runs `rt-bench <args>`, returns its stdout; fails on a non-zero exit or past the watchdog.
 fn rt_bench(args: &[&str], log: &Path) -> String {
-    let out = std::fs::File::create(log).expect("stdout file");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rt-bench"))
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(out)
-        .spawn()
-        .expect("starting rt-bench");
-    let limit = Instant::now() + WATCHDOG;
-    let status = loop {
-        if let Some(status) = child.try_wait().expect("waiting for rt-bench") {
-            break status;
-        }
-        if Instant::now() > limit {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("watchdog: rt-bench {args:?} did not finish within {WATCHDOG:?}");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let status =
+        support::run_with_watchdog(env!("CARGO_BIN_EXE_rt-bench"), args, log, None, WATCHDOG);
     let stdout = std::fs::read_to_string(log).expect("reading stdout");
     assert!(status.success(), "rt-bench {args:?}: {status}\n{stdout}");
     stdout

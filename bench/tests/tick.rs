@@ -5,9 +5,11 @@
 //! the `.hlog` files and the text histogram read back. Structure only: no time is asserted.
 //! A watchdog kills the benchmark if it hangs, and the test fails.
 
+mod support;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Output;
+use std::time::Duration;
 
 use base64::Engine as _;
 use bench::tick::{LoopKind, TickSummary, hlog_file_name};
@@ -34,25 +36,13 @@ fn scratch_dir(test: &str) -> PathBuf {
 fn run_bench(args: &[&str], dir: &Path) -> Output {
     let out_path = dir.join("stdout");
     let err_path = dir.join("stderr");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rt-bench"))
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(std::fs::File::create(&out_path).expect("stdout file"))
-        .stderr(std::fs::File::create(&err_path).expect("stderr file"))
-        .spawn()
-        .expect("starting rt-bench");
-    let limit = Instant::now() + WATCHDOG;
-    let status = loop {
-        if let Some(status) = child.try_wait().expect("waiting for rt-bench") {
-            break status;
-        }
-        if Instant::now() > limit {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("watchdog: rt-bench {args:?} did not finish within {WATCHDOG:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let status = support::run_with_watchdog(
+        env!("CARGO_BIN_EXE_rt-bench"),
+        args,
+        &out_path,
+        Some(&err_path),
+        WATCHDOG,
+    );
     Output {
         status,
         stdout: std::fs::read(&out_path).expect("reading stdout"),
