@@ -598,6 +598,14 @@ fn quality_table(q: &ShiftQualityReport) -> String {
             *stats,
         );
     }
+    for (a, name) in ["clutch", "select", "shift"].into_iter().enumerate() {
+        row(
+            &format!("peak motor speed {name} (rad/s)"),
+            1.0,
+            &|x| x.peak_motor_speed_rad_s[a],
+            s.peak_motor_speed_rad_s[a],
+        );
+    }
     row("dog clashes", 1.0, &|x| x.dog_clashes as f64, s.dog_clashes);
     if let Some(max) = s.clutch_engage_peak_jerk_mps3.map(|m| m.max) {
         let _ = writeln!(

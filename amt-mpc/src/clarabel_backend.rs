@@ -523,9 +523,9 @@ impl ClarabelSparse {
             b[row + 1] = 1.0;
             row += 2;
         }
-        for _ in 1..=steps {
+        for j in 1..=steps {
             for a in 0..NU {
-                let bound = (s.x0[idx::SPEED[a]].abs() / c.speed_limit_rad_s[a]).max(1.0);
+                let bound = s.speed_bound(c, a, j);
                 b[row] = bound;
                 b[row + 1] = bound;
                 row += 2;

@@ -4,7 +4,9 @@
 //! calibration ([`amt_core::controller::ActuatorCalibration`], `ctrl.toml`), which the
 //! PID uses too; [`crate::MpcController::new`] takes both.
 
-use amt_core::config::{ConfigError, non_negative, parse_document, positive, whole_in_range};
+use amt_core::config::{
+    ConfigError, non_negative, parse_document, positive, whole_in_range,
+};
 use serde::{Deserialize, Serialize};
 
 /// The default configuration (`ctrl-rt/config/mpc.toml`), embedded at build time.
@@ -398,6 +400,17 @@ pub struct MpcSettings {
     pub fallback_kp_v_per_m: [f64; 3],
     /// Fallback PD law: volts per rad/s of motor speed (damping).
     pub fallback_kd_v_s_per_rad: [f64; 3],
+    /// Estimate what the model misses on each motor's speed (offset-free MPC,
+    /// [`crate::SpeedDisturbanceObserver`]); the prediction, the holding voltage and so the
+    /// speed constraints then act on the plant the motors actually drive.
+    pub disturbance_observer: bool,
+    /// Time constant of the observer's estimate, s (> 0): each step it moves by
+    /// `1 - exp(-dt / T)` of the speed the last prediction missed, the same filter at
+    /// every controller rate.
+    pub disturbance_observer_time_constant_s: f64,
+    /// Plan from the state one armature time constant `L/R` ahead, predicted with the
+    /// measured current ([`crate::current_lag_compensated`]): the model has no inductance.
+    pub current_lag_compensation: bool,
     /// Solver limits.
     pub solver: SolverSettings,
 }
@@ -445,6 +458,10 @@ impl MpcSettings {
             )?;
         }
         non_negative("mpc.time_budget_s", self.time_budget_s)?;
+        positive(
+            "mpc.disturbance_observer_time_constant_s",
+            self.disturbance_observer_time_constant_s,
+        )?;
         self.validate_move_blocks()?;
         if matches!(self.backend, Backend::Fast | Backend::FastDense)
             && self.formulation == Formulation::Sparse

@@ -107,6 +107,41 @@ pub fn step_data(
     }
 }
 
+/// The measurements moved forward by each motor's electrical time constant `L/R`: the
+/// motor speeds and positions the model's instantaneous current would have now, given the
+/// current the armature actually carries.
+///
+/// The model has no inductance: a voltage acts on the torque at once, while the plant's
+/// current (and torque) follows it with the lag `L/R` (1 ms here, a whole period at 1 kHz).
+/// Planning from the state one lag ahead, with the measured current's torque acting until
+/// then, treats that lag as the dead time it nearly is. Without it the plan brakes a lag
+/// too late (the motor passes the speed limit) and reads every voltage change as a load.
+pub fn current_lag_compensated(model: &ControlModel, sensors: &Sensors) -> Sensors {
+    let x = ControlModel::state_from_sensors(sensors);
+    let op = model.operating_point(
+        &x,
+        sensors.engine_speed_rad_s,
+        sensors.engaged_gear,
+        sensors.engaged_gear,
+    );
+    let d = model.exogenous(&x, sensors.vehicle_speed_mps);
+    let motors = model.calibration().motors();
+    // The voltage the measured current answers: R i + k_e w.
+    let acting_v = InputVec::from(std::array::from_fn(|a| {
+        let m = &motors[a];
+        m.resistance_ohm * sensors.motor_current_a[a]
+            + m.torque_constant_n_m_per_a() * sensors.motor_speed_rad_s[a]
+    }));
+    let dx = model.derivative(&op, &x, &acting_v, &d);
+    let mut out = *sensors;
+    for (a, m) in motors.iter().enumerate() {
+        let lag_s = m.inductance_h / m.resistance_ohm;
+        out.motor_speed_rad_s[a] += lag_s * dx[model::idx::SPEED[a]];
+        out.position_m[a] += lag_s * dx[model::idx::POSITION[a]];
+    }
+    out
+}
+
 /// Builds the backend the settings name, for a layout (start-up only).
 pub fn build_solver(
     config: &MpcConfig,
@@ -163,8 +198,55 @@ pub struct MpcController {
     plan_len: usize,
     plan_pos: usize,
     u_prev: InputVec,
+    observer: SpeedDisturbanceObserver,
     stats: ControllerStats,
     last: SolveInfo,
+}
+
+/// Offset-free MPC's disturbance observer on the motor speeds: a constant per-step speed
+/// increment per motor that the model misses (load curves it only linearizes, the shift
+/// linkage and blocker ring it does not model, the armature current lagging the voltage),
+/// estimated from how far the last step's one-step prediction missed the measured speed.
+/// Without it the MPC's speed constraint holds on the model while the plant runs faster
+/// (a clutch opening under its spring held 317 rad/s against the 300 rad/s limit).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SpeedDisturbanceObserver {
+    /// Estimated disturbance, rad/s per control step, per motor.
+    pub estimate_rad_s: [f64; ACTUATORS],
+    /// The last step's prediction of this step's motor speeds (with the estimate), rad/s.
+    predicted_rad_s: Option<[f64; ACTUATORS]>,
+}
+
+impl SpeedDisturbanceObserver {
+    /// Corrects the estimate with the measured state (moving it by `gain`, in [0, 1], of
+    /// the miss) and adds it to the step's affine term and holding voltages. The estimate
+    /// is bounded by what the full supply changes a motor's speed by in one step: more is
+    /// a model or sensor failure, not a load to compensate.
+    fn correct(&mut self, gain: f64, supply_v: f64, step: &mut StepData) {
+        use model::idx::SPEED;
+        let gain = if gain.is_finite() { gain.clamp(0.0, 1.0) } else { 0.0 };
+        for a in 0..ACTUATORS {
+            let authority = (step.model.bd[(SPEED[a], a)] * supply_v).abs();
+            if let Some(predicted) = self.predicted_rad_s {
+                let missed = step.x0[SPEED[a]] - predicted[a];
+                self.estimate_rad_s[a] =
+                    (self.estimate_rad_s[a] + gain * missed).clamp(-authority, authority);
+            }
+            let d = self.estimate_rad_s[a];
+            step.model.ed[SPEED[a]] += d;
+            // The voltage that holds the motor still cancels the disturbance too.
+            let per_volt = step.model.bd[(SPEED[a], a)];
+            if per_volt != 0.0 {
+                step.u_hold[a] = (step.u_hold[a] - d / per_volt).clamp(-supply_v, supply_v);
+            }
+        }
+    }
+
+    /// Remembers the model's prediction of the next measured speeds under the applied input.
+    fn predict(&mut self, step: &StepData, applied_v: &InputVec) {
+        let next = step.model.ad * step.x0 + step.model.bd * applied_v + step.model.ed;
+        self.predicted_rad_s = Some(model::idx::SPEED.map(|i| next[i]));
+    }
 }
 
 impl MpcController {
@@ -194,6 +276,7 @@ impl MpcController {
             plan_len: 0,
             plan_pos: 0,
             u_prev: InputVec::zeros(),
+            observer: SpeedDisturbanceObserver::default(),
             stats: ControllerStats::default(),
             last: SolveInfo {
                 status: QpStatus::Solved,
@@ -225,9 +308,14 @@ impl MpcController {
         &self.plan[..self.plan_len]
     }
 
-    /// The QP data of the last step.
+    /// The QP data of the last step (the observer's disturbance included).
     pub fn last_step(&self) -> &StepData {
         &self.step
+    }
+
+    /// The motor-speed disturbance observer's state.
+    pub fn observer(&self) -> &SpeedDisturbanceObserver {
+        &self.observer
     }
 
     fn fallback(&mut self, input: &ControlInput<'_>) -> [f64; ACTUATORS] {
@@ -258,20 +346,34 @@ impl Controller for MpcController {
         self.plan_len = 0;
         self.plan_pos = 0;
         self.u_prev = InputVec::zeros();
+        self.observer = SpeedDisturbanceObserver::default();
     }
 
     fn update(&mut self, input: &ControlInput<'_>) -> [f64; ACTUATORS] {
         self.stats.steps += 1;
         let t_build = self.clock.now_ns();
+        let compensated;
+        let sensors = if self.config.mpc.current_lag_compensation {
+            compensated = current_lag_compensated(&self.model, input.sensors);
+            &compensated
+        } else {
+            input.sensors
+        };
         self.step = step_data(
             &self.model,
             self.config.mpc.discretization,
-            input.sensors,
+            sensors,
             input.reference_m,
             input.target_gear,
             input.dt_s,
             self.u_prev,
         );
+        if self.config.mpc.disturbance_observer {
+            let gain = 1.0
+                - (-input.dt_s / self.config.mpc.disturbance_observer_time_constant_s).exp();
+            self.observer
+                .correct(gain, self.constants.supply_v, &mut self.step);
+        }
         if self.solver.needs_condensed() {
             self.condensed
                 .build(&self.layout, &self.constants, &self.step);
@@ -324,6 +426,7 @@ impl Controller for MpcController {
             applied: solved && !over_budget,
         };
         self.u_prev = InputVec::from(u);
+        self.observer.predict(&self.step, &self.u_prev);
         u
     }
 

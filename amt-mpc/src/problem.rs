@@ -121,6 +121,36 @@ pub struct StepData {
     pub u_hold: InputVec,
 }
 
+impl StepData {
+    /// Scaled bound of actuator `a`'s speed row at `stage` (1..=N): 1 (the limit itself),
+    /// except when the measured speed already exceeds the limit. Then the excess must decay
+    /// at least as fast as the motor's own speed decays in one step with the voltage held
+    /// (the `Ad` diagonal entry of that speed), so the problem stays feasible and the plan
+    /// still brings the speed back under the limit within a few steps (a bound held at the
+    /// measured speed over the whole horizon would let the overshoot last).
+    pub fn speed_bound(&self, c: &QpConstants, a: usize, stage: usize) -> f64 {
+        let (excess, decay) = self.speed_excess(c, a);
+        relaxed_speed_bound(excess, decay, stage)
+    }
+
+    /// How far (as a fraction of the limit) actuator `a`'s measured speed exceeds its limit,
+    /// and the per-step decay the excess must keep up with; see [`Self::speed_bound`].
+    pub fn speed_excess(&self, c: &QpConstants, a: usize) -> (f64, f64) {
+        let speed = idx::SPEED[a];
+        let excess = (self.x0[speed].abs() / c.speed_limit_rad_s[a] - 1.0).max(0.0);
+        (excess, self.model.ad[(speed, speed)].clamp(0.0, 1.0))
+    }
+}
+
+/// `1 + excess * decay^stage`: the scaled speed bound at `stage` (see
+/// [`StepData::speed_bound`]).
+pub fn relaxed_speed_bound(excess: f64, decay: f64, stage: usize) -> f64 {
+    if excess == 0.0 {
+        return 1.0;
+    }
+    1.0 + excess * decay.powi(i32::try_from(stage).unwrap_or(i32::MAX))
+}
+
 impl Default for StepData {
     fn default() -> Self {
         Self {
@@ -348,9 +378,6 @@ impl CondensedQp {
         self.g.iter_mut().for_each(|v| *v = 0.0);
         for m in 0..NU {
             let wmax = c.speed_limit_rad_s[m];
-            let w0 = s.x0[idx::SPEED[m]];
-            // Keep the problem feasible when the measured speed already exceeds the limit.
-            let bound = (w0.abs() / wmax).max(1.0);
             let kt = c.torque_constant[m];
             let ct = kt / (c.resistance_ohm[m] * c.torque_limit_n_m[m]);
             for j in 1..=steps {
@@ -365,6 +392,7 @@ impl CondensedQp {
                     }
                 }
                 let free = self.free[j][idx::SPEED[m]] / wmax;
+                let bound = s.speed_bound(c, m, j);
                 self.row_lo[r] = -bound - free;
                 self.row_hi[r] = bound - free;
             }

@@ -34,6 +34,7 @@
 //! backend uses its dense path for them.
 
 use super::model::{NU, NX, idx};
+use super::problem::relaxed_speed_bound;
 use super::solver::{QpProblem, QpReport, QpStatus, iteration_limit};
 use amt_core::Deadline;
 
@@ -164,8 +165,9 @@ struct InputTerms {
     u_target: f64,
     /// `1 / speed limit`.
     inv_wmax: f64,
-    /// Scaled speed bound (at least 1, more when the measured speed already exceeds it).
-    speed_bound: f64,
+    /// Measured speed above the limit (fraction of it) and the per-step decay its bound
+    /// follows ([`super::problem::StepData::speed_bound`]).
+    speed_excess: (f64, f64),
     /// Scaled torque row: `ct_v u - ct_w w`.
     ct_v: f64,
     /// See `ct_v`.
@@ -334,7 +336,7 @@ impl<const NXG: usize, const NUG: usize> GroupIpm<NXG, NUG> {
                 r_in: 2.0 * c.input_weight_per_v2[ga] * vs * vs,
                 u_target: s.u_hold[ga] / vs,
                 inv_wmax: 1.0 / c.speed_limit_rad_s[ga],
-                speed_bound: (s.x0[idx::SPEED[ga]].abs() / c.speed_limit_rad_s[ga]).max(1.0),
+                speed_excess: s.speed_excess(c, ga),
                 ct_v: ct * vs,
                 ct_w: ct * c.torque_constant[ga],
                 w0: s.x0[idx::SPEED[ga]],
@@ -785,18 +787,22 @@ impl<const NXG: usize, const NUG: usize> GroupIpm<NXG, NUG> {
     fn iterate(&mut self, max_iter: u32, tol: f64, deadline: &Deadline<'_>) -> QpReport {
         let m = self.m();
         self.u.iter_mut().for_each(|u| *u = [0.0; NUG]);
-        for (lo, hi) in self
+        for (j, (lo, hi)) in self
             .lo
             .chunks_exact_mut(KINDS * NUG)
             .zip(self.hi.chunks_exact_mut(KINDS * NUG))
+            .enumerate()
         {
             for (a, t) in self.inp.iter().enumerate() {
                 lo[BOX * NUG + a] = -1.0;
                 hi[BOX * NUG + a] = 1.0;
                 lo[TORQUE * NUG + a] = -1.0;
                 hi[TORQUE * NUG + a] = 1.0;
-                lo[SPEED * NUG + a] = -t.speed_bound;
-                hi[SPEED * NUG + a] = t.speed_bound;
+                // The speed row of chunk j bounds the state of stage j + 1.
+                let (excess, decay) = t.speed_excess;
+                let bound = relaxed_speed_bound(excess, decay, j + 1);
+                lo[SPEED * NUG + a] = -bound;
+                hi[SPEED * NUG + a] = bound;
             }
         }
         let mut bmax = 1.0f64;

@@ -1,7 +1,8 @@
 //! A closed-loop stand-in plant: the MPC's own control-oriented model, integrated with RK4.
 //!
 //! Not the detailed plant (`plant-rt`): it has no armature inductance, no clutch stick
-//! phase and no synchronizer blocking. It exists so the MPC can be tested and benchmarked
+//! phase and no synchronizer blocking (so a controller on it runs with
+//! `mpc.current_lag_compensation` off: there is no lag to compensate). It exists so the MPC can be tested and benchmarked
 //! in closed loop inside `ctrl-rt`, which must not depend on `plant-rt`. The discrete facts
 //! (clutch slip sign, synchronizer window, engaged gear) are re-evaluated at every sub-step,
 //! so the linear MPC still meets the model's switching.
@@ -34,6 +35,8 @@ pub struct ModelPlant {
     pub gears: SleeveGears,
     /// Target gear of the shift in progress (synchronizer ratio).
     pub target_gear: i32,
+    /// Voltages of the last [`Self::step`], V.
+    last_voltage_v: [f64; ACTUATORS],
     substeps: u32,
 }
 
@@ -47,6 +50,7 @@ impl ModelPlant {
             vehicle_speed_mps: 0.0,
             gears,
             target_gear: 0,
+            last_voltage_v: [0.0; ACTUATORS],
             substeps: substeps.max(1),
         }
     }
@@ -64,11 +68,19 @@ impl ModelPlant {
         }
     }
 
-    /// What a TCU would measure.
+    /// What a TCU would measure; the motor currents are those of the model's motors, which
+    /// follow the voltage at once: `(V - k_e w) / R` under the last step's voltages.
     pub fn sensors(&self) -> Sensors {
+        let motors = self.model.calibration().motors();
+        let current = std::array::from_fn(|a| {
+            let m = &motors[a];
+            (self.last_voltage_v[a] - m.torque_constant_n_m_per_a() * self.x[idx::SPEED[a]])
+                / m.resistance_ohm
+        });
         Sensors {
             position_m: [self.x[idx::X_CL], self.x[idx::X_SEL], self.x[idx::X_SH]],
             motor_speed_rad_s: [self.x[idx::W_CL], self.x[idx::W_SEL], self.x[idx::W_SH]],
+            motor_current_a: current,
             engine_speed_rad_s: self.engine_speed_rad_s,
             input_shaft_speed_rad_s: self.x[idx::W_ICS],
             output_shaft_speed_rad_s: self.x[idx::W_OS],
@@ -98,6 +110,7 @@ impl ModelPlant {
 
     /// Advances one control period `dt_s` with voltages `u` held (zero-order hold).
     pub fn step(&mut self, u: [f64; ACTUATORS], dt_s: f64) {
+        self.last_voltage_v = u;
         let u = InputVec::from(u);
         let h = dt_s / f64::from(self.substeps);
         for _ in 0..self.substeps {

@@ -396,7 +396,8 @@ pub fn random_inputs(
 /// Records the controller inputs of a closed-loop 1 -> 2 upshift on the stand-in plant
 /// (the MPC's own control-oriented model, stepped with 10 Euler substeps, sequenced by
 /// [`ShiftScript`]), for at most `max_steps` 1 ms steps, kept up to `hold_steps` after the
-/// last phase. The MPC and the stand-in plant's motors both come from `calibration`.
+/// last phase. The MPC and the stand-in plant's motors both come from `calibration`; the
+/// MPC runs with `cfg`, its current-lag compensation off (the stand-in has no inductance).
 pub fn record_model_shift(
     cfg: &MpcConfig,
     calibration: &ActuatorCalibration,
@@ -406,8 +407,15 @@ pub fn record_model_shift(
     const DT_S: f64 = 1e-3;
     let model = ControlModel::new(&cfg.model, calibration);
     let mut plant = upshift_plant(model, 5.0);
-    let mut ctrl =
-        MpcController::new(cfg, calibration, Box::new(amt_core::ManualClock::default()))?;
+    // The stand-in's motors have no inductance: nothing for the current-lag compensation
+    // to compensate.
+    let mut stand_in_cfg = cfg.clone();
+    stand_in_cfg.mpc.current_lag_compensation = false;
+    let mut ctrl = MpcController::new(
+        &stand_in_cfg,
+        calibration,
+        Box::new(amt_core::ManualClock::default()),
+    )?;
     let mut script = ShiftScript::default();
     let mut inputs = Vec::with_capacity(max_steps);
     let mut voltage_v = Vec::with_capacity(max_steps);

@@ -101,6 +101,7 @@ fn quality_sample(state: &PlantState, applied: &Actuation, dt_s: f64) -> Quality
         synchronizing: active.is_some_and(|s| s.phase == SyncPhase::Synchronizing),
         position_m: state.actuators.map(|a| a.position_m),
         reference_m: applied.reference_m,
+        motor_speed_rad_s: state.actuators.map(|a| a.motor.speed_rad_s),
         dog_clashes: state.counters.dog_clashes,
     }
 }

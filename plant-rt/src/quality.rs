@@ -95,6 +95,8 @@ pub struct QualitySample {
     pub position_m: [f64; ACTUATORS],
     /// Actuator reference positions `[clutch, select, shift]` applied over the tick, m.
     pub reference_m: [f64; ACTUATORS],
+    /// Motor speeds `[clutch, select, shift]`, rad/s.
+    pub motor_speed_rad_s: [f64; ACTUATORS],
     /// Dog-clash onsets since the start of the run (the plant's cumulative counter).
     pub dog_clashes: u64,
 }
@@ -312,6 +314,10 @@ pub struct ShiftQuality {
     /// `r_last` its last reference in the phase (0 when it did not have to move, or the
     /// phase was not reached; the largest value if a phase ran more than once).
     pub overshoot_m: PhaseValues<f64>,
+    /// **Peak motor speed** `[clutch, select, shift]`, rad/s: the largest `|w|` of each motor
+    /// over the shift's ticks (the plant's true speed, to set beside a controller's speed
+    /// limit).
+    pub peak_motor_speed_rad_s: [f64; ACTUATORS],
     /// **Dog clashes** during the shift: onsets counted by the plant.
     pub dog_clashes: u64,
 }
@@ -387,6 +393,8 @@ pub struct QualitySummary {
     pub peak_sync_axial_force_n: Option<MetricStats>,
     /// Overshoot of each phase's primary actuator, m.
     pub overshoot_m: PhaseValues<Option<MetricStats>>,
+    /// Peak motor speed `[clutch, select, shift]`, rad/s.
+    pub peak_motor_speed_rad_s: [Option<MetricStats>; ACTUATORS],
     /// Dog clashes per shift.
     pub dog_clashes: Option<MetricStats>,
 }
@@ -604,6 +612,7 @@ impl OpenShift {
                 sync_time_s: 0.0,
                 peak_sync_axial_force_n: 0.0,
                 overshoot_m: PhaseValues::default(),
+                peak_motor_speed_rad_s: [0.0; ACTUATORS],
                 dog_clashes: 0,
             },
             phase: OpenPhase::new(sample.phase, &position),
@@ -646,6 +655,11 @@ impl OpenShift {
         r.peak_sync_axial_force_n = r
             .peak_sync_axial_force_n
             .max(sample.sync_axial_force_n.abs());
+        for (peak, w) in r.peak_motor_speed_rad_s.iter_mut().zip(sample.motor_speed_rad_s) {
+            if w.is_finite() {
+                *peak = peak.max(w.abs());
+            }
+        }
         r.dog_clashes = sample.dog_clashes.saturating_sub(self.dog_clashes_at_start);
         if let Some((jerk, change)) = self.motion_peaks(motion) {
             let r = &mut self.record;
@@ -940,6 +954,9 @@ impl ShiftQualityMonitor {
             sync_time_s: stats(&|s| s.sync_time_s),
             peak_sync_axial_force_n: stats(&|s| s.peak_sync_axial_force_n),
             overshoot_m: per_phase(&|s| s.overshoot_m),
+            peak_motor_speed_rad_s: std::array::from_fn(|a| {
+                stats(&|s| s.peak_motor_speed_rad_s[a])
+            }),
             dog_clashes: stats(&|s| s.dog_clashes as f64),
         }
     }
@@ -975,6 +992,7 @@ mod tests {
                 synchronizing: false,
                 position_m: [0.01, 0.0, 0.0098],
                 reference_m: [0.01, 0.0, 0.0098],
+                motor_speed_rad_s: [0.0; ACTUATORS],
                 dog_clashes: 0,
             };
             let mut monitor = ShiftQualityMonitor::new(settings).expect("settings");

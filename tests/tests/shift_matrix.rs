@@ -37,18 +37,30 @@ struct Outcome {
     /// `Debug` of the final plant state: equal runs give equal bytes.
     fingerprint: String,
     dog_clashes: u64,
+    /// The plant's peak motor speeds over the shift `[clutch, select, shift]`, rad/s.
+    peak_motor_speed_rad_s: [f64; 3],
 }
 
 fn shift(
     kind: ControllerKind,
+    case: (i32, i32, f64),
+    controller_divisor: u32,
+    overlap: bool,
+) -> Outcome {
+    let mpc = amt_mpc::MpcConfig::default_config().expect("mpc config");
+    shift_with(kind, case, controller_divisor, overlap, &mpc)
+}
+
+fn shift_with(
+    kind: ControllerKind,
     (from, to, speed): (i32, i32, f64),
     controller_divisor: u32,
     overlap: bool,
+    mpc: &amt_mpc::MpcConfig,
 ) -> Outcome {
     let params = PlantParams::default_embedded();
     let mut ctrl = CtrlConfig::default_embedded().expect("ctrl config");
     ctrl.sequencer.overlap.enabled = overlap;
-    let mpc = amt_mpc::MpcConfig::default_config().expect("mpc config");
     let initial = InitialCondition {
         gear: from,
         vehicle_speed_mps: speed,
@@ -56,7 +68,7 @@ fn shift(
     let plant = Plant::new(&params, &initial, SpeedTrace::Constant(speed)).expect("plant");
     let mut looped = ClosedLoop::new(plant, 1e-3, controller_divisor, 1000);
     let controller =
-        build_controller(kind, &ctrl, &mpc, Box::new(ManualClock::new(0))).expect("controller");
+        build_controller(kind, &ctrl, mpc, Box::new(ManualClock::new(0))).expect("controller");
     let mut tcu =
         Tcu::new(&ctrl, TcuMode::ForcedShift { target_gear: to }, controller).expect("tcu");
     let mut applied = Actuation::default();
@@ -82,10 +94,17 @@ fn shift(
         .into_iter()
         .next()
         .expect("the shift started");
+    let peak_motor_speed_rad_s = looped
+        .quality_report()
+        .shifts
+        .first()
+        .expect("the monitor saw the shift")
+        .peak_motor_speed_rad_s;
     Outcome {
         shift,
         fingerprint: format!("{:?}", looped.plant().state()),
         dog_clashes: looped.plant().state().counters.dog_clashes,
+        peak_motor_speed_rad_s,
     }
 }
 
@@ -210,4 +229,74 @@ fn a_shift_with_sensor_noise_on_is_bit_reproducible() {
     });
     assert_eq!(a.fingerprint, b.fingerprint);
     assert_eq!(a.shift, b.shift);
+}
+
+/// How far above its limit the MPC may let a motor run on the plant at controller divisor
+/// `divisor` (plant 1 kHz): the speed it measures is a count difference over the last 1 ms
+/// tick (plant.toml sensors: 3.14 rad/s resolution, 1 % of the limit, half a tick late),
+/// plus 1 % for what the model misses; at 100 and 83 Hz one more percent, the limit binding
+/// only at samples 10-12 ms apart, longer than the motors' 6-9 ms mechanical time constants.
+fn speed_limit_tolerance(divisor: u32) -> f64 {
+    if divisor <= 2 { 0.02 } else { 0.03 }
+}
+
+fn worst_speed_excess(o: &Outcome, limits: &[f64; 3]) -> (usize, f64) {
+    (0..3)
+        .map(|a| (a, o.peak_motor_speed_rad_s[a] / limits[a] - 1.0))
+        .max_by(|x, y| x.1.total_cmp(&y.1))
+        .expect("three motors")
+}
+
+#[test]
+fn the_mpc_holds_its_motor_speed_limits_on_the_plant() {
+    let mpc = amt_mpc::MpcConfig::default_config().expect("mpc config");
+    let limits = mpc.limits.motors().map(|m| m.motor_speed_rad_s);
+    let table = with_watchdog("speed limits", Duration::from_secs(600), move || {
+        let mut table = String::new();
+        let mut over = Vec::new();
+        let mut cases: Vec<(u32, (i32, i32, f64))> = SHIFTS.iter().map(|&c| (1, c)).collect();
+        for divisor in [2, 10, 12] {
+            cases.extend([(divisor, SHIFTS[0]), (divisor, SHIFTS[7]), (divisor, SHIFTS[9])]);
+        }
+        for (divisor, case) in cases {
+            let o = shift(ControllerKind::Mpc, case, divisor, false);
+            assert_complete(ControllerKind::Mpc, divisor, case, &o);
+            let (a, excess) = worst_speed_excess(&o, &limits);
+            table.push_str(&format!(
+                "  {:>4} Hz {}->{}  peak {:?} rad/s\n",
+                1000 / divisor,
+                case.0,
+                case.1,
+                o.peak_motor_speed_rad_s.map(|w| (w * 10.0).round() / 10.0)
+            ));
+            if excess > speed_limit_tolerance(divisor) {
+                over.push(format!(
+                    "{} Hz {}->{}: motor {a} peaked at {:.1} rad/s",
+                    1000 / divisor,
+                    case.0,
+                    case.1,
+                    o.peak_motor_speed_rad_s[a]
+                ));
+            }
+        }
+        // The check can fail: planned on the model alone (no current-lag compensation, no
+        // disturbance observer), the clutch opens under its spring well past the limit.
+        let mut model_only = mpc.clone();
+        model_only.mpc.current_lag_compensation = false;
+        model_only.mpc.disturbance_observer = false;
+        let o = shift_with(ControllerKind::Mpc, SHIFTS[0], 1, false, &model_only);
+        let (_, excess) = worst_speed_excess(&o, &limits);
+        table.push_str(&format!(
+            "  model only 1->2  peak {:?} rad/s\n",
+            o.peak_motor_speed_rad_s.map(|w| (w * 10.0).round() / 10.0)
+        ));
+        assert!(
+            excess > speed_limit_tolerance(1),
+            "the model-only MPC was expected to pass its limit, peaked {:?}",
+            o.peak_motor_speed_rad_s
+        );
+        assert!(over.is_empty(), "over the limit:\n{}\n{table}", over.join("\n"));
+        table
+    });
+    eprintln!("MPC peak motor speeds on the plant (limits 300 rad/s):\n{table}");
 }
