@@ -10,8 +10,8 @@
 
 use ctrl_rt::{CtrlConfig, ShiftReport};
 use plant_rt::{
-    BoundError, BoundOptions, GearPosition, InitialCondition, PlantParams, ShiftPositions,
-    shift_bounds,
+    BoundError, BoundOptions, GearPosition, InitialCondition, PlantParams, ShiftBounds,
+    ShiftPositions, shift_bounds,
 };
 use serde::{Deserialize, Serialize};
 
@@ -26,6 +26,13 @@ pub struct PhaseBoundReport {
     pub controller_s: Option<f64>,
     /// `controller_s / bound_s`.
     pub ratio: Option<f64>,
+    /// The bound when the phase's motor must also respect the controller's speed limit
+    /// ([`TimeOptimalReport::motor_speed_limit_rad_s`]), s; `None` without a limit.
+    #[serde(default)]
+    pub speed_limited_bound_s: Option<f64>,
+    /// `controller_s / speed_limited_bound_s`.
+    #[serde(default)]
+    pub speed_limited_ratio: Option<f64>,
 }
 
 /// The `time_optimal` section of the report.
@@ -41,12 +48,20 @@ pub struct TimeOptimalReport {
     pub phases: Vec<PhaseBoundReport>,
     /// Sum of the phase bounds, s.
     pub total_bound_s: f64,
+    /// The controller's motor speed limits `[clutch, select, shift]`, rad/s, that the
+    /// speed-limited bounds respect (`None`: not computed).
+    #[serde(default)]
+    pub motor_speed_limit_rad_s: Option<[f64; 3]>,
+    /// Sum of the speed-limited phase bounds, s.
+    #[serde(default)]
+    pub speed_limited_total_s: Option<f64>,
     /// What the bound of each phase is.
     pub definition: String,
 }
 
 /// The bounds of the shift from `initial` to `to_gear`, set beside `shift` (the
-/// controller's), on the plant tick `dt_s`.
+/// controller's), on the plant tick `dt_s`; with `speed_limits` (the controller's motor
+/// speed limits, rad/s) also the bounds that respect them.
 pub fn time_optimal_report(
     plant: &PlantParams,
     ctrl: &CtrlConfig,
@@ -54,6 +69,7 @@ pub fn time_optimal_report(
     to_gear: i32,
     shift: Option<&ShiftReport>,
     dt_s: f64,
+    speed_limits: Option<[f64; 3]>,
 ) -> Result<TimeOptimalReport, BoundError> {
     let gears: Vec<GearPosition> = ctrl
         .lookup
@@ -70,25 +86,40 @@ pub fn time_optimal_report(
         shift_neutral_m: ctrl.lookup.shift_neutral_m,
         gears: &gears,
     };
-    let bounds = shift_bounds(
-        plant,
-        initial.gear,
-        to_gear,
-        initial.vehicle_speed_mps,
-        &positions,
-        dt_s,
-        &BoundOptions::default(),
-    )?;
+    let chain = |options: &BoundOptions| {
+        shift_bounds(
+            plant,
+            initial.gear,
+            to_gear,
+            initial.vehicle_speed_mps,
+            &positions,
+            dt_s,
+            options,
+        )
+    };
+    let bounds = chain(&BoundOptions::default())?;
+    let limited = speed_limits
+        .map(|limits| {
+            chain(&BoundOptions {
+                motor_speed_limit_rad_s: Some(limits),
+                ..BoundOptions::default()
+            })
+        })
+        .transpose()?;
     let phases = bounds
         .phases
         .iter()
-        .map(|p| {
+        .zip(0..)
+        .map(|(p, i)| {
             let name = p.phase.name().to_owned();
             let controller_s = shift
                 .and_then(|s| s.phases.iter().find(|q| q.name == name))
                 .map(|q| q.duration_s);
+            let speed_limited_bound_s = limited.as_ref().map(|l| l.phases[i].bound.time_s);
             PhaseBoundReport {
                 ratio: controller_s.map(|c| c / p.bound.time_s),
+                speed_limited_ratio: controller_s.zip(speed_limited_bound_s).map(|(c, b)| c / b),
+                speed_limited_bound_s,
                 name,
                 bound_s: p.bound.time_s,
                 controller_s,
@@ -101,10 +132,13 @@ pub fn time_optimal_report(
         vehicle_speed_mps: initial.vehicle_speed_mps,
         phases,
         total_bound_s: bounds.total_s(),
+        motor_speed_limit_rad_s: speed_limits,
+        speed_limited_total_s: limited.as_ref().map(ShiftBounds::total_s),
         definition: "voltage-limited bang-bang stroke of each phase's actuator on the same \
                      plant, chained from the shift's start; shift_in includes the \
                      synchronization at full-voltage force; clutch_engage is the stroke to \
-                     the kiss point only"
+                     the kiss point only; speed-limited: the same with the motor held at the \
+                     controller's speed limit once it reaches it (bang, hold, bang)"
             .to_owned(),
     })
 }
@@ -117,20 +151,47 @@ pub fn time_optimal_table(t: &TimeOptimalReport) -> String {
         out,
         "\ntime-optimal bound (bang-bang on the same plant; clutch_engage to the kiss point)"
     );
-    let _ = writeln!(
+    let limited = t.speed_limited_total_s.is_some();
+    if let Some(l) = t.motor_speed_limit_rad_s {
+        let _ = writeln!(
+            out,
+            "  speed-limited: the motors held at the controller's limits {} / {} / {} rad/s",
+            l[0], l[1], l[2]
+        );
+    }
+    let _ = write!(
         out,
         "  {:<18} {:>10} {:>12} {:>8}",
         "phase", "bound (s)", "actual (s)", "ratio"
     );
+    if limited {
+        let _ = write!(out, " {:>14} {:>8}", "speed-lim. (s)", "ratio");
+    }
+    let _ = writeln!(out);
+    let dash = || "-".to_owned();
     for p in &t.phases {
-        let actual = p.controller_s.map_or("-".to_owned(), |c| format!("{c:.3}"));
-        let ratio = p.ratio.map_or("-".to_owned(), |r| format!("{r:.2}"));
-        let _ = writeln!(
+        let actual = p.controller_s.map_or_else(dash, |c| format!("{c:.3}"));
+        let ratio = p.ratio.map_or_else(dash, |r| format!("{r:.2}"));
+        let _ = write!(
             out,
             "  {:<18} {:>10.3} {:>12} {:>8}",
             p.name, p.bound_s, actual, ratio
         );
+        if limited {
+            let bound = p
+                .speed_limited_bound_s
+                .map_or_else(dash, |b| format!("{b:.3}"));
+            let ratio = p
+                .speed_limited_ratio
+                .map_or_else(dash, |r| format!("{r:.2}"));
+            let _ = write!(out, " {bound:>14} {ratio:>8}");
+        }
+        let _ = writeln!(out);
     }
-    let _ = writeln!(out, "  {:<18} {:>10.3}", "total", t.total_bound_s);
+    let _ = write!(out, "  {:<18} {:>10.3}", "total", t.total_bound_s);
+    if let Some(total) = t.speed_limited_total_s {
+        let _ = write!(out, " {:>12} {:>8} {total:>14.3}", "", "");
+    }
+    let _ = writeln!(out);
     out
 }

@@ -417,6 +417,11 @@ fn run(cli: &Cli) -> Result<ExitCode> {
             to_gear,
             report.shift.as_ref(),
             1.0 / settings.plant_rate_hz,
+            Some(controller_speed_limits(
+                controller,
+                &ctrl_config,
+                &mpc_config,
+            )),
         ) {
             Ok(bounds) => report.time_optimal = Some(bounds),
             Err(e) => println!("time-optimal bound not computed: {e}"),
@@ -446,4 +451,17 @@ fn run(cli: &Cli) -> Result<ExitCode> {
         eprintln!("amt-hil: exit code {} ({})", exit.code(), exit.name());
     }
     Ok(exit)
+}
+
+/// The motor speed limits the controller in use works under, rad/s: the MPC's constraint
+/// rows (`mpc.toml` limits) or the PID's speed-reference limits (`pid.<act>.max_speed_rad_s`).
+fn controller_speed_limits(
+    controller: ControllerKind,
+    ctrl: &ctrl_rt::CtrlConfig,
+    mpc: &amt_mpc::MpcConfig,
+) -> [f64; 3] {
+    match controller {
+        ControllerKind::Mpc => mpc.limits.motors().map(|m| m.motor_speed_rad_s),
+        ControllerKind::Pid => ctrl.pid.actuators().map(|a| a.max_speed_rad_s),
+    }
 }

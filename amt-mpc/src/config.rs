@@ -4,9 +4,7 @@
 //! calibration ([`amt_core::controller::ActuatorCalibration`], `ctrl.toml`), which the
 //! PID uses too; [`crate::MpcController::new`] takes both.
 
-use amt_core::config::{
-    ConfigError, non_negative, parse_document, positive, whole_in_range,
-};
+use amt_core::config::{ConfigError, non_negative, parse_document, positive, whole_in_range};
 use serde::{Deserialize, Serialize};
 
 /// The default configuration (`ctrl-rt/config/mpc.toml`), embedded at build time.

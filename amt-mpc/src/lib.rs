@@ -224,7 +224,11 @@ impl SpeedDisturbanceObserver {
     /// a model or sensor failure, not a load to compensate.
     fn correct(&mut self, gain: f64, supply_v: f64, step: &mut StepData) {
         use model::idx::SPEED;
-        let gain = if gain.is_finite() { gain.clamp(0.0, 1.0) } else { 0.0 };
+        let gain = if gain.is_finite() {
+            gain.clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         for a in 0..ACTUATORS {
             let authority = (step.model.bd[(SPEED[a], a)] * supply_v).abs();
             if let Some(predicted) = self.predicted_rad_s {
@@ -369,8 +373,8 @@ impl Controller for MpcController {
             self.u_prev,
         );
         if self.config.mpc.disturbance_observer {
-            let gain = 1.0
-                - (-input.dt_s / self.config.mpc.disturbance_observer_time_constant_s).exp();
+            let gain =
+                1.0 - (-input.dt_s / self.config.mpc.disturbance_observer_time_constant_s).exp();
             self.observer
                 .correct(gain, self.constants.supply_v, &mut self.step);
         }

@@ -577,6 +577,7 @@ pub fn run_sweep(
                 2,
                 None,
                 1.0 / cell.plant_rate_hz,
+                None,
             )
             .map_err(|e| SweepError::Run {
                 cell: cell.id(),

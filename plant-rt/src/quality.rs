@@ -655,7 +655,11 @@ impl OpenShift {
         r.peak_sync_axial_force_n = r
             .peak_sync_axial_force_n
             .max(sample.sync_axial_force_n.abs());
-        for (peak, w) in r.peak_motor_speed_rad_s.iter_mut().zip(sample.motor_speed_rad_s) {
+        for (peak, w) in r
+            .peak_motor_speed_rad_s
+            .iter_mut()
+            .zip(sample.motor_speed_rad_s)
+        {
             if w.is_finite() {
                 *peak = peak.max(w.abs());
             }

@@ -66,6 +66,21 @@
 //!   not proven optimal in general; the tests compare the bound with other admissible
 //!   inputs on this plant.
 //!
+//! # A speed limit
+//! A controller that limits its motor speeds (the MPC's constraint rows, the PID's speed
+//! references) cannot follow the voltage-only bang-bang, which lets a motor run as fast as
+//! the supply and the load allow (a clutch opening under its spring passes 380 rad/s;
+//! [`StrokeBound::peak_motor_speed_rad_s`]). With
+//! [`BoundOptions::motor_speed_limit_rad_s`] the drive phase is the constrained optimum's
+//! bang, hold, bang: full voltage until the motor reaches its limit, the speed then held at
+//! the limit, full reverse voltage from the switch. The hold is a fast cascade on the
+//! plant's own motor constants run at every plant sub-step (the load current from the
+//! present current and acceleration, 0.3 ms to close a speed gap, 0.2 ms for the current
+//! through the inductance, clamped to the supply), so the motor settles on the limit within
+//! about a millisecond instead of at once: the figure is the constrained minimum to about
+//! a millisecond (a lower bound up to that), and the speed passes the limit by well under
+//! 1 %. The switch search is unchanged.
+//!
 //! # A shift
 //! [`shift_bounds`] runs the five phases in the sequencer's order from [`Plant::new`] in the
 //! old gear at a given speed, each phase from the state the previous phase's bound ended
@@ -100,6 +115,11 @@ pub struct BoundOptions {
     /// Longest stroke searched, s (default 2.0, the longest sequencer timeout): a target
     /// not reached at full voltage by then is [`BoundError::Unreachable`].
     pub time_limit_s: f64,
+    /// Motor speed limits `[clutch, select, shift]`, rad/s, that the stroke must respect
+    /// too (default `None`: the supply voltage is the only limit). With a limit the drive
+    /// phase is full voltage until the motor reaches its limit, then the speed held there
+    /// (see the module docs, "A speed limit").
+    pub motor_speed_limit_rad_s: Option<[f64; ACTUATORS]>,
 }
 
 impl Default for BoundOptions {
@@ -108,6 +128,7 @@ impl Default for BoundOptions {
             position_tolerance_m: 1e-5,
             switch_resolution_s: 1e-6,
             time_limit_s: 2.0,
+            motor_speed_limit_rad_s: None,
         }
     }
 }
@@ -115,10 +136,14 @@ impl Default for BoundOptions {
 impl BoundOptions {
     /// Checks that every setting is finite and positive.
     pub fn validate(&self) -> Result<(), BoundError> {
+        let limits = self.motor_speed_limit_rad_s;
         let fields = [
             ("position_tolerance_m", self.position_tolerance_m),
             ("switch_resolution_s", self.switch_resolution_s),
             ("time_limit_s", self.time_limit_s),
+            ("motor_speed_limit_rad_s[0]", limits.map_or(1.0, |l| l[0])),
+            ("motor_speed_limit_rad_s[1]", limits.map_or(1.0, |l| l[1])),
+            ("motor_speed_limit_rad_s[2]", limits.map_or(1.0, |l| l[2])),
         ];
         match fields
             .into_iter()
@@ -145,6 +170,9 @@ pub struct StrokeBound {
     pub final_position_m: f64,
     /// `final_position_m - target`, m (within [`BoundOptions::position_tolerance_m`]).
     pub final_error_m: f64,
+    /// The largest motor speed `|w|` of the stroke, rad/s (at the plant ticks, the switch
+    /// and the braking ticks): what the stroke asks of a speed limit.
+    pub peak_motor_speed_rad_s: f64,
 }
 
 /// A stroke bound could not be computed.
@@ -274,6 +302,7 @@ pub fn stroke_bound_with_stopped_plant(
         actuator,
         target_m,
         direction: (target_m - start_m).signum(),
+        speed_limit_rad_s: options.motor_speed_limit_rad_s.map(|l| l[actuator]),
         supply_v: start.params().supply.voltage_v,
         substeps: substeps(dt_s, start.params().integrator.max_substep_s),
         dt_s,
@@ -290,6 +319,8 @@ struct Stroke {
     target_m: f64,
     /// +1 towards larger positions, -1 towards smaller.
     direction: f64,
+    /// The primary motor's speed limit, rad/s (`None`: voltage only).
+    speed_limit_rad_s: Option<f64>,
     supply_v: f64,
     /// Sub-steps of one tick (for the stop refinement).
     substeps: u32,
@@ -312,6 +343,8 @@ struct Stop {
     time_s: f64,
     position_m: f64,
     plant: Plant,
+    /// Largest `|w|` of the primary motor on the way, rad/s.
+    peak_motor_speed_rad_s: f64,
 }
 
 impl Stroke {
@@ -322,6 +355,13 @@ impl Stroke {
     /// Speed towards the target, m/s.
     fn speed_towards_m_s(&self, plant: &Plant) -> f64 {
         self.direction * plant.state().actuators[self.actuator].speed_m_s
+    }
+
+    fn motor_speed_rad_s(&self, plant: &Plant) -> f64 {
+        plant.state().actuators[self.actuator]
+            .motor
+            .speed_rad_s
+            .abs()
     }
 
     fn elapsed_s(&self, plant: &Plant) -> f64 {
@@ -346,14 +386,68 @@ impl Stroke {
         }
     }
 
+    /// Drives towards the target for `duration_s`: full voltage, or, with a speed limit,
+    /// full voltage with the motor speed held at the limit once there.
+    fn drive(&self, plant: &mut Plant, duration_s: f64) {
+        let Some(limit) = self.speed_limit_rad_s else {
+            plant.step(
+                &self.inputs(plant, self.direction * self.supply_v),
+                duration_s,
+            );
+            return;
+        };
+        // The plant's own sub-steps, each with the speed regulator's voltage.
+        let h = self.dt_s / f64::from(self.substeps);
+        let mut left_s = duration_s;
+        let mut previous_speed = None;
+        while left_s > 1e-12 {
+            let step_s = h.min(left_s);
+            let (v, speed) = self.speed_limited_voltage(plant, limit, previous_speed, h);
+            previous_speed = Some(speed);
+            plant.step(&self.inputs(plant, v), step_s);
+            left_s -= step_s;
+        }
+    }
+
+    /// The voltage of the drive phase under a speed limit, and the motor speed it was
+    /// computed at. A fast cascade on the plant's own motor constants: the current that
+    /// carries the present load (from the current and the last sub-step's acceleration)
+    /// plus what closes the speed gap in `SPEED_TIME_S`, reached in `CURRENT_TIME_S`
+    /// through the armature (`V = R i + k_e w + L di/dt`), clamped to the supply. Far below
+    /// the limit that is full voltage.
+    fn speed_limited_voltage(
+        &self,
+        plant: &Plant,
+        limit_rad_s: f64,
+        previous_speed_rad_s: Option<f64>,
+        h: f64,
+    ) -> (f64, f64) {
+        const SPEED_TIME_S: f64 = 3e-4;
+        const CURRENT_TIME_S: f64 = 2e-4;
+        let full = self.direction * self.supply_v;
+        let Some(motor) = plant.motors().get(self.actuator) else {
+            return (full, 0.0);
+        };
+        let state = plant.state().actuators[self.actuator].motor;
+        let (w, i) = (state.speed_rad_s, state.current_a);
+        let kt = motor.torque_constant_n_m_per_a;
+        let accel = previous_speed_rad_s.map_or(0.0, |p| (w - p) / h);
+        let load_a = i - motor.inertia_kg_m2 * accel / kt;
+        let target_w = self.direction * limit_rad_s;
+        let wanted_a = load_a + motor.inertia_kg_m2 * (target_w - w) / (kt * SPEED_TIME_S);
+        let v = motor.resistance_ohm * i
+            + kt * w
+            + motor.inductance_h * (wanted_a - i) / CURRENT_TIME_S;
+        (v.clamp(-self.supply_v, self.supply_v), w)
+    }
+
     fn full_voltage_run(&self, start: Plant) -> Result<FullVoltageRun, BoundError> {
-        let drive_v = self.direction * self.supply_v;
         let mut farthest_m = self.position_m(&start);
         let mut plant = start.clone();
         let mut ticks = vec![start];
         loop {
             let before_m = self.position_m(&plant);
-            plant.step(&self.inputs(&plant, drive_v), self.dt_s);
+            self.drive(&mut plant, self.dt_s);
             let after_m = self.position_m(&plant);
             let elapsed_s = (ticks.len() as f64) * self.dt_s;
             ticks.push(plant.clone());
@@ -386,10 +480,16 @@ impl Stroke {
         let mut plant = run.ticks[k].clone();
         let partial_s = switch_s - (k as f64) * self.dt_s;
         if partial_s > 0.0 {
-            let drive_v = self.direction * self.supply_v;
-            plant.step(&self.inputs(&plant, drive_v), partial_s);
+            self.drive(&mut plant, partial_s);
         }
-        self.brake(plant, switch_s)
+        let driven_peak = run.ticks[..=k]
+            .iter()
+            .chain(std::iter::once(&plant))
+            .map(|p| self.motor_speed_rad_s(p))
+            .fold(0.0, f64::max);
+        let mut stop = self.brake(plant, switch_s)?;
+        stop.peak_motor_speed_rad_s = stop.peak_motor_speed_rad_s.max(driven_peak);
+        Ok(stop)
     }
 
     /// `-V_max` from `plant` (the stroke at its switch time) until the actuator stops.
@@ -401,9 +501,11 @@ impl Stroke {
                 switch_s,
                 time_s: switch_s,
                 position_m: self.position_m(&plant),
+                peak_motor_speed_rad_s: self.motor_speed_rad_s(&plant),
                 plant,
             });
         }
+        let mut peak = self.motor_speed_rad_s(&plant);
         loop {
             if self.elapsed_s(&plant) > self.options.time_limit_s {
                 return Err(BoundError::NoStop {
@@ -418,6 +520,7 @@ impl Stroke {
             let inputs = self.inputs(&plant, brake_v);
             plant.step(&inputs, self.dt_s);
             if self.speed_towards_m_s(&plant) > 0.0 {
+                peak = peak.max(self.motor_speed_rad_s(&plant));
                 continue;
             }
             // The speed reversed in this tick: re-run it one sub-step at a time (the same
@@ -428,6 +531,7 @@ impl Stroke {
                 let (t_before, x_before) = (self.elapsed_s(&fine), self.position_m(&fine));
                 let v_before = self.speed_towards_m_s(&fine);
                 fine.step(&inputs, h);
+                peak = peak.max(self.motor_speed_rad_s(&fine));
                 let v_after = self.speed_towards_m_s(&fine);
                 if v_after <= 0.0 {
                     // Deceleration taken as constant inside the sub-step.
@@ -437,6 +541,7 @@ impl Stroke {
                         time_s: t_before + tau,
                         position_m: x_before + self.direction * 0.5 * v_before * tau,
                         plant: fine,
+                        peak_motor_speed_rad_s: peak,
                     });
                 }
             }
@@ -447,6 +552,7 @@ impl Stroke {
                 time_s: self.elapsed_s(&plant),
                 position_m: self.position_m(&plant),
                 plant,
+                peak_motor_speed_rad_s: peak,
             });
         }
     }
@@ -505,6 +611,7 @@ impl Stroke {
             full_voltage_reach_s: run.reach_s.min(stop.time_s),
             final_position_m: stop.position_m,
             final_error_m: stop.position_m - self.target_m,
+            peak_motor_speed_rad_s: stop.peak_motor_speed_rad_s,
         };
         (bound, stop.plant)
     }

@@ -732,3 +732,81 @@ fn bad_requests_are_typed_errors() {
         other => panic!("expected a shift_in error, got {other:?}"),
     }
 }
+
+#[test]
+fn a_speed_limit_holds_the_motor_at_it_and_costs_what_cruising_at_it_costs() {
+    let params = params();
+    let limit = 300.0;
+    let limited_options = BoundOptions {
+        motor_speed_limit_rad_s: Some([limit; ACTUATORS]),
+        ..BoundOptions::default()
+    };
+    let mechanisms = params.mechanism.to_array();
+    let mut clutch_peak = 0.0;
+    for (name, start, actuator, target_m) in strokes(&params) {
+        let free = stroke_bound(&start, actuator, target_m, DT, &BoundOptions::default())
+            .expect("voltage-only bound");
+        let limited =
+            stroke_bound(&start, actuator, target_m, DT, &limited_options).expect("with limit");
+        eprintln!(
+            "{name}: voltage only {:.4} s (peak {:.1} rad/s), at {limit} rad/s {:.4} s (peak {:.1} rad/s)",
+            free.time_s,
+            free.peak_motor_speed_rad_s,
+            limited.time_s,
+            limited.peak_motor_speed_rad_s
+        );
+        if actuator == CLUTCH {
+            clutch_peak = free.peak_motor_speed_rad_s;
+        }
+        assert!(limited.final_error_m.abs() <= limited_options.position_tolerance_m);
+        // A constraint only costs time, and the motor stays at its limit.
+        assert!(limited.time_s >= free.time_s - 1e-6, "{name}");
+        assert!(
+            limited.peak_motor_speed_rad_s <= limit * 1.01,
+            "{name}: peak {} rad/s",
+            limited.peak_motor_speed_rad_s
+        );
+        if name == "shift_in" {
+            // The blocker ring holds the sleeve in between: no single cruise.
+            continue;
+        }
+        // Covering the stroke takes at least its distance at the limit speed; the
+        // constrained optimum cruises there, so it costs only its two short ramps more
+        // (each under 15 ms from or to rest at the limit: the motors' 6-9 ms time constants).
+        let distance_m = (target_m - start.state().actuators[actuator].position_m).abs();
+        let cruise_s = distance_m / (mechanisms[actuator].ratio_m_per_rad * limit);
+        assert!(
+            limited.time_s > cruise_s && limited.time_s < cruise_s + 0.015,
+            "{name}: {} s against {cruise_s} s at the limit",
+            limited.time_s
+        );
+    }
+    // The premise: voltage alone lets the clutch spring drive its motor past the limit.
+    assert!(clutch_peak > 1.1 * limit, "clutch peak {clutch_peak} rad/s");
+
+    // A limit the stroke never reaches changes nothing (to the sub-stepping of the drive).
+    let (_, start, actuator, target_m) = strokes(&params).swap_remove(0);
+    let free = stroke_bound(&start, actuator, target_m, DT, &BoundOptions::default())
+        .expect("voltage-only bound");
+    let loose = BoundOptions {
+        motor_speed_limit_rad_s: Some([10.0 * limit; ACTUATORS]),
+        ..BoundOptions::default()
+    };
+    let same = stroke_bound(&start, actuator, target_m, DT, &loose).expect("loose limit");
+    assert!(
+        (same.time_s - free.time_s).abs() < 1e-4,
+        "{same:?} vs {free:?}"
+    );
+
+    // A bad limit is refused by name.
+    let bad = BoundOptions {
+        motor_speed_limit_rad_s: Some([limit, -1.0, limit]),
+        ..BoundOptions::default()
+    };
+    match stroke_bound(&start, actuator, target_m, DT, &bad) {
+        Err(BoundError::InvalidOptions { field, .. }) => {
+            assert_eq!(field, "motor_speed_limit_rad_s[1]");
+        }
+        other => panic!("expected InvalidOptions, got {other:?}"),
+    }
+}

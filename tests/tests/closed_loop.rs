@@ -208,6 +208,35 @@ fn shift_1_2_with_mpc_completes_every_phase_sooner_than_pid() {
         p.total_s
     );
     assert!(mpc.rms_error_mm.clutch < 0.5 && mpc.rms_error_mm.shift < 0.5);
+
+    // No phase beats the time-optimal stroke under the MPC's own speed limits, which is
+    // longer than the voltage-only one (a phase may end up to a tolerance band, 0.2-0.3 mm
+    // = 2-3 ms at the limit speed, short of the bound's target: 3 % slack).
+    let mpc_config = MpcConfig::default_config().expect("mpc config");
+    let limits = mpc_config.limits.motors().map(|l| l.motor_speed_rad_s);
+    let bounds = amt_hil::bounds::time_optimal_report(
+        &PlantParams::default_embedded(),
+        &CtrlConfig::default_embedded().expect("ctrl config"),
+        &Scenario::Shift12.initial_condition(),
+        2,
+        Some(m),
+        1e-3,
+        Some(limits),
+    )
+    .expect("bounds");
+    print!("{}", amt_hil::bounds::time_optimal_table(&bounds));
+    for phase in &bounds.phases {
+        let limited = phase.speed_limited_bound_s.expect("speed-limited bound");
+        assert!(limited >= phase.bound_s, "{phase:?}");
+        let ratio = phase.speed_limited_ratio.expect("MPC time");
+        assert!(ratio > 0.97, "{phase:?}");
+    }
+    let sum: f64 = bounds
+        .phases
+        .iter()
+        .filter_map(|p| p.speed_limited_bound_s)
+        .sum();
+    assert!((bounds.speed_limited_total_s.expect("total") - sum).abs() < 1e-12);
 }
 
 /// The paper's Table 4 varies the MPC's rate: at 500, 200 and 100 Hz (the model discretized

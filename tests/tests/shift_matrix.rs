@@ -256,7 +256,11 @@ fn the_mpc_holds_its_motor_speed_limits_on_the_plant() {
         let mut over = Vec::new();
         let mut cases: Vec<(u32, (i32, i32, f64))> = SHIFTS.iter().map(|&c| (1, c)).collect();
         for divisor in [2, 10, 12] {
-            cases.extend([(divisor, SHIFTS[0]), (divisor, SHIFTS[7]), (divisor, SHIFTS[9])]);
+            cases.extend([
+                (divisor, SHIFTS[0]),
+                (divisor, SHIFTS[7]),
+                (divisor, SHIFTS[9]),
+            ]);
         }
         for (divisor, case) in cases {
             let o = shift(ControllerKind::Mpc, case, divisor, false);
@@ -295,7 +299,11 @@ fn the_mpc_holds_its_motor_speed_limits_on_the_plant() {
             "the model-only MPC was expected to pass its limit, peaked {:?}",
             o.peak_motor_speed_rad_s
         );
-        assert!(over.is_empty(), "over the limit:\n{}\n{table}", over.join("\n"));
+        assert!(
+            over.is_empty(),
+            "over the limit:\n{}\n{table}",
+            over.join("\n")
+        );
         table
     });
     eprintln!("MPC peak motor speeds on the plant (limits 300 rad/s):\n{table}");
