@@ -255,5 +255,10 @@ pub fn mpc_section(mpc: &MpcConfig) -> serde_json::Value {
         "tolerance": mpc.mpc.solver.tolerance,
         "max_iterations": mpc.mpc.solver.max_iterations,
         "fast_split_groups": mpc.mpc.solver.fast_split_groups,
+        "clarabel_direct_solve_method": mpc.mpc.solver.clarabel_direct_solve_method,
+        "clarabel_static_regularization": mpc.mpc.solver.clarabel_static_regularization,
+        "current_lag_compensation": mpc.mpc.current_lag_compensation,
+        "disturbance_observer": mpc.mpc.disturbance_observer,
+        "disturbance_observer_time_constant_s": mpc.mpc.disturbance_observer_time_constant_s,
     })
 }

@@ -7,8 +7,8 @@
 //! Model choices, each a simplification the controller can live with:
 //! - motors without inductance (eq. 5): the current follows the voltage at once. The
 //!   plant's electrical time constant L/R is 1 ms, one control period at 1 kHz, so the
-//!   real current lags the model's by about a period: model error the feedback absorbs,
-//!   and one reason the plant's motor speed can pass the model's speed bound briefly;
+//!   real current lags the model's by about a period; the controller plans from the state
+//!   one L/R ahead instead ([`crate::current_lag_compensated`]);
 //! - the clutch is slipping (eq. 2a) with `sgn(w_c - w_ics)` frozen at the measurement and a
 //!   dead band around lock; the clamp force follows the clutch's characteristic `F_N(x_cl)`
 //!   (nothing up to the kiss point, the cushion spring beyond), linearized at each step;

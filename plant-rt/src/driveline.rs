@@ -77,6 +77,9 @@ pub struct DriverState {
     pub integral_m: f64,
     /// Speed error of the previous tick, m/s (for the derivative term).
     pub previous_error_mps: f64,
+    /// The trace acceleration as the driver anticipates it (through the feed-forward lag),
+    /// m/s^2.
+    pub anticipated_accel_mps2: f64,
 }
 
 /// Speed-trace follower: PID on the speed error plus feed-forward of the target
@@ -94,6 +97,17 @@ pub fn driver_update(
     let error = target_mps - speed_mps;
     let derivative = (error - s.previous_error_mps) / dt_s;
     s.previous_error_mps = error;
+    // Exact discretization of the lag; a time constant of 0 passes the trace through.
+    let tau = p.feedforward_time_constant_s;
+    let follow = if tau > 0.0 {
+        1.0 - (-dt_s / tau).exp()
+    } else {
+        1.0
+    };
+    if target_accel_mps2.is_finite() {
+        s.anticipated_accel_mps2 += follow * (target_accel_mps2 - s.anticipated_accel_mps2);
+    }
+    let target_accel_mps2 = s.anticipated_accel_mps2;
     let unsaturated = |integral: f64| {
         p.kp_per_mps * error
             + p.ki_per_m * integral
@@ -142,6 +156,33 @@ mod tests {
         assert!((full_load_torque_n_m(&p, w) - expect).abs() < 1e-12);
         assert_eq!(full_load_torque_n_m(&p, p.speed_limit_rad_s), 0.0);
         assert!(overrun_torque_n_m(&p, 500.0) < 0.0 && overrun_torque_n_m(&p, -500.0) > 0.0);
+    }
+
+    #[test]
+    fn the_driver_anticipates_a_step_of_the_trace_acceleration_through_its_lag() {
+        let mut d = PlantParams::default_embedded().driver;
+        d.kp_per_mps = 0.0;
+        d.ki_per_m = 0.0;
+        let tau = d.feedforward_time_constant_s;
+        assert!(tau > 0.0, "the default driver has a lag");
+        let mut s = DriverState::default();
+        // On target, then the trace starts braking at 1 m/s^2: the pedal follows
+        // kff (1 - exp(-t / tau)), never stepping.
+        let dt = 1e-3;
+        let mut previous_brake = 0.0;
+        for k in 1..=1000 {
+            driver_update(&d, &mut s, 10.0, -1.0, 10.0, dt);
+            let t = f64::from(k) * dt;
+            let expected = d.kff_per_mps2 * (1.0 - (-t / tau).exp());
+            assert!((s.pedals.brake - expected).abs() < 1e-12, "t {t}");
+            assert!(s.pedals.brake - previous_brake <= d.kff_per_mps2 * dt / tau + 1e-12);
+            previous_brake = s.pedals.brake;
+        }
+        // Without the lag the same step is one tick.
+        d.feedforward_time_constant_s = 0.0;
+        let mut s = DriverState::default();
+        driver_update(&d, &mut s, 10.0, -1.0, 10.0, dt);
+        assert_eq!(s.pedals.brake, d.kff_per_mps2);
     }
 
     #[test]

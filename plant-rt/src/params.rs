@@ -361,6 +361,10 @@ pub struct DriverParams {
     pub kff_per_mps2: f64,
     /// Brake pedal held at standstill when the target is 0 (keeps the car parked), 0..=1.
     pub standstill_brake: f64,
+    /// Time constant of the first-order lag through which the driver anticipates the
+    /// trace's acceleration (the feed-forward), s; 0 = none. A piecewise-linear trace steps
+    /// its acceleration at every point; a foot does not step the pedal with it.
+    pub feedforward_time_constant_s: f64,
 }
 
 /// Fixed-step integrator.
@@ -492,6 +496,8 @@ pub mod range {
     pub const DRIVER_GAIN: (f64, f64) = (0.0, 100.0);
     /// Pedal positions, 0 to 1.
     pub const PEDAL: (f64, f64) = (0.0, 1.0);
+    /// Driver feed-forward lag, s: none to 5 s.
+    pub const FEEDFORWARD_TIME: (f64, f64) = (0.0, 5.0);
     /// Largest integrator sub-step, s: 1 us (a 1 s tick then takes 1e6 sub-steps, the most
     /// `Plant::step` does) to 1 ms (electrical time constants).
     pub const MAX_SUBSTEP_S: (f64, f64) = (1e-6, 1e-3);
@@ -940,6 +946,11 @@ impl PlantParams {
         in_range("driver.kd_per_mps2", d.kd_per_mps2, r::DRIVER_GAIN)?;
         in_range("driver.kff_per_mps2", d.kff_per_mps2, r::DRIVER_GAIN)?;
         in_range("driver.standstill_brake", d.standstill_brake, r::PEDAL)?;
+        in_range(
+            "driver.feedforward_time_constant_s",
+            d.feedforward_time_constant_s,
+            r::FEEDFORWARD_TIME,
+        )?;
 
         let i = &self.integrator;
         in_range(

@@ -1287,6 +1287,36 @@ mod tests {
     }
 
     #[test]
+    fn peak_motor_speeds_are_the_largest_magnitudes_of_the_shift() {
+        let mut s = Stream::new(QualitySettings::default());
+        // Faster before the shift: not part of it.
+        s.sample.motor_speed_rad_s = [400.0, 400.0, 400.0];
+        s.idle(10);
+        s.run(20, PHASE_CLUTCH_DISENGAGE, |x, t| {
+            x.motor_speed_rad_s = [-300.0 * t / 0.03, 0.0, f64::NAN];
+        });
+        s.run(20, PHASE_SELECT, |x, _| {
+            x.motor_speed_rad_s = [10.0, 250.0, 5.0]
+        });
+        s.run(20, PHASE_SHIFT_IN, |x, _| {
+            x.motor_speed_rad_s = [0.0, 0.0, -120.0];
+            x.engaged_gear = 2;
+        });
+        s.run(10, PHASE_IDLE, |x, _| {
+            x.motor_speed_rad_s = [500.0; ACTUATORS]
+        });
+        let report = s.monitor.report();
+        let q = report.shifts[0];
+        // The clutch ramp reaches -300 * 0.03 / 0.03 rad/s at its last tick (t = 0.03 s).
+        assert!(close(q.peak_motor_speed_rad_s[0], 300.0, 1e-9), "{q:?}");
+        assert_eq!(q.peak_motor_speed_rad_s[1], 250.0);
+        // A non-finite speed is skipped, not a peak.
+        assert_eq!(q.peak_motor_speed_rad_s[2], 120.0);
+        let summary = report.summary.peak_motor_speed_rad_s[1].expect("one completed shift");
+        assert_eq!((summary.median, summary.max), (250.0, 250.0));
+    }
+
+    #[test]
     fn an_aborted_shift_is_counted_but_not_in_the_statistics() {
         let mut s = Stream::new(QualitySettings::default());
         s.idle(10);
