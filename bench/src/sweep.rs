@@ -577,7 +577,7 @@ pub fn run_sweep(
                 2,
                 None,
                 1.0 / cell.plant_rate_hz,
-                None,
+                Some(config.mpc.limits.motors().map(|m| m.motor_speed_rad_s)),
             )
             .map_err(|e| SweepError::Run {
                 cell: cell.id(),

@@ -74,6 +74,10 @@ pub struct PhaseRow {
     pub pid_ratio: Option<f64>,
     /// MPC / bound.
     pub mpc_ratio: Option<f64>,
+    /// Time-optimal bound of the phase with the motors held at the MPC's speed limits, s.
+    pub mpc_limited_bound_s: Option<f64>,
+    /// MPC / that bound.
+    pub mpc_limited_ratio: Option<f64>,
 }
 
 /// The real-time columns of a Table 4 row.
@@ -230,8 +234,9 @@ pub fn table3(results: &SweepResults) -> Vec<PhaseRow> {
         .map(|name| {
             let p = phase(pid, name);
             let m = phase(mpc, name);
-            let b =
-                bound.and_then(|b| b.phases.iter().find(|q| &q.name == name).map(|q| q.bound_s));
+            let bound_phase = bound.and_then(|b| b.phases.iter().find(|q| &q.name == name));
+            let b = bound_phase.map(|q| q.bound_s);
+            let limited = bound_phase.and_then(|q| q.speed_limited_bound_s);
             PhaseRow {
                 phase: name.clone(),
                 pid_s: p.map(|x| x.0),
@@ -241,11 +246,14 @@ pub fn table3(results: &SweepResults) -> Vec<PhaseRow> {
                 bound_s: b,
                 pid_ratio: ratio(p.map(|x| x.0), b),
                 mpc_ratio: ratio(m.map(|x| x.0), b),
+                mpc_limited_bound_s: limited,
+                mpc_limited_ratio: ratio(m.map(|x| x.0), limited),
             }
         })
         .collect();
     let total = |s: Option<&ctrl_rt::ShiftReport>| s.filter(|s| s.completed).map(|s| s.total_s);
     let bound_total = bound.map(|b| b.total_bound_s);
+    let limited_total = bound.and_then(|b| b.speed_limited_total_s);
     rows.push(PhaseRow {
         phase: "total".to_owned(),
         pid_s: total(pid),
@@ -255,6 +263,8 @@ pub fn table3(results: &SweepResults) -> Vec<PhaseRow> {
         bound_s: bound_total,
         pid_ratio: ratio(total(pid), bound_total),
         mpc_ratio: ratio(total(mpc), bound_total),
+        mpc_limited_bound_s: limited_total,
+        mpc_limited_ratio: ratio(total(mpc), limited_total),
     });
     rows
 }
@@ -411,11 +421,11 @@ fn percent(rate: f64) -> String {
 /// The Table 3 analogue as Markdown.
 pub fn table3_markdown(rows: &[PhaseRow], horizon: usize) -> String {
     let mut out = format!(
-        "| phase | PID (s) | PID (mm) | MPC N={horizon} (s) | MPC (mm) | bound (s) | PID / bound | MPC / bound |\n|---|---|---|---|---|---|---|---|\n"
+        "| phase | PID (s) | PID (mm) | MPC N={horizon} (s) | MPC (mm) | bound (s) | PID / bound | MPC / bound | bound at the MPC's speed limit (s) | MPC / that |\n|---|---|---|---|---|---|---|---|---|---|\n"
     );
     for r in rows {
         out.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             r.phase,
             opt(r.pid_s, 3),
             opt(r.pid_mm, 2),
@@ -424,6 +434,8 @@ pub fn table3_markdown(rows: &[PhaseRow], horizon: usize) -> String {
             opt(r.bound_s, 3),
             opt(r.pid_ratio, 2),
             opt(r.mpc_ratio, 2),
+            opt(r.mpc_limited_bound_s, 3),
+            opt(r.mpc_limited_ratio, 2),
         ));
     }
     out
@@ -1045,8 +1057,9 @@ fn markdown(
     md.push_str(&table3_markdown(&report.table3, spec.figure_horizon));
     md.push_str(
         "\nThe bound is the voltage-limited bang-bang stroke of the phase's actuator on the same \
-         plant (`plant_rt::time_optimal`); clutch_engage's bound is the stroke to the kiss \
-         point only.\n",
+         plant (`plant_rt::time_optimal`); the bound at the MPC's speed limit holds the motor \
+         at the `mpc.toml` limit once it reaches it (bang, hold, bang); clutch_engage's bound \
+         is the stroke to the kiss point only.\n",
     );
     md.push_str("\n## Rate, horizon, quality and deadlines (Table 4 analogue)\n\n");
     md.push_str(&table4_markdown(&report.table4));

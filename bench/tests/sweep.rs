@@ -130,6 +130,11 @@ fn check_tables(results: &SweepResults, report: &Value) {
         "{bound_sum} vs {bound_total}"
     );
     for r in &table3[..5] {
+        // The MPC's speed limit only lengthens the bound.
+        let limited = r["mpc_limited_bound_s"]
+            .as_f64()
+            .expect("speed-limited bound");
+        assert!(limited >= r["bound_s"].as_f64().expect("bound"), "{r}");
         // Nothing beats the time-optimal stroke.
         for key in ["pid_ratio", "mpc_ratio"] {
             let ratio = r[key]
