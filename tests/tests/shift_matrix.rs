@@ -39,6 +39,8 @@ struct Outcome {
     dog_clashes: u64,
     /// The plant's peak motor speeds over the shift `[clutch, select, shift]`, rad/s.
     peak_motor_speed_rad_s: [f64; 3],
+    /// The plant's peak armature currents over the run `[clutch, select, shift]`, A.
+    peak_motor_current_a: [f64; 3],
 }
 
 fn shift(
@@ -72,6 +74,7 @@ fn shift_with(
     let mut tcu =
         Tcu::new(&ctrl, TcuMode::ForcedShift { target_gear: to }, controller).expect("tcu");
     let mut applied = Actuation::default();
+    let mut peak_motor_current_a = [0.0f64; 3];
     for _ in 0..4000 {
         if looped.control_due() {
             let out = tcu.step(&looped.sensors(), looped.control_dt_s());
@@ -85,6 +88,12 @@ fn shift_with(
             };
         }
         looped.advance(&applied);
+        for (peak, a) in peak_motor_current_a
+            .iter_mut()
+            .zip(looped.plant().state().actuators)
+        {
+            *peak = peak.max(a.motor.current_a.abs());
+        }
         if tcu.phase() == ShiftPhase::Idle && tcu.shift_log().completed() == 1 {
             break;
         }
@@ -105,6 +114,7 @@ fn shift_with(
         fingerprint: format!("{:?}", looped.plant().state()),
         dog_clashes: looped.plant().state().counters.dog_clashes,
         peak_motor_speed_rad_s,
+        peak_motor_current_a,
     }
 }
 
@@ -248,9 +258,15 @@ fn worst_speed_excess(o: &Outcome, limits: &[f64; 3]) -> (usize, f64) {
 }
 
 #[test]
-fn the_mpc_holds_its_motor_speed_limits_on_the_plant() {
+fn the_mpc_holds_its_motor_speed_and_torque_limits_on_the_plant() {
     let mpc = amt_mpc::MpcConfig::default_config().expect("mpc config");
     let limits = mpc.limits.motors().map(|m| m.motor_speed_rad_s);
+    let torque_limits = mpc.limits.motors().map(|m| m.motor_torque_n_m);
+    let torque_constants = CtrlConfig::default_embedded()
+        .expect("ctrl config")
+        .actuators
+        .motors()
+        .map(|m| m.torque_constant_n_m_per_a());
     let table = with_watchdog("speed limits", Duration::from_secs(600), move || {
         let mut table = String::new();
         let mut over = Vec::new();
@@ -266,12 +282,32 @@ fn the_mpc_holds_its_motor_speed_limits_on_the_plant() {
             let o = shift(ControllerKind::Mpc, case, divisor, false);
             assert_complete(ControllerKind::Mpc, divisor, case, &o);
             let (a, excess) = worst_speed_excess(&o, &limits);
+            // The torque rows (eq. 15-17) hold too, on k_t i of the plant's armature current:
+            // within 1 % but where the sleeve meets the ring on a downshift into 1st (the
+            // largest slip): the ring stops the motor, its back-EMF goes and the current
+            // rises, which a prediction of free travel does not see (0.80 N m against 0.76,
+            // docs/mpc.md, known limitations). 6 % keeps that and catches anything worse.
+            for m in 0..3 {
+                let torque = torque_constants[m] * o.peak_motor_current_a[m];
+                if torque > torque_limits[m] * 1.06 {
+                    over.push(format!(
+                        "{} Hz {}->{}: motor {m} torque {torque:.3} N m, limit {} N m",
+                        1000 / divisor,
+                        case.0,
+                        case.1,
+                        torque_limits[m]
+                    ));
+                }
+            }
             table.push_str(&format!(
-                "  {:>4} Hz {}->{}  peak {:?} rad/s\n",
+                "  {:>4} Hz {}->{}  peak {:?} rad/s, {:?} N m\n",
                 1000 / divisor,
                 case.0,
                 case.1,
-                o.peak_motor_speed_rad_s.map(|w| (w * 10.0).round() / 10.0)
+                o.peak_motor_speed_rad_s.map(|w| (w * 10.0).round() / 10.0),
+                std::array::from_fn::<f64, 3, _>(|m| {
+                    (torque_constants[m] * o.peak_motor_current_a[m] * 1000.0).round() / 1000.0
+                })
             ));
             if excess > speed_limit_tolerance(divisor) {
                 over.push(format!(
@@ -291,8 +327,11 @@ fn the_mpc_holds_its_motor_speed_limits_on_the_plant() {
         let o = shift_with(ControllerKind::Mpc, SHIFTS[0], 1, false, &model_only);
         let (_, excess) = worst_speed_excess(&o, &limits);
         table.push_str(&format!(
-            "  model only 1->2  peak {:?} rad/s\n",
-            o.peak_motor_speed_rad_s.map(|w| (w * 10.0).round() / 10.0)
+            "  model only 1->2  peak {:?} rad/s, {:?} N m\n",
+            o.peak_motor_speed_rad_s.map(|w| (w * 10.0).round() / 10.0),
+            std::array::from_fn::<f64, 3, _>(|m| {
+                (torque_constants[m] * o.peak_motor_current_a[m] * 1000.0).round() / 1000.0
+            })
         ));
         assert!(
             excess > speed_limit_tolerance(1),
