@@ -561,9 +561,10 @@ pub struct ConfigRun {
     pub facts: ThreadFacts,
 }
 
-/// Every configuration's loop, and the settings they ran with.
-#[derive(Clone, Debug)]
-pub struct TickReport {
+/// What one `tick` run was: its rate, length, budget, option settings and the machine's
+/// real-time throttling and load when it started (shared by the report and its summary).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TickRunInfo {
     /// Tick rate, Hz.
     pub rate_hz: f64,
     /// Period, ns.
@@ -588,6 +589,13 @@ pub struct TickReport {
     pub sched_rt_period_us: Option<i64>,
     /// `/proc/loadavg`'s 1, 5 and 15 minute load averages when the run started.
     pub loadavg: Option<String>,
+}
+
+/// Every configuration's loop, and the settings they ran with.
+#[derive(Clone, Debug)]
+pub struct TickReport {
+    /// What was run.
+    pub info: TickRunInfo,
     /// Per configuration, in run order.
     pub runs: Vec<ConfigRun>,
 }
@@ -622,18 +630,20 @@ pub fn run(
             .and_then(|s| s.trim().parse().ok())
     };
     Ok(TickReport {
-        rate_hz: settings.rate_hz,
-        period_ns: settings.period_ns(),
-        duration_s: settings.duration_s,
-        deadlines: settings.deadlines(),
-        budget_ns: settings.budget_ns(),
-        histogram_us: settings.histogram_us,
-        spin_ns: settings.spin_ns,
-        cpu,
-        fifo_priority: settings.fifo_priority,
-        sched_rt_runtime_us: proc_i64("/proc/sys/kernel/sched_rt_runtime_us"),
-        sched_rt_period_us: proc_i64("/proc/sys/kernel/sched_rt_period_us"),
-        loadavg,
+        info: TickRunInfo {
+            rate_hz: settings.rate_hz,
+            period_ns: settings.period_ns(),
+            duration_s: settings.duration_s,
+            deadlines: settings.deadlines(),
+            budget_ns: settings.budget_ns(),
+            histogram_us: settings.histogram_us,
+            spin_ns: settings.spin_ns,
+            cpu,
+            fifo_priority: settings.fifo_priority,
+            sched_rt_runtime_us: proc_i64("/proc/sys/kernel/sched_rt_runtime_us"),
+            sched_rt_period_us: proc_i64("/proc/sys/kernel/sched_rt_period_us"),
+            loadavg,
+        },
         runs,
     })
 }
@@ -858,30 +868,9 @@ pub struct ConfigSummary {
 /// The machine-readable result (`--json`).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TickSummary {
-    /// Tick rate, Hz.
-    pub rate_hz: f64,
-    /// Period, ns.
-    pub period_ns: u64,
-    /// Length of each loop, s.
-    pub duration_s: f64,
-    /// Deadlines per configuration.
-    pub deadlines: u64,
-    /// Lateness budget, ns.
-    pub budget_ns: u64,
-    /// Histogram upper end, µs.
-    pub histogram_us: usize,
-    /// Spin margin of the `spin` option, ns.
-    pub spin_ns: u64,
-    /// CPU of the `pin` option.
-    pub cpu: usize,
-    /// Priority of the `fifo` option.
-    pub fifo_priority: i32,
-    /// `sched_rt_runtime_us` (-1 or equal to the period = no RT throttling).
-    pub sched_rt_runtime_us: Option<i64>,
-    /// `sched_rt_period_us`.
-    pub sched_rt_period_us: Option<i64>,
-    /// Load averages (1, 5, 15 min) when the run started.
-    pub loadavg: Option<String>,
+    /// What was run (its fields sit at the top level of the JSON).
+    #[serde(flatten)]
+    pub info: TickRunInfo,
     /// The configuration the ratios divide by.
     pub reference: String,
     /// Per configuration, in run order.
@@ -965,24 +954,13 @@ impl TickReport {
             (r.recorder.hdr.value_at_quantile(0.99), r.recorder.max_ns)
         });
         TickSummary {
-            rate_hz: self.rate_hz,
-            period_ns: self.period_ns,
-            duration_s: self.duration_s,
-            deadlines: self.deadlines,
-            budget_ns: self.budget_ns,
-            histogram_us: self.histogram_us,
-            spin_ns: self.spin_ns,
-            cpu: self.cpu,
-            fifo_priority: self.fifo_priority,
-            sched_rt_runtime_us: self.sched_rt_runtime_us,
-            sched_rt_period_us: self.sched_rt_period_us,
-            loadavg: self.loadavg.clone(),
+            info: self.info.clone(),
             reference: reference.map_or_else(String::new, |r| r.config.name.clone()),
             configs: self
                 .runs
                 .iter()
                 .enumerate()
-                .map(|(i, r)| r.summary(i, self.deadlines, base))
+                .map(|(i, r)| r.summary(i, self.info.deadlines, base))
                 .collect(),
         }
     }
@@ -1002,7 +980,7 @@ impl TickReport {
                 &format!(
                     "amt-hil rt-bench tick {}: wake-up lateness (ns) at {} Hz, {} wakes in one \
                      interval",
-                    r.config.name, self.rate_hz, r.recorder.count
+                    r.config.name, self.info.rate_hz, r.recorder.count
                 ),
                 &r.config.name,
                 Duration::from_secs_f64(r.facts.elapsed_s.max(0.0)),
@@ -1091,10 +1069,10 @@ impl TickSummary {
             out,
             "tick: {} Hz (period {:.1} us), {} s = {} deadlines per configuration, {} \
              configurations one after the other",
-            self.rate_hz,
-            us(self.period_ns),
-            self.duration_s,
-            self.deadlines,
+            self.info.rate_hz,
+            us(self.info.period_ns),
+            self.info.duration_s,
+            self.info.deadlines,
             self.configs.len()
         );
         let _ = writeln!(
@@ -1102,9 +1080,9 @@ impl TickSummary {
             "lateness = wake - deadline on CLOCK_MONOTONIC, deadlines start + k * period \
              (clock_nanosleep TIMER_ABSTIME); miss = a wake >= 1 period late or a skipped \
              deadline; budget {:.1} us",
-            us(self.budget_ns)
+            us(self.info.budget_ns)
         );
-        let throttling = match (self.sched_rt_runtime_us, self.sched_rt_period_us) {
+        let throttling = match (self.info.sched_rt_runtime_us, self.info.sched_rt_period_us) {
             (Some(rt), Some(p)) if rt < 0 || rt >= p => "off".to_owned(),
             (Some(rt), Some(p)) => {
                 format!("on: FIFO may run {rt} of every {p} us, a 100 % spinner is frozen the rest")
@@ -1115,15 +1093,15 @@ impl TickSummary {
             out,
             "pin: cpu {}; fifo: priority {}; spin: margin {:.1} us; RT throttling {}; load \
              average at the start {}",
-            self.cpu,
-            self.fifo_priority,
-            us(self.spin_ns),
+            self.info.cpu,
+            self.info.fifo_priority,
+            us(self.info.spin_ns),
             throttling,
-            self.loadavg.as_deref().unwrap_or("?")
+            self.info.loadavg.as_deref().unwrap_or("?")
         );
         for c in &self.configs {
             let _ = writeln!(out, "{}", c.settings_line());
-            let _ = writeln!(out, "{}", c.cyclictest_line(self.period_ns));
+            let _ = writeln!(out, "{}", c.cyclictest_line(self.info.period_ns));
         }
         out
     }
@@ -1195,9 +1173,9 @@ impl TickSummary {
              late; overflow = wakes >= {} us (past the histogram); ref = {}; cpu % = the \
              loop thread's CPU time over its wall time; steal = ms the hypervisor took from \
              this VM's CPUs meanwhile",
-            us(self.period_ns),
-            us(self.budget_ns),
-            self.histogram_us,
+            us(self.info.period_ns),
+            us(self.info.budget_ns),
+            self.info.histogram_us,
             self.reference
         );
         out
@@ -1211,12 +1189,12 @@ impl TickSummary {
             out,
             "# rt-bench tick: wake-up lateness at {} Hz, 1 us buckets, one column per \
              configuration",
-            self.rate_hz
+            self.info.rate_hz
         );
         let names: Vec<&str> = self.configs.iter().map(|c| c.name.as_str()).collect();
         let _ = writeln!(out, "# Configurations: {}", names.join(" "));
         let _ = writeln!(out, "# Histogram");
-        for i in 0..self.histogram_us {
+        for i in 0..self.info.histogram_us {
             let _ = write!(out, "{i:06}");
             for c in &self.configs {
                 let n = c.histogram.buckets.get(i).copied().unwrap_or(0);
@@ -1422,18 +1400,20 @@ mod tests {
 
     fn report(runs: Vec<ConfigRun>) -> TickReport {
         TickReport {
-            rate_hz: 1000.0,
-            period_ns: 1_000_000,
-            duration_s: 0.01,
-            deadlines: 10,
-            budget_ns: 200_000,
-            histogram_us: 5,
-            spin_ns: 100_000,
-            cpu: 1,
-            fifo_priority: 80,
-            sched_rt_runtime_us: Some(950_000),
-            sched_rt_period_us: Some(1_000_000),
-            loadavg: Some("0.50 0.40 0.30".to_owned()),
+            info: TickRunInfo {
+                rate_hz: 1000.0,
+                period_ns: 1_000_000,
+                duration_s: 0.01,
+                deadlines: 10,
+                budget_ns: 200_000,
+                histogram_us: 5,
+                spin_ns: 100_000,
+                cpu: 1,
+                fifo_priority: 80,
+                sched_rt_runtime_us: Some(950_000),
+                sched_rt_period_us: Some(1_000_000),
+                loadavg: Some("0.50 0.40 0.30".to_owned()),
+            },
             runs,
         }
     }

@@ -112,9 +112,9 @@ fn every_deadline_is_accounted_for_in_summary_lines_json_histograms_and_hlogs() 
         serde_json::from_str(&std::fs::read_to_string(&json).expect("reading the JSON"))
             .expect("parsing the JSON");
     let deadlines = (DURATION_S * RATE_HZ as f64).round() as u64;
-    assert_eq!(summary.deadlines, deadlines);
-    assert_eq!(summary.period_ns, 1_000_000_000 / RATE_HZ);
-    assert_eq!(summary.histogram_us, HISTOGRAM_US);
+    assert_eq!(summary.info.deadlines, deadlines);
+    assert_eq!(summary.info.period_ns, 1_000_000_000 / RATE_HZ);
+    assert_eq!(summary.info.histogram_us, HISTOGRAM_US);
     assert_eq!(summary.reference, "baseline");
     let names: Vec<&str> = summary.configs.iter().map(|c| c.name.as_str()).collect();
     assert_eq!(names, CONFIGS);
@@ -157,7 +157,7 @@ fn every_deadline_is_accounted_for_in_summary_lines_json_histograms_and_hlogs() 
         assert!(c.max_ns >= c.min_ns, "{c:?}");
 
         // cyclictest's line, printed with the JSON's figures.
-        let line = c.cyclictest_line(summary.period_ns);
+        let line = c.cyclictest_line(summary.info.period_ns);
         assert!(line.starts_with(&format!("T:{i:2} (")), "{line}");
         assert!(
             stdout.lines().any(|l| l == line),
