@@ -260,5 +260,6 @@ pub fn mpc_section(mpc: &MpcConfig) -> serde_json::Value {
         "current_lag_compensation": mpc.mpc.current_lag_compensation,
         "disturbance_observer": mpc.mpc.disturbance_observer,
         "disturbance_observer_time_constant_s": mpc.mpc.disturbance_observer_time_constant_s,
+        "synchronizer_law": mpc.model.synchronizer.law,
     })
 }

@@ -118,6 +118,7 @@ pub fn representative_step(
         reference_m: [10e-3, 9e-3, 9.8e-3],
         u_prev: super::model::InputVec::zeros(),
         u_hold: model.holding_voltage(&op, &x, &[10e-3, 9e-3, 9.8e-3]),
+        ..StepData::default()
     }
 }
 
@@ -270,10 +271,10 @@ enum SparseRecipe {
     /// Hessian diagonal of a position state (actuator).
     PositionDiag(usize),
     Const(f64),
-    /// `-Ad[i][k]`.
-    NegAd(usize, usize),
-    /// `-Vs Bd[i][a]`.
-    NegBd(usize, usize),
+    /// `-Ad[i][k]` of stage `j`'s model: (j, i, k).
+    NegAd(usize, usize, usize),
+    /// `-Vs Bd[i][a]` of stage `j`'s model: (j, i, a).
+    NegBd(usize, usize, usize),
     /// Speed row entry `sign / wmax` of actuator a.
     Speed(usize, f64),
     /// Torque row: voltage part `sign ct Vs`.
@@ -362,14 +363,14 @@ impl ClarabelSparse {
                 if j >= 1 {
                     for k in 0..NX {
                         if ad_pat[i][k] {
-                            ae.push((xv(j, k), row, SparseRecipe::NegAd(i, k)));
+                            ae.push((xv(j, k), row, SparseRecipe::NegAd(j, i, k)));
                         }
                     }
                 }
                 for a in 0..NU {
                     if bd_pat[i][a] {
                         let v = a * nb + layout.block_of_step[j];
-                        ae.push((v, row, SparseRecipe::NegBd(i, a)));
+                        ae.push((v, row, SparseRecipe::NegBd(j, i, a)));
                     }
                 }
             }
@@ -480,8 +481,8 @@ impl ClarabelSparse {
                 SparseRecipe::InputRate(a) => -2.0 * c.rate_weight_per_v2[a] * vs * vs,
                 SparseRecipe::PositionDiag(a) => 2.0 * c.output_weight_per_m2[a],
                 SparseRecipe::Const(v) => v,
-                SparseRecipe::NegAd(i, k) => -s.model.ad[(i, k)],
-                SparseRecipe::NegBd(i, a) => -vs * s.model.bd[(i, a)],
+                SparseRecipe::NegAd(j, i, k) => -s.stage(j).ad[(i, k)],
+                SparseRecipe::NegBd(j, i, a) => -vs * s.stage(j).bd[(i, a)],
                 SparseRecipe::Speed(a, sign) => sign / c.speed_limit_rad_s[a],
                 SparseRecipe::TorqueVolt(a, sign) => sign * ct(a) * vs,
                 SparseRecipe::TorqueSpeed(a, sign) => -sign * ct(a) * c.torque_constant[a],
@@ -514,7 +515,7 @@ impl ClarabelSparse {
         let first = s.model.ad * s.x0 + s.model.ed;
         for j in 0..steps {
             for i in 0..NX {
-                b[j * NX + i] = if j == 0 { first[i] } else { s.model.ed[i] };
+                b[j * NX + i] = if j == 0 { first[i] } else { s.stage(j).ed[i] };
             }
         }
         let mut row = NX * steps;

@@ -126,10 +126,28 @@ impl ClutchParams {
     }
 }
 
-/// Synchronizer loads on the shift actuator (eq. 3).
+/// How the model predicts the synchronizer.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum SynchronizerLaw {
+    /// The paper's eq. 3: cone torque `k_sync * dx_sh/dt * slip` and blocking force
+    /// `k_sleeve * slip` while the measured sleeve is inside the cone window, the window
+    /// held over the horizon. Couples the shift actuator to the shafts.
+    Paper,
+    /// Hybrid (mode-dependent) prediction of the blocking synchronizer the plant has: each
+    /// stage of the horizon takes its mode from the predicted position and slip (free
+    /// travel; blocked, where the ring stops the sleeve, the linkage spring loads the
+    /// actuator and the transmitted force brakes the slip with the cone torque
+    /// `mu R / sin(alpha) * F`; indexing past the synchronized ring).
+    Blocking,
+}
+
+/// Synchronizer loads on the shift actuator.
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct SynchronizerParams {
+    /// Which law the prediction uses.
+    pub law: SynchronizerLaw,
     /// `k_sync` in `T_sync = k_sync * dx_sh/dt * slip`, N s^2 (N m per (m/s * rad/s)).
     pub sync_gain_n_s2: f64,
     /// `k_sleeve` in `F_load = ... + k_sleeve * slip`, N s/rad.
@@ -140,6 +158,28 @@ pub struct SynchronizerParams {
     pub contact_start_m: f64,
     /// Sleeve displacement from neutral where the dog teeth take over, m.
     pub contact_end_m: f64,
+    /// Blocking law: stiffness of the shift linkage between actuator and sleeve, N/m.
+    pub linkage_stiffness_n_per_m: f64,
+    /// Blocking law: damping of the shift linkage, N s/m.
+    pub linkage_damping_n_s_per_m: f64,
+    /// Blocking law: cone friction coefficient `mu`.
+    pub cone_friction: f64,
+    /// Blocking law: mean cone radius `R`, m.
+    pub cone_radius_m: f64,
+    /// Blocking law: cone half angle `alpha`, degrees.
+    pub cone_angle_deg: f64,
+    /// Blocking law: force resisting the sleeve while it indexes past the ring, N.
+    pub index_force_n: f64,
+    /// Blocking law: slip of the target gear on the output side below which the ring
+    /// lets the sleeve pass, rad/s.
+    pub synchronized_slip_rad_s: f64,
+}
+
+impl SynchronizerParams {
+    /// Cone torque per newton of axial force, `mu R / sin(alpha)`, m.
+    pub fn cone_torque_per_n_m(&self) -> f64 {
+        self.cone_friction * self.cone_radius_m / self.cone_angle_deg.to_radians().sin()
+    }
 }
 
 /// Nominal linkage friction, the exogenous inputs `F_fric,sel` and `F_fric,sh` (eq. 6d).
@@ -234,6 +274,27 @@ impl ControlModelParams {
                 "must be > model.synchronizer.contact_start_m",
             ));
         }
+        positive(
+            "model.synchronizer.linkage_stiffness_n_per_m",
+            s.linkage_stiffness_n_per_m,
+        )?;
+        non_negative(
+            "model.synchronizer.linkage_damping_n_s_per_m",
+            s.linkage_damping_n_s_per_m,
+        )?;
+        non_negative("model.synchronizer.cone_friction", s.cone_friction)?;
+        positive("model.synchronizer.cone_radius_m", s.cone_radius_m)?;
+        if !(s.cone_angle_deg.is_finite() && s.cone_angle_deg > 0.0 && s.cone_angle_deg < 90.0) {
+            return Err(ConfigError::invalid(
+                "model.synchronizer.cone_angle_deg",
+                format!("must be in (0, 90) degrees, got {}", s.cone_angle_deg),
+            ));
+        }
+        non_negative("model.synchronizer.index_force_n", s.index_force_n)?;
+        positive(
+            "model.synchronizer.synchronized_slip_rad_s",
+            s.synchronized_slip_rad_s,
+        )?;
         let f = &self.friction;
         non_negative("model.friction.select_n", f.select_n)?;
         non_negative("model.friction.shift_n", f.shift_n)?;

@@ -48,12 +48,12 @@ pub use clarabel_backend::{ClarabelCondensed, ClarabelSetupError, ClarabelSparse
 pub use config::{
     ActuatorLimits, Backend, ClarabelLdl, ClutchParams, ControlModelParams, DEFAULT_MPC_TOML,
     Discretization, DrivelineParams, Formulation, FrictionParams, MotorLimits, MpcConfig,
-    MpcSettings, SolverSettings, SynchronizerParams,
+    MpcSettings, SolverSettings, SynchronizerLaw, SynchronizerParams,
 };
 pub use discretize::{DiscreteModel, discretize};
 pub use fast::{FastCondensed, FastRiccati};
-pub use model::{ControlModel, InputVec, OperatingPoint, StateVec};
-pub use problem::{CondensedQp, HorizonLayout, QpConstants, StepData};
+pub use model::{ControlModel, InputVec, OperatingPoint, SleeveMode, StateVec};
+pub use problem::{CondensedQp, HorizonLayout, MAX_STAGE_MODELS, QpConstants, StepData};
 pub use solver::{QpProblem, QpReport, QpSolver, QpStatus};
 
 use amt_core::config::ConfigError;
@@ -75,7 +75,28 @@ pub enum MpcBuildError {
     Clarabel(#[from] ClarabelSetupError),
 }
 
+/// What the hybrid prediction rolls the model out along to find each stage's mode.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ModeRollout<'a> {
+    /// Stages to predict (the horizon `N`).
+    pub horizon_steps: usize,
+    /// Voltages per stage, V (the previous plan shifted by one); the last is held, and
+    /// `u_prev` is used when empty.
+    pub guess_v: &'a [[f64; ACTUATORS]],
+    /// The ring has already synchronized during this approach (the controller remembers it
+    /// from earlier measurements, as the plant's ring latches it): the sleeve is not
+    /// blocked again until it falls back below ring contact.
+    pub synchronized: bool,
+}
+
 /// Linearizes and discretizes the model at the measurement: the QP data of one step.
+///
+/// Under the blocking synchronizer law the prediction is hybrid: the model is rolled out
+/// over the horizon along `rollout` (see [`ModeRollout`]), each predicted state's mode is found
+/// ([`ControlModel::operating_point_latched`]: free travel, blocked at the ring, indexing,
+/// the clutch's slip sign), and where it differs from the stage before, the model is
+/// linearized there again and holds from that stage on (at most [`MAX_STAGE_MODELS`]
+/// models per horizon). The holding voltage is taken in the mode the horizon ends in.
 #[allow(clippy::too_many_arguments)]
 pub fn step_data(
     model: &ControlModel,
@@ -85,25 +106,77 @@ pub fn step_data(
     target_gear: i32,
     dt_s: f64,
     u_prev: InputVec,
+    rollout: &ModeRollout<'_>,
 ) -> StepData {
     let x0 = ControlModel::state_from_sensors(sensors);
-    let op = model.operating_point(
-        &x0,
-        sensors.engine_speed_rad_s,
-        sensors.engaged_gear,
-        target_gear,
-    );
+    let w_c = sensors.engine_speed_rad_s;
+    let gear = sensors.engaged_gear;
+    let mut synchronized = rollout.synchronized;
+    let guess_v = rollout.guess_v;
+    let target_side = Some(target_side(&reference_m));
+    let op0 =
+        model.operating_point_latched(&x0, w_c, gear, target_gear, target_side, &mut synchronized);
+    // The exogenous inputs are held at the measurement over the horizon (eq. 9f).
     let d = model.exogenous(&x0, sensors.vehicle_speed_mps);
-    let jac = model.jacobians(&op, &x0);
-    // The model is linear in u, so the affine term needs no input operating point.
-    let f0 = model.derivative(&op, &x0, &InputVec::zeros(), &d);
-    let e = f0 - jac.a * x0;
-    StepData {
-        model: discretize(discretization, &jac, &e, dt_s),
+    let linear = |op: &model::OperatingPoint, x: &StateVec| {
+        let jac = model.jacobians(op, x);
+        // The model is linear in u, so the affine term needs no input operating point.
+        let f0 = model.derivative(op, x, &InputVec::zeros(), &d);
+        discretize(discretization, &jac, &(f0 - jac.a * x), dt_s)
+    };
+    let mut step = StepData {
+        model: linear(&op0, &x0),
         x0,
         reference_m,
         u_prev,
-        u_hold: model.holding_voltage(&op, &x0, &reference_m),
+        ..StepData::default()
+    };
+    let mut op_last = op0;
+    let mut x_last = x0;
+    if model.params().synchronizer.law == SynchronizerLaw::Blocking {
+        let steps = rollout.horizon_steps.min(step.stage_model.len());
+        let mut x = x0;
+        let mut current = 0u8;
+        for j in 0..steps {
+            step.stage_model[j] = current;
+            let u = guess_v
+                .get(j)
+                .or(guess_v.last())
+                .map_or(u_prev, |v| InputVec::from(*v));
+            let m = step.stage(j);
+            x = m.ad * x + m.bd * u + m.ed;
+            if j + 1 == steps {
+                break;
+            }
+            let op = model.operating_point_latched(
+                &x,
+                w_c,
+                gear,
+                target_gear,
+                target_side,
+                &mut synchronized,
+            );
+            if op != op_last && step.later_count < step.later.len() {
+                step.later[step.later_count] = linear(&op, &x);
+                step.later_count += 1;
+                current += 1;
+                op_last = op;
+                x_last = x;
+            }
+        }
+    }
+    step.u_hold = model.holding_voltage(&op_last, &x_last, &reference_m);
+    step
+}
+
+/// The side of the sleeve travel the target gear is on: the one the shift reference points
+/// to. A neutral reference (shifting out, selecting) seeks no gear (0): no ring blocks the
+/// sleeve on its way.
+pub fn target_side(reference_m: &[f64; ACTUATORS]) -> f64 {
+    if reference_m[2] == 0.0 {
+        0.0
+    } else {
+        reference_m[2].signum()
     }
 }
 
@@ -116,13 +189,20 @@ pub fn step_data(
 /// Planning from the state one lag ahead, with the measured current's torque acting until
 /// then, treats that lag as the dead time it nearly is. Without it the plan brakes a lag
 /// too late (the motor passes the speed limit) and reads every voltage change as a load.
-pub fn current_lag_compensated(model: &ControlModel, sensors: &Sensors) -> Sensors {
+pub fn current_lag_compensated(
+    model: &ControlModel,
+    sensors: &Sensors,
+    target_gear: i32,
+    reference_m: &[f64; ACTUATORS],
+) -> Sensors {
     let x = ControlModel::state_from_sensors(sensors);
-    let op = model.operating_point(
+    let op = model.operating_point_latched(
         &x,
         sensors.engine_speed_rad_s,
         sensors.engaged_gear,
-        sensors.engaged_gear,
+        target_gear,
+        Some(target_side(reference_m)),
+        &mut false,
     );
     let d = model.exogenous(&x, sensors.vehicle_speed_mps);
     let motors = model.calibration().motors();
@@ -198,6 +278,9 @@ pub struct MpcController {
     plan_len: usize,
     plan_pos: usize,
     u_prev: InputVec,
+    /// The ring has synchronized during this approach (from the measurements; see
+    /// [`ModeRollout::synchronized`]).
+    sleeve_synchronized: bool,
     observer: SpeedDisturbanceObserver,
     stats: ControllerStats,
     last: SolveInfo,
@@ -237,7 +320,9 @@ impl SpeedDisturbanceObserver {
                     (self.estimate_rad_s[a] + gain * missed).clamp(-authority, authority);
             }
             let d = self.estimate_rad_s[a];
-            step.model.ed[SPEED[a]] += d;
+            for m in step.models_mut() {
+                m.ed[SPEED[a]] += d;
+            }
             // The voltage that holds the motor still cancels the disturbance too.
             let per_volt = step.model.bd[(SPEED[a], a)];
             if per_volt != 0.0 {
@@ -280,6 +365,7 @@ impl MpcController {
             plan_len: 0,
             plan_pos: 0,
             u_prev: InputVec::zeros(),
+            sleeve_synchronized: false,
             observer: SpeedDisturbanceObserver::default(),
             stats: ControllerStats::default(),
             last: SolveInfo {
@@ -350,6 +436,7 @@ impl Controller for MpcController {
         self.plan_len = 0;
         self.plan_pos = 0;
         self.u_prev = InputVec::zeros();
+        self.sleeve_synchronized = false;
         self.observer = SpeedDisturbanceObserver::default();
     }
 
@@ -358,11 +445,25 @@ impl Controller for MpcController {
         let t_build = self.clock.now_ns();
         let compensated;
         let sensors = if self.config.mpc.current_lag_compensation {
-            compensated = current_lag_compensated(&self.model, input.sensors);
+            compensated = current_lag_compensated(
+                &self.model,
+                input.sensors,
+                input.target_gear,
+                &input.reference_m,
+            );
             &compensated
         } else {
             input.sensors
         };
+        // Remember whether the ring has synchronized during this approach.
+        self.model.operating_point_latched(
+            &ControlModel::state_from_sensors(sensors),
+            sensors.engine_speed_rad_s,
+            sensors.engaged_gear,
+            input.target_gear,
+            Some(target_side(&input.reference_m)),
+            &mut self.sleeve_synchronized,
+        );
         self.step = step_data(
             &self.model,
             self.config.mpc.discretization,
@@ -371,6 +472,11 @@ impl Controller for MpcController {
             input.target_gear,
             input.dt_s,
             self.u_prev,
+            &ModeRollout {
+                horizon_steps: self.layout.steps,
+                guess_v: &self.plan[self.plan_pos.min(self.plan_len)..self.plan_len],
+                synchronized: self.sleeve_synchronized,
+            },
         );
         if self.config.mpc.disturbance_observer {
             let gain =

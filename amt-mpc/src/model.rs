@@ -12,8 +12,17 @@
 //! - the clutch is slipping (eq. 2a) with `sgn(w_c - w_ics)` frozen at the measurement and a
 //!   dead band around lock; the clamp force follows the clutch's characteristic `F_N(x_cl)`
 //!   (nothing up to the kiss point, the cushion spring beyond), linearized at each step;
-//! - the synchronizer (eq. 3) acts only while the measured sleeve is inside its cone window
-//!   and no gear is engaged; the window is frozen over the horizon;
+//! - the synchronizer follows one of two laws (`model.synchronizer.law`). The paper's eq. 3
+//!   acts only while the measured sleeve is inside its cone window and no gear is engaged,
+//!   the window frozen over the horizon. The blocking law (the default) is hybrid: each
+//!   stage's mode ([`SleeveMode`]) comes from the predicted position and slip
+//!   ([`ControlModel::operating_point_latched`], [`crate::step_data`]). Free travel loads
+//!   the actuator with drag and friction only; blocked, the ring holds the sleeve at ring
+//!   contact, the compliant linkage loads the actuator with `k_l (x - x_ring) + c_l v`, and
+//!   that transmitted force `F` brakes the slip with the cone torque `mu R / sin(alpha) F`
+//!   (with the slip's sign at the linearization); indexing, past the synchronized ring, the
+//!   indexing force resists the sleeve. The sleeve is massless: in free travel it follows
+//!   the actuator;
 //! - slip across the synchronizer is `w_ics - i_g w_os` with `i_g` the input/output ratio of
 //!   the target gear (the paper writes `w_os / i_gk` with the inverse ratio);
 //! - with a gear engaged the two shafts turn as one body (the torsional spring of eq. 4 is far
@@ -22,7 +31,7 @@
 use amt_core::controller::ActuatorCalibration;
 use nalgebra::{SMatrix, SVector};
 
-use super::config::ControlModelParams;
+use super::config::{ControlModelParams, SynchronizerLaw};
 
 /// Number of states.
 pub const NX: usize = 8;
@@ -68,7 +77,20 @@ pub mod idx {
     pub const POSITION: [usize; 3] = [X_CL, X_SEL, X_SH];
 }
 
-/// The discrete facts the linearization is taken at and held over the horizon.
+/// Mode of the shift actuator's sleeve under the blocking law.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SleeveMode {
+    /// Free travel (or a gear engaged, or no target gear): drag and friction only.
+    #[default]
+    Free,
+    /// At the ring, not synchronized: the linkage spring against the stopped sleeve, the
+    /// transmitted force on the cone.
+    Blocked,
+    /// Synchronized, between ring and dog contact: the indexing force.
+    Indexing,
+}
+
+/// The discrete facts the linearization is taken at, held over one stretch of the horizon.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct OperatingPoint {
     /// `sgn(w_c - w_ics)` of the slipping clutch, 0 inside the lock dead band.
@@ -79,6 +101,12 @@ pub struct OperatingPoint {
     pub engaged_ratio: f64,
     /// Ratio of the synchronizer's target gear while its cone acts; 0 when it does not.
     pub sync_ratio: f64,
+    /// Sleeve mode (blocking law; always free under the paper's law).
+    pub sleeve: SleeveMode,
+    /// Side of the sleeve's travel, +1 or -1 (the sign of `x_sh`).
+    pub sleeve_side: f64,
+    /// `sgn(w_ics - i_g w_os)`, the slip the cone brakes (blocking law, while blocked).
+    pub sync_slip_sign: f64,
 }
 
 impl OperatingPoint {
@@ -120,6 +148,8 @@ pub struct ControlModel {
     motors: [MotorCoeffs; 3],
     /// `mu n R_mean`: slip torque per N of clamp force, m.
     clutch_torque_per_n: f64,
+    /// `mu_c R_c / sin(alpha)`: cone torque per N of axial force, m.
+    cone_torque_per_n: f64,
 }
 
 impl ControlModel {
@@ -144,6 +174,7 @@ impl ControlModel {
             clutch_torque_per_n: c.kinetic_friction_coefficient
                 * f64::from(c.friction_faces)
                 * c.mean_radius_m,
+            cone_torque_per_n: params.synchronizer.cone_torque_per_n_m(),
         }
     }
 
@@ -186,13 +217,41 @@ impl ControlModel {
         ])
     }
 
-    /// The discrete facts of the linearization, from the state and measurements.
+    /// The discrete facts of the linearization, from the state and measurements (the
+    /// sleeve synchronized only if its measured slip already is; the target gear on the
+    /// side the sleeve is on).
     pub fn operating_point(
         &self,
         x: &StateVec,
         engine_speed_rad_s: f64,
         engaged_gear: i32,
         target_gear: i32,
+    ) -> OperatingPoint {
+        let mut synchronized = false;
+        self.operating_point_latched(
+            x,
+            engine_speed_rad_s,
+            engaged_gear,
+            target_gear,
+            None,
+            &mut synchronized,
+        )
+    }
+
+    /// [`Self::operating_point`] along a predicted trajectory: `synchronized` latches once
+    /// the target gear's slip has been within the ring's tolerance at the ring (the ring
+    /// then lets the sleeve pass for the rest of the approach, as in the plant).
+    /// `target_side` is the side of the sleeve travel the target gear is on (+1 or -1; 0:
+    /// no gear sought, e.g. while shifting out; `None`: whichever side the sleeve is on).
+    /// Under the blocking law only a sleeve on the target's side meets its ring.
+    pub fn operating_point_latched(
+        &self,
+        x: &StateVec,
+        engine_speed_rad_s: f64,
+        engaged_gear: i32,
+        target_gear: i32,
+        target_side: Option<f64>,
+        synchronized: &mut bool,
     ) -> OperatingPoint {
         let slip = engine_speed_rad_s - x[idx::W_ICS];
         let clutch_slip_sign = if slip.abs() <= self.params.clutch.slip_dead_band_rad_s {
@@ -203,18 +262,51 @@ impl ControlModel {
         let engaged_ratio = self.gear_ratio(engaged_gear);
         let s = &self.params.synchronizer;
         let travel = x[idx::X_SH].abs();
-        let in_window = travel >= s.contact_start_m && travel < s.contact_end_m;
-        let sync_ratio = if engaged_ratio == 0.0 && in_window {
+        let sleeve_side = if x[idx::X_SH] < 0.0 { -1.0 } else { 1.0 };
+        let target_ratio = if engaged_ratio == 0.0 {
             self.gear_ratio(target_gear)
         } else {
             0.0
         };
-        OperatingPoint {
+        let mut op = OperatingPoint {
             clutch_slip_sign,
             engine_speed_rad_s,
             engaged_ratio,
-            sync_ratio,
+            sync_ratio: 0.0,
+            sleeve: SleeveMode::Free,
+            sleeve_side,
+            sync_slip_sign: 0.0,
+        };
+        match s.law {
+            SynchronizerLaw::Paper => {
+                if travel >= s.contact_start_m && travel < s.contact_end_m {
+                    op.sync_ratio = target_ratio;
+                }
+            }
+            SynchronizerLaw::Blocking
+                if target_ratio > 0.0 && target_side.is_none_or(|side| side == sleeve_side) =>
+            {
+                let sync_slip = x[idx::W_ICS] - target_ratio * x[idx::W_OS];
+                let at_ring = travel >= s.contact_start_m;
+                if at_ring && (sync_slip / target_ratio).abs() <= s.synchronized_slip_rad_s {
+                    *synchronized = true;
+                }
+                if !at_ring {
+                    // Below the ring the latch resets (the plant's ring blocks again).
+                    *synchronized = false;
+                } else if !*synchronized && travel < s.contact_end_m {
+                    // (Past dog contact the linkage would have to deflect by the whole
+                    // ring-to-dog gap, more than any motor force: the sleeve is past the ring.)
+                    op.sleeve = SleeveMode::Blocked;
+                    op.sync_ratio = target_ratio;
+                    op.sync_slip_sign = sync_slip.signum();
+                } else if travel < s.contact_end_m {
+                    op.sleeve = SleeveMode::Indexing;
+                }
+            }
+            SynchronizerLaw::Blocking => {}
         }
+        op
     }
 
     /// Exogenous inputs estimated from the measurements: nominal linkage friction with the
@@ -241,12 +333,40 @@ impl ControlModel {
         x[idx::W_ICS] - op.sync_ratio * x[idx::W_OS]
     }
 
+    /// Eq. 3's gains `(k_sync, k_sleeve)` (zero under the blocking law).
     fn gains(&self, op: &OperatingPoint) -> (f64, f64) {
         let s = &self.params.synchronizer;
-        if op.synchronizing() {
+        if op.synchronizing() && s.law == SynchronizerLaw::Paper {
             (s.sync_gain_n_s2, s.sleeve_gain_n_s_per_rad)
         } else {
             (0.0, 0.0)
+        }
+    }
+
+    /// Blocking law: force the linkage transmits to the blocked sleeve, resisting the
+    /// actuator (positive towards `-x` on the `+x` side), `k_l (x - side x_ring) + c_l v`;
+    /// and the cone torque it gives on the output shaft, with the slip's sign. Zero in the
+    /// other modes.
+    fn blocked_linkage(&self, op: &OperatingPoint, x: &StateVec) -> (f64, f64) {
+        if op.sleeve != SleeveMode::Blocked {
+            return (0.0, 0.0);
+        }
+        let s = &self.params.synchronizer;
+        let v = self.motors[2].mech * x[idx::W_SH];
+        let force = s.linkage_stiffness_n_per_m
+            * (x[idx::X_SH] - op.sleeve_side * s.contact_start_m)
+            + s.linkage_damping_n_s_per_m * v;
+        let cone = self.cone_torque_per_n * op.sleeve_side * force * op.sync_slip_sign;
+        (force, cone)
+    }
+
+    /// Blocking law: the indexing force on the shift actuator, towards `-x` on the `+x`
+    /// side.
+    fn indexing_force(&self, op: &OperatingPoint) -> f64 {
+        if op.sleeve == SleeveMode::Indexing {
+            op.sleeve_side * self.params.synchronizer.index_force_n
+        } else {
+            0.0
         }
     }
 
@@ -272,7 +392,12 @@ impl ControlModel {
         let (k_sync, k_sleeve) = self.gains(op);
         let slip = Self::slip_sync(op, x);
         let v_sh = sh.mech * x[idx::W_SH];
-        let shift_load_n = p.synchronizer.drag_n_s_per_m * v_sh + d[1] + k_sleeve * slip;
+        let (linkage_n, cone_n_m) = self.blocked_linkage(op, x);
+        let shift_load_n = p.synchronizer.drag_n_s_per_m * v_sh
+            + d[1]
+            + k_sleeve * slip
+            + linkage_n
+            + self.indexing_force(op);
         dx[idx::W_SH] = sh.volt_gain * u[2]
             - sh.emf_damping * x[idx::W_SH]
             - sh.inv_inertia * sh.mech * shift_load_n;
@@ -287,7 +412,7 @@ impl ControlModel {
             dx[idx::W_OS] = (i * t_cl - d[2]) / j_eq;
             dx[idx::W_ICS] = i * dx[idx::W_OS];
         } else {
-            let t_sync = k_sync * v_sh * slip;
+            let t_sync = k_sync * v_sh * slip + cone_n_m;
             let i = if op.synchronizing() {
                 op.sync_ratio
             } else {
@@ -324,6 +449,21 @@ impl ControlModel {
         let v_sh = sh.mech * x[idx::W_SH];
         let g = sh.inv_inertia * sh.mech;
         a[(idx::W_SH, idx::W_SH)] = -sh.emf_damping - g * p.synchronizer.drag_n_s_per_m * sh.mech;
+        // Blocked: d(linkage force)/dx_sh and /dw_sh, and the cone torque's share of each.
+        let (dfl_dx, dfl_dw) = if op.sleeve == SleeveMode::Blocked {
+            let y = &p.synchronizer;
+            (
+                y.linkage_stiffness_n_per_m,
+                y.linkage_damping_n_s_per_m * sh.mech,
+            )
+        } else {
+            (0.0, 0.0)
+        };
+        let cone_per_force = self.cone_torque_per_n * op.sleeve_side * op.sync_slip_sign;
+        a[(idx::W_SH, idx::W_SH)] -= g * dfl_dw;
+        if dfl_dx != 0.0 {
+            a[(idx::W_SH, idx::X_SH)] = -g * dfl_dx;
+        }
         a[(idx::W_SH, idx::W_ICS)] = -g * k_sleeve;
         a[(idx::W_SH, idx::W_OS)] = g * k_sleeve * i_s;
         b1[(idx::W_SH, 2)] = sh.volt_gain;
@@ -341,8 +481,9 @@ impl ControlModel {
             a[(idx::W_ICS, idx::X_CL)] = i * i * dtcl_dx / j_eq;
             b2[(idx::W_ICS, 2)] = -i / j_eq;
         } else {
-            // T_sync = k_sync v_sh slip
-            let dts_dwsh = k_sync * sh.mech * slip;
+            // T_sync = k_sync v_sh slip (paper) + cone torque of the linkage force (blocked).
+            let dts_dwsh = k_sync * sh.mech * slip + cone_per_force * dfl_dw;
+            let dts_dxsh = cone_per_force * dfl_dx;
             let dts_dwics = k_sync * v_sh;
             let dts_dwos = -k_sync * v_sh * i_s;
             let i = if op.synchronizing() { i_s } else { 1.0 };
@@ -350,6 +491,10 @@ impl ControlModel {
             a[(idx::W_ICS, idx::W_SH)] = -dts_dwsh / (i * j_is);
             a[(idx::W_ICS, idx::W_ICS)] = -dts_dwics / (i * j_is);
             a[(idx::W_ICS, idx::W_OS)] = -dts_dwos / (i * j_is);
+            if dts_dxsh != 0.0 {
+                a[(idx::W_ICS, idx::X_SH)] = -dts_dxsh / (i * j_is);
+                a[(idx::W_OS, idx::X_SH)] = dts_dxsh / j_os;
+            }
             a[(idx::W_OS, idx::W_SH)] = dts_dwsh / j_os;
             a[(idx::W_OS, idx::W_ICS)] = dts_dwics / j_os;
             a[(idx::W_OS, idx::W_OS)] = dts_dwos / j_os;
@@ -361,7 +506,7 @@ impl ControlModel {
     /// Entries of `A` that can be non-zero in any operating point (the structural pattern).
     pub fn state_pattern() -> [[bool; NX]; NX] {
         let mut p = [[false; NX]; NX];
-        let entries: [(usize, usize); 17] = [
+        let entries: [(usize, usize); 20] = [
             (idx::W_CL, idx::W_CL),
             (idx::W_CL, idx::X_CL),
             (idx::X_CL, idx::W_CL),
@@ -370,15 +515,18 @@ impl ControlModel {
             (idx::W_SH, idx::W_SH),
             (idx::W_SH, idx::W_ICS),
             (idx::W_SH, idx::W_OS),
+            (idx::W_SH, idx::X_SH),
             (idx::X_SH, idx::W_SH),
             (idx::W_ICS, idx::X_CL),
             (idx::W_ICS, idx::W_SH),
             (idx::W_ICS, idx::W_ICS),
             (idx::W_ICS, idx::W_OS),
+            (idx::W_ICS, idx::X_SH),
             (idx::W_OS, idx::X_CL),
             (idx::W_OS, idx::W_SH),
             (idx::W_OS, idx::W_ICS),
             (idx::W_OS, idx::W_OS),
+            (idx::W_OS, idx::X_SH),
         ];
         for (r, c) in entries {
             p[r][c] = true;
@@ -387,7 +535,8 @@ impl ControlModel {
     }
 
     /// Voltages that hold each actuator still at `reference_m` under the model's loads
-    /// (spring for the clutch, sleeve force for the shift): the input weight penalizes the
+    /// (spring for the clutch; for the shift eq. 3's sleeve force, or, blocked, the linkage
+    /// spring pressing the ring from the reference): the input weight penalizes the
     /// deviation from these, so a positive input weight leaves no steady-state offset.
     pub fn holding_voltage(
         &self,
@@ -399,7 +548,14 @@ impl ControlModel {
         let motors = self.calibration.motors();
         let (spring_n, _) = p.clutch.actuator_load(reference_m[0]);
         let (_, k_sleeve) = self.gains(op);
-        let sleeve_n = k_sleeve * Self::slip_sync(op, x);
+        let y = &p.synchronizer;
+        let pressing_n = if op.sleeve == SleeveMode::Blocked {
+            let deflection = op.sleeve_side * reference_m[2] - y.contact_start_m;
+            op.sleeve_side * y.linkage_stiffness_n_per_m * deflection.max(0.0)
+        } else {
+            0.0
+        };
+        let sleeve_n = k_sleeve * Self::slip_sync(op, x) + pressing_n;
         let volts = |m: &amt_core::controller::MotorCalibration, load_n: f64| {
             m.resistance_ohm / m.torque_constant_n_m_per_a() * m.mechanism_m_per_rad * load_n
         };

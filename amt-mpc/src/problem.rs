@@ -7,7 +7,7 @@
 
 use amt_core::controller::ActuatorCalibration;
 
-use super::config::{MpcConfig, MpcSettings};
+use super::config::{MAX_HORIZON_STEPS, MpcConfig, MpcSettings};
 use super::discretize::DiscreteModel;
 use super::model::{InputMatrix, InputVec, NU, StateVec, idx};
 
@@ -106,11 +106,26 @@ impl QpConstants {
     }
 }
 
+/// Most distinct linear models one horizon holds: the measured mode's and up to three
+/// predicted switches (free travel, blocked, indexing, a clutch locking up). Beyond that
+/// the last model is held.
+pub const MAX_STAGE_MODELS: usize = 4;
+
 /// What changes every control step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepData {
-    /// Discretized linear model.
+    /// Discretized linear model at the measurement (stage 0, and every stage of a
+    /// time-invariant horizon).
     pub model: DiscreteModel,
+    /// Models of the stretches of the horizon whose predicted mode differs from the
+    /// measured one (hybrid prediction, [`crate::step_data`]); the first `later_count` are
+    /// valid.
+    pub later: [DiscreteModel; MAX_STAGE_MODELS - 1],
+    /// Valid entries of `later`.
+    pub later_count: usize,
+    /// Model of each stage `j` (the transition from `x_j` to `x_{j+1}`): 0 is `model`,
+    /// `i` is `later[i - 1]`. Non-decreasing along the horizon.
+    pub stage_model: [u8; MAX_HORIZON_STEPS],
     /// Measured state.
     pub x0: StateVec,
     /// Position references `[clutch, select, shift]`, m (held over the horizon, eq. 10b).
@@ -122,6 +137,31 @@ pub struct StepData {
 }
 
 impl StepData {
+    /// Stage `j`'s model (see [`Self::stage_model`]).
+    #[inline]
+    pub fn stage(&self, j: usize) -> &DiscreteModel {
+        match self.stage_model.get(j).copied().unwrap_or(0) {
+            0 => &self.model,
+            i => &self.later[usize::from(i) - 1],
+        }
+    }
+
+    /// Whether the horizon switches model (hybrid prediction).
+    pub fn time_varying(&self) -> bool {
+        self.later_count > 0
+    }
+
+    /// Every model the horizon uses, the measured one first.
+    pub fn models(&self) -> impl Iterator<Item = &DiscreteModel> {
+        std::iter::once(&self.model).chain(self.later[..self.later_count].iter())
+    }
+
+    /// Mutable [`Self::models`].
+    pub fn models_mut(&mut self) -> impl Iterator<Item = &mut DiscreteModel> {
+        let count = self.later_count;
+        std::iter::once(&mut self.model).chain(self.later[..count].iter_mut())
+    }
+
     /// Scaled bound of actuator `a`'s speed row at `stage` (1..=N): 1 (the limit itself),
     /// except when the measured speed already exceeds the limit. Then the excess must decay
     /// at least as fast as the motor's own speed decays in one step with the voltage held
@@ -153,12 +193,16 @@ pub fn relaxed_speed_bound(excess: f64, decay: f64, stage: usize) -> f64 {
 
 impl Default for StepData {
     fn default() -> Self {
+        let model = DiscreteModel {
+            ad: nalgebra::SMatrix::identity(),
+            bd: InputMatrix::zeros(),
+            ed: StateVec::zeros(),
+        };
         Self {
-            model: DiscreteModel {
-                ad: nalgebra::SMatrix::identity(),
-                bd: InputMatrix::zeros(),
-                ed: StateVec::zeros(),
-            },
+            model,
+            later: [model; MAX_STAGE_MODELS - 1],
+            later_count: 0,
+            stage_model: [0; MAX_HORIZON_STEPS],
             x0: StateVec::zeros(),
             reference_m: [0.0; NU],
             u_prev: InputVec::zeros(),
@@ -258,50 +302,20 @@ impl CondensedQp {
         let nb = self.nb;
         let n = self.n;
         let vs = c.supply_v;
-        let ad = &s.model.ad;
-        let bd = &s.model.bd;
-
-        // Prefix sums S_k = sum_{t<k} Ad^t Bd and the free response.
-        let mut power_b = *bd;
-        self.prefix[0] = InputMatrix::zeros();
-        for k in 0..steps {
-            self.prefix[k + 1] = self.prefix[k] + power_b;
-            power_b = ad * power_b;
-        }
+        let time_varying = s.time_varying();
         self.free[0] = s.x0;
         for j in 0..steps {
-            self.free[j + 1] = ad * self.free[j] + s.model.ed;
+            let mj = s.stage(j);
+            self.free[j + 1] = mj.ad * self.free[j] + mj.ed;
         }
-
-        // Response of positions and speeds at stage j to block b of actuator k.
-        self.coupled = [[false; NU]; NU];
-        for m in 0..NU {
-            for k in 0..NU {
-                let structural = STRUCTURAL_COUPLING[m][k];
-                let mut any = false;
-                for j in 1..=steps {
-                    for b in 0..nb {
-                        let gi = self.gidx(m, k, j, b);
-                        let (mut y, mut w) = (0.0, 0.0);
-                        let start = layout.block_start[b];
-                        if structural && start < j {
-                            let end = (start + layout.block_len[b]).min(j);
-                            let hi = &self.prefix[j - start];
-                            let lo = &self.prefix[j - end];
-                            y = vs * (hi[(idx::POSITION[m], k)] - lo[(idx::POSITION[m], k)]);
-                            w = vs * (hi[(idx::SPEED[m], k)] - lo[(idx::SPEED[m], k)]);
-                        }
-                        any |= y != 0.0 || w != 0.0;
-                        self.gy[gi] = y;
-                        self.gw[gi] = w;
-                    }
-                }
-                self.coupled[m][k] = m == k || any;
-            }
+        if time_varying {
+            self.response_time_varying(layout, vs, s);
+        } else {
+            self.response_time_invariant(layout, vs, s);
         }
 
         // Hessian and gradient of the tracking term.
-        let unblocked = layout.block_len.iter().all(|&l| l == 1);
+        let unblocked = layout.block_len.iter().all(|&l| l == 1) && !time_varying;
         self.h.iter_mut().for_each(|v| *v = 0.0);
         self.f.iter_mut().for_each(|v| *v = 0.0);
         for m in 0..NU {
@@ -414,6 +428,94 @@ impl CondensedQp {
                 let free = -ct * kt * self.free[j][idx::SPEED[m]];
                 self.row_lo[r] = -1.0 - free;
                 self.row_hi[r] = 1.0 - free;
+            }
+        }
+    }
+
+    /// [`Self::response_time_invariant`] for a horizon that switches model: the response
+    /// of stage `j + 1` to block `b` is `A_j R_b(j) (+ B_j` while step `j` is in the block),
+    /// one recursion per block.
+    fn response_time_varying(&mut self, layout: &HorizonLayout, vs: f64, s: &StepData) {
+        let steps = layout.steps;
+        let nb = self.nb;
+        let mut any = [[false; NU]; NU];
+        for b in 0..nb {
+            let start = layout.block_start[b];
+            let end = start + layout.block_len[b];
+            // Stages at or before the block's start do not respond to it.
+            for j in 1..=start.min(steps) {
+                for m in 0..NU {
+                    for k in 0..NU {
+                        let gi = self.gidx(m, k, j, b);
+                        self.gy[gi] = 0.0;
+                        self.gw[gi] = 0.0;
+                    }
+                }
+            }
+            let mut r = InputMatrix::zeros();
+            for j in start..steps {
+                let mj = s.stage(j);
+                r = mj.ad * r;
+                if j < end {
+                    r += mj.bd;
+                }
+                for m in 0..NU {
+                    for k in 0..NU {
+                        let gi = self.gidx(m, k, j + 1, b);
+                        let (y, w) = if STRUCTURAL_COUPLING[m][k] {
+                            (vs * r[(idx::POSITION[m], k)], vs * r[(idx::SPEED[m], k)])
+                        } else {
+                            (0.0, 0.0)
+                        };
+                        any[m][k] |= y != 0.0 || w != 0.0;
+                        self.gy[gi] = y;
+                        self.gw[gi] = w;
+                    }
+                }
+            }
+        }
+        for m in 0..NU {
+            for k in 0..NU {
+                self.coupled[m][k] = m == k || any[m][k];
+            }
+        }
+    }
+
+    /// Response of positions and speeds at stage j to block b of actuator k for a
+    /// time-invariant horizon, through the prefix sums `S_k = sum_{t<k} Ad^t Bd`.
+    fn response_time_invariant(&mut self, layout: &HorizonLayout, vs: f64, s: &StepData) {
+        let steps = layout.steps;
+        let nb = self.nb;
+        let ad = &s.model.ad;
+        let mut power_b = s.model.bd;
+        self.prefix[0] = InputMatrix::zeros();
+        for k in 0..steps {
+            self.prefix[k + 1] = self.prefix[k] + power_b;
+            power_b = ad * power_b;
+        }
+        self.coupled = [[false; NU]; NU];
+        for m in 0..NU {
+            for k in 0..NU {
+                let structural = STRUCTURAL_COUPLING[m][k];
+                let mut any = false;
+                for j in 1..=steps {
+                    for b in 0..nb {
+                        let gi = self.gidx(m, k, j, b);
+                        let (mut y, mut w) = (0.0, 0.0);
+                        let start = layout.block_start[b];
+                        if structural && start < j {
+                            let end = (start + layout.block_len[b]).min(j);
+                            let hi = &self.prefix[j - start];
+                            let lo = &self.prefix[j - end];
+                            y = vs * (hi[(idx::POSITION[m], k)] - lo[(idx::POSITION[m], k)]);
+                            w = vs * (hi[(idx::SPEED[m], k)] - lo[(idx::SPEED[m], k)]);
+                        }
+                        any |= y != 0.0 || w != 0.0;
+                        self.gy[gi] = y;
+                        self.gw[gi] = w;
+                    }
+                }
+                self.coupled[m][k] = m == k || any;
             }
         }
     }

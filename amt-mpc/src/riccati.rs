@@ -34,7 +34,7 @@
 //! backend uses its dense path for them.
 
 use super::model::{NU, NX, idx};
-use super::problem::relaxed_speed_bound;
+use super::problem::{MAX_STAGE_MODELS, StepData, relaxed_speed_bound};
 use super::solver::{QpProblem, QpReport, QpStatus, iteration_limit};
 use amt_core::Deadline;
 
@@ -65,7 +65,18 @@ impl Group {
     }
 }
 
-/// Splits the step's discrete model into independent groups.
+/// Splits the step's discrete models into groups independent over the whole horizon.
+fn step_groups(step: &StepData) -> ([Group; NU], usize) {
+    let mut ad = nalgebra::SMatrix::<f64, NX, NX>::zeros();
+    let mut bd = nalgebra::SMatrix::<f64, NX, NU>::zeros();
+    for m in step.models() {
+        ad += m.ad.abs();
+        bd += m.bd.abs();
+    }
+    groups(&ad, &bd)
+}
+
+/// Splits a discrete model into independent groups.
 fn groups(
     ad: &nalgebra::SMatrix<f64, NX, NX>,
     bd: &nalgebra::SMatrix<f64, NX, NU>,
@@ -176,10 +187,9 @@ struct InputTerms {
     w0: f64,
 }
 
-/// The interior point for one group of `NXG` states and `NUG` inputs; buffers sized once.
+/// One of the step's linear models restricted to a group.
 #[derive(Debug)]
-struct GroupIpm<const NXG: usize, const NUG: usize> {
-    steps: usize,
+struct GroupModel<const NXG: usize, const NUG: usize> {
     /// Non-zeros of the group's `A` as (row, column, value).
     a_nz: Vec<(usize, usize, f64)>,
     /// Non-zeros of the group's scaled `B` as (state, input, value).
@@ -190,6 +200,56 @@ struct GroupIpm<const NXG: usize, const NUG: usize> {
     a_cols: [[f64; NXG]; NXG],
     b_cols: [[f64; NXG]; NUG],
     e: [f64; NXG],
+}
+
+impl<const NXG: usize, const NUG: usize> GroupModel<NXG, NUG> {
+    fn new() -> Self {
+        Self {
+            a_nz: Vec::with_capacity(NXG * NXG),
+            b_nz: Vec::with_capacity(NXG * NUG),
+            a_rows: [[0.0; NXG]; NXG],
+            a_cols: [[0.0; NXG]; NXG],
+            b_cols: [[0.0; NXG]; NUG],
+            e: [0.0; NXG],
+        }
+    }
+
+    /// Copies the group's part of `model` in; states beyond the group's own are inert.
+    fn load(&mut self, g: &Group, model: &super::discretize::DiscreteModel, vs: f64) {
+        self.a_nz.clear();
+        self.b_nz.clear();
+        self.e = [0.0; NXG];
+        self.a_rows = [[0.0; NXG]; NXG];
+        self.a_cols = [[0.0; NXG]; NXG];
+        self.b_cols = [[0.0; NXG]; NUG];
+        for (li, &gi) in g.states[..g.nx].iter().enumerate() {
+            for (lk, &gk) in g.states[..g.nx].iter().enumerate() {
+                let v = model.ad[(gi, gk)];
+                if v != 0.0 {
+                    self.a_nz.push((li, lk, v));
+                }
+                self.a_rows[li][lk] = v;
+                self.a_cols[lk][li] = v;
+            }
+            for (la, &ga) in g.inputs[..g.nu].iter().enumerate() {
+                let v = vs * model.bd[(gi, ga)];
+                if v != 0.0 {
+                    self.b_nz.push((li, la, v));
+                }
+                self.b_cols[la][li] = v;
+            }
+            self.e[li] = model.ed[gi];
+        }
+    }
+}
+
+/// The interior point for one group of `NXG` states and `NUG` inputs; buffers sized once.
+#[derive(Debug)]
+struct GroupIpm<const NXG: usize, const NUG: usize> {
+    steps: usize,
+    /// The step's models (one per stretch of a hybrid horizon) and each stage's.
+    models: Vec<GroupModel<NXG, NUG>>,
+    stage_model: Vec<usize>,
     x0: [f64; NXG],
     inp: [InputTerms; NUG],
     // Trajectory and Newton step, per stage.
@@ -236,12 +296,8 @@ impl<const NXG: usize, const NUG: usize> GroupIpm<NXG, NUG> {
         let v = || vec![0.0; m];
         Self {
             steps,
-            a_nz: Vec::with_capacity(NXG * NXG),
-            b_nz: Vec::with_capacity(NXG * NUG),
-            a_rows: [[0.0; NXG]; NXG],
-            a_cols: [[0.0; NXG]; NXG],
-            b_cols: [[0.0; NXG]; NUG],
-            e: [0.0; NXG],
+            models: (0..MAX_STAGE_MODELS).map(|_| GroupModel::new()).collect(),
+            stage_model: vec![0; steps],
             x0: [0.0; NXG],
             inp: [InputTerms::default(); NUG],
             x: vec![[0.0; NXG]; steps + 1],
@@ -294,30 +350,14 @@ impl<const NXG: usize, const NUG: usize> GroupIpm<NXG, NUG> {
         let s = problem.step;
         let c = problem.constants;
         let vs = c.supply_v;
-        self.a_nz.clear();
-        self.b_nz.clear();
-        self.e = [0.0; NXG];
+        for (gm, m) in self.models.iter_mut().zip(s.models()) {
+            gm.load(g, m, vs);
+        }
+        for (j, out) in self.stage_model.iter_mut().enumerate() {
+            *out = usize::from(s.stage_model.get(j).copied().unwrap_or(0));
+        }
         self.x0 = [0.0; NXG];
-        self.a_rows = [[0.0; NXG]; NXG];
-        self.a_cols = [[0.0; NXG]; NXG];
-        self.b_cols = [[0.0; NXG]; NUG];
         for (li, &gi) in g.states[..g.nx].iter().enumerate() {
-            for (lk, &gk) in g.states[..g.nx].iter().enumerate() {
-                let v = s.model.ad[(gi, gk)];
-                if v != 0.0 {
-                    self.a_nz.push((li, lk, v));
-                }
-                self.a_rows[li][lk] = v;
-                self.a_cols[lk][li] = v;
-            }
-            for (la, &ga) in g.inputs[..g.nu].iter().enumerate() {
-                let v = vs * s.model.bd[(gi, ga)];
-                if v != 0.0 {
-                    self.b_nz.push((li, la, v));
-                }
-                self.b_cols[la][li] = v;
-            }
-            self.e[li] = s.model.ed[gi];
             self.x0[li] = s.x0[gi];
         }
         let loc = |state: usize| {
@@ -344,15 +384,22 @@ impl<const NXG: usize, const NUG: usize> GroupIpm<NXG, NUG> {
         }
     }
 
-    /// `next = A x + B u (+ e)`.
+    /// Stage `j`'s model.
     #[inline(always)]
-    fn propagate(&self, x: &[f64; NXG], u: &[f64; NUG], affine: bool) -> [f64; NXG] {
-        let mut next = if affine { self.e } else { [0.0; NXG] };
+    fn model(&self, j: usize) -> &GroupModel<NXG, NUG> {
+        &self.models[self.stage_model[j]]
+    }
+
+    /// `next = A_j x + B_j u (+ e_j)`.
+    #[inline(always)]
+    fn propagate(&self, j: usize, x: &[f64; NXG], u: &[f64; NUG], affine: bool) -> [f64; NXG] {
+        let l = self.model(j);
+        let mut next = if affine { l.e } else { [0.0; NXG] };
         for k in 0..NXG {
-            axpy(&mut next, x[k], &self.a_cols[k]);
+            axpy(&mut next, x[k], &l.a_cols[k]);
         }
         for a in 0..NUG {
-            axpy(&mut next, u[a], &self.b_cols[a]);
+            axpy(&mut next, u[a], &l.b_cols[a]);
         }
         next
     }
@@ -361,7 +408,7 @@ impl<const NXG: usize, const NUG: usize> GroupIpm<NXG, NUG> {
     fn simulate(&mut self) {
         self.x[0] = self.x0;
         for j in 0..self.steps {
-            self.x[j + 1] = self.propagate(&self.x[j], &self.u[j], true);
+            self.x[j + 1] = self.propagate(j, &self.x[j], &self.u[j], true);
         }
     }
 
@@ -409,6 +456,7 @@ impl<const NXG: usize, const NUG: usize> GroupIpm<NXG, NUG> {
         self.add_state_quadratic(n);
         for j in (0..n).rev() {
             let pn = &self.p[j + 1];
+            let lm = &self.models[self.stage_model[j]];
             // Small groups: dense fixed-size rows (fully unrolled). Larger ones: through the
             // non-zeros of A and B (about 16 of 36 entries of A in the coupled group).
             let (pa, mut sx, mut ru) = if NXG <= DENSE_MAX_NX {
@@ -416,14 +464,14 @@ impl<const NXG: usize, const NUG: usize> GroupIpm<NXG, NUG> {
                 let mut pa = [[0.0; NXG]; NXG];
                 for i in 0..NXG {
                     for k in 0..NXG {
-                        axpy(&mut pa[i], pn[i][k], &self.a_rows[k]);
+                        axpy(&mut pa[i], pn[i][k], &lm.a_rows[k]);
                     }
                 }
                 let mut btp = [[0.0; NXG]; NUG];
                 let mut sx = [[0.0; NXG]; NUG];
                 for a in 0..NUG {
                     for i in 0..NXG {
-                        let v = self.b_cols[a][i];
+                        let v = lm.b_cols[a][i];
                         axpy(&mut btp[a], v, &pn[i]);
                         axpy(&mut sx[a], v, &pa[i]);
                     }
@@ -431,14 +479,14 @@ impl<const NXG: usize, const NUG: usize> GroupIpm<NXG, NUG> {
                 let mut ru = [[0.0; NUG]; NUG];
                 for a in 0..NUG {
                     for b in 0..NUG {
-                        ru[a][b] = dot(&btp[a], &self.b_cols[b]);
+                        ru[a][b] = dot(&btp[a], &lm.b_cols[b]);
                     }
                 }
                 (pa, sx, ru)
             } else {
                 // A'P row by row through A's non-zeros, then P A = (A'P)'.
                 let mut atp = [[0.0; NXG]; NXG];
-                for &(k, r, v) in &self.a_nz {
+                for &(k, r, v) in &lm.a_nz {
                     axpy(&mut atp[r], v, &pn[k]);
                 }
                 let mut pa = [[0.0; NXG]; NXG];
@@ -450,12 +498,12 @@ impl<const NXG: usize, const NUG: usize> GroupIpm<NXG, NUG> {
                 // B'P, B'PB and B'PA through B's non-zeros.
                 let mut btp = [[0.0; NXG]; NUG];
                 let mut sx = [[0.0; NXG]; NUG];
-                for &(i, a, v) in &self.b_nz {
+                for &(i, a, v) in &lm.b_nz {
                     axpy(&mut btp[a], v, &pn[i]);
                     axpy(&mut sx[a], v, &pa[i]);
                 }
                 let mut ru = [[0.0; NUG]; NUG];
-                for &(k, b, v) in &self.b_nz {
+                for &(k, b, v) in &lm.b_nz {
                     for a in 0..NUG {
                         ru[a][b] += btp[a][k] * v;
                     }
@@ -507,11 +555,11 @@ impl<const NXG: usize, const NUG: usize> GroupIpm<NXG, NUG> {
             if NXG <= DENSE_MAX_NX {
                 for r in 0..NXG {
                     for kk in 0..NXG {
-                        axpy(&mut pj[r], self.a_cols[r][kk], &pa[kk]);
+                        axpy(&mut pj[r], lm.a_cols[r][kk], &pa[kk]);
                     }
                 }
             } else {
-                for &(kk, c, v) in &self.a_nz {
+                for &(kk, c, v) in &lm.a_nz {
                     axpy(&mut pj[c], v, &pa[kk]);
                 }
             }
@@ -585,8 +633,9 @@ impl<const NXG: usize, const NUG: usize> GroupIpm<NXG, NUG> {
                     + self.gam[base + BOX * NUG + a]
                     + self.gam[base + TORQUE * NUG + a] * t.ct_v;
             }
+            let l = &self.models[self.stage_model[j]];
             for a in 0..NUG {
-                rv[a] += dot(&self.b_cols[a], &pvn);
+                rv[a] += dot(&l.b_cols[a], &pvn);
             }
             let ffv = ldl_solve_neg(&self.chol[j], rv);
             self.ff[j] = ffv;
@@ -596,7 +645,7 @@ impl<const NXG: usize, const NUG: usize> GroupIpm<NXG, NUG> {
             // p = q + A'p + sx' k.
             let mut pvj = [0.0; NXG];
             for k in 0..NXG {
-                axpy(&mut pvj, pvn[k], &self.a_rows[k]);
+                axpy(&mut pvj, pvn[k], &l.a_rows[k]);
             }
             let sx = &self.sx[j];
             for a in 0..NUG {
@@ -618,7 +667,7 @@ impl<const NXG: usize, const NUG: usize> GroupIpm<NXG, NUG> {
                 du[a] += v;
             }
             self.du[j] = du;
-            self.dx[j + 1] = self.propagate(&self.dx[j], &du, false);
+            self.dx[j + 1] = self.propagate(j, &self.dx[j], &du, false);
         }
         self.constraints(true);
         let (dc, rl, ru) = (&self.dc[..m], &self.rl[..m], &self.ru[..m]);
@@ -667,10 +716,11 @@ impl<const NXG: usize, const NUG: usize> GroupIpm<NXG, NUG> {
             // d/du_j.
             let mut g = [0.0; NUG];
             let mut gc = [0.0; NUG];
+            let l = &self.models[self.stage_model[j]];
             for a in 0..NUG {
-                g[a] = dot(&self.b_cols[a], &nl);
+                g[a] = dot(&l.b_cols[a], &nl);
                 if COST {
-                    gc[a] = dot(&self.b_cols[a], &nlc);
+                    gc[a] = dot(&l.b_cols[a], &nlc);
                 }
             }
             let base = Self::ci(j, 0, 0);
@@ -686,14 +736,15 @@ impl<const NXG: usize, const NUG: usize> GroupIpm<NXG, NUG> {
                 self.grad_u[j][a] = own;
             }
             // Propagate adjoints: lam_j = A' nl.
+            let l = &self.models[self.stage_model[j]];
             lam = [0.0; NXG];
             for k in 0..NXG {
-                axpy(&mut lam, nl[k], &self.a_rows[k]);
+                axpy(&mut lam, nl[k], &l.a_rows[k]);
             }
             if COST {
                 lam_cost = [0.0; NXG];
                 for k in 0..NXG {
-                    axpy(&mut lam_cost, nlc[k], &self.a_rows[k]);
+                    axpy(&mut lam_cost, nlc[k], &l.a_rows[k]);
                 }
             }
         }
@@ -1065,7 +1116,7 @@ impl RiccatiIpm {
     /// group: one Riccati pass each.
     pub fn solve_unconstrained(&mut self, problem: &QpProblem<'_>) -> &[f64] {
         let (gs, count) = if self.split_groups {
-            groups(&problem.step.model.ad, &problem.step.model.bd)
+            step_groups(problem.step)
         } else {
             ([Group::joint(); NU], 1)
         };
@@ -1093,7 +1144,7 @@ impl RiccatiIpm {
         deadline: &Deadline<'_>,
     ) -> (QpReport, usize) {
         let (gs, count) = if self.split_groups {
-            groups(&problem.step.model.ad, &problem.step.model.bd)
+            step_groups(problem.step)
         } else {
             ([Group::joint(); NU], 1)
         };

@@ -1,11 +1,12 @@
 //! A closed-loop stand-in plant: the MPC's own control-oriented model, integrated with RK4.
 //!
 //! Not the detailed plant (`plant-rt`): it has no armature inductance, no clutch stick
-//! phase and no synchronizer blocking (so a controller on it runs with
-//! `mpc.current_lag_compensation` off: there is no lag to compensate). It exists so the MPC can be tested and benchmarked
-//! in closed loop inside `ctrl-rt`, which must not depend on `plant-rt`. The discrete facts
-//! (clutch slip sign, synchronizer window, engaged gear) are re-evaluated at every sub-step,
-//! so the linear MPC still meets the model's switching.
+//! phase, a massless sleeve and only the model's synchronizer law (so a controller on it
+//! runs with `mpc.current_lag_compensation` off: there is no lag to compensate). It exists
+//! so the MPC can be tested and benchmarked in closed loop inside `ctrl-rt`, which must not
+//! depend on `plant-rt`. The discrete facts (clutch slip sign, sleeve mode, engaged gear)
+//! are re-evaluated at every sub-step, the ring's synchronized latch once per step, so the
+//! linear MPC still meets the model's switching.
 
 use ipc_types::{ACTUATORS, Sensors};
 
@@ -37,6 +38,9 @@ pub struct ModelPlant {
     pub target_gear: i32,
     /// Voltages of the last [`Self::step`], V.
     last_voltage_v: [f64; ACTUATORS],
+    /// The ring has synchronized during this approach (blocking law; reset below ring
+    /// contact).
+    synchronized: bool,
     substeps: u32,
 }
 
@@ -51,6 +55,7 @@ impl ModelPlant {
             gears,
             target_gear: 0,
             last_voltage_v: [0.0; ACTUATORS],
+            synchronized: false,
             substeps: substeps.max(1),
         }
     }
@@ -90,20 +95,27 @@ impl ModelPlant {
         }
     }
 
+    fn gear_at(&self, x: &StateVec) -> i32 {
+        let s = &self.model.params().synchronizer;
+        if x[idx::X_SH] >= s.contact_end_m {
+            self.gears.positive
+        } else if x[idx::X_SH] <= -s.contact_end_m {
+            self.gears.negative
+        } else {
+            0
+        }
+    }
+
     fn rate(&self, x: &StateVec, u: &InputVec) -> StateVec {
-        let gear = {
-            let s = &self.model.params().synchronizer;
-            if x[idx::X_SH] >= s.contact_end_m {
-                self.gears.positive
-            } else if x[idx::X_SH] <= -s.contact_end_m {
-                self.gears.negative
-            } else {
-                0
-            }
-        };
-        let op = self
-            .model
-            .operating_point(x, self.engine_speed_rad_s, gear, self.target_gear);
+        let mut synchronized = self.synchronized;
+        let op = self.model.operating_point_latched(
+            x,
+            self.engine_speed_rad_s,
+            self.gear_at(x),
+            self.target_gear,
+            None,
+            &mut synchronized,
+        );
         let d = self.model.exogenous(x, self.vehicle_speed_mps);
         self.model.derivative(&op, x, u, &d)
     }
@@ -121,6 +133,15 @@ impl ModelPlant {
             let k4 = self.rate(&(x + k3 * h), &u);
             self.x = x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
         }
+        let x = self.x;
+        self.model.operating_point_latched(
+            &x,
+            self.engine_speed_rad_s,
+            self.gear_at(&x),
+            self.target_gear,
+            None,
+            &mut self.synchronized,
+        );
     }
 }
 

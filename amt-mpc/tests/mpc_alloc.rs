@@ -102,16 +102,24 @@ fn clarabel_sparse_allocates_only_its_timer_per_step() {
     assert_eq!(n, 400 * CLARABEL_TIMER_ALLOCS_PER_SOLVE);
 }
 
-/// Coupled steps (the synchronizer acting with the clutch closed and slipping) run the
-/// Riccati backend's 6-state, 2-input group; the joint setting runs the 8-state, 3-input
-/// one. Neither allocates per step.
+/// Coupled steps (the paper's synchronizer law acting with the clutch closed and slipping)
+/// run the Riccati backend's 6-state, 2-input group; the joint setting runs the 8-state,
+/// 3-input one; under the blocking law the same sweep predicts mode switches along the
+/// horizon (several models per step). None of them allocates per step.
 #[test]
 fn riccati_groups_coupled_and_joint_do_not_allocate_per_step() {
+    use amt_mpc::SynchronizerLaw;
     use amt_mpc::model::idx;
     use ipc_types::Sensors;
-    for split in [true, false] {
+    for (split, law) in [
+        (true, SynchronizerLaw::Paper),
+        (false, SynchronizerLaw::Paper),
+        (true, SynchronizerLaw::Blocking),
+        (false, SynchronizerLaw::Blocking),
+    ] {
         let mut cfg = config(Backend::Fast, Formulation::Condensed);
         cfg.mpc.solver.fast_split_groups = split;
+        cfg.model.synchronizer.law = law;
         let mut ctrl = controller(&cfg);
         let sensors_at = |k: u32| {
             // A small deterministic sweep over the coupled operating region.
@@ -136,7 +144,11 @@ fn riccati_groups_coupled_and_joint_do_not_allocate_per_step() {
                 target_gear: 1,
                 dt_s: 1e-3,
             });
-            ctrl.last_step().model.ad[(idx::W_SH, idx::W_ICS)] != 0.0
+            let step = ctrl.last_step();
+            match law {
+                SynchronizerLaw::Paper => step.model.ad[(idx::W_SH, idx::W_ICS)] != 0.0,
+                SynchronizerLaw::Blocking => step.time_varying(),
+            }
         };
         for k in 0..5 {
             run(&mut ctrl, k);
@@ -147,7 +159,16 @@ fn riccati_groups_coupled_and_joint_do_not_allocate_per_step() {
         }
         let after = allocations();
         assert_eq!(after - before, 0, "split {split}: allocations per step");
-        assert!(coupled > 150, "split {split}: only {coupled} coupled steps");
+        eprintln!("split {split}, {law:?}: {coupled} of 200 steps coupled or switching");
+        let wanted = if law == SynchronizerLaw::Paper {
+            150
+        } else {
+            20
+        };
+        assert!(
+            coupled > wanted,
+            "split {split}, {law:?}: only {coupled} coupled or switching steps"
+        );
         assert_eq!(ctrl.stats().solves, 205);
     }
 }

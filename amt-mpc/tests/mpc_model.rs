@@ -18,66 +18,79 @@ fn model() -> ControlModel {
     )
 }
 
+/// The model under each synchronizer law (the default blocking law first).
+fn models() -> Vec<ControlModel> {
+    let mut paper = MpcConfig::default_config().expect("default").model;
+    paper.synchronizer.law = amt_mpc::SynchronizerLaw::Paper;
+    vec![model(), ControlModel::new(&paper, &calibration())]
+}
+
 /// Operating points covering the model's modes: synchronizing in neutral with a slipping
-/// clutch, gear engaged, clutch open, locked clutch.
+/// clutch (blocked at the ring under the blocking law), gear engaged, clutch open, locked
+/// clutch, and a synchronized sleeve at the ring (indexing under the blocking law).
 fn cases(m: &ControlModel) -> Vec<(StateVec, f64, i32, i32)> {
     let mut sync = StateVec::from([30.0, 2e-3, -40.0, 5e-3, 120.0, -4.5e-3, 300.0, 100.0]);
     sync[idx::W_ICS] = m.gear_ratio(2) * 100.0 + 80.0;
     let engaged = StateVec::from([-50.0, 6e-3, 10.0, 9e-3, 5.0, 9.8e-3, 325.0, 100.0]);
     let open = StateVec::from([-80.0, -1e-4, 0.0, 0.0, -60.0, 1e-3, 200.0, 90.0]);
+    let mut indexing = sync;
+    indexing[idx::W_ICS] = m.gear_ratio(2) * 100.0 + 0.3;
     vec![
         (sync, sync[idx::W_ICS] + 150.0, 0, 2),
         (engaged, 325.0 - 60.0, 1, 1),
         (open, 250.0, 0, 2),
         (engaged, 325.0 + 0.5, 1, 1),
+        (indexing, 0.0, 0, 2),
     ]
 }
 
 #[test]
 fn analytic_jacobians_match_central_differences() {
-    let m = model();
-    for (x, w_c, engaged, target) in cases(&m) {
-        let op = m.operating_point(&x, w_c, engaged, target);
-        let d = m.exogenous(&x, 8.0);
-        let u = InputVec::from([7.0, -3.0, 12.0]);
-        let jac = m.jacobians(&op, &x);
-        for j in 0..8 {
-            // Positions are mm-scale, speeds hundreds of rad/s.
-            let h = if matches!(j, 1 | 3 | 5) { 1e-8 } else { 1e-5 };
-            let (mut xp, mut xm) = (x, x);
-            xp[j] += h;
-            xm[j] -= h;
-            let fd = (m.derivative(&op, &xp, &u, &d) - m.derivative(&op, &xm, &u, &d)) / (2.0 * h);
-            for i in 0..8 {
-                let a = jac.a[(i, j)];
-                let tol = 1e-6 * (1.0 + a.abs().max(fd[i].abs()));
-                assert!(
-                    (a - fd[i]).abs() <= tol,
-                    "A[{i},{j}] = {a}, fd {} at {op:?}",
-                    fd[i]
-                );
-            }
-        }
-        for j in 0..3 {
-            let (mut up, mut um) = (u, u);
-            up[j] += 1e-3;
-            um[j] -= 1e-3;
-            let fd = (m.derivative(&op, &x, &up, &d) - m.derivative(&op, &x, &um, &d)) / 2e-3;
-            let (mut dp, mut dm) = (d, d);
-            dp[j] += 1e-3;
-            dm[j] -= 1e-3;
-            let fd2 = (m.derivative(&op, &x, &u, &dp) - m.derivative(&op, &x, &u, &dm)) / 2e-3;
-            for i in 0..8 {
-                assert!((jac.b1[(i, j)] - fd[i]).abs() <= 1e-6 * (1.0 + fd[i].abs()));
-                assert!((jac.b2[(i, j)] - fd2[i]).abs() <= 1e-6 * (1.0 + fd2[i].abs()));
-            }
-        }
-        // The pattern used for sparse storage covers every live entry.
-        let pattern = ControlModel::state_pattern();
-        for i in 0..8 {
+    for m in models() {
+        for (x, w_c, engaged, target) in cases(&m) {
+            let op = m.operating_point(&x, w_c, engaged, target);
+            let d = m.exogenous(&x, 8.0);
+            let u = InputVec::from([7.0, -3.0, 12.0]);
+            let jac = m.jacobians(&op, &x);
             for j in 0..8 {
-                if jac.a[(i, j)] != 0.0 {
-                    assert!(pattern[i][j], "A[{i},{j}] live but not in the pattern");
+                // Positions are mm-scale, speeds hundreds of rad/s.
+                let h = if matches!(j, 1 | 3 | 5) { 1e-8 } else { 1e-5 };
+                let (mut xp, mut xm) = (x, x);
+                xp[j] += h;
+                xm[j] -= h;
+                let fd =
+                    (m.derivative(&op, &xp, &u, &d) - m.derivative(&op, &xm, &u, &d)) / (2.0 * h);
+                for i in 0..8 {
+                    let a = jac.a[(i, j)];
+                    let tol = 1e-6 * (1.0 + a.abs().max(fd[i].abs()));
+                    assert!(
+                        (a - fd[i]).abs() <= tol,
+                        "A[{i},{j}] = {a}, fd {} at {op:?}",
+                        fd[i]
+                    );
+                }
+            }
+            for j in 0..3 {
+                let (mut up, mut um) = (u, u);
+                up[j] += 1e-3;
+                um[j] -= 1e-3;
+                let fd = (m.derivative(&op, &x, &up, &d) - m.derivative(&op, &x, &um, &d)) / 2e-3;
+                let (mut dp, mut dm) = (d, d);
+                dp[j] += 1e-3;
+                dm[j] -= 1e-3;
+                let fd2 = (m.derivative(&op, &x, &u, &dp) - m.derivative(&op, &x, &u, &dm)) / 2e-3;
+                for i in 0..8 {
+                    assert!((jac.b1[(i, j)] - fd[i]).abs() <= 1e-6 * (1.0 + fd[i].abs()));
+                    assert!((jac.b2[(i, j)] - fd2[i]).abs() <= 1e-6 * (1.0 + fd2[i].abs()));
+                }
+            }
+            // The pattern used for sparse storage covers every live entry.
+            let pattern = ControlModel::state_pattern();
+            for i in 0..8 {
+                for j in 0..8 {
+                    if jac.a[(i, j)] != 0.0 {
+                        assert!(pattern[i][j], "A[{i},{j}] live but not in the pattern");
+                    }
                 }
             }
         }
@@ -117,48 +130,49 @@ fn motor_steady_state_speed_matches_back_emf() {
 
 #[test]
 fn exact_discretization_matches_fine_integration_and_euler_converges() {
-    let m = model();
-    for (x, w_c, engaged, target) in cases(&m) {
-        let op = m.operating_point(&x, w_c, engaged, target);
-        let d = m.exogenous(&x, 8.0);
-        let jac = m.jacobians(&op, &x);
-        let e = m.derivative(&op, &x, &InputVec::zeros(), &d) - jac.a * x;
-        let u = InputVec::from([5.0, -2.0, 8.0]);
-        let dt = 1e-3;
-        // Reference: RK4 on the affine linear model with 1000 sub-steps.
-        let lin = |z: &StateVec| jac.a * z + jac.b1 * u + e;
-        let mut z = x;
-        let h = dt / 1000.0;
-        for _ in 0..1000 {
-            let k1 = lin(&z);
-            let k2 = lin(&(z + k1 * (h / 2.0)));
-            let k3 = lin(&(z + k2 * (h / 2.0)));
-            let k4 = lin(&(z + k3 * h));
-            z += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
-        }
-        let zoh = discretize(Discretization::Exact, &jac, &e, dt);
-        let xe = zoh.ad * x + zoh.bd * u + zoh.ed;
-        for i in 0..8 {
+    for m in models() {
+        for (x, w_c, engaged, target) in cases(&m) {
+            let op = m.operating_point(&x, w_c, engaged, target);
+            let d = m.exogenous(&x, 8.0);
+            let jac = m.jacobians(&op, &x);
+            let e = m.derivative(&op, &x, &InputVec::zeros(), &d) - jac.a * x;
+            let u = InputVec::from([5.0, -2.0, 8.0]);
+            let dt = 1e-3;
+            // Reference: RK4 on the affine linear model with 1000 sub-steps.
+            let lin = |z: &StateVec| jac.a * z + jac.b1 * u + e;
+            let mut z = x;
+            let h = dt / 1000.0;
+            for _ in 0..1000 {
+                let k1 = lin(&z);
+                let k2 = lin(&(z + k1 * (h / 2.0)));
+                let k3 = lin(&(z + k2 * (h / 2.0)));
+                let k4 = lin(&(z + k3 * h));
+                z += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+            }
+            let zoh = discretize(Discretization::Exact, &jac, &e, dt);
+            let xe = zoh.ad * x + zoh.bd * u + zoh.ed;
+            for i in 0..8 {
+                assert!(
+                    (xe[i] - z[i]).abs() <= 1e-9 * (1.0 + z[i].abs()),
+                    "exact state {i}: {} vs {}",
+                    xe[i],
+                    z[i]
+                );
+            }
+            // Euler error falls linearly with the step.
+            let err = |dt: f64| {
+                let eu = discretize(Discretization::Euler, &jac, &e, dt);
+                let ex = discretize(Discretization::Exact, &jac, &e, dt);
+                let a = eu.ad * x + eu.bd * u + eu.ed;
+                let b = ex.ad * x + ex.bd * u + ex.ed;
+                (a - b).norm()
+            };
+            let (e1, e2) = (err(1e-4), err(0.5e-4));
             assert!(
-                (xe[i] - z[i]).abs() <= 1e-9 * (1.0 + z[i].abs()),
-                "exact state {i}: {} vs {}",
-                xe[i],
-                z[i]
+                e2 < 0.3 * e1,
+                "Euler error not second order per step: {e1} -> {e2}"
             );
         }
-        // Euler error falls linearly with the step.
-        let err = |dt: f64| {
-            let eu = discretize(Discretization::Euler, &jac, &e, dt);
-            let ex = discretize(Discretization::Exact, &jac, &e, dt);
-            let a = eu.ad * x + eu.bd * u + eu.ed;
-            let b = ex.ad * x + ex.bd * u + ex.ed;
-            (a - b).norm()
-        };
-        let (e1, e2) = (err(1e-4), err(0.5e-4));
-        assert!(
-            e2 < 0.3 * e1,
-            "Euler error not second order per step: {e1} -> {e2}"
-        );
     }
 }
 

@@ -9,8 +9,8 @@ mod mpc_common;
 use amt_mpc::model::idx;
 use amt_mpc::{
     Backend, CondensedQp, ControlModel, Deadline, Discretization, FastCondensed, FastRiccati,
-    Formulation, HorizonLayout, InputVec, MpcConfig, QpConstants, QpProblem, QpSolver, StepData,
-    build_solver, step_data,
+    Formulation, HorizonLayout, InputVec, ModeRollout, MpcConfig, QpConstants, QpProblem, QpSolver,
+    StepData, SynchronizerLaw, build_solver, step_data,
 };
 use ipc_types::Sensors;
 use mpc_common::calibration;
@@ -73,7 +73,12 @@ fn random_input(m: &ControlModel, rng: &mut Rng, k: usize) -> (Sensors, [f64; 3]
     let reference = [
         rng.pick(&[0.0, 10e-3]),
         rng.pick(&[0.0, 9e-3, 18e-3]),
-        rng.pick(&[-9.8e-3, 0.0, 9.8e-3]),
+        // Every other problem shifts in on the sleeve's side (towards its ring).
+        if k.is_multiple_of(2) {
+            9.8e-3 * x_sh.signum()
+        } else {
+            rng.pick(&[-9.8e-3, 0.0, 9.8e-3])
+        },
     ];
     (sensors, reference, target)
 }
@@ -107,6 +112,12 @@ impl Bench {
             g,
             1e-3,
             InputVec::from([3.0, -1.0, 2.0]),
+            &ModeRollout {
+                horizon_steps: self.layout.steps,
+                // The hybrid prediction's modes along a plan pushing the shift actuator on.
+                guess_v: &[[3.0, -1.0, 6.0 * r[2].signum()]],
+                synchronized: false,
+            },
         );
         self.qp.build(&self.layout, &self.constants, &st);
         st
@@ -140,8 +151,15 @@ impl Bench {
     }
 }
 
-fn config(n: usize, blocks: Vec<usize>, disc: Discretization, rate: f64) -> MpcConfig {
+fn config(
+    law: SynchronizerLaw,
+    n: usize,
+    blocks: Vec<usize>,
+    disc: Discretization,
+    rate: f64,
+) -> MpcConfig {
     let mut c = MpcConfig::default_config().expect("default");
+    c.model.synchronizer.law = law;
     c.mpc.horizon_steps = n;
     c.mpc.move_blocks = blocks;
     c.mpc.discretization = disc;
@@ -173,7 +191,8 @@ fn assert_plan_feasible(b: &Bench, st: &StepData, z: &[f64]) {
                 "torque {a} at {j}: {torque}"
             );
         }
-        x = st.model.ad * x + st.model.bd * u + st.model.ed;
+        let m = st.stage(j);
+        x = m.ad * x + m.bd * u + m.ed;
         for a in 0..3 {
             let bound = c.speed_limit_rad_s[a].max(st.x0[idx::SPEED[a]].abs());
             let w = x[idx::SPEED[a]];
@@ -188,7 +207,13 @@ fn assert_plan_feasible(b: &Bench, st: &StepData, z: &[f64]) {
 
 #[test]
 fn unconstrained_plan_matches_cholesky_solve() {
-    let mut b = Bench::new(config(20, vec![], Discretization::Euler, 0.0));
+    let mut b = Bench::new(config(
+        SynchronizerLaw::Blocking,
+        20,
+        vec![],
+        Discretization::Euler,
+        0.0,
+    ));
     // Small moves from rest: no constraint is active.
     let sensors = Sensors {
         position_m: [5e-3, 4e-3, 0.0],
@@ -227,18 +252,24 @@ fn unconstrained_plan_matches_cholesky_solve() {
 }
 
 /// The Riccati floor (one LQR pass per group, no constraints) is the unconstrained optimum:
-/// it matches a Cholesky solve of the condensed Hessian on random steps, coupled or not,
-/// for the split and the joint grouping.
+/// it matches a Cholesky solve of the condensed Hessian on random steps, coupled or not
+/// (paper law), time-invariant or switching model along the horizon (blocking law), for the
+/// split and the joint grouping.
 #[test]
 fn riccati_unconstrained_floor_matches_cholesky_solve() {
-    for split in [true, false] {
-        let mut cfg = config(20, vec![], Discretization::Euler, 0.0);
+    for (split, law) in [
+        (true, SynchronizerLaw::Paper),
+        (false, SynchronizerLaw::Paper),
+        (true, SynchronizerLaw::Blocking),
+        (false, SynchronizerLaw::Blocking),
+    ] {
+        let mut cfg = config(law, 20, vec![], Discretization::Euler, 0.0);
         cfg.mpc.solver.fast_split_groups = split;
         let mut b = Bench::new(cfg);
         let mut riccati =
             FastRiccati::new(&b.layout, &b.constants, &b.cfg.mpc.solver).expect("riccati path");
         let mut rng = Rng(11);
-        let mut coupled_seen = false;
+        let (mut coupled_seen, mut switching_seen) = (false, false);
         for k in 0..40 {
             let (s, r, g) = random_input(&b.model, &mut rng, k);
             let st = b.step(&s, r, g);
@@ -254,6 +285,7 @@ fn riccati_unconstrained_floor_matches_cholesky_solve() {
             };
             let z = riccati.solve_unconstrained(&p).to_vec();
             coupled_seen |= st.model.ad[(idx::W_SH, idx::W_ICS)] != 0.0;
+            switching_seen |= st.time_varying();
             let scale = 1.0 + z_ref.amax();
             for i in 0..n {
                 assert!(
@@ -264,7 +296,10 @@ fn riccati_unconstrained_floor_matches_cholesky_solve() {
                 );
             }
         }
-        assert!(coupled_seen, "no coupled step drawn");
+        match law {
+            SynchronizerLaw::Paper => assert!(coupled_seen, "no coupled step drawn"),
+            SynchronizerLaw::Blocking => assert!(switching_seen, "no switching horizon drawn"),
+        }
     }
 }
 
@@ -282,11 +317,13 @@ fn agreement(cfg: MpcConfig, problems: usize, seed: u64) {
     let mut cs = b.solver(Backend::Clarabel, Formulation::Sparse);
     let mut rng = Rng(seed);
     let mut split_counts = [0usize; 4];
+    let mut switching = 0usize;
     let mut worst_first: f64 = 0.0;
     let mut worst_riccati: f64 = 0.0;
     for k in 0..problems {
         let (s, r, g) = random_input(&b.model, &mut rng, k);
         let st = b.step(&s, r, g);
+        switching += usize::from(st.time_varying());
         let zf = b.solve(&mut fast, &st);
         split_counts[fast.last_blocks()] += 1;
         let zc = b.solve(cc.as_mut(), &st);
@@ -384,27 +421,62 @@ fn agreement(cfg: MpcConfig, problems: usize, seed: u64) {
         riccati.is_some(),
         b.cfg.mpc.move_blocks.is_empty() && b.cfg.mpc.input_rate_weight_per_v2 == [0.0; 3]
     );
-    // Both the split (3 groups) and the coupled (2 groups) paths were exercised.
-    assert!(
-        split_counts[3] > 0 && split_counts[2] > 0,
-        "groups seen: {split_counts:?}"
-    );
+    eprintln!("{switching} of {problems} horizons switch model; groups seen {split_counts:?}");
+    match b.cfg.model.synchronizer.law {
+        // Both the split (3 groups) and the coupled (2 groups) paths were exercised.
+        SynchronizerLaw::Paper => assert!(
+            split_counts[3] > 0 && split_counts[2] > 0,
+            "groups seen: {split_counts:?}"
+        ),
+        // The blocked sleeve decouples the shift actuator from the shafts; what is
+        // exercised here is the model switching along the horizon.
+        SynchronizerLaw::Blocking => assert!(
+            split_counts[3] > 0 && switching * 5 >= problems,
+            "{switching} of {problems} horizons switch; groups seen: {split_counts:?}"
+        ),
+    }
 }
 
 #[test]
 fn fast_backend_matches_clarabel_euler_n20() {
-    agreement(config(20, vec![], Discretization::Euler, 0.0), 60, 1);
+    agreement(
+        config(
+            SynchronizerLaw::Paper,
+            20,
+            vec![],
+            Discretization::Euler,
+            0.0,
+        ),
+        60,
+        1,
+    );
 }
 
 #[test]
 fn fast_backend_matches_clarabel_exact_with_rate_weight_n10() {
-    agreement(config(10, vec![], Discretization::Exact, 1e-3), 40, 2);
+    agreement(
+        config(
+            SynchronizerLaw::Blocking,
+            10,
+            vec![],
+            Discretization::Exact,
+            1e-3,
+        ),
+        40,
+        2,
+    );
 }
 
 #[test]
 fn fast_backend_matches_clarabel_with_move_blocking() {
     agreement(
-        config(20, vec![1, 1, 2, 4, 4, 8], Discretization::Euler, 1e-4),
+        config(
+            SynchronizerLaw::Blocking,
+            20,
+            vec![1, 1, 2, 4, 4, 8],
+            Discretization::Euler,
+            1e-4,
+        ),
         40,
         3,
     );
@@ -412,5 +484,30 @@ fn fast_backend_matches_clarabel_with_move_blocking() {
 
 #[test]
 fn riccati_path_matches_clarabel_exact_n30() {
-    agreement(config(30, vec![], Discretization::Exact, 0.0), 40, 4);
+    agreement(
+        config(
+            SynchronizerLaw::Blocking,
+            30,
+            vec![],
+            Discretization::Exact,
+            0.0,
+        ),
+        40,
+        4,
+    );
+}
+
+#[test]
+fn riccati_path_matches_clarabel_on_the_paper_law_exact_n20() {
+    agreement(
+        config(
+            SynchronizerLaw::Paper,
+            20,
+            vec![],
+            Discretization::Exact,
+            0.0,
+        ),
+        40,
+        5,
+    );
 }

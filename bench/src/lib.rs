@@ -76,8 +76,21 @@ impl RecordedInput {
     }
 
     /// The QP data of this input as the benchmark poses it: the model linearized and
-    /// discretized at the recorded state, with no previous input (no rate term).
+    /// discretized at the recorded state, with no previous input (no rate term) and, for
+    /// the hybrid prediction's modes, the motors left unpowered over the horizon (the
+    /// controller rolls out its previous plan instead).
     pub fn step_data(&self, model: &ControlModel, cfg: &MpcConfig) -> StepData {
+        self.step_data_guessed(model, cfg, &[])
+    }
+
+    /// [`Self::step_data`] with the hybrid prediction's modes found along `guess_v`
+    /// (voltages per step, the last held), e.g. the voltages the controller applied next.
+    pub fn step_data_guessed(
+        &self,
+        model: &ControlModel,
+        cfg: &MpcConfig,
+        guess_v: &[[f64; ACTUATORS]],
+    ) -> StepData {
         amt_mpc::step_data(
             model,
             cfg.mpc.discretization,
@@ -86,6 +99,11 @@ impl RecordedInput {
             self.target_gear,
             self.dt_s,
             InputVec::zeros(),
+            &amt_mpc::ModeRollout {
+                horizon_steps: cfg.mpc.horizon_steps,
+                guess_v,
+                synchronized: false,
+            },
         )
     }
 

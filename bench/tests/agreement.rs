@@ -11,7 +11,9 @@
 //! - with both solvers at 1e-10: first inputs within 1e-4 of the supply (2.4 mV),
 //!   objectives within 2e-8 relative (one step of the plant replay reaches 1.0e-8).
 //!
-//! It also checks that the random workload exercises the coupled clutch + shift case.
+//! It also checks that the random workload exercises the coupled clutch + shift case (the
+//! paper's synchronizer law) and horizons that switch model (the blocking law's hybrid
+//! prediction), and that the plant replay has switching horizons.
 
 use std::sync::mpsc;
 use std::time::Duration;
@@ -20,7 +22,7 @@ use amt_core::controller::ActuatorCalibration;
 use amt_mpc::model::idx;
 use amt_mpc::{
     Backend, CondensedQp, ControlModel, Deadline, HorizonLayout, MpcConfig, QpConstants, QpProblem,
-    QpSolver, build_solver,
+    QpSolver, SynchronizerLaw, build_solver,
 };
 use bench::{RecordedInput, random_inputs, record_plant_shift};
 use ctrl_rt::CtrlConfig;
@@ -58,16 +60,26 @@ fn with_watchdog<T: Send + 'static>(limit: Duration, f: impl FnOnce() -> T + Sen
         .expect("watchdog: the comparison did not finish")
 }
 
+/// How many of the compared problems had a property.
+#[derive(Clone, Copy, Debug, Default)]
+struct Seen {
+    /// Clutch and shift coupled (the paper's law, synchronizing with the clutch slipping).
+    coupled: usize,
+    /// The model switches along the horizon (the blocking law's hybrid prediction).
+    switching: usize,
+}
+
 /// Solves every input with the fast backend and Clarabel (condensed); returns the worst
-/// first-input difference (scaled) and how many steps were coupled. A first input may
+/// first-input difference (scaled) and what the problems exercised. A first input may
 /// differ only where both plans cost the same (a flat direction of the QP), and at most
-/// in 2 % of the first inputs.
+/// in 2 % of the first inputs. Each input comes with the voltages the hybrid prediction
+/// rolls out for its modes (the ones applied next, for a replay; none for random inputs).
 fn compare(
     cfg: &MpcConfig,
     calibration: &ActuatorCalibration,
-    inputs: &[RecordedInput],
+    inputs: &[(RecordedInput, Vec<[f64; 3]>)],
     tol: Tolerances,
-) -> (f64, usize) {
+) -> (f64, Seen) {
     let mut cfg = cfg.clone();
     cfg.mpc.solver.tolerance = tol.solver;
     let cfg = &cfg;
@@ -86,11 +98,12 @@ fn compare(
         at_ns: None,
     };
     let nb = layout.blocks();
-    let (mut worst, mut coupled, mut flat) = (0.0f64, 0, 0usize);
-    for (k, inp) in inputs.iter().enumerate() {
-        let step = inp.step_data(&model, cfg);
+    let (mut worst, mut seen, mut flat) = (0.0f64, Seen::default(), 0usize);
+    for (k, (inp, guess)) in inputs.iter().enumerate() {
+        let step = inp.step_data_guessed(&model, cfg, guess);
         qp.build(&layout, &constants, &step);
-        coupled += usize::from(step.model.ad[(idx::W_SH, idx::W_ICS)] != 0.0);
+        seen.coupled += usize::from(step.model.ad[(idx::W_SH, idx::W_ICS)] != 0.0);
+        seen.switching += usize::from(step.time_varying());
         let problem = QpProblem {
             layout: &layout,
             constants: &constants,
@@ -137,25 +150,47 @@ fn compare(
         "{tol:?}: {flat} first inputs differ at equal cost in {} problems",
         inputs.len()
     );
-    (worst, coupled)
+    (worst, seen)
 }
 
 #[test]
 fn fast_backend_matches_clarabel_on_the_random_workload() {
-    let (worst, coupled) = with_watchdog(Duration::from_secs(120), || {
+    let (worst, paper, blocking) = with_watchdog(Duration::from_secs(180), || {
         let cfg = MpcConfig::default_config().expect("embedded MPC config");
+        let mut paper_cfg = cfg.clone();
+        paper_cfg.model.synchronizer.law = SynchronizerLaw::Paper;
         let ctrl = CtrlConfig::default_embedded().expect("embedded ctrl config");
-        let inputs = random_inputs(&cfg, &ctrl.actuators, 150, 7);
-        let tight = compare(&cfg, &ctrl.actuators, &inputs, TIGHT).0;
-        let (default, coupled) = compare(&cfg, &ctrl.actuators, &inputs, DEFAULT);
-        (default.max(tight), coupled)
+        let inputs: Vec<_> = random_inputs(&cfg, &ctrl.actuators, 150, 7)
+            .into_iter()
+            .map(|i| (i, Vec::new()))
+            .collect();
+        let mut worst = 0.0f64;
+        let mut seen = [Seen::default(); 2];
+        for (c, s) in [&cfg, &paper_cfg].into_iter().zip(&mut seen) {
+            worst = worst.max(compare(c, &ctrl.actuators, &inputs, TIGHT).0);
+            let (default, counts) = compare(c, &ctrl.actuators, &inputs, DEFAULT);
+            worst = worst.max(default);
+            *s = counts;
+        }
+        (worst, seen[1], seen[0])
     });
     eprintln!(
-        "random workload: worst first-input difference {:.2e} V",
+        "random workload: worst first-input difference {:.2e} V; paper law {paper:?}, \
+         blocking law {blocking:?}",
         worst * 24.0
     );
-    // About a third of the random problems couple clutch and shift.
-    assert!(coupled >= 20, "only {coupled} coupled problems in 150");
+    // About a third of the random problems couple clutch and shift under the paper's law.
+    assert!(
+        paper.coupled >= 20,
+        "only {} coupled problems in 150",
+        paper.coupled
+    );
+    // Random motor speeds carry many sleeves across ring contact within the horizon.
+    assert!(
+        blocking.switching >= 20,
+        "only {} switching horizons in 150",
+        blocking.switching
+    );
 }
 
 #[test]
@@ -166,14 +201,27 @@ fn fast_backend_matches_clarabel_on_the_plant_replay() {
         let replay =
             record_plant_shift(&PlantParams::default_embedded(), &ctrl, &mpc, 0.2).expect("replay");
         assert!(replay.completed);
-        // Every 4th step of the shift and its hold (a shift's worth of operating points).
-        let sample: Vec<RecordedInput> = replay.inputs.iter().step_by(4).copied().collect();
+        // Every 4th step of the shift and its hold (a shift's worth of operating points),
+        // its modes predicted along the voltages the MPC applied next.
+        let n = mpc.mpc.horizon_steps;
+        let sample: Vec<_> = (0..replay.inputs.len())
+            .step_by(4)
+            .map(|k| {
+                let next = &replay.voltage_v[(k + 1).min(replay.voltage_v.len())..];
+                (replay.inputs[k], next[..n.min(next.len())].to_vec())
+            })
+            .collect();
         let tight = compare(&mpc, &ctrl.actuators, &sample, TIGHT).0;
-        let default = compare(&mpc, &ctrl.actuators, &sample, DEFAULT).0;
+        let (default, seen) = compare(&mpc, &ctrl.actuators, &sample, DEFAULT);
         eprintln!(
-            "plant replay: worst first-input difference {:.2e} V at 1e-8, {:.2e} V at 1e-10",
+            "plant replay: worst first-input difference {:.2e} V at 1e-8, {:.2e} V at 1e-10; \
+             {} of {} horizons switch model",
             default * 24.0,
-            tight * 24.0
+            tight * 24.0,
+            seen.switching,
+            sample.len()
         );
+        // The approach to the ring and the synchronization are seen coming.
+        assert!(seen.switching >= 5, "{seen:?} in {} problems", sample.len());
     });
 }

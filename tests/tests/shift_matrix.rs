@@ -257,6 +257,10 @@ fn worst_speed_excess(o: &Outcome, limits: &[f64; 3]) -> (usize, f64) {
         .expect("three motors")
 }
 
+/// How far the plant's motor torque may exceed the MPC's torque rows (the current lags the
+/// voltage the rows are written on by L/R).
+const TORQUE_TOLERANCE: f64 = 1.02;
+
 #[test]
 fn the_mpc_holds_its_motor_speed_and_torque_limits_on_the_plant() {
     let mpc = amt_mpc::MpcConfig::default_config().expect("mpc config");
@@ -282,14 +286,13 @@ fn the_mpc_holds_its_motor_speed_and_torque_limits_on_the_plant() {
             let o = shift(ControllerKind::Mpc, case, divisor, false);
             assert_complete(ControllerKind::Mpc, divisor, case, &o);
             let (a, excess) = worst_speed_excess(&o, &limits);
-            // The torque rows (eq. 15-17) hold too, on k_t i of the plant's armature current:
-            // within 1 % but where the sleeve meets the ring on a downshift into 1st (the
-            // largest slip): the ring stops the motor, its back-EMF goes and the current
-            // rises, which a prediction of free travel does not see (0.80 N m against 0.76,
-            // docs/mpc.md, known limitations). 6 % keeps that and catches anything worse.
+            // The torque rows (eq. 15-17) hold too, on k_t i of the plant's armature current,
+            // within 2 %: also where the sleeve meets the ring with the largest slip (the
+            // ring stops the motor and its back-EMF goes), which the hybrid prediction sees
+            // coming (checked below against the paper's law).
             for m in 0..3 {
                 let torque = torque_constants[m] * o.peak_motor_current_a[m];
-                if torque > torque_limits[m] * 1.06 {
+                if torque > torque_limits[m] * TORQUE_TOLERANCE {
                     over.push(format!(
                         "{} Hz {}->{}: motor {m} torque {torque:.3} N m, limit {} N m",
                         1000 / divisor,
@@ -319,6 +322,20 @@ fn the_mpc_holds_its_motor_speed_and_torque_limits_on_the_plant() {
                 ));
             }
         }
+        // The torque check can fail: with the paper's synchronizer law the prediction is
+        // free travel up to the ring, and on 2->1 the ring stops the motor unforeseen.
+        let mut paper_law = mpc.clone();
+        paper_law.model.synchronizer.law = amt_mpc::SynchronizerLaw::Paper;
+        let o = shift_with(ControllerKind::Mpc, SHIFTS[1], 1, false, &paper_law);
+        let paper_torque = torque_constants[2] * o.peak_motor_current_a[2];
+        table.push_str(&format!(
+            "  paper law 2->1  peak shift torque {paper_torque:.3} N m\n"
+        ));
+        assert!(
+            paper_torque > torque_limits[2] * TORQUE_TOLERANCE,
+            "the paper-law MPC was expected to pass its shift torque limit, peaked \
+             {paper_torque:.3} N m"
+        );
         // The check can fail: planned on the model alone (no current-lag compensation, no
         // disturbance observer), the clutch opens under its spring well past the limit.
         let mut model_only = mpc.clone();
