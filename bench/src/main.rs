@@ -42,6 +42,10 @@ struct Args {
     /// Discretization: euler or exact.
     #[arg(long, default_value = "euler")]
     discretization: String,
+    /// Synchronizer law of the model (`model.synchronizer.law`): blocking (the hybrid
+    /// prediction, the default) or paper (eq. 3, which couples clutch and shift).
+    #[arg(long, default_value = "blocking")]
+    synchronizer_law: String,
     /// Move blocking as a list of block lengths per horizon, e.g. "20:1,1,2,4,4,8";
     /// horizons without an entry are unblocked.
     #[arg(long)]
@@ -720,6 +724,11 @@ fn main() -> anyhow::Result<()> {
         "exact" => Discretization::Exact,
         other => anyhow::bail!("unknown discretization {other}"),
     };
+    base.model.synchronizer.law = match args.synchronizer_law.as_str() {
+        "blocking" => amt_mpc::SynchronizerLaw::Blocking,
+        "paper" => amt_mpc::SynchronizerLaw::Paper,
+        other => anyhow::bail!("--synchronizer-law: unknown law {other} (blocking or paper)"),
+    };
     if let Some(t) = args.tolerance {
         base.mpc.solver.tolerance = t;
     }
@@ -1130,13 +1139,14 @@ fn export_qps(
 /// The line saying how the table was measured.
 fn print_clock_line(args: &Args, base: &MpcConfig, replay_steps: usize) {
     println!(
-        "clock: {}; discretization {:?}, tolerance {:e}, samples {} random{}",
+        "clock: {}; discretization {:?}, synchronizer law {:?}, tolerance {:e}, samples {} random{}",
         if args.cpu_time {
             "thread CPU time"
         } else {
             "monotonic wall clock"
         },
         base.mpc.discretization,
+        base.model.synchronizer.law,
         base.mpc.solver.tolerance,
         args.samples,
         if replay_steps == 0 {
