@@ -125,6 +125,11 @@ pub struct ControllerStats {
     pub fallbacks_time_budget: u64,
     /// Fallbacks because the solver did not report a solution.
     pub fallbacks_not_solved: u64,
+    /// Steps whose prediction switched model along the horizon (the MPC's hybrid
+    /// synchronizer prediction saw a mode change coming: ring contact, synchronization,
+    /// clutch lock-up). Absent in reports written before it existed.
+    #[serde(default)]
+    pub switching_horizons: u64,
 }
 
 /// An actuator controller: measurements and references in, three motor voltages out.

@@ -478,6 +478,7 @@ impl Controller for MpcController {
                 synchronized: self.sleeve_synchronized,
             },
         );
+        self.stats.switching_horizons += u64::from(self.step.time_varying());
         if self.config.mpc.disturbance_observer {
             let gain =
                 1.0 - (-input.dt_s / self.config.mpc.disturbance_observer_time_constant_s).exp();

@@ -80,7 +80,16 @@ fn upshift(ctrl: &mut MpcController, max_steps: usize) -> ([Option<usize>; 5], V
 #[test]
 fn stand_in_upshift_completes_every_phase_and_is_deterministic() {
     let cfg = config(Backend::Fast, Formulation::Condensed);
-    let (ends, trace_a) = upshift(&mut controller(&cfg), 3000);
+    let mut ctrl = controller(&cfg);
+    let (ends, trace_a) = upshift(&mut ctrl, 3000);
+    // The stand-in's sleeve blocks at the ring (the model's own law): the hybrid prediction
+    // sees contact and synchronization coming on some steps, not on every one.
+    let switching = ctrl.stats().switching_horizons;
+    assert!(
+        switching > 0 && switching < ctrl.stats().steps,
+        "{switching} switching horizons in {} steps",
+        ctrl.stats().steps
+    );
     let mut prev = 0;
     for (phase, end) in UPSHIFT_1_2.iter().zip(ends) {
         let end = end.unwrap_or_else(|| panic!("phase {} did not complete: {ends:?}", phase.name));
