@@ -400,6 +400,25 @@ fn close_phase(open: &mut OpenShift, row: &TrajectoryRow) {
 }
 
 impl Report {
+    /// The optimizing controller's counters as one summary line (from `controller_stats`):
+    /// a PID only counts steps, so it gets none.
+    pub fn optimizer_line(&self) -> Option<String> {
+        let stats: amt_core::controller::ControllerStats =
+            serde_json::from_value(self.extra.get("controller_stats")?.clone()).ok()?;
+        (stats.solves > 0).then(|| {
+            format!(
+                "optimizer: {} steps, {} solves, {} fallbacks ({} over the time budget, {} \
+                 not solved), {} horizons switching mode",
+                stats.steps,
+                stats.solves,
+                stats.fallbacks,
+                stats.fallbacks_time_budget,
+                stats.fallbacks_not_solved,
+                stats.switching_horizons
+            )
+        })
+    }
+
     /// The human-readable summary printed at the end of a run: the phase table of the
     /// first shift and the headline figures.
     pub fn summary_table(&self) -> String {
@@ -475,6 +494,9 @@ impl Report {
             self.vehicle.distance_km,
             self.vehicle.gears_used
         );
+        if let Some(line) = self.optimizer_line() {
+            let _ = writeln!(out, "{line}");
+        }
         if let Some(bounds) = &self.time_optimal {
             out.push_str(&crate::bounds::time_optimal_table(bounds));
         }

@@ -261,3 +261,40 @@ fn settings_round_trip_and_bad_ones_are_named() {
             .is_err()
     );
 }
+
+/// `--synchronizer-law` picks the model's law for every workload (printed on the clock
+/// line); an unknown law is refused with the flag named.
+#[test]
+fn the_synchronizer_law_flag_is_applied_and_a_bad_one_is_named() {
+    let stdout = run_bench(
+        "law",
+        &[
+            "--horizons",
+            "5",
+            "--samples",
+            "4",
+            "--no-replay",
+            "--backends",
+            "fast",
+            "--synchronizer-law",
+            "paper",
+        ],
+    );
+    assert!(stdout.contains("synchronizer law Paper"), "{stdout}");
+    let dir = std::env::temp_dir();
+    let (out, err) = (
+        dir.join(format!("bench-law-bad-{}.stdout", std::process::id())),
+        dir.join(format!("bench-law-bad-{}.stderr", std::process::id())),
+    );
+    let status = support::run_with_watchdog(
+        env!("CARGO_BIN_EXE_mpc-bench"),
+        &["--synchronizer-law", "hybrid", "--no-replay"],
+        &out,
+        Some(&err),
+        WATCHDOG,
+    );
+    let stderr = std::fs::read_to_string(&err).expect("reading stderr");
+    let _ = (std::fs::remove_file(&out), std::fs::remove_file(&err));
+    assert!(!status.success(), "an unknown law was accepted");
+    assert!(stderr.contains("--synchronizer-law"), "{stderr}");
+}

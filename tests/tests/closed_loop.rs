@@ -185,6 +185,18 @@ fn shift_1_2_with_mpc_completes_every_phase_sooner_than_pid() {
     assert_eq!(stats["solves"], stats["steps"], "one QP per control step");
     // In-process the budget clock is frozen: a fallback could only come from the solver.
     assert_eq!(stats["fallbacks_time_budget"], 0);
+    // The hybrid prediction sees the ring contact and the synchronization coming on some
+    // steps of the shift (not on all: most of the time nothing switches within 20 ms).
+    let switching = stats["switching_horizons"]
+        .as_u64()
+        .expect("switching_horizons");
+    assert!(
+        switching > 0 && switching * 4 < stats["steps"].as_u64().unwrap_or(0),
+        "{switching} switching horizons: {stats}"
+    );
+    let line = mpc.optimizer_line().expect("the MPC's summary line");
+    assert!(line.contains("0 fallbacks"), "{line}");
+    assert!(pid.optimizer_line().is_none(), "a PID solves nothing");
     let (p, m) = (
         pid.shift.as_ref().expect("PID shift"),
         mpc.shift.as_ref().expect("MPC shift"),
