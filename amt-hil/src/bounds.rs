@@ -7,11 +7,19 @@
 //! bound includes the synchronization under the full-voltage force. The clutch_engage bound
 //! is only the stroke from open to the kiss point: the lock-up after it is limited by the
 //! slip the driveline may lose, not by the actuator.
+//!
+//! Three bounds side by side: the supply as the only limit; the motors also held at the
+//! controller's speed limits; and those plus the TCU's own limits, which change two
+//! phases: `shift_in` meets the ring at no more than `sequencer.approach.speed_m_per_s`
+//! and presses it with no more than `sync_force_n`, and `clutch_engage` cannot end before
+//! the sequencer's shortest slip time and lock confirmation have passed after the kiss
+//! point. That third bound is the fastest any controller can be under the limits this TCU
+//! keeps.
 
 use ctrl_rt::{CtrlConfig, ShiftReport};
 use plant_rt::{
     BoundError, BoundOptions, GearPosition, InitialCondition, PlantParams, ShiftBounds,
-    ShiftPositions, shift_bounds,
+    ShiftPositions, StrokePhase, SynchronizerLimit, shift_bounds,
 };
 use serde::{Deserialize, Serialize};
 
@@ -33,6 +41,35 @@ pub struct PhaseBoundReport {
     /// `controller_s / speed_limited_bound_s`.
     #[serde(default)]
     pub speed_limited_ratio: Option<f64>,
+    /// The bound under the speed limits and the TCU's limits, s: in `shift_in` the
+    /// synchronizer limits ([`TimeOptimalReport::synchronizer_limit`]), in `clutch_engage`
+    /// the sequencer's shortest slip time and lock confirmation after the kiss point
+    /// ([`TimeOptimalReport::engage_dwell_s`]); the other phases as speed-limited.
+    #[serde(default)]
+    pub tcu_limited_bound_s: Option<f64>,
+    /// `controller_s / tcu_limited_bound_s`.
+    #[serde(default)]
+    pub tcu_limited_ratio: Option<f64>,
+}
+
+/// The TCU's synchronizer limits the third bound respects (ctrl.toml
+/// `[sequencer.approach]`), and how that bound's `shift_in` spends its time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SynchronizerLimitReport {
+    /// Sleeve speed at blocker-ring contact, at most, m/s (`speed_m_per_s`).
+    pub contact_speed_m_s: f64,
+    /// Axial force pressing the ring, at most, N (`sync_force_n`).
+    pub axial_force_n: f64,
+    /// `shift_in`: bang-bang to ring contact, braked to the contact speed, s.
+    pub approach_s: f64,
+    /// `shift_in`: bang-bang on to the pressing point, s.
+    pub press_s: f64,
+    /// `shift_in`: holding the force until synchronized, s.
+    pub hold_s: f64,
+    /// `shift_in`: bang-bang from there to the gear, s.
+    pub engage_s: f64,
+    /// Largest axial force while pressing and holding, N.
+    pub peak_axial_force_n: f64,
 }
 
 /// The `time_optimal` section of the report.
@@ -55,6 +92,18 @@ pub struct TimeOptimalReport {
     /// Sum of the speed-limited phase bounds, s.
     #[serde(default)]
     pub speed_limited_total_s: Option<f64>,
+    /// The synchronizer limits of the third bound and its `shift_in` parts (`None`: not
+    /// computed, e.g. a shift into neutral).
+    #[serde(default)]
+    pub synchronizer_limit: Option<SynchronizerLimitReport>,
+    /// Sum of the phase bounds under the speed and synchronizer limits, s.
+    #[serde(default)]
+    pub tcu_limited_total_s: Option<f64>,
+    /// What the TCU-limited clutch_engage adds to the stroke to the kiss point: the
+    /// sequencer's shortest slip time and its lock confirmation
+    /// (`sequencer.engage.min_slip_time_s + lock_time_s`), s.
+    #[serde(default)]
+    pub engage_dwell_s: Option<f64>,
     /// What the bound of each phase is.
     pub definition: String,
 }
@@ -106,6 +155,20 @@ pub fn time_optimal_report(
             })
         })
         .transpose()?;
+    let approach = &ctrl.sequencer.approach;
+    let synchronizer_limit = SynchronizerLimit {
+        contact_speed_m_s: approach.speed_m_per_s,
+        axial_force_n: approach.sync_force_n,
+    };
+    let tcu = chain(&BoundOptions {
+        motor_speed_limit_rad_s: speed_limits,
+        synchronizer_limit: Some(synchronizer_limit),
+        ..BoundOptions::default()
+    })?;
+    // The sequencer ends clutch_engage no sooner than its shortest slip time after the kiss
+    // point, plus the lock confirmation: a floor no controller gets under.
+    let engage = &ctrl.sequencer.engage;
+    let engage_dwell_s = engage.min_slip_time_s + engage.lock_time_s;
     let phases = bounds
         .phases
         .iter()
@@ -116,16 +179,37 @@ pub fn time_optimal_report(
                 .and_then(|s| s.phases.iter().find(|q| q.name == name))
                 .map(|q| q.duration_s);
             let speed_limited_bound_s = limited.as_ref().map(|l| l.phases[i].bound.time_s);
+            let tcu_limited_bound_s = tcu.phases[i].bound.time_s
+                + if p.phase == StrokePhase::ClutchEngage {
+                    engage_dwell_s
+                } else {
+                    0.0
+                };
+            let ratio_to = |b: Option<f64>| controller_s.zip(b).map(|(c, b)| c / b);
             PhaseBoundReport {
-                ratio: controller_s.map(|c| c / p.bound.time_s),
-                speed_limited_ratio: controller_s.zip(speed_limited_bound_s).map(|(c, b)| c / b),
+                ratio: ratio_to(Some(p.bound.time_s)),
+                speed_limited_ratio: ratio_to(speed_limited_bound_s),
                 speed_limited_bound_s,
+                tcu_limited_ratio: ratio_to(Some(tcu_limited_bound_s)),
+                tcu_limited_bound_s: Some(tcu_limited_bound_s),
                 name,
                 bound_s: p.bound.time_s,
                 controller_s,
             }
         })
         .collect();
+    let synchronizer_limit = tcu
+        .phase(StrokePhase::ShiftIn)
+        .synchronization
+        .map(|parts| SynchronizerLimitReport {
+            contact_speed_m_s: synchronizer_limit.contact_speed_m_s,
+            axial_force_n: synchronizer_limit.axial_force_n,
+            approach_s: parts.approach_s,
+            press_s: parts.press_s,
+            hold_s: parts.hold_s,
+            engage_s: parts.engage_s,
+            peak_axial_force_n: parts.peak_axial_force_n,
+        });
     Ok(TimeOptimalReport {
         from_gear: initial.gear,
         to_gear,
@@ -134,11 +218,20 @@ pub fn time_optimal_report(
         total_bound_s: bounds.total_s(),
         motor_speed_limit_rad_s: speed_limits,
         speed_limited_total_s: limited.as_ref().map(ShiftBounds::total_s),
+        synchronizer_limit,
+        tcu_limited_total_s: Some(tcu.total_s() + engage_dwell_s),
+        engage_dwell_s: Some(engage_dwell_s),
         definition: "voltage-limited bang-bang stroke of each phase's actuator on the same \
                      plant, chained from the shift's start; shift_in includes the \
                      synchronization at full-voltage force; clutch_engage is the stroke to \
                      the kiss point only; speed-limited: the same with the motor held at the \
-                     controller's speed limit once it reaches it (bang, hold, bang)"
+                     controller's speed limit once it reaches it (bang, hold, bang); \
+                     tcu-limited: the speed limits, and shift_in meets the blocker ring at \
+                     no more than the TCU's approach speed and presses it with no more than \
+                     its synchronizing force (bang-bang to contact braked to that speed, \
+                     bang-bang to the pressing point, hold until synchronized, bang-bang to \
+                     the gear), and clutch_engage adds the sequencer's shortest slip time \
+                     and lock confirmation to the stroke to the kiss point"
             .to_owned(),
     })
 }
@@ -152,11 +245,32 @@ pub fn time_optimal_table(t: &TimeOptimalReport) -> String {
         "\ntime-optimal bound (bang-bang on the same plant; clutch_engage to the kiss point)"
     );
     let limited = t.speed_limited_total_s.is_some();
+    let tcu = t.tcu_limited_total_s.is_some();
     if let Some(l) = t.motor_speed_limit_rad_s {
         let _ = writeln!(
             out,
             "  speed-limited: the motors held at the controller's limits {} / {} / {} rad/s",
             l[0], l[1], l[2]
+        );
+    }
+    if let Some(y) = &t.synchronizer_limit {
+        let _ = writeln!(
+            out,
+            "  TCU-limited: also the ring met at <= {:.0} mm/s and pressed with <= {:.0} N \
+             (shift_in: approach {:.3} + press {:.3} + hold {:.3} + engage {:.3} s)",
+            y.contact_speed_m_s * 1e3,
+            y.axial_force_n,
+            y.approach_s,
+            y.press_s,
+            y.hold_s,
+            y.engage_s
+        );
+    }
+    if let Some(dwell) = t.engage_dwell_s {
+        let _ = writeln!(
+            out,
+            "  TCU-limited clutch_engage: the kiss point, then the sequencer's {dwell:.3} s \
+             of shortest slip and lock confirmation"
         );
     }
     let _ = write!(
@@ -167,30 +281,53 @@ pub fn time_optimal_table(t: &TimeOptimalReport) -> String {
     if limited {
         let _ = write!(out, " {:>14} {:>8}", "speed-lim. (s)", "ratio");
     }
+    if tcu {
+        let _ = write!(out, " {:>12} {:>8}", "TCU-lim. (s)", "ratio");
+    }
     let _ = writeln!(out);
     let dash = || "-".to_owned();
+    let figure = |x: Option<f64>, digits: usize| x.map_or_else(dash, |x| format!("{x:.digits$}"));
     for p in &t.phases {
-        let actual = p.controller_s.map_or_else(dash, |c| format!("{c:.3}"));
-        let ratio = p.ratio.map_or_else(dash, |r| format!("{r:.2}"));
         let _ = write!(
             out,
             "  {:<18} {:>10.3} {:>12} {:>8}",
-            p.name, p.bound_s, actual, ratio
+            p.name,
+            p.bound_s,
+            figure(p.controller_s, 3),
+            figure(p.ratio, 2)
         );
         if limited {
-            let bound = p
-                .speed_limited_bound_s
-                .map_or_else(dash, |b| format!("{b:.3}"));
-            let ratio = p
-                .speed_limited_ratio
-                .map_or_else(dash, |r| format!("{r:.2}"));
-            let _ = write!(out, " {bound:>14} {ratio:>8}");
+            let _ = write!(
+                out,
+                " {:>14} {:>8}",
+                figure(p.speed_limited_bound_s, 3),
+                figure(p.speed_limited_ratio, 2)
+            );
+        }
+        if tcu {
+            let _ = write!(
+                out,
+                " {:>12} {:>8}",
+                figure(p.tcu_limited_bound_s, 3),
+                figure(p.tcu_limited_ratio, 2)
+            );
         }
         let _ = writeln!(out);
     }
     let _ = write!(out, "  {:<18} {:>10.3}", "total", t.total_bound_s);
-    if let Some(total) = t.speed_limited_total_s {
-        let _ = write!(out, " {:>12} {:>8} {total:>14.3}", "", "");
+    if limited || tcu {
+        let _ = write!(out, " {:>12} {:>8}", "", "");
+    }
+    if limited {
+        let _ = write!(out, " {:>14}", figure(t.speed_limited_total_s, 3));
+    }
+    if tcu {
+        let _ = write!(
+            out,
+            "{} {:>12}",
+            if limited { "         " } else { "" },
+            figure(t.tcu_limited_total_s, 3)
+        );
     }
     let _ = writeln!(out);
     out

@@ -612,6 +612,12 @@ fn quality_table(q: &ShiftQualityReport) -> String {
         &|x| x.peak_sync_axial_force_n,
         s.peak_sync_axial_force_n,
     );
+    row(
+        "ring contact speed (mm/s)",
+        1e3,
+        &|x| x.ring_contact_speed_m_s,
+        s.ring_contact_speed_m_s,
+    );
     for (i, (name, stats)) in s.overshoot_m.named().into_iter().enumerate() {
         row(
             &format!("overshoot {name} (mm)"),

@@ -78,6 +78,11 @@ pub struct PhaseRow {
     pub mpc_limited_bound_s: Option<f64>,
     /// MPC / that bound.
     pub mpc_limited_ratio: Option<f64>,
+    /// The bound that also keeps the TCU's limits (ring contact speed and pressing force in
+    /// shift_in, the engage dwell), with the MPC's speed limits, s.
+    pub mpc_tcu_limited_bound_s: Option<f64>,
+    /// MPC / that bound.
+    pub mpc_tcu_limited_ratio: Option<f64>,
 }
 
 /// The real-time columns of a Table 4 row.
@@ -237,6 +242,7 @@ pub fn table3(results: &SweepResults) -> Vec<PhaseRow> {
             let bound_phase = bound.and_then(|b| b.phases.iter().find(|q| &q.name == name));
             let b = bound_phase.map(|q| q.bound_s);
             let limited = bound_phase.and_then(|q| q.speed_limited_bound_s);
+            let tcu = bound_phase.and_then(|q| q.tcu_limited_bound_s);
             PhaseRow {
                 phase: name.clone(),
                 pid_s: p.map(|x| x.0),
@@ -248,12 +254,15 @@ pub fn table3(results: &SweepResults) -> Vec<PhaseRow> {
                 mpc_ratio: ratio(m.map(|x| x.0), b),
                 mpc_limited_bound_s: limited,
                 mpc_limited_ratio: ratio(m.map(|x| x.0), limited),
+                mpc_tcu_limited_bound_s: tcu,
+                mpc_tcu_limited_ratio: ratio(m.map(|x| x.0), tcu),
             }
         })
         .collect();
     let total = |s: Option<&ctrl_rt::ShiftReport>| s.filter(|s| s.completed).map(|s| s.total_s);
     let bound_total = bound.map(|b| b.total_bound_s);
     let limited_total = bound.and_then(|b| b.speed_limited_total_s);
+    let tcu_total = bound.and_then(|b| b.tcu_limited_total_s);
     rows.push(PhaseRow {
         phase: "total".to_owned(),
         pid_s: total(pid),
@@ -265,6 +274,8 @@ pub fn table3(results: &SweepResults) -> Vec<PhaseRow> {
         mpc_ratio: ratio(total(mpc), bound_total),
         mpc_limited_bound_s: limited_total,
         mpc_limited_ratio: ratio(total(mpc), limited_total),
+        mpc_tcu_limited_bound_s: tcu_total,
+        mpc_tcu_limited_ratio: ratio(total(mpc), tcu_total),
     });
     rows
 }
@@ -421,11 +432,11 @@ fn percent(rate: f64) -> String {
 /// The Table 3 analogue as Markdown.
 pub fn table3_markdown(rows: &[PhaseRow], horizon: usize) -> String {
     let mut out = format!(
-        "| phase | PID (s) | PID (mm) | MPC N={horizon} (s) | MPC (mm) | bound (s) | PID / bound | MPC / bound | bound at the MPC's speed limit (s) | MPC / that |\n|---|---|---|---|---|---|---|---|---|---|\n"
+        "| phase | PID (s) | PID (mm) | MPC N={horizon} (s) | MPC (mm) | bound (s) | PID / bound | MPC / bound | bound at the MPC's speed limit (s) | MPC / that | TCU-limited bound (s) | MPC / that |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n"
     );
     for r in rows {
         out.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             r.phase,
             opt(r.pid_s, 3),
             opt(r.pid_mm, 2),
@@ -436,6 +447,8 @@ pub fn table3_markdown(rows: &[PhaseRow], horizon: usize) -> String {
             opt(r.mpc_ratio, 2),
             opt(r.mpc_limited_bound_s, 3),
             opt(r.mpc_limited_ratio, 2),
+            opt(r.mpc_tcu_limited_bound_s, 3),
+            opt(r.mpc_tcu_limited_ratio, 2),
         ));
     }
     out

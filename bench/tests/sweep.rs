@@ -135,6 +135,11 @@ fn check_tables(results: &SweepResults, report: &Value) {
             .as_f64()
             .expect("speed-limited bound");
         assert!(limited >= r["bound_s"].as_f64().expect("bound"), "{r}");
+        // The TCU's limits only lengthen it further.
+        let tcu = r["mpc_tcu_limited_bound_s"]
+            .as_f64()
+            .expect("TCU-limited bound");
+        assert!(tcu >= limited - 1e-12, "{r}");
         // Nothing beats the time-optimal stroke.
         for key in ["pid_ratio", "mpc_ratio"] {
             let ratio = r[key]

@@ -250,8 +250,9 @@ pub struct SequencerConfig {
     /// this long and the sensed gear reads neutral, so driving goes on (the next shift
     /// starts from neutral), s. 0 = never: the abort stays latched until `clear_abort`.
     pub abort_recovery_s: f64,
-    /// Ask the powertrain to match the new gear's input speed while the clutch is open
-    /// (`false`: no speed requests; the engine coasts under the torque cut).
+    /// Ask the powertrain to match the new gear's input speed from ShiftOut until the
+    /// clutch has locked (`false`: no speed requests; the engine coasts under the torque
+    /// cut).
     pub engine_speed_matching: bool,
     /// How the shift actuator approaches and presses the blocker ring in ShiftIn.
     pub approach: ApproachConfig,
@@ -296,8 +297,13 @@ pub struct ApproachConfig {
     pub ring_contact_m: f64,
     /// The ramp starts this far short of ring contact, m.
     pub start_before_ring_m: f64,
-    /// Ramp speed of the reference towards and into the ring, m/s.
+    /// Ramp speed of the reference up to ring contact, m/s: the sleeve's speed when it
+    /// meets the ring.
     pub speed_m_per_s: f64,
+    /// Rate at which the linkage force builds once the reference is past ring contact,
+    /// N/s (force profile): the reference then ramps at `press_rate_n_per_s /
+    /// linkage_stiffness_n_per_m`.
+    pub press_rate_n_per_s: f64,
     /// Stiffness of the shift linkage between actuator and sleeve, N/m: turns the
     /// synchronizing force into a reference past ring contact.
     pub linkage_stiffness_n_per_m: f64,
@@ -499,6 +505,10 @@ impl CtrlConfig {
         for (key, value) in [
             ("sequencer.approach.ring_contact_m", a.ring_contact_m),
             ("sequencer.approach.speed_m_per_s", a.speed_m_per_s),
+            (
+                "sequencer.approach.press_rate_n_per_s",
+                a.press_rate_n_per_s,
+            ),
             (
                 "sequencer.approach.linkage_stiffness_n_per_m",
                 a.linkage_stiffness_n_per_m,

@@ -466,3 +466,70 @@ fn forced_shift_mode_keeps_an_abort_latched() {
     }
     assert_eq!(tcu.abort_recoveries(), 0);
 }
+
+/// The engine speed request holds from ShiftOut through the whole of ClutchEngage (its
+/// slip phase after the kiss point included), so the clutch locks on an engine that
+/// follows the driveline by its own speed loop; none before the clutch is open, none
+/// after the shift, none at all with matching off.
+#[test]
+fn the_engine_speed_request_runs_from_shift_out_until_the_clutch_has_locked() {
+    for matching in [true, false] {
+        let mut config = config();
+        config.sequencer.engine_speed_matching = matching;
+        let mut amt = KinematicAmt::in_gear(&config, 1);
+        let mut tcu = Tcu::new(
+            &config,
+            TcuMode::ForcedShift { target_gear: 2 },
+            NullController,
+        )
+        .expect("tcu");
+        let output_rad_s = 60.0;
+        let ratio = config.lookup.gear(2).expect("gear 2").ratio;
+        let kiss = config.sequencer.engage.kiss_point_m;
+        let mut requests_past_kiss = 0;
+        let mut phases = Vec::new();
+        for step in 0..10_000 {
+            // Shafts at the new gear's speeds: the ring synchronizes and the clutch locks
+            // as soon as the sequencer lets them.
+            let mut sensors = amt.sensors();
+            sensors.output_shaft_speed_rad_s = output_rad_s;
+            sensors.input_shaft_speed_rad_s = output_rad_s * ratio;
+            sensors.engine_speed_rad_s = output_rad_s * ratio;
+            let out = tcu.step(&sensors, DT);
+            amt.step(&out.reference_m, DT);
+            if phases.last() != Some(&out.phase) {
+                phases.push(out.phase);
+            }
+            let requested = matching
+                && matches!(
+                    out.phase,
+                    ShiftPhase::ShiftOut
+                        | ShiftPhase::Select
+                        | ShiftPhase::ShiftIn
+                        | ShiftPhase::ClutchEngage
+                );
+            let expected = if requested { output_rad_s * ratio } else { 0.0 };
+            assert_eq!(
+                out.engine_speed_request_rad_s, expected,
+                "matching {matching}, {:?} at step {step}",
+                out.phase
+            );
+            if out.phase == ShiftPhase::ClutchEngage
+                && sensors.position_m[CLUTCH] > kiss + 1e-4
+                && out.engine_speed_request_rad_s > 0.0
+            {
+                requests_past_kiss += 1;
+            }
+            if out.phase == ShiftPhase::Idle && step > 0 {
+                break;
+            }
+        }
+        assert_eq!(phases.last(), Some(&ShiftPhase::Idle), "{phases:?}");
+        assert_eq!(phases.len(), 6, "{phases:?}");
+        assert_eq!(
+            requests_past_kiss > 0,
+            matching,
+            "past the kiss point: {requests_past_kiss} steps with a request"
+        );
+    }
+}

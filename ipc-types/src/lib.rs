@@ -145,8 +145,9 @@ pub struct ActuatorCommand {
     pub compute_ns: u64,
     /// When the controller handed the command to iceoryx2, ns on `CLOCK_MONOTONIC`.
     pub publish_ns: u64,
-    /// Speed the TCU asks the powertrain to hold on the clutch input side while the
-    /// clutch is open during a shift, rad/s; 0 = no request (torque control). Anything
+    /// Speed the TCU asks the powertrain to hold on the clutch input side during a shift
+    /// (ctrl-rt: from shift-out until the clutch has locked), rad/s; 0 = no request
+    /// (torque control). Anything
     /// else that is not a finite positive speed is rejected and counted by the plant.
     pub engine_speed_request_rad_s: f64,
 }

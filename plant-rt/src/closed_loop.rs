@@ -99,6 +99,7 @@ fn quality_sample(state: &PlantState, applied: &Actuation, dt_s: f64) -> Quality
         drive_torque_n_m: state.torque_source.torque_n_m,
         sync_axial_force_n: active.map_or(0.0, |s| s.axial_force_n),
         synchronizing: active.is_some_and(|s| s.phase == SyncPhase::Synchronizing),
+        sleeve_speed_m_s: active.map_or(0.0, |s| s.speed_m_s),
         position_m: state.actuators.map(|a| a.position_m),
         reference_m: applied.reference_m,
         motor_speed_rad_s: state.actuators.map(|a| a.motor.speed_rad_s),

@@ -49,6 +49,7 @@ pub use quality::{
 pub use sensors::{SensorModel, SensorParams};
 pub use time_optimal::{
     BoundError, BoundOptions, GearPosition, PhaseBound, ShiftBounds, ShiftPositions, StrokeBound,
-    StrokePhase, shift_bounds, stroke_bound, stroke_bound_with_stopped_plant,
+    StrokePhase, SynchronizationBound, SynchronizerLimit, shift_bounds, stroke_bound,
+    stroke_bound_with_stopped_plant,
 };
 pub use trace::{FTP75_CSV, SpeedTrace, TraceError};

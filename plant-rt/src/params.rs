@@ -339,7 +339,7 @@ pub struct PowertrainParams {
     pub overrun_torque_n_m: f64,
     /// Torque-cut ramp rate: fraction of the demanded torque removed/restored per s, 1/s.
     pub torque_cut_rate_per_s: f64,
-    /// Speed control on the TCU's request (while the clutch is open during a shift): the
+    /// Speed control on the TCU's request (during a shift): the
     /// torque source follows the requested speed with this bandwidth, `T = J_i w_b (w_req -
     /// w_c)`, rad/s.
     pub speed_control_bandwidth_rad_s: f64,

@@ -91,6 +91,8 @@ pub struct QualitySample {
     pub sync_axial_force_n: f64,
     /// The active sleeve is synchronizing (ring contact, speeds not yet matched).
     pub synchronizing: bool,
+    /// Speed of the active sleeve, m/s.
+    pub sleeve_speed_m_s: f64,
     /// Actuator positions `[clutch, select, shift]`, m.
     pub position_m: [f64; ACTUATORS],
     /// Actuator reference positions `[clutch, select, shift]` applied over the tick, m.
@@ -308,6 +310,12 @@ pub struct ShiftQuality {
     /// **Peak synchronizer axial force**, N: the largest axial cone force of the active
     /// sleeve over the shift.
     pub peak_sync_axial_force_n: f64,
+    /// **Ring contact speed**, m/s: `|v|` of the active sleeve on the tick before it first
+    /// meets the blocker ring in shift-in (0 if it never did, e.g. no slip to remove): how
+    /// hard the sleeve hit the ring (the TCU's approach aims at
+    /// `sequencer.approach.speed_m_per_s`).
+    #[serde(default)]
+    pub ring_contact_speed_m_s: f64,
     /// **Overshoot** of each phase's primary actuator, m: how far it went past its
     /// reference in the direction of travel, `max(0, max_k d·(x_k − r_k))` over the phase's
     /// ticks, with `d = sign(r_last − x_0)`, `x_0` its position when the phase began and
@@ -391,6 +399,9 @@ pub struct QualitySummary {
     pub sync_time_s: Option<MetricStats>,
     /// Peak synchronizer axial force, N.
     pub peak_sync_axial_force_n: Option<MetricStats>,
+    /// Ring contact speed, m/s.
+    #[serde(default)]
+    pub ring_contact_speed_m_s: Option<MetricStats>,
     /// Overshoot of each phase's primary actuator, m.
     pub overshoot_m: PhaseValues<Option<MetricStats>>,
     /// Peak motor speed `[clutch, select, shift]`, rad/s.
@@ -558,6 +569,10 @@ struct OpenShift {
     phase: OpenPhase,
     dog_clashes_at_start: u64,
     accel_at_start_mps2: Option<f64>,
+    /// The active sleeve's speed on the last tick, m/s.
+    sleeve_speed_m_s: f64,
+    /// The sleeve has met the ring in this shift's shift-in.
+    ring_met: bool,
 }
 
 impl OpenShift {
@@ -611,6 +626,7 @@ impl OpenShift {
                 clutch_friction_energy_j: 0.0,
                 sync_time_s: 0.0,
                 peak_sync_axial_force_n: 0.0,
+                ring_contact_speed_m_s: 0.0,
                 overshoot_m: PhaseValues::default(),
                 peak_motor_speed_rad_s: [0.0; ACTUATORS],
                 dog_clashes: 0,
@@ -618,6 +634,8 @@ impl OpenShift {
             phase: OpenPhase::new(sample.phase, &position),
             dog_clashes_at_start: clashes,
             accel_at_start_mps2: accel,
+            sleeve_speed_m_s: finite_or_zero(sample.sleeve_speed_m_s),
+            ring_met: false,
         }
     }
 
@@ -650,7 +668,14 @@ impl OpenShift {
             r.clutch_friction_energy_j += power * dt;
         }
         if sample.phase == PHASE_SHIFT_IN && sample.synchronizing {
+            if !self.ring_met {
+                self.ring_met = true;
+                r.ring_contact_speed_m_s = self.sleeve_speed_m_s.abs();
+            }
             r.sync_time_s += dt;
+        }
+        if sample.sleeve_speed_m_s.is_finite() {
+            self.sleeve_speed_m_s = sample.sleeve_speed_m_s;
         }
         r.peak_sync_axial_force_n = r
             .peak_sync_axial_force_n
@@ -957,6 +982,7 @@ impl ShiftQualityMonitor {
             clutch_friction_energy_j: stats(&|s| s.clutch_friction_energy_j),
             sync_time_s: stats(&|s| s.sync_time_s),
             peak_sync_axial_force_n: stats(&|s| s.peak_sync_axial_force_n),
+            ring_contact_speed_m_s: stats(&|s| s.ring_contact_speed_m_s),
             overshoot_m: per_phase(&|s| s.overshoot_m),
             peak_motor_speed_rad_s: std::array::from_fn(|a| {
                 stats(&|s| s.peak_motor_speed_rad_s[a])
@@ -994,6 +1020,7 @@ mod tests {
                 drive_torque_n_m: 105.0,
                 sync_axial_force_n: 0.0,
                 synchronizing: false,
+                sleeve_speed_m_s: 0.0,
                 position_m: [0.01, 0.0, 0.0098],
                 reference_m: [0.01, 0.0, 0.0098],
                 motor_speed_rad_s: [0.0; ACTUATORS],
@@ -1284,6 +1311,45 @@ mod tests {
         assert_eq!(q.peak_sync_axial_force_n, 800.0);
         assert_eq!(q.dog_clashes, 2);
         assert_eq!(q.outcome, ShiftOutcome::Completed);
+    }
+
+    #[test]
+    fn ring_contact_speed_is_the_sleeve_speed_just_before_it_first_meets_the_ring() {
+        let mut s = Stream::new(QualitySettings::default());
+        s.idle(10);
+        // Meeting a ring outside shift-in (the old gear's, shifting out) does not count.
+        s.run(10, PHASE_SHIFT_OUT, |x, _| {
+            x.sleeve_speed_m_s = -0.09;
+            x.synchronizing = true;
+        });
+        // Shift-in: the sleeve slows down to 40 mm/s, meets the ring (stopped there), and
+        // a later contact after a bounce does not replace the first.
+        s.run(20, PHASE_SHIFT_IN, |x, t| {
+            x.synchronizing = false;
+            x.sleeve_speed_m_s = 0.1 - 2.0 * (t - 0.02);
+        });
+        s.run(1, PHASE_SHIFT_IN, |x, _| x.sleeve_speed_m_s = 0.04);
+        s.run(5, PHASE_SHIFT_IN, |x, _| {
+            x.synchronizing = true;
+            x.sleeve_speed_m_s = 0.0;
+        });
+        s.run(1, PHASE_SHIFT_IN, |x, _| {
+            x.synchronizing = false;
+            x.sleeve_speed_m_s = 0.2;
+        });
+        s.run(5, PHASE_SHIFT_IN, |x, _| {
+            x.synchronizing = true;
+            x.engaged_gear = 2;
+        });
+        s.run(10, PHASE_IDLE, |_, _| {});
+        let q = s.monitor.report().shifts[0];
+        assert_eq!(q.ring_contact_speed_m_s, 0.04);
+        let summary = s.monitor.report().summary;
+        assert_eq!(
+            summary.ring_contact_speed_m_s.map(|m| m.max),
+            Some(0.04),
+            "summarised"
+        );
     }
 
     #[test]

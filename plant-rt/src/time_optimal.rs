@@ -81,6 +81,28 @@
 //! a millisecond (a lower bound up to that), and the speed passes the limit by well under
 //! 1 %. The switch search is unchanged.
 //!
+//! # Synchronizer limits
+//! The voltage-only `shift_in` meets the blocker ring at full speed (about 95 mm/s) and
+//! presses it with the full-voltage force (about 4 kN): the impact a TCU avoids and a
+//! force beyond a real synchronizer's 0.5-1.5 kN. With [`BoundOptions::synchronizer_limit`]
+//! ([`SynchronizerLimit`]: a contact speed and an axial force, the TCU's
+//! `[sequencer.approach]`) `shift_in` is the fastest stroke that respects them, in four
+//! parts ([`SynchronizationBound`]):
+//! 1. bang-bang to ring contact that ends when its speed is down to the contact speed
+//!    there (the same switch search, with the terminal speed in place of standstill);
+//! 2. bang-bang on to the pressing point, ring contact + force / linkage stiffness, where
+//!    the stopped finger keeps the linkage pressing with the force limit (the switch
+//!    search finds the fastest build-up that does not overshoot it);
+//! 3. the holding voltage there, sub-step by sub-step, until the ring has synchronized
+//!    (at the force limit: the cone law's time at that force);
+//! 4. bang-bang from there to the gear.
+//!
+//! Each part is time-optimal for its own end condition, and the sum is the fastest
+//! sequence with these limits: pressing harder or meeting the ring faster would break a
+//! limit, and the stroke ends each part as early as its end condition allows. Up to the
+//! joints (the contact speed is met at the ring, not exceeded earlier; part 2 starts from
+//! where part 1 ended) it is a lower bound for a controller that keeps the limits.
+//!
 //! # A shift
 //! [`shift_bounds`] runs the five phases in the sequencer's order from [`Plant::new`] in the
 //! old gear at a given speed, each phase from the state the previous phase's bound ended
@@ -101,7 +123,9 @@ use ipc_types::{ACTUATORS, CLUTCH, SELECT, SHIFT};
 use thiserror::Error;
 
 use crate::params::{PlantParams, substeps};
-use crate::plant::{DriverMode, InitialCondition, Plant, PlantError, PlantInputs, PlantState};
+use crate::plant::{
+    DriverMode, InitialCondition, Plant, PlantError, PlantInputs, PlantState, SleeveState,
+};
 use crate::trace::SpeedTrace;
 
 /// Settings of the bound's search, each with a default ([`BoundOptions::default`]).
@@ -120,6 +144,20 @@ pub struct BoundOptions {
     /// phase is full voltage until the motor reaches its limit, then the speed held there
     /// (see the module docs, "A speed limit").
     pub motor_speed_limit_rad_s: Option<[f64; ACTUATORS]>,
+    /// Limits on the synchronization that `shift_in` must respect too (default `None`: the
+    /// sleeve meets the ring and presses it with whatever full voltage gives). See the
+    /// module docs, "Synchronizer limits".
+    pub synchronizer_limit: Option<SynchronizerLimit>,
+}
+
+/// What a TCU allows the synchronizer (ctrl.toml `[sequencer.approach]`): how fast the
+/// sleeve may meet the blocker ring and how hard the linkage may press it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SynchronizerLimit {
+    /// Highest sleeve speed at blocker-ring contact, m/s.
+    pub contact_speed_m_s: f64,
+    /// Highest axial force the linkage may press the ring with while it blocks, N.
+    pub axial_force_n: f64,
 }
 
 impl Default for BoundOptions {
@@ -129,6 +167,7 @@ impl Default for BoundOptions {
             switch_resolution_s: 1e-6,
             time_limit_s: 2.0,
             motor_speed_limit_rad_s: None,
+            synchronizer_limit: None,
         }
     }
 }
@@ -137,6 +176,7 @@ impl BoundOptions {
     /// Checks that every setting is finite and positive.
     pub fn validate(&self) -> Result<(), BoundError> {
         let limits = self.motor_speed_limit_rad_s;
+        let sync = self.synchronizer_limit;
         let fields = [
             ("position_tolerance_m", self.position_tolerance_m),
             ("switch_resolution_s", self.switch_resolution_s),
@@ -144,6 +184,14 @@ impl BoundOptions {
             ("motor_speed_limit_rad_s[0]", limits.map_or(1.0, |l| l[0])),
             ("motor_speed_limit_rad_s[1]", limits.map_or(1.0, |l| l[1])),
             ("motor_speed_limit_rad_s[2]", limits.map_or(1.0, |l| l[2])),
+            (
+                "synchronizer_limit.contact_speed_m_s",
+                sync.map_or(1.0, |l| l.contact_speed_m_s),
+            ),
+            (
+                "synchronizer_limit.axial_force_n",
+                sync.map_or(1.0, |l| l.axial_force_n),
+            ),
         ];
         match fields
             .into_iter()
@@ -244,6 +292,13 @@ pub enum BoundError {
         /// Where that switch stops it, m.
         past_m: f64,
     },
+    /// Holding the pressing force did not synchronize the new gear within the time limit
+    /// (or the shift finger is in no gate).
+    #[error("the sleeve did not synchronize within {time_limit_s} s of pressing the ring")]
+    NotSynchronized {
+        /// The time limit, s.
+        time_limit_s: f64,
+    },
     /// A phase of [`shift_bounds`] failed.
     #[error("{}: {source}", phase.name())]
     Phase {
@@ -286,7 +341,19 @@ pub fn stroke_bound_with_stopped_plant(
     }
     options.validate()?;
     plant.params().check_step(dt_s)?;
+    bang_bang(plant, actuator, target_m, 0.0, dt_s, options)
+}
 
+/// The bang-bang stroke of `actuator` to `target_m` that ends when its speed towards the
+/// target has come down to `terminal_speed_m_s` (0: it stops there), and the plant then.
+fn bang_bang(
+    plant: &Plant,
+    actuator: usize,
+    target_m: f64,
+    terminal_speed_m_s: f64,
+    dt_s: f64,
+    options: &BoundOptions,
+) -> Result<(StrokeBound, Plant), BoundError> {
     let mut start = plant.clone();
     start.set_driver_mode(DriverMode::Fixed(start.state().driver.pedals));
     let start_m = start.state().actuators[actuator].position_m;
@@ -302,6 +369,7 @@ pub fn stroke_bound_with_stopped_plant(
         actuator,
         target_m,
         direction: (target_m - start_m).signum(),
+        terminal_speed_m_s,
         speed_limit_rad_s: options.motor_speed_limit_rad_s.map(|l| l[actuator]),
         supply_v: start.params().supply.voltage_v,
         substeps: substeps(dt_s, start.params().integrator.max_substep_s),
@@ -319,6 +387,8 @@ struct Stroke {
     target_m: f64,
     /// +1 towards larger positions, -1 towards smaller.
     direction: f64,
+    /// The stroke ends when the speed towards the target is down to this, m/s (0: stopped).
+    terminal_speed_m_s: f64,
     /// The primary motor's speed limit, rad/s (`None`: voltage only).
     speed_limit_rad_s: Option<f64>,
     supply_v: f64,
@@ -492,10 +562,12 @@ impl Stroke {
         Ok(stop)
     }
 
-    /// `-V_max` from `plant` (the stroke at its switch time) until the actuator stops.
+    /// `-V_max` from `plant` (the stroke at its switch time) until the actuator stops (its
+    /// speed towards the target is down to the terminal speed).
     fn brake(&self, mut plant: Plant, switch_s: f64) -> Result<Stop, BoundError> {
         let brake_v = -self.direction * self.supply_v;
-        if self.speed_towards_m_s(&plant) <= 0.0 {
+        let terminal = self.terminal_speed_m_s;
+        if self.speed_towards_m_s(&plant) <= terminal {
             // Already at rest (held by friction or by the blocker ring): it stops here.
             return Ok(Stop {
                 switch_s,
@@ -519,7 +591,7 @@ impl Stroke {
             // the same inputs.
             let inputs = self.inputs(&plant, brake_v);
             plant.step(&inputs, self.dt_s);
-            if self.speed_towards_m_s(&plant) > 0.0 {
+            if self.speed_towards_m_s(&plant) > terminal {
                 peak = peak.max(self.motor_speed_rad_s(&plant));
                 continue;
             }
@@ -533,13 +605,13 @@ impl Stroke {
                 fine.step(&inputs, h);
                 peak = peak.max(self.motor_speed_rad_s(&fine));
                 let v_after = self.speed_towards_m_s(&fine);
-                if v_after <= 0.0 {
+                if v_after <= terminal {
                     // Deceleration taken as constant inside the sub-step.
-                    let tau = h * v_before / (v_before - v_after);
+                    let tau = h * (v_before - terminal) / (v_before - v_after);
                     return Ok(Stop {
                         switch_s,
                         time_s: t_before + tau,
-                        position_m: x_before + self.direction * 0.5 * v_before * tau,
+                        position_m: x_before + self.direction * 0.5 * (v_before + terminal) * tau,
                         plant: fine,
                         peak_motor_speed_rad_s: peak,
                     });
@@ -718,6 +790,25 @@ pub struct PhaseBound {
     pub start_state: PlantState,
     /// The plant when the actuator stopped.
     pub end_state: PlantState,
+    /// `shift_in` under [`BoundOptions::synchronizer_limit`]: its four parts.
+    pub synchronization: Option<SynchronizationBound>,
+}
+
+/// The parts of a `shift_in` bound under a [`SynchronizerLimit`], in order.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SynchronizationBound {
+    /// Bang-bang to ring contact, arriving at the contact speed, s.
+    pub approach_s: f64,
+    /// The sleeve's speed then, m/s.
+    pub contact_speed_m_s: f64,
+    /// Bang-bang on to the pressing point (ring contact + force / linkage stiffness), s.
+    pub press_s: f64,
+    /// Holding the pressing force until the ring has synchronized, s.
+    pub hold_s: f64,
+    /// Bang-bang from there to the gear, s.
+    pub engage_s: f64,
+    /// Largest axial force on the cone while pressing and holding, N.
+    pub peak_axial_force_n: f64,
 }
 
 /// The bounds of the five phases of one shift.
@@ -768,6 +859,7 @@ pub fn shift_bounds(
     dt_s: f64,
     options: &BoundOptions,
 ) -> Result<ShiftBounds, BoundError> {
+    options.validate()?;
     let to = match to_gear {
         0 => None,
         gear => Some(
@@ -824,13 +916,25 @@ fn phase_bound(
 ) -> Result<PhaseBound, BoundError> {
     let actuator = phase.actuator();
     let start_state = *plant.state();
-    let (bound, stopped) =
-        stroke_bound_with_stopped_plant(plant, actuator, target_m, dt_s, options).map_err(|e| {
-            BoundError::Phase {
-                phase,
-                source: Box::new(e),
-            }
-        })?;
+    let in_phase = |e: BoundError| BoundError::Phase {
+        phase,
+        source: Box::new(e),
+    };
+    let ring_contact_m = plant.params().synchronizer.ring_contact_m;
+    let (bound, stopped, synchronization) = match options.synchronizer_limit {
+        Some(limit) if phase == StrokePhase::ShiftIn && target_m.abs() > ring_contact_m => {
+            let (bound, stopped, parts) =
+                synchronizer_limited_shift_in(plant, target_m, &limit, dt_s, options)
+                    .map_err(in_phase)?;
+            (bound, stopped, Some(parts))
+        }
+        _ => {
+            let (bound, stopped) =
+                stroke_bound_with_stopped_plant(plant, actuator, target_m, dt_s, options)
+                    .map_err(in_phase)?;
+            (bound, stopped, None)
+        }
+    };
     *plant = stopped;
     let end_state = *plant.state();
     hand_over(plant, actuator);
@@ -842,7 +946,101 @@ fn phase_bound(
         bound,
         start_state,
         end_state,
+        synchronization,
     })
+}
+
+/// `shift_in` under a synchronizer limit (module docs, "Synchronizer limits"): to ring
+/// contact at the contact speed, on to the pressing point, hold until synchronized, then
+/// to the gear; each move a bang-bang of [`bang_bang`].
+fn synchronizer_limited_shift_in(
+    plant: &Plant,
+    target_m: f64,
+    limit: &SynchronizerLimit,
+    dt_s: f64,
+    options: &BoundOptions,
+) -> Result<(StrokeBound, Plant, SynchronizationBound), BoundError> {
+    options.validate()?;
+    plant.params().check_step(dt_s)?;
+    let side = target_m.signum();
+    let y = &plant.params().synchronizer;
+    let contact_m = side * y.ring_contact_m;
+    let pressing_m = side * (y.ring_contact_m + limit.axial_force_n / y.linkage_stiffness_n_per_m);
+    let short_of = |p: &Plant, m: f64| {
+        side * (m - p.state().actuators[SHIFT].position_m) > options.position_tolerance_m
+    };
+    let mut parts = SynchronizationBound::default();
+    let mut peak_motor = 0.0_f64;
+
+    // 1. To ring contact, braked down to the contact speed there.
+    let mut at = plant.clone();
+    if short_of(&at, contact_m) {
+        let (b, p) = bang_bang(
+            &at,
+            SHIFT,
+            contact_m,
+            limit.contact_speed_m_s,
+            dt_s,
+            options,
+        )?;
+        parts.approach_s = b.time_s;
+        peak_motor = peak_motor.max(b.peak_motor_speed_rad_s);
+        at = p;
+    }
+    parts.contact_speed_m_s = active_sleeve(&at).map_or(0.0, |s| side * s.speed_m_s);
+
+    // 2. On to the pressing point: the linkage then presses with the force limit.
+    if short_of(&at, pressing_m) {
+        let (b, p) = bang_bang(&at, SHIFT, pressing_m, 0.0, dt_s, options)?;
+        parts.press_s = b.time_s;
+        peak_motor = peak_motor.max(b.peak_motor_speed_rad_s);
+        at = p;
+        hand_over(&mut at, SHIFT);
+    }
+    let mut peak_force = active_sleeve(&at).map_or(0.0, |s| s.axial_force_n.abs());
+
+    // 3. Hold there until the ring has synchronized (sub-step by sub-step).
+    let h = dt_s / f64::from(substeps(dt_s, at.params().integrator.max_substep_s));
+    while !active_sleeve(&at).is_some_and(|s| s.synchronized) {
+        if parts.hold_s > options.time_limit_s {
+            return Err(BoundError::NotSynchronized {
+                time_limit_s: options.time_limit_s,
+            });
+        }
+        let supply = at.params().supply.voltage_v;
+        let inputs = PlantInputs {
+            voltage_v: std::array::from_fn(|a| at.holding_voltage_v(a).clamp(-supply, supply)),
+            torque_cut: true,
+            engine_speed_request_rad_s: None,
+        };
+        at.step(&inputs, h);
+        parts.hold_s += h;
+        peak_force = peak_force.max(active_sleeve(&at).map_or(0.0, |s| s.axial_force_n.abs()));
+    }
+    parts.peak_axial_force_n = peak_force;
+
+    // 4. To the gear.
+    let (engage, stopped) = bang_bang(&at, SHIFT, target_m, 0.0, dt_s, options)?;
+    parts.engage_s = engage.time_s;
+    let before_s = parts.approach_s + parts.press_s + parts.hold_s;
+    let bound = StrokeBound {
+        time_s: before_s + engage.time_s,
+        switch_s: before_s + engage.switch_s,
+        full_voltage_reach_s: before_s + engage.full_voltage_reach_s,
+        final_position_m: engage.final_position_m,
+        final_error_m: engage.final_error_m,
+        peak_motor_speed_rad_s: peak_motor.max(engage.peak_motor_speed_rad_s),
+    };
+    Ok((bound, stopped, parts))
+}
+
+/// The sleeve of the gate the shift finger is in (or latched into).
+fn active_sleeve(plant: &Plant) -> Option<SleeveState> {
+    let s = plant.state();
+    s.selector
+        .latched_gate
+        .or(s.selector.finger_gate)
+        .and_then(|g| s.sleeves.get(g).copied())
 }
 
 /// Hands the actuator that just stopped over to holding: its motor current becomes the

@@ -7,7 +7,7 @@ use ipc_types::{ACTUATORS, CLUTCH, SELECT, SHIFT};
 use plant_rt::{
     BoundError, BoundOptions, ClutchMode, DriverMode, GearPosition, InitialCondition, Plant,
     PlantInputs, PlantParams, PlantState, ShiftBounds, ShiftPositions, SpeedTrace, StrokePhase,
-    shift_bounds, stroke_bound,
+    SynchronizerLimit, shift_bounds, stroke_bound,
 };
 
 /// The HIL tick, s.
@@ -809,4 +809,112 @@ fn a_speed_limit_holds_the_motor_at_it_and_costs_what_cruising_at_it_costs() {
         }
         other => panic!("expected InvalidOptions, got {other:?}"),
     }
+}
+
+// ---------------------------------------------------------------------------------------
+// Synchronizer limits: the shift_in bound a TCU's contact speed and pressing force allow.
+
+fn limited_bounds(
+    params: &PlantParams,
+    limit: SynchronizerLimit,
+) -> Result<ShiftBounds, BoundError> {
+    shift_bounds(
+        params,
+        1,
+        2,
+        5.0,
+        &positions(),
+        DT,
+        &BoundOptions {
+            synchronizer_limit: Some(limit),
+            ..BoundOptions::default()
+        },
+    )
+}
+
+#[test]
+fn synchronizer_limits_meet_the_ring_slowly_press_with_the_force_and_follow_the_cone_law() {
+    let params = params();
+    let free = bounds(&params, 1, 2, 5.0);
+    let (slip, inertia) = slip_and_inertia(&params, &free);
+    let y = &params.synchronizer;
+    let torque_per_n = y.cone_friction * y.cone_radius_m / y.cone_angle_deg.to_radians().sin();
+    let mut previous_hold = f64::INFINITY;
+    for force in [600.0, 1200.0, 1500.0] {
+        let limit = SynchronizerLimit {
+            contact_speed_m_s: 0.04,
+            axial_force_n: force,
+        };
+        let b = limited_bounds(&params, limit).expect("bounds under the limits");
+        let shift_in = b.phase(StrokePhase::ShiftIn);
+        let parts = shift_in.synchronization.expect("the four parts");
+        let law_s = inertia * slip.abs() / (torque_per_n * force);
+        eprintln!(
+            "F = {force} N: approach {:.2} ms at {:.1} mm/s, press {:.2} ms, hold {:.2} ms (cone law at F {:.2} ms), engage {:.2} ms, peak {:.0} N; shift_in {:.2} ms vs {:.2} ms at full voltage",
+            parts.approach_s * 1e3,
+            parts.contact_speed_m_s * 1e3,
+            parts.press_s * 1e3,
+            parts.hold_s * 1e3,
+            law_s * 1e3,
+            parts.engage_s * 1e3,
+            parts.peak_axial_force_n,
+            shift_in.bound.time_s * 1e3,
+            free.phase(StrokePhase::ShiftIn).bound.time_s * 1e3,
+        );
+        // The phases before shift_in are untouched.
+        for phase in [
+            StrokePhase::ClutchDisengage,
+            StrokePhase::ShiftOut,
+            StrokePhase::Select,
+        ] {
+            assert_eq!(b.phase(phase).bound, free.phase(phase).bound, "{phase:?}");
+            assert!(b.phase(phase).synchronization.is_none());
+        }
+        // The ring is met at the contact speed, not faster (a little slower: the stroke's
+        // plant is the one at the end of the 0.1 ms sub-step in which it got there, braking
+        // at ~20 mm/s per ms).
+        assert!(
+            (0.035..=0.04).contains(&parts.contact_speed_m_s),
+            "contact at {} m/s",
+            parts.contact_speed_m_s
+        );
+        // It presses with the force limit (the stopped finger winds the linkage up to it)
+        // and never beyond it.
+        assert!(
+            parts.peak_axial_force_n <= 1.02 * force && parts.peak_axial_force_n >= 0.97 * force,
+            "peak {} N for {force} N",
+            parts.peak_axial_force_n
+        );
+        // The cone works at the force limit while held: the hold is the cone law's time at
+        // that force, less what the cone already did while the force built up (the press).
+        assert!(
+            parts.hold_s <= 1.03 * law_s && parts.hold_s + parts.press_s >= 0.97 * law_s,
+            "hold {} s, press {} s, cone law {} s",
+            parts.hold_s,
+            parts.press_s,
+            law_s
+        );
+        assert!(
+            parts.hold_s < previous_hold,
+            "a higher force synchronizes sooner"
+        );
+        previous_hold = parts.hold_s;
+        // The parts add up, the stroke ends in the gear, and the limits cost time.
+        let sum = parts.approach_s + parts.press_s + parts.hold_s + parts.engage_s;
+        assert!((shift_in.bound.time_s - sum).abs() < 1e-12);
+        assert!(shift_in.bound.final_error_m.abs() <= 1e-5);
+        assert!(shift_in.bound.time_s > free.phase(StrokePhase::ShiftIn).bound.time_s);
+    }
+
+    let bad = SynchronizerLimit {
+        contact_speed_m_s: -0.04,
+        axial_force_n: 1200.0,
+    };
+    assert!(matches!(
+        limited_bounds(&params, bad),
+        Err(BoundError::InvalidOptions {
+            field: "synchronizer_limit.contact_speed_m_s",
+            ..
+        })
+    ));
 }

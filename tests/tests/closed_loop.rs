@@ -242,7 +242,38 @@ fn shift_1_2_with_mpc_completes_every_phase_sooner_than_pid() {
         assert!(limited >= phase.bound_s, "{phase:?}");
         let ratio = phase.speed_limited_ratio.expect("MPC time");
         assert!(ratio > 0.97, "{phase:?}");
+        // The TCU's limits (ring contact speed and pressing force, the engage dwell) only
+        // add to it, and the MPC, which keeps them, does not beat that bound either.
+        let tcu = phase.tcu_limited_bound_s.expect("TCU-limited bound");
+        assert!(tcu >= limited - 1e-12, "{phase:?}");
+        assert!(
+            phase.tcu_limited_ratio.expect("MPC time") > 0.97,
+            "{phase:?}"
+        );
     }
+    let shift_in = bounds.phases.iter().find(|p| p.name == "shift_in");
+    assert!(
+        shift_in.is_some_and(|p| p.tcu_limited_bound_s > p.speed_limited_bound_s),
+        "the synchronizer limits cost time in shift_in"
+    );
+    // The MPC kept the contact-speed limit the TCU-limited bound assumes (5 % for where the
+    // contact falls between two plant ticks).
+    let quality = mpc
+        .shift_quality
+        .as_ref()
+        .and_then(|q| q.shifts.first())
+        .expect("the MPC shift's quality record");
+    let limit = CtrlConfig::default_embedded()
+        .expect("ctrl config")
+        .sequencer
+        .approach
+        .speed_m_per_s;
+    assert!(
+        quality.ring_contact_speed_m_s > 0.5 * limit
+            && quality.ring_contact_speed_m_s <= 1.05 * limit,
+        "ring contact at {} m/s, limit {limit}",
+        quality.ring_contact_speed_m_s
+    );
     let sum: f64 = bounds
         .phases
         .iter()

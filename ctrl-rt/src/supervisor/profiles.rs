@@ -7,9 +7,12 @@ use crate::config::{ApproachConfig, EngageConfig};
 /// ShiftIn: reference of the shift actuator along its travel (unsigned, towards the gear).
 ///
 /// The reference starts `start_before_ring_m` short of ring contact (the actuator gets
-/// there at full speed), then ramps at `speed_m_per_s` once the actuator has caught up,
-/// and stops at the travel where the linkage presses the ring with `sync_force_n` while
-/// the gear still slips. Once the new gear is synchronized it goes to the gear position.
+/// there at full speed), then ramps at `speed_m_per_s` once the actuator has caught up
+/// (a speed profile: the sleeve meets the ring at that speed), from the moment the
+/// actuator is at the ring at `press_rate_n_per_s / linkage_stiffness_n_per_m` (a force
+/// profile: the linkage force rises at the pressing rate), and stops at the travel where
+/// the linkage presses the ring with `sync_force_n` while the gear still slips. Once the
+/// new gear is synchronized it goes to the gear position.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ApproachProfile {
     config: ApproachConfig,
@@ -55,7 +58,15 @@ impl ApproachProfile {
         // Ramp only once the actuator has reached the start point (within 0.2 mm): the
         // approach speed is then the ramp's.
         if measured_travel_m >= start - 2e-4 && dt_s.is_finite() && dt_s > 0.0 {
-            self.travel_m = (self.travel_m + c.speed_m_per_s * dt_s).min(pressing);
+            // Until the actuator is at the ring a speed profile (the sleeve meets the ring
+            // slowly: the reference does not run ahead faster while the actuator lags it);
+            // from there a force profile (the linkage force rises at the pressing rate).
+            let speed = if measured_travel_m < c.ring_contact_m {
+                c.speed_m_per_s
+            } else {
+                c.press_rate_n_per_s / c.linkage_stiffness_n_per_m
+            };
+            self.travel_m = (self.travel_m + speed * dt_s).min(pressing);
         }
         self.travel_m.min(gear_travel_m)
     }
@@ -194,10 +205,30 @@ mod tests {
         let start = c.ring_contact_m - c.start_before_ring_m;
         // The actuator has not caught up: the reference waits at the start point.
         assert_eq!(profile.step(0.0, 50.0, 1e-3, 0.0098), start);
-        // Caught up: 30 mm/s ramp.
+        // Caught up: the contact-speed ramp.
         let r = profile.step(start, 50.0, 1e-3, 0.0098);
         assert!((r - (start + c.speed_m_per_s * 1e-3)).abs() < 1e-12);
+        // An actuator lagging short of the ring keeps the reference at the contact speed,
+        // even once the reference itself is past the ring.
         let pressing = c.ring_contact_m + c.sync_force_n / c.linkage_stiffness_n_per_m;
+        let mut lagging = ApproachProfile::new(&c);
+        let mut r_lag = lagging.step(start, 50.0, 1e-3, 0.0098);
+        for _ in 0..1000 {
+            let next = lagging.step(start, 50.0, 1e-3, 0.0098);
+            if next >= c.ring_contact_m + 1e-4 && next < pressing {
+                assert!(
+                    (next - r_lag - c.speed_m_per_s * 1e-3).abs() < 1e-12,
+                    "{next} after {r_lag}"
+                );
+            }
+            r_lag = next;
+        }
+        // At the ring: the force ramp.
+        let mut at_ring = ApproachProfile::new(&c);
+        let r0 = at_ring.step(c.ring_contact_m, 50.0, 1e-3, 0.0098);
+        let r1 = at_ring.step(c.ring_contact_m, 50.0, 1e-3, 0.0098);
+        let press_speed = c.press_rate_n_per_s / c.linkage_stiffness_n_per_m;
+        assert!((r1 - r0 - press_speed * 1e-3).abs() < 1e-12, "{r0} {r1}");
         let mut r = r;
         for _ in 0..1000 {
             r = profile.step(r, 50.0, 1e-3, 0.0098);

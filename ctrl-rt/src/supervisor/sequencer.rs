@@ -44,7 +44,7 @@ pub struct SequencerOutput {
     /// new gear while shifting in, else 0), for [`crate::ControlInput::target_gear`].
     pub synchronizer_gear: i32,
     /// Clutch input speed the powertrain is asked to hold, rad/s (0 = no request): the
-    /// new gear's input speed `ratio * w_os` while the clutch is open.
+    /// new gear's input speed `ratio * w_os` from ShiftOut until the clutch has locked.
     pub engine_speed_request_rad_s: f64,
 }
 
@@ -78,8 +78,8 @@ struct ActiveShift {
 /// gears share a gate).
 ///
 /// Inside ShiftIn the shift reference follows the approach profile ([`ApproachProfile`]);
-/// while the clutch is open the sequencer asks for the new gear's input speed
-/// ([`SequencerOutput::engine_speed_request_rad_s`]).
+/// from ShiftOut until the clutch has locked the sequencer asks for the new gear's input
+/// speed ([`SequencerOutput::engine_speed_request_rad_s`]).
 ///
 /// On a timeout (or non-finite sensor values) the shift is aborted and recorded, and the
 /// sequencer holds the **safe state** until [`Sequencer::clear_abort`]: clutch reference
@@ -520,20 +520,28 @@ impl Sequencer {
         }
     }
 
-    /// The new gear's input speed while the clutch is open (ShiftOut, Select, ShiftIn, and
-    /// ClutchEngage until the clutch reaches its kiss point), rad/s; 0 otherwise.
+    /// The new gear's input speed from ShiftOut until the clutch has locked (the end of
+    /// ClutchEngage), rad/s; 0 otherwise.
+    ///
+    /// Through the slip phase too: the engine's speed loop then follows the driveline's
+    /// acceleration with its own torque, so the clutch locks without having to pick up the
+    /// engine side's inertia torque `J_e dw/dt` (on a coasting 2->1 that step is ~0.2 m/s^2
+    /// at the wheels, 11-12 m/s^3 over a 20 ms slip). The slip controller and the speed
+    /// loop both drive the slip to zero.
     fn speed_request(&self, sensors: &Sensors) -> f64 {
         let Some(a) = self.active.as_ref() else {
             return 0.0;
         };
-        let open = match self.phase {
-            ShiftPhase::ShiftOut | ShiftPhase::Select | ShiftPhase::ShiftIn => true,
-            ShiftPhase::ClutchEngage => !a.engage.at_kiss_point(),
-            _ => false,
-        };
+        let matching_phase = matches!(
+            self.phase,
+            ShiftPhase::ShiftOut
+                | ShiftPhase::Select
+                | ShiftPhase::ShiftIn
+                | ShiftPhase::ClutchEngage
+        );
         let target = a.to.ratio * sensors.output_shaft_speed_rad_s;
         // Below 1 rad/s (standstill) there is nothing to match.
-        if self.engine_speed_matching && open && target.is_finite() && target >= 1.0 {
+        if self.engine_speed_matching && matching_phase && target.is_finite() && target >= 1.0 {
             target
         } else {
             0.0
