@@ -68,7 +68,7 @@ pub struct SynchronizerLimitReport {
     pub hold_s: f64,
     /// `shift_in`: bang-bang from there to the gear, s.
     pub engage_s: f64,
-    /// Largest axial force while pressing and holding, N.
+    /// Largest axial force at the end of the press and while held, N.
     pub peak_axial_force_n: f64,
 }
 

@@ -1071,8 +1071,11 @@ fn markdown(
     md.push_str(
         "\nThe bound is the voltage-limited bang-bang stroke of the phase's actuator on the same \
          plant (`plant_rt::time_optimal`); the bound at the MPC's speed limit holds the motor \
-         at the `mpc.toml` limit once it reaches it (bang, hold, bang); clutch_engage's bound \
-         is the stroke to the kiss point only.\n",
+         at the `mpc.toml` limit once it reaches it (bang, hold, bang); the TCU-limited bound \
+         also keeps the TCU's limits: shift_in meets the blocker ring at no more than the \
+         approach speed and presses it with no more than the synchronizing force, and \
+         clutch_engage adds the sequencer's shortest slip time and lock confirmation; \
+         clutch_engage's other bounds are the stroke to the kiss point only.\n",
     );
     md.push_str("\n## Rate, horizon, quality and deadlines (Table 4 analogue)\n\n");
     md.push_str(&table4_markdown(&report.table4));

@@ -807,7 +807,9 @@ pub struct SynchronizationBound {
     pub hold_s: f64,
     /// Bang-bang from there to the gear, s.
     pub engage_s: f64,
-    /// Largest axial force on the cone while pressing and holding, N.
+    /// Largest axial force on the cone when the press has stopped at the pressing point
+    /// and while it is held there, N (the press stops at its farthest travel, so its own
+    /// largest spring force is the one at its end).
     pub peak_axial_force_n: f64,
 }
 
