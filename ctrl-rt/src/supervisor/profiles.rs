@@ -115,11 +115,6 @@ impl EngageSlipControl {
         }
     }
 
-    /// Whether the clutch has reached the kiss point (slip control running).
-    pub fn at_kiss_point(&self) -> bool {
-        self.slip_start.is_some()
-    }
-
     /// Whether the clutch has been locked long enough to end the phase.
     pub fn locked(&self) -> bool {
         self.slip_start.is_some_and(|s| {
