@@ -20,12 +20,14 @@
 //!
 //! The model by part: [`params`] (loaded and range-checked; [`stability`] checks a tick
 //! against them), [`motor`], [`driveline`] (torque source, driver, road load) and
-//! [`synchronizer`], the plant's [`state`], and [`sensors`] for what the TCU measures;
+//! [`synchronizer`], [`drag`] (the gearbox oil's drag on the input shaft), the plant's
+//! [`state`], and [`sensors`] for what the TCU measures;
 //! [`plant`] steps them together ([`tick`] says how a tick is split).
 
 // It logs the runtime's trajectory row, so it comes with the `node` feature.
 #[cfg(feature = "node")]
 pub mod closed_loop;
+pub mod drag;
 pub mod driveline;
 pub mod error;
 mod friction;

@@ -43,6 +43,8 @@ pub struct PlantParams {
     pub synchronizer: SynchronizerParams,
     /// Shaft inertias, drag, torsional compliance.
     pub shafts: ShaftParams,
+    /// Drag of the gearbox oil on the input shaft, by oil temperature.
+    pub drag: DragParams,
     /// Longitudinal vehicle.
     pub vehicle: VehicleParams,
     /// P2 hybrid torque source (engine + e-motor on the clutch input side).
@@ -243,22 +245,29 @@ pub struct GearParams {
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SynchronizerParams {
-    /// Cone half angle, deg.
+    /// Cone half angle `alpha`, deg. The ring releases from its cone only while
+    /// `tan(alpha) > mu_c` (otherwise the cone self-locks); validation asks for a margin,
+    /// [`SELF_LOCKING_MARGIN`].
     pub cone_angle_deg: f64,
-    /// Cone friction coefficient.
+    /// Cone friction coefficient `mu_c`.
     pub cone_friction: f64,
     /// Mean cone radius, m.
     pub cone_radius_m: f64,
+    /// Number of friction cones per synchronizer (1 single, 2 double, 3 triple cone): the
+    /// cone torque per N of axial force is `n mu_c R_c / sin(alpha)`.
+    pub cone_count: u32,
     /// Detent spring rate (acts on the shift finger around neutral), N/m.
     pub detent_stiffness_n_per_m: f64,
     /// Detent width: triangular detent profile over `|x| < width`, peak at `width/2`, m.
     pub detent_width_m: f64,
     /// Sleeve travel at ring contact (sleeve-to-ring gap), m.
     pub ring_contact_m: f64,
-    /// Sleeve travel at which the sleeve teeth meet the gear's dog teeth (sleeve-to-gear
-    /// gap), m. From here on torque can pass.
+    /// Sleeve travel at which the tips of the sleeve teeth meet the tips of the gear's dog
+    /// teeth (sleeve-to-gear gap), m. From here the chamfers ([`Self::dog_teeth`]) guide
+    /// the sleeve into a tooth gap or turn it back.
     pub dog_contact_m: f64,
-    /// Sleeve travel from which the gear counts as fully engaged, m.
+    /// Sleeve travel from which the gear counts as fully engaged, m (beyond the dog
+    /// chamfers: [`Self::dog_chamfer_depth_m`] past `dog_contact_m`).
     pub engaged_m: f64,
     /// Nominal engaged position (where the shift actuator rests in gear), m.
     pub gear_position_m: f64,
@@ -267,30 +276,65 @@ pub struct SynchronizerParams {
     /// Slip below which the ring counts as synchronized and lets the sleeve index, rad/s
     /// (output-shaft side).
     pub sync_speed_tolerance_rad_s: f64,
-    /// Slip above which the dog teeth clash (block) at `dog_contact_m`, rad/s.
-    pub clash_speed_rad_s: f64,
     /// Axial force needed to index the ring and pass it (also the residual cone load
     /// during indexing), N.
     pub index_force_n: f64,
-    /// Blocker-ring chamfer angle `beta` between a chamfer face and the shaft axis, deg.
-    /// The chamfers turn the axial force `F` into the index torque
-    /// `T_i = F r_b (1 - mu_b tan beta) / (mu_b + tan beta)`; the ring blocks while the cone
-    /// torque exceeds it.
+    /// Roof (chamfer) angle `beta` of the sleeve teeth, between a chamfer face and the shaft
+    /// axis, deg; the blocker ring's and the gear's dog teeth carry the same roof. On the
+    /// ring's chamfers the axial force `F` gives the index torque
+    /// `T_i = F r (1 - mu_b tan beta) / (mu_b + tan beta)`; the ring blocks while the cone
+    /// torque exceeds it. On the dog chamfers it turns the gear towards a tooth gap.
     pub chamfer_angle_deg: f64,
-    /// Friction coefficient `mu_b` on the chamfer faces.
+    /// Friction coefficient `mu_b` on the blocker ring's chamfer faces.
     pub chamfer_friction: f64,
-    /// Pitch radius `r_b` of the blocker-ring chamfers, m.
-    pub chamfer_radius_m: f64,
     /// Shift linkage (fork, rail, finger) stiffness between the shift actuator and the
     /// sleeve, N/m. The sleeve is light (tens of grams) and taken as massless: it follows
-    /// the linkage force, stopped by the blocker ring, the dog teeth and its end stop.
+    /// the linkage force, stopped by the blocker ring, the dog chamfers and its end stop.
     pub linkage_stiffness_n_per_m: f64,
     /// Shift linkage damping (structural), N s/m.
     pub linkage_damping_n_s_per_m: f64,
-    /// Friction coefficient on loaded dog-tooth flanks (resists shifting out under torque).
+    /// Friction coefficient on dog-tooth faces: loaded flanks (resists shifting out under
+    /// torque) and the dog chamfers.
     pub dog_friction: f64,
-    /// Pitch radius of the dog teeth, m.
+    /// Pitch radius of the sleeve's teeth, m: where they meet the ring's chamfers and the
+    /// gear's dog teeth.
     pub dog_radius_m: f64,
+    /// Number of dog teeth on the sleeve and on each gear's clutch body.
+    pub dog_teeth: u32,
+    /// Circumferential backlash between a sleeve tooth and the gear's tooth gap at the
+    /// pitch radius, m: the sleeve enters without touching a chamfer within it.
+    pub dog_backlash_m: f64,
+    /// Back taper (undercut) `gamma` of the loaded dog flanks, deg: the torque they carry
+    /// pulls the sleeve into engagement, so shifting out takes
+    /// `T / r (tan gamma + mu) / (1 - mu tan gamma)` (against jumping out of gear).
+    pub dog_back_taper_deg: f64,
+}
+
+/// A cone releases only while `tan(alpha) > mu_c`; validation asks for
+/// `tan(alpha) >= SELF_LOCKING_MARGIN mu_c`, so that a cone whose friction rises by a tenth
+/// (static above kinetic friction, the scatter of oiled brass and molybdenum coatings over
+/// temperature and wear) still releases.
+pub const SELF_LOCKING_MARGIN: f64 = 1.1;
+
+impl SynchronizerParams {
+    /// Cone torque per N of axial force while the cone slips,
+    /// `n mu_c R_c / sin(alpha)`, m.
+    pub fn cone_torque_per_n_m(&self) -> f64 {
+        f64::from(self.cone_count) * self.cone_friction * self.cone_radius_m
+            / self.cone_angle_deg.to_radians().sin()
+    }
+
+    /// Tooth pitch of the dog teeth at the pitch radius, `2 pi r / z`, m.
+    pub fn dog_pitch_m(&self) -> f64 {
+        std::f64::consts::TAU * self.dog_radius_m / f64::from(self.dog_teeth.max(1))
+    }
+
+    /// Axial depth of the dog chamfers, m: from tip contact at `dog_contact_m` until the
+    /// flanks overlap, the sleeve slides `(pitch - backlash) / 2` around the pitch circle
+    /// against the gear's roofs, `1 / tan(beta)` of that along the axis.
+    pub fn dog_chamfer_depth_m(&self) -> f64 {
+        0.5 * (self.dog_pitch_m() - self.dog_backlash_m) / self.chamfer_angle_deg.to_radians().tan()
+    }
 }
 
 /// Shafts (paper eq. 4).
@@ -305,13 +349,41 @@ pub struct ShaftParams {
     pub output_shaft_inertia_kg_m2: f64,
     /// `B_i`: viscous drag on the engine side, N m s/rad.
     pub engine_side_damping_n_m_s_per_rad: f64,
-    /// `B_is`: gearbox churning on the input shaft, N m s/rad.
-    pub input_shaft_damping_n_m_s_per_rad: f64,
     /// Torsional stiffness between engaged gear and output shaft (lumped driveline,
     /// referred to the gearbox output), N m/rad.
     pub torsion_stiffness_n_m_per_rad: f64,
     /// Torsional damping of the same spring, N m s/rad.
     pub torsion_damping_n_m_s_per_rad: f64,
+}
+
+/// Drag of the gearbox oil on the input shaft (clutch disc, countershaft and the gear
+/// wheels it turns), by oil temperature: bearing drag (Palmgren's `(nu n)^(2/3)`) plus
+/// churning (Changenet and Velex's `nu^0.21` at low Reynolds numbers), with the oil's
+/// kinematic viscosity `nu(T)` by the Walther equation (ASTM D341) through its 40 and
+/// 100 degC values, and one speed exponent for both. See [`crate::drag`].
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DragParams {
+    /// Oil temperature, degC.
+    pub oil_temperature_c: f64,
+    /// Kinematic viscosity of the oil at 40 degC, mm^2/s (cSt).
+    pub oil_viscosity_40c_mm2_s: f64,
+    /// Kinematic viscosity of the oil at 100 degC, mm^2/s (< the 40 degC value).
+    pub oil_viscosity_100c_mm2_s: f64,
+    /// Oil temperature at which the reference drag torques hold, degC.
+    pub reference_temperature_c: f64,
+    /// Input-shaft speed at which the reference drag torques hold, rad/s.
+    pub reference_speed_rad_s: f64,
+    /// Bearing drag at the reference temperature and speed, N m.
+    pub bearing_drag_n_m: f64,
+    /// Churning (and the other oil-shear) drag at the reference temperature and speed, N m.
+    pub churning_drag_n_m: f64,
+    /// Exponent of the viscosity ratio in the bearing drag.
+    pub bearing_viscosity_exponent: f64,
+    /// Exponent of the viscosity ratio in the churning drag.
+    pub churning_viscosity_exponent: f64,
+    /// Exponent of the speed ratio in both, in (0, 1]: `T ~ |w|^n`.
+    pub speed_exponent: f64,
 }
 
 /// Longitudinal vehicle with road load `F = a + b v + c v^2`.
@@ -460,9 +532,15 @@ pub mod range {
     pub const GEAR_RATIO: (f64, f64) = (0.1, 20.0);
     /// Final drive ratio, 0.5 to 20.
     pub const FINAL_DRIVE_RATIO: (f64, f64) = (0.5, 20.0);
-    /// Synchronizer cone half angle, deg: 1 to 40 (real cones 6-8; self-locking below
-    /// about atan(mu), which the model does not need to exclude).
+    /// Synchronizer cone half angle, deg: 1 to 40 (real cones 6-8; one that self-locks,
+    /// `tan(alpha) < 1.1 mu`, is refused beside the ranges).
     pub const CONE_ANGLE_DEG: (f64, f64) = (1.0, 40.0);
+    /// Back taper of the dog flanks, deg: 0 (straight flanks) to 10.
+    pub const BACK_TAPER_DEG: (f64, f64) = (0.0, 10.0);
+    /// Friction cones per synchronizer: single, double or triple cone.
+    pub const CONE_COUNT: (u32, u32) = (1, 3);
+    /// Dog teeth per clutch body: 4 (a motorcycle's dog ring) to 200.
+    pub const DOG_TEETH: (u32, u32) = (4, 200);
     /// Detent spring rate, N/m: 0 to 1e7.
     pub const DETENT_STIFFNESS_N_PER_M: (f64, f64) = (0.0, 1e7);
     /// Synchronizer slip thresholds, rad/s: 1e-4 to 1000.
@@ -482,6 +560,21 @@ pub mod range {
     pub const TORSION_STIFFNESS_N_M_PER_RAD: (f64, f64) = (1.0, 1e7);
     /// Torsional damping of the same spring, N m s/rad: 0 to 1e4.
     pub const TORSION_DAMPING_N_M_S_PER_RAD: (f64, f64) = (0.0, 1e4);
+    /// Gearbox oil temperature, degC: -40 (the SAE J306 cold limit of a 75W oil) to 150
+    /// (beyond any gearbox's sump).
+    pub const OIL_TEMPERATURE_C: (f64, f64) = (-40.0, 150.0);
+    /// Kinematic viscosity of a gear oil at 40 or 100 degC, mm^2/s: 1 to 1e4 (SAE J306
+    /// grades span about 4-41 mm^2/s at 100 degC, ISO VG 2-1500 at 40 degC).
+    pub const OIL_VISCOSITY_MM2_S: (f64, f64) = (1.0, 1e4);
+    /// Speed of the reference drag, rad/s: 1 to 2000.
+    pub const DRAG_REFERENCE_SPEED_RAD_S: (f64, f64) = (1.0, 2000.0);
+    /// Drag torques at the reference, N m: 0 to 100 (a car gearbox has about 1 warm).
+    pub const DRAG_TORQUE_N_M: (f64, f64) = (0.0, 100.0);
+    /// Viscosity exponents of the drag terms: 0 (no viscosity dependence) to 1 (Couette
+    /// shear).
+    pub const DRAG_VISCOSITY_EXPONENT: (f64, f64) = (0.0, 1.0);
+    /// Speed exponent of the drag: 0.1 to 1 (viscous).
+    pub const DRAG_SPEED_EXPONENT: (f64, f64) = (0.1, 1.0);
     /// Vehicle mass, kg: 50 (a motorcycle) to 1e5 (a loaded truck and trailer).
     pub const VEHICLE_MASS_KG: (f64, f64) = (50.0, 1e5);
     /// Wheel rolling radius, m: 0.1 to 1.5.
@@ -546,6 +639,7 @@ impl Document for PlantParams {
         self.synchronizer
             .validate_travel("synchronizer", &self.select, &self.mechanism.shift)?;
         self.shafts.validate("shafts")?;
+        self.drag.validate("drag")?;
         self.vehicle.validate("vehicle")?;
         self.powertrain.validate("powertrain")?;
         self.driver.validate("driver")?;
@@ -834,8 +928,9 @@ impl GearParams {
 
 impl SynchronizerParams {
     /// Checks the table `table` (`synchronizer`): the ranges of the cone, detent, slip
-    /// thresholds, blocker ring, linkage and dog teeth, and the clash speed above the
-    /// synchronized one. The positions along the travel: [`Self::validate_travel`].
+    /// threshold, blocker ring, linkage and dog teeth; a cone that does not self-lock
+    /// ([`Self::validate_cone_release`]); a tooth gap wider than the backlash. The positions
+    /// along the travel: [`Self::validate_travel`].
     fn validate(&self, table: &str) -> Result<(), ConfigError> {
         in_ranges(
             table,
@@ -845,15 +940,14 @@ impl SynchronizerParams {
                 cone_radius_m => RADIUS_M,
                 detent_stiffness_n_per_m => DETENT_STIFFNESS_N_PER_M,
                 sync_speed_tolerance_rad_s => SLIP_RAD_S,
-                clash_speed_rad_s => SLIP_RAD_S,
             ),
         )?;
-        if self.clash_speed_rad_s < self.sync_speed_tolerance_rad_s {
-            return Err(ConfigError::invalid(
-                format!("{table}.clash_speed_rad_s"),
-                "must be >= sync_speed_tolerance_rad_s",
-            ));
-        }
+        whole_in_range(
+            &format!("{table}.cone_count"),
+            self.cone_count,
+            range::CONE_COUNT,
+        )?;
+        self.validate_cone_release(table)?;
         in_ranges(
             table,
             &ranges!(self;
@@ -861,12 +955,48 @@ impl SynchronizerParams {
                 dog_friction => DOG_FRICTION,
                 chamfer_angle_deg => CHAMFER_ANGLE_DEG,
                 chamfer_friction => DOG_FRICTION,
-                chamfer_radius_m => RADIUS_M,
                 linkage_stiffness_n_per_m => LINKAGE_STIFFNESS_N_PER_M,
                 linkage_damping_n_s_per_m => LINKAGE_DAMPING_N_S_PER_M,
                 dog_radius_m => RADIUS_M,
+                dog_backlash_m => TRAVEL_M,
+                dog_back_taper_deg => BACK_TAPER_DEG,
             ),
-        )
+        )?;
+        whole_in_range(
+            &format!("{table}.dog_teeth"),
+            self.dog_teeth,
+            range::DOG_TEETH,
+        )?;
+        if self.dog_backlash_m >= self.dog_pitch_m() {
+            return Err(ConfigError::invalid(
+                format!("{table}.dog_backlash_m"),
+                format!(
+                    "must be < the dog tooth pitch 2 pi {table}.dog_radius_m / {table}.dog_teeth = {} m",
+                    self.dog_pitch_m()
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The cone must release once the axial force is gone: a wedged ring is pushed off by
+    /// `N (sin alpha - mu cos alpha)`, so `tan(alpha) > mu`, here with the margin
+    /// [`SELF_LOCKING_MARGIN`]. The error names the angle and the friction.
+    fn validate_cone_release(&self, table: &str) -> Result<(), ConfigError> {
+        let tan_alpha = self.cone_angle_deg.to_radians().tan();
+        let needed = SELF_LOCKING_MARGIN * self.cone_friction;
+        if tan_alpha < needed {
+            return Err(ConfigError::invalid(
+                format!("{table}.cone_angle_deg"),
+                format!(
+                    "the cone self-locks: tan({} deg) = {tan_alpha:.4} must be >= \
+                     {SELF_LOCKING_MARGIN} x {table}.cone_friction = {needed:.4} (the ring \
+                     would stay wedged on its cone)",
+                    self.cone_angle_deg
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// The positions along the sleeve travel (detent, ring, dogs, engaged, rest, end stop)
@@ -902,6 +1032,20 @@ impl SynchronizerParams {
                 ));
             }
         }
+        let flanks_m = self.dog_contact_m + self.dog_chamfer_depth_m();
+        if flanks_m >= self.engaged_m {
+            return Err(ConfigError::invalid(
+                key("engaged_m"),
+                format!(
+                    "must be > {} + the dog chamfer depth (pitch - backlash) / (2 tan beta) \
+                     = {flanks_m} m (see {}, {}, {})",
+                    key("dog_contact_m"),
+                    key("dog_teeth"),
+                    key("dog_backlash_m"),
+                    key("chamfer_angle_deg")
+                ),
+            ));
+        }
         if select.shift_neutral_window_m > self.detent_width_m {
             return Err(ConfigError::invalid(
                 "select.shift_neutral_window_m",
@@ -930,11 +1074,39 @@ impl ShaftParams {
                 input_shaft_inertia_kg_m2 => SHAFT_INERTIA_KG_M2,
                 output_shaft_inertia_kg_m2 => SHAFT_INERTIA_KG_M2,
                 engine_side_damping_n_m_s_per_rad => SHAFT_DAMPING_N_M_S_PER_RAD,
-                input_shaft_damping_n_m_s_per_rad => SHAFT_DAMPING_N_M_S_PER_RAD,
                 torsion_stiffness_n_m_per_rad => TORSION_STIFFNESS_N_M_PER_RAD,
                 torsion_damping_n_m_s_per_rad => TORSION_DAMPING_N_M_S_PER_RAD,
             ),
         )
+    }
+}
+
+impl DragParams {
+    /// Checks the table `table` (`drag`): ranges, and the oil thinner at 100 than at
+    /// 40 degC (the Walther fit needs it).
+    fn validate(&self, table: &str) -> Result<(), ConfigError> {
+        in_ranges(
+            table,
+            &ranges!(self;
+                oil_temperature_c => OIL_TEMPERATURE_C,
+                oil_viscosity_40c_mm2_s => OIL_VISCOSITY_MM2_S,
+                oil_viscosity_100c_mm2_s => OIL_VISCOSITY_MM2_S,
+                reference_temperature_c => OIL_TEMPERATURE_C,
+                reference_speed_rad_s => DRAG_REFERENCE_SPEED_RAD_S,
+                bearing_drag_n_m => DRAG_TORQUE_N_M,
+                churning_drag_n_m => DRAG_TORQUE_N_M,
+                bearing_viscosity_exponent => DRAG_VISCOSITY_EXPONENT,
+                churning_viscosity_exponent => DRAG_VISCOSITY_EXPONENT,
+                speed_exponent => DRAG_SPEED_EXPONENT,
+            ),
+        )?;
+        if self.oil_viscosity_100c_mm2_s >= self.oil_viscosity_40c_mm2_s {
+            return Err(ConfigError::invalid(
+                format!("{table}.oil_viscosity_100c_mm2_s"),
+                format!("must be < {table}.oil_viscosity_40c_mm2_s (oil thins as it warms)"),
+            ));
+        }
+        Ok(())
     }
 }
 

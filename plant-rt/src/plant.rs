@@ -32,6 +32,7 @@
 use amt_core::config::Document;
 use ipc_types::{ACTUATORS, CLUTCH, SELECT, SHIFT, Sensors};
 
+use crate::drag::OilDrag;
 use crate::driveline::{self, Pedals};
 pub use crate::error::PlantError;
 use crate::friction::FrictionContacts;
@@ -92,6 +93,8 @@ struct Model {
     /// Output shaft + wheels + car, referred to the output shaft, kg m^2.
     j_out: f64,
     synchronizers: Synchronizers,
+    /// The input shaft's oil drag (none without dissipation).
+    drag: OilDrag,
     /// Output shaft speed per vehicle speed, rad/m.
     w_os_per_mps: f64,
     dissipative: bool,
@@ -263,8 +266,11 @@ impl Plant {
         faults |= self.command_torque_source(inputs, dt_s);
         self.s.vehicle.brake_force_n =
             self.s.driver.pedals.brake * self.m.p.vehicle.brake_force_max_n;
+        let clashes_before = self.s.counters.dog_clashes;
         let n = self.integrate(&volts, dt_s);
-        if self.s.sleeves.iter().any(|x| x.clashing) {
+        if self.s.sleeves.iter().any(|x| x.clashing)
+            || self.s.counters.dog_clashes != clashes_before
+        {
             faults |= FAULT_DOG_CLASH;
         }
         self.s.counters.substeps += u64::from(n);
@@ -352,22 +358,13 @@ impl Plant {
         faults
     }
 
-    /// Integrates a tick of `dt_s` in equal sub-steps, counting the dog clashes that
-    /// start; returns the number of sub-steps.
+    /// Integrates a tick of `dt_s` in equal sub-steps; returns the number of sub-steps.
     fn integrate(&mut self, volts: &[f64; ACTUATORS], dt_s: f64) -> u32 {
         // dt <= 1 s and the validated max_substep >= 1 us bound it by 1e6.
         let n = substeps(dt_s, self.m.p.integrator.max_substep_s);
         let h = dt_s / f64::from(n);
-        let mut clash_before = self.s.sleeves.map(|x| x.clashing);
         for _ in 0..n {
             self.substep(volts, h);
-            for (g, before) in clash_before.iter_mut().enumerate() {
-                let now = self.s.sleeves[g].clashing;
-                if now && !*before {
-                    self.s.counters.dog_clashes += 1;
-                }
-                *before = now;
-            }
         }
         n
     }
@@ -390,7 +387,8 @@ impl Plant {
     }
 
     /// One sub-step of length `h`: (1) the loads, (2) the actuators and the sleeve they
-    /// drive, (3) the shafts with the friction contacts, (4) the discrete modes.
+    /// drive, (3) the shafts with the friction contacts and the dog chamfers, (4) the tooth
+    /// phases (counting the ratchets as dog clashes) and the discrete modes.
     fn substep(&mut self, volts: &[f64; ACTUATORS], h: f64) {
         let loads = Loads::of(&self.m.p, &self.s);
         self.advance_actuators(volts, &loads, h);
@@ -402,6 +400,13 @@ impl Plant {
             self.m
                 .synchronizers
                 .settle_ring(sleeve, &sleeve_contact, -cone_impulse / h);
+        }
+        let (w_in, w_out) = (self.s.shafts.input_rad_s, self.s.shafts.output_rad_s);
+        for (g, sleeve) in self.s.sleeves.iter_mut().enumerate() {
+            self.s.counters.dog_clashes += self
+                .m
+                .synchronizers
+                .turn_dogs(g, sleeve, w_in, w_out, h);
         }
         self.update_modes(loads.active_sleeve);
     }
@@ -425,8 +430,9 @@ impl Plant {
     }
 
     /// (3) The shafts over a sub-step `h`: the torsion spring and the torque source, the
-    /// free speeds, then the friction contacts (clutch, the cone of `sleeve_contact`, the
-    /// ground); stores shafts, clutch and vehicle and returns the cone's impulse, N m s.
+    /// free speeds (with the dog chamfers' torque of `sleeve_contact`), then the friction
+    /// contacts (clutch, the cone of `sleeve_contact`, the ground); stores shafts, clutch
+    /// and vehicle and returns the cone's impulse, N m s.
     fn advance_shafts(&mut self, sleeve_contact: &SleeveContact, h: f64) -> f64 {
         let engaged_ratio = self.m.p.gears.ratio(self.s.shafts.engaged_gear);
         let torsion = self.torsion_torque_n_m(engaged_ratio);
@@ -434,6 +440,13 @@ impl Plant {
         let t_in = self.source_torque_n_m();
         self.s.torque_source.torque_n_m = t_in;
         let mut w = self.free_speeds(engaged_ratio, torsion, t_in, h);
+        if let Some((i, t_gear)) = sleeve_contact.dog {
+            // Between the gear (turning with the input shaft through its ratio) and the
+            // sleeve (with the output shaft); bounded by the axial force, so explicit.
+            let sh = &self.m.p.shafts;
+            w[1] += h * t_gear / (i * sh.input_shaft_inertia_kg_m2);
+            w[2] -= h * t_gear / self.m.j_out;
+        }
         let contacts = self.friction_contacts(sleeve_contact, h);
         let impulse = contacts.solve(&mut w, self.m.p.integrator.friction_iterations);
         let st = &mut self.s.shafts;
@@ -499,8 +512,8 @@ impl Plant {
 
     /// Shaft speeds `[w_c, w_ics, w_os]` after a sub-step `h` without the friction
     /// contacts: semi-implicit Euler with the source torque `t_in`, the `torsion` torque
-    /// (through `engaged_ratio` to the input shaft), the explicit viscous drags and the
-    /// road load's speed terms.
+    /// (through `engaged_ratio` to the input shaft), the engine side's viscous drag, the
+    /// input shaft's oil drag (which never reverses it) and the road load's speed terms.
     fn free_speeds(&self, engaged_ratio: Option<f64>, torsion: f64, t_in: f64, h: f64) -> [f64; 3] {
         let m = &self.m;
         let sh = &m.p.shafts;
@@ -511,19 +524,19 @@ impl Plant {
             m.j_out,
         );
         let speed = st.output_rad_s / m.w_os_per_mps;
-        let (b_c, b_is, road) = if m.dissipative {
+        let (b_c, road) = if m.dissipative {
             (
                 sh.engine_side_damping_n_m_s_per_rad,
-                sh.input_shaft_damping_n_m_s_per_rad,
                 driveline::road_load_speed_terms_n(&m.p.vehicle, speed) / m.w_os_per_mps,
             )
         } else {
-            (0.0, 0.0, 0.0)
+            (0.0, 0.0)
         };
         let gb = engaged_ratio.map_or(0.0, |i| torsion / i);
+        let w_is = st.input_rad_s + h * -gb / j_is;
         [
             st.engine_rad_s + h * (t_in - b_c * st.engine_rad_s) / j_c,
-            st.input_rad_s + h * (-b_is * st.input_rad_s - gb) / j_is,
+            m.drag.decelerate(w_is, st.input_rad_s, j_is, h),
             st.output_rad_s + h * (torsion - road) / j_out,
         ]
     }
@@ -660,6 +673,11 @@ impl Model {
             ratio_m_per_rad: std::array::from_fn(|a| mech[a].ratio_m_per_rad),
             j_out: p.output_inertia_kg_m2(),
             synchronizers: Synchronizers::new(&p),
+            drag: if p.integrator.dissipation {
+                OilDrag::new(&p.drag)
+            } else {
+                OilDrag::none()
+            },
             w_os_per_mps: p.output_rad_per_m(),
             dissipative: p.integrator.dissipation,
             p,
@@ -774,18 +792,13 @@ impl Model {
     fn steady_pedal(&self, s: &mut PlantState, start: &Start, road_torque_in: f64) {
         let w_in = start.input_rad_s;
         let h = &self.p.shafts;
-        let damping = if self.dissipative {
-            h.engine_side_damping_n_m_s_per_rad + h.input_shaft_damping_n_m_s_per_rad
+        let engine_drag = if self.dissipative {
+            h.engine_side_damping_n_m_s_per_rad * w_in
         } else {
             0.0
         };
-        let needed = road_torque_in + damping * w_in;
-        s.clutch.torque_n_m = needed
-            - if self.dissipative {
-                h.engine_side_damping_n_m_s_per_rad * w_in
-            } else {
-                0.0
-            };
+        s.clutch.torque_n_m = road_torque_in + self.drag.torque_n_m(w_in);
+        let needed = s.clutch.torque_n_m + engine_drag;
         let pt = &self.p.powertrain;
         let overrun = if self.dissipative {
             driveline::overrun_torque_n_m(pt, w_in)

@@ -41,8 +41,9 @@ impl PlantParams {
     ///   and the springs are explicit, the current is implicit in `R`;
     /// - the driveline torsion spring with its explicit damping, on the lightest inertia
     ///   it can see (clutch open, top gear);
-    /// - the explicit viscous drags of the engine side and the input shaft, and the road
-    ///   load's slope `b + 2 c v` up to the top speed at the speed limit.
+    /// - the explicit viscous drag of the engine side, and the road load's slope
+    ///   `b + 2 c v` up to the top speed at the speed limit (the input shaft's oil drag
+    ///   never reverses the shaft, [`crate::drag::OilDrag::decelerate`], at any step).
     ///
     /// The error names the keys that set the offending mode (the most decisive first),
     /// `dt_s` and the sub-step. Friction contacts, Coulomb friction and viscous terms of
@@ -329,7 +330,7 @@ impl StepCheck {
                 "vehicle.road_load_c_n_per_mps2",
             )
         };
-        let drags: [(&[&str], &str, f64); 3] = [
+        let drags: [(&[&str], &str, f64); 2] = [
             (
                 &[
                     "shafts.engine_side_damping_n_m_s_per_rad",
@@ -337,14 +338,6 @@ impl StepCheck {
                 ],
                 "engine-side viscous drag",
                 sh.engine_side_damping_n_m_s_per_rad / sh.engine_side_inertia_kg_m2,
-            ),
-            (
-                &[
-                    "shafts.input_shaft_damping_n_m_s_per_rad",
-                    "shafts.input_shaft_inertia_kg_m2",
-                ],
-                "input-shaft viscous drag",
-                sh.input_shaft_damping_n_m_s_per_rad / sh.input_shaft_inertia_kg_m2,
             ),
             (
                 &[road_first, road_second, "vehicle.mass_kg"],

@@ -11,7 +11,8 @@ use crate::synchronizer::SleeveState;
 
 /// Fault bit: an actuator voltage command was outside +-supply (or not finite) this tick.
 pub const FAULT_VOLTAGE_CLAMPED: u32 = 1 << 0;
-/// Fault bit: the dog teeth of a sleeve are clashing (slip too high at dog contact).
+/// Fault bit: the dog teeth of a sleeve clashed this tick: the sleeve rode the dog chamfers
+/// back against the slip, or ratcheted over a tooth.
 pub const FAULT_DOG_CLASH: u32 = 1 << 1;
 /// Fault bit: the last `step` got an invalid `dt` and did nothing.
 pub const FAULT_INVALID_DT: u32 = 1 << 2;
@@ -125,7 +126,8 @@ pub struct Counters {
     pub invalid_dt: u64,
     /// Ticks whose engine speed request was not a finite positive speed (ignored).
     pub invalid_speed_requests: u64,
-    /// Dog-clash onsets.
+    /// Dog clashes: ratchets of a sleeve over the gear's dog teeth (a tooth apex passing
+    /// the sleeve's while the tips press each other).
     pub dog_clashes: u64,
     /// Gear engagements (dog teeth closing).
     pub gear_engagements: u64,

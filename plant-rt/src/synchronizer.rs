@@ -1,13 +1,30 @@
 //! The three double-sided synchronizers (Lovas 2006 phases): each sleeve, driven by the
 //! shift finger through a compliant linkage, meets the blocker ring, which holds it while
 //! the cone friction brings the gear to the output-shaft speed, then passes the indexed
-//! ring to the dog teeth, which engage unless the slip makes them clash. Positions are
-//! sleeve travel `s = |x_sh|` from neutral, where the shift shaft's detent holds the
-//! finger.
+//! ring to the gear's dog teeth. Their chamfers guide the sleeve into a tooth gap, turning
+//! the gear by the residual slip; against too much slip the sleeve rides them back and
+//! ratchets from tooth to tooth (a clash). Positions are sleeve travel `s = |x_sh|` from
+//! neutral, where the shift shaft's detent holds the finger.
+//!
+//! # Dog engagement by tooth phase
+//! Each gear's dog teeth turn against the sleeve's at the gear's slip; the sleeve keeps,
+//! per side, the angle `delta` of its tooth from the middle of the gear's nearest tooth
+//! gap, in `[-p/2, p/2)` with `p = 2 pi / z` the tooth pitch. The tips are roofs with faces
+//! at `beta` to the axis. With `D = p/2 - |delta|` the angle between the sleeve tooth's
+//! apex and the gear tooth's nearest apex and `a = (p - backlash/r) / 2`, the roofs overlap
+//! while `D < a`, and the sleeve tip can go `r D / tan(beta)` past `dog_contact_m` before it
+//! touches a face: a stop that moves with the phase. Within the backlash (`D >= a`) there
+//! is no stop; `r a / tan(beta)` past dog contact the flanks overlap and the gear is
+//! engaged. Pressed on a face with force `F`, the sleeve turns the gear towards the gap
+//! with `F r (1 - mu tan beta) / (tan beta + mu)` (guided in, within half a pitch); a face
+//! that the slip drives against the sleeve pushes it back with the friction reversed,
+//! `F r (1 + mu tan beta) / (tan beta - mu)`, against that slip. A tooth apex passing the
+//! sleeve's tip while the tips overlap is one ratchet: a dog clash.
 //!
 //! Everything here acts on one [`SleeveState`] at a time, in the plant's sub-step (see
 //! [`crate::plant`]): the active sleeve moves after the actuators, the shafts then take
-//! its cone torque, and last the ring's release, the latches and the phases are updated.
+//! its cone and chamfer torques, and last the ring's release, the tooth phases, the
+//! latches and the phases are updated.
 
 use crate::params::{GearParams, PlantParams, SynchronizerParams};
 
@@ -22,9 +39,10 @@ pub enum SyncPhase {
     /// Ring contact, not yet synchronized: the blocker ring stops the sleeve and the cone
     /// torque works on the slip.
     Synchronizing,
-    /// Synchronized: the ring indexes and the sleeve passes towards the dog teeth.
+    /// Synchronized: the ring indexes and the sleeve passes towards the dog teeth and over
+    /// their chamfers.
     Indexing,
-    /// Sleeve teeth overlap the gear's dog teeth: torque passes.
+    /// The flanks of the sleeve teeth overlap the gear's dog teeth: torque passes.
     DogEngagement,
     /// Fully engaged.
     Engaged,
@@ -43,8 +61,16 @@ pub struct SleeveState {
     pub synchronized: bool,
     /// Dog teeth are engaged (torque path closed).
     pub engaged: bool,
-    /// Dog teeth are clashing (blocked at dog contact by slip).
+    /// The sleeve rides the dog chamfers back against the slip (a clash in progress: each
+    /// tooth apex that passes it is one ratchet, [`crate::state::Counters::dog_clashes`]).
     pub clashing: bool,
+    /// Tooth phase `delta` of the sleeve against the gear on its plus (`[0]`) and minus
+    /// (`[1]`) side: the angle of a sleeve tooth from the middle of the gear's nearest tooth
+    /// gap, in `[-p/2, p/2)`, rad (held while that side is engaged).
+    pub dog_phase_rad: [f64; 2],
+    /// Torque the dog chamfers put on the gear of the displaced side, output side, N m
+    /// (towards its tooth gap; the sleeve and the output shaft take the opposite).
+    pub dog_torque_n_m: f64,
     /// Sleeve speed, m/s.
     pub speed_m_s: f64,
     /// Force the shift linkage transmits to the sleeve, N, positive towards `+x` (0 while
@@ -82,7 +108,9 @@ pub(crate) struct SleeveContact {
     pub(crate) cone: Option<(f64, f64)>,
     /// Axial cone force, N.
     pub(crate) axial_force_n: f64,
-    /// Dog teeth blocked at dog contact (clash).
+    /// Dog chamfer contact: gear ratio and the torque on the gear, output side, N m.
+    pub(crate) dog: Option<(f64, f64)>,
+    /// The sleeve rides the dog chamfers back against the slip.
     pub(crate) clash: bool,
 }
 
@@ -144,29 +172,110 @@ struct Slide {
 pub(crate) struct Synchronizers {
     y: SynchronizerParams,
     gears: GearParams,
-    /// Cone torque per N of axial force: `mu_c R_c / sin(alpha)`, m.
+    /// Cone torque per N of axial force: `n mu_c R_c / sin(alpha)`, m.
     cone_torque_per_n_m: f64,
     /// Index torque of the blocker chamfers per N of axial force:
-    /// `r_b (1 - mu_b tan beta) / (mu_b + tan beta)`, m.
+    /// `r (1 - mu_b tan beta) / (mu_b + tan beta)`, m.
     index_torque_per_n_m: f64,
+    /// The dog teeth's geometry, derived once.
+    dogs: DogTeeth,
+    /// Axial force per N m on the loaded flanks that resists shifting out,
+    /// `(tan gamma + mu) / ((1 - mu tan gamma) r)`, 1/m.
+    flank_hold_per_n_m: f64,
+    /// Sleeve travel from which the flanks overlap (the gear is engaged): dog contact plus
+    /// the chamfer depth, m.
+    flanks_m: f64,
     /// `integrator.dissipation`.
     dissipative: bool,
+}
+
+/// The dog teeth of one gear against the sleeve's, by tooth phase (module docs).
+#[derive(Clone, Copy, Debug)]
+struct DogTeeth {
+    /// Tooth pitch `p = 2 pi / z`, rad.
+    pitch_rad: f64,
+    /// Angular width of a tooth, `a = (p - backlash / r) / 2`, rad: the roofs overlap while
+    /// the apexes are less than `a` apart.
+    tooth_rad: f64,
+    /// Axial travel per rad of apex distance on the roof faces, `r / tan(beta)`, m/rad.
+    axial_per_rad_m: f64,
+    /// Torque on the gear per N of axial force while the sleeve guides it towards the gap,
+    /// `r (1 - mu tan beta) / (tan beta + mu)`, m.
+    guide_in_per_n_m: f64,
+    /// The same while the slip drives the faces against the sleeve (it rides back, the
+    /// friction reversed), `r (1 + mu tan beta) / (tan beta - mu)`, m.
+    ride_back_per_n_m: f64,
+}
+
+impl DogTeeth {
+    /// The dog teeth of `y`; `dissipative` false drops the chamfer friction.
+    fn new(y: &SynchronizerParams, dissipative: bool) -> Self {
+        let r = y.dog_radius_m;
+        let pitch_rad = std::f64::consts::TAU / f64::from(y.dog_teeth.max(1));
+        let tan_beta = y.chamfer_angle_deg.to_radians().tan();
+        let mu = if dissipative { y.dog_friction } else { 0.0 };
+        Self {
+            pitch_rad,
+            tooth_rad: 0.5 * (pitch_rad - y.dog_backlash_m / r),
+            axial_per_rad_m: r / tan_beta,
+            guide_in_per_n_m: r * (1.0 - mu * tan_beta) / (tan_beta + mu),
+            ride_back_per_n_m: r * (1.0 + mu * tan_beta) / (tan_beta - mu),
+        }
+    }
+
+    /// How far past dog contact the sleeve tip can go at tooth phase `delta` before it
+    /// touches a roof face, m; `None` within the backlash (no face in the way).
+    fn stop_beyond_contact_m(&self, delta: f64) -> Option<f64> {
+        let apart = 0.5 * self.pitch_rad - delta.abs();
+        (apart < self.tooth_rad).then(|| self.axial_per_rad_m * apart.max(0.0))
+    }
+
+    /// Torque on the gear (output side) of a sleeve pressing a roof face with `force_n` at
+    /// phase `delta` and slip `slip`: towards the gap; guided in while the slip turns the
+    /// gap towards the sleeve, riding back against it otherwise.
+    fn torque_n_m(&self, delta: f64, slip: f64, force_n: f64) -> (f64, bool) {
+        let towards_gap = if delta >= 0.0 { 1.0 } else { -1.0 };
+        let riding_back = towards_gap * slip < 0.0;
+        let per_n = if riding_back {
+            self.ride_back_per_n_m
+        } else {
+            self.guide_in_per_n_m
+        };
+        (towards_gap * per_n * force_n, riding_back)
+    }
+
+    /// The phase `delta` after the gear slipped by `slip h` against the sleeve, wrapped into
+    /// `[-p/2, p/2)`, and how many tooth apexes passed the sleeve's (signed).
+    fn turn(&self, delta: f64, slip: f64, h: f64) -> (f64, i64) {
+        let p = self.pitch_rad;
+        let unwrapped = delta + 0.5 * p - slip * h;
+        let turns = (unwrapped / p).floor();
+        if !turns.is_finite() {
+            return (delta, 0);
+        }
+        // At most a few apexes per sub-step at any real slip: the cast cannot saturate.
+        (unwrapped - turns * p - 0.5 * p, turns as i64)
+    }
 }
 
 impl Synchronizers {
     /// The synchronizers of the plant `p`.
     pub(crate) fn new(p: &PlantParams) -> Self {
         let y = &p.synchronizer;
-        let cone_torque_per_n_m =
-            y.cone_friction * y.cone_radius_m / y.cone_angle_deg.to_radians().sin();
         let tan_beta = y.chamfer_angle_deg.to_radians().tan();
-        let index_torque_per_n_m = y.chamfer_radius_m * (1.0 - y.chamfer_friction * tan_beta)
+        let index_torque_per_n_m = y.dog_radius_m * (1.0 - y.chamfer_friction * tan_beta)
             / (y.chamfer_friction + tan_beta);
         Self {
             y: y.clone(),
             gears: p.gears.clone(),
-            cone_torque_per_n_m,
+            cone_torque_per_n_m: y.cone_torque_per_n_m(),
             index_torque_per_n_m,
+            dogs: DogTeeth::new(y, p.integrator.dissipation),
+            flank_hold_per_n_m: {
+                let tan_gamma = y.dog_back_taper_deg.to_radians().tan();
+                (tan_gamma + y.dog_friction) / ((1.0 - y.dog_friction * tan_gamma) * y.dog_radius_m)
+            },
+            flanks_m: y.dog_contact_m + y.dog_chamfer_depth_m(),
             dissipative: p.integrator.dissipation,
         }
     }
@@ -194,8 +303,9 @@ impl Synchronizers {
     /// body between the linkage (spring-damper to the shift finger) and what resists it.
     /// The resistances are solved implicitly at velocity level: Coulomb-type (indexing
     /// force, loaded dog flanks) and the unilateral stops (blocker ring while
-    /// unsynchronized, dog teeth while clashing, the end stop). At a stop the sleeve rests
-    /// and the linkage force is the force on the stop: on the ring, the cone's axial force.
+    /// unsynchronized, the dog chamfers by tooth phase, the end stop). At a stop the sleeve
+    /// rests and the linkage force is the force on the stop: on the ring, the cone's axial
+    /// force; on the dog chamfers, what turns the gear.
     pub(crate) fn advance(
         &self,
         g: usize,
@@ -205,12 +315,12 @@ impl Synchronizers {
     ) -> SleeveContact {
         let a = self.approach(g, sleeve, drive);
         let resistance = self.resistance_n(sleeve, &a, drive.torsion_torque_n_m);
-        let (stop, clashing_ahead) = self.stop_ahead(sleeve, &a);
+        let (stop, on_dogs) = self.stop_ahead(sleeve, &a);
         let (k_l, c_l) = self.linkage();
         // F(v) = push - (k_l h + c_l) v: the linkage force falls as the sleeve moves.
         let compliance = k_l * h + c_l;
         let slide = slide(sleeve.position_m, &a, resistance, compliance, stop, h);
-        let contact = self.contact(sleeve, &a, &slide, stop, clashing_ahead);
+        let contact = self.contact(sleeve, &a, &slide, on_dogs);
         sleeve.position_m = slide.position_m;
         sleeve.speed_m_s = slide.speed_m_s;
         sleeve.linkage_force_n = a.push - compliance * slide.speed_m_s;
@@ -247,8 +357,9 @@ impl Synchronizers {
     }
 
     /// Coulomb-type resistance along the travel, N: the indexing force while the sleeve
-    /// passes the ring, and the friction of loaded dog flanks (it resists shifting out
-    /// under torque: the torque cut is needed).
+    /// passes the ring, and the loaded dog flanks' friction and back taper (they resist
+    /// shifting out under torque: the torque cut is needed). The taper only ever pulls
+    /// into the gear, where the end stop holds the sleeve, so it acts as a resistance.
     fn resistance_n(&self, sleeve: &SleeveState, a: &Approach, torsion_torque_n_m: f64) -> f64 {
         let y = &self.y;
         let mut resistance = 0.0;
@@ -257,39 +368,42 @@ impl Synchronizers {
                 resistance += y.index_force_n;
             }
             if sleeve.engaged {
-                resistance += y.dog_friction * torsion_torque_n_m.abs() / y.dog_radius_m;
+                resistance += self.flank_hold_per_n_m * torsion_torque_n_m.abs();
             }
         }
         resistance
     }
 
-    /// The stop ahead along the travel: the ring while unsynchronized, the dogs while they
-    /// clash, else the end stop; and whether the dogs ahead would clash.
+    /// The stop ahead along the travel, and whether it is a dog chamfer: the ring while
+    /// unsynchronized; past it, until the flanks engage, the roof face of the gear's
+    /// nearest dog tooth, `r D / tan(beta)` past dog contact (module docs; none within the
+    /// backlash); else the end stop. The chamfer stop moves with the tooth phase: it can
+    /// be behind the sleeve, which it then pushes back.
     fn stop_ahead(&self, sleeve: &SleeveState, a: &Approach) -> (f64, bool) {
         let y = &self.y;
-        let clashing_ahead = a.ratio.is_some()
-            && !sleeve.engaged
-            && (!sleeve.synchronized || a.slip.abs() > y.clash_speed_rad_s);
-        let stop = match a.ratio {
-            Some(_) if !sleeve.synchronized && a.travel <= y.ring_contact_m + 1e-12 => {
-                y.ring_contact_m
-            }
-            Some(_) if clashing_ahead && a.travel <= y.dog_contact_m + 1e-12 => y.dog_contact_m,
-            _ => y.end_stop_m,
-        };
-        (stop, clashing_ahead)
+        if a.ratio.is_none() || sleeve.engaged {
+            return (y.end_stop_m, false);
+        }
+        if !sleeve.synchronized && a.travel <= y.ring_contact_m + 1e-12 {
+            return (y.ring_contact_m, false);
+        }
+        let delta = sleeve.dog_phase_rad[side_index(a.side)];
+        match self.dogs.stop_beyond_contact_m(delta) {
+            Some(beyond) => (y.dog_contact_m + beyond, true),
+            None => (y.end_stop_m, false),
+        }
     }
 
     /// What the sleeve's move leaves for the shafts: the axial force on the cone (the
     /// reaction on the ring while unsynchronized, the residual indexing force while it
-    /// passes) with the cone's torque capacity, and a clash at the dog teeth.
+    /// passes) with the cone's torque capacity, and the dog chamfers' torque on the gear
+    /// while the sleeve presses them (`on_dogs`).
     fn contact(
         &self,
         sleeve: &SleeveState,
         a: &Approach,
         slide: &Slide,
-        stop: f64,
-        clashing_ahead: bool,
+        on_dogs: bool,
     ) -> SleeveContact {
         let y = &self.y;
         let mut contact = SleeveContact::default();
@@ -303,11 +417,16 @@ impl Synchronizers {
             // the cone lightly loaded.
             contact.axial_force_n = y.index_force_n;
         }
-        contact.clash = clashing_ahead && stop == y.dog_contact_m && slide.reaction_n > 0.0;
-        if let Some(i) = a.ratio
-            && contact.axial_force_n > 0.0
-        {
-            contact.cone = Some((i, self.cone_torque_per_n_m * contact.axial_force_n));
+        if let Some(i) = a.ratio {
+            if contact.axial_force_n > 0.0 {
+                contact.cone = Some((i, self.cone_torque_per_n_m * contact.axial_force_n));
+            }
+            if on_dogs && slide.reaction_n > 0.0 {
+                let delta = sleeve.dog_phase_rad[side_index(a.side)];
+                let (torque, riding_back) = self.dogs.torque_n_m(delta, a.slip, slide.reaction_n);
+                contact.dog = Some((i, torque));
+                contact.clash = riding_back;
+            }
         }
         contact
     }
@@ -323,6 +442,7 @@ impl Synchronizers {
         let index_torque = self.index_torque_per_n_m * contact.axial_force_n;
         sleeve.axial_force_n = contact.axial_force_n;
         sleeve.cone_torque_n_m = cone_torque_n_m;
+        sleeve.dog_torque_n_m = contact.dog.map_or(0.0, |(_, t)| t);
         sleeve.clashing = contact.clash;
         // Blocking condition: the chamfers turn the ring back (and let the sleeve pass)
         // once the torque the cone carries falls below their index torque: while the cone
@@ -334,6 +454,38 @@ impl Synchronizers {
         {
             sleeve.synchronized = true;
         }
+    }
+
+    /// Turns sleeve `g`'s tooth phases by the slip of each side's gear over a sub-step `h`
+    /// (a side that is engaged keeps its phase); returns the ratchets: tooth apexes that
+    /// passed the sleeve's while its tips pressed the gear's (at or past dog contact, not
+    /// engaged), each one a dog clash.
+    pub(crate) fn turn_dogs(
+        &self,
+        g: usize,
+        sleeve: &mut SleeveState,
+        input_rad_s: f64,
+        output_rad_s: f64,
+        h: f64,
+    ) -> u64 {
+        let y = &self.y;
+        let mut ratchets = 0;
+        for (k, plus) in [(0, true), (1, false)] {
+            let Some(i) = self.gears.ratio(self.side_gear(g, plus)) else {
+                continue;
+            };
+            let on_this_side = (sleeve.position_m >= 0.0) == plus;
+            if sleeve.engaged && on_this_side {
+                continue;
+            }
+            let slip = input_rad_s / i - output_rad_s;
+            let (delta, turns) = self.dogs.turn(sleeve.dog_phase_rad[k], slip, h);
+            sleeve.dog_phase_rad[k] = delta;
+            if on_this_side && sleeve.position_m.abs() >= y.dog_contact_m - 1e-9 {
+                ratchets += turns.unsigned_abs();
+            }
+        }
+        ratchets
     }
 
     /// Updates sleeve `g`'s discrete modes after a sub-step, from its position and the
@@ -364,16 +516,15 @@ impl Synchronizers {
             sleeve.synchronized = true;
         }
         let was_engaged = sleeve.engaged;
-        sleeve.engaged = ratio.is_some()
-            && travel >= y.dog_contact_m
-            && (was_engaged
-                || (sleeve.synchronized && sleeve.slip_rad_s.abs() <= y.clash_speed_rad_s));
+        // The chamfer stop lets the sleeve this far only through a tooth gap.
+        sleeve.engaged = ratio.is_some() && travel >= self.flanks_m;
         if !active {
             sleeve.speed_m_s = 0.0;
             sleeve.linkage_force_n = 0.0;
             sleeve.clashing = false;
             sleeve.axial_force_n = 0.0;
             sleeve.cone_torque_n_m = 0.0;
+            sleeve.dog_torque_n_m = 0.0;
         }
         sleeve.phase = self.phase_of(sleeve, travel, ratio.is_some());
         SleeveUpdate {
@@ -401,6 +552,11 @@ impl Synchronizers {
             SyncPhase::Synchronizing
         }
     }
+}
+
+/// Index of side `side` (`+1` plus, `-1` minus) in [`SleeveState::dog_phase_rad`].
+fn side_index(side: f64) -> usize {
+    usize::from(side < 0.0)
 }
 
 /// The sleeve's move over a sub-step `h` from `x_s`: it moves if the push overcomes the

@@ -71,7 +71,7 @@ fn stiff_torsion_spring_is_refused_at_1_khz_with_its_key() {
 #[test]
 fn each_unstable_mode_is_named() {
     type Tweak = fn(&mut PlantParams);
-    let cases: [(Tweak, &str); 5] = [
+    let cases: [(Tweak, &str); 4] = [
         (
             |p| p.shafts.torsion_damping_n_m_s_per_rad = 1e4,
             "shafts.torsion_damping_n_m_s_per_rad",
@@ -95,16 +95,6 @@ fn each_unstable_mode_is_named() {
                 p.shafts.engine_side_inertia_kg_m2 = 1e-5;
             },
             "shafts.engine_side_damping_n_m_s_per_rad",
-        ),
-        (
-            |p| {
-                p.shafts.input_shaft_damping_n_m_s_per_rad = 100.0;
-                p.shafts.input_shaft_inertia_kg_m2 = 1e-5;
-                // Keep the torsion mode on the now light input shaft steppable.
-                p.shafts.torsion_stiffness_n_m_per_rad = 1.0;
-                p.shafts.torsion_damping_n_m_s_per_rad = 0.0;
-            },
-            "shafts.input_shaft_damping_n_m_s_per_rad",
         ),
     ];
     for (tweak, key) in cases {

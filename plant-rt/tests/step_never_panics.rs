@@ -114,15 +114,14 @@ fn perturb(p: &mut PlantParams, u: &[f64]) {
         r::DETENT_STIFFNESS_N_PER_M,
     );
     y.sync_speed_tolerance_rad_s = d.scale(y.sync_speed_tolerance_rad_s, 10.0, r::SLIP_RAD_S);
-    y.clash_speed_rad_s = d
-        .scale(y.clash_speed_rad_s, 10.0, r::SLIP_RAD_S)
-        .max(y.sync_speed_tolerance_rad_s);
+    y.cone_count = (1.0 + (d.unit() * 3.0).floor()).min(3.0) as u32;
     y.index_force_n = d.scale_or_zero(y.index_force_n, 10.0, r::INDEX_FORCE_N);
     y.dog_friction = d.scale_or_zero(y.dog_friction, 10.0, r::DOG_FRICTION);
     y.dog_radius_m = d.scale(y.dog_radius_m, 3.0, r::RADIUS_M);
     y.chamfer_angle_deg = d.scale(y.chamfer_angle_deg, 1.4, r::CHAMFER_ANGLE_DEG);
     y.chamfer_friction = d.scale_or_zero(y.chamfer_friction, 3.0, r::DOG_FRICTION);
-    y.chamfer_radius_m = d.scale(y.chamfer_radius_m, 3.0, r::RADIUS_M);
+    y.dog_teeth = (8.0 + (d.unit() * 80.0).floor()) as u32;
+    y.dog_backlash_m = d.scale(y.dog_backlash_m, 3.0, r::TRAVEL_M);
     y.linkage_stiffness_n_per_m = d.scale(
         y.linkage_stiffness_n_per_m,
         30.0,
@@ -146,11 +145,11 @@ fn perturb(p: &mut PlantParams, u: &[f64]) {
         100.0,
         r::SHAFT_DAMPING_N_M_S_PER_RAD,
     );
-    h.input_shaft_damping_n_m_s_per_rad = d.scale_or_zero(
-        h.input_shaft_damping_n_m_s_per_rad,
-        100.0,
-        r::SHAFT_DAMPING_N_M_S_PER_RAD,
-    );
+    let o = &mut p.drag;
+    o.oil_temperature_c = -40.0 + 190.0 * d.unit();
+    o.bearing_drag_n_m = d.scale_or_zero(o.bearing_drag_n_m, 10.0, r::DRAG_TORQUE_N_M);
+    o.churning_drag_n_m = d.scale_or_zero(o.churning_drag_n_m, 10.0, r::DRAG_TORQUE_N_M);
+    o.speed_exponent = d.scale(o.speed_exponent, 1.5, r::DRAG_SPEED_EXPONENT);
     h.torsion_stiffness_n_m_per_rad = d.scale(
         h.torsion_stiffness_n_m_per_rad,
         100.0,

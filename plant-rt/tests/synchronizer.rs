@@ -68,8 +68,10 @@ fn shift_into_second(params: &PlantParams, shift_volts: f64) -> SyncRun {
             synced_tick = Some(k);
         }
         if s.shafts.engaged_gear == 2 {
+            // The ring let the sleeve pass synchronized; the drag rebuilds a little slip
+            // before the dogs (a few rad/s at most: ~1 N m on 0.049 kg m^2 for ~30 ms).
             assert!(
-                sleeve.slip_rad_s.abs() <= y.clash_speed_rad_s,
+                sleeve.slip_rad_s.abs() <= 5.0,
                 "engaged with slip {}",
                 sleeve.slip_rad_s
             );
@@ -106,7 +108,7 @@ fn sleeve_is_blocked_until_synchronized_then_engages() {
 fn sync_time_falls_as_shift_force_rises_and_matches_the_cone_law() {
     let params = PlantParams::default_embedded();
     let y = &params.synchronizer;
-    let cone_per_n = y.cone_friction * y.cone_radius_m / y.cone_angle_deg.to_radians().sin();
+    let cone_per_n = y.cone_torque_per_n_m();
     let j_slip = slip_inertia_gear_2(&params);
     let mut previous = f64::INFINITY;
     for shift_volts in [3.0, 6.0, 12.0, 24.0] {
@@ -187,34 +189,111 @@ fn sleeve_stays_blocked_while_the_engine_holds_the_slip() {
 }
 
 #[test]
-fn dog_teeth_clash_when_the_slip_returns_after_indexing() {
+fn the_sleeve_ratchets_over_the_dog_teeth_while_the_engine_drives_the_slip() {
     // The engine drives the input side up through the synchronous speed while the sleeve
-    // rests on the ring: the ring indexes at the zero crossing, but the slip grows again
-    // and the dog teeth refuse the sleeve (clash) instead of engaging.
+    // rests on the ring: the ring indexes at the zero crossing, but the slip grows again.
+    // The 3 V sleeve on the dog chamfers cannot stop it: it rides them back and ratchets,
+    // one clash per tooth pitch the gear turns against it while the tips press, and the
+    // gear never engages.
     let params = PlantParams::default_embedded();
     let mut plant = engine_pushing(&params, 0.0);
     let hold = plant.holding_voltage_v(CLUTCH);
     let y = &params.synchronizer;
-    let mut indexed = false;
-    let mut clash_flagged = false;
+    let flanks = y.dog_contact_m + y.dog_chamfer_depth_m();
+    let pitch = std::f64::consts::TAU / f64::from(y.dog_teeth);
+    let (mut indexed, mut clash_flagged, mut turned) = (false, false, 0.0);
     for _ in 0..1000 {
+        let before = plant.state().sleeves[SLEEVE_B];
         plant.step(&volts([hold, 0.0, 3.0]), DT);
         let s = plant.state();
         let sleeve = s.sleeves[SLEEVE_B];
         indexed |= sleeve.synchronized;
         clash_flagged |= s.fault_flags & plant_rt::FAULT_DOG_CLASH != 0;
-        if sleeve.slip_rad_s.abs() > y.clash_speed_rad_s {
-            assert_eq!(
-                s.shafts.engaged_gear, 0,
-                "engaged with slip {}",
-                sleeve.slip_rad_s
-            );
-            assert!(sleeve.position_m < y.dog_contact_m + 2e-4);
+        if before.position_m >= y.dog_contact_m - 1e-9 && sleeve.position_m >= y.dog_contact_m - 1e-9 {
+            // At the tips for the whole tick: the gear turned by the mean slip.
+            turned += 0.5 * (before.slip_rad_s + sleeve.slip_rad_s).abs() * DT;
+        }
+        assert_eq!(s.shafts.engaged_gear, 0, "engaged with slip {}", sleeve.slip_rad_s);
+        assert!(sleeve.position_m < flanks, "past the chamfers at {}", sleeve.position_m);
+    }
+    let clashes = plant.state().counters.dog_clashes as f64;
+    eprintln!("{clashes} clashes, {:.2} pitches turned at the tips", turned / pitch);
+    assert!(indexed, "the ring indexed when the speeds crossed");
+    assert!(clashes >= 3.0 && clash_flagged, "{clashes} clashes");
+    // Ticks that start or end off the tips are left out of `turned`: up to one pitch each.
+    assert!(
+        (clashes - turned / pitch).abs() <= 2.0 + 0.01 * clashes,
+        "{clashes} clashes for {} pitches",
+        turned / pitch
+    );
+    assert_eq!(plant.state().sleeves[SLEEVE_B].phase, SyncPhase::Indexing);
+}
+
+/// From the first touch of the dog chamfers to engagement, in 8 runs whose tooth phases at
+/// dog contact spread over a pitch: the largest angle the gear turned against the sleeve
+/// in each, rad, and the ratchets (dog clashes); asserts that each engaged.
+fn chamfer_turns(params: &PlantParams, shift_volts: f64) -> Vec<(f64, u64)> {
+    let y = &params.synchronizer;
+    let pitch = std::f64::consts::TAU / f64::from(y.dog_teeth);
+    (0..8)
+        .map(|k| {
+            let mut plant = coasting_in_gate_b(params);
+            plant.state_mut().sleeves[SLEEVE_B].dog_phase_rad[0] =
+                (f64::from(k) / 8.0 - 0.5) * pitch;
+            let inputs = volts([0.0, 0.0, shift_volts]);
+            let (mut turned, mut max_turned) = (None::<f64>, 0.0_f64);
+            for _ in 0..1500 {
+                let before = plant.state().sleeves[SLEEVE_B];
+                plant.step(&inputs, DT);
+                let s = plant.state();
+                let sleeve = s.sleeves[SLEEVE_B];
+                if s.shafts.engaged_gear == 2 {
+                    break;
+                }
+                if sleeve.position_m >= y.dog_contact_m - 1e-9 {
+                    let t = turned.get_or_insert(0.0);
+                    *t += 0.5 * (before.slip_rad_s + sleeve.slip_rad_s) * DT;
+                    max_turned = max_turned.max(t.abs());
+                }
+            }
+            let s = plant.state();
+            assert_eq!(s.shafts.engaged_gear, 2, "{shift_volts} V, phase {k}/8: engaged");
+            (max_turned, s.counters.dog_clashes)
+        })
+        .collect()
+}
+
+#[test]
+fn the_chamfers_guide_the_synchronized_sleeve_into_a_gap_within_a_pitch() {
+    // Whatever the tooth phase at dog contact, the sleeve of a synchronized gear in warm
+    // oil enters a gap without ratcheting: the gear turns less than a pitch against it
+    // from the first chamfer contact to engagement. (Not always under half a pitch, the
+    // nearest gap: the chamfer's push, the ring's 0.5 rad/s release tolerance and the drag
+    // leave the gear a relative speed that can carry the gap past a slow tip, and the next
+    // chamfer then catches the sleeve before the apex.)
+    let mut params = PlantParams::default_embedded();
+    let pitch = std::f64::consts::TAU / f64::from(params.synchronizer.dog_teeth);
+    for shift_volts in [6.0, 24.0] {
+        let runs = chamfer_turns(&params, shift_volts);
+        eprintln!("warm, {shift_volts} V: {runs:?}");
+        for (turned, clashes) in runs {
+            assert_eq!(clashes, 0, "warm, {shift_volts} V: ratcheted");
+            assert!(turned < pitch, "warm, {shift_volts} V: turned {turned} rad");
         }
     }
-    assert!(indexed, "the ring indexed when the speeds crossed");
-    assert!(plant.state().counters.dog_clashes >= 1 && clash_flagged);
-    assert_eq!(plant.state().sleeves[SLEEVE_B].phase, SyncPhase::Indexing);
+    // Cold oil (-10 degC, about 7 times the drag) rebuilds the slip faster than a slow
+    // (6 V) sleeve slides the chamfer depth: it ratchets in some phase, the failure the
+    // TCU re-synchronizes for; a fast (24 V) one still gets in within a pitch, ratcheting
+    // at most over the apex it met (a tip that lands next to one is pushed over it).
+    params.drag.oil_temperature_c = -10.0;
+    let slow = chamfer_turns(&params, 6.0);
+    let fast = chamfer_turns(&params, 24.0);
+    eprintln!("cold, 6 V: {slow:?}\ncold, 24 V: {fast:?}");
+    assert!(slow.iter().any(|&(_, clashes)| clashes > 0), "{slow:?}");
+    for (turned, clashes) in fast {
+        assert!(clashes <= 1, "cold, 24 V: {clashes} ratchets");
+        assert!(turned < pitch, "cold, 24 V: turned {turned} rad");
+    }
 }
 
 /// Slip inertia of gear 2 against the output shaft: the input shaft referred to the output
@@ -233,10 +312,14 @@ fn slip_inertia_gear_2(params: &PlantParams) -> f64 {
 fn the_slip_falls_as_the_cone_law_says_for_the_force_the_linkage_transmits() {
     // Per tick, the cone torque mu_c F R_c / sin(alpha) with F the transmitted axial force,
     // integrated over the synchronization, must account for the slip removed:
-    // J_slip |dw| = integral(T dt) (drag on the input shaft is under 1 % here).
-    let params = PlantParams::default_embedded();
+    // J_slip |dw| = integral(T dt).
+    // The input shaft's oil drag is switched off: it would take its own share of the
+    // slip (about 5 % at 3 V over 0.26 s; the drag has its own tests).
+    let mut params = PlantParams::default_embedded();
+    params.drag.bearing_drag_n_m = 0.0;
+    params.drag.churning_drag_n_m = 0.0;
     let y = &params.synchronizer;
-    let cone_per_n = y.cone_friction * y.cone_radius_m / y.cone_angle_deg.to_radians().sin();
+    let cone_per_n = y.cone_torque_per_n_m();
     let j_slip = slip_inertia_gear_2(&params);
     for shift_volts in [3.0, 12.0, 24.0] {
         let mut plant = coasting_in_gate_b(&params);
