@@ -105,7 +105,7 @@ impl OilDrag {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::params::PlantParams;
+    use crate::params::{DragParams, PlantParams};
 
     #[test]
     fn the_walther_fit_passes_through_its_two_points_and_thickens_as_the_oil_cools() {
@@ -141,4 +141,30 @@ mod tests {
             assert!(small.abs() <= w.abs() && small * w >= 0.0);
         }
     }
+
+    #[test]
+    fn the_default_drag_is_1_n_m_warm_and_several_cold_and_falls_as_the_oil_warms() {
+        // plant.toml: 0.4 + 0.6 N m at the 80 degC, 2000 rpm reference; the review asked
+        // for about 1 N m warm and several N m cold.
+        let mut p = PlantParams::default_embedded().drag;
+        let at = |p: &DragParams, c: f64| {
+            let mut q = p.clone();
+            q.oil_temperature_c = c;
+            OilDrag::new(&q).torque_at_reference_n_m()
+        };
+        assert!((at(&p, 80.0) - 1.0).abs() < 1e-12);
+        let cold = at(&p, -10.0);
+        assert!((5.0..10.0).contains(&cold), "{cold} N m at -10 degC");
+        let mut previous = f64::INFINITY;
+        for c in [-40.0, -10.0, 0.0, 20.0, 40.0, 80.0, 120.0] {
+            let t = at(&p, c);
+            assert!(t < previous, "{c} degC: {t} N m");
+            previous = t;
+        }
+        // Without viscosity dependence the drag is the reference's at any temperature.
+        p.bearing_viscosity_exponent = 0.0;
+        p.churning_viscosity_exponent = 0.0;
+        assert!((at(&p, -30.0) - 1.0).abs() < 1e-12);
+    }
 }
+

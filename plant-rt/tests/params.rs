@@ -97,3 +97,71 @@ fn wrong_type_is_named() {
     let err = PlantParams::from_toml_str(&text).unwrap_err();
     assert!(key_of(err.clone()).starts_with("clutch"), "{err}");
 }
+
+#[test]
+fn a_self_locking_cone_is_refused_and_named() {
+    // A ring pressed into its cone is pushed off by N (sin alpha - mu cos alpha) once the
+    // axial force is gone: it releases only while tan(alpha) > mu. The Modelica example's
+    // 4.44 deg cone with mu 0.3 would stay wedged (tan = 0.078).
+    let p = PlantParams::default_embedded();
+    let y = &p.synchronizer;
+    assert!(y.cone_angle_deg.to_radians().tan() > 1.1 * y.cone_friction);
+    let set = |angle: f64, mu: f64| {
+        let text = DEFAULT_PLANT_TOML
+            .replacen("cone_angle_deg = 6.5", &format!("cone_angle_deg = {angle}"), 1)
+            .replacen("cone_friction = 0.1", &format!("cone_friction = {mu}"), 1);
+        PlantParams::from_toml_str(&text)
+    };
+    let err = set(4.44, 0.3).unwrap_err();
+    assert!(err.to_string().contains("self-locks"), "{err}");
+    assert_eq!(key_of(err), "synchronizer.cone_angle_deg");
+    // The margin: tan(alpha) must reach 1.1 mu. At mu = tan(alpha) / 1.1 the cone passes,
+    // 1 % more friction and it is refused; a cone whose tan(alpha) equals mu (the
+    // release force just 0) is refused too.
+    let tan = 6.5_f64.to_radians().tan();
+    assert!(set(6.5, 0.999 * tan / 1.1).is_ok());
+    assert_eq!(
+        key_of(set(6.5, 1.01 * tan / 1.1).unwrap_err()),
+        "synchronizer.cone_angle_deg"
+    );
+    assert!(set(6.5, tan).is_err());
+}
+
+#[test]
+fn the_dog_teeth_fit_their_pitch_and_the_engaged_travel() {
+    let p = PlantParams::default_embedded();
+    let y = &p.synchronizer;
+    // 48 teeth on a 40 mm pitch radius: a 5.24 mm pitch; chamfers (5.24 - 0.2) / 2 /
+    // tan 56 deg = 1.70 mm deep, the flanks overlap from 7.82 mm, before the 8 mm of
+    // full engagement (plant.toml).
+    assert!((y.dog_pitch_m() - 5.236e-3).abs() < 1e-6);
+    assert!((y.dog_chamfer_depth_m() - 1.700e-3).abs() < 1e-6);
+    let backlash = DEFAULT_PLANT_TOML.replacen(
+        "dog_backlash_m = 0.0002",
+        "dog_backlash_m = 0.006",
+        1,
+    );
+    assert_eq!(
+        key_of(PlantParams::from_toml_str(&backlash).unwrap_err()),
+        "synchronizer.dog_backlash_m"
+    );
+    // Fewer teeth: deeper chamfers, which no longer end before full engagement.
+    let coarse = DEFAULT_PLANT_TOML.replacen("dog_teeth = 48", "dog_teeth = 20", 1);
+    assert_eq!(
+        key_of(PlantParams::from_toml_str(&coarse).unwrap_err()),
+        "synchronizer.engaged_m"
+    );
+}
+
+#[test]
+fn oil_that_thickens_as_it_warms_is_refused() {
+    let text = DEFAULT_PLANT_TOML.replacen(
+        "oil_viscosity_100c_mm2_s = 9.5",
+        "oil_viscosity_100c_mm2_s = 60.0",
+        1,
+    );
+    assert_eq!(
+        key_of(PlantParams::from_toml_str(&text).unwrap_err()),
+        "drag.oil_viscosity_100c_mm2_s"
+    );
+}

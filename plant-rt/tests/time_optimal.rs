@@ -54,6 +54,16 @@ fn params() -> PlantParams {
     PlantParams::default_embedded()
 }
 
+/// The plant without the input shaft's oil drag: in an upshift the drag slows the input
+/// shaft too and takes up to a fifth of the slip at 600 N (warm oil), so the cone law alone
+/// holds only without it (the drag has its own tests).
+fn params_without_drag() -> PlantParams {
+    let mut p = params();
+    p.drag.bearing_drag_n_m = 0.0;
+    p.drag.churning_drag_n_m = 0.0;
+    p
+}
+
 fn bounds(params: &PlantParams, from: i32, to: i32, speed: f64) -> ShiftBounds {
     shift_bounds(
         params,
@@ -491,13 +501,18 @@ fn cone_law_s(params: &PlantParams, slip: f64, inertia: f64) -> f64 {
     let stall_n = m.torque_constant_n_m_per_a * params.supply.voltage_v
         / m.resistance_ohm
         / params.mechanism.shift.ratio_m_per_rad;
-    let torque_per_n = y.cone_friction * y.cone_radius_m / y.cone_angle_deg.to_radians().sin();
+    let torque_per_n = y.cone_torque_per_n_m();
     inertia * slip.abs() / (torque_per_n * stall_n)
 }
 
 #[test]
 fn shift_in_bound_grows_with_the_slip_as_the_cone_law_says() {
-    let params = params();
+    // Without drag (see `params_without_drag`), and with tooth gaps opened to 99 % of the
+    // pitch: the dog chamfers would otherwise add 0 to ~5 ms by the tooth phase the
+    // sleeve happens to meet, as much as the cone law's step between two speeds.
+    let mut params = params_without_drag();
+    let y = &mut params.synchronizer;
+    y.dog_backlash_m = 0.99 * y.dog_pitch_m();
     let shift_in = |b: &ShiftBounds| b.phase(ShiftPhase::ShiftIn).expect("a stroke").bound.time_s;
 
     // Higher speed, same gears: the slip grows with the output speed.
@@ -871,11 +886,11 @@ fn limited_bounds(
 
 #[test]
 fn synchronizer_limits_meet_the_ring_slowly_press_with_the_force_and_follow_the_cone_law() {
-    let params = params();
+    let params = params_without_drag();
     let free = bounds(&params, 1, 2, 5.0);
     let (slip, inertia) = slip_and_inertia(&params, &free);
     let y = &params.synchronizer;
-    let torque_per_n = y.cone_friction * y.cone_radius_m / y.cone_angle_deg.to_radians().sin();
+    let torque_per_n = y.cone_torque_per_n_m();
     let mut previous_hold = f64::INFINITY;
     for force in [600.0, 1200.0, 1500.0] {
         let limit = SynchronizerLimit {
