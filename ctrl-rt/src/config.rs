@@ -313,6 +313,8 @@ pub struct SequencerConfig {
     pub engine_speed_matching: bool,
     /// How the shift actuator approaches and presses the blocker ring in ShiftIn.
     pub approach: ApproachConfig,
+    /// Re-synchronizing a blocked dog engagement in ShiftIn.
+    pub resync: ResyncConfig,
     /// Slip-controlled clutch engagement in ClutchEngage.
     pub engage: EngageConfig,
     /// Phase overlap: each phase hands over as soon as the next one can safely start.
@@ -334,6 +336,7 @@ impl SequencerConfig {
         non_negative(&format!("{table}.abort_recovery_s"), self.abort_recovery_s)?;
         self.timeout.validate(self.settle_time_s)?;
         self.approach.validate()?;
+        self.resync.validate(&self.approach)?;
         self.overlap.validate()?;
         self.engage.validate(lookup)?;
         if !(1..=MAX_SHIFT_LOG_CAPACITY).contains(&self.shift_log_capacity) {
@@ -444,6 +447,61 @@ impl ApproachConfig {
             return Err(ConfigError::invalid(
                 start_key,
                 format!("must be < {table}.ring_contact_m"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// ShiftIn: a gear the TCU has seen synchronized that is still not engaged
+/// `blocked_time_s` later is blocked (the drag rebuilt the slip between ring release and
+/// the dog teeth, and the sleeve ratchets over them or stalls on them). The TCU then
+/// re-synchronizes: the shift reference goes back `retract_below_ring_m` short of ring
+/// contact (the blocker ring blocks again once the sleeve has left it) and the approach
+/// starts over; after `max_attempts` re-synchronizations it aborts the shift
+/// ([`crate::AbortReason::EngagementBlocked`]) instead of waiting for the phase timeout.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ResyncConfig {
+    /// Re-synchronizations per shift before the abort (0: abort at the first block).
+    pub max_attempts: u32,
+    /// Time from the TCU's "synchronized" to the engaged gear after which the engagement
+    /// counts as blocked, s.
+    pub blocked_time_s: f64,
+    /// The sleeve retracts to this far short of ring contact, m.
+    pub retract_below_ring_m: f64,
+}
+
+impl ResyncConfig {
+    /// The table the re-synchronization is read from; the prefix of every key its errors
+    /// name.
+    pub const TABLE: &str = "sequencer.resync";
+    /// Most re-synchronizations a shift may try: each costs a synchronization (~0.1 s);
+    /// beyond a few the phase timeout is the better judge.
+    pub const MAX_ATTEMPTS: u32 = 10;
+
+    /// The blocked time and the retraction must be finite and > 0, the retraction short
+    /// of the approach's ring contact, at most [`Self::MAX_ATTEMPTS`] attempts; the error
+    /// names the key (`sequencer.resync.blocked_time_s`).
+    pub fn validate(&self, approach: &ApproachConfig) -> Result<(), ConfigError> {
+        let table = Self::TABLE;
+        all_positive(
+            table,
+            &[
+                ("blocked_time_s", self.blocked_time_s),
+                ("retract_below_ring_m", self.retract_below_ring_m),
+            ],
+        )?;
+        if self.retract_below_ring_m >= approach.ring_contact_m {
+            return Err(ConfigError::invalid(
+                format!("{table}.retract_below_ring_m"),
+                format!("must be < {}.ring_contact_m", ApproachConfig::TABLE),
+            ));
+        }
+        if self.max_attempts > Self::MAX_ATTEMPTS {
+            return Err(ConfigError::invalid(
+                format!("{table}.max_attempts"),
+                format!("must be in [0, {}], got {}", Self::MAX_ATTEMPTS, self.max_attempts),
             ));
         }
         Ok(())

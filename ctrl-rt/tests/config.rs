@@ -111,6 +111,21 @@ fn invalid_values_are_named() {
             "sequencer.shift_log_capacity",
         ),
         (
+            "blocked_time_s = 0.15",
+            "blocked_time_s = 0.0",
+            "sequencer.resync.blocked_time_s",
+        ),
+        (
+            "retract_below_ring_m = 0.0005",
+            "retract_below_ring_m = 0.003",
+            "sequencer.resync.retract_below_ring_m",
+        ),
+        (
+            "max_attempts = 3",
+            "max_attempts = 11",
+            "sequencer.resync.max_attempts",
+        ),
+        (
             "downshift_mps_pedal0 = [2.5, 5.5, 9.0, 13.0]",
             "downshift_mps_pedal0 = [2.5, 5.5, 12.5, 13.0]",
             "schedule.downshift_mps_pedal0[2]",

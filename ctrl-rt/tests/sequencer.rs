@@ -143,7 +143,10 @@ fn shift_1_2_runs_the_phases_in_order_with_lookup_references() {
 
 #[test]
 fn a_phase_that_never_reaches_tolerance_times_out_to_the_safe_state() {
-    let config = config();
+    let mut config = config();
+    // The re-synchronization (next tests) is kept out of the way: a gear blocked for
+    // longer than the phase timeout is the timeout's.
+    config.sequencer.resync.blocked_time_s = 10.0 * config.sequencer.timeout.shift_in_s;
     let mut amt = KinematicAmt::in_gear(&config, 1);
     // The synchronizer never lets the sleeve past 3 mm.
     amt.shift_blocked_at_m = Some(0.003);
@@ -205,6 +208,129 @@ fn a_phase_that_never_reaches_tolerance_times_out_to_the_safe_state() {
     assert_eq!(log.last().expect("steps").1.phase, ShiftPhase::Idle);
     assert_eq!(tcu.current_gear(), 2);
     assert_eq!(tcu.shift_log().completed(), 1);
+}
+
+/// The steps of `log` in ShiftIn at which the shift reference started back towards the
+/// ring (a re-synchronization's retraction), as step indices.
+fn retractions(log: &[(ipc_types::Sensors, TcuOutput)]) -> Vec<usize> {
+    let mut out = Vec::new();
+    for (k, pair) in log.windows(2).enumerate() {
+        let (before, after) = (&pair[0].1, &pair[1].1);
+        if before.phase == ShiftPhase::ShiftIn
+            && after.phase == ShiftPhase::ShiftIn
+            && after.reference_m[SHIFT] < before.reference_m[SHIFT] - 1e-3
+        {
+            out.push(k + 1);
+        }
+    }
+    out
+}
+
+#[test]
+fn a_blocked_engagement_is_resynchronized_a_bounded_number_of_times_then_aborted() {
+    // The kinematic gearbox reads no slip (synchronized at once), but its sleeve stops at
+    // 7 mm, short of the dogs' 6.1 mm + flanks: the gear never engages. Every
+    // `blocked_time_s` the TCU takes the sleeve back short of the ring and approaches
+    // again; after `max_attempts` it aborts for the blocked engagement, long before the
+    // phase timeout.
+    let config = config();
+    let r = config.sequencer.resync;
+    assert!(r.max_attempts >= 1);
+    let mut amt = KinematicAmt::in_gear(&config, 1);
+    amt.dog_engagement_m = 0.0075;
+    amt.shift_blocked_at_m = Some(0.007);
+    let mut tcu = Tcu::new(
+        &config,
+        TcuMode::ForcedShift { target_gear: 2 },
+        NullController,
+    )
+    .expect("tcu");
+    let log = run(&mut tcu, &mut amt, 10_000);
+    let record = tcu.shift_log().records()[0];
+    assert_eq!(
+        record.outcome,
+        ShiftOutcome::Aborted {
+            phase: ShiftPhase::ShiftIn,
+            reason: AbortReason::EngagementBlocked
+        }
+    );
+    assert_eq!(record.resynchronizations, r.max_attempts);
+    let back = retractions(&log);
+    assert_eq!(back.len(), r.max_attempts as usize, "{back:?}");
+    // Each retraction goes to `retract_below_ring_m` short of the ring.
+    let ring = config.sequencer.approach.ring_contact_m;
+    for &k in &back {
+        let reference = log[k].1.reference_m[SHIFT];
+        assert!(
+            (reference - (ring - r.retract_below_ring_m)).abs() < 1e-12,
+            "step {k}: {reference}"
+        );
+    }
+    // ... and the sleeve really went back below the ring before the next approach.
+    for pair in back.windows(2) {
+        let lowest = log[pair[0]..pair[1]]
+            .iter()
+            .map(|(s, _)| s.position_m[SHIFT])
+            .fold(f64::INFINITY, f64::min);
+        assert!(lowest < ring, "between steps {pair:?}: lowest {lowest}");
+    }
+    let shift_in = record.phase(ShiftPhase::ShiftIn).expect("reached");
+    let attempts = f64::from(r.max_attempts + 1);
+    assert!(
+        shift_in.duration_s() >= attempts * r.blocked_time_s
+            && shift_in.duration_s() < config.sequencer.timeout.shift_in_s,
+        "{shift_in:?}"
+    );
+    // The safe state, as for any abort.
+    assert_eq!(log.last().expect("steps").1.reference_m[SHIFT], 0.0);
+}
+
+#[test]
+fn an_engagement_that_clears_after_a_resynchronization_completes_the_shift() {
+    // Blocked as above on the first approach; the block clears while the sleeve is back
+    // short of the ring (the re-synchronized ring lets it through): one
+    // re-synchronization, then the shift completes.
+    let config = config();
+    let mut amt = KinematicAmt::in_gear(&config, 1);
+    amt.dog_engagement_m = 0.0075;
+    amt.shift_blocked_at_m = Some(0.007);
+    let mut tcu = Tcu::new(
+        &config,
+        TcuMode::ForcedShift { target_gear: 2 },
+        NullController,
+    )
+    .expect("tcu");
+    let mut cleared = false;
+    for _ in 0..10_000 {
+        let sensors = amt.sensors();
+        let out = tcu.step(&sensors, DT);
+        amt.step(&out.reference_m, DT);
+        if out.phase == ShiftPhase::ShiftIn
+            && amt.position_m[SHIFT] < config.sequencer.approach.ring_contact_m
+            && tcu.shift_log().records().is_empty()
+            && !cleared
+            && retracting(&out, &config)
+        {
+            amt.shift_blocked_at_m = None;
+            cleared = true;
+        }
+        if out.phase == ShiftPhase::Idle && cleared {
+            break;
+        }
+    }
+    assert!(cleared, "the sleeve was taken back");
+    let record = tcu.shift_log().records()[0];
+    assert_eq!(record.outcome, ShiftOutcome::Completed);
+    assert_eq!(record.resynchronizations, 1);
+    assert_eq!(tcu.current_gear(), 2);
+}
+
+/// Whether `out` is a ShiftIn reference retracted short of the ring.
+fn retracting(out: &TcuOutput, config: &CtrlConfig) -> bool {
+    let r = config.sequencer.resync;
+    (out.reference_m[SHIFT] - (config.sequencer.approach.ring_contact_m - r.retract_below_ring_m))
+        .abs()
+        < 1e-12
 }
 
 #[test]

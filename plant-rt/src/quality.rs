@@ -296,7 +296,8 @@ pub struct ShiftQuality {
     /// over the shift's ticks (the plant's true speed, to set beside a controller's speed
     /// limit).
     pub peak_motor_speed_rad_s: [f64; ACTUATORS],
-    /// **Dog clashes** during the shift: onsets counted by the plant.
+    /// **Dog clashes** during the shift: the plant's ratchets of the sleeve over the dog
+    /// teeth (re-synchronizations included).
     pub dog_clashes: u64,
 }
 
@@ -378,6 +379,11 @@ pub struct QualitySummary {
     pub peak_motor_speed_rad_s: [Option<MetricStats>; ACTUATORS],
     /// Dog clashes per shift.
     pub dog_clashes: Option<MetricStats>,
+    /// Dog clashes of every shift, aborted, ended in a wrong gear and unfinished ones and
+    /// those whose metrics were not kept included (the statistics above cover completed
+    /// shifts only).
+    #[serde(default)]
+    pub dog_clashes_total: u64,
 }
 
 /// The `shift_quality` section of the reports.
@@ -731,6 +737,8 @@ pub struct ShiftQualityMonitor {
     settings: QualitySettings,
     shifts: Vec<ShiftQuality>,
     shifts_not_recorded: u64,
+    /// Dog clashes of the shifts not recorded.
+    clashes_not_recorded: u64,
     samples_ignored: u64,
     completed: u64,
     ended_in_wrong_gear: u64,
@@ -760,6 +768,7 @@ impl ShiftQualityMonitor {
             settings,
             shifts: Vec::with_capacity(settings.shift_capacity),
             shifts_not_recorded: 0,
+            clashes_not_recorded: 0,
             samples_ignored: 0,
             completed: 0,
             ended_in_wrong_gear: 0,
@@ -879,6 +888,7 @@ impl ShiftQualityMonitor {
             self.shifts.push(record);
         } else {
             self.shifts_not_recorded += 1;
+            self.clashes_not_recorded += record.dog_clashes;
         }
     }
 
@@ -888,6 +898,7 @@ impl ShiftQualityMonitor {
     pub fn report(&self) -> ShiftQualityReport {
         let mut shifts = self.shifts.clone();
         let mut not_recorded = self.shifts_not_recorded;
+        let mut clashes_not_recorded = self.clashes_not_recorded;
         let room = self.settings.shift_capacity;
         let pending = [
             self.settling.map(|s| s.record),
@@ -898,10 +909,13 @@ impl ShiftQualityMonitor {
                 shifts.push(record);
             } else {
                 not_recorded += 1;
+                clashes_not_recorded += record.dog_clashes;
             }
         }
         let unfinished = u64::from(self.open.is_some());
-        let summary = self.summarize(&shifts, not_recorded, unfinished);
+        let mut summary = self.summarize(&shifts, not_recorded, unfinished);
+        summary.dog_clashes_total =
+            shifts.iter().map(|s| s.dog_clashes).sum::<u64>() + clashes_not_recorded;
         ShiftQualityReport {
             settings: self.settings,
             summary,
@@ -959,6 +973,7 @@ impl ShiftQualityMonitor {
                 stats(&|s| s.peak_motor_speed_rad_s[a])
             }),
             dog_clashes: stats(&|s| s.dog_clashes as f64),
+            dog_clashes_total: 0,
         }
     }
 }
@@ -1264,6 +1279,36 @@ mod tests {
         assert!(close(o.select, 0.0003, 1e-12), "{}", o.select);
         assert_eq!(o.shift_in, 0.0);
         assert_eq!(o.clutch_engage, 0.0, "not reached");
+    }
+
+    #[test]
+    fn the_clash_total_counts_every_shift_aborted_and_unrecorded_ones_included() {
+        // Room for one record: an aborted shift with 4 clashes is kept, a completed one
+        // with 1 is not recorded, an unfinished one with 2 is still open. The per-shift
+        // statistics see no completed record; the total sees all 7.
+        let settings = QualitySettings {
+            shift_capacity: 1,
+            ..QualitySettings::default()
+        };
+        let mut s = Stream::new(settings);
+        s.idle(10);
+        s.run(30, ShiftPhase::ShiftIn, |x, _| x.dog_clashes = 4);
+        s.run(5, ShiftPhase::Aborted, |_, _| {});
+        s.idle(500);
+        s.run(30, ShiftPhase::ShiftIn, |x, _| {
+            x.dog_clashes = 5;
+            x.engaged_gear = 2;
+        });
+        s.idle(500);
+        s.sample.target_gear = 3;
+        s.run(30, ShiftPhase::ShiftIn, |x, _| x.dog_clashes = 7);
+        let r = s.monitor.report();
+        assert_eq!((r.summary.aborted, r.summary.completed, r.summary.unfinished), (1, 1, 1));
+        assert_eq!(r.shifts.len(), 1);
+        assert_eq!(r.shifts[0].dog_clashes, 4);
+        assert_eq!(r.shifts_not_recorded, 2);
+        assert_eq!(r.summary.dog_clashes, None, "no completed shift was recorded");
+        assert_eq!(r.summary.dog_clashes_total, 7);
     }
 
     #[test]

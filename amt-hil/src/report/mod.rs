@@ -279,6 +279,7 @@ impl ReportBuilder {
                     unfinished_phase: None,
                     abort_reason: None,
                     total_s: 0.0,
+                    resynchronizations: 0,
                     phases: Vec::new(),
                 },
                 phase,

@@ -257,13 +257,15 @@ fn quality_table(q: &ShiftQualityReport) -> String {
     let _ = writeln!(
         out,
         "\nshift quality (from the plant's state, every tick)\n  shifts {}: {} completed, {} \
-         aborted, {} in a wrong gear, {} unfinished; statistics over the {} completed",
+         aborted, {} in a wrong gear, {} unfinished; statistics over the {} completed\n  \
+         dog clashes {} over all shifts (aborted and unfinished ones included)",
         s.shifts,
         s.completed,
         s.aborted,
         s.ended_in_wrong_gear,
         s.unfinished,
-        s.shifts_in_statistics
+        s.shifts_in_statistics,
+        s.dog_clashes_total
     );
     let first = q.shifts.first();
     if let Some(f) = first

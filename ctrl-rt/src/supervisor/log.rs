@@ -10,6 +10,9 @@ pub enum AbortReason {
     Timeout,
     /// A measurement the sequencer needs was not finite.
     InvalidSensors,
+    /// The new gear stayed blocked after every re-synchronization
+    /// ([`crate::config::ResyncConfig`]).
+    EngagementBlocked,
 }
 
 impl AbortReason {
@@ -18,6 +21,7 @@ impl AbortReason {
         match self {
             AbortReason::Timeout => "timeout",
             AbortReason::InvalidSensors => "invalid_sensors",
+            AbortReason::EngagementBlocked => "engagement_blocked",
         }
     }
 }
@@ -78,6 +82,8 @@ pub struct ShiftRecord {
     pub outcome: ShiftOutcome,
     /// Per phase, in [`SHIFT_SEQUENCE`] order; `None` for phases never reached.
     pub phases: [Option<PhaseRecord>; SHIFT_SEQUENCE.len()],
+    /// Re-synchronizations of a blocked engagement in ShiftIn.
+    pub resynchronizations: u32,
 }
 
 impl ShiftRecord {

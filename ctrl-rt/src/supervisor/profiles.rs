@@ -12,12 +12,16 @@ use crate::config::{ApproachConfig, EngageConfig};
 /// actuator is at the ring at `press_rate_n_per_s / linkage_stiffness_n_per_m` (a force
 /// profile: the linkage force rises at the pressing rate), and stops at the travel where
 /// the linkage presses the ring with `sync_force_n` while the gear still slips. Once the
-/// new gear is synchronized it goes to the gear position.
+/// new gear is synchronized it goes to the gear position. Re-synchronizing
+/// ([`ApproachProfile::resynchronize`]) takes the reference back short of the ring until
+/// the actuator is there, then starts the approach over.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ApproachProfile {
     config: ApproachConfig,
     travel_m: f64,
     synchronized: bool,
+    /// Retracting to this travel before the approach starts over, m.
+    retract_to_m: Option<f64>,
 }
 
 impl ApproachProfile {
@@ -27,7 +31,16 @@ impl ApproachProfile {
             config: *config,
             travel_m: config.ring_contact_m - config.start_before_ring_m,
             synchronized: false,
+            retract_to_m: None,
         }
+    }
+
+    /// Starts a re-synchronization: the reference goes back `retract_below_ring_m` short
+    /// of ring contact (the blocker ring blocks again once the sleeve has left it), then,
+    /// once the actuator is there, the approach starts over as at the start of ShiftIn.
+    pub fn resynchronize(&mut self, retract_below_ring_m: f64) {
+        self.synchronized = false;
+        self.retract_to_m = Some(self.config.ring_contact_m - retract_below_ring_m);
     }
 
     /// Whether the gear has been seen synchronized (then the reference is the gear's).
@@ -46,6 +59,14 @@ impl ApproachProfile {
         gear_travel_m: f64,
     ) -> f64 {
         let c = &self.config;
+        if let Some(back) = self.retract_to_m {
+            // 0.1 mm of slack: the actuator settles onto the reference from above.
+            if measured_travel_m > back + 1e-4 {
+                return back.min(gear_travel_m);
+            }
+            self.retract_to_m = None;
+            self.travel_m = back.max(c.ring_contact_m - c.start_before_ring_m);
+        }
         if slip_rad_s.is_finite() && slip_rad_s.abs() < c.synchronized_slip_rad_s {
             self.synchronized = true;
         }

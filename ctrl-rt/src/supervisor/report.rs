@@ -24,10 +24,15 @@ pub struct ShiftReport {
     pub aborted: bool,
     /// The phase that was running when the shift aborted or the run ended.
     pub unfinished_phase: Option<ShiftPhase>,
-    /// Why an aborted shift was aborted (`timeout`, `invalid_sensors`).
+    /// Why an aborted shift was aborted (`timeout`, `invalid_sensors`,
+    /// `engagement_blocked`).
     pub abort_reason: Option<AbortReason>,
     /// From the start of the shift to its end (or to the end of the run), s.
     pub total_s: f64,
+    /// Re-synchronizations of a blocked dog engagement in ShiftIn (0 in a report rebuilt
+    /// from the trajectory, which does not see them).
+    #[serde(default)]
+    pub resynchronizations: u32,
     /// The phases reached, in order.
     pub phases: Vec<PhaseReport>,
 }
@@ -82,6 +87,7 @@ impl From<&ShiftRecord> for ShiftReport {
             unfinished_phase,
             abort_reason,
             total_s: r.total_s(),
+            resynchronizations: r.resynchronizations,
             phases: r
                 .phases
                 .iter()
@@ -142,6 +148,7 @@ mod tests {
             end_s: 0.1 * reached as f64,
             outcome,
             phases,
+            resynchronizations: 0,
         }
     }
 

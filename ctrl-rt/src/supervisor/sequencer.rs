@@ -8,7 +8,7 @@ use super::profiles::{ApproachProfile, EngageSlipControl};
 use super::report::ShiftReport;
 use crate::config::{
     ApproachConfig, CtrlConfig, EngageConfig, GearPosition, OverlapConfig, PhaseTimeouts,
-    ToleranceConfig,
+    ResyncConfig, ToleranceConfig,
 };
 use ipc_types::{SHIFT_SEQUENCE, ShiftPhase};
 
@@ -60,6 +60,8 @@ struct ActiveShift {
     /// ShiftIn's approach to the blocker ring and the shift reference it gives, m.
     approach: ApproachProfile,
     approach_reference_m: f64,
+    /// When the TCU last saw the new gear synchronized but not engaged (ShiftIn), s.
+    synchronized_since_s: Option<f64>,
     /// ClutchEngage's slip control and the clutch reference it gives, m.
     engage: EngageSlipControl,
     engage_reference_m: f64,
@@ -98,6 +100,7 @@ pub struct Sequencer {
     settle_time_s: f64,
     timeout: PhaseTimeouts,
     approach: ApproachConfig,
+    resync: ResyncConfig,
     engage: EngageConfig,
     overlap: OverlapConfig,
     engine_speed_matching: bool,
@@ -128,6 +131,7 @@ impl Sequencer {
             settle_time_s: config.sequencer.settle_time_s,
             timeout: config.sequencer.timeout,
             approach: config.sequencer.approach,
+            resync: config.sequencer.resync,
             engage: config.sequencer.engage,
             overlap: config.sequencer.overlap,
             engine_speed_matching: config.sequencer.engine_speed_matching,
@@ -232,6 +236,7 @@ impl Sequencer {
                 end_s: now_s,
                 outcome: ShiftOutcome::Completed,
                 phases,
+                resynchronizations: 0,
             },
             phase_start_s: now_s,
             condition_since_s: None,
@@ -240,6 +245,7 @@ impl Sequencer {
             to,
             approach: ApproachProfile::new(&self.approach),
             approach_reference_m: to.shift_m,
+            synchronized_since_s: None,
             engage: EngageSlipControl::new(&self.engage, self.clutch_engaged_m),
             engage_reference_m: self.engage.kiss_point_m,
         });
@@ -364,6 +370,7 @@ impl Sequencer {
             match phase {
                 ShiftPhase::ShiftIn => {
                     a.approach = ApproachProfile::new(&self.approach);
+                    a.synchronized_since_s = None;
                     let travel = self.approach.ring_contact_m - self.approach.start_before_ring_m;
                     a.approach_reference_m = a.to.shift_m.signum() * travel.min(a.to.shift_m.abs());
                 }
@@ -449,6 +456,7 @@ impl Sequencer {
         let dt_s = self.last_step_s.map_or(0.0, |last| now_s - last);
         self.last_step_s = Some(now_s);
         self.update_profiles(sensors, dt_s);
+        self.check_engagement(sensors, now_s, log);
         // Bounded: at most one pass per phase of the sequence.
         for _ in 0..SHIFT_SEQUENCE.len() {
             if !self.phase.is_shifting() {
@@ -494,6 +502,35 @@ impl Sequencer {
         }
         self.engine_speed_request_rad_s = self.speed_request(sensors);
         self.output()
+    }
+
+    /// ShiftIn: a new gear the TCU has seen synchronized that is still not engaged
+    /// `resync.blocked_time_s` later is blocked (drag rebuilt the slip before the dogs,
+    /// which ratchet or stall the sleeve): re-synchronize, at most `resync.max_attempts`
+    /// times in a shift, then abort ([`AbortReason::EngagementBlocked`]).
+    fn check_engagement(&mut self, sensors: &Sensors, now_s: f64, log: &mut ShiftLog) {
+        if self.phase != ShiftPhase::ShiftIn {
+            return;
+        }
+        let r = self.resync;
+        let Some(a) = self.active.as_mut() else {
+            return;
+        };
+        if !a.approach.synchronized() || sensors.engaged_gear == a.to.gear {
+            a.synchronized_since_s = None;
+            return;
+        }
+        let since = *a.synchronized_since_s.get_or_insert(now_s);
+        if now_s - since < r.blocked_time_s {
+            return;
+        }
+        if a.record.resynchronizations < r.max_attempts {
+            a.record.resynchronizations += 1;
+            a.synchronized_since_s = None;
+            a.approach.resynchronize(r.retract_below_ring_m);
+        } else {
+            self.abort(AbortReason::EngagementBlocked, sensors, now_s, log);
+        }
     }
 
     /// Steps the reference profile of the running phase (ShiftIn's approach, ClutchEngage's
