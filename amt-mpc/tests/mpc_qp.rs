@@ -47,7 +47,10 @@ fn random_input(m: &ControlModel, rng: &mut Rng, k: usize) -> (Sensors, [f64; 3]
     };
     let target = rng.pick(&[1, 2, 3, 4, 5]);
     let w_os = rng.uniform(10.0, 150.0);
-    let w_ics = m.gear_ratio(target) * w_os + rng.uniform(-150.0, 150.0);
+    // Input-shaft slip within +-55 rad/s: what the plant's single 6.5 deg cone (30.9 mm of
+    // torque per N, a third of the 85 mm the old 4.44 deg / 0.3 cone had, with its
+    // +-150 rad/s) removes within a horizon often enough that the blocking model switches.
+    let w_ics = m.gear_ratio(target) * w_os + rng.uniform(-55.0, 55.0);
     let sensors = Sensors {
         position_m: [
             if coupled {

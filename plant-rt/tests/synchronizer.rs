@@ -438,3 +438,53 @@ fn an_impact_on_the_ring_loads_the_linkage_not_the_cone() {
         "the force rises over the linkage mode"
     );
 }
+
+#[test]
+fn a_ring_taken_off_its_cone_releases_and_blocks_again_on_the_next_approach() {
+    // What the TCU's re-synchronization relies on: the ring synchronizes and indexes; the
+    // sleeve is pulled back off it. With tan(alpha) > mu the released cone carries nothing
+    // more (no axial force, no torque: the drag alone rebuilds the slip), the latch resets
+    // below ring contact, and the next approach is blocked at the ring again until the
+    // cone has synchronized once more.
+    let params = PlantParams::default_embedded();
+    let y = &params.synchronizer;
+    let mut plant = coasting_in_gate_b(&params);
+    let mut k = 0;
+    while !plant.state().sleeves[SLEEVE_B].synchronized {
+        plant.step(&volts([0.0, 0.0, 6.0]), DT);
+        k += 1;
+        assert!(k < 1500, "synchronized");
+    }
+    // Back off below the ring and wait there for the drag to rebuild the slip.
+    for _ in 0..400 {
+        plant.step(&volts([0.0, 0.0, -3.0]), DT);
+        let sleeve = plant.state().sleeves[SLEEVE_B];
+        if sleeve.position_m < y.ring_contact_m {
+            assert!(!sleeve.synchronized, "the latch resets off the ring");
+            assert_eq!(sleeve.axial_force_n, 0.0);
+            assert_eq!(sleeve.cone_torque_n_m, 0.0);
+        }
+        if sleeve.position_m < y.detent_width_m {
+            break;
+        }
+    }
+    run(&mut plant, &volts([0.0, 0.0, 0.0]), 300, |_| {});
+    let slip = plant.state().sleeves[SLEEVE_B].slip_rad_s;
+    assert!(slip.abs() > 5.0 * y.sync_speed_tolerance_rad_s, "slip rebuilt: {slip}");
+    // The second approach: blocked at the ring while it slips, then synchronized again.
+    let (mut blocked, mut resynchronized) = (false, false);
+    for _ in 0..1500 {
+        plant.step(&volts([0.0, 0.0, 6.0]), DT);
+        let sleeve = plant.state().sleeves[SLEEVE_B];
+        if !sleeve.synchronized && sleeve.phase == SyncPhase::Synchronizing {
+            blocked = true;
+            assert!(sleeve.position_m < y.ring_contact_m + 2e-4);
+        }
+        resynchronized |= blocked && sleeve.synchronized;
+        if plant.state().shafts.engaged_gear == 2 {
+            break;
+        }
+    }
+    assert!(blocked && resynchronized);
+    assert_eq!(plant.state().shafts.engaged_gear, 2);
+}

@@ -59,7 +59,7 @@ fn assert_rms_as_documented(rms: &amt_hil::report::RmsErrorMm, readme: [f64; 3],
     }
 }
 
-/// The TCU's synchronizing force (`sequencer.approach.sync_force_n`, 1.2 kN) and ring
+/// The TCU's synchronizing force (`sequencer.approach.sync_force_n`, 0.9 kN) and ring
 /// contact speed (`sequencer.approach.speed_m_per_s`, 40 mm/s).
 fn approach_limits() -> (f64, f64) {
     let approach = CtrlConfig::default_embedded()
