@@ -228,7 +228,11 @@ fn an_outage_while_idle_lets_the_clutch_open_and_control_closes_it_again() {
 /// ShiftIn out `shift_in_s` after it started, plus exactly the outage in between.
 #[test]
 fn a_phase_timeout_counts_controlled_time_only() {
-    let config = config();
+    let mut config = config();
+    // The sleeve stopped at the ring with no slip would count as a blocked engagement and
+    // be re-synchronized (sequencer.rs tests that): kept out of the way here, a gear
+    // blocked for longer than the phase timeout is the timeout's.
+    config.sequencer.resync.blocked_time_s = 10.0 * config.sequencer.timeout.shift_in_s;
     let timeout_s = config.sequencer.timeout.shift_in_s;
     let abort_time = |outage_steps: usize| {
         let mut amt = KinematicAmt::in_gear(&config, 1);

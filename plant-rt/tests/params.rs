@@ -131,11 +131,11 @@ fn a_self_locking_cone_is_refused_and_named() {
 fn the_dog_teeth_fit_their_pitch_and_the_engaged_travel() {
     let p = PlantParams::default_embedded();
     let y = &p.synchronizer;
-    // 48 teeth on a 40 mm pitch radius: a 5.24 mm pitch; chamfers (5.24 - 0.2) / 2 /
-    // tan 56 deg = 1.70 mm deep, the flanks overlap from 7.82 mm, before the 8 mm of
-    // full engagement (plant.toml).
+    // 48 teeth on a 40 mm pitch radius: a 5.236 mm pitch; chamfers (5.236 - 0.2) / 2 /
+    // tan 56 deg = 1.699 mm deep (plant.toml: 1.70), the flanks overlap from 7.82 mm,
+    // before the 8 mm of full engagement.
     assert!((y.dog_pitch_m() - 5.236e-3).abs() < 1e-6);
-    assert!((y.dog_chamfer_depth_m() - 1.700e-3).abs() < 1e-6);
+    assert!((y.dog_chamfer_depth_m() - 1.6985e-3).abs() < 1e-6);
     let backlash = DEFAULT_PLANT_TOML.replacen(
         "dog_backlash_m = 0.0002",
         "dog_backlash_m = 0.006",

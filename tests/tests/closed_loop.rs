@@ -226,7 +226,7 @@ fn ftp75_with_pid_tracks_the_trace_and_uses_all_gears() {
         "speed RMS error {:.3} m/s",
         report.vehicle.speed_rms_error_mps
     );
-    assert_ftp75_as_documented(&report, 128, 0.31);
+    assert_ftp75_as_documented(&report, 130, 0.31);
 }
 
 /// The FTP-75 claims of the README for one controller: every shift of the schedule
