@@ -459,7 +459,7 @@ impl ApproachConfig {
 /// re-synchronizes: the shift reference goes back `retract_below_ring_m` short of ring
 /// contact (the blocker ring blocks again once the sleeve has left it) and the approach
 /// starts over; after `max_attempts` re-synchronizations it aborts the shift
-/// ([`crate::AbortReason::EngagementBlocked`]) instead of waiting for the phase timeout.
+/// ([`crate::supervisor::AbortReason::EngagementBlocked`]) instead of waiting for the phase timeout.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ResyncConfig {
@@ -501,7 +501,11 @@ impl ResyncConfig {
         if self.max_attempts > Self::MAX_ATTEMPTS {
             return Err(ConfigError::invalid(
                 format!("{table}.max_attempts"),
-                format!("must be in [0, {}], got {}", Self::MAX_ATTEMPTS, self.max_attempts),
+                format!(
+                    "must be in [0, {}], got {}",
+                    Self::MAX_ATTEMPTS,
+                    self.max_attempts
+                ),
             ));
         }
         Ok(())

@@ -45,9 +45,8 @@ pub struct OilDrag {
 impl OilDrag {
     /// The drag of `p` at its oil temperature.
     pub fn new(p: &DragParams) -> Self {
-        let nu = |c| {
-            walther_viscosity_mm2_s(p.oil_viscosity_40c_mm2_s, p.oil_viscosity_100c_mm2_s, c)
-        };
+        let nu =
+            |c| walther_viscosity_mm2_s(p.oil_viscosity_40c_mm2_s, p.oil_viscosity_100c_mm2_s, c);
         let ratio = nu(p.oil_temperature_c) / nu(p.reference_temperature_c);
         Self {
             torque_at_reference_n_m: p.bearing_drag_n_m * ratio.powf(p.bearing_viscosity_exponent)
@@ -80,7 +79,8 @@ impl OilDrag {
     pub fn torque_n_m(&self, w_rad_s: f64) -> f64 {
         let w = w_rad_s.abs();
         if w > 0.0 && w.is_finite() {
-            self.torque_at_reference_n_m * (w / self.reference_speed_rad_s).powf(self.speed_exponent)
+            self.torque_at_reference_n_m
+                * (w / self.reference_speed_rad_s).powf(self.speed_exponent)
         } else {
             0.0
         }
@@ -167,4 +167,3 @@ mod tests {
         assert!((at(&p, -30.0) - 1.0).abs() < 1e-12);
     }
 }
-

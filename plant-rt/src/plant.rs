@@ -403,10 +403,8 @@ impl Plant {
         }
         let (w_in, w_out) = (self.s.shafts.input_rad_s, self.s.shafts.output_rad_s);
         for (g, sleeve) in self.s.sleeves.iter_mut().enumerate() {
-            self.s.counters.dog_clashes += self
-                .m
-                .synchronizers
-                .turn_dogs(g, sleeve, w_in, w_out, h);
+            self.s.counters.dog_clashes +=
+                self.m.synchronizers.turn_dogs(g, sleeve, w_in, w_out, h);
         }
         self.update_modes(loads.active_sleeve);
     }

@@ -1303,11 +1303,17 @@ mod tests {
         s.sample.target_gear = 3;
         s.run(30, ShiftPhase::ShiftIn, |x, _| x.dog_clashes = 7);
         let r = s.monitor.report();
-        assert_eq!((r.summary.aborted, r.summary.completed, r.summary.unfinished), (1, 1, 1));
+        assert_eq!(
+            (r.summary.aborted, r.summary.completed, r.summary.unfinished),
+            (1, 1, 1)
+        );
         assert_eq!(r.shifts.len(), 1);
         assert_eq!(r.shifts[0].dog_clashes, 4);
         assert_eq!(r.shifts_not_recorded, 2);
-        assert_eq!(r.summary.dog_clashes, None, "no completed shift was recorded");
+        assert_eq!(
+            r.summary.dog_clashes, None,
+            "no completed shift was recorded"
+        );
         assert_eq!(r.summary.dog_clashes_total, 7);
     }
 

@@ -18,7 +18,11 @@ fn analytic(params: &PlantParams, w0: f64) -> (impl Fn(f64) -> f64, f64) {
     let j = params.shafts.input_shaft_inertia_kg_m2;
     let c = d.torque_at_reference_n_m() / (j * params.drag.reference_speed_rad_s.powf(n));
     let stop = w0.powf(1.0 - n) / ((1.0 - n) * c);
-    let speed = move |t: f64| (w0.powf(1.0 - n) - (1.0 - n) * c * t).max(0.0).powf(1.0 / (1.0 - n));
+    let speed = move |t: f64| {
+        (w0.powf(1.0 - n) - (1.0 - n) * c * t)
+            .max(0.0)
+            .powf(1.0 / (1.0 - n))
+    };
     (speed, stop)
 }
 
@@ -79,7 +83,10 @@ fn cold_oil_stops_the_shaft_sooner_in_proportion_to_its_drag() {
             plant.step(&volts([0.0, 0.0, 0.0]), DT);
             k += 1;
         }
-        (k as f64 * DT, OilDrag::new(&params.drag).torque_at_reference_n_m())
+        (
+            k as f64 * DT,
+            OilDrag::new(&params.drag).torque_at_reference_n_m(),
+        )
     };
     let (warm_s, warm_n_m) = stop_time(80.0);
     let (cold_s, cold_n_m) = stop_time(-10.0);

@@ -108,7 +108,11 @@ fn a_self_locking_cone_is_refused_and_named() {
     assert!(y.cone_angle_deg.to_radians().tan() > 1.1 * y.cone_friction);
     let set = |angle: f64, mu: f64| {
         let text = DEFAULT_PLANT_TOML
-            .replacen("cone_angle_deg = 6.5", &format!("cone_angle_deg = {angle}"), 1)
+            .replacen(
+                "cone_angle_deg = 6.5",
+                &format!("cone_angle_deg = {angle}"),
+                1,
+            )
             .replacen("cone_friction = 0.1", &format!("cone_friction = {mu}"), 1);
         PlantParams::from_toml_str(&text)
     };
@@ -136,11 +140,8 @@ fn the_dog_teeth_fit_their_pitch_and_the_engaged_travel() {
     // before the 8 mm of full engagement.
     assert!((y.dog_pitch_m() - 5.236e-3).abs() < 1e-6);
     assert!((y.dog_chamfer_depth_m() - 1.6985e-3).abs() < 1e-6);
-    let backlash = DEFAULT_PLANT_TOML.replacen(
-        "dog_backlash_m = 0.0002",
-        "dog_backlash_m = 0.006",
-        1,
-    );
+    let backlash =
+        DEFAULT_PLANT_TOML.replacen("dog_backlash_m = 0.0002", "dog_backlash_m = 0.006", 1);
     assert_eq!(
         key_of(PlantParams::from_toml_str(&backlash).unwrap_err()),
         "synchronizer.dog_backlash_m"

@@ -209,15 +209,28 @@ fn the_sleeve_ratchets_over_the_dog_teeth_while_the_engine_drives_the_slip() {
         let sleeve = s.sleeves[SLEEVE_B];
         indexed |= sleeve.synchronized;
         clash_flagged |= s.fault_flags & plant_rt::FAULT_DOG_CLASH != 0;
-        if before.position_m >= y.dog_contact_m - 1e-9 && sleeve.position_m >= y.dog_contact_m - 1e-9 {
+        if before.position_m >= y.dog_contact_m - 1e-9
+            && sleeve.position_m >= y.dog_contact_m - 1e-9
+        {
             // At the tips for the whole tick: the gear turned by the mean slip.
             turned += 0.5 * (before.slip_rad_s + sleeve.slip_rad_s).abs() * DT;
         }
-        assert_eq!(s.shafts.engaged_gear, 0, "engaged with slip {}", sleeve.slip_rad_s);
-        assert!(sleeve.position_m < flanks, "past the chamfers at {}", sleeve.position_m);
+        assert_eq!(
+            s.shafts.engaged_gear, 0,
+            "engaged with slip {}",
+            sleeve.slip_rad_s
+        );
+        assert!(
+            sleeve.position_m < flanks,
+            "past the chamfers at {}",
+            sleeve.position_m
+        );
     }
     let clashes = plant.state().counters.dog_clashes as f64;
-    eprintln!("{clashes} clashes, {:.2} pitches turned at the tips", turned / pitch);
+    eprintln!(
+        "{clashes} clashes, {:.2} pitches turned at the tips",
+        turned / pitch
+    );
     assert!(indexed, "the ring indexed when the speeds crossed");
     assert!(clashes >= 3.0 && clash_flagged, "{clashes} clashes");
     // Ticks that start or end off the tips are left out of `turned`: up to one pitch each.
@@ -257,7 +270,10 @@ fn chamfer_turns(params: &PlantParams, shift_volts: f64) -> Vec<(f64, u64)> {
                 }
             }
             let s = plant.state();
-            assert_eq!(s.shafts.engaged_gear, 2, "{shift_volts} V, phase {k}/8: engaged");
+            assert_eq!(
+                s.shafts.engaged_gear, 2,
+                "{shift_volts} V, phase {k}/8: engaged"
+            );
             (max_turned, s.counters.dog_clashes)
         })
         .collect()
@@ -470,7 +486,10 @@ fn a_ring_taken_off_its_cone_releases_and_blocks_again_on_the_next_approach() {
     }
     run(&mut plant, &volts([0.0, 0.0, 0.0]), 300, |_| {});
     let slip = plant.state().sleeves[SLEEVE_B].slip_rad_s;
-    assert!(slip.abs() > 5.0 * y.sync_speed_tolerance_rad_s, "slip rebuilt: {slip}");
+    assert!(
+        slip.abs() > 5.0 * y.sync_speed_tolerance_rad_s,
+        "slip rebuilt: {slip}"
+    );
     // The second approach: blocked at the ring while it slips, then synchronized again.
     let (mut blocked, mut resynchronized) = (false, false);
     for _ in 0..1500 {
