@@ -258,12 +258,24 @@ fn a_real_time_sweep_has_a_histogram_per_cell_matching_its_ticks() {
         if rt.deadline.misses == 0 {
             assert_eq!(rt.safety.ticks_in_safe_state, 0, "{}", cell.id);
         }
+        // The TCU steps its actuator controller for every answer, except while the plant's
+        // safe-state flag is set (0 V, the controllers held): without a safe state every
+        // answer the plant received was a step; with one (a loaded machine can keep an
+        // 80 Hz cell in it for most of a short run), at least the first answer was.
         let steps = rt.controller_stats.map_or(0, |s| s.steps);
+        let received = bench::rt::sweep::metric(&rt.deadline, hil_rt::Metric::Compute)
+            .map_or(0, |m| m.percentiles.count);
+        let least = if rt.safety.safe_state_entries == 0 {
+            received
+        } else {
+            1
+        };
         assert!(
-            steps >= rt.deadline.commands_due / 2,
-            "{}: the actuator controller stepped {steps} times for {} commands due",
+            steps >= least,
+            "{}: the actuator controller stepped {steps} times for {received} answers \
+             received ({} safe-state entries)",
             cell.id,
-            rt.deadline.commands_due
+            rt.safety.safe_state_entries
         );
         assert_eq!(
             rt.deadline.deadlines,
