@@ -81,11 +81,14 @@ fn cause(deadline: &serde_json::Value, name: &str) -> u64 {
 }
 
 /// Every 10th answer is delayed past the command window (900 us of an 800 us window) but
-/// not past the period: exactly those answers are misses with the cause "compute over
+/// not past the period: each of those answers is a miss with the cause "compute over
 /// budget" (the delay counts as compute time), and none of them is applied as on time.
+/// Every compute-over-budget miss is an answer whose compute time was over the budget:
+/// on a quiet machine exactly the delayed ones; on a loaded one an answer preempted in its
+/// compute may join them, which the plant's compute histogram shows.
 #[test]
-fn answers_after_the_window_are_misses_and_exactly_the_delayed_ones_are_compute_misses() {
-    let (mut s, _out) = settings("delayed", Scenario::Shift12, RunMode::RealTime, 1.5);
+fn answers_after_the_window_are_misses_and_the_delayed_ones_are_compute_misses() {
+    let (mut s, out) = settings("delayed", Scenario::Shift12, RunMode::RealTime, 1.5);
     s.ctrl_overrides.delay_answers = Some("every:10:900".parse().expect("delay"));
     let outcome = launch_and(s, ShutdownFlag::new(), |_| {});
     let d = &report_json(&outcome.report)["deadline"];
@@ -94,8 +97,23 @@ fn answers_after_the_window_are_misses_and_exactly_the_delayed_ones_are_compute_
     let compute = cause(d, "compute_over_budget");
     // The last delayed answer may come after the plant's end.
     assert!(
-        compute == delayed || compute + 1 == delayed,
+        compute + 1 >= delayed,
         "compute-over-budget misses {compute}, delayed answers {delayed}"
+    );
+    // The answers the plant received with a compute time over the budget (the plant's
+    // `compute_budget_fraction` of its window).
+    let plant = outcome.plant_report().expect("the plant's report");
+    let fraction = plant_rt::node::NodeConfig::default_embedded()
+        .expect("plant-rt config")
+        .real_time
+        .compute_budget_fraction;
+    let budget_ns = (plant.command_window_ns as f64 * fraction) as u64;
+    let histogram = runtime_support::hlog_histogram(&out.join("plant-compute.hlog"));
+    let over = histogram.count_between(budget_ns + 1, histogram.max().max(budget_ns + 1));
+    assert!(
+        compute <= over && over + 1 >= delayed,
+        "compute-over-budget misses {compute}, answers over the {budget_ns} ns budget {over}, \
+         delayed answers {delayed}"
     );
     assert!(u(&d["misses"]) >= compute);
     // The worst miss is at least the delay minus the window late.

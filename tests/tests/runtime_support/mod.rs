@@ -267,6 +267,28 @@ pub fn wait_for_row(
     }
 }
 
+/// The histogram of a `.hlog` that holds one interval (a process's timing file, ns).
+pub fn hlog_histogram(path: &Path) -> hdrhistogram::Histogram<u64> {
+    use base64::Engine as _;
+    use hdrhistogram::serialization::Deserializer;
+    use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    let mut found = None;
+    for entry in IntervalLogIterator::new(&bytes) {
+        if let Ok(LogEntry::Interval(interval)) = entry {
+            let raw = base64::engine::general_purpose::STANDARD
+                .decode(interval.encoded_histogram())
+                .expect("base64");
+            let h: hdrhistogram::Histogram<u64> = Deserializer::new()
+                .deserialize(&mut std::io::Cursor::new(raw))
+                .expect("an interval histogram");
+            assert!(found.is_none(), "one interval per file");
+            found = Some(h);
+        }
+    }
+    found.unwrap_or_else(|| panic!("no interval in {}", path.display()))
+}
+
 /// Sends `signal` to `pid`.
 pub fn signal(pid: i32, signal: i32) {
     // SAFETY: kill(2) on a pid of this test's own child processes.
