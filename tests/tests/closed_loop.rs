@@ -37,24 +37,24 @@ fn first_quality(report: &Report) -> &plant_rt::quality::ShiftQuality {
         .expect("the shift's quality record")
 }
 
-/// The README's steady-state RMS errors at 1 kHz, clutch / select / shift, mm (its Table 4
-/// analogue, printed to 3 decimals).
-const README_RMS_PID_MM: [f64; 3] = [0.020, 0.010, 0.015];
-const README_RMS_MPC_MM: [f64; 3] = [0.004, 0.001, 0.001];
+/// The steady-state RMS errors at 1 kHz, clutch / select / shift, mm, as docs/results.md
+/// states them (its Table 4 analogue, printed to 3 decimals; regenerate both together).
+const DOCUMENTED_RMS_PID_MM: [f64; 3] = [0.020, 0.010, 0.015];
+const DOCUMENTED_RMS_MPC_MM: [f64; 3] = [0.004, 0.001, 0.001];
 
-/// A deterministic run's RMS error against the README's figure: above zero (an actuator
+/// A deterministic run's RMS error against the documented figure: above zero (an actuator
 /// that never holds, or a window that counts nothing, gives 0) and at most a quarter above
 /// the figure plus its rounding (a regression of the tracking fails; the printed digits
 /// pass).
-fn assert_rms_as_documented(rms: &amt_hil::report::RmsErrorMm, readme: [f64; 3], who: &str) {
+fn assert_rms_as_documented(rms: &amt_hil::report::RmsErrorMm, documented: [f64; 3], who: &str) {
     for (name, got, want) in [
-        ("clutch", rms.clutch, readme[0]),
-        ("select", rms.select, readme[1]),
-        ("shift", rms.shift, readme[2]),
+        ("clutch", rms.clutch, documented[0]),
+        ("select", rms.select, documented[1]),
+        ("shift", rms.shift, documented[2]),
     ] {
         assert!(
             got > 0.0 && got <= 1.25 * want + 0.0005,
-            "{who} {name}: RMS {got:.4} mm, the README says {want:.3} mm"
+            "{who} {name}: RMS {got:.4} mm, docs/results.md says {want:.3} mm"
         );
     }
 }
@@ -79,7 +79,7 @@ const FORCE_TOLERANCE: f64 = 1.05;
 /// between two plant ticks (as in the MPC's check below).
 const CONTACT_TOLERANCE: f64 = 1.05;
 
-/// The TCU's comfort target for the clutch engagement (README, shift-quality section).
+/// The TCU's comfort target for the clutch engagement (docs/controller.md, shift quality).
 const ENGAGE_JERK_TARGET: f64 = amt_hil::report::CLUTCH_ENGAGE_JERK_TARGET_MPS3;
 
 /// Checks one shift's synchronizer and engagement against the TCU's limits and target.
@@ -144,7 +144,7 @@ fn shift_1_2_with_pid_completes_every_phase() {
     assert!((sum - shift.total_s).abs() < 1e-9);
     // After the shift the new gear is held and tracking is as tight as documented.
     assert_eq!(report.shifts.completed, 1);
-    assert_rms_as_documented(&report.rms_error_mm, README_RMS_PID_MM, "PID");
+    assert_rms_as_documented(&report.rms_error_mm, DOCUMENTED_RMS_PID_MM, "PID");
     assert!(report.vehicle.gears_used.contains(&2));
 
     // Shift quality, measured by the plant on its own state.
@@ -170,7 +170,7 @@ fn shift_1_2_with_pid_completes_every_phase() {
         "{q:?}"
     );
     // With engine speed matching the clutch locks on a matched engine: next to no heat
-    // (the README: under 1 J) and a comfortable engagement (the 10 m/s^3 target).
+    // (under 1 J, docs/controller.md) and a comfortable engagement (the 10 m/s^3 target).
     assert!(
         q.clutch_friction_energy_j > 0.0 && q.clutch_friction_energy_j < 1.0,
         "{q:?}"
@@ -229,7 +229,7 @@ fn ftp75_with_pid_tracks_the_trace_and_uses_all_gears() {
     assert_ftp75_as_documented(&report, 128, 0.31);
 }
 
-/// The FTP-75 claims of the README for one controller: every shift of the schedule
+/// The FTP-75 figures of docs/results.md for one controller: every shift of the schedule
 /// completes (`shifts` of them: the run is deterministic, so the count is exact), none
 /// aborted, the speed RMS error at most a tenth above the documented `speed_rms_mps`, and
 /// every shift within the TCU's limits: the ring met at the approach speed, pressed with
@@ -245,7 +245,7 @@ fn assert_ftp75_as_documented(report: &Report, shifts: u64, speed_rms_mps: f64) 
     assert_eq!(report.shifts.completed, report.shifts.started);
     assert!(
         report.vehicle.speed_rms_error_mps <= 1.1 * speed_rms_mps,
-        "{who}: speed RMS error {:.3} m/s, the README says {speed_rms_mps}",
+        "{who}: speed RMS error {:.3} m/s, docs/results.md says {speed_rms_mps}",
         report.vehicle.speed_rms_error_mps
     );
     let quality = report.shift_quality.as_ref().expect("shift quality");
@@ -265,7 +265,7 @@ fn assert_ftp75_as_documented(report: &Report, shifts: u64, speed_rms_mps: f64) 
 }
 
 /// The whole FTP-75 cycle with the MPC, in-process (the same loop as lock-step): the
-/// README's 126 shifts, none aborted, all gears, each within the TCU's limits and the
+/// 126 shifts of docs/results.md, none aborted, all gears, each within the TCU's limits and the
 /// engagement within its jerk target; the QP solved at every step.
 #[test]
 fn ftp75_with_mpc_completes_every_shift_within_the_tcus_limits() {
@@ -279,7 +279,7 @@ fn ftp75_with_mpc_completes_every_shift_within_the_tcus_limits() {
     assert_eq!(stats.solves, stats.steps, "{stats:?}");
 }
 
-/// Engine speed matching, as the README states it: without it the clutch closes on the
+/// Engine speed matching, as docs/controller.md states it: without it the clutch closes on the
 /// slip between the coasting engine and the new gear and heats and jerks (~600 J and
 /// ~24 m/s^3 with the PID); with it the heat is under 1 J and the engagement within the
 /// 10 m/s^3 target. The bounds are the design's, not the measured values: hundreds of J
@@ -320,7 +320,7 @@ fn engine_speed_matching_turns_hundreds_of_joules_into_less_than_one() {
         "with matching: {:.2} m/s^3",
         on_q.clutch_engage_peak_jerk_mps3
     );
-    // Matching shortens the engagement too (README: 0.58 s without, 0.13 s with).
+    // Matching shortens the engagement too (about 0.58 s without, 0.13 s with).
     assert!(on_q.phase_durations_s.clutch_engage < off_q.phase_durations_s.clutch_engage);
 }
 
@@ -368,7 +368,7 @@ fn shift_1_2_with_mpc_completes_every_phase_sooner_than_pid() {
         m.total_s,
         p.total_s
     );
-    assert_rms_as_documented(&mpc.rms_error_mm, README_RMS_MPC_MM, "MPC");
+    assert_rms_as_documented(&mpc.rms_error_mm, DOCUMENTED_RMS_MPC_MM, "MPC");
     let q = first_quality(&mpc);
     assert!(q.clutch_friction_energy_j < 1.0, "{q:?}");
     assert_within_the_tcus_limits(q, "MPC 1->2");
