@@ -22,6 +22,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{NodeBuilder, NodeName, ServiceName, SignalHandlingMode, ipc};
+use ipc_types::layout::SERVICE_SETTINGS;
 use ipc_types::{ActuatorCommand, Heartbeat, PlantState, RunControl, ServiceNames};
 
 use crate::clock::{monotonic_now_ns, ns_to_timespec};
@@ -61,17 +62,6 @@ fn err(what: impl Into<String>, e: impl std::error::Error + Send + Sync + 'stati
         source: Box::new(e),
     }
 }
-
-/// Publishers per service: exactly one, so a second plant or a second controller under the
-/// same run prefix is refused when it opens its ports (a dead one is cleaned up first by
-/// [`create_node`], so a restarted controller still attaches).
-const MAX_PUBLISHERS: usize = 1;
-/// Subscribers per service: likewise.
-const MAX_SUBSCRIBERS: usize = 4;
-/// Samples a subscriber buffers; older ones are overwritten (safe overflow).
-const BUFFER_SIZE: usize = 8;
-/// Nodes per service: plant, controller, a restarted controller, leftovers.
-const MAX_NODES: usize = 8;
 
 /// What a wait on an event found.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -115,14 +105,14 @@ where
 {
     node.service_builder(&service_name(name)?)
         .publish_subscribe::<T>()
-        .max_publishers(MAX_PUBLISHERS)
-        .max_subscribers(MAX_SUBSCRIBERS)
-        .max_nodes(MAX_NODES)
-        .subscriber_max_buffer_size(BUFFER_SIZE)
+        .max_publishers(SERVICE_SETTINGS.max_publishers)
+        .max_subscribers(SERVICE_SETTINGS.max_subscribers)
+        .max_nodes(SERVICE_SETTINGS.max_nodes)
+        .subscriber_max_buffer_size(SERVICE_SETTINGS.subscriber_buffer_size)
         // No history: iceoryx2's history delivery allocates on every send; late joiners are
         // served by the plant's re-sends and periodic heartbeats/control messages instead.
-        .history_size(0)
-        .enable_safe_overflow(true)
+        .history_size(SERVICE_SETTINGS.history_size)
+        .enable_safe_overflow(SERVICE_SETTINGS.safe_overflow)
         .open_or_create()
         .map_err(|e| err(format!("opening {name}"), e))
 }
@@ -138,7 +128,7 @@ where
     use iceoryx2::port::publisher::PublisherCreateError;
     pubsub::<T>(node, name)?
         .publisher_builder()
-        .max_loaned_samples(2)
+        .max_loaned_samples(SERVICE_SETTINGS.max_loaned_samples)
         .create()
         .map_err(|e| match e {
             PublisherCreateError::ExceedsMaxSupportedPublishers => IpcError::AlreadyAttached {
@@ -155,7 +145,7 @@ where
 {
     pubsub::<T>(node, name)?
         .subscriber_builder()
-        .buffer_size(BUFFER_SIZE)
+        .buffer_size(SERVICE_SETTINGS.subscriber_buffer_size)
         .create()
         .map_err(|e| err(format!("subscriber on {name}"), e))
 }
@@ -166,9 +156,9 @@ fn event(
 ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
     node.service_builder(&service_name(name)?)
         .event()
-        .max_nodes(MAX_NODES)
-        .max_notifiers(MAX_PUBLISHERS)
-        .max_listeners(MAX_SUBSCRIBERS)
+        .max_nodes(SERVICE_SETTINGS.max_nodes)
+        .max_notifiers(SERVICE_SETTINGS.max_publishers)
+        .max_listeners(SERVICE_SETTINGS.max_subscribers)
         .open_or_create()
         .map_err(|e| err(format!("opening event {name}"), e))
 }

@@ -20,6 +20,9 @@
 #[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
 
+#[cfg(feature = "iceoryx2")]
+pub mod layout;
+
 /// Index of the clutch actuator in per-actuator arrays.
 pub const CLUTCH: usize = 0;
 /// Index of the synchro-select actuator in per-actuator arrays.
@@ -80,6 +83,8 @@ pub const SHIFT_SEQUENCE: [ShiftPhase; 5] = [
 
 impl ShiftPhase {
     /// Every phase, in code order.
+    ///
+    /// cbindgen:ignore
     pub const ALL: [ShiftPhase; 7] = [
         ShiftPhase::Idle,
         ShiftPhase::ClutchDisengage,
@@ -240,7 +245,7 @@ pub struct PlantState {
 pub struct ActuatorCommand {
     /// [`SCHEMA_VERSION`] of the sender.
     pub schema_version: u32,
-    /// Which controller computed it (`ctrl_rt::ControllerKind as u8`: 1 = PID, 2 = MPC).
+    /// Which controller computed it (`amt_core::ControllerKind as u8`: 1 = PID, 2 = MPC).
     pub controller_kind: u8,
     /// 1 = ask the powertrain to cut drive torque (shift in progress), 0 = normal.
     pub torque_cut: u8,
@@ -322,7 +327,7 @@ pub struct Heartbeat {
     pub sequence: u64,
     /// When published, ns on `CLOCK_MONOTONIC`.
     pub publish_ns: u64,
-    /// Which controller it runs (`ctrl_rt::ControllerKind as u8`).
+    /// Which controller it runs (`amt_core::ControllerKind as u8`: 1 = PID, 2 = MPC).
     pub controller_kind: u8,
     /// Explicit padding (always 0).
     pub reserved: [u8; 7],
