@@ -2,7 +2,10 @@
 //!
 //! Four publish-subscribe services and two events per run, all named from one run prefix
 //! ([`ipc_types::ServiceNames`]) so parallel runs never meet. Both processes open the
-//! services with the same settings (`open_or_create`), so start order does not matter.
+//! services with the same settings (`open_or_create`, [`ipc_types::layout::SERVICE_SETTINGS`]),
+//! so their start order does not matter. A service an outside process created first with
+//! other settings or another payload type is refused with [`IpcError::Incompatible`], which
+//! names what this process needs and what the service has.
 //! Before opening, each process removes what dead iceoryx2 nodes left behind (a crashed or
 //! SIGKILLed run), so leftovers never block the next run; the per-run prefix means they
 //! could not collide anyway.
@@ -22,6 +25,10 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{NodeBuilder, NodeName, ServiceName, SignalHandlingMode, ipc};
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
+use iceoryx2::service::messaging_pattern::MessagingPattern;
 use ipc_types::layout::SERVICE_SETTINGS;
 use ipc_types::{ActuatorCommand, Heartbeat, PlantState, RunControl, ServiceNames};
 
@@ -41,6 +48,24 @@ pub enum IpcError {
         /// The typed error iceoryx2 (or the OS) gave, kept for callers that inspect it.
         #[source]
         source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// A service of the run exists with a payload type or settings this process cannot use:
+    /// another process (an outside controller, say) created it first with others.
+    #[error(
+        "service {service} exists with a payload or settings this process cannot use \
+         ({cause}): this process needs {expected}; the service has {found}. The first process \
+         to open a service creates it: start the plant first, or create the services with \
+         the types and settings of docs/interface.md"
+    )]
+    Incompatible {
+        /// The service's name.
+        service: String,
+        /// iceoryx2's own error.
+        cause: String,
+        /// What this process needs: payload type name, size, alignment and settings.
+        expected: String,
+        /// What the existing service has.
+        found: String,
     },
     /// Another process already holds this role under the same run prefix (one plant and
     /// one controller per run).
@@ -114,7 +139,92 @@ where
         .history_size(SERVICE_SETTINGS.history_size)
         .enable_safe_overflow(SERVICE_SETTINGS.safe_overflow)
         .open_or_create()
-        .map_err(|e| err(format!("opening {name}"), e))
+        .map_err(|e| match e {
+            PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                cause @ (PublishSubscribeOpenError::IncompatibleTypes
+                | PublishSubscribeOpenError::IncompatibleMessagingPattern
+                | PublishSubscribeOpenError::DoesNotSupportRequestedMinBufferSize
+                | PublishSubscribeOpenError::DoesNotSupportRequestedMinHistorySize
+                | PublishSubscribeOpenError::DoesNotSupportRequestedAmountOfPublishers
+                | PublishSubscribeOpenError::DoesNotSupportRequestedAmountOfSubscribers
+                | PublishSubscribeOpenError::DoesNotSupportRequestedAmountOfNodes
+                | PublishSubscribeOpenError::IncompatibleOverflowBehavior),
+            ) => IpcError::Incompatible {
+                service: name.to_owned(),
+                cause: format!("{cause:?}"),
+                expected: pubsub_needs::<T>(),
+                found: pubsub_found(node, name),
+            },
+            e => err(format!("opening {name}"), e),
+        })
+}
+
+/// What [`pubsub`] needs of a service, in words.
+fn pubsub_needs<T: iceoryx2::prelude::ZeroCopySend>() -> String {
+    let s = SERVICE_SETTINGS;
+    // SAFETY: `type_name` is unsafe only because implementors promise uniqueness.
+    let type_name = unsafe { <T as iceoryx2::prelude::ZeroCopySend>::type_name() };
+    format!(
+        "payload {type_name} ({} bytes, aligned to {}), {}",
+        core::mem::size_of::<T>(),
+        core::mem::align_of::<T>(),
+        settings_in_words(
+            s.max_publishers,
+            s.max_subscribers,
+            s.max_nodes,
+            s.subscriber_buffer_size,
+            s.history_size,
+            s.safe_overflow
+        )
+    )
+}
+
+fn settings_in_words(
+    publishers: usize,
+    subscribers: usize,
+    nodes: usize,
+    buffer: usize,
+    history: usize,
+    safe_overflow: bool,
+) -> String {
+    format!(
+        "max {publishers} publisher(s), {subscribers} subscribers, {nodes} nodes, a subscriber \
+         buffer of {buffer}, history {history}, safe overflow {}",
+        if safe_overflow { "on" } else { "off" }
+    )
+}
+
+/// What the existing publish-subscribe service `name` has, read from its static config.
+fn pubsub_found(node: &Node, name: &str) -> String {
+    use iceoryx2::service::Service as _;
+    use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as Found;
+    let Ok(service) = ServiceName::new(name) else {
+        return "an unreadable name".to_owned();
+    };
+    match ipc::Service::details(&service, node.config(), MessagingPattern::PublishSubscribe) {
+        Ok(Some(details)) => match details.static_details.messaging_pattern() {
+            Found::PublishSubscribe(c) => {
+                let p = &c.message_type_details().payload;
+                format!(
+                    "payload {} ({} bytes, aligned to {}), {}",
+                    p.type_name(),
+                    p.size(),
+                    p.alignment(),
+                    settings_in_words(
+                        c.max_publishers(),
+                        c.max_subscribers(),
+                        c.max_nodes(),
+                        c.subscriber_max_buffer_size(),
+                        c.history_size(),
+                        c.has_safe_overflow()
+                    )
+                )
+            }
+            other => format!("another messaging pattern ({other:?})"),
+        },
+        Ok(None) => "no publish-subscribe service of that name (any more)".to_owned(),
+        Err(e) => format!("details iceoryx2 could not read ({e:?})"),
+    }
 }
 
 fn publisher<T>(

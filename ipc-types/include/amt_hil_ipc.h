@@ -185,7 +185,7 @@ typedef struct ActuatorCommand {
    */
   uint32_t schema_version;
   /**
-   * Which controller computed it (`ctrl_rt::ControllerKind as u8`: 1 = PID, 2 = MPC).
+   * Which controller computed it (`amt_core::ControllerKind as u8`: 1 = PID, 2 = MPC).
    */
   uint8_t controller_kind;
   /**
@@ -306,7 +306,7 @@ typedef struct Heartbeat {
    */
   uint64_t publish_ns;
   /**
-   * Which controller it runs (`ctrl_rt::ControllerKind as u8`).
+   * Which controller it runs (`amt_core::ControllerKind as u8`: 1 = PID, 2 = MPC).
    */
   uint8_t controller_kind;
   /**
