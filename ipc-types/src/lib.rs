@@ -340,7 +340,8 @@ pub struct Heartbeat {
      from the same version"
 )]
 pub struct SchemaMismatch {
-    /// Which process sent the message (`plant-rt`, `ctrl-rt`).
+    /// Which process sent the message (`plant-rt`, `ctrl-rt`, or "the controller" when the
+    /// plant cannot know which one it is).
     pub peer: &'static str,
     /// The schema version it carried.
     pub theirs: u32,

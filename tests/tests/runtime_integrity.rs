@@ -747,7 +747,10 @@ fn a_controller_of_another_schema_is_refused_at_attach() {
     );
     let text = error.to_string();
     assert!(
-        text.contains("ctrl-rt") && text.contains("schema"),
+        // The plant cannot know whose heartbeat it is (ctrl-rt, the CAN gateway, an
+        // outside client): it names the role and both versions.
+        text.contains("the controller speaks message schema")
+            && text.contains(&format!("v{}", SCHEMA_VERSION + 1)),
         "{text}"
     );
 }

@@ -365,7 +365,8 @@ impl<C: WaitClock + Clone> PlantNode<C> {
         loop {
             self.publish_control(RUN_STARTING)?;
             if let Some(hb) = self.ports.latest_heartbeat()? {
-                ipc_types::check_schema("ctrl-rt", hb.schema_version)?;
+                // The controller may be ctrl-rt, the CAN gateway or an outside client.
+                ipc_types::check_schema("the controller", hb.schema_version)?;
                 self.controller_pid = hb.controller_pid;
                 break;
             }
