@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use amt_core::config::{
-    Document, DocumentError, SetError, SetOverride, check_documents, documents,
+    ConfigError, Document, DocumentError, SetError, SetOverride, check_documents, documents,
 };
 use amt_mpc::MpcConfig;
 use clap::Parser;
@@ -249,6 +249,29 @@ pub struct Configs {
     pub mpc: MpcConfig,
 }
 
+impl Configs {
+    /// Refuses an MPC whose model assumes another clutch concept than the plant's: its
+    /// holding voltage would push the wrong way (a normally-open model holds 4 kN against
+    /// a clutch that needs 60 N the other way). The error names the MPC's key. (The PID
+    /// and the sequencer need no concept: the clutch's travel counts towards engagement
+    /// for both, so their references are the same.)
+    fn check_clutch_concept(&self, mpc_file: Option<&PathBuf>) -> Result<(), CliError> {
+        let plant = self.plant.clutch.concept;
+        let mpc = self.mpc.model.clutch.concept;
+        if plant == mpc {
+            return Ok(());
+        }
+        Err(CliError::Document {
+            file: mpc_file.map(|p| format!("--mpc-config {}", p.display())),
+            source: ConfigError::invalid(
+                "model.clutch.concept",
+                format!("must be the plant's clutch.concept ({plant}), got {mpc}"),
+            )
+            .in_document(documents::MPC),
+        })
+    }
+}
+
 /// Loads document `T` from its embedded default, the user's file (`flag path`) and the
 /// `--set`s; an error names the file, the document and the key.
 fn load<T: Document>(
@@ -308,13 +331,18 @@ impl Cli {
         Ok(check_documents(&self.sets, &read)?)
     }
 
-    /// The plant parameters, calibration and MPC settings with the user's files and sets.
+    /// The plant parameters, calibration and MPC settings with the user's files and sets,
+    /// and the one fact they must agree on: the clutch concept.
     pub fn configs(&self) -> Result<Configs, CliError> {
-        Ok(Configs {
+        let configs = Configs {
             plant: load(("--plant-config", &self.plant_config), &self.sets)?,
             ctrl: load(("--ctrl-config", &self.ctrl_config), &self.sets)?,
             mpc: load(("--mpc-config", &self.mpc_config), &self.sets)?,
-        })
+        };
+        if self.controller == ControllerKind::Mpc {
+            configs.check_clutch_concept(self.mpc_config.as_ref())?;
+        }
+        Ok(configs)
     }
 
     /// What to run.

@@ -4,6 +4,7 @@
 //! calibration ([`amt_core::controller::ActuatorCalibration`], `ctrl.toml`), which the
 //! PID uses too; [`crate::MpcController::new`] takes both.
 
+use amt_core::ClutchConcept;
 use amt_core::config::{ConfigError, Document, documents, non_negative, positive, whole_in_range};
 use serde::{Deserialize, Serialize};
 
@@ -71,6 +72,15 @@ impl ActuatorLimits {
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct ClutchParams {
+    /// Normally closed (the actuator releases against a diaphragm spring, the load
+    /// [`Self::closed_load_n`]) or normally open (it clamps against the clamp and release
+    /// springs); the plant's `clutch.concept`, which the launcher checks against it.
+    pub concept: ClutchConcept,
+    /// Normally closed: the net spring load on the actuator (diaphragm through the release
+    /// bearing less the compensation spring), positive towards release, at
+    /// [`CLOSED_LOAD_POINTS`] evenly spaced travels from 0 to `engaged_position_m`, N, as
+    /// the TCU has it from an end-of-line calibration; linear between, constant outside.
+    pub closed_load_n: [f64; CLOSED_LOAD_POINTS],
     /// Kiss point: clutch travel where the linings start to clamp, m.
     pub kiss_point_m: f64,
     /// Clamp force at `engaged_position_m`, N.
@@ -80,7 +90,7 @@ pub struct ClutchParams {
     /// Cushion-spring exponent `n`: `F_N = clamp_force (u)^n` between kiss point and
     /// engaged position, `u` the fraction of that travel; linear on beyond it.
     pub cushion_exponent: f64,
-    /// Release spring on the actuator over the whole travel, N/m.
+    /// Normally open: release spring on the actuator over the whole travel, N/m.
     pub release_spring_n_per_m: f64,
     /// Kinetic friction coefficient `mu_k`.
     pub kinetic_friction_coefficient: f64,
@@ -113,8 +123,13 @@ impl ClutchParams {
         }
     }
 
-    /// Load on the clutch actuator (clamp plus release spring) and its slope at `x_m`.
+    /// Load on the clutch actuator and its slope at `x_m`, (N, N/m), positive towards
+    /// release: normally closed the calibrated table, normally open the clamp plus the
+    /// release spring.
     pub fn actuator_load(&self, x_m: f64) -> (f64, f64) {
+        if self.concept == ClutchConcept::NormallyClosed {
+            return self.closed_load(x_m);
+        }
         let (f, df) = self.clamp_force(x_m);
         let x = x_m.max(0.0);
         let k = if x_m > 0.0 {
@@ -125,6 +140,30 @@ impl ClutchParams {
         (f + self.release_spring_n_per_m * x, df + k)
     }
 }
+
+impl ClutchParams {
+    /// The normally-closed load table interpolated at `x_m`, (N, N/m).
+    fn closed_load(&self, x_m: f64) -> (f64, f64) {
+        let table = &self.closed_load_n;
+        let last = CLOSED_LOAD_POINTS - 1;
+        let step_m = self.engaged_position_m / last as f64;
+        let at = x_m / step_m;
+        if !(at > 0.0) {
+            return (table[0], 0.0);
+        }
+        if at >= last as f64 {
+            return (table[last], 0.0);
+        }
+        // 0 < at < last: the segment's index is in range (truncation of a positive value).
+        let i = (at.floor() as usize).min(last - 1);
+        let slope = (table[i + 1] - table[i]) / step_m;
+        (table[i] + slope * (x_m - i as f64 * step_m), slope)
+    }
+}
+
+/// Points of the normally-closed clutch's load table `model.clutch.closed_load_n`: every
+/// millimetre of the default 10 mm travel.
+pub const CLOSED_LOAD_POINTS: usize = 11;
 
 /// How the model predicts the synchronizer.
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
@@ -254,6 +293,12 @@ impl ClutchParams {
             ));
         }
         positive("model.clutch.cushion_exponent", self.cushion_exponent)?;
+        if let Some(i) = self.closed_load_n.iter().position(|f| !f.is_finite()) {
+            return Err(ConfigError::invalid(
+                format!("model.clutch.closed_load_n[{i}]"),
+                "must be a finite force",
+            ));
+        }
         non_negative(
             "model.clutch.release_spring_n_per_m",
             self.release_spring_n_per_m,

@@ -19,6 +19,7 @@ use hil_rt::TrajectoryRow;
 use ipc_types::{ACTUATORS, ActuatorCommand, Sensors, ShiftPhase};
 
 use crate::quality::{QualitySample, ShiftQualityMonitor, ShiftQualityReport};
+use crate::safe_state::SafeState;
 use crate::{Plant, PlantInputs, PlantState, SyncPhase};
 
 /// What the plant applies over a tick and logs beside its state.
@@ -38,6 +39,9 @@ pub struct Actuation {
     /// The shift phase's wire code ([`ShiftPhase::code`]), logged as received; the
     /// shift-quality monitor reads a code that names no phase as [`ShiftPhase::Idle`].
     pub phase: u8,
+    /// Bridges switched off (the motor's terminals open, no current): the safe state's way
+    /// of dropping a motor's power ([`crate::safe_state`]); never from the controller.
+    pub bridge_off: [bool; ACTUATORS],
 }
 
 impl Actuation {
@@ -60,17 +64,20 @@ impl Actuation {
             reference_m: c.reference_m,
             target_gear: c.target_gear,
             phase: c.phase,
+            bridge_off: [false; ACTUATORS],
         };
         (applied, rejected)
     }
 
-    /// What the plant applies in its safe state: no motor voltage (the release spring
-    /// opens the clutch, the detents hold the sleeves), no torque cut and no speed request,
-    /// so the driver keeps control; the logged references and phase stay those of the last
-    /// command.
-    pub fn safe_state(&self) -> Self {
+    /// What the plant applies in its safe state: the actuator ECU's fallback `ecu`
+    /// ([`crate::safe_state::safe_state`]: 0 V for a normally-open clutch; for a
+    /// normally-closed one neutral first where a closing clutch would launch the car, then
+    /// the clutch's bridge off), no torque cut and no speed request, so the driver keeps
+    /// control; the logged references and phase stay those of the last command.
+    pub fn safe_state(&self, ecu: SafeState) -> Self {
         Self {
-            voltage_v: [0.0; ACTUATORS],
+            voltage_v: ecu.voltage_v,
+            bridge_off: ecu.bridge_off,
             torque_cut: false,
             engine_speed_request_rad_s: 0.0,
             ..*self
@@ -185,6 +192,7 @@ impl ClosedLoop {
                 self.plant.trace().target_mps(time_s),
             )
         });
+        self.plant.set_bridges_off(applied.bridge_off);
         self.plant.step(
             &PlantInputs {
                 voltage_v: applied.voltage_v,
@@ -291,7 +299,7 @@ mod tests {
     }
 
     #[test]
-    fn non_finite_voltages_are_rejected_to_zero_and_the_safe_state_is_unpowered() {
+    fn non_finite_voltages_are_rejected_to_zero_and_the_safe_state_applies_the_ecu_fallback() {
         let command = ActuatorCommand {
             voltage_v: [f64::NAN, 3.0, f64::INFINITY],
             torque_cut: 1,
@@ -301,8 +309,13 @@ mod tests {
         assert!(rejected);
         assert_eq!(applied.voltage_v, [0.0, 3.0, 0.0]);
         assert!(applied.torque_cut);
-        let safe = applied.safe_state();
-        assert_eq!(safe.voltage_v, [0.0; ACTUATORS]);
+        let fallback = SafeState {
+            voltage_v: [-1.5, 0.0, 4.0],
+            bridge_off: [true, false, false],
+        };
+        let safe = applied.safe_state(fallback);
+        assert_eq!(safe.voltage_v, fallback.voltage_v);
+        assert_eq!(safe.bridge_off, fallback.bridge_off);
         assert!(!safe.torque_cut);
         assert_eq!(safe.reference_m, applied.reference_m);
     }

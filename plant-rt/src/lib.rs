@@ -19,13 +19,15 @@
 //! overshoot, dog clashes), equally pure.
 //!
 //! The model by part: [`params`] (loaded and range-checked; [`stability`] checks a tick
-//! against them), [`motor`], [`driveline`] (torque source, driver, road load) and
+//! against them), [`motor`], [`clutch`] (its springs and the actuator's load), [`driveline`] (torque source, driver, road load) and
 //! [`synchronizer`], the plant's [`state`], and [`sensors`] for what the TCU measures;
-//! [`plant`] steps them together ([`tick`] says how a tick is split).
+//! [`plant`] steps them together ([`tick`] says how a tick is split); [`safe_state`] is
+//! what the actuator ECU drives when the TCU is lost.
 
 // It logs the runtime's trajectory row, so it comes with the `node` feature.
 #[cfg(feature = "node")]
 pub mod closed_loop;
+pub mod clutch;
 pub mod driveline;
 pub mod error;
 mod friction;
@@ -39,6 +41,7 @@ pub mod params;
 pub mod plant;
 pub mod quality;
 pub mod rates;
+pub mod safe_state;
 pub mod sensors;
 pub mod stability;
 pub mod state;
@@ -47,6 +50,7 @@ pub mod tick;
 pub mod time_optimal;
 pub mod trace;
 
+pub use clutch::{ClutchCharacteristic, CompensationSpring, DiaphragmSpring};
 pub use driveline::{DriverState, Pedals};
 pub use error::PlantError;
 pub use motor::{DcMotor, MotorLoad, MotorState};

@@ -5,6 +5,7 @@
 
 use ipc_types::{ACTUATORS, CLUTCH, SELECT, SHIFT};
 
+use crate::clutch::ClutchCharacteristic;
 use crate::params::PlantParams;
 use crate::state::PlantState;
 use crate::synchronizer::detent;
@@ -61,13 +62,13 @@ impl PenaltyContact {
 }
 
 impl Loads {
-    /// The loads on the linkages of plant `p` in state `s`, and the sleeve the shift
-    /// finger drives.
-    pub(crate) fn of(p: &PlantParams, s: &PlantState) -> Self {
+    /// The loads on the linkages of plant `p` (its clutch springs `clutch`) in state `s`,
+    /// and the sleeve the shift finger drives.
+    pub(crate) fn of(p: &PlantParams, clutch: &ClutchCharacteristic, s: &PlantState) -> Self {
         let contact = PenaltyContact::of(p);
         let mut l = Self::default();
         l.end_stops(p, s, contact);
-        l.clutch_springs(p, s);
+        l.clutch_springs(clutch, s);
         let active = l.gate_interlock(p, s, contact);
         l.active_sleeve = active;
         l.shift_finger(p, s, active, contact);
@@ -91,16 +92,13 @@ impl Loads {
         }
     }
 
-    /// Clutch: clamp force F_N(x_cl) from the kiss point on (eq. 2c with the cushion
-    /// spring), the load on the actuator (2d), plus the release spring.
-    fn clutch_springs(&mut self, p: &PlantParams, s: &PlantState) {
+    /// Clutch: the springs' net load on the actuator (eq. 2d with the real characteristic:
+    /// normally closed, the diaphragm's release force less the compensation spring;
+    /// normally open, the clamp force plus the release spring).
+    fn clutch_springs(&mut self, clutch: &ClutchCharacteristic, s: &PlantState) {
         let x_cl = s.actuators[CLUTCH].position_m;
-        if x_cl > 0.0 {
-            let c = &p.clutch;
-            self.force_n[CLUTCH] += c.clamp_force_at_n(x_cl) + c.release_spring_n_per_m * x_cl;
-            self.potential_j[CLUTCH] +=
-                c.clamp_potential_at_j(x_cl) + 0.5 * c.release_spring_n_per_m * x_cl * x_cl;
-        }
+        self.force_n[CLUTCH] += clutch.actuator_force_n(x_cl);
+        self.potential_j[CLUTCH] += clutch.actuator_potential_j(x_cl);
     }
 
     /// Gate interlock: while the shift finger is out of the neutral channel, the walls of

@@ -141,6 +141,61 @@ impl DcMotor {
     }
 }
 
+/// Temperature coefficient of copper's resistance, 1/K (IEC 60028, annealed copper at
+/// 20 deg C; the motors' resistances are quoted at [`WindingThermal::REFERENCE_C`]).
+pub const ALPHA_COPPER_PER_K: f64 = 0.00393;
+
+/// The winding's temperature as a first-order thermal network: the I^2 R loss heats a
+/// capacity `C_th` that loses heat through `R_th` to ambient,
+/// `C_th dT/dt = P - (T - T_amb) / R_th`, and the copper's resistance follows the
+/// temperature, `R(T) = R_25 (1 + alpha (T - 25 deg C))`. The heat is slow (hundreds of
+/// seconds) against the electrical and mechanical dynamics, so a sub-step holds `P` and
+/// takes the exact solution: `T_ss = T_amb + P R_th`, `T <- T_ss + (T - T_ss) e^(-h/tau)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WindingThermal {
+    /// Resistance at [`Self::REFERENCE_C`], ohm.
+    pub resistance_ohm: f64,
+    /// Winding-to-ambient thermal resistance `R_th`, K/W.
+    pub thermal_resistance_k_per_w: f64,
+    /// Time constant `R_th C_th`, s.
+    pub time_constant_s: f64,
+    /// Ambient temperature, deg C.
+    pub ambient_c: f64,
+}
+
+impl WindingThermal {
+    /// The temperature at which the motors' resistances are quoted, deg C.
+    pub const REFERENCE_C: f64 = 25.0;
+
+    /// The winding of motor `p` in an ambient of `ambient_c`.
+    pub fn from_params(p: &MotorParams, ambient_c: f64) -> Self {
+        Self {
+            resistance_ohm: p.resistance_ohm,
+            thermal_resistance_k_per_w: p.thermal_resistance_k_per_w,
+            time_constant_s: p.thermal_time_constant_s,
+            ambient_c,
+        }
+    }
+
+    /// The copper's resistance at winding temperature `temperature_c`, ohm (never below
+    /// zero: the linear law is not meant for cryogenic windings).
+    pub fn resistance_at_ohm(&self, temperature_c: f64) -> f64 {
+        let factor = 1.0 + ALPHA_COPPER_PER_K * (temperature_c - Self::REFERENCE_C);
+        self.resistance_ohm * factor.max(0.0)
+    }
+
+    /// The steady temperature under a constant loss `power_w`, deg C: `T_amb + P R_th`.
+    pub fn steady_temperature_c(&self, power_w: f64) -> f64 {
+        self.ambient_c + power_w * self.thermal_resistance_k_per_w
+    }
+
+    /// The winding temperature after `h` seconds with the loss `power_w` held, deg C.
+    pub fn step_c(&self, temperature_c: f64, power_w: f64, h: f64) -> f64 {
+        let steady = self.steady_temperature_c(power_w);
+        steady + (temperature_c - steady) * (-h / self.time_constant_s).exp()
+    }
+}
+
 /// Returns 0 for magnitudes below 1e-150 (far below any physical resolution), else `x`.
 #[inline]
 pub fn flush_subnormal(x: f64) -> f64 {

@@ -10,10 +10,12 @@
 //! [`PlantParams::check_step`] (in [`crate::stability`]), made once at start-up by whoever
 //! picks the tick.
 
+use amt_core::ClutchConcept;
 use amt_core::config::{ConfigError, Document, documents, in_range, whole_in_range};
 use ipc_types::{ACTUATOR_NAMES, ACTUATORS};
 use serde::Deserialize;
 
+use crate::clutch::ClutchCharacteristic;
 use crate::sensors::SensorParams;
 // `time_optimal` splits its ticks with it from here.
 pub(crate) use crate::tick::substeps;
@@ -91,8 +93,15 @@ impl<T> ActuatorSet<T> {
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SupplyParams {
-    /// Supply voltage, V: commands beyond +- this are clamped (and counted).
+    /// Supply voltage, V: commands beyond +- this are clamped (and counted). The TCU's
+    /// voltage commands are duty cycles of it; the bridges switch the bus voltage.
     pub voltage_v: f64,
+    /// Resistance of the harness, fuse and connectors shared by the three actuators'
+    /// bridges, ohm: the bus voltage at the bridges is `voltage_v - R I_bus`, so one
+    /// motor's current lowers the voltage the others get.
+    pub harness_resistance_ohm: f64,
+    /// Ambient temperature of the actuators (and the winding temperature at start), deg C.
+    pub ambient_temperature_c: f64,
 }
 
 /// A permanent-magnet DC motor (paper eq. 1).
@@ -105,6 +114,11 @@ pub struct MotorParams {
     pub inductance_h: f64,
     /// Torque constant = back-EMF constant `k_t`, N m/A (= V s/rad).
     pub torque_constant_n_m_per_a: f64,
+    /// Thermal resistance from the winding to ambient, K/W (first order: winding and
+    /// housing lumped).
+    pub thermal_resistance_k_per_w: f64,
+    /// Thermal time constant `R_th C_th` of the winding and housing, s.
+    pub thermal_time_constant_s: f64,
     /// Rotor inertia (plus gear train referred to the motor), kg m^2.
     pub rotor_inertia_kg_m2: f64,
     /// Bearing viscous friction, N m s/rad.
@@ -140,21 +154,30 @@ pub struct ContactParams {
     pub damping_n_s_per_m: f64,
 }
 
-/// Dry clutch (paper eq. 2).
+/// Dry clutch (paper eq. 2) and the springs that load its actuator
+/// ([`crate::clutch::ClutchCharacteristic`]).
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ClutchParams {
-    /// Actuator travel at the kiss point, where the linings first touch: below it the
-    /// clutch transmits nothing, m.
+    /// Normally closed (a diaphragm spring clamps, the actuator releases) or normally open
+    /// (the actuator clamps, a release spring opens). For both the actuator's travel `x`
+    /// counts towards engagement (0 released, `engaged_position_m` engaged), so positions,
+    /// kiss point and references mean the same to plant, TCU and MPC; what the concept
+    /// changes is which way the motor works and where an unpowered actuator goes.
+    pub concept: ClutchConcept,
+    /// Actuator travel at the kiss point, where the linings touch (normally open) or lift
+    /// off (normally closed): below it the clutch transmits nothing, m.
     pub kiss_point_m: f64,
-    /// Clamp (normal) force at `engaged_position_m`, N.
+    /// Clamp (normal) force of the engaged clutch, N (normally closed: the diaphragm's
+    /// installed load).
     pub clamp_force_n: f64,
-    /// Exponent `n` of the cushion spring between kiss point and full clamp:
-    /// `F_N = clamp_force_n u^n`, `u = (x - kiss) / (engaged - kiss)`; beyond the engaged
-    /// position the force goes on rising with the slope it has there. 1 = linear.
+    /// Exponent `n` of the cushion spring between kiss point and engaged position:
+    /// `F_N = clamp_force_n u^n`, `u = (x - kiss) / (engaged - kiss)`. Normally open:
+    /// beyond the engaged position the force goes on rising with the slope it has there;
+    /// normally closed: below the rest it stays at the clamp load. 1 = linear.
     pub cushion_exponent: f64,
-    /// Release spring pulling the released actuator back to its stop: `F = k x` on the
-    /// actuator over the whole travel, N/m.
+    /// Normally open: release spring pulling the actuator back to its stop, `F = k x` over
+    /// the whole travel, N/m (unused when normally closed).
     pub release_spring_n_per_m: f64,
     /// Static friction coefficient (sticking capacity).
     pub mu_static: f64,
@@ -164,50 +187,61 @@ pub struct ClutchParams {
     pub faces: f64,
     /// Mean friction radius `R_mean`, m.
     pub mean_radius_m: f64,
-    /// Actuator position of the fully engaged clutch (used for the initial condition), m.
+    /// Actuator position of the fully engaged clutch (the initial condition), m. Normally
+    /// closed: the actuator's rest, the bearing just on the fingers; the release bearing's
+    /// stroke is `engaged_position_m - x`.
     pub engaged_position_m: f64,
+    /// Normally closed: the diaphragm spring and its lever.
+    pub diaphragm: DiaphragmParams,
+    /// Normally closed: the compensation spring on the actuator.
+    pub compensation: CompensationParams,
+}
+
+/// The diaphragm spring of a normally-closed clutch: its Belleville part between the
+/// fulcrum and the pressure plate (the Almen–László law, [`crate::clutch::DiaphragmSpring`])
+/// and the fingers' lever.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DiaphragmParams {
+    /// Outer diameter `De` of the Belleville part (its load circle on the pressure plate), m.
+    pub outer_diameter_m: f64,
+    /// Inner diameter `Di` of the Belleville part (the fulcrum on the cover), m.
+    pub inner_diameter_m: f64,
+    /// Sheet thickness `t`, m.
+    pub thickness_m: f64,
+    /// Free cone height `h0`, m (`h0 / t > sqrt 2` gives the falling region).
+    pub cone_height_m: f64,
+    /// Young's modulus `E`, Pa.
+    pub youngs_modulus_pa: f64,
+    /// Poisson's ratio `nu`.
+    pub poisson_ratio: f64,
+    /// Release-bearing travel per pressure-plate travel `i_L` (the fingers' lever).
+    pub lever_ratio: f64,
+}
+
+/// The compensation spring of a normally-closed clutch's actuator
+/// ([`crate::clutch::CompensationSpring`]).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CompensationParams {
+    /// Its force at dead centre (the engaged rest), N.
+    pub preload_n: f64,
+    /// Its rate, N/m.
+    pub stiffness_n_per_m: f64,
+    /// Distance of its pivot from the actuator's travel, m.
+    pub offset_m: f64,
 }
 
 impl ClutchParams {
-    /// Clamp (normal) force of the linings at actuator travel `x_m`, N: 0 up to the kiss
-    /// point, the cushion spring `F u^n` up to the engaged position, then on with its
-    /// slope there (the cushion flat, the diaphragm spring alone).
-    pub fn clamp_force_at_n(&self, x_m: f64) -> f64 {
-        let span = self.engaged_position_m - self.kiss_point_m;
-        let u = (x_m - self.kiss_point_m) / span;
-        if u <= 0.0 {
-            0.0
-        } else if u <= 1.0 {
-            self.clamp_force_n * u.powf(self.cushion_exponent)
-        } else {
-            self.clamp_force_n * (1.0 + self.cushion_exponent * (u - 1.0))
-        }
+    /// The clutch's spring characteristic (for parameters that passed
+    /// [`PlantParams::validate`], which checks that it can be built).
+    pub fn characteristic(&self) -> Result<ClutchCharacteristic, ConfigError> {
+        ClutchCharacteristic::new(self)
     }
 
-    /// Potential energy of the clamp springs at `x_m` (the integral of
-    /// [`ClutchParams::clamp_force_at_n`] from 0), J.
-    pub fn clamp_potential_at_j(&self, x_m: f64) -> f64 {
-        let span = self.engaged_position_m - self.kiss_point_m;
-        let n = self.cushion_exponent;
-        let u = (x_m - self.kiss_point_m) / span;
-        if u <= 0.0 {
-            0.0
-        } else if u <= 1.0 {
-            self.clamp_force_n * span * u.powf(n + 1.0) / (n + 1.0)
-        } else {
-            let e = u - 1.0;
-            self.clamp_force_n * span * (1.0 / (n + 1.0) + e + 0.5 * n * e * e)
-        }
-    }
-
-    /// Slope of the clamp characteristic plus the release spring at `x_m` (its largest
-    /// value over `[0, x_m]`: the characteristic is convex), N/m.
-    pub fn max_stiffness_n_per_m(&self, x_m: f64) -> f64 {
-        let span = self.engaged_position_m - self.kiss_point_m;
-        let u = ((x_m - self.kiss_point_m) / span).clamp(0.0, 1.0);
-        let cushion =
-            self.clamp_force_n * self.cushion_exponent * u.powf(self.cushion_exponent - 1.0) / span;
-        cushion + self.release_spring_n_per_m
+    /// Friction capacity at clamp force `normal_n` with coefficient `mu`, N m.
+    pub fn capacity_n_m(&self, mu: f64, normal_n: f64) -> f64 {
+        mu * self.faces * normal_n * self.mean_radius_m
     }
 }
 
@@ -406,6 +440,16 @@ pub struct IntegratorParams {
 pub mod range {
     /// Actuator supply, V: 1 V up to an 800 V high-voltage bus with margin.
     pub const SUPPLY_V: (f64, f64) = (1.0, 1000.0);
+    /// Shared harness resistance, ohm: 0 (an ideal supply) to 1 ohm (far beyond any
+    /// harness that could feed a 400 W motor).
+    pub const HARNESS_RESISTANCE_OHM: (f64, f64) = (0.0, 1.0);
+    /// Ambient temperature, deg C: -40 (cold start) to 150 (beside an exhaust).
+    pub const AMBIENT_TEMPERATURE_C: (f64, f64) = (-40.0, 150.0);
+    /// Winding-to-ambient thermal resistance, K/W: 0.05 (a liquid-cooled kW motor) to 100
+    /// (a micro motor in still air).
+    pub const THERMAL_RESISTANCE_K_PER_W: (f64, f64) = (0.05, 100.0);
+    /// Thermal time constant, s: 1 (a bare coil) to 1e5 (a motor bolted to a gearbox).
+    pub const THERMAL_TIME_CONSTANT_S: (f64, f64) = (1.0, 1e5);
     /// Armature resistance, ohm: 1 mohm (kW motors) to 1 kohm (fine-wire coils).
     pub const RESISTANCE_OHM: (f64, f64) = (1e-3, 1e3);
     /// Armature inductance, H: 1 uH (coreless) to 1 H.
@@ -439,6 +483,23 @@ pub mod range {
     pub const CUSHION_EXPONENT: (f64, f64) = (1.0, 4.0);
     /// Release spring rate, N/m: 0 to 1e6.
     pub const RELEASE_SPRING_N_PER_M: (f64, f64) = (0.0, 1e6);
+    /// Diaphragm spring diameters, m: 20 mm (a motorcycle clutch's disc springs) to 1 m.
+    pub const DIAPHRAGM_DIAMETER_M: (f64, f64) = (0.02, 1.0);
+    /// Diaphragm sheet thickness and cone height, m: 0.1 mm to 20 mm (passenger-car
+    /// diaphragms are 2-3 mm thick and coned 3-5 mm).
+    pub const DIAPHRAGM_SHEET_M: (f64, f64) = (1e-4, 0.02);
+    /// Young's modulus, Pa: 1 GPa (plastics) to 1000 GPa (spring steel is 206 GPa).
+    pub const YOUNGS_MODULUS_PA: (f64, f64) = (1e9, 1e12);
+    /// Poisson's ratio: 0 to 0.49 (0.5 would make `1 - nu^2` meaningless for a solid; steel 0.3).
+    pub const POISSON_RATIO: (f64, f64) = (0.0, 0.49);
+    /// Diaphragm lever ratio (bearing travel per plate travel): 1 to 20 (cars 3-5).
+    pub const LEVER_RATIO: (f64, f64) = (1.0, 20.0);
+    /// Compensation spring force at dead centre, N: 0 (none) to 1e5.
+    pub const COMPENSATION_PRELOAD_N: (f64, f64) = (0.0, 1e5);
+    /// Compensation spring rate, N/m: 0 (constant force) to 1e7.
+    pub const COMPENSATION_STIFFNESS_N_PER_M: (f64, f64) = (0.0, 1e7);
+    /// Compensation spring pivot offset from the travel, m: 0.1 mm to 0.1 m.
+    pub const COMPENSATION_OFFSET_M: (f64, f64) = (1e-4, 0.1);
     /// Shift linkage stiffness, N/m: 1e4 (cable shift) to 1e9 (rigid).
     pub const LINKAGE_STIFFNESS_N_PER_M: (f64, f64) = (1e4, 1e9);
     /// Shift linkage damping, N s/m: 0 to 1e5.
@@ -619,7 +680,14 @@ impl<T> ActuatorSet<T> {
 impl SupplyParams {
     /// Checks the table `table` (`supply`).
     fn validate(&self, table: &str) -> Result<(), ConfigError> {
-        in_ranges(table, &ranges!(self; voltage_v => SUPPLY_V))
+        in_ranges(
+            table,
+            &ranges!(self;
+                voltage_v => SUPPLY_V,
+                harness_resistance_ohm => HARNESS_RESISTANCE_OHM,
+                ambient_temperature_c => AMBIENT_TEMPERATURE_C,
+            ),
+        )
     }
 }
 
@@ -632,6 +700,8 @@ impl MotorParams {
                 resistance_ohm => RESISTANCE_OHM,
                 inductance_h => INDUCTANCE_H,
                 torque_constant_n_m_per_a => TORQUE_CONSTANT_N_M_PER_A,
+                thermal_resistance_k_per_w => THERMAL_RESISTANCE_K_PER_W,
+                thermal_time_constant_s => THERMAL_TIME_CONSTANT_S,
                 rotor_inertia_kg_m2 => ROTOR_INERTIA_KG_M2,
                 viscous_friction_n_m_s_per_rad => MOTOR_VISCOUS_N_M_S_PER_RAD,
             ),
@@ -677,8 +747,10 @@ impl ContactParams {
 }
 
 impl ClutchParams {
-    /// Checks the table `table` (`clutch`): ranges, friction coefficients in order, and
-    /// the kiss point and engaged position inside the clutch actuator's `mechanism` stops.
+    /// Checks the table `table` (`clutch`): ranges, friction coefficients in order, the
+    /// kiss point below the engaged position and both inside the clutch actuator's
+    /// `mechanism` stops, the diaphragm and compensation springs, and (normally closed)
+    /// that the diaphragm reaches the clamp load and closes the unpowered clutch.
     fn validate(&self, table: &str, mechanism: &MechanismParams) -> Result<(), ConfigError> {
         let key = |leaf: &str| format!("{table}.{leaf}");
         in_ranges(
@@ -706,19 +778,90 @@ impl ClutchParams {
                 engaged_position_m => TRAVEL_M,
             ),
         )?;
-        if self.engaged_position_m >= mechanism.stop_max_m || mechanism.stop_min_m > 0.0 {
-            return Err(ConfigError::invalid(
-                key("engaged_position_m"),
-                "must lie inside mechanism.clutch.stop_min_m..stop_max_m (and stop_min_m <= 0)",
-            ));
+        self.validate_travel(table, mechanism)?;
+        self.diaphragm.validate(&key("diaphragm"))?;
+        self.compensation.validate(&key("compensation"))?;
+        let characteristic = self.characteristic()?;
+        // A compensation spring stronger than the diaphragm somewhere would hold the
+        // unpowered actuator open there: the clutch would no longer be normally closed,
+        // and the safe state (docs/plant.md) relies on it closing.
+        match characteristic.stays_open_at_m(mechanism.stop_min_m) {
+            Some(x) => Err(ConfigError::invalid(
+                key("compensation.preload_n"),
+                format!(
+                    "the compensation spring overpowers the diaphragm at travel {:.2} mm: the unpowered clutch would not close",
+                    x * 1e3
+                ),
+            )),
+            None => Ok(()),
         }
-        if self.kiss_point_m >= self.engaged_position_m {
+    }
+
+    /// The kiss point below the engaged position (one coordinate for both concepts: the
+    /// actuator's travel counts towards engagement) by at least the smallest travel, both
+    /// inside the actuator's stops, and the released stop at or below 0.
+    fn validate_travel(&self, table: &str, mechanism: &MechanismParams) -> Result<(), ConfigError> {
+        let key = |leaf: &str| format!("{table}.{leaf}");
+        let (kiss, engaged) = (self.kiss_point_m, self.engaged_position_m);
+        if engaged - kiss < range::TRAVEL_M.0 {
             return Err(ConfigError::invalid(
                 key("kiss_point_m"),
-                format!("must be < {}", key("engaged_position_m")),
+                format!(
+                    "must be below {} by at least {} m, got {kiss} against {engaged}",
+                    key("engaged_position_m"),
+                    range::TRAVEL_M.0
+                ),
+            ));
+        }
+        let inside = |x: f64| x >= mechanism.stop_min_m && x < mechanism.stop_max_m;
+        if !(inside(engaged) && inside(kiss) && mechanism.stop_min_m <= 0.0) {
+            return Err(ConfigError::invalid(
+                key("engaged_position_m"),
+                "engaged position and kiss point must lie inside mechanism.clutch.stop_min_m..stop_max_m (and stop_min_m <= 0)",
             ));
         }
         Ok(())
+    }
+}
+
+impl DiaphragmParams {
+    /// Checks the table `table` (`clutch.diaphragm`): ranges, and `De > Di`.
+    fn validate(&self, table: &str) -> Result<(), ConfigError> {
+        in_ranges(
+            table,
+            &ranges!(self;
+                outer_diameter_m => DIAPHRAGM_DIAMETER_M,
+                inner_diameter_m => DIAPHRAGM_DIAMETER_M,
+                thickness_m => DIAPHRAGM_SHEET_M,
+                cone_height_m => DIAPHRAGM_SHEET_M,
+                youngs_modulus_pa => YOUNGS_MODULUS_PA,
+                poisson_ratio => POISSON_RATIO,
+                lever_ratio => LEVER_RATIO,
+            ),
+        )?;
+        // The K1 factor needs a ring: De / Di > 1 (and not a sliver the formula cannot
+        // resolve).
+        if self.outer_diameter_m <= 1.01 * self.inner_diameter_m {
+            return Err(ConfigError::invalid(
+                format!("{table}.outer_diameter_m"),
+                format!("must be > 1.01 * {table}.inner_diameter_m"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl CompensationParams {
+    /// Checks the table `table` (`clutch.compensation`).
+    fn validate(&self, table: &str) -> Result<(), ConfigError> {
+        in_ranges(
+            table,
+            &ranges!(self;
+                preload_n => COMPENSATION_PRELOAD_N,
+                stiffness_n_per_m => COMPENSATION_STIFFNESS_N_PER_M,
+                offset_m => COMPENSATION_OFFSET_M,
+            ),
+        )
     }
 }
 

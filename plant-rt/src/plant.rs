@@ -32,11 +32,12 @@
 use amt_core::config::Document;
 use ipc_types::{ACTUATORS, CLUTCH, SELECT, SHIFT, Sensors};
 
+use crate::clutch::ClutchCharacteristic;
 use crate::driveline::{self, Pedals};
 pub use crate::error::PlantError;
 use crate::friction::FrictionContacts;
 use crate::loads::Loads;
-use crate::motor::{DcMotor, MotorLoad, flush_subnormal};
+use crate::motor::{DcMotor, MotorLoad, WindingThermal, flush_subnormal};
 use crate::params::PlantParams;
 use crate::sensors::SensorModel;
 pub use crate::state::{
@@ -88,6 +89,10 @@ pub enum DriverMode {
 struct Model {
     p: PlantParams,
     motors: [DcMotor; ACTUATORS],
+    /// The clutch's springs (clamp force and actuator load against travel).
+    clutch: ClutchCharacteristic,
+    /// The motors' windings: resistance against temperature, heating.
+    windings: [WindingThermal; ACTUATORS],
     ratio_m_per_rad: [f64; ACTUATORS],
     /// Output shaft + wheels + car, referred to the output shaft, kg m^2.
     j_out: f64,
@@ -108,6 +113,8 @@ pub struct Plant {
     /// What the TCU sees: measured once per tick (after the step), so that a state sent
     /// twice shows the same noise.
     measured: Sensors,
+    /// Motors whose bridge is switched off (open terminals), by the safe state.
+    bridges_off: [bool; ACTUATORS],
 }
 
 impl Plant {
@@ -119,10 +126,14 @@ impl Plant {
     ) -> Result<Self, PlantError> {
         params.validate()?;
         trace.validate()?;
-        let m = Model::new(params);
+        let m = Model::new(params)?;
         let start = m.start(initial)?;
         let mut s = PlantState::default();
         s.torque_source.cut_factor = 1.0;
+        s.bus_voltage_v = m.p.supply.voltage_v;
+        for a in &mut s.actuators {
+            a.winding_temperature_c = m.p.supply.ambient_temperature_c;
+        }
         m.engage_clutch(&mut s);
         m.place_gear(&mut s, start.gear);
         m.steady_driveline(&mut s, &start);
@@ -136,6 +147,7 @@ impl Plant {
             driver_mode: DriverMode::FollowTrace,
             sensor_model,
             measured: Sensors::default(),
+            bridges_off: [false; ACTUATORS],
         };
         plant.refresh_phases();
         // The first sample: no interval yet (the encoder speeds read 0, the motors rest).
@@ -180,16 +192,37 @@ impl Plant {
         self.driver_mode = mode;
     }
 
+    /// Switches bridges off (`true`: the motor's terminals open, no current flows, the
+    /// motor neither drives nor brakes) or on again, from the next step. The freewheeling
+    /// diodes return an inductive current to the bus within `L I / V_bus` (~15 us for the
+    /// clutch motor at 1 A), far below a sub-step, so the current is taken as 0 at once;
+    /// the back-EMF stays below the bus (the no-load speed), so no current flows back.
+    pub fn set_bridges_off(&mut self, off: [bool; ACTUATORS]) {
+        self.bridges_off = off;
+    }
+
     /// Voltage that holds actuator `actuator` still at its present position against the
-    /// present position-dependent load (linkage friction ignored), V.
+    /// present position-dependent load (linkage friction ignored), V: at the winding's
+    /// present resistance, as a command of the nominal supply (the harness's sag with
+    /// the present bus current taken in).
     pub fn holding_voltage_v(&self, actuator: usize) -> f64 {
-        let loads = Loads::of(&self.m.p, &self.s);
+        let loads = Loads::of(&self.m.p, &self.m.clutch, &self.s);
         match (
             self.m.motors.get(actuator),
+            self.m.windings.get(actuator),
+            self.s.actuators.get(actuator),
             loads.force_n.get(actuator),
             self.m.ratio_m_per_rad.get(actuator),
         ) {
-            (Some(motor), Some(f), Some(r)) => motor.holding_voltage_v(r * f),
+            (Some(motor), Some(winding), Some(act), Some(f), Some(r)) => {
+                let hot = DcMotor {
+                    resistance_ohm: winding.resistance_at_ohm(act.winding_temperature_c),
+                    ..*motor
+                };
+                // A bus sagged to nothing leaves no duty cycle that would hold it.
+                let bus_v = self.s.bus_voltage_v.max(1e-9);
+                hot.holding_voltage_v(r * f) * self.m.p.supply.voltage_v / bus_v
+            }
             _ => 0.0,
         }
     }
@@ -220,7 +253,7 @@ impl Plant {
 
     /// Stored energy by part, J.
     pub fn energy(&self) -> EnergyBreakdown {
-        let loads = Loads::of(&self.m.p, &self.s);
+        let loads = Loads::of(&self.m.p, &self.m.clutch, &self.s);
         let s = &self.s;
         let actuators = std::array::from_fn(|a| {
             let (magnetic_j, kinetic_j) = self.m.motors[a].energy_j(&s.actuators[a].motor);
@@ -392,7 +425,7 @@ impl Plant {
     /// One sub-step of length `h`: (1) the loads, (2) the actuators and the sleeve they
     /// drive, (3) the shafts with the friction contacts, (4) the discrete modes.
     fn substep(&mut self, volts: &[f64; ACTUATORS], h: f64) {
-        let loads = Loads::of(&self.m.p, &self.s);
+        let loads = Loads::of(&self.m.p, &self.m.clutch, &self.s);
         self.advance_actuators(volts, &loads, h);
         let sleeve_contact = loads
             .active_sleeve
@@ -406,9 +439,14 @@ impl Plant {
         self.update_modes(loads.active_sleeve);
     }
 
-    /// (2) The three motors under their `loads`, and the mechanisms' travel.
+    /// (2) The three motors under their `loads` at the bus voltage the harness leaves,
+    /// their windings' heat, and the mechanisms' travel.
     fn advance_actuators(&mut self, volts: &[f64; ACTUATORS], loads: &Loads, h: f64) {
+        let bus_v = self.bus_voltage_v(volts);
+        self.s.bus_voltage_v = bus_v;
         let m = &self.m;
+        // The TCU commands a duty cycle of the nominal supply; the bridge switches the bus.
+        let bus_fraction = bus_v / m.p.supply.voltage_v;
         for (a, &volt) in volts.iter().enumerate() {
             let r = m.ratio_m_per_rad[a];
             let load = MotorLoad {
@@ -418,10 +456,55 @@ impl Plant {
             };
             let act = &mut self.s.actuators[a];
             act.load_force_n = loads.force_n[a];
-            m.motors[a].step(&mut act.motor, volt, &load, h, m.dissipative);
+            let winding = &m.windings[a];
+            let motor = DcMotor {
+                resistance_ohm: winding.resistance_at_ohm(act.winding_temperature_c),
+                ..m.motors[a]
+            };
+            let open = self.bridges_off[a];
+            if open {
+                // Open terminals: they float at the back-EMF, nothing flows.
+                act.motor.current_a = 0.0;
+                act.terminal_voltage_v = motor.torque_constant_n_m_per_a * act.motor.speed_rad_s;
+            } else {
+                act.terminal_voltage_v = volt * bus_fraction;
+            }
+            motor.step(
+                &mut act.motor,
+                act.terminal_voltage_v,
+                &load,
+                h,
+                m.dissipative,
+            );
+            if open {
+                act.motor.current_a = 0.0;
+            }
+            if m.dissipative {
+                let loss_w = motor.resistance_ohm * act.motor.current_a * act.motor.current_a;
+                act.winding_temperature_c = winding.step_c(act.winding_temperature_c, loss_w, h);
+            }
             act.speed_m_s = r * act.motor.speed_rad_s;
             act.position_m += h * act.speed_m_s;
         }
+    }
+
+    /// The bus voltage behind the shared harness, V: the supply less `R_harness I_bus`,
+    /// the bus current being what the bridges draw, `sum d_i I_i` with the duty cycles
+    /// `d_i = V_i / V_supply` (power in = power out of an ideal bridge), from the currents
+    /// of the last sub-step (the harness's `R h / L` is below 1 %, so explicit is stable).
+    /// The lossless test mode (`integrator.dissipation = false`) has an ideal supply.
+    fn bus_voltage_v(&self, volts: &[f64; ACTUATORS]) -> f64 {
+        let supply = &self.m.p.supply;
+        if !self.m.dissipative {
+            return supply.voltage_v;
+        }
+        let bus_current_a: f64 = volts
+            .iter()
+            .zip(&self.s.actuators)
+            .map(|(v, a)| v / supply.voltage_v * a.motor.current_a)
+            .sum();
+        // A bridge cannot turn the bus's polarity round, however large the current.
+        (supply.voltage_v - supply.harness_resistance_ohm * bus_current_a).max(0.0)
     }
 
     /// (3) The shafts over a sub-step `h`: the torsion spring and the torque source, the
@@ -536,7 +619,10 @@ impl Plant {
         let p = &m.p;
         let sh = &p.shafts;
         let clutch_cl = &p.clutch;
-        let normal = clutch_cl.clamp_force_at_n(self.s.actuators[CLUTCH].position_m);
+        let normal = self
+            .m
+            .clutch
+            .clamp_force_n(self.s.actuators[CLUTCH].position_m);
         let mu = if self.s.clutch.mode == ClutchMode::Stuck {
             clutch_cl.mu_static
         } else {
@@ -647,7 +733,7 @@ impl Plant {
 
 impl Model {
     /// The model of the (validated) parameters `params`.
-    fn new(params: &PlantParams) -> Self {
+    fn new(params: &PlantParams) -> Result<Self, PlantError> {
         let p = params.clone();
         let mech = p.mechanism.to_array();
         let motor_params = p.motor.to_array();
@@ -655,15 +741,20 @@ impl Model {
             let r = mech[a].ratio_m_per_rad;
             DcMotor::from_params(&motor_params[a], mech[a].moving_mass_kg * r * r)
         });
-        Self {
+        let ambient_c = p.supply.ambient_temperature_c;
+        Ok(Self {
             motors,
+            clutch: p.clutch.characteristic()?,
+            windings: std::array::from_fn(|a| {
+                WindingThermal::from_params(&motor_params[a], ambient_c)
+            }),
             ratio_m_per_rad: std::array::from_fn(|a| mech[a].ratio_m_per_rad),
             j_out: p.output_inertia_kg_m2(),
             synchronizers: Synchronizers::new(&p),
             w_os_per_mps: p.output_rad_per_m(),
             dissipative: p.integrator.dissipation,
             p,
-        }
+        })
     }
 
     /// The initial condition checked against the parameters: a gear 0..=5, a speed from 0
@@ -697,14 +788,14 @@ impl Model {
         })
     }
 
-    /// Clutch engaged and stuck, its motor holding the clamp load.
+    /// Clutch engaged and stuck, its motor holding the springs' load there (normally
+    /// closed: none; normally open: the clamp load).
     fn engage_clutch(&self, s: &mut PlantState) {
-        let c = &self.p.clutch;
-        let x_cl = c.engaged_position_m;
+        let x_cl = self.p.clutch.engaged_position_m;
         let actuator = &mut s.actuators[CLUTCH];
         actuator.position_m = x_cl;
-        let clamp_n = c.clamp_force_at_n(x_cl);
-        let actuator_load_n = clamp_n + c.release_spring_n_per_m * x_cl;
+        let clamp_n = self.clutch.clamp_force_n(x_cl);
+        let actuator_load_n = self.clutch.actuator_force_n(x_cl);
         actuator.motor.current_a = self.ratio_m_per_rad[CLUTCH] * actuator_load_n
             / self.motors[CLUTCH].torque_constant_n_m_per_a;
         actuator.motor.angle_rad = x_cl / self.ratio_m_per_rad[CLUTCH];

@@ -78,9 +78,11 @@ impl PlantParams {
         match name {
             "clutch" => MechanismSpring {
                 contacts: 1.0,
-                extra_n_per_m: self
-                    .clutch
-                    .max_stiffness_n_per_m(self.mechanism.clutch.stop_max_m),
+                // Validated parameters build their characteristic.
+                extra_n_per_m: self.clutch.characteristic().map_or(0.0, |c| {
+                    let m = &self.mechanism.clutch;
+                    c.max_stiffness_n_per_m(m.stop_min_m, m.stop_max_m)
+                }),
                 extra_key: "clutch.clamp_force_n",
             },
             "select" => MechanismSpring {

@@ -40,8 +40,14 @@ pub struct ActuatorState {
     pub position_m: f64,
     /// Linear speed, m/s.
     pub speed_m_s: f64,
-    /// Voltage actually applied this tick (after clamping), V.
+    /// Voltage command applied this tick (after clamping), V: the bridge's duty cycle
+    /// times the nominal supply.
     pub voltage_v: f64,
+    /// Voltage at the motor's terminals at the last sub-step, V: the command scaled by the
+    /// bus voltage the harness leaves (`PlantState::bus_voltage_v`).
+    pub terminal_voltage_v: f64,
+    /// Winding temperature, deg C (heated by I^2 R, see [`crate::motor::WindingThermal`]).
+    pub winding_temperature_c: f64,
     /// Position-dependent mechanism load at the last sub-step (springs, contacts), N,
     /// positive towards negative `x`.
     pub load_force_n: f64,
@@ -53,7 +59,7 @@ pub struct ClutchState {
     /// Stuck / slipping / open.
     pub mode: ClutchMode,
     /// Clamp force of the linings at the actuator's travel, `F_N(x_cl)` of
-    /// [`crate::params::ClutchParams::clamp_force_at_n`], N.
+    /// [`crate::clutch::ClutchCharacteristic::clamp_force_n`], N.
     pub normal_force_n: f64,
     /// Torque transmitted from the input side to the input shaft, N m.
     pub torque_n_m: f64,
@@ -142,6 +148,8 @@ pub struct PlantState {
     pub time_s: f64,
     /// Actuators `[clutch, select, shift]`.
     pub actuators: [ActuatorState; ACTUATORS],
+    /// Voltage on the actuators' shared bus behind the harness at the last sub-step, V.
+    pub bus_voltage_v: f64,
     /// Clutch.
     pub clutch: ClutchState,
     /// Select mechanism.

@@ -28,16 +28,17 @@ fn sticks_below_static_limit_slips_above_and_relocks() {
     );
     // 1.5 mm past the kiss point: a light clamp on the cushion spring.
     let c = &params.clutch;
+    let springs = c.characteristic().expect("default clutch");
     let x_cl = c.kiss_point_m + 0.0015;
-    let normal = c.clamp_force_at_n(x_cl);
+    let normal = springs.clamp_force_n(x_cl);
     let static_cap = c.mu_static * c.faces * normal * c.mean_radius_m;
     let kinetic = c.mu_kinetic * c.faces * normal * c.mean_radius_m;
     {
         let k_mech = params.mechanism.clutch.ratio_m_per_rad;
         let s = plant.state_mut();
         s.actuators[CLUTCH].position_m = x_cl;
-        s.actuators[CLUTCH].motor.current_a = k_mech * (normal + c.release_spring_n_per_m * x_cl)
-            / params.motor.clutch.torque_constant_n_m_per_a;
+        s.actuators[CLUTCH].motor.current_a =
+            k_mech * springs.actuator_force_n(x_cl) / params.motor.clutch.torque_constant_n_m_per_a;
     }
     let hold = volts([plant.holding_voltage_v(CLUTCH), 0.0, 0.0]);
     // At standstill the torque source is the e-motor alone: T_in = pedal * 100 N m.
@@ -145,6 +146,7 @@ fn torque_capacity_starts_at_the_kiss_point_and_rises_with_the_cushion_spring() 
     // mu n R F_N(x): nothing up to the kiss point, then F u^n along the cushion spring.
     let params = PlantParams::default_embedded();
     let c = &params.clutch;
+    let springs = c.characteristic().expect("default clutch");
     let span = c.engaged_position_m - c.kiss_point_m;
     let mut previous = 0.0;
     for travel in [0.5e-3, 2e-3, 3.9e-3, 4.6e-3, 5.5e-3, 7e-3, 8.5e-3, 10e-3] {
@@ -153,8 +155,7 @@ fn torque_capacity_starts_at_the_kiss_point_and_rises_with_the_cushion_spring() 
             let k_mech = params.mechanism.clutch.ratio_m_per_rad;
             let s = plant.state_mut();
             s.actuators[CLUTCH].position_m = travel;
-            s.actuators[CLUTCH].motor.current_a = k_mech
-                * (c.clamp_force_at_n(travel) + c.release_spring_n_per_m * travel)
+            s.actuators[CLUTCH].motor.current_a = k_mech * springs.actuator_force_n(travel)
                 / params.motor.clutch.torque_constant_n_m_per_a;
         }
         let hold = volts([plant.holding_voltage_v(CLUTCH), 0.0, 0.0]);
@@ -179,13 +180,6 @@ fn torque_capacity_starts_at_the_kiss_point_and_rises_with_the_cushion_spring() 
         previous = s.clutch.capacity_n_m;
     }
     // Progressive: the first 1.5 mm past the kiss point give 1/16 of the full clamp.
-    let quarter = c.clamp_force_at_n(c.kiss_point_m + 0.25 * span);
+    let quarter = springs.clamp_force_n(c.kiss_point_m + 0.25 * span);
     assert!((quarter - c.clamp_force_n / 16.0).abs() < 1e-9);
-    // Energy stored is the integral of the force (checked numerically).
-    let n = 10_000;
-    let x_end = 0.011;
-    let integral: f64 = (0..n)
-        .map(|i| c.clamp_force_at_n((i as f64 + 0.5) * x_end / n as f64) * x_end / n as f64)
-        .sum();
-    assert!((integral - c.clamp_potential_at_j(x_end)).abs() < 1e-6 * integral);
 }

@@ -3,22 +3,52 @@
 
 mod common;
 
+use amt_core::ClutchConcept;
 use common::{DT, run, volts};
 use ipc_types::{CLUTCH, SELECT, SHIFT};
 use plant_rt::{ClutchMode, InitialCondition, Plant, PlantParams, SpeedTrace, SyncPhase};
 
-#[test]
-fn first_gear_at_5_mps_holds_with_the_clutch_holding_voltage() {
-    let params = PlantParams::default_embedded();
-    let mut plant = Plant::new(
-        &params,
+/// The plant in 1st at 5 m/s.
+fn first_at_5(params: &PlantParams) -> Plant {
+    Plant::new(
+        params,
         &InitialCondition {
             gear: 1,
             vehicle_speed_mps: 5.0,
         },
         SpeedTrace::Constant(5.0),
     )
-    .expect("plant");
+    .expect("plant")
+}
+
+#[test]
+fn first_gear_at_5_mps_holds_with_the_normally_closed_clutch_unpowered() {
+    // The default normally-closed clutch holds itself engaged: the holding voltage is 0,
+    // and 0 V on every motor is a true steady state.
+    let params = PlantParams::default_embedded();
+    let mut plant = first_at_5(&params);
+    assert_eq!(plant.holding_voltage_v(CLUTCH), 0.0);
+    let start = plant.true_sensors();
+    run(&mut plant, &volts([0.0; 3]), 5000, |p| {
+        let s = p.state();
+        assert_eq!(s.clutch.mode, ClutchMode::Stuck);
+        assert!((s.vehicle.speed_mps - 5.0).abs() < 1e-6);
+        assert_eq!(s.actuators[CLUTCH].position_m, start.position_m[CLUTCH]);
+        assert_eq!(s.actuators[CLUTCH].motor.current_a, 0.0);
+    });
+}
+
+#[test]
+fn first_gear_at_5_mps_holds_with_the_clutch_holding_voltage() {
+    let mut params = PlantParams::default_embedded();
+    params.clutch.concept = ClutchConcept::NormallyOpen;
+    // An ideal supply: a fixed voltage holds the normally-open clutch only without the
+    // harness's sag (its 4 A of bus current lower the bus 0.16 V and the clamp force the
+    // motor holds by 37 N, more than the 20 N linkage friction; a TCU's current loop makes
+    // up for it, a fixed voltage cannot). The winding's heat over the 5 s (0.4 K, 0.16 %
+    // of R, 7 N) stays below the friction.
+    params.supply.harness_resistance_ohm = 0.0;
+    let mut plant = first_at_5(&params);
     let hold = plant.holding_voltage_v(CLUTCH);
     // R k_mech (F_clamp + k_release x) / k_t = 0.36 * 3e-4 * (4000 + 150) / 0.076394 = 5.867 V.
     assert!((hold - 5.867).abs() < 0.01, "clutch holding voltage {hold}");

@@ -9,6 +9,7 @@
 //! that its ordering holds), clamped into its documented range. Those that `validate` or
 //! `check_step` refuse are discarded by `prop_assume!`.
 
+use amt_core::ClutchConcept;
 use amt_core::config::Document;
 use plant_rt::params::range;
 use plant_rt::{
@@ -45,6 +46,13 @@ fn perturb(p: &mut PlantParams, u: &[f64]) {
     let mut d = Draw(u.iter());
     use range as r;
     p.supply.voltage_v = d.scale(p.supply.voltage_v, 4.0, r::SUPPLY_V);
+    p.supply.harness_resistance_ohm = d.scale_or_zero(
+        p.supply.harness_resistance_ohm,
+        10.0,
+        r::HARNESS_RESISTANCE_OHM,
+    );
+    p.supply.ambient_temperature_c = r::AMBIENT_TEMPERATURE_C.0
+        + d.unit() * (r::AMBIENT_TEMPERATURE_C.1 - r::AMBIENT_TEMPERATURE_C.0);
     for m in [&mut p.motor.clutch, &mut p.motor.select, &mut p.motor.shift] {
         m.resistance_ohm = d.scale(m.resistance_ohm, 10.0, r::RESISTANCE_OHM);
         m.inductance_h = d.scale(m.inductance_h, 10.0, r::INDUCTANCE_H);
@@ -54,6 +62,17 @@ fn perturb(p: &mut PlantParams, u: &[f64]) {
             r::TORQUE_CONSTANT_N_M_PER_A,
         );
         m.rotor_inertia_kg_m2 = d.scale(m.rotor_inertia_kg_m2, 10.0, r::ROTOR_INERTIA_KG_M2);
+        m.thermal_resistance_k_per_w = d.scale(
+            m.thermal_resistance_k_per_w,
+            30.0,
+            r::THERMAL_RESISTANCE_K_PER_W,
+        );
+        // Down to the 1 s minimum, so that a fuzzed run heats the windings noticeably.
+        m.thermal_time_constant_s = d.scale(
+            m.thermal_time_constant_s,
+            1000.0,
+            r::THERMAL_TIME_CONSTANT_S,
+        );
         m.viscous_friction_n_m_s_per_rad = d.scale_or_zero(
             m.viscous_friction_n_m_s_per_rad,
             100.0,
@@ -86,7 +105,18 @@ fn perturb(p: &mut PlantParams, u: &[f64]) {
     );
 
     let c = &mut p.clutch;
-    c.clamp_force_n = d.scale(c.clamp_force_n, 10.0, r::CLAMP_FORCE_N);
+    // One in three normally open; a normally-closed diaphragm reaches 4.35 kN at most, so
+    // its clamp load is only scaled down (and the compensation spring with it, which keeps
+    // the clutch closing unpowered in most draws; validation refuses the others).
+    if d.unit() < 1.0 / 3.0 {
+        c.concept = ClutchConcept::NormallyOpen;
+        c.clamp_force_n = d.scale(c.clamp_force_n, 10.0, r::CLAMP_FORCE_N);
+    } else {
+        let factor = 0.3 + 0.7 * d.unit();
+        c.clamp_force_n *= factor;
+        c.compensation.preload_n *= factor;
+        c.diaphragm.lever_ratio = d.scale(c.diaphragm.lever_ratio, 1.5, r::LEVER_RATIO);
+    }
     c.cushion_exponent = d.scale(c.cushion_exponent, 2.0, r::CUSHION_EXPONENT);
     c.release_spring_n_per_m =
         d.scale_or_zero(c.release_spring_n_per_m, 10.0, r::RELEASE_SPRING_N_PER_M);
@@ -210,6 +240,7 @@ fn perturb(p: &mut PlantParams, u: &[f64]) {
 fn assert_finite(s: &PlantState, plant: &Plant, tick: usize) {
     let mut values = vec![
         s.time_s,
+        s.bus_voltage_v,
         s.clutch.normal_force_n,
         s.clutch.torque_n_m,
         s.clutch.capacity_n_m,
@@ -239,6 +270,8 @@ fn assert_finite(s: &PlantState, plant: &Plant, tick: usize) {
             a.position_m,
             a.speed_m_s,
             a.voltage_v,
+            a.terminal_voltage_v,
+            a.winding_temperature_c,
             a.load_force_n,
         ]);
     }

@@ -141,8 +141,9 @@ fn engine_pushing(params: &PlantParams, input_rad_s: f64) -> Plant {
         let x_cl = params.clutch.engaged_position_m;
         let s = plant.state_mut();
         s.actuators[CLUTCH].position_m = x_cl;
+        let springs = params.clutch.characteristic().expect("default clutch");
         s.actuators[CLUTCH].motor.current_a = params.mechanism.clutch.ratio_m_per_rad
-            * (params.clutch.clamp_force_at_n(x_cl) + params.clutch.release_spring_n_per_m * x_cl)
+            * springs.actuator_force_n(x_cl)
             / params.motor.clutch.torque_constant_n_m_per_a;
         s.shafts.engine_rad_s = input_rad_s;
         s.shafts.input_rad_s = input_rad_s;
@@ -283,11 +284,24 @@ fn the_blocked_sleeve_presses_the_cone_with_the_actuator_force() {
         let sleeve = s.sleeves[SLEEVE_B];
         assert_eq!(sleeve.phase, SyncPhase::Synchronizing);
         let actuator_n = k_t * s.actuators[SHIFT].motor.current_a / k_mech;
-        // Stalled: the current is V / R.
+        // Stalled: the current is the terminal voltage over the winding's resistance, the
+        // command less the harness's sag (the shift motor's own bus current) over R at the
+        // winding's temperature (both a fraction of a percent here).
+        let winding = plant_rt::motor::WindingThermal::from_params(
+            &params.motor.shift,
+            params.supply.ambient_temperature_c,
+        );
+        let a = s.actuators[SHIFT];
+        let r_hot = winding.resistance_at_ohm(a.winding_temperature_c);
         assert!(
-            (s.actuators[SHIFT].motor.current_a - shift_volts / params.motor.shift.resistance_ohm)
-                .abs()
-                < 1e-3
+            (a.terminal_voltage_v - shift_volts * s.bus_voltage_v / params.supply.voltage_v).abs()
+                < 1e-12
+        );
+        assert!(
+            (a.motor.current_a - a.terminal_voltage_v / r_hot).abs() < 1e-3,
+            "{} A against {} A",
+            a.motor.current_a,
+            a.terminal_voltage_v / r_hot
         );
         assert!(
             (sleeve.axial_force_n - actuator_n).abs() <= friction + 0.005 * actuator_n,

@@ -111,6 +111,7 @@ fn shift_with(
                 reference_m: out.reference_m,
                 target_gear: out.target_gear,
                 phase: out.phase as u8,
+                ..Actuation::default()
             };
         }
         looped.advance(&applied);

@@ -83,8 +83,9 @@ struct ActiveShift {
 ///
 /// On a timeout (or non-finite sensor values) the shift is aborted and recorded, and the
 /// sequencer holds the **safe state** until [`Sequencer::clear_abort`]: clutch reference
-/// open (the gearbox then carries no torque whatever the sleeves do, and it is also where
-/// the clutch spring goes unpowered), shift sleeve reference neutral (no gear can be
+/// open (the gearbox then carries no torque whatever the sleeves do; a normally-open clutch
+/// also goes there unpowered, a normally-closed one closes unpowered, which the neutral
+/// sleeve then makes harmless), shift sleeve reference neutral (no gear can be
 /// half-engaged under load; every gear is reachable from there), selector held where it was
 /// (moving it with the sleeve off neutral would only fight the interlock), torque cut kept.
 #[derive(Clone, Debug)]

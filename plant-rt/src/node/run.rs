@@ -513,7 +513,8 @@ impl<C: WaitClock + Clone> PlantNode<C> {
         let step_start_ns = self.clock.now_ns();
         let tick = self.looped.tick();
         let applied = if self.safety.in_safe_state() {
-            self.applied.safe_state()
+            self.applied
+                .safe_state(crate::safe_state::safe_state(self.looped.plant()))
         } else {
             self.applied
         };
