@@ -77,9 +77,10 @@ pub struct ClutchParams {
     /// springs); the plant's `clutch.concept`, which the launcher checks against it.
     pub concept: ClutchConcept,
     /// Normally closed: the net spring load on the actuator (diaphragm through the release
-    /// bearing less the compensation spring), positive towards release, at
-    /// [`CLOSED_LOAD_POINTS`] evenly spaced travels from 0 to `engaged_position_m`, N, as
-    /// the TCU has it from an end-of-line calibration; linear between, constant outside.
+    /// bearing less the compensation spring), positive towards release, N, as a polynomial
+    /// `c0 + c1 x + ... + c6 x^6` in the travel `x` in millimetres ([`CLOSED_LOAD_POINTS`]
+    /// coefficients), fitted to the TCU's end-of-line calibration of the actuator's
+    /// force; constant outside `0..=engaged_position_m`.
     pub closed_load_n: [f64; CLOSED_LOAD_POINTS],
     /// Kiss point: clutch travel where the linings start to clamp, m.
     pub kiss_point_m: f64,
@@ -142,28 +143,24 @@ impl ClutchParams {
 }
 
 impl ClutchParams {
-    /// The normally-closed load table interpolated at `x_m`, (N, N/m).
+    /// The normally-closed load polynomial at `x_m`, (N, N/m), by Horner's scheme; constant
+    /// outside `0..=engaged_position_m`. A polynomial rather than a table: its slope, which
+    /// the linearization takes wherever the clutch is, is smooth.
     fn closed_load(&self, x_m: f64) -> (f64, f64) {
-        let table = &self.closed_load_n;
-        let last = CLOSED_LOAD_POINTS - 1;
-        let step_m = self.engaged_position_m / last as f64;
-        let at = x_m / step_m;
-        if !(at > 0.0) {
-            return (table[0], 0.0);
+        let x_mm = 1e3 * x_m.clamp(0.0, self.engaged_position_m);
+        let (mut value, mut slope) = (0.0, 0.0);
+        for &c in self.closed_load_n.iter().rev() {
+            slope = slope * x_mm + value;
+            value = value * x_mm + c;
         }
-        if at >= last as f64 {
-            return (table[last], 0.0);
-        }
-        // 0 < at < last: the segment's index is in range (truncation of a positive value).
-        let i = (at.floor() as usize).min(last - 1);
-        let slope = (table[i + 1] - table[i]) / step_m;
-        (table[i] + slope * (x_m - i as f64 * step_m), slope)
+        let inside = x_m > 0.0 && x_m < self.engaged_position_m;
+        (value, if inside { 1e3 * slope } else { 0.0 })
     }
 }
 
-/// Points of the normally-closed clutch's load table `model.clutch.closed_load_n`: every
-/// millimetre of the default 10 mm travel.
-pub const CLOSED_LOAD_POINTS: usize = 11;
+/// Coefficients of the normally-closed clutch's load polynomial
+/// `model.clutch.closed_load_n` (degree 6).
+pub const CLOSED_LOAD_POINTS: usize = 7;
 
 /// How the model predicts the synchronizer.
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]

@@ -114,18 +114,30 @@ fn motor_steady_state_speed_matches_back_emf() {
         "select motor not at rest: {}",
         dx[idx::W_SEL]
     );
-    // Clutch held at 10 mm by the holding voltage: zero acceleration.
-    let mut x = StateVec::zeros();
-    x[idx::X_CL] = 10e-3;
-    let u = m.holding_voltage(&op, &x, &[10e-3, 0.0, 0.0]);
-    let dx = m.derivative(&op, &x, &u, &Default::default());
-    assert!(
-        dx[idx::W_CL].abs() < 1e-9,
-        "holding voltage does not hold: {}",
-        dx[idx::W_CL]
-    );
-    // R / k * k_mech * (clamp force + release spring): 4000 N + 1.5e4 N/m * 10 mm.
-    assert!((u[0] - 0.36 / 0.076394 * 3e-4 * (4000.0 + 1.5e4 * 10e-3)).abs() < 1e-9);
+    // Clutch held by the holding voltage: zero acceleration. Normally closed (the default),
+    // R / k * k_mech * the calibrated load polynomial: 0.68 N engaged, -149.2 N at 5 mm
+    // (within 2 N of the plant's 0 and -151.0 N);
+    // normally open, the clamp force plus the release spring, 4000 N + 1.5e4 N/m * 10 mm.
+    let mut open = MpcConfig::default_embedded().expect("default").model;
+    open.clutch.concept = amt_core::ClutchConcept::NormallyOpen;
+    let no = ControlModel::new(&open, &calibration());
+    let volts_per_n = 0.36 / 0.076394 * 3e-4;
+    for (model, x_cl, load_n) in [
+        (&m, 10e-3, 0.6765),
+        (&m, 5e-3, -149.20656),
+        (&no, 10e-3, 4000.0 + 1.5e4 * 10e-3),
+    ] {
+        let mut x = StateVec::zeros();
+        x[idx::X_CL] = x_cl;
+        let u = model.holding_voltage(&op, &x, &[x_cl, 0.0, 0.0]);
+        let dx = model.derivative(&op, &x, &u, &Default::default());
+        assert!(
+            dx[idx::W_CL].abs() < 1e-9,
+            "holding voltage does not hold: {}",
+            dx[idx::W_CL]
+        );
+        assert!((u[0] - volts_per_n * load_n).abs() < 1e-6, "{x_cl}: {}", u[0]);
+    }
 }
 
 #[test]
