@@ -633,6 +633,27 @@ mod tests {
     }
 
     #[test]
+    fn an_mpc_run_refuses_another_clutch_concept() {
+        let open = "plant.clutch.concept=normally_open";
+        // The PID needs no concept: its references are the same for both.
+        assert!(parse(&["--set", open]).configs().is_ok());
+        let e = parse(&["--controller", "mpc", "--set", open])
+            .configs()
+            .err()
+            .expect("refused");
+        let text = e.to_string();
+        assert!(
+            text.contains("mpc") && text.contains("model.clutch.concept"),
+            "{text}"
+        );
+        assert_eq!(e.exit_code(), ExitCode::Config);
+        let both = ["--controller", "mpc", "--set", open, "--set"];
+        let mut args = both.to_vec();
+        args.push("mpc.model.clutch.concept=normally_open");
+        assert!(parse(&args).configs().is_ok());
+    }
+
+    #[test]
     fn help_and_a_bad_flag_give_their_exit_codes() {
         assert_eq!(main_with_args(["amt-hil", "--version"]), ExitCode::Success);
         assert_eq!(

@@ -136,7 +136,11 @@ fn motor_steady_state_speed_matches_back_emf() {
             "holding voltage does not hold: {}",
             dx[idx::W_CL]
         );
-        assert!((u[0] - volts_per_n * load_n).abs() < 1e-6, "{x_cl}: {}", u[0]);
+        assert!(
+            (u[0] - volts_per_n * load_n).abs() < 1e-6,
+            "{x_cl}: {}",
+            u[0]
+        );
     }
 }
 

@@ -88,7 +88,8 @@ pub fn safe_state(plant: &Plant) -> SafeState {
 /// is what stays safe when the ECU cannot tell.
 fn pull_neutral_first(sensors: &Sensors, idle_rad_s: f64) -> bool {
     let w_in = sensors.input_shaft_speed_rad_s;
-    sensors.engaged_gear != 0 && !(w_in.abs() >= idle_rad_s)
+    let above_idle = w_in.is_finite() && w_in.abs() >= idle_rad_s;
+    sensors.engaged_gear != 0 && !above_idle
 }
 
 /// The fallback loops' voltage for a position error `error_m`, V (limited).

@@ -161,11 +161,38 @@ fn mpc_control_model_matches_the_plant() {
         pc.release_spring_n_per_m,
         1e-9
     ));
-    // The model's characteristic is the plant's, point by point.
+    // The model's characteristic is the plant's, point by point: the clamp force between
+    // kiss point and engaged position (beyond it the concepts differ and the model's is
+    // the normally-open one's), and the load on the actuator: normally closed the fitted
+    // polynomial within 4.5 N of the plant's springs (its fit error, stated in mpc.toml),
+    // normally open exactly.
+    assert_eq!(c.concept, pc.concept);
+    let springs = pc.characteristic().expect("default clutch");
+    for k in 0..=100 {
+        let x = f64::from(k) * 1e-4;
+        assert!(
+            close(c.clamp_force(x).0, springs.clamp_force_n(x), 1e-9),
+            "{x} m"
+        );
+        let (model_n, plant_n) = (c.actuator_load(x).0, springs.actuator_force_n(x));
+        assert!(
+            (model_n - plant_n).abs() < 4.5,
+            "{x} m: load {model_n} N, plant {plant_n} N"
+        );
+    }
+    let mut open_plant = plant.clone();
+    open_plant.clutch.concept = amt_core::ClutchConcept::NormallyOpen;
+    let open_springs = open_plant.clutch.characteristic().expect("normally open");
+    let mut open_model = *c;
+    open_model.concept = amt_core::ClutchConcept::NormallyOpen;
     for k in 0..=120 {
         let x = f64::from(k) * 1e-4;
         assert!(
-            close(c.clamp_force(x).0, pc.clamp_force_at_n(x), 1e-9),
+            close(
+                open_model.actuator_load(x).0,
+                open_springs.actuator_force_n(x),
+                1e-9
+            ),
             "{x} m"
         );
     }
