@@ -827,10 +827,10 @@ fn the_children_get_a_typed_run_specification() {
     );
     settings.sets = vec![
         "mpc.mpc.horizon_steps=12".parse().expect("set"),
-        "plant.clutch.clamp_force_n=5e3".parse().expect("set"),
+        "plant.clutch.clamp_force_n=4.2e3".parse().expect("set"),
     ];
     let spec = RunSpec::new(&settings, "spec-test").expect("spec");
-    assert_eq!(spec.plant.sets, ["plant.clutch.clamp_force_n=5e3"]);
+    assert_eq!(spec.plant.sets, ["plant.clutch.clamp_force_n=4.2e3"]);
     assert_eq!(spec.ctrl.sets, ["mpc.mpc.horizon_steps=12"]);
     // The controller learns the mode from the specification, and waits as the mode asks.
     assert_eq!(spec.ctrl.mode, Some(RunMode::LockStep));

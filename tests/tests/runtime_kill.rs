@@ -100,8 +100,10 @@ fn sigkill_of_the_controller_mid_shift_puts_the_plant_in_its_safe_state() {
         "not mid-shift: phase {}",
         before.phase
     );
-    // Safe state = zero motor voltage from the entry on, and the diaphragm spring opens the
-    // clutch (its position falls towards the open end).
+    // Safe state = zero motor voltage from the entry on (at speed, the default
+    // normally-closed clutch's bridge off: plant.md "Safe state"), and the diaphragm spring
+    // closes the clutch: it ends past the kiss point whatever it was doing when the
+    // controller died.
     let after = &rows[entry_tick..];
     assert!(
         after.len() > 50,
@@ -110,9 +112,12 @@ fn sigkill_of_the_controller_mid_shift_puts_the_plant_in_its_safe_state() {
     assert!(after.iter().all(|r| r.voltage_v == [0.0; 3]));
     let clutch_at_entry = after[0].position_m[0];
     let clutch_end = after.last().unwrap().position_m[0];
+    let kiss_m = plant_rt::PlantParams::default_embedded()
+        .clutch
+        .kiss_point_m;
     assert!(
-        clutch_end <= clutch_at_entry,
-        "clutch closed further without voltage: {clutch_at_entry} -> {clutch_end}"
+        clutch_end > kiss_m,
+        "the unpowered clutch did not close: {clutch_at_entry} -> {clutch_end}"
     );
 }
 

@@ -85,7 +85,9 @@ fn shift_with(
     overlap: bool,
     mpc: &amt_mpc::MpcConfig,
 ) -> Outcome {
-    let params = PlantParams::default_embedded();
+    // The plant's clutch is the one the MPC's model assumes (the launcher refuses another).
+    let mut params = PlantParams::default_embedded();
+    params.clutch.concept = mpc.model.clutch.concept;
     let mut ctrl = CtrlConfig::default_embedded().expect("ctrl config");
     ctrl.sequencer.overlap.enabled = overlap;
     let initial = InitialCondition {
@@ -370,8 +372,11 @@ fn the_mpc_holds_its_motor_speed_and_torque_limits_on_the_plant() {
              {paper_torque:.3} N m"
         );
         // The check can fail: planned on the model alone (no current-lag compensation, no
-        // disturbance observer), the clutch opens under its spring well past the limit.
+        // disturbance observer), the normally-open clutch opens under its 4 kN spring well
+        // past the limit (the normally-closed one's diaphragm pushes against the release,
+        // which leaves its motor at 302 rad/s, inside the tolerance).
         let mut model_only = mpc.clone();
+        model_only.model.clutch.concept = amt_core::ClutchConcept::NormallyOpen;
         model_only.mpc.current_lag_compensation = false;
         model_only.mpc.disturbance_observer = false;
         let o = shift_with(
