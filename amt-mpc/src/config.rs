@@ -4,6 +4,7 @@
 //! calibration ([`amt_core::controller::ActuatorCalibration`], `ctrl.toml`), which the
 //! PID uses too; [`crate::MpcController::new`] takes both.
 
+use amt_core::ClutchConcept;
 use amt_core::config::{ConfigError, Document, documents, non_negative, positive, whole_in_range};
 use serde::{Deserialize, Serialize};
 
@@ -71,6 +72,16 @@ impl ActuatorLimits {
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct ClutchParams {
+    /// Normally closed (the actuator releases against a diaphragm spring, the load
+    /// [`Self::closed_load_n`]) or normally open (it clamps against the clamp and release
+    /// springs); the plant's `clutch.concept`, which the launcher checks against it.
+    pub concept: ClutchConcept,
+    /// Normally closed: the net spring load on the actuator (diaphragm through the release
+    /// bearing less the compensation spring), positive towards release, N, as a polynomial
+    /// `c0 + c1 x + ... + c6 x^6` in the travel `x` in millimetres ([`CLOSED_LOAD_POINTS`]
+    /// coefficients), fitted to the TCU's end-of-line calibration of the actuator's
+    /// force; constant outside `0..=engaged_position_m`.
+    pub closed_load_n: [f64; CLOSED_LOAD_POINTS],
     /// Kiss point: clutch travel where the linings start to clamp, m.
     pub kiss_point_m: f64,
     /// Clamp force at `engaged_position_m`, N.
@@ -80,7 +91,7 @@ pub struct ClutchParams {
     /// Cushion-spring exponent `n`: `F_N = clamp_force (u)^n` between kiss point and
     /// engaged position, `u` the fraction of that travel; linear on beyond it.
     pub cushion_exponent: f64,
-    /// Release spring on the actuator over the whole travel, N/m.
+    /// Normally open: release spring on the actuator over the whole travel, N/m.
     pub release_spring_n_per_m: f64,
     /// Kinetic friction coefficient `mu_k`.
     pub kinetic_friction_coefficient: f64,
@@ -113,8 +124,13 @@ impl ClutchParams {
         }
     }
 
-    /// Load on the clutch actuator (clamp plus release spring) and its slope at `x_m`.
+    /// Load on the clutch actuator and its slope at `x_m`, (N, N/m), positive towards
+    /// release: normally closed the calibrated table, normally open the clamp plus the
+    /// release spring.
     pub fn actuator_load(&self, x_m: f64) -> (f64, f64) {
+        if self.concept == ClutchConcept::NormallyClosed {
+            return self.closed_load(x_m);
+        }
         let (f, df) = self.clamp_force(x_m);
         let x = x_m.max(0.0);
         let k = if x_m > 0.0 {
@@ -125,6 +141,26 @@ impl ClutchParams {
         (f + self.release_spring_n_per_m * x, df + k)
     }
 }
+
+impl ClutchParams {
+    /// The normally-closed load polynomial at `x_m`, (N, N/m), by Horner's scheme; constant
+    /// outside `0..=engaged_position_m`. A polynomial rather than a table: its slope, which
+    /// the linearization takes wherever the clutch is, is smooth.
+    fn closed_load(&self, x_m: f64) -> (f64, f64) {
+        let x_mm = 1e3 * x_m.clamp(0.0, self.engaged_position_m);
+        let (mut value, mut slope) = (0.0, 0.0);
+        for &c in self.closed_load_n.iter().rev() {
+            slope = slope * x_mm + value;
+            value = value * x_mm + c;
+        }
+        let inside = x_m > 0.0 && x_m < self.engaged_position_m;
+        (value, if inside { 1e3 * slope } else { 0.0 })
+    }
+}
+
+/// Coefficients of the normally-closed clutch's load polynomial
+/// `model.clutch.closed_load_n` (degree 6).
+pub const CLOSED_LOAD_POINTS: usize = 7;
 
 /// How the model predicts the synchronizer.
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
@@ -254,6 +290,12 @@ impl ClutchParams {
             ));
         }
         positive("model.clutch.cushion_exponent", self.cushion_exponent)?;
+        if let Some(i) = self.closed_load_n.iter().position(|f| !f.is_finite()) {
+            return Err(ConfigError::invalid(
+                format!("model.clutch.closed_load_n[{i}]"),
+                "must be a finite force",
+            ));
+        }
         non_negative(
             "model.clutch.release_spring_n_per_m",
             self.release_spring_n_per_m,
