@@ -30,7 +30,11 @@ pub struct PhaseBoundReport {
     /// The phase (`name` in the JSON, as in the shift's phase table).
     #[serde(rename = "name")]
     pub phase: ShiftPhase,
-    /// Time-optimal bound, s.
+    /// Time-optimal bound, s: the shorter of the full-voltage (bang-bang) stroke and the
+    /// speed-limited one, which is an admissible input too. Full voltage is the optimum of
+    /// a free stroke, but not always of `shift_in`: the sleeve meets the ring through a
+    /// compliant linkage, and with the supply's harness a stroke that cruises at a lower
+    /// current arrives with a different force history (1→2: 0.2 ms of 130 ms sooner).
     pub bound_s: f64,
     /// The controller's time for the phase, s (`None` if the shift did not reach it).
     pub controller_s: Option<f64>,
@@ -209,14 +213,15 @@ fn phase_report(
     };
     let tcu_limited_bound_s = c.tcu.phases.get(i).map(|b| b.bound.time_s + dwell);
     let ratio_to = |b: Option<f64>| controller_s.zip(b).map(|(c, b)| c / b);
+    let bound_s = speed_limited_bound_s.map_or(p.bound.time_s, |l| l.min(p.bound.time_s));
     Some(PhaseBoundReport {
-        ratio: ratio_to(Some(p.bound.time_s)),
+        ratio: ratio_to(Some(bound_s)),
         speed_limited_ratio: ratio_to(speed_limited_bound_s),
         speed_limited_bound_s,
         tcu_limited_ratio: ratio_to(tcu_limited_bound_s),
         tcu_limited_bound_s,
         phase: p.phase,
-        bound_s: p.bound.time_s,
+        bound_s,
         controller_s,
     })
 }
@@ -238,9 +243,10 @@ pub fn time_optimal_report(
     // point, plus the lock confirmation: a floor no controller gets under.
     let engage = &ctrl.sequencer.engage;
     let engage_dwell_s = engage.min_slip_time_s + engage.lock_time_s;
-    let phases = (0..c.voltage.phases.len())
+    let phases: Vec<PhaseBoundReport> = (0..c.voltage.phases.len())
         .filter_map(|i| phase_report(&c, i, shift, engage_dwell_s))
         .collect();
+    let total_bound_s = phases.iter().map(|p| p.bound_s).sum();
     let synchronizer_limit = c
         .tcu
         .phase(ShiftPhase::ShiftIn)
@@ -254,7 +260,7 @@ pub fn time_optimal_report(
         to_gear,
         vehicle_speed_mps: initial.vehicle_speed_mps,
         phases,
-        total_bound_s: c.voltage.total_s(),
+        total_bound_s,
         motor_speed_limit_rad_s: speed_limits,
         speed_limited_total_s: c.speed_limited.as_ref().map(ShiftBounds::total_s),
         synchronizer_limit,

@@ -264,9 +264,12 @@ pub struct ShiftQuality {
     /// **Peak acceleration change**, m/s²: the largest `|a_f − a_f,0|` over the shift and
     /// its settling tail, `a_f,0` being the filtered acceleration just before the shift.
     pub peak_accel_change_mps2: f64,
-    /// Peak jerk over the clutch-engage ticks only, m/s³ (target: <= 10 m/s³).
+    /// Peak jerk over the clutch-engage ticks from the first one on which the clutch
+    /// carries torque, m/s³ (target: <= 10 m/s³). The fill to the kiss point before it
+    /// transmits nothing; what rings there is the dog teeth's impact, in
+    /// [`ShiftQuality::peak_jerk_mps3`].
     pub clutch_engage_peak_jerk_mps3: f64,
-    /// Peak acceleration change over the clutch-engage ticks only, m/s².
+    /// Peak acceleration change over the same ticks, m/s².
     pub clutch_engage_peak_accel_change_mps2: f64,
     /// Settling tail actually evaluated after the shift, s: `settling_tail_s`, or less when
     /// the next shift or the end of the run came first.
@@ -550,6 +553,8 @@ struct OpenShift {
     sleeve_speed_m_s: f64,
     /// The sleeve has met the ring in this shift's shift-in.
     ring_met: bool,
+    /// The clutch has carried torque in this shift's clutch-engage.
+    clutch_engaging: bool,
 }
 
 impl OpenShift {
@@ -613,6 +618,7 @@ impl OpenShift {
             accel_at_start_mps2: accel,
             sleeve_speed_m_s: finite_or_zero(sample.sleeve_speed_m_s),
             ring_met: false,
+            clutch_engaging: false,
         }
     }
 
@@ -667,11 +673,17 @@ impl OpenShift {
             }
         }
         r.dog_clashes = sample.dog_clashes.saturating_sub(self.dog_clashes_at_start);
+        // The engagement's jerk is the clutch's from its first torque on: the dog teeth's
+        // impact when the sleeve enters the gear can still ring while the clutch fills to
+        // its kiss point, and belongs to the shift's peak jerk, not the engagement's.
+        if sample.phase == ShiftPhase::ClutchEngage && sample.clutch_torque_n_m.abs() > 0.0 {
+            self.clutch_engaging = true;
+        }
         if let Some((jerk, change)) = self.motion_peaks(motion) {
             let r = &mut self.record;
             r.peak_jerk_mps3 = r.peak_jerk_mps3.max(jerk);
             r.peak_accel_change_mps2 = r.peak_accel_change_mps2.max(change);
-            if sample.phase == ShiftPhase::ClutchEngage {
+            if sample.phase == ShiftPhase::ClutchEngage && self.clutch_engaging {
                 r.clutch_engage_peak_jerk_mps3 = r.clutch_engage_peak_jerk_mps3.max(jerk);
                 r.clutch_engage_peak_accel_change_mps2 =
                     r.clutch_engage_peak_accel_change_mps2.max(change);
@@ -1206,6 +1218,45 @@ mod tests {
         let engage = J * (0.3 - 0.5 * DT - lag_s);
         assert!(close(q.clutch_engage_peak_accel_change_mps2, engage, 1e-6));
         assert!(close(q.settling_tail_s, 0.5, 1e-9));
+    }
+
+    #[test]
+    fn the_engagement_jerk_starts_with_the_clutch_torque_and_the_dog_impact_stays_in_the_shift() {
+        // The dog teeth's impact steps the acceleration at the start of clutch_engage while
+        // the clutch still fills (no torque); 100 ticks later, with the clutch carrying
+        // torque, the acceleration ramps at J. The impact is the shift's peak jerk, the
+        // ramp the engagement's.
+        const A: f64 = 1.5;
+        const J: f64 = 2.0;
+        let mut s = Stream::new(QualitySettings::default());
+        s.idle(200);
+        s.run(50, ShiftPhase::ClutchDisengage, |x, _| {
+            x.clutch_torque_n_m = 0.0
+        });
+        s.run(50, ShiftPhase::ShiftIn, |x, _| x.engaged_gear = 2);
+        let t0 = s.now();
+        let step = move |x: &mut QualitySample, t: f64| x.vehicle_speed_mps = 10.0 + A * (t - t0);
+        s.run(100, ShiftPhase::ClutchEngage, step);
+        let t1 = s.now();
+        let ramp = move |x: &mut QualitySample, t: f64| {
+            step(x, t);
+            x.vehicle_speed_mps += 0.5 * J * (t - t1) * (t - t1);
+            x.clutch_torque_n_m = 40.0;
+        };
+        s.run(100, ShiftPhase::ClutchEngage, ramp);
+        s.run(10, ShiftPhase::Idle, ramp);
+        let q = s.monitor.report().shifts[0];
+        assert_eq!(q.outcome, ShiftOutcome::Completed);
+        let alpha = 1.0 - (-2.0 * std::f64::consts::PI * 10.0 * DT).exp();
+        assert!(
+            close(q.peak_jerk_mps3, alpha * A / DT, 1e-9),
+            "{}",
+            q.peak_jerk_mps3
+        );
+        // The impact's own decay after 100 ticks, (1 - alpha)^100 of its peak, is 0.17
+        // m/s^3: the engagement sees the ramp's J (from below) and not the impact.
+        let e = q.clutch_engage_peak_jerk_mps3;
+        assert!(e > 0.9 * J && e <= J + 1e-6, "{e}");
     }
 
     #[test]

@@ -174,7 +174,9 @@ fn bounds_notes(pid: &TimeOptimalReport, mpc: &TimeOptimalReport) -> String {
     let mut md = String::from(
         "The voltage-only bound is the voltage-limited bang-bang stroke of each phase's \
          actuator on the same plant, chained from the shift's start (`plant_rt::time_optimal`, \
-         `amt_hil::bounds`); the speed-limited bound also holds each motor at the \
+         `amt_hil::bounds`), or the speed-limited stroke where that is shorter (an admissible \
+         input too: in shift_in the sleeve meets the ring through a compliant linkage on a \
+         sagging supply, where full voltage need not be quickest); the speed-limited bound also holds each motor at the \
          controller's own speed limit once it reaches it (bang, hold, bang: the PID's \
          `ctrl.pid.<actuator>.max_speed_rad_s`, the MPC's `mpc.limits`); the TCU-limited \
          bound also keeps the TCU's limits",
