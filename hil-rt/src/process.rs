@@ -29,13 +29,17 @@ pub enum ExitCode {
     /// Another process already holds this role under the run prefix (a second plant or a
     /// second controller): refused.
     AlreadyAttached = 9,
+    /// The controller broke the interface protocol (commands of another schema version,
+    /// answers for ticks never asked): the plant refused them and ran on; its report's
+    /// `protocol` section says what and when.
+    ProtocolViolation = 10,
     /// SIGINT or SIGTERM ended the run (128 + SIGINT, as shells report it).
     Interrupted = 130,
 }
 
 impl ExitCode {
     /// Every code, in table order (for the README and tests).
-    pub const ALL: [ExitCode; 11] = [
+    pub const ALL: [ExitCode; 12] = [
         ExitCode::Success,
         ExitCode::Error,
         ExitCode::Config,
@@ -46,6 +50,7 @@ impl ExitCode {
         ExitCode::StoppedOnMiss,
         ExitCode::PlantLost,
         ExitCode::AlreadyAttached,
+        ExitCode::ProtocolViolation,
         ExitCode::Interrupted,
     ];
 
@@ -72,6 +77,7 @@ impl ExitCode {
             ExitCode::StoppedOnMiss => "stopped_on_miss",
             ExitCode::PlantLost => "plant_lost",
             ExitCode::AlreadyAttached => "already_attached",
+            ExitCode::ProtocolViolation => "protocol_violation",
             ExitCode::Interrupted => "interrupted",
         }
     }
@@ -203,6 +209,7 @@ mod tests {
             StoppedOnMiss,
             PlantLost,
             AlreadyAttached,
+            ProtocolViolation,
             Interrupted,
         ];
         assert_eq!(ExitCode::ALL.as_slice(), every.as_slice());

@@ -691,6 +691,130 @@ fn a_non_finite_voltage_over_ipc_is_counted_and_zero_volts_applied() {
     );
 }
 
+/// A controller that breaks the interface protocol after attaching: before each valid
+/// answer it sends a command of another schema version (9 V) and an answer for the next
+/// tick, which the plant has not asked for yet (7 V), and after it the same answer again.
+/// The plant applies only the valid answers, refuses and counts the others, keeps the
+/// first, counts the repeats, runs to the end and exits 10 (`protocol_violation`).
+#[test]
+fn commands_of_another_schema_and_for_unasked_ticks_are_refused_counted_and_exit_10() {
+    use hil_rt::ipc::CtrlPorts;
+    use ipc_types::{ActuatorCommand, Heartbeat, RUN_ABORTED, RUN_FINISHED, SCHEMA_VERSION};
+    use plant_rt::node::protocol::Violation;
+    use plant_rt::node::{NodeConfig, PlantNode, PlantRunSpec};
+    use plant_rt::{InitialCondition, PlantParams, SpeedTrace};
+
+    const TICKS: u64 = 200;
+    let prefix = runtime_support::prefix("protocol");
+    let out = runtime_support::out_dir("protocol");
+    let names = ipc_types::ServiceNames::new(&prefix).expect("prefix");
+    let ctrl_names = names.clone();
+    let controller = std::thread::spawn(move || {
+        let ports = CtrlPorts::open(&ctrl_names).expect("controller ports");
+        let mut sequence = 0;
+        let mut last_answered = None;
+        loop {
+            ports
+                .publish_heartbeat(Heartbeat {
+                    schema_version: SCHEMA_VERSION,
+                    controller_pid: std::process::id(),
+                    sequence,
+                    publish_ns: hil_rt::monotonic_now_ns(),
+                    controller_kind: 1,
+                    reserved: [0; 7],
+                })
+                .expect("heartbeat");
+            while let Some(state) = ports.receive_state().expect("state") {
+                if state.command_due == 0 || last_answered == Some(state.tick) {
+                    continue;
+                }
+                let valid = ActuatorCommand {
+                    schema_version: SCHEMA_VERSION,
+                    answers_tick: state.tick,
+                    voltage_v: [1.0, 1.5, 2.0],
+                    controller_pid: std::process::id(),
+                    state_publish_ns: state.publish_ns,
+                    publish_ns: hil_rt::monotonic_now_ns(),
+                    ..ActuatorCommand::default()
+                };
+                let other_schema = ActuatorCommand {
+                    schema_version: SCHEMA_VERSION + 1,
+                    voltage_v: [9.0; 3],
+                    ..valid
+                };
+                let unasked = ActuatorCommand {
+                    answers_tick: state.tick + 1,
+                    voltage_v: [7.0; 3],
+                    ..valid
+                };
+                for c in [other_schema, unasked, valid, valid] {
+                    sequence += 1;
+                    ports
+                        .publish_command(ActuatorCommand { sequence, ..c })
+                        .expect("command");
+                }
+                last_answered = Some(state.tick);
+            }
+            if let Some(c) = ports.latest_control().expect("control")
+                && (c.run_state == RUN_FINISHED || c.run_state == RUN_ABORTED)
+            {
+                return;
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    });
+    let csv = out.join("trajectory.csv");
+    let csv_for_plant = csv.clone();
+    let report = with_watchdog("plant node", Duration::from_secs(120), move || {
+        let mut config = NodeConfig::default_embedded().expect("config");
+        config.lock_step.command_wait = hil_rt::WaitStrategy::Event;
+        let spec = PlantRunSpec {
+            initial: InitialCondition {
+                gear: 1,
+                vehicle_speed_mps: 5.0,
+            },
+            trace: SpeedTrace::Constant(5.0),
+            ticks: TICKS,
+            run_prefix: prefix,
+        };
+        let file = std::fs::File::create(&csv_for_plant).expect("csv");
+        let mut node = PlantNode::new(
+            &PlantParams::default_embedded(),
+            config,
+            spec,
+            Box::new(std::io::BufWriter::new(file)),
+            ShutdownFlag::new(),
+        )
+        .expect("plant node");
+        node.start().expect("start");
+        let outcome = node.run().expect("run");
+        node.finish(outcome, None).expect("finish")
+    });
+    join_within("controller", controller, Duration::from_secs(60));
+    assert_eq!(report.ticks_run, TICKS);
+    let p = report.protocol;
+    // Each due state: one of another schema, one unasked (the next tick's answer, read
+    // while the plant still waits on this one); the repeat of each valid answer is read
+    // on the next tick, the last one's never.
+    assert_eq!(p.wrong_schema, TICKS, "{p:?}");
+    assert_eq!(p.unasked_ticks, TICKS, "{p:?}");
+    assert!(p.repeated_answers >= TICKS - 1, "{p:?}");
+    let first = p.first_violation.expect("the first violation");
+    assert_eq!(first.kind, Violation::WrongSchema);
+    assert_eq!((first.plant_tick, first.answers_tick), (0, 0));
+    assert_eq!(first.schema_version, SCHEMA_VERSION + 1);
+    assert_eq!(report.safety.invalid_commands, 0);
+    assert_eq!(
+        plant_rt::node::cli::exit_code_for(&report),
+        ExitCode::ProtocolViolation
+    );
+    let rows = runtime_support::rows(&csv);
+    assert_eq!(rows.len() as u64, TICKS);
+    for row in &rows[1..] {
+        assert_eq!(row.voltage_v, [1.0, 1.5, 2.0], "t = {}", row.time_s);
+    }
+}
+
 /// A controller of another message schema is refused at attach, by name, before a tick
 /// runs (the schema version is checked on its first heartbeat).
 #[test]

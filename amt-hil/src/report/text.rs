@@ -358,6 +358,24 @@ fn write_safety_lines(out: &mut String, p: &ProcessSections) {
             },
         );
     }
+    if let Some(r) = p.plant_process.as_ref().map(|p| &p.protocol)
+        && r.violations() > 0
+    {
+        let first = r.first_violation.map_or(String::new(), |f| {
+            format!(
+                "; the first at plant tick {}: {:?}, answers_tick {}, schema_version {}",
+                f.plant_tick, f.kind, f.answers_tick, f.schema_version
+            )
+        });
+        let _ = writeln!(
+            out,
+            "PROTOCOL: the controller's commands refused {} (another schema version {}, \
+             ticks never asked {}){first}",
+            r.violations(),
+            r.wrong_schema,
+            r.unasked_ticks,
+        );
+    }
     if let Some(c) = &p.ctrl_process {
         let _ = writeln!(
             out,

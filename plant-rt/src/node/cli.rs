@@ -192,12 +192,13 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
     fs::write(&path, json + "\n").map_err(io_err(&path))?;
     eprint!("{}", report.deadline.table());
     eprintln!(
-        "plant-rt: {:?} after {} ticks ({}); safe-state entries {}; shifts {} ({} completed); \
-         report {}",
+        "plant-rt: {:?} after {} ticks ({}); safe-state entries {}; commands refused {}; \
+         shifts {} ({} completed); report {}",
         report.ended,
         report.ticks_run,
         report.mode,
         report.safety.safe_state_entries,
+        report.protocol.violations(),
         report.shift_quality.summary.shifts,
         report.shift_quality.summary.completed,
         path.display()
@@ -349,6 +350,7 @@ pub fn exit_code_for(report: &super::PlantReport) -> ExitCode {
         PlantEnd::StoppedOnMiss => ExitCode::StoppedOnMiss,
         PlantEnd::ControllerLost => ExitCode::SafeState,
         PlantEnd::Finished if report.safety.ended_in_safe_state => ExitCode::SafeState,
+        PlantEnd::Finished if report.protocol.violations() > 0 => ExitCode::ProtocolViolation,
         PlantEnd::Finished => ExitCode::Success,
     }
 }

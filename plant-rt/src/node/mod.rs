@@ -22,6 +22,7 @@
 pub mod cli;
 pub mod config;
 pub mod overrides;
+pub mod protocol;
 pub mod run;
 pub mod spec;
 

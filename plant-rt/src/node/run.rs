@@ -20,6 +20,7 @@ use ipc_types::{
 };
 
 use super::config::NodeConfig;
+use super::protocol::{CommandVerdict, ProtocolAudit, ProtocolReport};
 use crate::closed_loop::{Actuation, ClosedLoop};
 use crate::quality::ShiftQualityReport;
 use crate::{InitialCondition, Plant, PlantError, PlantParams, SpeedTrace};
@@ -164,6 +165,9 @@ pub struct PlantReport {
     pub shift_quality: ShiftQualityReport,
     /// `.hlog` files written.
     pub hlog_files: Vec<String>,
+    /// What the controller sent against the interface protocol ([`super::protocol`]).
+    #[serde(default)]
+    pub protocol: ProtocolReport,
 }
 
 /// How one tick ended.
@@ -224,6 +228,7 @@ pub struct PlantNode<C: WaitClock + Clone = MonotonicClock> {
     /// [`controller_deadlines_skipped`]).
     skipped_tick_remainder: u64,
     state_resends: u64,
+    protocol: ProtocolAudit,
     controller_pid: u32,
     rt_guard: Option<RtGuard>,
     started_ns: u64,
@@ -301,6 +306,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
             ),
             reattach_ticks: config.safety.reattach_ticks,
         });
+        let protocol = ProtocolAudit::new(u64::from(config.run.controller_divisor));
         let mut stats = TimingStats::new()?;
         if config.run.mode == RunMode::RealTime {
             stats.set_execution_budget(period_ns);
@@ -325,6 +331,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
             overruns: OverrunReport::default(),
             skipped_tick_remainder: 0,
             state_resends: 0,
+            protocol,
             controller_pid: 0,
             rt_guard: None,
             started_ns: 0,
@@ -568,11 +575,16 @@ impl<C: WaitClock + Clone> PlantNode<C> {
         let mut poll = BusyPoll::new();
         loop {
             while let Some(c) = self.ports.receive_command()? {
-                if c.answers_tick == self.looped.tick() {
-                    let now = self.clock.now_ns();
-                    self.record_answer(&c, now);
-                    self.accept(&c);
-                    return Ok(TickOutcome::Continue);
+                match self.protocol.judge(&c, self.looped.tick()) {
+                    CommandVerdict::Current => {
+                        let now = self.clock.now_ns();
+                        self.record_answer(&c, now);
+                        self.accept(&c);
+                        return Ok(TickOutcome::Continue);
+                    }
+                    // Every earlier due tick was answered before the plant stepped on.
+                    CommandVerdict::Earlier => self.protocol.repeated(),
+                    CommandVerdict::Refused => {}
                 }
             }
             if self.shutdown.is_raised() {
@@ -725,19 +737,23 @@ impl<C: WaitClock + Clone> PlantNode<C> {
         loop {
             while let Some(c) = self.ports.receive_command()? {
                 let now = self.clock.now_ns();
-                if c.answers_tick == self.looped.tick() {
-                    self.record_answer(&c, now);
-                    return Ok(if now <= window_end {
-                        Answer::OnTime(c)
-                    } else {
-                        Answer::Late {
-                            command: c,
-                            received_ns: now,
-                        }
-                    });
-                } else if c.answers_tick < self.looped.tick() {
-                    self.record_answer(&c, now);
-                    self.attribute_late(&c, now);
+                match self.protocol.judge(&c, self.looped.tick()) {
+                    CommandVerdict::Current => {
+                        self.record_answer(&c, now);
+                        return Ok(if now <= window_end {
+                            Answer::OnTime(c)
+                        } else {
+                            Answer::Late {
+                                command: c,
+                                received_ns: now,
+                            }
+                        });
+                    }
+                    CommandVerdict::Earlier => {
+                        self.record_answer(&c, now);
+                        self.attribute_late(&c, now);
+                    }
+                    CommandVerdict::Refused => {}
                 }
             }
             if self.shutdown.is_raised() {
@@ -832,6 +848,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
             safety: self.safety.report(),
             shift_quality: self.looped.quality_report(),
             hlog_files,
+            protocol: self.protocol.report(),
         })
     }
 }
