@@ -1014,15 +1014,34 @@ fn the_children_get_a_typed_run_specification() {
             "{program}: {needle} not named in {stderr}"
         );
     }
-    let output = child(
-        "plant-rt",
-        vec![
-            "--spec".into(),
-            spec_arg.clone(),
-            "--run-prefix".into(),
-            "other".into(),
-        ],
-    );
-    assert_eq!(output.status.code(), Some(ExitCode::Config.code()));
-    assert!(String::from_utf8_lossy(&output.stderr).contains("--run-prefix"));
+    // `--run-prefix` and `--out` replace the specification's: one file serves new runs; a
+    // bad prefix given beside it is the flag's, refused by the flag's name.
+    for program in ["plant-rt", "ctrl-rt"] {
+        let with = |prefix: &str| {
+            vec![
+                program.to_owned(),
+                "--spec".into(),
+                spec_arg.clone(),
+                "--run-prefix".into(),
+                prefix.into(),
+                "--out".into(),
+                dir.join("elsewhere").display().to_string(),
+            ]
+        };
+        let checked = match program {
+            "plant-rt" => {
+                plant_rt::node::cli::check_args(with("another-run")).map_err(|e| e.to_string())
+            }
+            _ => ctrl_rt::node::cli::check_args(with("another-run")).map_err(|e| e.to_string()),
+        };
+        checked.unwrap_or_else(|e| panic!("{program}: --spec with --run-prefix/--out: {e}"));
+        let output = child(program, with("not a prefix!")[1..].to_vec());
+        assert_eq!(
+            output.status.code(),
+            Some(ExitCode::Config.code()),
+            "{program}"
+        );
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(stderr.contains("not a prefix!"), "{program}: {stderr}");
+    }
 }

@@ -96,9 +96,10 @@ impl CliError {
 pub struct Cli {
     /// The run specification (`run-spec.json`, section `ctrl`) the launcher writes: the run
     /// prefix, output folder, controller, TCU mode, budget clock, files and overrides,
-    /// typed, in place of the flags that give them. Node-configuration flags still apply.
+    /// typed, in place of the flags that give them. Node-configuration flags still apply,
+    /// and `--run-prefix` / `--out` replace the specification's.
     #[arg(long, conflicts_with_all = [
-        "run_prefix", "out", "mode", "controller", "tcu_mode", "mpc_budget_clock", "config",
+        "mode", "controller", "tcu_mode", "mpc_budget_clock", "config",
         "ctrl_config", "mpc_config",
     ])]
     spec: Option<PathBuf>,
@@ -231,7 +232,14 @@ fn run_spec(cli: &Cli) -> Result<CtrlSpec, CliError> {
             overrides: CtrlOverrides::default(),
         });
     };
-    Ok(CtrlSpec::read(path)?)
+    let mut spec = CtrlSpec::read(path)?;
+    if let Some(prefix) = &cli.run_prefix {
+        spec.run_prefix.clone_from(prefix);
+    }
+    if let Some(out) = &cli.out {
+        spec.out.clone_from(out);
+    }
+    Ok(spec)
 }
 
 /// Reads and checks the run prefix, the node configuration with its overrides, the

@@ -84,9 +84,10 @@ impl CliError {
 pub struct Cli {
     /// The run specification (`run-spec.json`, section `plant`) the launcher writes: the run
     /// prefix, output folder, start, trace, duration, rates, files and overrides, typed, in
-    /// place of the flags that give them. Node-configuration flags still apply on top.
+    /// place of the flags that give them. Node-configuration flags still apply on top, and
+    /// `--run-prefix` / `--out` replace the specification's (one file reused for new runs).
     #[arg(long, conflicts_with_all = [
-        "run_prefix", "out", "initial_gear", "initial_speed_mps", "trace", "duration_s",
+        "initial_gear", "initial_speed_mps", "trace", "duration_s",
         "config", "plant_config",
     ])]
     spec: Option<PathBuf>,
@@ -309,8 +310,11 @@ impl RunArgs {
         let sets = overrides_in_order(&spec.sets, &cli.sets)
             .map_err(|e| CliError::Usage(e.to_string()))?;
         Ok(Self {
-            run_prefix: spec.run_prefix.clone(),
-            out: spec.out.clone(),
+            run_prefix: cli
+                .run_prefix
+                .clone()
+                .unwrap_or_else(|| spec.run_prefix.clone()),
+            out: cli.out.clone().unwrap_or_else(|| spec.out.clone()),
             initial: spec.initial,
             trace: spec.trace,
             duration_s: Some(spec.duration_s),
