@@ -815,6 +815,96 @@ fn commands_of_another_schema_and_for_unasked_ticks_are_refused_counted_and_exit
     }
 }
 
+/// A controller that gives no process id (`controller_pid = 0`, as from another PID
+/// namespace) cannot be checked with `kill(pid, 0)`: in lock-step the plant takes it as
+/// gone once its heartbeat has been silent for `lock_step.heartbeat_timeout_ms`. The client
+/// answers 50 due states, then goes quiet while its thread lives on; with the command
+/// timeout at 60 s (past the test's watchdog), only the heartbeat can end the run, which
+/// ends `controller_lost` at the 51st tick.
+#[test]
+fn a_controller_without_a_pid_is_lost_when_its_heartbeat_goes_silent() {
+    use hil_rt::ipc::CtrlPorts;
+    use ipc_types::{ActuatorCommand, Heartbeat, RUN_ABORTED, RUN_FINISHED, SCHEMA_VERSION};
+    use plant_rt::node::{NodeConfig, PlantEnd, PlantNode, PlantRunSpec};
+    use plant_rt::{InitialCondition, PlantParams, SpeedTrace};
+
+    const ANSWERED: u64 = 50;
+    let prefix = runtime_support::prefix("no-pid");
+    let names = ipc_types::ServiceNames::new(&prefix).expect("prefix");
+    let ctrl_names = names.clone();
+    let controller = std::thread::spawn(move || {
+        let ports = CtrlPorts::open(&ctrl_names).expect("controller ports");
+        let mut answered = 0;
+        loop {
+            if answered < ANSWERED {
+                ports
+                    .publish_heartbeat(Heartbeat {
+                        schema_version: SCHEMA_VERSION,
+                        controller_pid: 0,
+                        sequence: answered,
+                        publish_ns: hil_rt::monotonic_now_ns(),
+                        controller_kind: 0,
+                        reserved: [0; 7],
+                    })
+                    .expect("heartbeat");
+            }
+            while let Some(state) = ports.receive_state().expect("state") {
+                if state.command_due == 0 || state.resend != 0 || answered >= ANSWERED {
+                    continue;
+                }
+                answered += 1;
+                ports
+                    .publish_command(ActuatorCommand {
+                        schema_version: SCHEMA_VERSION,
+                        answers_tick: state.tick,
+                        sequence: answered,
+                        controller_pid: 0,
+                        state_publish_ns: state.publish_ns,
+                        publish_ns: hil_rt::monotonic_now_ns(),
+                        ..ActuatorCommand::default()
+                    })
+                    .expect("command");
+            }
+            if let Some(c) = ports.latest_control().expect("control")
+                && (c.run_state == RUN_FINISHED || c.run_state == RUN_ABORTED)
+            {
+                return;
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    });
+    let report = with_watchdog("plant node", Duration::from_secs(30), move || {
+        let mut config = NodeConfig::default_embedded().expect("config");
+        config.lock_step.command_wait = hil_rt::WaitStrategy::Event;
+        config.lock_step.command_timeout_ms = 60_000.0;
+        config.lock_step.heartbeat_timeout_ms = 200.0;
+        let spec = PlantRunSpec {
+            initial: InitialCondition {
+                gear: 1,
+                vehicle_speed_mps: 5.0,
+            },
+            trace: SpeedTrace::Constant(5.0),
+            ticks: 1000,
+            run_prefix: prefix,
+        };
+        let mut node = PlantNode::new(
+            &PlantParams::default_embedded(),
+            config,
+            spec,
+            Box::new(std::io::sink()),
+            ShutdownFlag::new(),
+        )
+        .expect("plant node");
+        node.start().expect("start");
+        let outcome = node.run().expect("run");
+        node.finish(outcome, None).expect("finish")
+    });
+    join_within("controller", controller, Duration::from_secs(30));
+    assert_eq!(report.ended, PlantEnd::ControllerLost);
+    assert_eq!(report.ticks_run, ANSWERED);
+    assert!(report.safety.ended_in_safe_state, "{:?}", report.safety);
+}
+
 /// A controller of another message schema is refused at attach, by name, before a tick
 /// runs (the schema version is checked on its first heartbeat).
 #[test]

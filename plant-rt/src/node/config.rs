@@ -37,6 +37,11 @@ resend_interval_ms = 20.0
 # and end the run, ms. A controller process that is gone is noticed within
 # resend_interval_ms.
 command_timeout_ms = 5000.0
+# A controller that gives no process id (controller_pid = 0: in another PID namespace, on
+# another host behind a gateway) cannot be checked with kill(pid, 0); it is taken as gone
+# once its heartbeat has been silent this long while the plant waits, ms (ctrl-rt beats
+# every 20 ms).
+heartbeat_timeout_ms = 500.0
 
 [real_time]
 # Part of the period the plant waits for the answer after publishing (the rest is for its
@@ -126,6 +131,8 @@ pub struct LockStepSection {
     pub resend_interval_ms: f64,
     /// Give up waiting for an answer after this, ms.
     pub command_timeout_ms: f64,
+    /// A controller without a pid is gone after this long without a heartbeat, ms.
+    pub heartbeat_timeout_ms: f64,
 }
 
 /// `[real_time]`.
@@ -191,6 +198,10 @@ impl Document for NodeConfig {
         positive(
             "lock_step.command_timeout_ms",
             self.lock_step.command_timeout_ms,
+        )?;
+        positive(
+            "lock_step.heartbeat_timeout_ms",
+            self.lock_step.heartbeat_timeout_ms,
         )?;
         let rt = &self.real_time;
         fraction(

@@ -230,6 +230,8 @@ pub struct PlantNode<C: WaitClock + Clone = MonotonicClock> {
     state_resends: u64,
     protocol: ProtocolAudit,
     controller_pid: u32,
+    /// When the plant last read a heartbeat, ns (the liveness of a controller without pid).
+    last_heartbeat_ns: u64,
     rt_guard: Option<RtGuard>,
     started_ns: u64,
     ended: PlantEnd,
@@ -333,6 +335,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
             state_resends: 0,
             protocol,
             controller_pid: 0,
+            last_heartbeat_ns: 0,
             rt_guard: None,
             started_ns: 0,
             ended: PlantEnd::Finished,
@@ -375,6 +378,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
                 // The controller may be ctrl-rt, the CAN gateway or an outside client.
                 ipc_types::check_schema("the controller", hb.schema_version)?;
                 self.controller_pid = hb.controller_pid;
+                self.last_heartbeat_ns = self.clock.now_ns();
                 break;
             }
             if self.shutdown.is_raised() {
@@ -544,8 +548,23 @@ impl<C: WaitClock + Clone> PlantNode<C> {
         })
     }
 
-    fn controller_gone(&self) -> bool {
+    /// Whether the controller's process is gone (`false` for a controller that gives no
+    /// pid: in real time its watchdog covers it).
+    fn controller_process_gone(&self) -> bool {
         self.controller_pid != 0 && !process_alive(self.controller_pid)
+    }
+
+    /// Lock-step: whether the controller is gone: its process, or, for a controller that
+    /// gives no pid, its heartbeat silent for `lock_step.heartbeat_timeout_ms` (read here).
+    fn controller_gone(&mut self, now_ns: u64) -> Result<bool, IpcError> {
+        if self.controller_pid != 0 {
+            return Ok(self.controller_process_gone());
+        }
+        if self.ports.latest_heartbeat()?.is_some() {
+            self.last_heartbeat_ns = now_ns;
+        }
+        let silence_ns = (self.config.lock_step.heartbeat_timeout_ms * 1e6) as u64;
+        Ok(now_ns.saturating_sub(self.last_heartbeat_ns) > silence_ns)
     }
 
     fn lose_controller(&mut self) -> TickOutcome {
@@ -608,7 +627,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
                 return Ok(self.lose_controller());
             }
             if now.saturating_sub(last_publish) >= resend_ns {
-                if self.controller_gone() {
+                if self.controller_gone(now)? {
                     return Ok(self.lose_controller());
                 }
                 let again = self.make_state(true, true);
@@ -719,7 +738,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
                 let verdict = self.safety.deadline_missed(tick, time_s);
                 if self.safety.consecutive_misses() > 0
                     && tick.is_multiple_of(LIVENESS_EVERY_TICKS)
-                    && self.controller_gone()
+                    && self.controller_process_gone()
                 {
                     self.safety.controller_lost(tick, time_s);
                 }
