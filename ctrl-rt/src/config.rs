@@ -470,6 +470,9 @@ pub struct ResyncConfig {
     pub blocked_time_s: f64,
     /// The sleeve retracts to this far short of ring contact, m.
     pub retract_below_ring_m: f64,
+    /// Not synchronized, but the slip while pressing has grown this far past the smallest
+    /// it reached: the ring let the sleeve go unseen, re-synchronize, rad/s (output side).
+    pub lost_slip_rad_s: f64,
 }
 
 impl ResyncConfig {
@@ -490,6 +493,7 @@ impl ResyncConfig {
             &[
                 ("blocked_time_s", self.blocked_time_s),
                 ("retract_below_ring_m", self.retract_below_ring_m),
+                ("lost_slip_rad_s", self.lost_slip_rad_s),
             ],
         )?;
         if self.retract_below_ring_m >= approach.ring_contact_m {

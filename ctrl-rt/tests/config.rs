@@ -121,6 +121,11 @@ fn invalid_values_are_named() {
             "sequencer.resync.retract_below_ring_m",
         ),
         (
+            "lost_slip_rad_s = 2.0",
+            "lost_slip_rad_s = -1.0",
+            "sequencer.resync.lost_slip_rad_s",
+        ),
+        (
             "max_attempts = 3",
             "max_attempts = 11",
             "sequencer.resync.max_attempts",

@@ -22,6 +22,10 @@ pub struct ApproachProfile {
     synchronized: bool,
     /// Retracting to this travel before the approach starts over, m.
     retract_to_m: Option<f64>,
+    /// The smallest `|slip|` seen while pressing the ring in this approach, and the last,
+    /// rad/s (output side): a slip that grows again was let go by the ring unseen.
+    closest_slip_rad_s: f64,
+    last_slip_rad_s: f64,
 }
 
 impl ApproachProfile {
@@ -32,6 +36,8 @@ impl ApproachProfile {
             travel_m: config.ring_contact_m - config.start_before_ring_m,
             synchronized: false,
             retract_to_m: None,
+            closest_slip_rad_s: f64::INFINITY,
+            last_slip_rad_s: f64::INFINITY,
         }
     }
 
@@ -41,6 +47,17 @@ impl ApproachProfile {
     pub fn resynchronize(&mut self, retract_below_ring_m: f64) {
         self.synchronized = false;
         self.retract_to_m = Some(self.config.ring_contact_m - retract_below_ring_m);
+        self.closest_slip_rad_s = f64::INFINITY;
+        self.last_slip_rad_s = f64::INFINITY;
+    }
+
+    /// Whether the synchronization was lost unseen: not synchronized, yet the slip while
+    /// pressing has grown `regrown_rad_s` past the smallest it reached. The ring indexes
+    /// once its cone nearly sticks; when the slip passes under the TCU's threshold for a
+    /// tick or two only (cold oil's drag pulls the shaft away again at once), the sleeve is
+    /// past the ring, the cone no longer brakes and the slip grows back.
+    pub fn synchronization_lost(&self, regrown_rad_s: f64) -> bool {
+        !self.synchronized && self.last_slip_rad_s > self.closest_slip_rad_s + regrown_rad_s
     }
 
     /// Whether the gear has been seen synchronized (then the reference is the gear's).
@@ -69,6 +86,10 @@ impl ApproachProfile {
         }
         if slip_rad_s.is_finite() && slip_rad_s.abs() < c.synchronized_slip_rad_s {
             self.synchronized = true;
+        }
+        if slip_rad_s.is_finite() && measured_travel_m >= c.ring_contact_m {
+            self.last_slip_rad_s = slip_rad_s.abs();
+            self.closest_slip_rad_s = self.closest_slip_rad_s.min(self.last_slip_rad_s);
         }
         if self.synchronized {
             self.travel_m = gear_travel_m;
@@ -212,6 +233,37 @@ mod tests {
 
     fn config() -> CtrlConfig {
         CtrlConfig::default_embedded().expect("embedded ctrl.toml")
+    }
+
+    #[test]
+    fn a_slip_that_grows_back_while_pressing_is_a_lost_synchronization() {
+        let c = config().sequencer.approach;
+        let ring = c.ring_contact_m;
+        let mut profile = ApproachProfile::new(&c);
+        // Short of the ring the slip does not count.
+        profile.step(ring - 1e-4, 40.0, 1e-3, 0.0098);
+        profile.step(ring - 1e-4, 60.0, 1e-3, 0.0098);
+        assert!(!profile.synchronization_lost(2.0));
+        // Pressing: the slip falls to 1.2 rad/s, never under the 1 rad/s threshold ...
+        for slip in [40.0, 20.0, 5.0, 1.2] {
+            profile.step(ring + 5e-4, slip, 1e-3, 0.0098);
+        }
+        assert!(!profile.synchronized());
+        assert!(!profile.synchronization_lost(2.0));
+        // ... and grows back: lost once it is 2 rad/s past the closest.
+        profile.step(ring + 5e-4, 3.1, 1e-3, 0.0098);
+        assert!(!profile.synchronization_lost(2.0));
+        profile.step(ring + 5e-4, -3.3, 1e-3, 0.0098);
+        assert!(profile.synchronization_lost(2.0));
+        // A re-synchronization starts the watch over.
+        profile.resynchronize(5e-4);
+        assert!(!profile.synchronization_lost(2.0));
+        // Seen synchronized, nothing is lost (the blocked-engagement rule takes over).
+        let mut seen = ApproachProfile::new(&c);
+        for slip in [5.0, 0.5, 9.0] {
+            seen.step(ring + 5e-4, slip, 1e-3, 0.0098);
+        }
+        assert!(seen.synchronized() && !seen.synchronization_lost(2.0));
     }
 
     #[test]

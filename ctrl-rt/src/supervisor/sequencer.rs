@@ -517,13 +517,16 @@ impl Sequencer {
         let Some(a) = self.active.as_mut() else {
             return;
         };
-        if !a.approach.synchronized() || sensors.engaged_gear == a.to.gear {
-            a.synchronized_since_s = None;
-            return;
-        }
-        let since = *a.synchronized_since_s.get_or_insert(now_s);
-        if now_s - since < r.blocked_time_s {
-            return;
+        let lost = a.approach.synchronization_lost(r.lost_slip_rad_s);
+        if !lost {
+            if !a.approach.synchronized() || sensors.engaged_gear == a.to.gear {
+                a.synchronized_since_s = None;
+                return;
+            }
+            let since = *a.synchronized_since_s.get_or_insert(now_s);
+            if now_s - since < r.blocked_time_s {
+                return;
+            }
         }
         if a.record.resynchronizations < r.max_attempts {
             a.record.resynchronizations += 1;
