@@ -599,83 +599,32 @@ fn a_short_run_and_a_timed_out_run_have_their_exit_codes() {
 /// invalid, logs the voltage it applied, and applies the finite select voltage as sent.
 #[test]
 fn a_non_finite_voltage_over_ipc_is_counted_and_zero_volts_applied() {
-    use hil_rt::ipc::CtrlPorts;
-    use ipc_types::{ActuatorCommand, Heartbeat, RUN_ABORTED, RUN_FINISHED, SCHEMA_VERSION};
-    use plant_rt::node::{NodeConfig, PlantNode, PlantRunSpec};
-    use plant_rt::{InitialCondition, PlantParams, SpeedTrace};
+    use ipc_types::{ActuatorCommand, SCHEMA_VERSION};
 
     const TICKS: u64 = 300;
     let prefix = runtime_support::prefix("nan-cmd");
     let out = runtime_support::out_dir("nan-cmd");
     let names = ipc_types::ServiceNames::new(&prefix).expect("prefix");
-    let ctrl_names = names.clone();
-    let controller = std::thread::spawn(move || {
-        let ports = CtrlPorts::open(&ctrl_names).expect("controller ports");
-        let mut sequence = 0;
-        loop {
+    let mut sequence = 0;
+    let controller =
+        runtime_support::spawn_client(names, std::process::id(), 1, move |ports, state| {
+            sequence += 1;
             ports
-                .publish_heartbeat(Heartbeat {
+                .publish_command(ActuatorCommand {
                     schema_version: SCHEMA_VERSION,
-                    controller_pid: std::process::id(),
+                    answers_tick: state.tick,
                     sequence,
+                    voltage_v: [f64::NAN, 1.5, f64::INFINITY],
+                    controller_pid: std::process::id(),
+                    state_publish_ns: state.publish_ns,
                     publish_ns: hil_rt::monotonic_now_ns(),
-                    controller_kind: 1,
-                    reserved: [0; 7],
+                    ..ActuatorCommand::default()
                 })
-                .expect("heartbeat");
-            while let Some(state) = ports.receive_state().expect("state") {
-                if state.command_due == 0 {
-                    continue;
-                }
-                sequence += 1;
-                ports
-                    .publish_command(ActuatorCommand {
-                        schema_version: SCHEMA_VERSION,
-                        answers_tick: state.tick,
-                        sequence,
-                        voltage_v: [f64::NAN, 1.5, f64::INFINITY],
-                        controller_pid: std::process::id(),
-                        state_publish_ns: state.publish_ns,
-                        publish_ns: hil_rt::monotonic_now_ns(),
-                        ..ActuatorCommand::default()
-                    })
-                    .expect("command");
-            }
-            if let Some(c) = ports.latest_control().expect("control")
-                && (c.run_state == RUN_FINISHED || c.run_state == RUN_ABORTED)
-            {
-                return;
-            }
-            std::thread::sleep(Duration::from_micros(200));
-        }
-    });
+                .expect("command");
+            true
+        });
     let csv = out.join("trajectory.csv");
-    let csv_for_plant = csv.clone();
-    let report = with_watchdog("plant node", Duration::from_secs(120), move || {
-        let mut config = NodeConfig::default_embedded().expect("config");
-        config.lock_step.command_wait = hil_rt::WaitStrategy::Event;
-        let spec = PlantRunSpec {
-            initial: InitialCondition {
-                gear: 1,
-                vehicle_speed_mps: 5.0,
-            },
-            trace: SpeedTrace::Constant(5.0),
-            ticks: TICKS,
-            run_prefix: prefix,
-        };
-        let file = std::fs::File::create(&csv_for_plant).expect("csv");
-        let mut node = PlantNode::new(
-            &PlantParams::default_embedded(),
-            config,
-            spec,
-            Box::new(std::io::BufWriter::new(file)),
-            ShutdownFlag::new(),
-        )
-        .expect("plant node");
-        node.start().expect("start");
-        let outcome = node.run().expect("run");
-        node.finish(outcome, None).expect("finish")
-    });
+    let report = runtime_support::run_plant_node(prefix, TICKS, Some(csv.clone()), |_| {});
     join_within("controller", controller, Duration::from_secs(60));
     assert_eq!(report.ticks_run, TICKS);
     assert_eq!(report.safety.invalid_commands, TICKS);
@@ -698,98 +647,49 @@ fn a_non_finite_voltage_over_ipc_is_counted_and_zero_volts_applied() {
 /// first, counts the repeats, runs to the end and exits 10 (`protocol_violation`).
 #[test]
 fn commands_of_another_schema_and_for_unasked_ticks_are_refused_counted_and_exit_10() {
-    use hil_rt::ipc::CtrlPorts;
-    use ipc_types::{ActuatorCommand, Heartbeat, RUN_ABORTED, RUN_FINISHED, SCHEMA_VERSION};
+    use ipc_types::{ActuatorCommand, SCHEMA_VERSION};
     use plant_rt::node::protocol::Violation;
-    use plant_rt::node::{NodeConfig, PlantNode, PlantRunSpec};
-    use plant_rt::{InitialCondition, PlantParams, SpeedTrace};
 
     const TICKS: u64 = 200;
     let prefix = runtime_support::prefix("protocol");
     let out = runtime_support::out_dir("protocol");
     let names = ipc_types::ServiceNames::new(&prefix).expect("prefix");
-    let ctrl_names = names.clone();
-    let controller = std::thread::spawn(move || {
-        let ports = CtrlPorts::open(&ctrl_names).expect("controller ports");
-        let mut sequence = 0;
-        let mut last_answered = None;
-        loop {
-            ports
-                .publish_heartbeat(Heartbeat {
-                    schema_version: SCHEMA_VERSION,
-                    controller_pid: std::process::id(),
-                    sequence,
-                    publish_ns: hil_rt::monotonic_now_ns(),
-                    controller_kind: 1,
-                    reserved: [0; 7],
-                })
-                .expect("heartbeat");
-            while let Some(state) = ports.receive_state().expect("state") {
-                if state.command_due == 0 || last_answered == Some(state.tick) {
-                    continue;
-                }
-                let valid = ActuatorCommand {
-                    schema_version: SCHEMA_VERSION,
-                    answers_tick: state.tick,
-                    voltage_v: [1.0, 1.5, 2.0],
-                    controller_pid: std::process::id(),
-                    state_publish_ns: state.publish_ns,
-                    publish_ns: hil_rt::monotonic_now_ns(),
-                    ..ActuatorCommand::default()
-                };
-                let other_schema = ActuatorCommand {
-                    schema_version: SCHEMA_VERSION + 1,
-                    voltage_v: [9.0; 3],
-                    ..valid
-                };
-                let unasked = ActuatorCommand {
-                    answers_tick: state.tick + 1,
-                    voltage_v: [7.0; 3],
-                    ..valid
-                };
-                for c in [other_schema, unasked, valid, valid] {
-                    sequence += 1;
-                    ports
-                        .publish_command(ActuatorCommand { sequence, ..c })
-                        .expect("command");
-                }
-                last_answered = Some(state.tick);
+    let (mut sequence, mut last_answered) = (0, None);
+    let controller =
+        runtime_support::spawn_client(names, std::process::id(), 1, move |ports, state| {
+            if last_answered == Some(state.tick) {
+                return true;
             }
-            if let Some(c) = ports.latest_control().expect("control")
-                && (c.run_state == RUN_FINISHED || c.run_state == RUN_ABORTED)
-            {
-                return;
+            let valid = ActuatorCommand {
+                schema_version: SCHEMA_VERSION,
+                answers_tick: state.tick,
+                voltage_v: [1.0, 1.5, 2.0],
+                controller_pid: std::process::id(),
+                state_publish_ns: state.publish_ns,
+                publish_ns: hil_rt::monotonic_now_ns(),
+                ..ActuatorCommand::default()
+            };
+            let other_schema = ActuatorCommand {
+                schema_version: SCHEMA_VERSION + 1,
+                voltage_v: [9.0; 3],
+                ..valid
+            };
+            let unasked = ActuatorCommand {
+                answers_tick: state.tick + 1,
+                voltage_v: [7.0; 3],
+                ..valid
+            };
+            for c in [other_schema, unasked, valid, valid] {
+                sequence += 1;
+                ports
+                    .publish_command(ActuatorCommand { sequence, ..c })
+                    .expect("command");
             }
-            std::thread::sleep(Duration::from_micros(200));
-        }
-    });
+            last_answered = Some(state.tick);
+            true
+        });
     let csv = out.join("trajectory.csv");
-    let csv_for_plant = csv.clone();
-    let report = with_watchdog("plant node", Duration::from_secs(120), move || {
-        let mut config = NodeConfig::default_embedded().expect("config");
-        config.lock_step.command_wait = hil_rt::WaitStrategy::Event;
-        let spec = PlantRunSpec {
-            initial: InitialCondition {
-                gear: 1,
-                vehicle_speed_mps: 5.0,
-            },
-            trace: SpeedTrace::Constant(5.0),
-            ticks: TICKS,
-            run_prefix: prefix,
-        };
-        let file = std::fs::File::create(&csv_for_plant).expect("csv");
-        let mut node = PlantNode::new(
-            &PlantParams::default_embedded(),
-            config,
-            spec,
-            Box::new(std::io::BufWriter::new(file)),
-            ShutdownFlag::new(),
-        )
-        .expect("plant node");
-        node.start().expect("start");
-        let outcome = node.run().expect("run");
-        node.finish(outcome, None).expect("finish")
-    });
+    let report = runtime_support::run_plant_node(prefix, TICKS, Some(csv.clone()), |_| {});
     join_within("controller", controller, Duration::from_secs(60));
     assert_eq!(report.ticks_run, TICKS);
     let p = report.protocol;
@@ -819,85 +719,38 @@ fn commands_of_another_schema_and_for_unasked_ticks_are_refused_counted_and_exit
 /// namespace) cannot be checked with `kill(pid, 0)`: in lock-step the plant takes it as
 /// gone once its heartbeat has been silent for `lock_step.heartbeat_timeout_ms`. The client
 /// answers 50 due states, then goes quiet while its thread lives on; with the command
-/// timeout at 60 s (past the test's watchdog), only the heartbeat can end the run, which
-/// ends `controller_lost` at the 51st tick.
+/// timeout at 600 s (past the plant node's 120 s watchdog), only the heartbeat can end the
+/// run, which ends `controller_lost` at the 51st tick.
 #[test]
 fn a_controller_without_a_pid_is_lost_when_its_heartbeat_goes_silent() {
-    use hil_rt::ipc::CtrlPorts;
-    use ipc_types::{ActuatorCommand, Heartbeat, RUN_ABORTED, RUN_FINISHED, SCHEMA_VERSION};
-    use plant_rt::node::{NodeConfig, PlantEnd, PlantNode, PlantRunSpec};
-    use plant_rt::{InitialCondition, PlantParams, SpeedTrace};
+    use ipc_types::{ActuatorCommand, SCHEMA_VERSION};
+    use plant_rt::node::PlantEnd;
 
     const ANSWERED: u64 = 50;
     let prefix = runtime_support::prefix("no-pid");
     let names = ipc_types::ServiceNames::new(&prefix).expect("prefix");
-    let ctrl_names = names.clone();
-    let controller = std::thread::spawn(move || {
-        let ports = CtrlPorts::open(&ctrl_names).expect("controller ports");
-        let mut answered = 0;
-        loop {
-            if answered < ANSWERED {
-                ports
-                    .publish_heartbeat(Heartbeat {
-                        schema_version: SCHEMA_VERSION,
-                        controller_pid: 0,
-                        sequence: answered,
-                        publish_ns: hil_rt::monotonic_now_ns(),
-                        controller_kind: 0,
-                        reserved: [0; 7],
-                    })
-                    .expect("heartbeat");
-            }
-            while let Some(state) = ports.receive_state().expect("state") {
-                if state.command_due == 0 || state.resend != 0 || answered >= ANSWERED {
-                    continue;
-                }
-                answered += 1;
-                ports
-                    .publish_command(ActuatorCommand {
-                        schema_version: SCHEMA_VERSION,
-                        answers_tick: state.tick,
-                        sequence: answered,
-                        controller_pid: 0,
-                        state_publish_ns: state.publish_ns,
-                        publish_ns: hil_rt::monotonic_now_ns(),
-                        ..ActuatorCommand::default()
-                    })
-                    .expect("command");
-            }
-            if let Some(c) = ports.latest_control().expect("control")
-                && (c.run_state == RUN_FINISHED || c.run_state == RUN_ABORTED)
-            {
-                return;
-            }
-            std::thread::sleep(Duration::from_micros(200));
+    let mut answered = 0;
+    // Beats (pid 0, kind 0) until it has answered ANSWERED states, then falls silent.
+    let controller = runtime_support::spawn_client(names, 0, 0, move |ports, state| {
+        if state.resend == 0 && answered < ANSWERED {
+            answered += 1;
+            ports
+                .publish_command(ActuatorCommand {
+                    schema_version: SCHEMA_VERSION,
+                    answers_tick: state.tick,
+                    sequence: answered,
+                    controller_pid: 0,
+                    state_publish_ns: state.publish_ns,
+                    publish_ns: hil_rt::monotonic_now_ns(),
+                    ..ActuatorCommand::default()
+                })
+                .expect("command");
         }
+        answered < ANSWERED
     });
-    let report = with_watchdog("plant node", Duration::from_secs(30), move || {
-        let mut config = NodeConfig::default_embedded().expect("config");
-        config.lock_step.command_wait = hil_rt::WaitStrategy::Event;
-        config.lock_step.command_timeout_ms = 60_000.0;
+    let report = runtime_support::run_plant_node(prefix, 1000, None, |config| {
+        config.lock_step.command_timeout_ms = 600_000.0;
         config.lock_step.heartbeat_timeout_ms = 200.0;
-        let spec = PlantRunSpec {
-            initial: InitialCondition {
-                gear: 1,
-                vehicle_speed_mps: 5.0,
-            },
-            trace: SpeedTrace::Constant(5.0),
-            ticks: 1000,
-            run_prefix: prefix,
-        };
-        let mut node = PlantNode::new(
-            &PlantParams::default_embedded(),
-            config,
-            spec,
-            Box::new(std::io::sink()),
-            ShutdownFlag::new(),
-        )
-        .expect("plant node");
-        node.start().expect("start");
-        let outcome = node.run().expect("run");
-        node.finish(outcome, None).expect("finish")
     });
     join_within("controller", controller, Duration::from_secs(30));
     assert_eq!(report.ended, PlantEnd::ControllerLost);

@@ -295,3 +295,98 @@ pub fn signal(pid: i32, signal: i32) {
     let rc = unsafe { libc::kill(pid, signal) };
     assert_eq!(rc, 0, "kill({pid}, {signal})");
 }
+
+/// A controller for the plant-node tests, in a thread over iceoryx2 under `names`: it
+/// publishes a heartbeat with `controller_pid` and `controller_kind` every loop (200 us)
+/// while `answer` last returned `true`, hands every due state to `answer` (which publishes
+/// what the test wants the plant to meet) and returns once the plant ends the run.
+pub fn spawn_client<F>(
+    names: ipc_types::ServiceNames,
+    controller_pid: u32,
+    controller_kind: u8,
+    mut answer: F,
+) -> std::thread::JoinHandle<()>
+where
+    F: FnMut(&hil_rt::ipc::CtrlPorts, &ipc_types::PlantState) -> bool + Send + 'static,
+{
+    use ipc_types::{Heartbeat, RUN_ABORTED, RUN_FINISHED, SCHEMA_VERSION};
+    std::thread::spawn(move || {
+        let ports = hil_rt::ipc::CtrlPorts::open(&names).expect("controller ports");
+        let (mut sequence, mut beating) = (0, true);
+        loop {
+            if beating {
+                sequence += 1;
+                ports
+                    .publish_heartbeat(Heartbeat {
+                        schema_version: SCHEMA_VERSION,
+                        controller_pid,
+                        sequence,
+                        publish_ns: hil_rt::monotonic_now_ns(),
+                        controller_kind,
+                        reserved: [0; 7],
+                    })
+                    .expect("heartbeat");
+            }
+            while let Some(state) = ports.receive_state().expect("state") {
+                if state.command_due != 0 {
+                    beating = answer(&ports, &state);
+                }
+            }
+            if let Some(c) = ports.latest_control().expect("control")
+                && (c.run_state == RUN_FINISHED || c.run_state == RUN_ABORTED)
+            {
+                return;
+            }
+            std::thread::sleep(std::time::Duration::from_micros(200));
+        }
+    })
+}
+
+/// A plant node under `prefix` for `ticks` ticks from 5 m/s in 1st on a constant 5 m/s
+/// trace, in lock-step waiting on events, its configuration edited by `edit`, its
+/// trajectory written to `csv` (or nowhere), run to its end under a 120 s watchdog; its
+/// report.
+pub fn run_plant_node(
+    prefix: String,
+    ticks: u64,
+    csv: Option<PathBuf>,
+    edit: impl FnOnce(&mut plant_rt::node::NodeConfig) + Send + 'static,
+) -> plant_rt::node::PlantReport {
+    use plant_rt::node::{NodeConfig, PlantNode, PlantRunSpec};
+    use plant_rt::{InitialCondition, PlantParams, SpeedTrace};
+    tests::with_watchdog(
+        "plant node",
+        std::time::Duration::from_secs(120),
+        move || {
+            let mut config = NodeConfig::default_embedded().expect("config");
+            config.lock_step.command_wait = hil_rt::WaitStrategy::Event;
+            edit(&mut config);
+            let spec = PlantRunSpec {
+                initial: InitialCondition {
+                    gear: 1,
+                    vehicle_speed_mps: 5.0,
+                },
+                trace: SpeedTrace::Constant(5.0),
+                ticks,
+                run_prefix: prefix,
+            };
+            let sink: Box<dyn std::io::Write + Send> = match csv {
+                Some(path) => Box::new(std::io::BufWriter::new(
+                    std::fs::File::create(path).expect("csv"),
+                )),
+                None => Box::new(std::io::sink()),
+            };
+            let mut node = PlantNode::new(
+                &PlantParams::default_embedded(),
+                config,
+                spec,
+                sink,
+                hil_rt::ShutdownFlag::new(),
+            )
+            .expect("plant node");
+            node.start().expect("start");
+            let outcome = node.run().expect("run");
+            node.finish(outcome, None).expect("finish")
+        },
+    )
+}
