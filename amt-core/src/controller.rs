@@ -7,16 +7,19 @@ use serde::Deserialize;
 use crate::config::{ConfigError, positive};
 
 /// Which actuator controller produced a command (carried in IPC messages and reports).
-/// With the `clap` feature it is a command-line value (`pid`, `mpc`).
+/// With the `clap` feature it is a command-line value (`pid`, `mpc`, `external`).
 #[repr(u8)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum ControllerKind {
     /// Cascaded PID: position, speed and current loop per actuator.
-    Pid = 1,
+    Pid = ipc_types::CONTROLLER_KIND_PID,
     /// Linear MPC re-linearized every control step, solved as a QP.
-    Mpc = 2,
+    Mpc = ipc_types::CONTROLLER_KIND_MPC,
+    /// A controller this project did not write, attached from outside to a served plant
+    /// (`amt-hil serve`); `ctrl-rt` runs only the other two.
+    External = ipc_types::CONTROLLER_KIND_EXTERNAL,
 }
 
 impl ControllerKind {
@@ -25,7 +28,15 @@ impl ControllerKind {
         match self {
             ControllerKind::Pid => "pid",
             ControllerKind::Mpc => "mpc",
+            ControllerKind::External => "external",
         }
+    }
+
+    /// The kind a wire `controller_kind` names, if any.
+    pub fn from_code(code: u8) -> Option<Self> {
+        [Self::Pid, Self::Mpc, Self::External]
+            .into_iter()
+            .find(|k| *k as u8 == code)
     }
 }
 

@@ -31,14 +31,29 @@ use crate::{Execution, Report, ReportSettings, RunSettings, Scenario, run_in_pro
 
 /// Closed-loop gear-shift rehearsal of an AMT: plant + transmission controller.
 #[derive(Debug, Parser)]
-#[command(name = "amt-hil", version, about)]
+#[command(
+    name = "amt-hil",
+    version,
+    about,
+    after_help = "Serve the plant to a controller of your own: `amt-hil serve SCENARIO [FLAGS]` \
+                  is `amt-hil SCENARIO --controller external [FLAGS]` (docs/interface.md)."
+)]
 pub struct Cli {
     /// Scenario: `shift-1-2` (single upshift at t = 0) or `ftp75` (whole drive cycle).
     #[arg(default_value = "shift-1-2")]
     scenario: Scenario,
-    /// Actuator controller.
+    /// Actuator controller; `external` serves the plant (and with --can the actuator ECU)
+    /// to a controller of your own and waits for it (`amt-hil serve`).
     #[arg(long, value_enum, default_value_t = ControllerKind::Pid)]
     controller: ControllerKind,
+    /// Two-process modes: the iceoryx2 run prefix of the run's services [default: unique
+    /// per run]; an outside controller attaches under it.
+    #[arg(long, value_name = "PREFIX")]
+    run_prefix: Option<String>,
+    /// With `--controller external`: how long the plant waits for the outside controller's
+    /// first heartbeat before it gives up (exit code 11), s.
+    #[arg(long, default_value_t = DEFAULT_ATTACH_TIMEOUT_S, value_parser = parse_run_timeout)]
+    attach_timeout_s: f64,
     /// How plant and controller run.
     #[arg(long, value_enum, default_value_t = Execution::Processes(RunMode::LockStep))]
     mode: Execution,
@@ -126,6 +141,31 @@ pub struct Cli {
     /// Two-process modes: stop both processes if the run takes longer than this, s.
     #[arg(long, value_parser = parse_run_timeout, allow_hyphen_values = true)]
     run_timeout_s: Option<f64>,
+}
+
+/// How long a served plant waits for its outside controller by default, s.
+pub const DEFAULT_ATTACH_TIMEOUT_S: f64 = 60.0;
+
+/// The first argument that serves the plant to an outside controller: `amt-hil serve ARGS`
+/// is `amt-hil ARGS --controller external`.
+pub const SERVE_COMMAND: &str = "serve";
+
+/// `amt-hil serve ARGS...` as `amt-hil ARGS... --controller external`; other argument
+/// lists unchanged. A `--controller` among the served arguments is refused by clap as a
+/// repeated flag.
+fn expand_serve(args: Vec<OsString>) -> Vec<OsString> {
+    if args.get(1).is_none_or(|a| a != SERVE_COMMAND) {
+        return args;
+    }
+    let mut expanded: Vec<OsString> = args
+        .into_iter()
+        .enumerate()
+        .filter(|(i, _)| *i != 1)
+        .map(|(_, a)| a)
+        .collect();
+    expanded.push("--controller".into());
+    expanded.push(ControllerKind::External.name().into());
+    expanded
 }
 
 /// Longest run timeout accepted, s (a week).
@@ -219,6 +259,7 @@ where
     I: IntoIterator<Item = T>,
     T: Into<OsString> + Clone,
 {
+    let args = expand_serve(args.into_iter().map(Into::into).collect());
     let cli = match Cli::try_parse_from(args) {
         Ok(cli) => cli,
         Err(e) => {
@@ -298,6 +339,9 @@ impl Cli {
     /// read.
     fn check_mode(&self) -> Result<(), CliError> {
         let in_process = self.mode == Execution::InProcess;
+        if self.controller == ControllerKind::External {
+            self.check_served()?;
+        }
         if in_process && self.can.is_some() {
             return Err(CliError::Usage(
                 "--can runs the loop over a bus between two processes: use --mode lock-step \
@@ -319,8 +363,14 @@ impl Cli {
                     .to_owned(),
             }));
         }
+        let ours = [documents::CTRL, documents::CTRL_NODE, documents::MPC];
         let read: Vec<&str> = if in_process {
             vec![documents::PLANT, documents::CTRL, documents::MPC]
+        } else if self.controller == ControllerKind::External {
+            documents::ALL
+                .into_iter()
+                .filter(|d| !ours.contains(d) && (*d != documents::CAN || self.can.is_some()))
+                .collect()
         } else {
             // The bridge's document only with a bus.
             documents::ALL
@@ -329,6 +379,33 @@ impl Cli {
                 .collect()
         };
         Ok(check_documents(&self.sets, &read)?)
+    }
+
+    /// Refuses what a served plant cannot do: run in-process, or take settings of the
+    /// project's own controller (which does not run).
+    fn check_served(&self) -> Result<(), CliError> {
+        if self.mode == Execution::InProcess {
+            return Err(CliError::Usage(
+                "an outside controller attaches to the plant process: serve it with --mode \
+                 lock-step or real-time"
+                    .to_owned(),
+            ));
+        }
+        let ours = [
+            ("--ctrl-config", self.ctrl_config.is_some()),
+            ("--mpc-config", self.mpc_config.is_some()),
+            ("--ctrl-fifo-priority", self.ctrl_fifo_priority.is_some()),
+            ("--ctrl-cpu", self.ctrl_cpu.is_some()),
+            ("--ctrl-wait", self.ctrl_wait.is_some()),
+            ("--ctrl-delay", self.ctrl_delay.is_some()),
+        ];
+        match ours.iter().find(|(_, given)| *given) {
+            Some((flag, _)) => Err(CliError::Usage(format!(
+                "{flag} configures the project's own controller, which a served plant does not \
+                 start (--controller external)"
+            ))),
+            None => Ok(()),
+        }
     }
 
     /// The plant parameters, calibration and MPC settings with the user's files and sets,
@@ -387,6 +464,10 @@ impl Cli {
         // Each child layers its own documents; the launcher checked them above.
         launch.sets = self.sets.clone();
         launch.run_timeout = self.run_timeout_s.map(Duration::from_secs_f64);
+        launch.run_prefix = self.run_prefix.clone();
+        if self.controller == ControllerKind::External {
+            launch.plant_overrides.startup_timeout_ms = Some(self.attach_timeout_s * 1e3);
+        }
         launch.can = self.can.clone().map(|interface| CanSettings {
             interface,
             config: self.can_config.clone(),
@@ -443,7 +524,8 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
         },
         Execution::Processes(mode) => launched(cli, &configs, settings.clone(), mode, &out)?,
     };
-    if settings.scenario == Scenario::Shift12 {
+    // The bounds are those of this project's TCU: an outside controller's are its own.
+    if settings.scenario == Scenario::Shift12 && settings.controller != ControllerKind::External {
         add_time_optimal(&mut outcome.report, &configs, &settings);
     }
     let report_path = OutputFiles::new(&out).path(OutputFiles::REPORT);
@@ -496,13 +578,23 @@ fn launched(
     mode: RunMode,
     out: &Path,
 ) -> Result<Outcome, CliError> {
-    let launch = cli.launch_settings(settings, mode, out.to_path_buf());
+    let mut launch = cli.launch_settings(settings, mode, out.to_path_buf());
     let shutdown = ShutdownFlag::from_signals()?;
+    if launch.serves_outside_controller() {
+        // The outside controller must know the prefix before the plant starts.
+        let prefix = launch
+            .run_prefix
+            .get_or_insert_with(ipc_types::unique_run_prefix);
+        let names = ipc_types::ServiceNames::new(prefix)
+            .map_err(|e| CliError::Usage(format!("--run-prefix: {e}")))?;
+        print!("{}", serve_banner(cli, mode, prefix, &names, out));
+        let _ = std::io::stdout().flush();
+    }
     let outcome = crate::launch::launch(&launch, &shutdown)?;
     if outcome.interrupted {
         println!("run interrupted: partial report written");
     }
-    for child in [&outcome.plant, &outcome.ctrl] {
+    for child in std::iter::once(&outcome.plant).chain(&outcome.ctrl) {
         if child.died_early {
             println!(
                 "{} (pid {}) DIED during the run (code {:?}, signal {:?})",
@@ -544,17 +636,71 @@ pub fn time_optimal_bounds(
         to_gear,
         report.shift.as_ref(),
         1.0 / settings.plant_rate_hz,
-        Some(controller_speed_limits(settings.controller, c)),
+        controller_speed_limits(settings.controller, c),
     )
 }
 
 /// The motor speed limits the controller in use works under, rad/s: the MPC's constraint
-/// rows (`mpc.toml` limits) or the PID's speed-reference limits (`pid.<act>.max_speed_rad_s`).
-pub fn controller_speed_limits(controller: ControllerKind, c: &Configs) -> [f64; 3] {
+/// rows (`mpc.toml` limits) or the PID's speed-reference limits (`pid.<act>.max_speed_rad_s`);
+/// none known for an outside controller.
+pub fn controller_speed_limits(controller: ControllerKind, c: &Configs) -> Option<[f64; 3]> {
     match controller {
-        ControllerKind::Mpc => c.mpc.limits.motors().map(|m| m.motor_speed_rad_s),
-        ControllerKind::Pid => c.ctrl.pid.actuators().map(|a| a.max_speed_rad_s),
+        ControllerKind::Mpc => Some(c.mpc.limits.motors().map(|m| m.motor_speed_rad_s)),
+        ControllerKind::Pid => Some(c.ctrl.pid.actuators().map(|a| a.max_speed_rad_s)),
+        ControllerKind::External => None,
     }
+}
+
+/// What a served plant waits for, where, how long, and what it will write: the line an
+/// outside integrator reads first.
+fn serve_banner(
+    cli: &Cli,
+    mode: RunMode,
+    prefix: &str,
+    names: &ipc_types::ServiceNames,
+    out: &Path,
+) -> String {
+    let mode_name = match mode {
+        RunMode::LockStep => "lock-step",
+        RunMode::RealTime => "real-time",
+    };
+    let files = OutputFiles::new(out);
+    let mut text = format!(
+        "serving {} ({mode_name}, plant {} Hz, controller divisor {}): waiting up to {} s for \
+         an outside controller\n",
+        cli.scenario.name(),
+        cli.rate_hz,
+        cli.controller_divisor,
+        cli.attach_timeout_s
+    );
+    match &cli.can {
+        Some(iface) => text.push_str(&format!(
+            "  on CAN {iface}: the actuator ECU answers TCU frames of \
+             can-bridge/dbc/amt_actuators.dbc (E2E profile 5, docs/can.md)\n"
+        )),
+        None => {
+            let services = [
+                &names.state,
+                &names.command,
+                &names.control,
+                &names.heartbeat,
+                &names.state_event,
+                &names.command_event,
+            ]
+            .map(String::as_str)
+            .join(", ");
+            text.push_str(&format!(
+                "  iceoryx2 run prefix {prefix}: services {services} (docs/interface.md)\n"
+            ));
+        }
+    }
+    text.push_str(&format!(
+        "  writes {} and {} (plant report {})\n",
+        files.path(OutputFiles::REPORT).display(),
+        files.path(OutputFiles::TRAJECTORY).display(),
+        files.path(OutputFiles::PLANT_REPORT).display()
+    ));
+    text
 }
 
 #[cfg(test)]

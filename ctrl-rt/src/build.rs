@@ -17,6 +17,13 @@ pub enum ControllerBuildError {
     /// The MPC could not be built.
     #[error("MPC: {0}")]
     Mpc(#[from] MpcBuildError),
+    /// `external` names a controller of the user's own, attached to a served plant; this
+    /// process runs `pid` or `mpc`.
+    #[error(
+        "the `external` controller is one of your own, attached to `amt-hil serve`: ctrl-rt \
+         runs `pid` or `mpc`"
+    )]
+    External,
 }
 
 /// Builds the `kind` controller: PID from `ctrl`, MPC from `mpc` and `ctrl`'s actuator
@@ -34,5 +41,6 @@ pub fn build_controller(
     Ok(match kind {
         ControllerKind::Pid => Box::new(CascadedPid::new(ctrl)?),
         ControllerKind::Mpc => Box::new(MpcController::new(mpc, &ctrl.actuators, budget_clock)?),
+        ControllerKind::External => return Err(ControllerBuildError::External),
     })
 }

@@ -33,13 +33,16 @@ pub enum ExitCode {
     /// answers for ticks never asked): the plant refused them and ran on; its report's
     /// `protocol` section says what and when.
     ProtocolViolation = 10,
+    /// No controller attached to the plant within its start-up timeout (`amt-hil serve
+    /// --attach-timeout-s`, the plant's `run.startup_timeout_ms`): nothing ran.
+    NoController = 11,
     /// SIGINT or SIGTERM ended the run (128 + SIGINT, as shells report it).
     Interrupted = 130,
 }
 
 impl ExitCode {
     /// Every code, in table order (for the README and tests).
-    pub const ALL: [ExitCode; 12] = [
+    pub const ALL: [ExitCode; 13] = [
         ExitCode::Success,
         ExitCode::Error,
         ExitCode::Config,
@@ -51,6 +54,7 @@ impl ExitCode {
         ExitCode::PlantLost,
         ExitCode::AlreadyAttached,
         ExitCode::ProtocolViolation,
+        ExitCode::NoController,
         ExitCode::Interrupted,
     ];
 
@@ -78,6 +82,7 @@ impl ExitCode {
             ExitCode::PlantLost => "plant_lost",
             ExitCode::AlreadyAttached => "already_attached",
             ExitCode::ProtocolViolation => "protocol_violation",
+            ExitCode::NoController => "no_controller",
             ExitCode::Interrupted => "interrupted",
         }
     }
@@ -210,6 +215,7 @@ mod tests {
             PlantLost,
             AlreadyAttached,
             ProtocolViolation,
+            NoController,
             Interrupted,
         ];
         assert_eq!(ExitCode::ALL.as_slice(), every.as_slice());

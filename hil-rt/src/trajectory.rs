@@ -28,13 +28,13 @@ clutch_motor_speed_rad_s,select_motor_speed_rad_s,shift_motor_speed_rad_s,\
 engine_speed_rad_s,input_shaft_speed_rad_s,output_shaft_speed_rad_s,\
 engaged_gear,target_gear,phase,\
 vehicle_speed_mps,target_speed_mps,accel_pedal,brake_pedal,\
-fault_flags";
+fault_flags,torque_cut,engine_speed_request_rad_s";
 
 /// Fields per CSV line.
-pub const COLUMNS: usize = 27;
+pub const COLUMNS: usize = 29;
 
-/// Longest line a row can produce: 23 floats of at most 24 characters, two `i32` of at most
-/// 11, one `u8` of at most 3, one `u32` of at most 10, 26 commas and the newline, rounded
+/// Longest line a row can produce: 24 floats of at most 24 characters, two `i32` of at most
+/// 11, two `u8` of at most 3, one `u32` of at most 10, 28 commas and the newline, rounded
 /// up.
 const MAX_LINE_BYTES: usize = 1024;
 
@@ -78,6 +78,12 @@ pub struct TrajectoryRow {
     /// as a decimal integer). A fault of the command in this row (e.g. a clamped voltage)
     /// therefore shows in the next row.
     pub fault_flags: u32,
+    /// The command's drive torque cut (`ActuatorCommand::torque_cut`: 1 = cut) applied over
+    /// the tick; with the voltages, gear, phase and references the row holds every field of
+    /// the command, so a run can be replayed from its trajectory.
+    pub torque_cut: u8,
+    /// The command's engine speed request applied over the tick, rad/s (0 = none).
+    pub engine_speed_request_rad_s: f64,
 }
 
 impl TrajectoryRow {
@@ -109,6 +115,8 @@ impl TrajectoryRow {
             accel_pedal: sensors.accel_pedal,
             brake_pedal: sensors.brake_pedal,
             fault_flags: sensors.fault_flags,
+            torque_cut: 0,
+            engine_speed_request_rad_s: 0.0,
         }
     }
 
@@ -155,6 +163,8 @@ impl TrajectoryRow {
             accel_pedal: f(24)?,
             brake_pedal: f(25)?,
             fault_flags: field(26).parse().map_err(|_| int_err(26))?,
+            torque_cut: field(27).parse().map_err(|_| int_err(27))?,
+            engine_speed_request_rad_s: f(28)?,
         })
     }
 
@@ -195,6 +205,10 @@ impl TrajectoryRow {
         put_f(line, self.accel_pedal, true);
         put_f(line, self.brake_pedal, true);
         line.extend_from_slice(ints.format(self.fault_flags).as_bytes());
+        line.push(b',');
+        line.extend_from_slice(ints.format(self.torque_cut).as_bytes());
+        line.push(b',');
+        put_f(line, self.engine_speed_request_rad_s, false);
         line.push(b'\n');
     }
 }
@@ -431,6 +445,8 @@ mod tests {
             accel_pedal: 0.25,
             brake_pedal: 0.0,
             fault_flags: 0b11,
+            torque_cut: 1,
+            engine_speed_request_rad_s: 152.5,
         }
     }
 
@@ -461,6 +477,8 @@ mod tests {
         assert_eq!(header[21], "phase");
         assert_eq!(header[26], "fault_flags");
         assert_eq!(values[26], 3.0);
+        assert_eq!(header[27..], ["torque_cut", "engine_speed_request_rad_s"]);
+        assert_eq!(values[27..], [1.0, 152.5]);
         let back = TrajectoryRow::parse_csv_line(text.lines().nth(1).unwrap()).unwrap();
         assert_eq!(back, row);
         assert!(TrajectoryRow::parse_csv_line("1,2,3").is_err());
@@ -584,6 +602,8 @@ mod tests {
             accel_pedal: worst,
             brake_pedal: worst,
             fault_flags: u32::MAX,
+            torque_cut: u8::MAX,
+            engine_speed_request_rad_s: worst,
         };
         let mut line = Vec::with_capacity(MAX_LINE_BYTES);
         row.format_into(&mut line);

@@ -50,6 +50,22 @@
 #define FAULT_WATCHDOG (1 << 18)
 
 /**
+ * `controller_kind` of [`ActuatorCommand`] and [`Heartbeat`]: the project's cascaded PID.
+ */
+#define CONTROLLER_KIND_PID 1
+
+/**
+ * `controller_kind`: the project's MPC.
+ */
+#define CONTROLLER_KIND_MPC 2
+
+/**
+ * `controller_kind`: a controller this project did not write (an outside client of a
+ * served plant, `amt-hil serve`); the plant records the value it gets either way.
+ */
+#define CONTROLLER_KIND_EXTERNAL 3
+
+/**
  * `RunControl::run_state`: the plant is waiting for a controller.
  */
 #define RUN_STARTING 0
@@ -185,7 +201,8 @@ typedef struct ActuatorCommand {
    */
   uint32_t schema_version;
   /**
-   * Which controller computed it (`amt_core::ControllerKind as u8`: 1 = PID, 2 = MPC).
+   * Which controller computed it (the `CONTROLLER_KIND_*` constants: 1 = PID, 2 = MPC,
+   * 3 = an outside controller).
    */
   uint8_t controller_kind;
   /**
@@ -306,7 +323,8 @@ typedef struct Heartbeat {
    */
   uint64_t publish_ns;
   /**
-   * Which controller it runs (`amt_core::ControllerKind as u8`: 1 = PID, 2 = MPC).
+   * Which controller it runs (the `CONTROLLER_KIND_*` constants: 1 = PID, 2 = MPC,
+   * 3 = an outside controller).
    */
   uint8_t controller_kind;
   /**

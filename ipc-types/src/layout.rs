@@ -14,9 +14,10 @@ use core::mem::{align_of, offset_of, size_of};
 use iceoryx2::prelude::ZeroCopySend;
 
 use crate::{
-    ACTUATORS, ActuatorCommand, CLUTCH, FAULT_COMMAND_HELD, FAULT_SAFE_STATE, FAULT_WATCHDOG,
-    Heartbeat, PlantState, RUN_ABORTED, RUN_FINISHED, RUN_RUNNING, RUN_STARTING, RunControl,
-    SCHEMA_VERSION, SELECT, SHIFT, Sensors, ShiftPhase,
+    ACTUATORS, ActuatorCommand, CLUTCH, CONTROLLER_KIND_EXTERNAL, CONTROLLER_KIND_MPC,
+    CONTROLLER_KIND_PID, FAULT_COMMAND_HELD, FAULT_SAFE_STATE, FAULT_WATCHDOG, Heartbeat,
+    PlantState, RUN_ABORTED, RUN_FINISHED, RUN_RUNNING, RUN_STARTING, RunControl, SCHEMA_VERSION,
+    SELECT, SHIFT, Sensors, ShiftPhase,
 };
 
 /// The settings both processes open every service of a run with. iceoryx2 refuses a port
@@ -306,6 +307,12 @@ pub fn wire_constants() -> Vec<(String, u64)> {
         ("FAULT_SAFE_STATE".into(), FAULT_SAFE_STATE.into()),
         ("FAULT_COMMAND_HELD".into(), FAULT_COMMAND_HELD.into()),
         ("FAULT_WATCHDOG".into(), FAULT_WATCHDOG.into()),
+        ("CONTROLLER_KIND_PID".into(), CONTROLLER_KIND_PID.into()),
+        ("CONTROLLER_KIND_MPC".into(), CONTROLLER_KIND_MPC.into()),
+        (
+            "CONTROLLER_KIND_EXTERNAL".into(),
+            CONTROLLER_KIND_EXTERNAL.into(),
+        ),
     ];
     for phase in ShiftPhase::ALL {
         let name = format!("PHASE_{}", phase.name().to_ascii_uppercase());

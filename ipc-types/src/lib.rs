@@ -245,7 +245,8 @@ pub struct PlantState {
 pub struct ActuatorCommand {
     /// [`SCHEMA_VERSION`] of the sender.
     pub schema_version: u32,
-    /// Which controller computed it (`amt_core::ControllerKind as u8`: 1 = PID, 2 = MPC).
+    /// Which controller computed it (the `CONTROLLER_KIND_*` constants: 1 = PID, 2 = MPC,
+    /// 3 = an outside controller).
     pub controller_kind: u8,
     /// 1 = ask the powertrain to cut drive torque (shift in progress), 0 = normal.
     pub torque_cut: u8,
@@ -281,6 +282,14 @@ pub struct ActuatorCommand {
     /// else that is not a finite positive speed is rejected and counted by the plant.
     pub engine_speed_request_rad_s: f64,
 }
+
+/// `controller_kind` of [`ActuatorCommand`] and [`Heartbeat`]: the project's cascaded PID.
+pub const CONTROLLER_KIND_PID: u8 = 1;
+/// `controller_kind`: the project's MPC.
+pub const CONTROLLER_KIND_MPC: u8 = 2;
+/// `controller_kind`: a controller this project did not write (an outside client of a
+/// served plant, `amt-hil serve`); the plant records the value it gets either way.
+pub const CONTROLLER_KIND_EXTERNAL: u8 = 3;
 
 /// `RunControl::run_state`: the plant is waiting for a controller.
 pub const RUN_STARTING: u32 = 0;
@@ -327,7 +336,8 @@ pub struct Heartbeat {
     pub sequence: u64,
     /// When published, ns on `CLOCK_MONOTONIC`.
     pub publish_ns: u64,
-    /// Which controller it runs (`amt_core::ControllerKind as u8`: 1 = PID, 2 = MPC).
+    /// Which controller it runs (the `CONTROLLER_KIND_*` constants: 1 = PID, 2 = MPC,
+    /// 3 = an outside controller).
     pub controller_kind: u8,
     /// Explicit padding (always 0).
     pub reserved: [u8; 7],

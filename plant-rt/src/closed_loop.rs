@@ -182,15 +182,19 @@ impl ClosedLoop {
     pub fn advance(&mut self, applied: &Actuation) -> Option<TrajectoryRow> {
         let row = self.tick.is_multiple_of(self.log_every_ticks).then(|| {
             let time_s = self.plant.time_s();
-            TrajectoryRow::from_sensors(
-                time_s,
-                &self.plant.true_sensors(),
-                applied.reference_m,
-                applied.voltage_v,
-                applied.target_gear,
-                applied.phase,
-                self.plant.trace().target_mps(time_s),
-            )
+            TrajectoryRow {
+                torque_cut: u8::from(applied.torque_cut),
+                engine_speed_request_rad_s: applied.engine_speed_request_rad_s,
+                ..TrajectoryRow::from_sensors(
+                    time_s,
+                    &self.plant.true_sensors(),
+                    applied.reference_m,
+                    applied.voltage_v,
+                    applied.target_gear,
+                    applied.phase,
+                    self.plant.trace().target_mps(time_s),
+                )
+            }
         });
         self.plant.set_bridges_off(applied.bridge_off);
         self.plant.step(

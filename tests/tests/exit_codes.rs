@@ -259,7 +259,10 @@ fn a_controller_already_attached_under_the_prefix_is_9() {
         "{:?}",
         outcome.ctrl
     );
-    assert_eq!(outcome.ctrl.code, Some(ExitCode::AlreadyAttached.code()));
+    assert_eq!(
+        outcome.ctrl.as_ref().expect("ctrl-rt ran").code,
+        Some(ExitCode::AlreadyAttached.code())
+    );
     assert!(outcome.plant.stopped_by_launcher, "{:?}", outcome.plant);
     let log = std::fs::read_to_string(out.join("ctrl-rt.log")).expect("ctrl-rt.log");
     assert!(

@@ -137,7 +137,7 @@ fn a_killed_plant_still_gives_a_report_that_names_the_death() {
     assert!(outcome.plant.died_early, "{:?}", outcome.plant);
     assert_eq!(outcome.plant.signal, Some(libc::SIGKILL));
     assert!(
-        !outcome.ctrl.died_early,
+        !outcome.ctrl.as_ref().expect("ctrl-rt ran").died_early,
         "blame only the plant: {:?}",
         outcome.ctrl
     );
@@ -167,7 +167,11 @@ fn a_lock_step_controller_death_reaches_the_safe_state() {
         std::thread::sleep(Duration::from_millis(300));
         runtime_support::signal(pid_of("ctrl-rt", &run_dir), libc::SIGKILL);
     });
-    assert!(outcome.ctrl.died_early, "{:?}", outcome.ctrl);
+    assert!(
+        outcome.ctrl.as_ref().expect("ctrl-rt ran").died_early,
+        "{:?}",
+        outcome.ctrl
+    );
     assert_eq!(outcome.exit, ExitCode::ChildDied);
     let plant = outcome.plant_report().expect("the plant's report");
     assert_eq!(plant.ended, plant_rt::node::PlantEnd::ControllerLost);
@@ -205,7 +209,11 @@ fn a_stopped_controller_is_a_stall_with_misses_not_a_death() {
         std::thread::sleep(Duration::from_secs(2));
         runtime_support::signal(ctrl, libc::SIGCONT);
     });
-    assert!(!outcome.ctrl.died_early, "{:?}", outcome.ctrl);
+    assert!(
+        !outcome.ctrl.as_ref().expect("ctrl-rt ran").died_early,
+        "{:?}",
+        outcome.ctrl
+    );
     assert!(!outcome.plant.died_early, "{:?}", outcome.plant);
     let plant = outcome.plant_report().expect("the plant's report");
     // 2.05 s of stops at 1 kHz: well over a thousand missed deadlines (a lower bound).
@@ -838,7 +846,11 @@ fn a_stalled_plant_is_plant_overruns_and_nobody_died() {
         std::thread::sleep(Duration::from_millis(2500));
         runtime_support::signal(plant, libc::SIGCONT);
     });
-    assert!(!outcome.ctrl.died_early, "{:?}", outcome.ctrl);
+    assert!(
+        !outcome.ctrl.as_ref().expect("ctrl-rt ran").died_early,
+        "{:?}",
+        outcome.ctrl
+    );
     assert!(!outcome.plant.died_early, "{:?}", outcome.plant);
     let plant = outcome.plant_report().expect("the plant's report");
     let d = &plant.deadline;

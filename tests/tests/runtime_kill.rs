@@ -72,8 +72,15 @@ fn sigkill_of_the_controller_mid_shift_puts_the_plant_in_its_safe_state() {
 
     let outcome = launcher.finish(Duration::from_secs(180));
     // The launcher saw the controller die by SIGKILL and said so.
-    assert!(outcome.ctrl.died_early, "{:?}", outcome.ctrl);
-    assert_eq!(outcome.ctrl.signal, Some(libc::SIGKILL));
+    assert!(
+        outcome.ctrl.as_ref().expect("ctrl-rt ran").died_early,
+        "{:?}",
+        outcome.ctrl
+    );
+    assert_eq!(
+        outcome.ctrl.as_ref().expect("ctrl-rt ran").signal,
+        Some(libc::SIGKILL)
+    );
     assert!(
         amt_hil::report::deadline_table(&outcome.report).contains("DIED during the run"),
         "report does not name the death"
@@ -293,7 +300,12 @@ fn leftovers_of_a_killed_run_do_not_block_the_next_run_with_the_same_prefix() {
     settings.run_timeout = Some(Duration::from_secs(120));
     let outcome = Launch::start(settings, ShutdownFlag::new()).finish(Duration::from_secs(180));
     assert_eq!(outcome.plant.code, Some(0), "{:?}", outcome.plant);
-    assert_eq!(outcome.ctrl.code, Some(0), "{:?}", outcome.ctrl);
+    assert_eq!(
+        outcome.ctrl.as_ref().expect("ctrl-rt ran").code,
+        Some(0),
+        "{:?}",
+        outcome.ctrl
+    );
     assert_eq!(outcome.report.trajectory_rows, 500);
     assert_eq!(report_json(&outcome.report)["deadline"]["misses"], 0);
 }

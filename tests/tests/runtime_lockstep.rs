@@ -58,7 +58,12 @@ fn check(controller: ControllerKind, controller_divisor: u32) {
         .finish(Duration::from_secs(300));
     assert!(!outcome.timed_out, "the two-process run hung");
     assert_eq!(outcome.plant.code, Some(0), "{:?}", outcome.plant);
-    assert_eq!(outcome.ctrl.code, Some(0), "{:?}", outcome.ctrl);
+    assert_eq!(
+        outcome.ctrl.as_ref().expect("ctrl-rt ran").code,
+        Some(0),
+        "{:?}",
+        outcome.ctrl
+    );
 
     let two = &outcome.report;
     assert_eq!(two.trajectory_sha256, in_report.trajectory_sha256);

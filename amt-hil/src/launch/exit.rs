@@ -14,8 +14,8 @@ pub struct RunEnd<'a> {
     pub timed_out: bool,
     /// The plant child.
     pub plant: &'a ChildExit,
-    /// The controller child.
-    pub ctrl: &'a ChildExit,
+    /// The controller child (`None`: an outside controller, not ours to judge).
+    pub ctrl: Option<&'a ChildExit>,
     /// The bus bridges (runs over CAN).
     pub bridges: &'a [ChildExit],
     /// The scenario succeeded: its forced shift completed, or (schedule) no shift aborted.
@@ -34,10 +34,11 @@ pub fn exit_code(end: &RunEnd<'_>) -> ExitCode {
     if end.timed_out {
         return ExitCode::TimedOut;
     }
-    if end.plant.died_early || end.ctrl.died_early {
+    let children = || std::iter::once(end.plant).chain(end.ctrl);
+    if children().any(|c| c.died_early) {
         return ExitCode::ChildDied;
     }
-    for child in [end.plant, end.ctrl] {
+    for child in children() {
         if let Some(code) = child.code
             && code != 0
             && !child.stopped_by_launcher
@@ -92,7 +93,7 @@ mod tests {
             interrupted: false,
             timed_out: false,
             plant,
-            ctrl,
+            ctrl: Some(ctrl),
             bridges,
             scenario_ok: true,
         }

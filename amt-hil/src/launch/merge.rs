@@ -50,16 +50,23 @@ impl ChildOutputs {
 }
 
 /// Fails with the child's own error line when the plant ended before its first tick
-/// (no report, no trajectory): nothing ran.
+/// (no report, no trajectory, or no controller attached): nothing ran.
 pub fn check_plant_ran(
     files: &OutputFiles,
     outputs: &ChildOutputs,
     plant: &ChildExit,
 ) -> Result<(), LaunchError> {
+    let plant_log = files.log(PLANT_CHILD_ARG);
+    if plant.code == Some(hil_rt::process::ExitCode::NoController.code()) {
+        let why = child_error_line(&plant_log).unwrap_or_else(|| "no output".to_owned());
+        return Err(LaunchError::NoController(format!(
+            "{why} (see {})",
+            plant_log.display()
+        )));
+    }
     if outputs.plant.is_some() || files.path(OutputFiles::TRAJECTORY).exists() {
         return Ok(());
     }
-    let plant_log = files.log(PLANT_CHILD_ARG);
     let why = child_error_line(&plant_log)
         .or_else(|| child_error_line(&files.log(CTRL_CHILD_ARG)))
         .unwrap_or_else(|| "no output".to_owned());

@@ -142,6 +142,12 @@ pub struct LaunchSettings {
 }
 
 impl LaunchSettings {
+    /// Whether the plant is served to an outside controller (`--controller external`,
+    /// `amt-hil serve`): no `ctrl-rt` is started and the run waits for the user's.
+    pub fn serves_outside_controller(&self) -> bool {
+        self.run.controller == ctrl_rt::ControllerKind::External
+    }
+
     /// Defaults for `run` in `mode`, writing into `out_dir`, children from this executable.
     pub fn new(run: RunSettings, mode: RunMode, out_dir: PathBuf) -> Self {
         Self {
@@ -184,8 +190,8 @@ pub struct LaunchOutcome {
     pub report: Report,
     /// The plant child.
     pub plant: ChildExit,
-    /// The controller child.
-    pub ctrl: ChildExit,
+    /// The controller child (`None` when the controller was an outside one).
+    pub ctrl: Option<ChildExit>,
     /// Ctrl-C (or SIGTERM) stopped the run.
     pub interrupted: bool,
     /// The run timeout stopped the run.
@@ -225,6 +231,9 @@ pub enum LaunchError {
     /// A child's report is missing or unreadable.
     #[error("{0}")]
     ChildReport(String),
+    /// No controller attached within the plant's start-up timeout: nothing ran.
+    #[error("{0}")]
+    NoController(String),
     /// A child's configuration document is invalid (checked before anything is spawned);
     /// the error names the document (`ctrl-rt: os.fifo_priority: ...`).
     #[error(transparent)]
@@ -247,6 +256,7 @@ impl LaunchError {
                 ExitCode::Config
             }
             LaunchError::Io { .. } | LaunchError::ChildReport(_) => ExitCode::Error,
+            LaunchError::NoController(_) => ExitCode::NoController,
         }
     }
 }
@@ -283,7 +293,7 @@ fn prepare(settings: &LaunchSettings) -> Result<Prepared, LaunchError> {
     let spec = RunSpec::new(settings, &run_prefix)?;
     spec.write(&spec_path)?;
     let args = child_args(&spec_path);
-    check_child_args(&args)?;
+    check_child_args(&args, !settings.serves_outside_controller())?;
     let bus_load = spec.can.as_ref().map(check_bus).transpose()?;
     Ok(Prepared {
         files,
@@ -294,23 +304,31 @@ fn prepare(settings: &LaunchSettings) -> Result<Prepared, LaunchError> {
     })
 }
 
-/// The running children: the bridges (runs over a bus), the controller and the plant.
+/// The running children: the bridges (runs over a bus), the controller (none when the
+/// controller is an outside one: a served plant) and the plant.
 struct Running {
     bridges: Vec<Watched>,
-    ctrl: Watched,
+    ctrl: Option<Watched>,
     plant: Watched,
 }
 
 impl Running {
     /// Spawns the bridges first (they serve the services the controller and the plant
     /// attach to), then the controller, then the plant; on a failure the ones started are
-    /// killed.
+    /// killed. A served plant (an outside controller) gets no controller and, over a bus,
+    /// no TCU gateway: the outside TCU speaks the bus itself.
     fn spawn(settings: &LaunchSettings, p: &Prepared) -> Result<Self, LaunchError> {
         let mut bridges: Vec<Watched> = Vec::new();
         let start = |role| Watched::spawn(&settings.programs, &p.files, role, &p.args);
         let kill_all = |started: &mut Vec<Watched>| started.iter_mut().for_each(Watched::kill_now);
+        let served = settings.serves_outside_controller();
         if p.spec.can.is_some() {
-            for role in [ECU_CHILD_ARG, GATEWAY_CHILD_ARG] {
+            let roles: &[&'static str] = if served {
+                &[ECU_CHILD_ARG]
+            } else {
+                &[ECU_CHILD_ARG, GATEWAY_CHILD_ARG]
+            };
+            for &role in roles {
                 match start(role) {
                     Ok(child) => bridges.push(child),
                     Err(e) => {
@@ -320,7 +338,7 @@ impl Running {
                 }
             }
         }
-        let mut ctrl = match start(CTRL_CHILD_ARG) {
+        let mut ctrl = match (!served).then(|| start(CTRL_CHILD_ARG)).transpose() {
             Ok(child) => child,
             Err(e) => {
                 kill_all(&mut bridges);
@@ -330,7 +348,7 @@ impl Running {
         let plant = match start(PLANT_CHILD_ARG) {
             Ok(child) => child,
             Err(e) => {
-                ctrl.kill_now();
+                ctrl.iter_mut().for_each(Watched::kill_now);
                 kill_all(&mut bridges);
                 return Err(e);
             }
@@ -348,10 +366,16 @@ impl Running {
         for b in &mut self.bridges {
             bridges_done &= b.poll()?;
         }
+        let plant_done = self.plant.poll()?;
+        // An outside controller is not ours to watch: the plant's end is the run's.
+        let (ctrl_done, ctrl_succeeded) = match &mut self.ctrl {
+            Some(ctrl) => (ctrl.poll()?, ctrl.succeeded()),
+            None => (plant_done, true),
+        };
         Ok(Seen {
-            plant_done: self.plant.poll()?,
-            ctrl_done: self.ctrl.poll()?,
-            ctrl_succeeded: self.ctrl.succeeded(),
+            plant_done,
+            ctrl_done,
+            ctrl_succeeded,
             bridges_done,
             bridge_failed: self.bridges.iter().any(Watched::failed),
             stop_all,
@@ -363,7 +387,7 @@ impl Running {
             self.plant.stop();
         }
         if stops.ctrl {
-            self.ctrl.stop();
+            self.ctrl.iter_mut().for_each(Watched::stop);
         }
         if stops.bridges {
             self.bridges.iter_mut().for_each(Watched::stop);
@@ -417,7 +441,10 @@ pub fn launch(
     let started = Instant::now();
     let mut running = Running::spawn(settings, &prepared)?;
     let supervised = supervise(settings, &mut running, shutdown, started)?;
-    let (plant, ctrl) = (running.plant.exit(), running.ctrl.exit());
+    let (plant, ctrl) = (
+        running.plant.exit(),
+        running.ctrl.as_ref().map(Watched::exit),
+    );
     let bridges: Vec<ChildExit> = running.bridges.iter().map(Watched::exit).collect();
     let files = &prepared.files;
     let outputs = ChildOutputs::read(files)?;
@@ -427,7 +454,7 @@ pub fn launch(
         interrupted: supervised.interrupted,
         timed_out: supervised.timed_out,
         plant: &plant,
-        ctrl: &ctrl,
+        ctrl: ctrl.as_ref(),
         bridges: &bridges,
         scenario_ok: report_scenario_ok(&report),
     });
@@ -453,19 +480,22 @@ pub fn launch(
         interrupted: supervised.interrupted,
         timed_out: supervised.timed_out,
         exit,
-        files: written_files(files),
+        files: written_files(files, settings.serves_outside_controller()),
     })
 }
 
-/// The files a launch leaves: the trajectory, the children's reports and logs, the `.hlog`s.
-fn written_files(files: &OutputFiles) -> Vec<PathBuf> {
+/// The files a launch leaves: the trajectory, the children's reports and logs, the `.hlog`s
+/// (a served plant: no controller's).
+fn written_files(files: &OutputFiles, served: bool) -> Vec<PathBuf> {
     let mut written = vec![
         files.path(OutputFiles::TRAJECTORY),
         files.path(OutputFiles::PLANT_REPORT),
-        files.path(OutputFiles::CTRL_REPORT),
         files.log(PLANT_CHILD_ARG),
-        files.log(CTRL_CHILD_ARG),
     ];
+    if !served {
+        written.push(files.path(OutputFiles::CTRL_REPORT));
+        written.push(files.log(CTRL_CHILD_ARG));
+    }
     if let Ok(entries) = fs::read_dir(files.dir()) {
         let mut hlogs: Vec<PathBuf> = entries
             .filter_map(|e| e.ok().map(|e| e.path()))

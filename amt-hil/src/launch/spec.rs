@@ -135,9 +135,10 @@ pub fn child_args(spec_path: &Path) -> Vec<OsString> {
     vec![OsString::from("--spec"), spec_path.as_os_str().to_owned()]
 }
 
-/// Checks both children's argument lists with their own parsers and validators, so a bad
-/// value is refused with the child's message before any process is started.
-pub fn check_child_args(args: &[OsString]) -> Result<(), LaunchError> {
+/// Checks the children's argument lists with their own parsers and validators (the
+/// controller's only when `with_ctrl`: a served plant starts none), so a bad value is
+/// refused with the child's message before any process is started.
+pub fn check_child_args(args: &[OsString], with_ctrl: bool) -> Result<(), LaunchError> {
     use ctrl_rt::node::cli::CliError as CtrlCliError;
     use plant_rt::node::cli::CliError as PlantCliError;
     let with_role = |role: &str| std::iter::once(OsString::from(role)).chain(args.iter().cloned());
@@ -150,6 +151,9 @@ pub fn check_child_args(args: &[OsString]) -> Result<(), LaunchError> {
             message: e.to_string(),
         },
     })?;
+    if !with_ctrl {
+        return Ok(());
+    }
     ctrl_rt::node::cli::check_args(with_role(CTRL_CHILD_ARG)).map_err(|e| match e {
         CtrlCliError::Config(e) => LaunchError::Config(e),
         e => LaunchError::ChildConfig {

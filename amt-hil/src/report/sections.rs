@@ -97,8 +97,9 @@ pub struct ChildrenSection {
     pub run_prefix: String,
     /// The plant process.
     pub plant: ChildExit,
-    /// The controller process.
-    pub ctrl: ChildExit,
+    /// The controller process (`null` when the controller was an outside one, `amt-hil
+    /// serve`).
+    pub ctrl: Option<ChildExit>,
     /// Ctrl-C (or SIGTERM) stopped the run.
     pub interrupted: bool,
     /// The run timeout stopped the run.

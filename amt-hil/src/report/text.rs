@@ -418,8 +418,8 @@ fn write_can_legs(out: &mut String, p: &ProcessSections) {
 /// Children that died, and a missing plant report.
 fn write_children(out: &mut String, p: &ProcessSections) {
     let died = |c: &ChildExit| c.died_early;
-    for c in [&p.children.plant, &p.children.ctrl]
-        .into_iter()
+    for c in std::iter::once(&p.children.plant)
+        .chain(&p.children.ctrl)
         .filter(|c| died(c))
     {
         let _ = writeln!(

@@ -350,7 +350,10 @@ fn check_launched(
             outcome.exit.name()
         )));
     };
-    if outcome.timed_out || outcome.plant.died_early || outcome.ctrl.died_early {
+    if outcome.timed_out
+        || outcome.plant.died_early
+        || outcome.ctrl.as_ref().is_some_and(|c| c.died_early)
+    {
         return Err(incomplete(format!(
             "the run did not end normally (exit {} {})",
             outcome.exit.code(),

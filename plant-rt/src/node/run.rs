@@ -73,7 +73,8 @@ impl NodeError {
         match self {
             NodeError::Plant(_) => ExitCode::Config,
             NodeError::Runtime(e) => e.exit_code(),
-            NodeError::Trajectory(_) | NodeError::NoController(_) => ExitCode::Error,
+            NodeError::NoController(_) => ExitCode::NoController,
+            NodeError::Trajectory(_) => ExitCode::Error,
         }
     }
 }
@@ -168,6 +169,34 @@ pub struct PlantReport {
     /// What the controller sent against the interface protocol ([`super::protocol`]).
     #[serde(default)]
     pub protocol: ProtocolReport,
+    /// The controller that attached, as its first heartbeat named it (`null`: none did).
+    #[serde(default)]
+    pub attached_controller: Option<AttachedController>,
+}
+
+/// The controller the plant ran with, as its first heartbeat named it: ctrl-rt, the CAN
+/// gateway, or an outside client of a served plant.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct AttachedController {
+    /// `Heartbeat::controller_kind` as sent.
+    pub kind_code: u8,
+    /// Its name (`pid`, `mpc`, `external`), or `unknown` for a code the interface does not
+    /// define.
+    pub kind: String,
+    /// `Heartbeat::controller_pid` as sent (0: none given; liveness is then the heartbeat's).
+    pub pid: u32,
+}
+
+impl AttachedController {
+    fn of(hb: &ipc_types::Heartbeat) -> Self {
+        Self {
+            kind_code: hb.controller_kind,
+            kind: amt_core::ControllerKind::from_code(hb.controller_kind)
+                .map_or("unknown", amt_core::ControllerKind::name)
+                .to_owned(),
+            pid: hb.controller_pid,
+        }
+    }
 }
 
 /// How one tick ended.
@@ -229,6 +258,7 @@ pub struct PlantNode<C: WaitClock + Clone = MonotonicClock> {
     skipped_tick_remainder: u64,
     state_resends: u64,
     protocol: ProtocolAudit,
+    attached: Option<AttachedController>,
     controller_pid: u32,
     /// When the plant last read a heartbeat, ns (the liveness of a controller without pid).
     last_heartbeat_ns: u64,
@@ -334,6 +364,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
             skipped_tick_remainder: 0,
             state_resends: 0,
             protocol,
+            attached: None,
             controller_pid: 0,
             last_heartbeat_ns: 0,
             rt_guard: None,
@@ -378,6 +409,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
                 // The controller may be ctrl-rt, the CAN gateway or an outside client.
                 ipc_types::check_schema("the controller", hb.schema_version)?;
                 self.controller_pid = hb.controller_pid;
+                self.attached = Some(AttachedController::of(&hb));
                 self.last_heartbeat_ns = self.clock.now_ns();
                 break;
             }
@@ -868,6 +900,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
             shift_quality: self.looped.quality_report(),
             hlog_files,
             protocol: self.protocol.report(),
+            attached_controller: self.attached.clone(),
         })
     }
 }
