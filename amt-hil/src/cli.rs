@@ -538,7 +538,7 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
     }
     println!("report: {}", report_path.display());
     let exit = outcome.exit.unwrap_or_else(|| {
-        if crate::launch::report_scenario_ok(&outcome.report) {
+        if crate::launch::report_scenario_ok(&outcome.report, settings.scenario) {
             ExitCode::Success
         } else {
             ExitCode::ShiftNotCompleted

@@ -150,6 +150,17 @@ fn a_client_replaying_a_recorded_run_reproduces_its_trajectory_hash() {
     assert_eq!(attached["kind"], "external", "{attached}");
     assert_eq!(attached["pid"], std::process::id());
     assert_eq!(report["plant_process"]["protocol"]["wrong_schema"], 0);
+    // Honest stamps, from ctrl-rt and from the client alike.
+    for r in [
+        &report,
+        &runtime_support::json(&reference.join("report.json")),
+    ] {
+        assert_eq!(
+            r["plant_process"]["protocol"]["implausible_stamps"], 0,
+            "{}",
+            r["plant_process"]["protocol"]
+        );
+    }
 }
 
 /// An outside client whose every answer comes with one of another schema version and one
@@ -171,7 +182,15 @@ fn a_client_breaking_the_protocol_ends_the_served_run_with_exit_code_10() {
             if last_answered == Some(state.tick) {
                 return true;
             }
-            let valid = answer_from_row(state, &zero, 0);
+            let mut valid = answer_from_row(state, &zero, 0);
+            // Every other answer with stamps of the epoch: applied, counted as implausible.
+            if state.tick % 2 == 1 {
+                (
+                    valid.state_publish_ns,
+                    valid.state_received_ns,
+                    valid.publish_ns,
+                ) = (0, 0, 0);
+            }
             let other_schema = ActuatorCommand {
                 schema_version: SCHEMA_VERSION + 1,
                 ..valid
@@ -206,6 +225,9 @@ fn a_client_breaking_the_protocol_ends_the_served_run_with_exit_code_10() {
     assert_eq!(protocol["unasked_ticks"], 200, "{protocol}");
     assert_eq!(protocol["first_violation"]["kind"], "wrong_schema");
     assert_eq!(report["plant_process"]["ticks_run"], 200);
+    assert_eq!(protocol["implausible_stamps"], 100, "{protocol}");
+    assert_eq!(protocol["first_implausible_tick"], 1, "{protocol}");
+    assert!(text.contains("STAMPS: 100 answers"), "{text}");
 }
 
 /// A served plant nobody attaches to gives up after `--attach-timeout-s` with exit code 11,
@@ -241,4 +263,37 @@ fn a_served_plant_nobody_attaches_to_ends_with_exit_code_11() {
             stdout_of(&output)
         );
     }
+}
+
+/// An outside controller that answers every state on time but never shifts: the served
+/// `shift-1-2` is not a success (exit code 3), whoever the controller is.
+#[test]
+fn a_served_shift_the_client_never_makes_is_not_completed() {
+    let out = runtime_support::out_dir("served-idle");
+    let prefix = runtime_support::prefix("served-idle");
+    let plant = serve(&out, &prefix, &["--duration-s", "0.2"]);
+    let names = ServiceNames::new(&prefix).expect("prefix");
+    let mut sequence = 0;
+    let idle = TrajectoryRow::default();
+    let client = runtime_support::spawn_client(
+        names,
+        std::process::id(),
+        CONTROLLER_KIND_EXTERNAL,
+        move |ports, state| {
+            sequence += 1;
+            ports
+                .publish_command(answer_from_row(state, &idle, sequence))
+                .expect("command");
+            true
+        },
+    );
+    let output = plant.output(LIMIT);
+    join_within("client", client, Duration::from_secs(60));
+    let text = stdout_of(&output);
+    assert_eq!(
+        output.status.code(),
+        Some(ExitCode::ShiftNotCompleted.code()),
+        "{text}"
+    );
+    assert!(text.contains("no shift started"), "{text}");
 }

@@ -376,6 +376,17 @@ fn write_safety_lines(out: &mut String, p: &ProcessSections) {
             r.unasked_ticks,
         );
     }
+    if let Some(r) = p.plant_process.as_ref().map(|p| &p.protocol)
+        && r.implausible_stamps > 0
+    {
+        let _ = writeln!(
+            out,
+            "STAMPS: {} answers echoed timestamps that cannot be true (first at plant tick {}): \
+             applied, but only the plant's own turnaround of them is in the histograms",
+            r.implausible_stamps,
+            json_or_null(r.first_implausible_tick),
+        );
+    }
     if let Some(c) = &p.ctrl_process {
         let _ = writeln!(
             out,
@@ -441,6 +452,6 @@ fn write_children(out: &mut String, p: &ProcessSections) {
 }
 
 /// An optional number as the JSON value the old report printed (`null` when absent).
-fn json_or_null(v: Option<i32>) -> String {
+fn json_or_null<T: std::fmt::Display>(v: Option<T>) -> String {
     v.map_or_else(|| "null".to_owned(), |v| v.to_string())
 }

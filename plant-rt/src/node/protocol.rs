@@ -8,6 +8,11 @@
 //! (`protocol_violation`) unless a graver end applies. Answers to a tick already answered
 //! are what a controller sends when it answers a re-sent state; they are counted, not
 //! refused.
+//!
+//! The plant times answers with the stamps a command echoes (`state_publish_ns`,
+//! `state_received_ns`, `compute_ns`, `publish_ns`); stamps that cannot be true
+//! ([`stamps_plausible`]) are counted as `implausible_stamps` and kept out of the latency
+//! histograms, which then hold the plant's own measure of that answer only (turnaround).
 
 use ipc_types::{ActuatorCommand, SCHEMA_VERSION};
 use serde::{Deserialize, Serialize};
@@ -46,6 +51,25 @@ pub struct ProtocolReport {
     pub repeated_answers: u64,
     /// The first refused command.
     pub first_violation: Option<FirstViolation>,
+    /// Answers whose echoed stamps cannot be true ([`stamps_plausible`]): applied, but kept
+    /// out of the latency histograms.
+    #[serde(default)]
+    pub implausible_stamps: u64,
+    /// The plant tick at which the first of them arrived.
+    #[serde(default)]
+    pub first_implausible_tick: Option<u64>,
+}
+
+/// Whether a command's echoed stamps can be true, all ns on `CLOCK_MONOTONIC`: the state
+/// was published no earlier than the plant first published the state answered
+/// (`state_published_ns`), then received, computed on and answered in that order, and the
+/// answer published before the plant received it (`received_ns`).
+pub fn stamps_plausible(c: &ActuatorCommand, state_published_ns: u64, received_ns: u64) -> bool {
+    state_published_ns <= c.state_publish_ns
+        && c.state_publish_ns <= c.state_received_ns
+        && c.state_received_ns <= c.publish_ns
+        && c.publish_ns <= received_ns
+        && c.compute_ns <= c.publish_ns - c.state_received_ns
 }
 
 impl ProtocolReport {
@@ -109,6 +133,12 @@ impl ProtocolAudit {
         self.report.repeated_answers += 1;
     }
 
+    /// Counts an answer with implausible stamps, received at plant tick `tick`.
+    pub fn implausible(&mut self, tick: u64) {
+        self.report.implausible_stamps += 1;
+        self.report.first_implausible_tick.get_or_insert(tick);
+    }
+
     /// The counts so far.
     pub fn report(&self) -> ProtocolReport {
         self.report
@@ -156,6 +186,52 @@ mod tests {
                 schema_version: SCHEMA_VERSION + 1,
             })
         );
+    }
+
+    #[test]
+    fn stamps_out_of_order_or_before_the_state_are_implausible() {
+        let honest = ActuatorCommand {
+            state_publish_ns: 1_000,
+            state_received_ns: 1_100,
+            compute_ns: 50,
+            publish_ns: 1_200,
+            ..answer(4)
+        };
+        assert!(stamps_plausible(&honest, 1_000, 1_300));
+        // A re-sent state's later stamp is echoed: still true.
+        assert!(stamps_plausible(&honest, 900, 1_200));
+        for liar in [
+            ActuatorCommand {
+                state_publish_ns: 0,
+                state_received_ns: 0,
+                publish_ns: 0,
+                compute_ns: 0,
+                ..honest
+            },
+            ActuatorCommand {
+                state_received_ns: 1_300,
+                ..honest
+            },
+            ActuatorCommand {
+                publish_ns: 5_000,
+                ..honest
+            },
+            ActuatorCommand {
+                compute_ns: 101,
+                ..honest
+            },
+        ] {
+            assert!(!stamps_plausible(&liar, 1_000, 1_300), "{liar:?}");
+        }
+        let mut audit = ProtocolAudit::new(1);
+        audit.implausible(7);
+        audit.implausible(9);
+        let r = audit.report();
+        assert_eq!(
+            (r.implausible_stamps, r.first_implausible_tick),
+            (2, Some(7))
+        );
+        assert_eq!(r.violations(), 0, "applied, not refused");
     }
 
     #[test]

@@ -259,6 +259,8 @@ pub struct PlantNode<C: WaitClock + Clone = MonotonicClock> {
     state_resends: u64,
     protocol: ProtocolAudit,
     attached: Option<AttachedController>,
+    /// When the plant published the state it now waits an answer for, ns.
+    due_state_published_ns: u64,
     controller_pid: u32,
     /// When the plant last read a heartbeat, ns (the liveness of a controller without pid).
     last_heartbeat_ns: u64,
@@ -365,6 +367,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
             state_resends: 0,
             protocol,
             attached: None,
+            due_state_published_ns: 0,
             controller_pid: 0,
             last_heartbeat_ns: 0,
             rt_guard: None,
@@ -465,7 +468,17 @@ impl<C: WaitClock + Clone> PlantNode<C> {
         }
     }
 
-    fn record_answer(&mut self, c: &ActuatorCommand, received_ns: u64) {
+    /// Records an answer's latencies; stamps that cannot be true are counted and only the
+    /// plant's own turnaround of the state it published (`state_published_ns`) is kept.
+    fn record_answer(&mut self, c: &ActuatorCommand, state_published_ns: u64, received_ns: u64) {
+        if !super::protocol::stamps_plausible(c, state_published_ns, received_ns) {
+            self.protocol.implausible(self.looped.tick());
+            self.stats.record(
+                Metric::Turnaround,
+                received_ns.saturating_sub(state_published_ns),
+            );
+            return;
+        }
         self.stats.record(
             Metric::StateTransport,
             c.state_received_ns.saturating_sub(c.state_publish_ns),
@@ -619,6 +632,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
         if !due {
             return Ok(TickOutcome::Continue);
         }
+        self.due_state_published_ns = state.publish_ns;
         let resend_ns = (self.config.lock_step.resend_interval_ms * 1e6) as u64;
         let timeout_ns = (self.config.lock_step.command_timeout_ms * 1e6) as u64;
         let t0 = self.clock.now_ns();
@@ -629,7 +643,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
                 match self.protocol.judge(&c, self.looped.tick()) {
                     CommandVerdict::Current => {
                         let now = self.clock.now_ns();
-                        self.record_answer(&c, now);
+                        self.record_answer(&c, self.due_state_published_ns, now);
                         self.accept(&c);
                         return Ok(TickOutcome::Continue);
                     }
@@ -687,6 +701,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
         self.stats.record_wake(self.looped.tick(), time_s, lateness);
         let state = self.make_state(due, false);
         self.ports.publish_state(state)?;
+        self.due_state_published_ns = state.publish_ns;
         let busy_ns = self.clock.now_ns().saturating_sub(wake.woke_ns);
         if !due {
             self.stats.count_tick(due);
@@ -790,7 +805,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
                 let now = self.clock.now_ns();
                 match self.protocol.judge(&c, self.looped.tick()) {
                     CommandVerdict::Current => {
-                        self.record_answer(&c, now);
+                        self.record_answer(&c, self.due_state_published_ns, now);
                         return Ok(if now <= window_end {
                             Answer::OnTime(c)
                         } else {
@@ -801,7 +816,8 @@ impl<C: WaitClock + Clone> PlantNode<C> {
                         });
                     }
                     CommandVerdict::Earlier => {
-                        self.record_answer(&c, now);
+                        // An earlier state's publication is not kept: the run's start bounds it.
+                        self.record_answer(&c, self.started_ns, now);
                         self.attribute_late(&c, now);
                     }
                     CommandVerdict::Refused => {}
