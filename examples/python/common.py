@@ -158,9 +158,11 @@ class Link:
             out.append(value)
 
     # -- the loop ----------------------------------------------------------------------
-    def run(self, controller, log=print) -> int:
+    def run(self, controller, log=print, real_time=False) -> int:
         """Answers the plant's due states with `controller` until the plant ends the run;
-        returns the exit code."""
+        returns the exit code. In real time the plant steps on without a late answer, so a
+        due tick may come after one never answered (a miss); in lock-step that is a
+        protocol error."""
         started = now_ns()
         self.heartbeat(started)
         last_tick = None          # tick of the last answer
@@ -194,7 +196,7 @@ class Link:
                     pass  # an old re-send overtaken by our answer: nothing to do
                 else:
                     expected = 0 if last_tick is None else last_tick + divisor
-                    if st.tick != expected:
+                    if st.tick != expected and not real_time:
                         raise ProtocolError(
                             f"due state of tick {st.tick}, expected tick {expected} "
                             f"(lock-step: every {divisor}-th tick is due, none skipped)")
@@ -259,7 +261,8 @@ def main(make_controller, node_name: str, argv=None) -> int:
         return EXIT_USAGE
     try:
         link = Link(args.run_prefix, node_name)
-        code = link.run(controller, log=lambda m: print(f"{node_name}: {m}", flush=True))
+        code = link.run(controller, log=lambda m: print(f"{node_name}: {m}", flush=True),
+                        real_time=getattr(args, "real_time", False))
     except ProtocolError as e:
         print(f"{node_name}: protocol error: {e}", file=sys.stderr)
         return EXIT_PROTOCOL

@@ -175,6 +175,9 @@ class Shift12:
 def build(argv):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--run-prefix", required=True)
+    p.add_argument("--real-time", action="store_true",
+                   help="the plant runs on the wall clock (amt-hil serve --mode real-time): "
+                        "a tick missed is not a protocol error")
     p.add_argument("--start-s", type=float, default=0.0,
                    help="simulated time at which the shift starts (default 0, as shift-1-2)")
     args = p.parse_args(argv)

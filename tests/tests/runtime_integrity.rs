@@ -230,16 +230,9 @@ fn a_stopped_controller_is_a_stall_with_misses_not_a_death() {
         "finished"
     );
     // The trajectory's fault_flags column carries the runtime's bits of those ticks.
-    let csv = std::fs::read_to_string(out_dir.join("trajectory.csv")).expect("trajectory");
-    let flags: Vec<u32> = csv
-        .lines()
-        .skip(1)
-        .map(|line| {
-            line.rsplit(',')
-                .next()
-                .and_then(|f| f.parse().ok())
-                .expect("a fault_flags column")
-        })
+    let flags: Vec<u32> = runtime_support::rows(&out_dir.join("trajectory.csv"))
+        .iter()
+        .map(|r| r.fault_flags)
         .collect();
     let with = |bit: u32| flags.iter().filter(|f| *f & bit != 0).count();
     assert!(with(ipc_types::FAULT_SAFE_STATE) >= 1, "no safe-state row");

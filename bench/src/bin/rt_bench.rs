@@ -151,6 +151,10 @@ struct ResultsArgs {
     /// figure of the file comes from one build.
     #[arg(long, value_enum, default_value_t = ChildrenArg::SelfExe)]
     children: ChildrenArg,
+    /// The Python interpreter with the PyPI `iceoryx2` binding that runs the outside
+    /// controller beside ctrl-rt (the venv `examples/python/check.sh` makes).
+    #[arg(long, default_value = "target/py-iceoryx2-venv/bin/python")]
+    python: PathBuf,
 }
 
 /// `sweep` flags.
@@ -675,6 +679,7 @@ fn results(args: &ResultsArgs) -> Result<ExitCode> {
         programs: child_programs(args.children)?,
         rt_bench: std::env::current_exe().context("locating rt-bench")?,
         runs_dir: args.runs_dir.clone(),
+        python: args.python.clone(),
     };
     let shutdown = ShutdownFlag::from_signals().context("installing signal handlers")?;
     let text = bench::results::generate(&settings, &shutdown, &mut StderrProgress(0))?;

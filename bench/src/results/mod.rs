@@ -19,7 +19,8 @@
 //! 5. [`matching`]: engine speed matching on and off;
 //! 6. [`ftp75`]: the whole drive cycle (skipped with `--quick`);
 //! 7. [`processes`]: two-process lock-step against in-process (hashes, wall time) and the
-//!    real-time runs' deadline figures;
+//!    real-time runs' deadline figures, with [`outside`]: a Python controller on a served
+//!    plant beside ctrl-rt;
 //! 8. [`transport`]: a short `rt-bench ipc` run;
 //! 9. [`mpc`]: `mpc-bench`'s backend table (solve times per horizon, backend and workload,
 //!    and the unconstrained floors), made through [`crate::mpc`];
@@ -39,6 +40,7 @@ pub mod header;
 pub mod markdown;
 pub mod matching;
 pub mod mpc;
+pub mod outside;
 pub mod overlap;
 pub mod processes;
 pub mod runs;
@@ -90,6 +92,8 @@ pub struct ResultsSettings {
     pub rt_bench: PathBuf,
     /// Folder for the two-process runs' files (reports, logs, `.hlog`s).
     pub runs_dir: PathBuf,
+    /// The Python interpreter (with the PyPI `iceoryx2`) that runs the outside controller.
+    pub python: PathBuf,
 }
 
 /// Why the file could not be made. A run that fails is an error naming the run.
@@ -235,6 +239,12 @@ pub fn generate(
         ftp75::section(&mut runner, settings.quick)?,
     ];
     let two_process = processes::measure(&mut runner)?;
+    let outside_controller = outside::measure(
+        &mut runner,
+        &settings.python,
+        &settings.runs_dir,
+        settings.quick,
+    )?;
     let ipc = transport::measure(&mut runner, settings.quick)?;
     let mpc_times = mpc::measure(&mut runner, settings.quick)?;
     let wake_ups = tick::measure(&mut runner, settings.quick)?;
@@ -242,6 +252,7 @@ pub fn generate(
     let (plant_rt, ctrl_rt) = two_process.rt_settings();
     let environment = Environment::probe(plant_rt, ctrl_rt);
     body.push(processes::render(&two_process, &environment));
+    body.push(outside::render(&outside_controller));
     body.push(transport::render(&ipc));
     body.push(mpc::render(&mpc_times));
     body.push(tick::render(&wake_ups));

@@ -255,6 +255,16 @@ impl<'a> Runner<'a> {
 
     /// `run` as two processes in its mode (lock-step or real time).
     pub fn launched(&mut self, run: &AmtHilRun) -> Result<Measured, ResultsError> {
+        self.launched_with(run, |_| {})
+    }
+
+    /// [`Runner::launched`] with the launch settings edited by `edit` before the launch
+    /// (a served run's fixed prefix and attach timeout).
+    pub fn launched_with(
+        &mut self,
+        run: &AmtHilRun,
+        edit: impl FnOnce(&mut LaunchSettings),
+    ) -> Result<Measured, ResultsError> {
         let Some(mode) = run.execution.run_mode() else {
             return self.in_process(run);
         };
@@ -266,6 +276,7 @@ impl<'a> Runner<'a> {
         launch_settings.programs = self.settings.programs.clone();
         launch_settings.sets = run.set_overrides()?;
         launch_settings.run_timeout = Some(LAUNCH_TIMEOUT);
+        edit(&mut launch_settings);
         let started = Instant::now();
         let outcome =
             launch(&launch_settings, self.shutdown).map_err(|source| ResultsError::Launch {
