@@ -43,6 +43,41 @@ fn serve(out: &OutDir, prefix: &str, extra: &[&str]) -> GroupChild {
     GroupChild::spawn("amt-hil serve", command)
 }
 
+/// What a served run with an outside client left: its folder, the launcher's exit code and
+/// its terminal output.
+struct Served {
+    out: OutDir,
+    code: Option<i32>,
+    text: String,
+}
+
+/// `amt-hil serve shift-1-2 <extra>` under a prefix of `name`, answered by a client thread
+/// (an outside controller over iceoryx2, `controller_kind` external) that hands each due
+/// state to `answer`; both run to their end under watchdogs.
+fn serve_with_client<F>(name: &str, extra: &[&str], answer: F) -> Served
+where
+    F: FnMut(&hil_rt::ipc::CtrlPorts, &PlantState) -> bool + Send + 'static,
+{
+    let out = runtime_support::out_dir(name);
+    let prefix = runtime_support::prefix(name);
+    let plant = serve(&out, &prefix, extra);
+    let names = ServiceNames::new(&prefix).expect("prefix");
+    let client =
+        runtime_support::spawn_client(names, std::process::id(), CONTROLLER_KIND_EXTERNAL, answer);
+    let output = plant.output(LIMIT);
+    join_within("client", client, Duration::from_secs(60));
+    let text = stdout_of(&output);
+    assert!(
+        text.contains(&format!("iceoryx2 run prefix {prefix}")),
+        "the serve line names the prefix:\n{text}"
+    );
+    Served {
+        out,
+        code: output.status.code(),
+        text,
+    }
+}
+
 /// The answer an outside controller gives to `state`, with the command fields of `row`.
 fn answer_from_row(state: &PlantState, row: &TrajectoryRow, sequence: u64) -> ActuatorCommand {
     ActuatorCommand {
@@ -103,15 +138,10 @@ fn a_client_replaying_a_recorded_run_reproduces_its_trajectory_hash() {
         "the recorded run cuts the torque"
     );
 
-    let out = runtime_support::out_dir("served-replay");
-    let prefix = runtime_support::prefix("served-replay");
-    let plant = serve(&out, &prefix, &["--duration-s", "1.2"]);
-    let names = ServiceNames::new(&prefix).expect("prefix");
     let mut sequence = 0;
-    let client = runtime_support::spawn_client(
-        names,
-        std::process::id(),
-        CONTROLLER_KIND_EXTERNAL,
+    let served = serve_with_client(
+        "served-replay",
+        &["--duration-s", "1.2"],
         move |ports, state| {
             let row = usize::try_from(state.tick)
                 .ok()
@@ -124,14 +154,8 @@ fn a_client_replaying_a_recorded_run_reproduces_its_trajectory_hash() {
             true
         },
     );
-    let output = plant.output(LIMIT);
-    join_within("client", client, Duration::from_secs(60));
-    let text = stdout_of(&output);
-    assert_eq!(output.status.code(), Some(0), "{text}");
-    assert!(
-        text.contains(&format!("iceoryx2 run prefix {prefix}")),
-        "the serve line names the prefix:\n{text}"
-    );
+    let (out, text) = (&served.out, &served.text);
+    assert_eq!(served.code, Some(0), "{text}");
     assert_eq!(
         sha_of(&out.join("report.json")),
         sha_of(&reference.join("report.json")),
@@ -168,16 +192,11 @@ fn a_client_replaying_a_recorded_run_reproduces_its_trajectory_hash() {
 /// the report's protocol section and the terminal's PROTOCOL line say what it did.
 #[test]
 fn a_client_breaking_the_protocol_ends_the_served_run_with_exit_code_10() {
-    let out = runtime_support::out_dir("served-violation");
-    let prefix = runtime_support::prefix("served-violation");
-    let plant = serve(&out, &prefix, &["--duration-s", "0.2"]);
-    let names = ServiceNames::new(&prefix).expect("prefix");
     let (mut sequence, mut last_answered) = (0, None);
     let zero = TrajectoryRow::default();
-    let client = runtime_support::spawn_client(
-        names,
-        std::process::id(),
-        CONTROLLER_KIND_EXTERNAL,
+    let served = serve_with_client(
+        "served-violation",
+        &["--duration-s", "0.2"],
         move |ports, state| {
             if last_answered == Some(state.tick) {
                 return true;
@@ -209,11 +228,9 @@ fn a_client_breaking_the_protocol_ends_the_served_run_with_exit_code_10() {
             true
         },
     );
-    let output = plant.output(LIMIT);
-    join_within("client", client, Duration::from_secs(60));
-    let text = stdout_of(&output);
+    let (out, text) = (&served.out, &served.text);
     assert_eq!(
-        output.status.code(),
+        served.code,
         Some(ExitCode::ProtocolViolation.code()),
         "{text}"
     );
@@ -269,16 +286,11 @@ fn a_served_plant_nobody_attaches_to_ends_with_exit_code_11() {
 /// `shift-1-2` is not a success (exit code 3), whoever the controller is.
 #[test]
 fn a_served_shift_the_client_never_makes_is_not_completed() {
-    let out = runtime_support::out_dir("served-idle");
-    let prefix = runtime_support::prefix("served-idle");
-    let plant = serve(&out, &prefix, &["--duration-s", "0.2"]);
-    let names = ServiceNames::new(&prefix).expect("prefix");
     let mut sequence = 0;
     let idle = TrajectoryRow::default();
-    let client = runtime_support::spawn_client(
-        names,
-        std::process::id(),
-        CONTROLLER_KIND_EXTERNAL,
+    let served = serve_with_client(
+        "served-idle",
+        &["--duration-s", "0.2"],
         move |ports, state| {
             sequence += 1;
             ports
@@ -287,11 +299,9 @@ fn a_served_shift_the_client_never_makes_is_not_completed() {
             true
         },
     );
-    let output = plant.output(LIMIT);
-    join_within("client", client, Duration::from_secs(60));
-    let text = stdout_of(&output);
+    let text = &served.text;
     assert_eq!(
-        output.status.code(),
+        served.code,
         Some(ExitCode::ShiftNotCompleted.code()),
         "{text}"
     );
