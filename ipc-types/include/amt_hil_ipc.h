@@ -240,7 +240,9 @@ typedef struct ActuatorCommand {
    */
   int32_t target_gear;
   /**
-   * Process id of the controller (tells a restarted controller from the old one).
+   * Process id of the controller (tells a restarted controller from the old one; the
+   * plant checks it with `kill(pid, 0)`, so only a pid of the plant's PID namespace
+   * works: a controller elsewhere sends 0 and is judged by its heartbeat).
    */
   uint32_t controller_pid;
   /**
@@ -311,7 +313,8 @@ typedef struct Heartbeat {
    */
   uint32_t schema_version;
   /**
-   * Process id of the controller.
+   * Process id of the controller, for the plant's liveness check (`kill(pid, 0)`, same
+   * PID namespace; 0 = none: the heartbeat's silence decides, see docs/interface.md).
    */
   uint32_t controller_pid;
   /**

@@ -266,7 +266,9 @@ pub struct ActuatorCommand {
     pub reference_m: [f64; ACTUATORS],
     /// Gear the supervisor is heading for (0 = none).
     pub target_gear: i32,
-    /// Process id of the controller (tells a restarted controller from the old one).
+    /// Process id of the controller (tells a restarted controller from the old one; the
+    /// plant checks it with `kill(pid, 0)`, so only a pid of the plant's PID namespace
+    /// works: a controller elsewhere sends 0 and is judged by its heartbeat).
     pub controller_pid: u32,
     /// The answered state's `publish_ns`, echoed (so the plant can time late answers too).
     pub state_publish_ns: u64,
@@ -330,7 +332,8 @@ pub struct RunControl {
 pub struct Heartbeat {
     /// [`SCHEMA_VERSION`] of the sender.
     pub schema_version: u32,
-    /// Process id of the controller.
+    /// Process id of the controller, for the plant's liveness check (`kill(pid, 0)`, same
+    /// PID namespace; 0 = none: the heartbeat's silence decides, see docs/interface.md).
     pub controller_pid: u32,
     /// Heartbeats sent by this process so far.
     pub sequence: u64,
