@@ -193,12 +193,18 @@ impl<T: CanTransport> EcuNode<T> {
             self.bus.send(frame)?;
         }
         self.report.status_sets_sent += 1;
-        self.pending = Some(Pending {
-            tick: state.tick,
-            state_publish_ns: state.publish_ns,
-            state_received_ns: received_ns,
-            status_sent_ns,
-        });
+        // A re-sent state (lock-step, the answer not there yet) keeps the first one's
+        // stamps: the TCU's answer may come from the first set, and its compute time must fit
+        // between the first receipt and the answer (the plant checks the stamps).
+        self.pending = match self.pending {
+            Some(p) if p.tick == state.tick => Some(p),
+            _ => Some(Pending {
+                tick: state.tick,
+                state_publish_ns: state.publish_ns,
+                state_received_ns: received_ns,
+                status_sent_ns,
+            }),
+        };
         self.act(decision, None)
     }
 
