@@ -25,7 +25,7 @@ use plant_rt::PlantParams;
 use plant_rt::node::NodeOverrides;
 
 use crate::launch::{CanSettings, LaunchError, LaunchSettings};
-use crate::report::{MpcSection, deadline_table};
+use crate::report::{MpcSection, VerdictSection, deadline_table};
 use crate::runner::RunError;
 use crate::{Execution, Report, ReportSettings, RunSettings, Scenario, run_in_process};
 
@@ -36,16 +36,20 @@ use crate::{Execution, Report, ReportSettings, RunSettings, Scenario, run_in_pro
     version,
     about,
     after_help = "Serve the plant to a controller of your own: `amt-hil serve SCENARIO [FLAGS]` \
-                  is `amt-hil SCENARIO --controller external [FLAGS]` (docs/interface.md)."
+                  is `amt-hil SCENARIO --controller external [FLAGS]` (docs/interface.md).\n\
+                  Run many scenarios and judge them: `amt-hil campaign [PATHS] [FLAGS]` \
+                  (`amt-hil campaign --help`, docs/scenarios.md)."
 )]
 pub struct Cli {
-    /// Scenario: `shift-1-2` (single upshift at t = 0) or `ftp75` (whole drive cycle).
+    /// Scenario: `shift-1-2` (single upshift at t = 0), `ftp75` (whole drive cycle) or the
+    /// path of a scenario file (`scenarios/*.toml`, docs/scenarios.md).
     #[arg(default_value = "shift-1-2")]
     scenario: Scenario,
     /// Actuator controller; `external` serves the plant (and with --can the actuator ECU)
-    /// to a controller of your own and waits for it (`amt-hil serve`).
-    #[arg(long, value_enum, default_value_t = ControllerKind::Pid)]
-    controller: ControllerKind,
+    /// to a controller of your own and waits for it (`amt-hil serve`) [default: the
+    /// scenario's `run.controller`, else pid].
+    #[arg(long, value_enum)]
+    controller: Option<ControllerKind>,
     /// Two-process modes: the iceoryx2 run prefix of the run's services [default: unique
     /// per run]; an outside controller attaches under it.
     #[arg(long, value_name = "PREFIX")]
@@ -54,9 +58,9 @@ pub struct Cli {
     /// first heartbeat before it gives up (exit code 11), s.
     #[arg(long, default_value_t = DEFAULT_ATTACH_TIMEOUT_S, value_parser = parse_run_timeout)]
     attach_timeout_s: f64,
-    /// How plant and controller run.
-    #[arg(long, value_enum, default_value_t = Execution::Processes(RunMode::LockStep))]
-    mode: Execution,
+    /// How plant and controller run [default: the scenario's `run.mode`, else lock-step].
+    #[arg(long, value_enum)]
+    mode: Option<Execution>,
     /// Output folder for report.json and trajectory.csv [default: `out/<scenario>-<controller>`].
     #[arg(long)]
     out: Option<PathBuf>,
@@ -66,16 +70,18 @@ pub struct Cli {
     /// Controller configuration file (TOML) [default: the embedded ctrl-rt/config/ctrl.toml].
     #[arg(long)]
     ctrl_config: Option<PathBuf>,
-    /// Plant tick rate, Hz.
-    #[arg(long, default_value_t = 1000.0)]
-    rate_hz: f64,
-    /// Controller rate = plant rate / this.
-    #[arg(long, default_value_t = 1)]
-    controller_divisor: u32,
-    /// Simulated duration, s [default: 4 s for shift-1-2, the whole cycle for ftp75].
+    /// Plant tick rate, Hz [default: the scenario's `run.plant_rate_hz`, else 1000].
+    #[arg(long)]
+    rate_hz: Option<f64>,
+    /// Controller rate = plant rate / this [default: the scenario's, else 1].
+    #[arg(long)]
+    controller_divisor: Option<u32>,
+    /// Simulated duration, s [default: the scenario's: 4 s for shift-1-2, the whole cycle
+    /// for ftp75].
     #[arg(long)]
     duration_s: Option<f64>,
-    /// Log a trajectory row every N plant ticks [default: 1 for shift-1-2, 10 for ftp75].
+    /// Log a trajectory row every N plant ticks [default: the scenario's: 1 for shift-1-2,
+    /// 10 for ftp75].
     #[arg(long)]
     log_every: Option<u32>,
     /// Time a reference must be constant before its error counts as steady state, s.
@@ -259,7 +265,17 @@ where
     I: IntoIterator<Item = T>,
     T: Into<OsString> + Clone,
 {
-    let args = expand_serve(args.into_iter().map(Into::into).collect());
+    let args: Vec<OsString> = args.into_iter().map(Into::into).collect();
+    if args
+        .get(1)
+        .is_some_and(|a| a == crate::campaign::CAMPAIGN_COMMAND)
+    {
+        let rest = std::iter::once(OsString::from("amt-hil campaign"))
+            .chain(args.into_iter().skip(2))
+            .collect();
+        return crate::campaign::main_with_args(rest);
+    }
+    let args = expand_serve(args);
     let cli = match Cli::try_parse_from(args) {
         Ok(cli) => cli,
         Err(e) => {
@@ -335,11 +351,40 @@ fn load<T: Document>(
 }
 
 impl Cli {
+    /// The scenario this command line runs.
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// The actuator controller: the flag, else the scenario's, else PID.
+    pub fn controller(&self) -> ControllerKind {
+        self.controller
+            .or(self.scenario.defaults.controller)
+            .unwrap_or(ControllerKind::Pid)
+    }
+
+    /// How plant and controller run: the flag, else the scenario's, else lock-step.
+    pub fn mode(&self) -> Execution {
+        self.mode
+            .or(self.scenario.defaults.mode)
+            .unwrap_or(Execution::Processes(RunMode::LockStep))
+    }
+
+    /// The configuration overrides: the scenario's first, so the command line's win.
+    fn sets(&self) -> Vec<SetOverride> {
+        self.scenario
+            .sets
+            .iter()
+            .chain(&self.sets)
+            .cloned()
+            .collect()
+    }
+
     /// Refuses what cannot run in this mode, and `--set`s of documents the run does not
     /// read.
     fn check_mode(&self) -> Result<(), CliError> {
-        let in_process = self.mode == Execution::InProcess;
-        if self.controller == ControllerKind::External {
+        let in_process = self.mode() == Execution::InProcess;
+        if self.controller() == ControllerKind::External {
             self.check_served()?;
         }
         if in_process && self.can.is_some() {
@@ -366,7 +411,7 @@ impl Cli {
         let ours = [documents::CTRL, documents::CTRL_NODE, documents::MPC];
         let read: Vec<&str> = if in_process {
             vec![documents::PLANT, documents::CTRL, documents::MPC]
-        } else if self.controller == ControllerKind::External {
+        } else if self.controller() == ControllerKind::External {
             documents::ALL
                 .into_iter()
                 .filter(|d| !ours.contains(d) && (*d != documents::CAN || self.can.is_some()))
@@ -378,13 +423,13 @@ impl Cli {
                 .filter(|d| *d != documents::CAN || self.can.is_some())
                 .collect()
         };
-        Ok(check_documents(&self.sets, &read)?)
+        Ok(check_documents(&self.sets(), &read)?)
     }
 
     /// Refuses what a served plant cannot do: run in-process, or take settings of the
     /// project's own controller (which does not run).
     fn check_served(&self) -> Result<(), CliError> {
-        if self.mode == Execution::InProcess {
+        if self.mode() == Execution::InProcess {
             return Err(CliError::Usage(
                 "an outside controller attaches to the plant process: serve it with --mode \
                  lock-step or real-time"
@@ -411,12 +456,13 @@ impl Cli {
     /// The plant parameters, calibration and MPC settings with the user's files and sets,
     /// and the one fact they must agree on: the clutch concept.
     pub fn configs(&self) -> Result<Configs, CliError> {
+        let sets = self.sets();
         let configs = Configs {
-            plant: load(("--plant-config", &self.plant_config), &self.sets)?,
-            ctrl: load(("--ctrl-config", &self.ctrl_config), &self.sets)?,
-            mpc: load(("--mpc-config", &self.mpc_config), &self.sets)?,
+            plant: load(("--plant-config", &self.plant_config), &sets)?,
+            ctrl: load(("--ctrl-config", &self.ctrl_config), &sets)?,
+            mpc: load(("--mpc-config", &self.mpc_config), &sets)?,
         };
-        if self.controller == ControllerKind::Mpc {
+        if self.controller() == ControllerKind::Mpc {
             configs.check_clutch_concept(self.mpc_config.as_ref())?;
         }
         Ok(configs)
@@ -424,17 +470,19 @@ impl Cli {
 
     /// What to run.
     pub fn run_settings(&self) -> RunSettings {
+        let defaults = RunSettings::new(self.scenario.clone(), self.controller());
         RunSettings {
-            scenario: self.scenario,
-            controller: self.controller,
-            plant_rate_hz: self.rate_hz,
-            controller_divisor: self.controller_divisor,
+            plant_rate_hz: self.rate_hz.unwrap_or(defaults.plant_rate_hz),
+            controller_divisor: self
+                .controller_divisor
+                .unwrap_or(defaults.controller_divisor),
             duration_s: self.duration_s,
             log_every_ticks: self.log_every,
             report: ReportSettings {
                 settle_s: self.settle_s,
                 ..ReportSettings::default()
             },
+            ..defaults
         }
     }
 
@@ -443,8 +491,8 @@ impl Cli {
         self.out.clone().unwrap_or_else(|| {
             PathBuf::from("out").join(format!(
                 "{}-{}",
-                self.scenario.name(),
-                self.controller.name()
+                self.scenario.name,
+                self.controller().name()
             ))
         })
     }
@@ -462,10 +510,10 @@ impl Cli {
         launch.mpc_config = self.mpc_config.clone();
         (launch.plant_overrides, launch.ctrl_overrides) = self.child_overrides();
         // Each child layers its own documents; the launcher checked them above.
-        launch.sets = self.sets.clone();
+        launch.sets = self.sets();
         launch.run_timeout = self.run_timeout_s.map(Duration::from_secs_f64);
         launch.run_prefix = self.run_prefix.clone();
-        if self.controller == ControllerKind::External {
+        if self.controller() == ControllerKind::External {
             launch.plant_overrides.startup_timeout_ms = Some(self.attach_timeout_s * 1e3);
         }
         launch.can = self.can.clone().map(|interface| CanSettings {
@@ -508,46 +556,97 @@ struct Outcome {
     exit: Option<ExitCode>,
 }
 
+/// What one run of a scenario ended with, its report written.
+#[derive(Debug)]
+pub struct Executed {
+    /// The report as written (with its verdicts).
+    pub report: Report,
+    /// Where it was written.
+    pub report_path: PathBuf,
+    /// How the run itself ended (before the verdicts: a scenario may expect a failure).
+    pub run_exit: ExitCode,
+    /// The process's exit code: the run's, or [`ExitCode::VerdictFailed`] when the run
+    /// succeeded but a verdict did not hold.
+    pub exit: ExitCode,
+    /// Whether every verdict held.
+    pub verdicts_passed: bool,
+}
+
 /// Runs the parsed command line: the report is written and the summary printed even when
 /// the run failed half-way (a child died, Ctrl-C).
 pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
+    let shutdown = ShutdownFlag::from_signals()?;
+    let done = execute(cli, &shutdown, true)?;
+    print!("{}", done.report.summary_table());
+    if done.report.processes.is_some() {
+        print!("\n{}", deadline_table(&done.report));
+    }
+    if let Some(section) = &done.report.verdicts {
+        print!(
+            "{}",
+            crate::report::verdict_lines(&done.report.scenario, section)
+        );
+    }
+    println!("report: {}", done.report_path.display());
+    if done.exit != ExitCode::Success {
+        eprintln!(
+            "amt-hil: exit code {} ({})",
+            done.exit.code(),
+            done.exit.name()
+        );
+    }
+    Ok(done.exit)
+}
+
+/// Runs the command line's scenario, judges it by its verdicts and writes `report.json`;
+/// `speak` prints what a person at the terminal needs during the run (the serve banner, a
+/// child that died), a campaign's workers pass `false`. `shutdown` stops a two-process run.
+pub fn execute(cli: &Cli, shutdown: &ShutdownFlag, speak: bool) -> Result<Executed, CliError> {
     cli.check_mode()?;
     let configs = cli.configs()?;
     let settings = cli.run_settings();
     settings.validate()?;
     let out = cli.out_dir();
     fs::create_dir_all(&out).map_err(write_err(format!("creating {}", out.display())))?;
-    let mut outcome = match cli.mode {
+    let mut outcome = match cli.mode() {
         Execution::InProcess => Outcome {
             report: in_process(cli, &configs, &settings, &out)?,
             exit: None,
         },
-        Execution::Processes(mode) => launched(cli, &configs, settings.clone(), mode, &out)?,
+        Execution::Processes(mode) => {
+            launched(cli, &configs, settings.clone(), mode, &out, shutdown, speak)?
+        }
     };
     // The bounds are those of this project's TCU: an outside controller's are its own.
-    if settings.scenario == Scenario::Shift12 && settings.controller != ControllerKind::External {
+    if settings.scenario.time_optimal_bound && settings.controller != ControllerKind::External {
         add_time_optimal(&mut outcome.report, &configs, &settings);
     }
-    let report_path = OutputFiles::new(&out).path(OutputFiles::REPORT);
-    let json = serde_json::to_string_pretty(&outcome.report)?;
-    fs::write(&report_path, json + "\n")
-        .map_err(write_err(format!("writing {}", report_path.display())))?;
-    print!("{}", outcome.report.summary_table());
-    if outcome.report.processes.is_some() {
-        print!("\n{}", deadline_table(&outcome.report));
-    }
-    println!("report: {}", report_path.display());
-    let exit = outcome.exit.unwrap_or_else(|| {
-        if crate::launch::report_scenario_ok(&outcome.report, settings.scenario) {
+    let run_exit = outcome.exit.unwrap_or_else(|| {
+        if crate::launch::report_scenario_ok(&outcome.report, &settings.scenario) {
             ExitCode::Success
         } else {
             ExitCode::ShiftNotCompleted
         }
     });
-    if exit != ExitCode::Success {
-        eprintln!("amt-hil: exit code {} ({})", exit.code(), exit.name());
-    }
-    Ok(exit)
+    let judged = serde_json::to_value(&outcome.report)?;
+    let section = VerdictSection::of(settings.scenario.verdicts.judge(&judged, run_exit));
+    let verdicts_passed = section.passed;
+    let exit = match run_exit {
+        ExitCode::Success if !verdicts_passed => ExitCode::VerdictFailed,
+        code => code,
+    };
+    outcome.report.verdicts = Some(section);
+    let report_path = OutputFiles::new(&out).path(OutputFiles::REPORT);
+    let json = serde_json::to_string_pretty(&outcome.report)?;
+    fs::write(&report_path, json + "\n")
+        .map_err(write_err(format!("writing {}", report_path.display())))?;
+    Ok(Executed {
+        report: outcome.report,
+        report_path,
+        run_exit,
+        exit,
+        verdicts_passed,
+    })
 }
 
 /// The in-process run, its trajectory written unless `--no-csv`.
@@ -577,9 +676,10 @@ fn launched(
     settings: RunSettings,
     mode: RunMode,
     out: &Path,
+    shutdown: &ShutdownFlag,
+    speak: bool,
 ) -> Result<Outcome, CliError> {
     let mut launch = cli.launch_settings(settings, mode, out.to_path_buf());
-    let shutdown = ShutdownFlag::from_signals()?;
     if launch.serves_outside_controller() {
         // The outside controller must know the prefix before the plant starts.
         let prefix = launch
@@ -590,12 +690,12 @@ fn launched(
         print!("{}", serve_banner(cli, mode, prefix, &names, out));
         let _ = std::io::stdout().flush();
     }
-    let outcome = crate::launch::launch(&launch, &shutdown)?;
-    if outcome.interrupted {
+    let outcome = crate::launch::launch(&launch, shutdown)?;
+    if outcome.interrupted && speak {
         println!("run interrupted: partial report written");
     }
     for child in std::iter::once(&outcome.plant).chain(&outcome.ctrl) {
-        if child.died_early {
+        if child.died_early && speak {
             println!(
                 "{} (pid {}) DIED during the run (code {:?}, signal {:?})",
                 child.name, child.pid, child.code, child.signal
@@ -603,7 +703,7 @@ fn launched(
         }
     }
     let mut report = outcome.report;
-    if cli.controller == ControllerKind::Mpc {
+    if cli.controller() == ControllerKind::Mpc {
         report.mpc = Some(MpcSection::of(&c.mpc));
     }
     Ok(Outcome {
@@ -632,7 +732,7 @@ pub fn time_optimal_bounds(
     crate::bounds::time_optimal_report(
         &c.plant,
         &c.ctrl,
-        &settings.scenario.initial_condition(),
+        &settings.scenario.initial,
         to_gear,
         report.shift.as_ref(),
         1.0 / settings.plant_rate_hz,
@@ -668,9 +768,9 @@ fn serve_banner(
     let mut text = format!(
         "serving {} ({mode_name}, plant {} Hz, controller divisor {}): waiting up to {} s for \
          an outside controller\n",
-        cli.scenario.name(),
-        cli.rate_hz,
-        cli.controller_divisor,
+        cli.scenario.name,
+        cli.run_settings().plant_rate_hz,
+        cli.run_settings().controller_divisor,
         cli.attach_timeout_s
     );
     match &cli.can {

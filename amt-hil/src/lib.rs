@@ -11,12 +11,14 @@
 //! tracking errors, vehicle figures and the SHA-256 of the logged trajectory.
 
 pub mod bounds;
+pub mod campaign;
 pub mod cli;
 pub mod execution;
 pub mod launch;
 pub mod report;
 pub mod runner;
 pub mod scenario;
+pub mod verdict;
 
 pub use execution::Execution;
 pub use report::{Report, ReportBuilder, ReportSettings};

@@ -22,6 +22,9 @@ use crate::Execution;
 use crate::report::{MpcSection, Report, ReportBuilder, ReportSettings, RunInfo};
 use crate::scenario::Scenario;
 
+/// The plant's tick rate unless a scenario or the command line says otherwise, Hz.
+pub const DEFAULT_PLANT_RATE_HZ: f64 = 1000.0;
+
 /// What to run.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RunSettings {
@@ -42,13 +45,17 @@ pub struct RunSettings {
 }
 
 impl RunSettings {
-    /// Defaults for a scenario and controller: 1 kHz plant, controller at the plant rate.
+    /// Defaults for a scenario and controller: the scenario's rates, else a 1 kHz plant and
+    /// the controller at the plant rate.
     pub fn new(scenario: Scenario, controller: ControllerKind) -> Self {
         Self {
+            plant_rate_hz: scenario
+                .defaults
+                .plant_rate_hz
+                .unwrap_or(DEFAULT_PLANT_RATE_HZ),
+            controller_divisor: scenario.defaults.controller_divisor.unwrap_or(1),
             scenario,
             controller,
-            plant_rate_hz: 1000.0,
-            controller_divisor: 1,
             duration_s: None,
             log_every_ticks: None,
             report: ReportSettings::default(),
@@ -57,10 +64,7 @@ impl RunSettings {
 
     /// Plant ticks the run lasts.
     pub fn ticks(&self) -> Result<u64, RunError> {
-        let duration = match self.duration_s {
-            Some(d) => d,
-            None => self.scenario.default_duration_s()?,
-        };
+        let duration = self.duration_s.unwrap_or(self.scenario.duration_s);
         plant_rt::rates::ticks_for(duration, self.plant_rate_hz, "duration_s")
             .map_err(RunError::Setting)
     }
@@ -68,7 +72,7 @@ impl RunSettings {
     /// The logging decimation in force.
     pub fn effective_log_every_ticks(&self) -> u32 {
         self.log_every_ticks
-            .unwrap_or_else(|| self.scenario.default_log_every_ticks())
+            .unwrap_or(self.scenario.log_every_ticks)
     }
 
     /// Checks every setting; the error names it.
@@ -88,7 +92,7 @@ impl RunSettings {
     /// The run description that goes into the report.
     pub fn run_info(&self, mode: &str) -> RunInfo {
         RunInfo {
-            scenario: self.scenario.name().to_string(),
+            scenario: self.scenario.name.clone(),
             controller: self.controller.name().to_string(),
             mode: mode.to_string(),
             plant_rate_hz: self.plant_rate_hz,
@@ -119,6 +123,9 @@ pub enum RunError {
     /// The actuator controller could not be built.
     #[error("controller: {0}")]
     Controller(#[from] ControllerBuildError),
+    /// The scenario could not be read.
+    #[error("scenario: {0}")]
+    Scenario(#[from] crate::scenario::ScenarioError),
 }
 
 /// Runs the scenario in one process, writing the trajectory CSV to `trajectory` (use
@@ -190,18 +197,18 @@ fn run_loop<C: Controller, W: Write>(
     let dt_s = 1.0 / settings.plant_rate_hz;
     let dt_ns = 1e9 / settings.plant_rate_hz;
 
-    let scenario = settings.scenario;
+    let scenario = &settings.scenario;
     let trace = scenario.speed_trace()?;
     // The explicit integrator must be stable at this step (an error names the key).
     plant_params.check_step(dt_s)?;
-    let plant = Plant::new(plant_params, &scenario.initial_condition(), trace)?;
+    let plant = Plant::new(plant_params, &scenario.initial, trace)?;
     let mut looped = ClosedLoop::new(
         plant,
         dt_s,
         settings.controller_divisor,
         settings.effective_log_every_ticks(),
     );
-    let mut tcu = Tcu::new(ctrl, scenario.tcu_mode(), controller)
+    let mut tcu = Tcu::new(ctrl, scenario.tcu_mode, controller)
         .map_err(|e| e.in_document(documents::CTRL))?;
     let mut writer = TrajectoryWriter::new(trajectory)?;
     let mut report = ReportBuilder::new(settings.report);

@@ -57,7 +57,11 @@ fn the_rms_error_counts_only_the_rows_where_an_actuator_holds() {
     for row in rows() {
         builder.observe(&row);
     }
-    let info = RunSettings::new(Scenario::Shift12, ControllerKind::Pid).run_info("test");
+    let info = RunSettings::new(
+        Scenario::shift_1_2().expect("built-in scenario"),
+        ControllerKind::Pid,
+    )
+    .run_info("test");
     let report = builder.finish(info, String::new(), None);
     let rms = report.rms_error_mm;
 
@@ -97,7 +101,11 @@ fn the_settling_time_is_the_reports_setting() {
     for row in rows() {
         builder.observe(&row);
     }
-    let info = RunSettings::new(Scenario::Shift12, ControllerKind::Pid).run_info("test");
+    let info = RunSettings::new(
+        Scenario::shift_1_2().expect("built-in scenario"),
+        ControllerKind::Pid,
+    )
+    .run_info("test");
     let rms = builder.finish(info, String::new(), None).rms_error_mm;
     // Rows 0–6: 0.15 mm; 7–19, 30–59: as above.
     let clutch =

@@ -90,10 +90,10 @@ fn plant_replay_records_one_input_per_controller_step_and_the_hold() {
 
     // The first input is the plant's initial state, unmodified.
     let (plant_params, _, _) = configs();
-    let scenario = Scenario::Shift12;
+    let scenario = Scenario::shift_1_2().expect("built-in scenario");
     let plant = Plant::new(
         &plant_params,
-        &scenario.initial_condition(),
+        &scenario.initial,
         scenario.speed_trace().expect("trace"),
     )
     .expect("plant");
@@ -134,7 +134,10 @@ fn recording_does_not_change_the_closed_loop() {
         .clone();
     let main_hash = with_watchdog(Duration::from_secs(300), || {
         let (plant, ctrl, mpc) = configs();
-        let settings = RunSettings::new(Scenario::Shift12, ControllerKind::Mpc);
+        let settings = RunSettings::new(
+            Scenario::shift_1_2().expect("built-in scenario"),
+            ControllerKind::Mpc,
+        );
         let (report, _) =
             run_in_process(&plant, &ctrl, &mpc, &settings, std::io::sink()).expect("run");
         report.trajectory_sha256
@@ -179,7 +182,10 @@ fn model_replay_is_still_available_and_completes() {
 #[test]
 fn injected_controller_must_match_the_settings() {
     let (plant, ctrl, _) = configs();
-    let settings = RunSettings::new(Scenario::Shift12, ControllerKind::Mpc);
+    let settings = RunSettings::new(
+        Scenario::shift_1_2().expect("built-in scenario"),
+        ControllerKind::Mpc,
+    );
     let pid = CascadedPid::new(&ctrl).expect("PID");
     assert_eq!(pid.kind(), ControllerKind::Pid);
     let err = run_with_controller(&plant, &ctrl, &settings, pid, std::io::sink())

@@ -4,7 +4,8 @@
 //! figures; the two-process lock-step hashes equal to the in-process ones; a commit line in
 //! the header; an MPC row per (horizon, backend, workload) the quick run asks for, floors
 //! included; a wake-up row per tick configuration, saying whether it was applied; a
-//! timed-wait row per length and method.
+//! timed-wait row per length and method; a campaign row per shipped shift scenario, with a
+//! verdict for each controller, and the robustness distribution per controller.
 //!
 //! Structure and exact things only (headings, phase names, row counts, hashes): no speed or
 //! time is asserted. A watchdog kills a run that hangs and fails.
@@ -17,7 +18,7 @@ use std::time::Duration;
 const WATCHDOG: Duration = Duration::from_secs(900);
 
 /// The headings the README links to, in file order.
-const HEADINGS: [&str; 12] = [
+const HEADINGS: [&str; 13] = [
     "# Measured results",
     "## Shift 1→2: phases and time-optimal bounds",
     "## Shift time and tracking at four controller rates",
@@ -30,6 +31,7 @@ const HEADINGS: [&str; 12] = [
     "## Wake-up lateness",
     "## Timed waits",
     "## Deadline sweep (N × rate)",
+    "## Campaign: the shipped scenarios",
 ];
 
 const PHASES: [&str; 5] = [
@@ -257,6 +259,7 @@ fn a_quick_run_writes_every_section_in_order_with_equal_hashes() {
     check_mpc(&found[8].1);
     check_tick(&found[9].1);
     check_waits(&found[10].1);
+    check_campaign(&found[12].1);
     assert!(
         log.contains("results: [1]"),
         "progress lines on stderr:\n{log}"
@@ -268,4 +271,44 @@ fn a_quick_run_writes_every_section_in_order_with_equal_hashes() {
         .filter(|n| n.starts_with(".results.md.tmp"))
         .collect();
     assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+}
+
+/// The campaign table: a row per shipped scenario the quick run keeps (the names with
+/// `shift`), each with a verdict per controller.
+fn check_campaign(body: &[String]) {
+    let all: Vec<Vec<String>> = body
+        .iter()
+        .filter(|l| l.starts_with("| ") && !l.starts_with("| scenario"))
+        .map(|l| cells(l))
+        .collect();
+    // The distributions of the robustness scenario over --quick's 3 seeds, one row per
+    // controller: scenario, controller, cases, passed, shift time, jerk.
+    let (distributions, rows): (Vec<_>, Vec<_>) = all.into_iter().partition(|r| r.len() == 6);
+    let controllers: Vec<&str> = distributions.iter().map(|r| r[1].as_str()).collect();
+    assert_eq!(controllers, ["pid", "mpc"], "{distributions:?}");
+    assert!(
+        distributions.iter().all(|r| r[2] == "3"),
+        "{distributions:?}"
+    );
+    let shipped = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/matrix"))
+        .expect("scenarios/matrix")
+        .count();
+    assert!(
+        rows.len() > shipped,
+        "{} campaign rows, {shipped} matrix files",
+        rows.len()
+    );
+    for row in rows {
+        assert_eq!(row.len(), 3, "{row:?}");
+        assert!(
+            row[0].contains("shift"),
+            "--quick keeps the shift scenarios: {row:?}"
+        );
+        for verdict in &row[1..] {
+            assert!(
+                verdict == "pass" || verdict.starts_with("**fail**: "),
+                "{row:?}"
+            );
+        }
+    }
 }

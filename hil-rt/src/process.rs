@@ -36,13 +36,16 @@ pub enum ExitCode {
     /// No controller attached to the plant within its start-up timeout (`amt-hil serve
     /// --attach-timeout-s`, the plant's `run.startup_timeout_ms`): nothing ran.
     NoController = 11,
+    /// The run ended as its processes intended, but the scenario's verdicts did not all
+    /// hold (`report.json`'s `verdicts`; for `amt-hil campaign`: some case failed).
+    VerdictFailed = 12,
     /// SIGINT or SIGTERM ended the run (128 + SIGINT, as shells report it).
     Interrupted = 130,
 }
 
 impl ExitCode {
     /// Every code, in table order (for the README and tests).
-    pub const ALL: [ExitCode; 13] = [
+    pub const ALL: [ExitCode; 14] = [
         ExitCode::Success,
         ExitCode::Error,
         ExitCode::Config,
@@ -55,6 +58,7 @@ impl ExitCode {
         ExitCode::AlreadyAttached,
         ExitCode::ProtocolViolation,
         ExitCode::NoController,
+        ExitCode::VerdictFailed,
         ExitCode::Interrupted,
     ];
 
@@ -83,6 +87,7 @@ impl ExitCode {
             ExitCode::AlreadyAttached => "already_attached",
             ExitCode::ProtocolViolation => "protocol_violation",
             ExitCode::NoController => "no_controller",
+            ExitCode::VerdictFailed => "verdict_failed",
             ExitCode::Interrupted => "interrupted",
         }
     }
@@ -216,9 +221,25 @@ mod tests {
             AlreadyAttached,
             ProtocolViolation,
             NoController,
+            VerdictFailed,
             Interrupted,
         ];
         assert_eq!(ExitCode::ALL.as_slice(), every.as_slice());
+    }
+
+    #[test]
+    fn the_readme_table_has_a_row_per_code_in_order() {
+        let readme = include_str!("../../README.md");
+        let rows: Vec<usize> = ExitCode::ALL
+            .iter()
+            .map(|c| {
+                let row = format!("| {} | `{}` |", c.code(), c.name());
+                readme
+                    .find(&row)
+                    .unwrap_or_else(|| panic!("README has no row `{row}`"))
+            })
+            .collect();
+        assert!(rows.windows(2).all(|w| w[0] < w[1]), "in table order");
     }
 
     #[test]

@@ -48,6 +48,15 @@ pub fn road_load_speed_terms_n(p: &VehicleParams, v: f64) -> f64 {
     p.road_load_b_n_per_mps * v + p.road_load_c_n_per_mps2 * v * v.abs()
 }
 
+/// Standard gravity, m/s^2.
+pub const STANDARD_GRAVITY_MPS2: f64 = 9.806_65;
+
+/// The slope's force along the road, N: `m g sin(atan(grade / 100))`, positive uphill
+/// (it resists forward motion). It acts at any speed, standing still included.
+pub fn grade_force_n(p: &VehicleParams) -> f64 {
+    p.mass_kg * STANDARD_GRAVITY_MPS2 * (p.road_grade_percent / 100.0).atan().sin()
+}
+
 /// Full road-load law `a + b v + c v^2` for a forward-moving car, N.
 pub fn road_load_n(p: &VehicleParams, v: f64) -> f64 {
     if v > 0.0 {

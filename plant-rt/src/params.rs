@@ -438,6 +438,10 @@ pub struct VehicleParams {
     pub road_load_c_n_per_mps2: f64,
     /// Friction brake force at full brake pedal, N.
     pub brake_force_max_n: f64,
+    /// Road grade, % (rise per 100 m of run; positive uphill, negative downhill): the
+    /// slope's force `m g sin(atan(grade / 100))` acts on the vehicle. 0 = flat.
+    #[serde(default)]
+    pub road_grade_percent: f64,
 }
 
 /// P2 hybrid torque source on the clutch input side.
@@ -638,6 +642,9 @@ pub mod range {
     pub const DRAG_SPEED_EXPONENT: (f64, f64) = (0.1, 1.0);
     /// Vehicle mass, kg: 50 (a motorcycle) to 1e5 (a loaded truck and trailer).
     pub const VEHICLE_MASS_KG: (f64, f64) = (50.0, 1e5);
+    /// Road grade, %: -30 to 30 (public roads stay within about 15 %, mountain passes and
+    /// ramps reach 25-30 %).
+    pub const ROAD_GRADE_PERCENT: (f64, f64) = (-30.0, 30.0);
     /// Wheel rolling radius, m: 0.1 to 1.5.
     pub const WHEEL_RADIUS_M: (f64, f64) = (0.1, 1.5);
     /// Inertia of all wheels, kg m^2: 0 to 1e3.
@@ -1266,6 +1273,7 @@ impl VehicleParams {
                 road_load_b_n_per_mps => ROAD_LOAD_B_N_PER_MPS,
                 road_load_c_n_per_mps2 => ROAD_LOAD_C_N_PER_MPS2,
                 brake_force_max_n => BRAKE_FORCE_N,
+                road_grade_percent => ROAD_GRADE_PERCENT,
             ),
         )
     }

@@ -102,6 +102,8 @@ struct Model {
     drag: OilDrag,
     /// Output shaft speed per vehicle speed, rad/m.
     w_os_per_mps: f64,
+    /// The road grade's force as a torque on the output shaft, N m (positive uphill).
+    grade_torque_os: f64,
     dissipative: bool,
 }
 
@@ -613,6 +615,8 @@ impl Plant {
         } else {
             (0.0, 0.0)
         };
+        // The slope is not dissipative: it acts with or without the losses.
+        let road = road + m.grade_torque_os;
         let gb = engaged_ratio.map_or(0.0, |i| torsion / i);
         let w_is = st.input_rad_s + h * -gb / j_is;
         [
@@ -768,6 +772,7 @@ impl Model {
                 OilDrag::none()
             },
             w_os_per_mps: p.output_rad_per_m(),
+            grade_torque_os: driveline::grade_force_n(&p.vehicle) / p.output_rad_per_m(),
             dissipative: p.integrator.dissipation,
             p,
         })
@@ -868,7 +873,7 @@ impl Model {
             0.0
         };
         s.vehicle.road_load_n = road_n;
-        let road_torque_os = road_n / self.w_os_per_mps;
+        let road_torque_os = road_n / self.w_os_per_mps + self.grade_torque_os;
         if let Some(i) = start.ratio {
             s.shafts.twist_rad = road_torque_os / self.p.shafts.torsion_stiffness_n_m_per_rad;
             s.shafts.torsion_torque_n_m = road_torque_os;

@@ -66,23 +66,40 @@ fn speed_reason(v: f64) -> String {
     format!("target speed must be in [0, {MAX_TRACE_SPEED_MPS}] m/s, got {v}")
 }
 
-/// Which trace the driver follows, as a run names it: `ftp75` or `constant:<m/s>` (the
-/// `--trace` argument and the run specification's `trace`, in that spelling).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(try_from = "String", into = "String")]
+/// Which trace the driver follows: `ftp75` or `constant:<m/s>` as a run names it (the
+/// `--trace` argument and the run specification's `trace`, in that spelling), or a table of
+/// samples that a scenario file gave (the run specification's `trace` as
+/// `{"time_s": [...], "speed_mps": [...]}`).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "TraceSpecRepr", into = "TraceSpecRepr")]
 pub enum TraceSpec {
     /// The FTP-75 cycle ([`FTP75_CSV`]).
     Ftp75,
     /// A constant target speed, m/s (finite, in `0..=`[`MAX_TRACE_SPEED_MPS`]).
     Constant(f64),
+    /// Piecewise-linear samples (a ramp, a trace file), checked by
+    /// [`SpeedTrace::validate`] when loaded; held at the last value after the end.
+    Table {
+        /// Sample times, s, strictly increasing.
+        time_s: Vec<f64>,
+        /// Target speeds at those times, m/s.
+        speed_mps: Vec<f64>,
+    },
 }
 
 impl TraceSpec {
     /// The trace itself.
-    pub fn load(self) -> Result<SpeedTrace, TraceError> {
+    pub fn load(&self) -> Result<SpeedTrace, TraceError> {
         match self {
             TraceSpec::Ftp75 => SpeedTrace::ftp75(),
-            TraceSpec::Constant(v) => Ok(SpeedTrace::Constant(v)),
+            TraceSpec::Constant(v) => Ok(SpeedTrace::Constant(*v)),
+            TraceSpec::Table { time_s, speed_mps } => {
+                let trace = SpeedTrace::Table {
+                    time_s: time_s.clone(),
+                    speed_mps: speed_mps.clone(),
+                };
+                trace.validate().map(|()| trace)
+            }
         }
     }
 }
@@ -92,6 +109,7 @@ impl std::fmt::Display for TraceSpec {
         match self {
             TraceSpec::Ftp75 => f.write_str("ftp75"),
             TraceSpec::Constant(v) => write!(f, "constant:{v}"),
+            TraceSpec::Table { time_s, .. } => write!(f, "table of {} samples", time_s.len()),
         }
     }
 }
@@ -124,17 +142,38 @@ impl std::str::FromStr for TraceSpec {
     }
 }
 
-impl TryFrom<String> for TraceSpec {
+/// How a [`TraceSpec`] is written in the run specification: the named traces as their
+/// argument string (as before tables existed), a table as its two columns.
+#[derive(serde::Serialize, serde::Deserialize)]
+#[serde(untagged)]
+enum TraceSpecRepr {
+    Named(String),
+    Table {
+        time_s: Vec<f64>,
+        speed_mps: Vec<f64>,
+    },
+}
+
+impl TryFrom<TraceSpecRepr> for TraceSpec {
     type Error = TraceError;
 
-    fn try_from(s: String) -> Result<Self, Self::Error> {
-        s.parse()
+    fn try_from(repr: TraceSpecRepr) -> Result<Self, Self::Error> {
+        match repr {
+            TraceSpecRepr::Named(name) => name.parse(),
+            TraceSpecRepr::Table { time_s, speed_mps } => {
+                let spec = TraceSpec::Table { time_s, speed_mps };
+                spec.load().map(|_| spec)
+            }
+        }
     }
 }
 
-impl From<TraceSpec> for String {
+impl From<TraceSpec> for TraceSpecRepr {
     fn from(spec: TraceSpec) -> Self {
-        spec.to_string()
+        match spec {
+            TraceSpec::Table { time_s, speed_mps } => TraceSpecRepr::Table { time_s, speed_mps },
+            named => TraceSpecRepr::Named(named.to_string()),
+        }
     }
 }
 

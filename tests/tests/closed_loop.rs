@@ -113,7 +113,10 @@ const PHASES: [&str; 5] = [
 
 #[test]
 fn shift_1_2_with_pid_completes_every_phase() {
-    let report = run(RunSettings::new(Scenario::Shift12, ControllerKind::Pid));
+    let report = run(RunSettings::new(
+        Scenario::shift_1_2().expect("built-in scenario"),
+        ControllerKind::Pid,
+    ));
     println!("{}", report.summary_table());
     let shift = report.shift.as_ref().expect("a shift started");
     assert_eq!((shift.from_gear, shift.to_gear), (1, 2));
@@ -190,13 +193,22 @@ fn shift_1_2_with_pid_completes_every_phase() {
 
 #[test]
 fn shift_1_2_is_bit_reproducible() {
-    let a = run(RunSettings::new(Scenario::Shift12, ControllerKind::Pid));
-    let b = run(RunSettings::new(Scenario::Shift12, ControllerKind::Pid));
+    let a = run(RunSettings::new(
+        Scenario::shift_1_2().expect("built-in scenario"),
+        ControllerKind::Pid,
+    ));
+    let b = run(RunSettings::new(
+        Scenario::shift_1_2().expect("built-in scenario"),
+        ControllerKind::Pid,
+    ));
     assert_eq!(a.trajectory_rows, b.trajectory_rows);
     assert_eq!(a.trajectory_sha256.len(), 64);
     assert_eq!(a.trajectory_sha256, b.trajectory_sha256);
     // A different run gives a different hash (the hash does see the trajectory).
-    let mut other = RunSettings::new(Scenario::Shift12, ControllerKind::Pid);
+    let mut other = RunSettings::new(
+        Scenario::shift_1_2().expect("built-in scenario"),
+        ControllerKind::Pid,
+    );
     other.controller_divisor = 2;
     let c = run(other);
     assert_ne!(a.trajectory_sha256, c.trajectory_sha256);
@@ -204,7 +216,10 @@ fn shift_1_2_is_bit_reproducible() {
 
 #[test]
 fn ftp75_with_pid_tracks_the_trace_and_uses_all_gears() {
-    let report = run(RunSettings::new(Scenario::Ftp75, ControllerKind::Pid));
+    let report = run(RunSettings::new(
+        Scenario::ftp75().expect("built-in scenario"),
+        ControllerKind::Pid,
+    ));
     println!("{}", report.summary_table());
     println!(
         "FTP-75 with PID: speed RMS error {:.3} m/s, max {:.3} m/s, {:.2} km, shifts {:?}",
@@ -269,7 +284,10 @@ fn assert_ftp75_as_documented(report: &Report, shifts: u64, speed_rms_mps: f64) 
 /// engagement within its jerk target; the QP solved at every step.
 #[test]
 fn ftp75_with_mpc_completes_every_shift_within_the_tcus_limits() {
-    let report = run(RunSettings::new(Scenario::Ftp75, ControllerKind::Mpc));
+    let report = run(RunSettings::new(
+        Scenario::ftp75().expect("built-in scenario"),
+        ControllerKind::Mpc,
+    ));
     println!("{}", report.summary_table());
     assert!(report.duration_s > 1870.0);
     assert_eq!(report.vehicle.gears_used, vec![1, 2, 3, 4, 5]);
@@ -290,10 +308,16 @@ fn engine_speed_matching_turns_hundreds_of_joules_into_less_than_one() {
     let mut unmatched = CtrlConfig::default_embedded().expect("ctrl config");
     unmatched.sequencer.engine_speed_matching = false;
     let off = run_with(
-        RunSettings::new(Scenario::Shift12, ControllerKind::Pid),
+        RunSettings::new(
+            Scenario::shift_1_2().expect("built-in scenario"),
+            ControllerKind::Pid,
+        ),
         unmatched,
     );
-    let on = run(RunSettings::new(Scenario::Shift12, ControllerKind::Pid));
+    let on = run(RunSettings::new(
+        Scenario::shift_1_2().expect("built-in scenario"),
+        ControllerKind::Pid,
+    ));
     let (off_q, on_q) = (first_quality(&off), first_quality(&on));
     assert!(
         off.shift.as_ref().is_some_and(|s| s.completed),
@@ -326,8 +350,14 @@ fn engine_speed_matching_turns_hundreds_of_joules_into_less_than_one() {
 
 #[test]
 fn shift_1_2_with_mpc_completes_every_phase_sooner_than_pid() {
-    let pid = run(RunSettings::new(Scenario::Shift12, ControllerKind::Pid));
-    let mpc = run(RunSettings::new(Scenario::Shift12, ControllerKind::Mpc));
+    let pid = run(RunSettings::new(
+        Scenario::shift_1_2().expect("built-in scenario"),
+        ControllerKind::Pid,
+    ));
+    let mpc = run(RunSettings::new(
+        Scenario::shift_1_2().expect("built-in scenario"),
+        ControllerKind::Mpc,
+    ));
     println!("PID:\n{}", pid.summary_table());
     println!("MPC:\n{}", mpc.summary_table());
     assert_eq!(mpc.controller, "mpc");
@@ -381,7 +411,7 @@ fn shift_1_2_with_mpc_completes_every_phase_sooner_than_pid() {
     let bounds = amt_hil::bounds::time_optimal_report(
         &PlantParams::default_embedded(),
         &CtrlConfig::default_embedded().expect("ctrl config"),
-        &Scenario::Shift12.initial_condition(),
+        &Scenario::shift_1_2().expect("built-in scenario").initial,
         2,
         Some(m),
         1e-3,
@@ -441,7 +471,10 @@ fn shift_1_2_with_mpc_completes_every_phase_sooner_than_pid() {
 #[test]
 fn shift_1_2_with_mpc_completes_at_lower_controller_rates() {
     for divisor in [2, 5, 10] {
-        let mut settings = RunSettings::new(Scenario::Shift12, ControllerKind::Mpc);
+        let mut settings = RunSettings::new(
+            Scenario::shift_1_2().expect("built-in scenario"),
+            ControllerKind::Mpc,
+        );
         settings.controller_divisor = divisor;
         let report = run(settings);
         let shift = report.shift.as_ref().expect("MPC shift");
@@ -483,7 +516,10 @@ fn shift_1_2_with_pid_completes_at_lower_controller_rates() {
     table.push_str("     total\n");
     for (plant_rate_hz, divisor) in [(1000.0, 1), (1000.0, 2), (1000.0, 10), (2000.0, 25)] {
         let rate = plant_rate_hz / f64::from(divisor);
-        let mut settings = RunSettings::new(Scenario::Shift12, ControllerKind::Pid);
+        let mut settings = RunSettings::new(
+            Scenario::shift_1_2().expect("built-in scenario"),
+            ControllerKind::Pid,
+        );
         settings.plant_rate_hz = plant_rate_hz;
         settings.controller_divisor = divisor;
         let report = run(settings);
@@ -527,7 +563,10 @@ fn the_tcu_shift_log_and_the_trajectory_reconstruction_agree() {
     use amt_hil::report::{ReportBuilder, ShiftSource};
     use hil_rt::TrajectoryRow;
 
-    let settings = RunSettings::new(Scenario::Shift12, ControllerKind::Pid);
+    let settings = RunSettings::new(
+        Scenario::shift_1_2().expect("built-in scenario"),
+        ControllerKind::Pid,
+    );
     let (report, csv) = with_watchdog("closed loop", Duration::from_secs(300), {
         let settings = settings.clone();
         move || {

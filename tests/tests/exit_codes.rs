@@ -245,7 +245,10 @@ fn a_controller_already_attached_under_the_prefix_is_9() {
     // once they exist, so there is nothing to wait for).
     let names = ipc_types::ServiceNames::new(&prefix).expect("prefix");
     let squatter = hil_rt::ipc::CtrlPorts::open(&names).expect("the first controller's ports");
-    let mut run = RunSettings::new(Scenario::Shift12, ControllerKind::Pid);
+    let mut run = RunSettings::new(
+        Scenario::shift_1_2().expect("built-in scenario"),
+        ControllerKind::Pid,
+    );
     run.duration_s = Some(1.5);
     let mut settings = LaunchSettings::new(run, RunMode::LockStep, out.to_path_buf());
     settings.programs = ChildPrograms::Dir(runtime_support::bin_dir());

@@ -88,7 +88,12 @@ fn cause(deadline: &serde_json::Value, name: &str) -> u64 {
 /// compute may join them, which the plant's compute histogram shows.
 #[test]
 fn answers_after_the_window_are_misses_and_the_delayed_ones_are_compute_misses() {
-    let (mut s, out) = settings("delayed", Scenario::Shift12, RunMode::RealTime, 1.5);
+    let (mut s, out) = settings(
+        "delayed",
+        Scenario::shift_1_2().expect("built-in scenario"),
+        RunMode::RealTime,
+        1.5,
+    );
     s.ctrl_overrides.delay_answers = Some("every:10:900".parse().expect("delay"));
     let outcome = launch_and(s, ShutdownFlag::new(), |_| {});
     let d = &report_json(&outcome.report)["deadline"];
@@ -127,7 +132,12 @@ fn answers_after_the_window_are_misses_and_the_delayed_ones_are_compute_misses()
 /// exit code says a child died.
 #[test]
 fn a_killed_plant_still_gives_a_report_that_names_the_death() {
-    let (s, _out) = settings("plantkill", Scenario::Shift12, RunMode::RealTime, 4.0);
+    let (s, _out) = settings(
+        "plantkill",
+        Scenario::shift_1_2().expect("built-in scenario"),
+        RunMode::RealTime,
+        4.0,
+    );
     // The children's command line names the run by its specification's folder.
     let run_dir = s.out_dir.display().to_string();
     let outcome = launch_and(s, ShutdownFlag::new(), move |_| {
@@ -160,7 +170,12 @@ fn a_killed_plant_still_gives_a_report_that_names_the_death() {
 /// loss, enters its safe state and ends the run itself; the report says so.
 #[test]
 fn a_lock_step_controller_death_reaches_the_safe_state() {
-    let (s, _out) = settings("lsdeath", Scenario::Ftp75, RunMode::LockStep, 600.0);
+    let (s, _out) = settings(
+        "lsdeath",
+        Scenario::ftp75().expect("built-in scenario"),
+        RunMode::LockStep,
+        600.0,
+    );
     // The children's command line names the run by its specification's folder.
     let run_dir = s.out_dir.display().to_string();
     let outcome = launch_and(s, ShutdownFlag::new(), move |_| {
@@ -194,7 +209,12 @@ fn a_lock_step_controller_death_reaches_the_safe_state() {
 /// afterwards; the controller is not reported dead and does not give up on the plant.
 #[test]
 fn a_stopped_controller_is_a_stall_with_misses_not_a_death() {
-    let (s, _out) = settings("sigstop", Scenario::Shift12, RunMode::RealTime, 4.0);
+    let (s, _out) = settings(
+        "sigstop",
+        Scenario::shift_1_2().expect("built-in scenario"),
+        RunMode::RealTime,
+        4.0,
+    );
     // The children's command line names the run by its specification's folder.
     let run_dir = s.out_dir.display().to_string();
     let out_dir = s.out_dir.clone();
@@ -250,7 +270,12 @@ fn a_stopped_controller_is_a_stall_with_misses_not_a_death() {
 /// cleanly, the partial report is written, and the exit code is 130.
 #[test]
 fn an_interrupt_gives_a_partial_report_and_its_exit_code() {
-    let (s, _out) = settings("sigint", Scenario::Shift12, RunMode::RealTime, 30.0);
+    let (s, _out) = settings(
+        "sigint",
+        Scenario::shift_1_2().expect("built-in scenario"),
+        RunMode::RealTime,
+        30.0,
+    );
     let shutdown = ShutdownFlag::new();
     let flag = shutdown.clone();
     let outcome = launch_and(s, shutdown, move |_| {
@@ -829,7 +854,12 @@ fn a_controller_of_another_schema_is_refused_at_attach() {
 /// reported dead and ends normally.
 #[test]
 fn a_stalled_plant_is_plant_overruns_and_nobody_died() {
-    let (s, _out) = settings("plantstop", Scenario::Shift12, RunMode::RealTime, 4.0);
+    let (s, _out) = settings(
+        "plantstop",
+        Scenario::shift_1_2().expect("built-in scenario"),
+        RunMode::RealTime,
+        4.0,
+    );
     // The children's command line names the run by its specification's folder.
     let run_dir = s.out_dir.display().to_string();
     let outcome = launch_and(s, ShutdownFlag::new(), move |_| {
@@ -914,7 +944,10 @@ fn the_children_get_a_typed_run_specification() {
     let bins = runtime_support::bin_dir();
     let dir = runtime_support::out_dir("run-spec");
     let mut settings = LaunchSettings::new(
-        RunSettings::new(Scenario::Shift12, ControllerKind::Mpc),
+        RunSettings::new(
+            Scenario::shift_1_2().expect("built-in scenario"),
+            ControllerKind::Mpc,
+        ),
         RunMode::LockStep,
         dir.to_path_buf(),
     );

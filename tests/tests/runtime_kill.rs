@@ -45,7 +45,10 @@ fn sigkill_of_the_controller_mid_shift_puts_the_plant_in_its_safe_state() {
     let bins = runtime_support::bin_dir();
     let out = runtime_support::out_dir("kill");
     let prefix = runtime_support::prefix("kill");
-    let mut run = RunSettings::new(Scenario::Shift12, ControllerKind::Pid);
+    let mut run = RunSettings::new(
+        Scenario::shift_1_2().expect("built-in scenario"),
+        ControllerKind::Pid,
+    );
     run.duration_s = Some(4.0);
     let mut settings = LaunchSettings::new(run, RunMode::RealTime, out.to_path_buf());
     settings.programs = ChildPrograms::Dir(bins);
@@ -292,7 +295,10 @@ fn leftovers_of_a_killed_run_do_not_block_the_next_run_with_the_same_prefix() {
     plant.wait_within(Duration::from_secs(60));
     ctrl.wait_within(Duration::from_secs(60));
 
-    let mut run = RunSettings::new(Scenario::Shift12, ControllerKind::Pid);
+    let mut run = RunSettings::new(
+        Scenario::shift_1_2().expect("built-in scenario"),
+        ControllerKind::Pid,
+    );
     run.duration_s = Some(0.5);
     let mut settings = LaunchSettings::new(run, RunMode::LockStep, out.join("next"));
     settings.programs = ChildPrograms::Dir(runtime_support::bin_dir());

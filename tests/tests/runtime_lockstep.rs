@@ -35,7 +35,10 @@ fn check(controller: ControllerKind, controller_divisor: u32) {
     let bins = runtime_support::bin_dir();
     let name = format!("lockstep-{}-d{controller_divisor}", controller.name());
     let out = runtime_support::out_dir(&name);
-    let mut settings = RunSettings::new(Scenario::Shift12, controller);
+    let mut settings = RunSettings::new(
+        Scenario::shift_1_2().expect("built-in scenario"),
+        controller,
+    );
     settings.controller_divisor = controller_divisor;
 
     let in_process = {

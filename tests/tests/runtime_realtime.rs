@@ -19,7 +19,10 @@ fn u(v: &serde_json::Value) -> u64 {
 fn short_real_time_run_reports_plausible_histograms() {
     let bins = runtime_support::bin_dir();
     let out = runtime_support::out_dir("realtime");
-    let mut run = RunSettings::new(Scenario::Shift12, ControllerKind::Pid);
+    let mut run = RunSettings::new(
+        Scenario::shift_1_2().expect("built-in scenario"),
+        ControllerKind::Pid,
+    );
     run.duration_s = Some(1.0);
     let mut settings = LaunchSettings::new(run, RunMode::RealTime, out.to_path_buf());
     settings.programs = ChildPrograms::Dir(bins);

@@ -456,7 +456,7 @@ pub fn launch(
         plant: &plant,
         ctrl: ctrl.as_ref(),
         bridges: &bridges,
-        scenario_ok: report_scenario_ok(&report, settings.run.scenario),
+        scenario_ok: report_scenario_ok(&report, &settings.run.scenario),
     });
     let can = prepared
         .spec
@@ -547,9 +547,9 @@ fn check_bus(can: &CanSpec) -> Result<can_bridge::busload::BusLoad, LaunchError>
 /// Whether the scenario succeeded: the forced shift completed (a `shift-1-2` in which no
 /// shift started, as an outside controller may leave it, did not), or (schedule) no shift
 /// was aborted.
-pub fn report_scenario_ok(report: &Report, scenario: crate::Scenario) -> bool {
+pub fn report_scenario_ok(report: &Report, scenario: &crate::Scenario) -> bool {
     match &report.shift {
         Some(shift) => shift.completed,
-        None => scenario != crate::Scenario::Shift12 && report.shifts.aborted == 0,
+        None => !scenario.requires_shift() && report.shifts.aborted == 0,
     }
 }

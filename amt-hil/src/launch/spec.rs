@@ -13,7 +13,6 @@ use hil_rt::RunMode;
 use plant_rt::node::PlantSpec;
 
 use super::{CTRL_CHILD_ARG, LaunchError, LaunchSettings, PLANT_CHILD_ARG, io};
-use crate::runner::RunError;
 
 /// What the launcher asks of both children, typed: `run-spec.json`, one section each,
 /// read by `plant-rt --spec` and `ctrl-rt --spec` with the same types.
@@ -63,10 +62,7 @@ impl RunSpec {
     /// The specification of a launch under `run_prefix`.
     pub fn new(settings: &LaunchSettings, run_prefix: &str) -> Result<Self, LaunchError> {
         let run = &settings.run;
-        let duration_s = match run.duration_s {
-            Some(d) => d,
-            None => run.scenario.default_duration_s().map_err(RunError::from)?,
-        };
+        let duration_s = run.duration_s.unwrap_or(run.scenario.duration_s);
         let sets = SetsByChild::of(settings)?;
         let can = settings.can.as_ref().map(|c| CanSpec {
             run_prefix: run_prefix.to_string(),
@@ -91,8 +87,8 @@ impl RunSpec {
                 rate_hz: run.plant_rate_hz,
                 controller_divisor: run.controller_divisor,
                 log_every_ticks: run.effective_log_every_ticks(),
-                initial: run.scenario.initial_condition(),
-                trace: run.scenario.trace_spec(),
+                initial: run.scenario.initial,
+                trace: run.scenario.trace.clone(),
                 duration_s,
                 node_config: settings.plant_node_config.clone(),
                 plant_config: settings.plant_config.clone(),
@@ -104,7 +100,7 @@ impl RunSpec {
                 out: settings.out_dir.clone(),
                 mode: Some(settings.mode),
                 controller: run.controller,
-                tcu_mode: run.scenario.tcu_mode(),
+                tcu_mode: run.scenario.tcu_mode,
                 // Lock-step must be bit-reproducible, so wall time may not decide MPC
                 // fallbacks.
                 budget_clock: match settings.mode {

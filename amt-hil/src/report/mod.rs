@@ -34,7 +34,9 @@ mod text;
 pub use sections::{
     CanSection, ChildExit, ChildrenSection, ExitSection, MpcSection, ProcessSections,
 };
-pub use text::{CLUTCH_ENGAGE_JERK_TARGET_MPS3, deadline_table};
+pub use text::{
+    CLUTCH_ENGAGE_JERK_TARGET_MPS3, deadline_table, failure_text, short_number, verdict_lines,
+};
 
 /// How the report reads the trajectory.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -169,6 +171,29 @@ pub struct Report {
     /// in-process); flattened, so each section is a top-level key of `report.json`.
     #[serde(flatten)]
     pub processes: Option<ProcessSections>,
+    /// The scenario's verdicts on this run (the exit code it expects first, then its
+    /// assertions, `docs/scenarios.md`); absent when the scenario has none to check.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub verdicts: Option<VerdictSection>,
+}
+
+/// What the scenario's verdicts found.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct VerdictSection {
+    /// Whether every check held.
+    pub passed: bool,
+    /// Every check, in order.
+    pub results: Vec<crate::verdict::VerdictResult>,
+}
+
+impl VerdictSection {
+    /// The section of these results.
+    pub fn of(results: Vec<crate::verdict::VerdictResult>) -> Self {
+        Self {
+            passed: results.iter().all(|r| r.passed),
+            results,
+        }
+    }
 }
 
 /// A shift being observed.
@@ -352,6 +377,7 @@ impl ReportBuilder {
             controller_stats: None,
             mpc: None,
             processes: None,
+            verdicts: None,
         }
     }
 }

@@ -455,3 +455,49 @@ fn write_children(out: &mut String, p: &ProcessSections) {
 fn json_or_null<T: std::fmt::Display>(v: Option<T>) -> String {
     v.map_or_else(|| "null".to_owned(), |v| v.to_string())
 }
+
+/// The verdict lines printed after a run: `VERDICTS pass|FAIL`, then one line per check
+/// that failed, naming the element, the value measured and the time.
+pub fn verdict_lines(scenario: &str, section: &super::VerdictSection) -> String {
+    let held = section.results.iter().filter(|r| r.passed).count();
+    let mut text = format!(
+        "VERDICTS {}  {scenario}: {held} of {} checks held\n",
+        if section.passed { "pass" } else { "FAIL" },
+        section.results.len()
+    );
+    for r in section.results.iter().filter(|r| !r.passed) {
+        let _ = writeln!(text, "  FAILED {}", failure_text(r));
+    }
+    text
+}
+
+/// One failed check in words: `<check>: <element> = <measured> at t = <s> s: <why>`.
+pub fn failure_text(r: &crate::verdict::VerdictResult) -> String {
+    let mut text = r.check.clone();
+    if let Some(element) = &r.element {
+        let _ = write!(text, ": {element}");
+        if let Some(measured) = &r.measured {
+            let _ = write!(text, " = {}", short_number(measured));
+        }
+    }
+    if let Some(at) = r.at_s {
+        let _ = write!(text, " at t = {at:.3} s");
+    }
+    if !r.message.is_empty() {
+        let _ = write!(text, " ({})", r.message);
+    }
+    text
+}
+
+/// A measured value as a person reads it: numbers to 6 significant digits (`1.10699`
+/// for `1.1069999999999889`), anything else as it is.
+pub fn short_number(measured: &str) -> String {
+    match measured.parse::<f64>() {
+        Ok(v) if v.is_finite() && v != 0.0 && v.fract() != 0.0 => {
+            let digits = (5 - v.abs().log10().floor() as i32).clamp(0, 12) as usize;
+            let text = format!("{v:.digits$}");
+            text.trim_end_matches('0').trim_end_matches('.').to_owned()
+        }
+        _ => measured.to_owned(),
+    }
+}

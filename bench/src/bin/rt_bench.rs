@@ -511,14 +511,14 @@ fn ipc_echo(args: &IpcEchoArgs) -> Result<ExitCode> {
 // --- lockstep -----------------------------------------------------------------------------
 
 fn run_lockstep(args: &LockstepArgs) -> Result<ExitCode> {
-    let mut settings = RunSettings::new(args.scenario, args.controller);
+    let mut settings = RunSettings::new(args.scenario.clone(), args.controller);
     settings.duration_s = args.duration_s;
     settings.validate()?;
     let programs = child_programs(args.children)?;
     let out = args.out.clone().unwrap_or_else(|| {
         PathBuf::from("out").join("rt-bench").join(format!(
             "{}-{}",
-            args.scenario.name(),
+            args.scenario.name,
             args.controller.name()
         ))
     });

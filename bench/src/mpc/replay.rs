@@ -226,7 +226,8 @@ pub fn record_plant_shift(
     mpc: &MpcConfig,
     hold_s: f64,
 ) -> Result<ShiftReplay, ReplayError> {
-    let settings = RunSettings::new(Scenario::Shift12, ControllerKind::Mpc);
+    let scenario = Scenario::shift_1_2().map_err(RunError::from)?;
+    let settings = RunSettings::new(scenario, ControllerKind::Mpc);
     let ticks = settings.ticks()?;
     let divisor = u64::from(settings.controller_divisor.max(1));
     let steps =

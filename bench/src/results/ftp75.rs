@@ -1,7 +1,7 @@
 //! `## FTP-75 drive cycle`: the whole cycle in process with the shift schedule, PID and
 //! MPC: the shifts, the gears, the speed tracking, and the shift quality over every shift.
 
-use amt_hil::{Execution, Report, Scenario};
+use amt_hil::{Execution, Report};
 use ctrl_rt::ControllerKind;
 use plant_rt::quality::{MetricStats, ShiftOutcome};
 
@@ -12,7 +12,7 @@ use super::{HEADINGS, ResultsError};
 /// The section's runs.
 pub fn runs() -> [AmtHilRun; 2] {
     [ControllerKind::Pid, ControllerKind::Mpc]
-        .map(|c| AmtHilRun::new(Scenario::Ftp75, c, Execution::InProcess))
+        .map(|c| AmtHilRun::new("ftp75", c, Execution::InProcess))
 }
 
 /// Runs the section's runs (none with `quick`) and renders it.

@@ -27,13 +27,15 @@
 //! 10. [`tick`]: a short `rt-bench tick` run (wake-up lateness per real-time configuration,
 //!     with what the machine granted);
 //! 11. [`waits`]: a short `rt-bench wait-accuracy --min-timer-slack` run;
-//! 12. [`sweep`]: the summary of an earlier `rt-bench sweep`, when given its folder.
+//! 12. [`sweep`]: the summary of an earlier `rt-bench sweep`, when given its folder;
+//! 13. [`campaign`]: the shipped scenario library with both controllers and its verdicts.
 //!
 //! The runs are made by [`runs::Runner`]: each run is an `amt-hil` command line
 //! ([`runs::AmtHilRun`]), parsed by `amt-hil`'s own parser, so the `Reproduce:` line of a
 //! section is exactly what ran; the benchmarks made through the library (transport, MPC,
 //! tick, waits) print the command line of the benchmark that gives the same figures.
 
+pub mod campaign;
 pub mod clock;
 pub mod ftp75;
 pub mod header;
@@ -62,7 +64,7 @@ use crate::report::environment::Environment;
 pub use runs::{AmtHilRun, Measured, Progress, Runner};
 
 /// The section headings, in file order (the README links to their anchors).
-pub const HEADINGS: [&str; 12] = [
+pub const HEADINGS: [&str; 13] = [
     "# Measured results",
     "## Shift 1→2: phases and time-optimal bounds",
     "## Shift time and tracking at four controller rates",
@@ -75,6 +77,7 @@ pub const HEADINGS: [&str; 12] = [
     "## Wake-up lateness",
     "## Timed waits",
     "## Deadline sweep (N × rate)",
+    "## Campaign: the shipped scenarios",
 ];
 
 /// What to run and where.
@@ -258,6 +261,7 @@ pub fn generate(
     body.push(tick::render(&wake_ups));
     body.push(waits::render(&timed_waits));
     body.push(sweep);
+    body.push(campaign::section(&settings.runs_dir, settings.quick)?);
     let head = header::render(&header::Header {
         environment: &environment,
         config_sha256: &config_sha256,

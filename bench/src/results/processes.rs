@@ -139,7 +139,8 @@ fn lock_step_part(pairs: &[(Measured, Measured)]) -> String {
 fn real_time_intro(env: &Environment, runs: &[(Measured, String)]) -> String {
     let length = runs
         .first()
-        .and_then(|(m, _)| m.run.scenario.default_duration_s().ok())
+        .and_then(|(m, _)| amt_hil::Scenario::built_in(m.run.scenario).ok())
+        .map(|s| s.duration_s)
         .map_or_else(|| "?".to_owned(), |s| s.to_string());
     let mut md = format!(
         "**Real time** (`--mode real-time`: the plant on the wall clock, each answer due \

@@ -9,7 +9,7 @@ use amt_core::config::SetOverride;
 use amt_hil::cli::{Cli, Configs};
 use amt_hil::launch::{LaunchSettings, launch};
 use amt_hil::report::MpcSection;
-use amt_hil::{Execution, Report, RunSettings, Scenario, run_in_process};
+use amt_hil::{Execution, Report, RunSettings, run_in_process};
 use clap::Parser as _;
 use ctrl_rt::ControllerKind;
 use hil_rt::{RunMode, ShutdownFlag};
@@ -30,8 +30,8 @@ const LAUNCH_TIMEOUT: Duration = Duration::from_secs(300);
 /// One `amt-hil` run, as the fields of its command line.
 #[derive(Clone, Debug, PartialEq)]
 pub struct AmtHilRun {
-    /// The scenario.
-    pub scenario: Scenario,
+    /// The built-in scenario's name (`shift-1-2`, `ftp75`).
+    pub scenario: &'static str,
     /// The actuator controller.
     pub controller: ControllerKind,
     /// In process, lock-step or real time.
@@ -46,7 +46,7 @@ pub struct AmtHilRun {
 
 impl AmtHilRun {
     /// `scenario` with `controller` at 1 kHz, defaults otherwise.
-    pub fn new(scenario: Scenario, controller: ControllerKind, execution: Execution) -> Self {
+    pub fn new(scenario: &'static str, controller: ControllerKind, execution: Execution) -> Self {
         Self {
             scenario,
             controller,
@@ -59,7 +59,7 @@ impl AmtHilRun {
 
     /// `shift-1-2` in process with `controller` at 1 kHz.
     pub fn shift(controller: ControllerKind) -> Self {
-        Self::new(Scenario::Shift12, controller, Execution::InProcess)
+        Self::new("shift-1-2", controller, Execution::InProcess)
     }
 
     /// The same on a plant at `plant_rate_hz`, the controller every `divisor` ticks.
@@ -89,7 +89,7 @@ impl AmtHilRun {
     /// The arguments after `amt-hil`; defaults (1 kHz, divisor 1) are left out.
     pub fn args(&self) -> Vec<String> {
         let mut args = vec![
-            self.scenario.name().to_owned(),
+            self.scenario.to_owned(),
             "--mode".to_owned(),
             self.execution.name().to_owned(),
             "--controller".to_owned(),
@@ -388,7 +388,7 @@ fn add_time_optimal(
     configs: &Configs,
     settings: &RunSettings,
 ) -> Result<(), ResultsError> {
-    if settings.scenario != Scenario::Shift12 {
+    if !settings.scenario.time_optimal_bound {
         return Ok(());
     }
     let bounds =

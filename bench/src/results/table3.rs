@@ -63,7 +63,7 @@ fn intro(mpc: &Measured) -> String {
          controller at 1 kHz, in process, the embedded default configuration; the MPC with \
          N = {}. Times in s, distances (the phase's actuator) in mm; a ratio is the \
          controller's time over the bound.\n\n",
-        amt_hil::scenario::SHIFT_1_2_SPEED_MPS,
+        amt_hil::Scenario::shift_1_2().map_or(f64::NAN, |s| s.initial.vehicle_speed_mps),
         horizon(&mpc.report)
     )
 }

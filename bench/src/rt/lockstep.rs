@@ -114,13 +114,7 @@ pub fn in_process(settings: &RunSettings) -> Result<RunFigures, LockstepError> {
 
 /// The simulated length (the scenario's unless given), s.
 pub fn duration_s(settings: &RunSettings) -> Result<f64, LockstepError> {
-    match settings.duration_s {
-        Some(d) => Ok(d),
-        None => settings
-            .scenario
-            .default_duration_s()
-            .map_err(|e| LockstepError::Duration(e.to_string())),
-    }
+    Ok(settings.duration_s.unwrap_or(settings.scenario.duration_s))
 }
 
 /// Plant ticks of the run.
@@ -136,7 +130,7 @@ pub fn header_line(
     let duration_s = duration_s(settings)?;
     Ok(format!(
         "lockstep: {} with {}, {duration_s} s simulated at {} Hz ({} ticks), children: {}",
-        settings.scenario.name(),
+        settings.scenario.name,
         settings.controller.name(),
         settings.plant_rate_hz,
         planned_ticks(settings)?,

@@ -316,7 +316,7 @@ impl RunArgs {
                 .unwrap_or_else(|| spec.run_prefix.clone()),
             out: cli.out.clone().unwrap_or_else(|| spec.out.clone()),
             initial: spec.initial,
-            trace: spec.trace,
+            trace: spec.trace.clone(),
             duration_s: Some(spec.duration_s),
             node_config: spec.node_config.clone(),
             plant_config: spec.plant_config.clone(),

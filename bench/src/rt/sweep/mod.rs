@@ -125,6 +125,9 @@ pub enum SweepError {
         /// What happened.
         message: String,
     },
+    /// The built-in scenario could not be read.
+    #[error(transparent)]
+    Scenario(#[from] amt_hil::scenario::ScenarioError),
     /// A file could not be written or read.
     #[error("{path}: {source}")]
     Io {

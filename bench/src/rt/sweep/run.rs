@@ -76,7 +76,7 @@ fn time_optimal_bounds(
         if bounds.iter().any(|b| b.plant_rate_hz == cell.plant_rate_hz) {
             continue;
         }
-        let initial = Scenario::Shift12.initial_condition();
+        let initial = Scenario::shift_1_2()?.initial;
         let bound = time_optimal_report(
             &config.plant,
             &config.ctrl,
@@ -195,12 +195,12 @@ fn mpc_for(config: &SweepConfig, cell: &CellSpec) -> MpcConfig {
     mpc
 }
 
-fn run_settings(cell: &CellSpec, duration_s: f64) -> RunSettings {
-    let mut run = RunSettings::new(Scenario::Shift12, cell.controller);
+fn run_settings(cell: &CellSpec, duration_s: f64) -> Result<RunSettings, SweepError> {
+    let mut run = RunSettings::new(Scenario::shift_1_2()?, cell.controller);
     run.plant_rate_hz = cell.plant_rate_hz;
     run.controller_divisor = cell.controller_divisor;
     run.duration_s = Some(duration_s);
-    run
+    Ok(run)
 }
 
 fn relative(path: &Path, base: &Path) -> String {
@@ -225,7 +225,7 @@ fn run_lock_step(
     out_dir: &Path,
     write_csv: bool,
 ) -> Result<LockStepResult, SweepError> {
-    let settings = run_settings(cell, spec.lock_step_s);
+    let settings = run_settings(cell, spec.lock_step_s)?;
     let mpc = mpc_for(config, cell);
     let failed = |e: amt_hil::RunError| SweepError::Run {
         cell: cell.id(),
@@ -285,7 +285,7 @@ fn real_time_launch(
     programs: &ChildPrograms,
     dir: &Path,
 ) -> Result<LaunchSettings, SweepError> {
-    let mut run = run_settings(cell, duration_s);
+    let mut run = run_settings(cell, duration_s)?;
     // About 100 rows per second: the trajectory is kept for inspection, the figures come
     // from the lock-step runs.
     run.log_every_ticks = Some(((cell.plant_rate_hz / 100.0).round() as u32).max(1));
