@@ -274,8 +274,19 @@ fn ctrl_c_ends_the_campaign_with_the_partial_report() {
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(&log).expect("log"));
     let mut child = GroupChild::spawn("amt-hil campaign", command);
-    // The first line comes after the signal handlers are in place.
+    // The first line comes after the signal handlers are in place; the first case's folder
+    // once a worker has taken it (a drive cycle takes seconds: it is still running).
     wait_for_log_line(&log, "campaign: 3 scenarios", LIMIT);
+    let first_case = out.join("campaign/cases/cycle-0-pid");
+    let t0 = std::time::Instant::now();
+    while !first_case.is_dir() {
+        assert!(
+            t0.elapsed() < LIMIT,
+            "{} never appeared",
+            first_case.display()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
     child.signal(libc::SIGINT);
     let exit = child.wait_within(LIMIT);
     let stderr = std::fs::read_to_string(&log).unwrap_or_default();
