@@ -278,14 +278,7 @@ where
     let args = expand_serve(args);
     let cli = match Cli::try_parse_from(args) {
         Ok(cli) => cli,
-        Err(e) => {
-            let _ = e.print();
-            return if e.use_stderr() {
-                ExitCode::Config
-            } else {
-                ExitCode::Success
-            };
-        }
+        Err(e) => return clap_exit(&e),
     };
     match run(&cli) {
         Ok(code) => code,
@@ -293,6 +286,17 @@ where
             eprintln!("error: {e}");
             e.exit_code()
         }
+    }
+}
+
+/// Prints what clap refused (or the help / version it was asked for) and returns the exit
+/// code: a refused argument is [`ExitCode::Config`], `--help` and `--version` success.
+pub fn clap_exit(e: &clap::Error) -> ExitCode {
+    let _ = e.print();
+    if e.use_stderr() {
+        ExitCode::Config
+    } else {
+        ExitCode::Success
     }
 }
 

@@ -105,14 +105,7 @@ pub fn main_with_args(args: Vec<std::ffi::OsString>) -> ExitCode {
         .chain(args.into_iter().skip(2));
     let cli = match MergeCli::try_parse_from(args) {
         Ok(cli) => cli,
-        Err(e) => {
-            let _ = e.print();
-            return if e.use_stderr() {
-                ExitCode::Config
-            } else {
-                ExitCode::Success
-            };
-        }
+        Err(e) => return crate::cli::clap_exit(&e),
     };
     let merged = merge(&cli.dirs).and_then(|report| {
         std::fs::create_dir_all(&cli.out).map_err(|source| CampaignError::Write {

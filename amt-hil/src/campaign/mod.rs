@@ -376,24 +376,8 @@ pub fn case_args(case: &Case, sets: &[String]) -> Vec<String> {
 /// Runs one case and judges it.
 fn run_case(case: &Case, sets: &[String], shutdown: &ShutdownFlag) -> CaseResult {
     let started = Instant::now();
-    let mut result = CaseResult {
-        index: case.index,
-        id: case.id.clone(),
-        label: case.label.clone(),
-        overrides: case.overrides.iter().map(|o| o.arg.clone()).collect(),
-        shift_time_s: None,
-        engage_jerk_mps3: None,
-        scenario: case.scenario.name.clone(),
-        controller: case.controller.name().to_owned(),
-        mode: case.mode.name().to_owned(),
-        out: case.out.clone(),
-        status: CaseStatus::Error,
-        run_exit: None,
-        verdicts: Vec::new(),
-        trajectory_sha256: None,
-        wall_s: 0.0,
-        error: String::new(),
-    };
+    let mut result = not_run(case);
+    result.status = CaseStatus::Error;
     let executed = Cli::try_parse_from(case_args(case, sets))
         .map_err(|e| e.to_string())
         .and_then(|cli| execute(&cli, shutdown, false).map_err(|e| e.to_string()));
@@ -502,6 +486,7 @@ pub fn run_cases(
         .collect()
 }
 
+/// The result of a case before (or without) its run: nothing measured, `not_run`.
 fn not_run(case: &Case) -> CaseResult {
     CaseResult {
         index: case.index,
@@ -532,14 +517,7 @@ pub fn main_with_args(args: Vec<std::ffi::OsString>) -> ExitCode {
     }
     let cli = match CampaignCli::try_parse_from(args) {
         Ok(cli) => cli,
-        Err(e) => {
-            let _ = e.print();
-            return if e.use_stderr() {
-                ExitCode::Config
-            } else {
-                ExitCode::Success
-            };
-        }
+        Err(e) => return crate::cli::clap_exit(&e),
     };
     match run(&cli) {
         Ok(code) => code,
