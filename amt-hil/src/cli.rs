@@ -22,7 +22,9 @@ use hil_rt::rt::RtFlags;
 use hil_rt::safety::OverrunPolicy;
 use hil_rt::{OutputFiles, RunMode, ShutdownFlag, WaitStrategy};
 use plant_rt::PlantParams;
-use plant_rt::node::NodeOverrides;
+use plant_rt::node::config::SafetySection;
+use plant_rt::node::{NodeConfig, NodeOverrides};
+use plant_rt::timeline::event_parameters;
 
 use crate::launch::{CanSettings, LaunchError, LaunchSettings};
 use crate::report::{MpcSection, VerdictSection, deadline_table};
@@ -236,6 +238,13 @@ pub enum CliError {
     Signal(#[from] hil_rt::shutdown::SignalError),
 }
 
+impl From<DocumentError> for CliError {
+    /// A document error that no user's file is behind (e.g. a timeline event's keys).
+    fn from(source: DocumentError) -> Self {
+        CliError::Document { file: None, source }
+    }
+}
+
 impl CliError {
     /// Configuration errors (a bad file, a bad value, a bad flag) are [`ExitCode::Config`]:
     /// nothing ran; the rest [`ExitCode::Error`].
@@ -308,6 +317,11 @@ pub struct Configs {
     pub ctrl: CtrlConfig,
     /// The MPC settings.
     pub mpc: MpcConfig,
+    /// The plant process's safety settings (`plant-rt.safety.*`), which an in-process run
+    /// applies too.
+    pub safety: SafetySection,
+    /// The parameters of each timeline event that changes them (`None` for the others).
+    pub event_parameters: Vec<Option<PlantParams>>,
 }
 
 impl Configs {
@@ -461,10 +475,16 @@ impl Cli {
     /// and the one fact they must agree on: the clutch concept.
     pub fn configs(&self) -> Result<Configs, CliError> {
         let sets = self.sets();
+        let plant_file = ("--plant-config", &self.plant_config);
         let configs = Configs {
-            plant: load(("--plant-config", &self.plant_config), &sets)?,
+            plant: load(plant_file, &sets)?,
             ctrl: load(("--ctrl-config", &self.ctrl_config), &sets)?,
             mpc: load(("--mpc-config", &self.mpc_config), &sets)?,
+            safety: load::<NodeConfig>(("", &None), &sets)?.safety,
+            // Each change on top of everything the run's parameters were loaded from.
+            event_parameters: event_parameters(&self.scenario.timeline, |event_sets| {
+                load(plant_file, &[&sets[..], event_sets].concat())
+            })?,
         };
         if self.controller() == ControllerKind::Mpc {
             configs.check_clutch_concept(self.mpc_config.as_ref())?;
@@ -608,7 +628,11 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
 pub fn execute(cli: &Cli, shutdown: &ShutdownFlag, speak: bool) -> Result<Executed, CliError> {
     cli.check_mode()?;
     let configs = cli.configs()?;
-    let settings = cli.run_settings();
+    let settings = RunSettings {
+        safety: Some(configs.safety.clone()),
+        event_parameters: configs.event_parameters.clone(),
+        ..cli.run_settings()
+    };
     settings.validate()?;
     let out = cli.out_dir();
     fs::create_dir_all(&out).map_err(write_err(format!("creating {}", out.display())))?;

@@ -1,8 +1,10 @@
 //! The in-process closed loop: plant and TCU stepped tick by tick in one thread.
 //!
 //! Lock-step by construction: the loop is [`plant_rt::closed_loop::ClosedLoop`], the same
-//! step the plant process runs, with the TCU answering in the same thread, so a two-process
-//! lock-step run and an in-process run give the same `trajectory_sha256`.
+//! step the plant process runs, with the TCU answering in the same thread and the plant
+//! process's safety logic around it (a command lost to a timeline event counts as a miss
+//! there too), so a two-process lock-step run and an in-process run give the same
+//! `trajectory_sha256`.
 
 use std::io::Write;
 
@@ -14,8 +16,11 @@ use amt_mpc::MpcConfig;
 use ctrl_rt::{
     Controller, ControllerBuildError, ControllerKind, CtrlConfig, Tcu, build_controller,
 };
+use hil_rt::safety::{SafetyMonitor, Verdict};
 use hil_rt::{TrajectoryError, TrajectoryWriter};
 use plant_rt::closed_loop::{Actuation, ClosedLoop};
+use plant_rt::node::config::SafetySection;
+use plant_rt::timeline::{Timeline, TimelineError};
 use plant_rt::{Plant, PlantError, PlantParams, TraceError};
 
 use crate::Execution;
@@ -42,6 +47,12 @@ pub struct RunSettings {
     pub log_every_ticks: Option<u32>,
     /// How the report reads the trajectory.
     pub report: ReportSettings,
+    /// The plant process's safety settings (`plant-rt.safety.*`); `None` = the embedded
+    /// defaults.
+    pub safety: Option<SafetySection>,
+    /// The parameters of each of the scenario's timeline events that changes them, in
+    /// its order (`None` for the others; see [`plant_rt::timeline::event_parameters`]).
+    pub event_parameters: Vec<Option<PlantParams>>,
 }
 
 impl RunSettings {
@@ -59,6 +70,8 @@ impl RunSettings {
             duration_s: None,
             log_every_ticks: None,
             report: ReportSettings::default(),
+            safety: None,
+            event_parameters: Vec::new(),
         }
     }
 
@@ -126,6 +139,9 @@ pub enum RunError {
     /// The scenario could not be read.
     #[error("scenario: {0}")]
     Scenario(#[from] crate::scenario::ScenarioError),
+    /// The scenario's timeline could not be built.
+    #[error("timeline: {0}")]
+    Timeline(#[from] TimelineError),
 }
 
 /// Runs the scenario in one process, writing the trajectory CSV to `trajectory` (use
@@ -208,6 +224,15 @@ fn run_loop<C: Controller, W: Write>(
         settings.controller_divisor,
         settings.effective_log_every_ticks(),
     );
+    looped.set_timeline(Timeline::new(
+        &scenario.timeline,
+        settings.event_parameters.clone(),
+        dt_s,
+    )?);
+    let mut safety = SafetyMonitor::new(
+        safety_section(settings)?
+            .monitor_config(settings.plant_rate_hz, settings.controller_divisor),
+    );
     let mut tcu = Tcu::new(ctrl, scenario.tcu_mode, controller)
         .map_err(|e| e.in_document(documents::CTRL))?;
     let mut writer = TrajectoryWriter::new(trajectory)?;
@@ -221,12 +246,29 @@ fn run_loop<C: Controller, W: Write>(
                 clock.set((tick as f64 * dt_ns) as u64);
             }
             last_seen = looped.sensors();
+            // The plant process publishes its safety bits with the sensors (safe state,
+            // command held): the TCU sees them here too.
+            last_seen.fault_flags |= safety.fault_flags();
             let out = tcu.step(&last_seen, looped.control_dt_s());
-            // The command the controller process would send, applied as the plant process
-            // applies it (a non-finite voltage becomes 0 V): the same rows in every mode.
-            (applied, _) = Actuation::from_command(&out.to_command(settings.controller));
+            let time_s = looped.plant().time_s();
+            if looped.command_lost() {
+                // As the plant process does: the last command held, a miss counted.
+                if safety.deadline_missed(tick, time_s) == Verdict::Stop {
+                    break;
+                }
+            } else {
+                // The command the controller process would send, applied as the plant
+                // process applies it (a non-finite voltage becomes 0 V): the same rows in
+                // every mode.
+                let rejected;
+                (applied, rejected) = Actuation::from_command(&out.to_command(settings.controller));
+                if rejected {
+                    safety.command_rejected();
+                }
+                safety.command_applied(tick, time_s, std::process::id());
+            }
         }
-        if let Some(row) = looped.advance(&applied) {
+        if let Some(row) = looped.advance_guarded(&applied, &mut safety) {
             writer.write_row(&row)?;
             report.observe(&row);
         }
@@ -239,5 +281,17 @@ fn run_loop<C: Controller, W: Write>(
     );
     report.shift_quality = Some(looped.quality_report());
     report.controller_stats = Some(tcu.controller().stats());
+    report.safety = Some(safety.report());
+    report.set_timeline(looped.timeline_records());
     Ok((report, sink))
+}
+
+/// The safety settings in force: the run's, else the plant process's embedded defaults.
+fn safety_section(settings: &RunSettings) -> Result<SafetySection, RunError> {
+    match &settings.safety {
+        Some(s) => Ok(s.clone()),
+        None => Ok(plant_rt::node::NodeConfig::default_embedded()
+            .map_err(|e| e.in_document(documents::PLANT_NODE))?
+            .safety),
+    }
 }

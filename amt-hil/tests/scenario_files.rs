@@ -10,6 +10,7 @@ use amt_hil::{RunSettings, run_in_process};
 use amt_mpc::MpcConfig;
 use clap::Parser;
 use ctrl_rt::{ControllerKind, CtrlConfig, TcuMode};
+use ipc_types::ShiftPhase;
 use plant_rt::{PlantParams, TraceSpec};
 
 fn repo() -> PathBuf {
@@ -285,6 +286,45 @@ fn a_scenario_file_runs_as_its_built_in_twin_does() {
 }
 
 #[test]
+fn a_commanded_shift_list_shifts_at_its_times_in_its_order() {
+    let text = MINIMAL
+        .replace("gear = 2\n", "gear = 1\n")
+        .replace("duration_s = 2.0", "duration_s = 5.0")
+        .replace(
+            "mode = \"forced-shift:3\"",
+            "mode = \"shifts:2@0,3@1.5,2@3.2\"",
+        );
+    let scenario = Scenario::from_file(&scratch("commanded.toml", &text)).expect("reads");
+    assert!(scenario.requires_shift());
+    let plant = PlantParams::load(None, &[]).expect("plant");
+    let ctrl = CtrlConfig::load(None, &[]).expect("ctrl");
+    let mpc = MpcConfig::load(None, &[]).expect("mpc");
+    let settings = RunSettings::new(scenario, ControllerKind::Mpc);
+    let report = run_in_process(&plant, &ctrl, &mpc, &settings, std::io::sink())
+        .expect("runs")
+        .0;
+    let shifts: Vec<(i32, i32, f64, bool)> = report
+        .all_shifts
+        .iter()
+        .map(|s| (s.from_gear, s.to_gear, s.start_s, s.completed))
+        .collect();
+    assert_eq!(shifts.len(), 3, "{shifts:?}");
+    for ((from, to, start, completed), (want_from, want_to, at)) in
+        shifts.iter().zip([(1, 2, 0.0), (2, 3, 1.5), (3, 2, 3.2)])
+    {
+        assert_eq!((*from, *to), (want_from, want_to), "{shifts:?}");
+        // Within a control period of its time (the TCU's clock sums the periods).
+        assert!((start - at).abs() < 2e-3, "{shifts:?}");
+        assert!(completed, "{shifts:?}");
+    }
+    assert!(
+        "shifts:2@0,3@1.5,2@3.2".parse::<TcuMode>().is_ok()
+            && "shifts:2@1,3@0.5".parse::<TcuMode>().is_err(),
+        "times must increase"
+    );
+}
+
+#[test]
 fn varied_keys_read_with_the_value_in_force_and_bad_ones_are_refused_by_key() {
     use amt_hil::scenario::Variation;
     let text = MINIMAL.to_owned()
@@ -330,6 +370,132 @@ fn varied_keys_read_with_the_value_in_force_and_bad_ones_are_refused_by_key() {
     ];
     for (extra, key) in bad {
         let path = scratch("bad-vary.toml", &(MINIMAL.to_owned() + extra));
+        let e = Scenario::from_file(&path).expect_err(extra).to_string();
+        assert!(
+            e.contains(&format!(": {key}:")),
+            "{extra}: expected {key} in {e}"
+        );
+    }
+}
+
+#[test]
+fn events_read_as_a_timeline_and_bad_ones_are_refused_by_key() {
+    use plant_rt::timeline::{Action, Direction, Signal, Trigger};
+    let text = MINIMAL.to_owned()
+        + "[[event]]\nname = \"stall\"\nphase = \"clutch_engage\"\nshift = 2\nafter_s = 0.01\n\
+           for_s = 0.2\ncommand_loss = true\n\
+           [[event]]\nsignal = \"vehicle_speed_kph\"\nfalls_to = 20.0\npedal = { brake = 0.4 }\n\
+           [[event]]\nat_s = 1.5\nset = { synchronizer = { cone_friction = 0.085 } }\n";
+    let s = Scenario::from_file(&scratch("events.toml", &text)).expect("reads");
+    assert_eq!(s.timeline.len(), 3);
+    assert_eq!(s.timeline[0].name, "stall");
+    assert_eq!(
+        s.timeline[0].trigger,
+        Trigger::Phase {
+            phase: ShiftPhase::ClutchEngage,
+            shift: 2,
+            after_s: 0.01
+        }
+    );
+    assert_eq!(s.timeline[0].duration_s, Some(0.2));
+    assert_eq!(s.timeline[0].action, Action::CommandLoss);
+    assert_eq!(
+        s.timeline[1].name, "pedal-2",
+        "named by its action and place"
+    );
+    assert_eq!(
+        s.timeline[1].trigger,
+        Trigger::Crossing {
+            signal: Signal::VehicleSpeedKph,
+            direction: Direction::Falls,
+            threshold: 20.0,
+            after_s: 0.0
+        }
+    );
+    assert_eq!(
+        s.timeline[1].action,
+        Action::Pedal {
+            accel: 0.0,
+            brake: 0.4
+        }
+    );
+    assert_eq!(
+        s.timeline[2].action,
+        Action::SetPlant {
+            sets: vec!["synchronizer.cone_friction=0.085".to_owned()]
+        }
+    );
+    let bad: &[(&str, &str)] = &[
+        ("[[event]]\ncommand_loss = true\n", "event[0].at_s"),
+        (
+            "[[event]]\nat_s = 1.0\nphase = \"select\"\ncommand_loss = true\n",
+            "event[0].at_s",
+        ),
+        ("[[event]]\nat_s = 1.0\n", "event[0].pedal"),
+        (
+            "[[event]]\nat_s = 1.0\ncommand_loss = true\npedal = { accel = 1.0 }\n",
+            "event[0].pedal",
+        ),
+        (
+            "[[event]]\nphase = \"synchronize\"\ncommand_loss = true\n",
+            "event[0].phase",
+        ),
+        (
+            "[[event]]\nphase = \"select\"\nshift = 0\ncommand_loss = true\n",
+            "event[0].shift",
+        ),
+        (
+            "[[event]]\nsignal = \"speed\"\nrises_to = 1.0\ncommand_loss = true\n",
+            "event[0].signal",
+        ),
+        (
+            "[[event]]\nsignal = \"engine_speed_rpm\"\ncommand_loss = true\n",
+            "event[0].signal",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nafter_s = 0.1\ncommand_loss = true\n",
+            "event[0].after_s",
+        ),
+        (
+            "[[event]]\nat_s = -1.0\ncommand_loss = true\n",
+            "event[0].at_s",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nfor_s = 0.0\ncommand_loss = true\n",
+            "event[0].for_s",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\npedal = { accel = 1.5 }\n",
+            "event[0].pedal.accel",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\npedal = { acel = 1.0 }\n",
+            "event[0].pedal.acel",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nset = { supply = { voltage = 9.0 } }\n",
+            "event[0].set",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nset = { supply = { voltage_v = -9.0 } }\n",
+            "event[0].set",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\ncommand_loss = false\n",
+            "event[0].command_loss",
+        ),
+        (
+            "[[event]]\nname = \"x\"\nat_s = 1.0\ncommand_loss = true\n\
+             [[event]]\nname = \"x\"\nat_s = 2.0\ncommand_loss = true\n",
+            "event[1].name",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nwhen = 2\ncommand_loss = true\n",
+            "event[0].when",
+        ),
+    ];
+    for (extra, key) in bad {
+        let path = scratch("bad-event.toml", &(MINIMAL.to_owned() + extra));
         let e = Scenario::from_file(&path).expect_err(extra).to_string();
         assert!(
             e.contains(&format!(": {key}:")),

@@ -530,6 +530,22 @@ impl MpcController {
     }
 }
 
+/// Whether every reading the model starts from is a number.
+fn measurement_is_finite(s: &Sensors) -> bool {
+    let actuators = s
+        .position_m
+        .iter()
+        .chain(&s.motor_speed_rad_s)
+        .chain(&s.motor_current_a);
+    let shafts = [
+        s.engine_speed_rad_s,
+        s.input_shaft_speed_rad_s,
+        s.output_shaft_speed_rad_s,
+        s.vehicle_speed_mps,
+    ];
+    actuators.chain(&shafts).all(|v| v.is_finite())
+}
+
 impl Controller for MpcController {
     fn kind(&self) -> ControllerKind {
         ControllerKind::Mpc
@@ -545,6 +561,22 @@ impl Controller for MpcController {
 
     fn update(&mut self, input: &ControlInput<'_>) -> [f64; ACTUATORS] {
         self.stats.steps += 1;
+        if !measurement_is_finite(input.sensors) {
+            // A reading that is not a number (a broken wire) leaves no state to linearize
+            // at or predict from: 0 V, the plan and the observer dropped (a later solve
+            // starts afresh), counted as a fallback not solved. The TCU's invalid-sensor
+            // abort acts on the same reading.
+            self.reset();
+            self.count_fallback(QpStatus::NumericalError, false);
+            self.last = SolveInfo {
+                status: QpStatus::NumericalError,
+                iterations: 0,
+                solve_ns: 0,
+                build_ns: 0,
+                applied: false,
+            };
+            return [0.0; ACTUATORS];
+        }
         let t_build = self.clock.now_ns();
         self.prepare_step(input);
         let t0 = self.clock.now_ns();

@@ -162,3 +162,36 @@ fn over_budget_solves_fall_back_to_the_shifted_plan_then_pd() {
     capped.update(&input);
     assert_eq!(capped.stats().fallbacks_not_solved, 1);
 }
+
+#[test]
+fn a_reading_that_is_not_a_number_gives_zero_volts_and_a_fresh_start_not_a_panic() {
+    for backend in [Backend::Fast, Backend::Clarabel] {
+        let cfg = config(backend, Formulation::Condensed);
+        let mut ctrl = controller(&cfg);
+        let mut plant = plant_at(&cfg, 2e-3, 0.0, 0.0);
+        // A few healthy steps first: a plan and an observer estimate exist.
+        run(&mut ctrl, &mut plant, [6e-3, 0.0, 0.0], 20);
+        let before = ctrl.stats();
+        for bad in [f64::NAN, f64::INFINITY] {
+            let mut sensors = plant.sensors();
+            sensors.position_m[2] = bad;
+            let u = ctrl.update(&ControlInput {
+                sensors: &sensors,
+                reference_m: [6e-3, 0.0, 0.0],
+                target_gear: plant.target_gear,
+                dt_s: 1e-3,
+            });
+            assert_eq!(u, [0.0; 3], "{backend:?} {bad}");
+        }
+        let after = ctrl.stats();
+        assert_eq!(after.fallbacks_not_solved, before.fallbacks_not_solved + 2);
+        assert_eq!(after.solves, before.solves, "nothing was solved on it");
+        // Valid readings again: it solves and moves the clutch on.
+        let (pos, _, _) = run(&mut ctrl, &mut plant, [6e-3, 0.0, 0.0], 200);
+        assert!(
+            (pos[199][0] - 6e-3).abs() < 0.2e-3,
+            "{backend:?}: {:?}",
+            pos[199]
+        );
+    }
+}

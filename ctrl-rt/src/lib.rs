@@ -26,4 +26,4 @@ pub use build::{ControllerBuildError, build_controller};
 pub use config::{CtrlConfig, DEFAULT_CTRL_TOML};
 pub use pid::{AntiWindup, CascadedPid, Pid, PidGains};
 pub use supervisor::{PhaseReport, ShiftLog, ShiftPhase, ShiftRecord, ShiftReport};
-pub use tcu::{Tcu, TcuMode, TcuOutput};
+pub use tcu::{CommandedShifts, Tcu, TcuMode, TcuOutput};

@@ -35,8 +35,8 @@ use crate::supervisor::{
 use amt_core::config::{ConfigError, Document};
 use amt_core::controller::{ControlInput, Controller, ControllerKind};
 
-/// How the TCU decides on shifts. Written and read as `schedule` or `forced-shift:<gear>`
-/// (command line, run specification, reports).
+/// How the TCU decides on shifts. Written and read as `schedule`, `forced-shift:<gear>` or
+/// `shifts:<gear>@<s>,...` (command line, run specification, reports).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(try_from = "String", into = "String")]
 pub enum TcuMode {
@@ -48,6 +48,66 @@ pub enum TcuMode {
         /// Gear to shift to.
         target_gear: i32,
     },
+    /// Shifts commanded at given TCU times, in order; no schedule. A shift whose time comes
+    /// while another runs starts when that one has ended.
+    Commanded(CommandedShifts),
+}
+
+/// Most shifts a [`TcuMode::Commanded`] list holds.
+pub const MAX_COMMANDED_SHIFTS: usize = 16;
+
+/// A list of shifts at times: `(time in whole ms, gear)`, times increasing. Fixed capacity,
+/// so the mode stays a plain value.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CommandedShifts {
+    len: usize,
+    shifts: [(u32, i32); MAX_COMMANDED_SHIFTS],
+}
+
+impl CommandedShifts {
+    /// The list of `(at_s, gear)`: 1 to [`MAX_COMMANDED_SHIFTS`] entries, times whole
+    /// milliseconds, >= 0 and increasing. The error says what is wrong.
+    pub fn new(list: &[(f64, i32)]) -> Result<Self, String> {
+        if list.is_empty() || list.len() > MAX_COMMANDED_SHIFTS {
+            return Err(format!("1 to {MAX_COMMANDED_SHIFTS} shifts"));
+        }
+        let mut shifts = [(0, 0); MAX_COMMANDED_SHIFTS];
+        for (i, &(at_s, gear)) in list.iter().enumerate() {
+            let ms = at_s * 1e3;
+            if !(ms.is_finite() && ms >= 0.0 && ms <= f64::from(u32::MAX))
+                || (ms - ms.round()).abs() > 1e-6
+            {
+                return Err(format!(
+                    "shift {}: {at_s} s is not a whole number of ms >= 0",
+                    i + 1
+                ));
+            }
+            let ms = ms.round() as u32;
+            if i > 0 && shifts.get(i - 1).is_some_and(|&(before, _)| ms <= before) {
+                return Err(format!("shift {}: times must increase", i + 1));
+            }
+            if let Some(slot) = shifts.get_mut(i) {
+                *slot = (ms, gear);
+            }
+        }
+        Ok(Self {
+            len: list.len(),
+            shifts,
+        })
+    }
+
+    /// The shifts, `(at_s, gear)`, in order.
+    pub fn iter(&self) -> impl Iterator<Item = (f64, i32)> + '_ {
+        self.shifts
+            .iter()
+            .take(self.len)
+            .map(|&(ms, gear)| (f64::from(ms) * 1e-3, gear))
+    }
+
+    /// The `i`-th shift, `(at_s, gear)`.
+    pub fn get(&self, i: usize) -> Option<(f64, i32)> {
+        self.iter().nth(i)
+    }
 }
 
 impl std::fmt::Display for TcuMode {
@@ -55,13 +115,24 @@ impl std::fmt::Display for TcuMode {
         match self {
             TcuMode::Schedule => f.write_str("schedule"),
             TcuMode::ForcedShift { target_gear } => write!(f, "forced-shift:{target_gear}"),
+            TcuMode::Commanded(list) => {
+                f.write_str("shifts:")?;
+                for (i, (at_s, gear)) in list.iter().enumerate() {
+                    let comma = if i > 0 { "," } else { "" };
+                    write!(f, "{comma}{gear}@{at_s}")?;
+                }
+                Ok(())
+            }
         }
     }
 }
 
-/// A TCU mode that is neither `schedule` nor `forced-shift:<gear>`.
+/// A TCU mode that is not `schedule`, `forced-shift:<gear>` or `shifts:<gear>@<s>,...`.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("`{0}`: expected `schedule` or `forced-shift:<gear>`")]
+#[error(
+    "`{0}`: expected `schedule`, `forced-shift:<gear>` or `shifts:<gear>@<s>,...` \
+     (e.g. `shifts:2@0,3@2.5`)"
+)]
 pub struct TcuModeError(pub String);
 
 impl std::str::FromStr for TcuMode {
@@ -70,6 +141,19 @@ impl std::str::FromStr for TcuMode {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         if s == "schedule" {
             return Ok(TcuMode::Schedule);
+        }
+        if let Some(list) = s.strip_prefix("shifts:") {
+            let parsed: Option<Vec<(f64, i32)>> = list
+                .split(',')
+                .map(|item| {
+                    let (gear, at) = item.trim().split_once('@')?;
+                    Some((at.trim().parse().ok()?, gear.trim().parse().ok()?))
+                })
+                .collect();
+            return parsed
+                .and_then(|list| CommandedShifts::new(&list).ok())
+                .map(TcuMode::Commanded)
+                .ok_or_else(|| TcuModeError(s.to_owned()));
         }
         s.strip_prefix("forced-shift:")
             .and_then(|g| g.parse().ok())
@@ -160,6 +244,8 @@ pub struct Tcu<C: Controller> {
     time_s: f64,
     last_shift_end_s: f64,
     forced_pending: bool,
+    /// The next of a commanded list's shifts.
+    next_commanded: usize,
     shift_requests_refused: u64,
     abort_recovery_s: f64,
     abort_recoveries: u64,
@@ -172,12 +258,15 @@ impl<C: Controller> Tcu<C> {
     /// A TCU with `config`'s calibration, deciding shifts by `mode`, commanding `controller`.
     pub fn new(config: &CtrlConfig, mode: TcuMode, controller: C) -> Result<Self, ConfigError> {
         config.validate()?;
-        if let TcuMode::ForcedShift { target_gear } = mode
-            && config.lookup.gear(target_gear).is_none()
-        {
+        let targets: Vec<i32> = match mode {
+            TcuMode::ForcedShift { target_gear } => vec![target_gear],
+            TcuMode::Commanded(list) => list.iter().map(|(_, gear)| gear).collect(),
+            TcuMode::Schedule => Vec::new(),
+        };
+        if let Some(gear) = targets.iter().find(|&&g| config.lookup.gear(g).is_none()) {
             return Err(ConfigError::invalid(
                 "mode.target_gear",
-                format!("gear {target_gear} is not in lookup.gears"),
+                format!("gear {gear} is not in lookup.gears"),
             ));
         }
         Ok(Self {
@@ -191,6 +280,7 @@ impl<C: Controller> Tcu<C> {
             time_s: 0.0,
             last_shift_end_s: f64::NEG_INFINITY,
             forced_pending: matches!(mode, TcuMode::ForcedShift { .. }),
+            next_commanded: 0,
             shift_requests_refused: 0,
             abort_recovery_s: config.sequencer.abort_recovery_s,
             abort_recoveries: 0,
@@ -307,6 +397,16 @@ impl<C: Controller> Tcu<C> {
                 }
                 self.forced_pending = false;
                 target_gear
+            }
+            TcuMode::Commanded(list) => {
+                // A microsecond of slack: the TCU's time is a sum of control periods.
+                match list.get(self.next_commanded) {
+                    Some((at_s, gear)) if self.time_s + 1e-6 >= at_s => {
+                        self.next_commanded += 1;
+                        gear
+                    }
+                    _ => return,
+                }
             }
             TcuMode::Schedule => {
                 if self.time_s - self.last_shift_end_s < self.min_interval_s {
@@ -425,7 +525,7 @@ impl<C: Controller> Tcu<C> {
 
 #[cfg(test)]
 mod tests {
-    use super::TcuMode;
+    use super::{CommandedShifts, TcuMode};
 
     #[test]
     fn the_mode_is_written_and_read_by_its_name() {
@@ -433,6 +533,10 @@ mod tests {
             (TcuMode::Schedule, "schedule"),
             (TcuMode::ForcedShift { target_gear: 2 }, "forced-shift:2"),
             (TcuMode::ForcedShift { target_gear: 0 }, "forced-shift:0"),
+            (
+                TcuMode::Commanded(CommandedShifts::new(&[(0.0, 2), (2.5, 3)]).unwrap()),
+                "shifts:2@0,3@2.5",
+            ),
         ] {
             assert_eq!(mode.to_string(), text);
             assert_eq!(text.parse::<TcuMode>(), Ok(mode));
@@ -446,6 +550,11 @@ mod tests {
             "forced-shift:two",
             "shift:2",
             "Schedule",
+            "shifts:",
+            "shifts:2",
+            "shifts:2@1,3@1",
+            "shifts:2@0.0005",
+            "shifts:2@-1",
         ] {
             let e = bad.parse::<TcuMode>().unwrap_err().to_string();
             assert!(e.contains("forced-shift:<gear>"), "{bad}: {e}");

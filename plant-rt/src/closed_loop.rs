@@ -10,16 +10,24 @@
 //! 3. the plant integrates over the tick with that actuation ([`ClosedLoop::advance`]);
 //! 4. the shift-quality monitor takes the plant's state after the tick with the phase and
 //!    references applied over it ([`ClosedLoop::quality_report`]): every run mode measures
-//!    shift quality on the same truth, tick by tick, not on the (decimated) logged rows.
+//!    shift quality on the same truth, tick by tick, not on the (decimated) logged rows;
+//! 5. the scenario's timeline ([`crate::timeline`]) is evaluated on that state and phase:
+//!    what fires acts from the next tick on, a lost command included
+//!    ([`ClosedLoop::command_lost`]).
+//!
+//! [`ClosedLoop::advance_guarded`] puts the plant process's safety logic around step 3 (the
+//! safe state's actuation applied, its flags logged), for every caller alike.
 //!
 //! Plain Rust: no I/O, no clock; the caller decides what the controller is (a TCU in the
 //! same thread, or a process across iceoryx2) and where rows go.
 
 use hil_rt::TrajectoryRow;
+use hil_rt::safety::SafetyMonitor;
 use ipc_types::{ACTUATORS, ActuatorCommand, Sensors, ShiftPhase};
 
 use crate::quality::{QualitySample, ShiftQualityMonitor, ShiftQualityReport};
 use crate::safe_state::SafeState;
+use crate::timeline::{EventRecord, FAULT_INJECTED, Timeline};
 use crate::{Plant, PlantInputs, PlantState, SyncPhase};
 
 /// What the plant applies over a tick and logs beside its state.
@@ -124,6 +132,7 @@ pub struct ClosedLoop {
     log_every_ticks: u64,
     tick: u64,
     quality: ShiftQualityMonitor,
+    timeline: Timeline,
 }
 
 impl ClosedLoop {
@@ -144,7 +153,28 @@ impl ClosedLoop {
             log_every_ticks: u64::from(log_every_ticks.max(1)),
             tick: 0,
             quality,
+            timeline: Timeline::default(),
         }
+    }
+
+    /// Gives the loop a scenario's timeline (built for this plant and tick) and evaluates
+    /// it on the initial state, so an event at 0 s acts from the first tick.
+    pub fn set_timeline(&mut self, timeline: Timeline) {
+        self.timeline = timeline;
+        self.timeline
+            .update(&mut self.plant, ShiftPhase::Idle, self.tick, self.dt_s);
+    }
+
+    /// Whether the controller's answer at this tick is lost to a timeline event; counted
+    /// against the event when a command is due. The caller then applies the held command.
+    pub fn command_lost(&mut self) -> bool {
+        let due = self.control_due();
+        self.timeline.command_lost(due)
+    }
+
+    /// What the timeline's events did so far.
+    pub fn timeline_records(&self) -> Vec<EventRecord> {
+        self.timeline.records()
     }
 
     /// The tick about to run (ticks completed so far).
@@ -167,9 +197,10 @@ impl ClosedLoop {
         &self.plant
     }
 
-    /// What the controller sees at this tick.
+    /// What the controller sees at this tick: the plant's measurement, falsified by the
+    /// timeline's active sensor faults.
     pub fn sensors(&self) -> Sensors {
-        self.plant.sensors()
+        self.timeline.sensors(&self.plant)
     }
 
     /// Whether the controller answers at this tick.
@@ -177,12 +208,20 @@ impl ClosedLoop {
         self.tick.is_multiple_of(self.controller_divisor)
     }
 
-    /// Logs this tick (when due) and integrates the plant over it with `applied`; returns
-    /// the row. Allocation-free.
-    pub fn advance(&mut self, applied: &Actuation) -> Option<TrajectoryRow> {
+    /// Logs this tick (when due) and integrates the plant over it with `commanded` as the
+    /// timeline's actuator faults leave it; returns the row. Allocation-free.
+    pub fn advance(&mut self, commanded: &Actuation) -> Option<TrajectoryRow> {
+        let mut faulted = *commanded;
+        self.timeline.actuate(&mut faulted);
+        let applied = &faulted;
+        let injected = if self.timeline.fault_active() {
+            FAULT_INJECTED
+        } else {
+            0
+        };
         let row = self.tick.is_multiple_of(self.log_every_ticks).then(|| {
             let time_s = self.plant.time_s();
-            TrajectoryRow {
+            let mut row = TrajectoryRow {
                 torque_cut: u8::from(applied.torque_cut),
                 engine_speed_request_rad_s: applied.engine_speed_request_rad_s,
                 ..TrajectoryRow::from_sensors(
@@ -194,7 +233,9 @@ impl ClosedLoop {
                     applied.phase,
                     self.plant.trace().target_mps(time_s),
                 )
-            }
+            };
+            row.fault_flags |= injected;
+            row
         });
         self.plant.set_bridges_off(applied.bridge_off);
         self.plant.step(
@@ -209,6 +250,33 @@ impl ClosedLoop {
         self.quality
             .observe(&quality_sample(self.plant.state(), applied, self.dt_s));
         self.tick += 1;
+        let phase = ShiftPhase::from_code(applied.phase).unwrap_or_default();
+        self.timeline
+            .update(&mut self.plant, phase, self.tick, self.dt_s);
+        row
+    }
+
+    /// [`Self::advance`] under the plant process's safety logic: the safe state's actuation
+    /// instead of `commanded` while `safety` holds it, the monitor's bits in the row, the
+    /// tick ended in the monitor. Allocation-free.
+    pub fn advance_guarded(
+        &mut self,
+        commanded: &Actuation,
+        safety: &mut SafetyMonitor,
+    ) -> Option<TrajectoryRow> {
+        let tick = self.tick;
+        let applied = if safety.in_safe_state() {
+            commanded.safe_state(crate::safe_state::safe_state(&self.plant))
+        } else {
+            *commanded
+        };
+        let row = self.advance(&applied).map(|mut row| {
+            // The runtime's bits of this tick (safe state, command held, watchdog) beside
+            // the plant model's: what the row's command went through.
+            row.fault_flags |= safety.fault_flags();
+            row
+        });
+        safety.end_tick(tick, self.plant.time_s());
         row
     }
 

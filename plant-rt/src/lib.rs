@@ -23,7 +23,8 @@
 //! [`synchronizer`], [`drag`] (the gearbox oil's drag on the input shaft), the plant's
 //! [`state`], and [`sensors`] for what the TCU measures;
 //! [`plant`] steps them together ([`tick`] says how a tick is split); [`safe_state`] is
-//! what the actuator ECU drives when the TCU is lost.
+//! what the actuator ECU drives when the TCU is lost; [`timeline`] is a scenario's events
+//! (pedal steps, parameter changes, lost commands at a time, a phase or a crossing).
 
 // It logs the runtime's trajectory row, so it comes with the `node` feature.
 #[cfg(feature = "node")]
@@ -50,6 +51,7 @@ pub mod state;
 pub mod synchronizer;
 pub mod tick;
 pub mod time_optimal;
+pub mod timeline;
 pub mod trace;
 
 pub use clutch::{ClutchCharacteristic, CompensationSpring, DiaphragmSpring};
@@ -57,7 +59,7 @@ pub use driveline::{DriverState, Pedals};
 pub use error::PlantError;
 pub use motor::{DcMotor, MotorLoad, MotorState};
 pub use params::{DEFAULT_PLANT_TOML, PlantParams};
-pub use plant::{DriverMode, InitialCondition, Plant, PlantInputs};
+pub use plant::{DriverMode, InitialCondition, Plant, PlantInputs, PlantVariant};
 pub use quality::{
     QualitySample, QualitySettings, ShiftQuality, ShiftQualityMonitor, ShiftQualityReport,
 };

@@ -107,6 +107,25 @@ struct Model {
     dissipative: bool,
 }
 
+/// The parts of a plant that its parameters make (the model and the sensors), prepared
+/// for another parameter set to be swapped in mid-run ([`Plant::swap_variant`]).
+#[derive(Clone, Debug)]
+pub struct PlantVariant {
+    m: Model,
+    sensor_model: SensorModel,
+}
+
+impl PlantVariant {
+    /// The parts `params` make, checked, to be swapped in later ([`Plant::swap_variant`]).
+    /// The caller checks the integrator's step ([`PlantParams::check_step`]).
+    pub fn new(params: &PlantParams) -> Result<Self, PlantError> {
+        params.validate()?;
+        let m = Model::new(params)?;
+        let sensor_model = SensorModel::new(&m.p.sensors, m.ratio_m_per_rad)?;
+        Ok(Self { m, sensor_model })
+    }
+}
+
 /// Speed trace + plant: the whole simulated vehicle.
 #[derive(Clone, Debug)]
 pub struct Plant {
@@ -120,6 +139,8 @@ pub struct Plant {
     measured: Sensors,
     /// Motors whose bridge is switched off (open terminals), by the safe state.
     bridges_off: [bool; ACTUATORS],
+    /// Where a seized linkage holds each actuator (`None`: free), by an injected jam.
+    seized_at_m: [Option<f64>; ACTUATORS],
 }
 
 impl Plant {
@@ -153,11 +174,21 @@ impl Plant {
             sensor_model,
             measured: Sensors::default(),
             bridges_off: [false; ACTUATORS],
+            seized_at_m: [None; ACTUATORS],
         };
         plant.refresh_phases();
         // The first sample: no interval yet (the encoder speeds read 0, the motors rest).
         plant.measured = plant.sensor_model.measure(&plant.true_sensors(), f64::NAN);
         Ok(plant)
+    }
+
+    /// Exchanges the plant's parameter-made parts with `variant`'s, from the next step on:
+    /// the state carries on (the sensors' noise stream and history too); swapping again
+    /// restores them. Allocation-free.
+    pub fn swap_variant(&mut self, variant: &mut PlantVariant) {
+        std::mem::swap(&mut self.m, &mut variant.m);
+        variant.sensor_model.swap_state(&mut self.sensor_model);
+        std::mem::swap(&mut self.sensor_model, &mut variant.sensor_model);
     }
 
     /// Simulated time, s.
@@ -204,6 +235,25 @@ impl Plant {
     /// the back-EMF stays below the bus (the no-load speed), so no current flows back.
     pub fn set_bridges_off(&mut self, off: [bool; ACTUATORS]) {
         self.bridges_off = off;
+    }
+
+    /// Seizes (`true`) or frees the actuators' linkages from the next step: a seized one
+    /// stays where it is at the moment it seizes, its motor stalled (the current then rises
+    /// to what the winding's resistance lets through). An injected fault
+    /// ([`crate::timeline`]); the stop takes the motion's energy.
+    pub fn set_linkages_seized(&mut self, seized: [bool; ACTUATORS]) {
+        for ((slot, seize), act) in self
+            .seized_at_m
+            .iter_mut()
+            .zip(seized)
+            .zip(&self.s.actuators)
+        {
+            *slot = match (*slot, seize) {
+                (Some(x), true) => Some(x),
+                (None, true) => Some(act.position_m),
+                (_, false) => None,
+            };
+        }
     }
 
     /// Voltage that holds actuator `actuator` still at its present position against the
@@ -490,6 +540,11 @@ impl Plant {
             }
             act.speed_m_s = r * act.motor.speed_rad_s;
             act.position_m += h * act.speed_m_s;
+            if let Some(x) = self.seized_at_m[a] {
+                act.motor.speed_rad_s = 0.0;
+                act.speed_m_s = 0.0;
+                act.position_m = x;
+            }
         }
     }
 

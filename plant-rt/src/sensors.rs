@@ -527,6 +527,19 @@ impl SensorModel {
         Self { imperfect: None }
     }
 
+    /// Exchanges the measurement state (noise stream, encoder history, the delayed sample)
+    /// with `other`, leaving each model's settings: a model retuned mid-run carries on
+    /// where the other one was, instead of restarting its noise. Nothing is exchanged
+    /// when either model is perfect (it has no state).
+    pub fn swap_state(&mut self, other: &mut SensorModel) {
+        if let (Some(a), Some(b)) = (self.imperfect.as_mut(), other.imperfect.as_mut()) {
+            std::mem::swap(&mut a.rng, &mut b.rng);
+            std::mem::swap(&mut a.history, &mut b.history);
+            std::mem::swap(&mut a.last_speed_rad_s, &mut b.last_speed_rad_s);
+            std::mem::swap(&mut a.previous, &mut b.previous);
+        }
+    }
+
     /// Whether this model returns the truth unchanged.
     pub fn is_perfect(&self) -> bool {
         self.imperfect.is_none()

@@ -88,6 +88,23 @@ fn a_campaign_judges_every_case_and_its_three_outputs_agree() {
     assert_eq!(report["summary"]["cases"], 6);
     assert_eq!(report["summary"]["passed"], 4);
     assert_eq!(report["summary"]["failed"], 2);
+    // What makes the cases besides the scenario files: no campaign-wide override, and the
+    // hash of every configuration document they start from.
+    assert_eq!(report["sets"], serde_json::json!([]));
+    let configs = report["configs"].as_array().expect("configs");
+    let documents: Vec<&str> = configs
+        .iter()
+        .filter_map(|c| c["document"].as_str())
+        .collect();
+    assert_eq!(
+        documents,
+        ["plant", "plant-rt", "ctrl", "mpc", "ctrl-rt", "can"]
+    );
+    assert!(
+        configs
+            .iter()
+            .all(|c| c["sha256"].as_str().is_some_and(|h| h.len() == 64))
+    );
     for controller in ["pid", "mpc"] {
         assert_eq!(
             case(&report, &format!("good/{controller}"))["status"],

@@ -92,6 +92,6 @@ fn check(controller: ControllerKind, controller_divisor: u32) {
         deadline.commands_due,
         deadline.ticks.div_ceil(u64::from(controller_divisor))
     );
-    let safety = sections.safety.as_ref().expect("safety");
+    let safety = two.safety.as_ref().expect("safety");
     assert_eq!(safety.safe_state_entries, 0);
 }

@@ -64,11 +64,12 @@ pub fn merge(dirs: &[PathBuf]) -> Result<CampaignReport, CampaignError> {
                 .iter()
                 .zip(&first.scenarios)
                 .all(|(a, b)| a.name == b.name && a.sha256 == b.sha256);
-        if !same_files || report.commit != first.commit {
+        let same_configs = report.sets == first.sets && report.configs == first.configs;
+        if !same_files || !same_configs || report.commit != first.commit {
             return Err(refuse(
                 path,
                 format!(
-                    "its scenario files or commit differ from {}'s",
+                    "its scenario files, overrides, configurations or commit differ from {}'s",
                     first_path.display()
                 ),
             ));

@@ -585,6 +585,7 @@ pub fn run(cli: &CampaignCli) -> Result<ExitCode, CampaignError> {
     let results = run_cases(&cases, &cli.sets, jobs, &shutdown);
     let mut report = CampaignReport::new(
         &scenarios,
+        &cli.sets,
         results,
         jobs,
         started.elapsed().as_secs_f64(),

@@ -53,6 +53,37 @@ pub struct ScenarioEntry {
     pub description: String,
 }
 
+/// A configuration document a campaign's cases start from.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ConfigEntry {
+    /// The document's name (as in `--set`).
+    pub document: String,
+    /// SHA-256 of its text.
+    pub sha256: String,
+}
+
+impl ConfigEntry {
+    /// The embedded default of every document, in the README's order.
+    pub fn embedded() -> Vec<Self> {
+        use amt_core::config::{Document, documents};
+        let texts = [
+            (documents::PLANT, plant_rt::PlantParams::DEFAULT_TOML),
+            (documents::PLANT_NODE, plant_rt::node::DEFAULT_NODE_TOML),
+            (documents::CTRL, ctrl_rt::CtrlConfig::DEFAULT_TOML),
+            (documents::MPC, amt_mpc::MpcConfig::DEFAULT_TOML),
+            (documents::CTRL_NODE, ctrl_rt::node::DEFAULT_NODE_TOML),
+            (documents::CAN, can_bridge::node::DEFAULT_CAN_TOML),
+        ];
+        texts
+            .into_iter()
+            .map(|(document, text)| Self {
+                document: document.to_owned(),
+                sha256: crate::scenario::sha256_hex(text),
+            })
+            .collect()
+    }
+}
+
 /// Case counts.
 #[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct CaseSummary {
@@ -109,6 +140,15 @@ pub struct CampaignReport {
     pub summary: CaseSummary,
     /// The scenarios, with their files' hashes.
     pub scenarios: Vec<ScenarioEntry>,
+    /// The campaign's own `--set` overrides, in order (each case applies them after its
+    /// scenario's).
+    #[serde(default)]
+    pub sets: Vec<String>,
+    /// The configuration documents every case starts from (the embedded defaults), with
+    /// their texts' hashes: with the scenario files' hashes, the `sets` and a case's seed,
+    /// what makes the case.
+    #[serde(default)]
+    pub configs: Vec<ConfigEntry>,
     /// Per scenario and controller with more than one case (sweeps, seeds): pass rate and
     /// the spread of shift time and engagement jerk.
     pub distributions: Vec<Distribution>,
@@ -120,6 +160,7 @@ impl CampaignReport {
     /// The report of a campaign's results.
     pub fn new(
         scenarios: &[(PathBuf, Scenario)],
+        sets: &[String],
         cases: Vec<CaseResult>,
         jobs: usize,
         wall_s: f64,
@@ -135,6 +176,8 @@ impl CampaignReport {
             shard: None,
             total_cases: cases.len(),
             summary: CaseSummary::of(&cases),
+            sets: sets.to_vec(),
+            configs: ConfigEntry::embedded(),
             scenarios: scenarios
                 .iter()
                 .map(|(file, s)| ScenarioEntry {

@@ -101,6 +101,10 @@ pub fn trajectory_report(
     );
     report.shift_quality = outputs.plant.as_ref().map(|p| p.shift_quality.clone());
     report.controller_stats = outputs.ctrl.as_ref().map(|c| c.controller_stats);
+    if let Some(plant) = &outputs.plant {
+        report.safety = Some(plant.safety.clone());
+        report.set_timeline(plant.timeline.clone());
+    }
     Ok(report)
 }
 
@@ -125,7 +129,6 @@ pub fn process_sections(
             name: exit.name().to_owned(),
         },
         overruns: plant.as_ref().map(|p| p.overruns.clone()),
-        safety: plant.as_ref().map(|p| p.safety.clone()),
         plant_process: plant,
     }
 }

@@ -94,6 +94,7 @@ impl RunSpec {
                 plant_config: settings.plant_config.clone(),
                 sets: sets.plant,
                 overrides: settings.plant_overrides.clone(),
+                timeline: run.scenario.timeline.clone(),
             },
             ctrl: CtrlSpec {
                 run_prefix: ctrl_prefix,

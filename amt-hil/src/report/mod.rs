@@ -171,10 +171,58 @@ pub struct Report {
     /// in-process); flattened, so each section is a top-level key of `report.json`.
     #[serde(flatten)]
     pub processes: Option<ProcessSections>,
+    /// The plant's safety monitor (the plant process's; in-process, the same logic run
+    /// beside the loop); absent when the plant wrote no report.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub safety: Option<hil_rt::safety::SafetyReport>,
+    /// What the scenario's timeline events did (absent without events).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub timeline: Vec<TimelineEvent>,
     /// The scenario's verdicts on this run (the exit code it expects first, then its
     /// assertions, `docs/scenarios.md`); absent when the scenario has none to check.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub verdicts: Option<VerdictSection>,
+}
+
+/// One timeline event of the run and how the plant's safety logic answered it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TimelineEvent {
+    /// What the plant recorded of it.
+    #[serde(flatten)]
+    pub record: plant_rt::timeline::EventRecord,
+    /// From its firing to the first safe-state entry at or after it, s (`null`: it did not
+    /// fire, or no safe state followed): "safe state within 20 ms of the event".
+    pub safe_state_after_s: Option<f64>,
+}
+
+impl Report {
+    /// Sets the timeline section from the plant's records, each with the time to the
+    /// first safe-state entry after it (from the report's `safety`, set before).
+    pub fn set_timeline(&mut self, records: Vec<plant_rt::timeline::EventRecord>) {
+        let entries: Vec<f64> = self
+            .safety
+            .as_ref()
+            .map(|s| {
+                s.events
+                    .iter()
+                    .filter(|e| e.kind == hil_rt::safety::SafetyEventKind::SafeState)
+                    .map(|e| e.time_s)
+                    .collect()
+            })
+            .unwrap_or_default();
+        self.timeline = records
+            .into_iter()
+            .map(|record| TimelineEvent {
+                safe_state_after_s: record.fired_at_s.and_then(|fired| {
+                    entries
+                        .iter()
+                        .find(|&&t| t >= fired - 1e-12)
+                        .map(|t| t - fired)
+                }),
+                record,
+            })
+            .collect();
+    }
 }
 
 /// What the scenario's verdicts found.
@@ -377,6 +425,8 @@ impl ReportBuilder {
             controller_stats: None,
             mpc: None,
             processes: None,
+            safety: None,
+            timeline: Vec::new(),
             verdicts: None,
         }
     }

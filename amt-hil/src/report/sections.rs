@@ -10,7 +10,6 @@ use can_bridge::node::legs::LegsReport;
 use can_bridge::node::report::{EcuReport, GatewayReport};
 use ctrl_rt::node::CtrlReport;
 use hil_rt::DeadlineSummary;
-use hil_rt::safety::SafetyReport;
 use plant_rt::node::{OverrunReport, PlantReport};
 use serde::{Deserialize, Serialize};
 
@@ -157,7 +156,4 @@ pub struct ProcessSections {
     pub overruns: Option<OverrunReport>,
     /// The plant's own report (`null` when it wrote none: it died).
     pub plant_process: Option<PlantReport>,
-    /// The plant's safety monitor (absent when the plant wrote no report).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub safety: Option<SafetyReport>,
 }

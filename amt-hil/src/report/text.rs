@@ -4,6 +4,7 @@
 
 use std::fmt::Write as _;
 
+use hil_rt::safety::SafetyReport;
 use hil_rt::timing::us;
 use ipc_types::{ACTUATOR_NAMES, ShiftPhase};
 use plant_rt::quality::{MetricStats, ShiftOutcome, ShiftQuality, ShiftQualityReport};
@@ -61,8 +62,34 @@ impl Report {
                 let _ = writeln!(out, "shift quality: not available (no plant report)");
             }
         }
+        self.write_timeline(&mut out);
         let _ = writeln!(out, "trajectory_sha256 {}", self.trajectory_sha256);
         out
+    }
+
+    /// One line per timeline event: what, when it fired and ended, what followed.
+    fn write_timeline(&self, out: &mut String) {
+        for e in &self.timeline {
+            let r = &e.record;
+            let when = match (r.fired_at_s, r.ended_at_s) {
+                (None, _) => "never fired".to_owned(),
+                (Some(t), Some(end)) => format!("{t:.3} s to {end:.3} s"),
+                (Some(t), None) => format!("from {t:.3} s"),
+            };
+            let lost = if r.commands_lost > 0 {
+                format!(", {} commands lost", r.commands_lost)
+            } else {
+                String::new()
+            };
+            let safe = e.safe_state_after_s.map_or(String::new(), |s| {
+                format!(", safe state {:.1} ms after", s * 1e3)
+            });
+            let _ = writeln!(
+                out,
+                "event {} ({}: {}), {}: {when}{lost}{safe}",
+                r.name, r.action, r.detail, r.trigger
+            );
+        }
     }
 
     /// The first shift's phase table.
@@ -327,7 +354,7 @@ pub fn deadline_table(report: &Report) -> String {
             );
         }
     }
-    write_safety_lines(&mut out, p);
+    write_safety_lines(&mut out, report.safety.as_ref(), p);
     write_can_legs(&mut out, p);
     write_children(&mut out, p);
     let _ = writeln!(out, "exit code {} ({})", p.exit.code, p.exit.name);
@@ -335,8 +362,8 @@ pub fn deadline_table(report: &Report) -> String {
 }
 
 /// The plant's safety monitor and what the controller saw of it.
-fn write_safety_lines(out: &mut String, p: &ProcessSections) {
-    if let Some(s) = &p.safety {
+fn write_safety_lines(out: &mut String, safety: Option<&SafetyReport>, p: &ProcessSections) {
+    if let Some(s) = safety {
         let _ = writeln!(
             out,
             "safe-state entries {}, ticks in safe state {}, held ticks {}, re-attachments {}, \

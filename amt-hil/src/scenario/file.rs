@@ -9,6 +9,7 @@ use ctrl_rt::tcu::TcuMode;
 use plant_rt::{InitialCondition, SpeedTrace, TraceSpec};
 use serde::Deserialize;
 
+use super::events::{EventFile, timeline};
 use super::vary::{Variation, Vary, value_in_force};
 use super::{RunDefaults, Scenario, ScenarioError, sha256_hex};
 use crate::Execution;
@@ -31,7 +32,7 @@ impl Origin<'_> {
         }
     }
 
-    fn invalid(self, key: &str, message: impl Into<String>) -> ScenarioError {
+    pub(super) fn invalid(self, key: &str, message: impl Into<String>) -> ScenarioError {
         ScenarioError::Invalid {
             origin: self.describe(),
             key: key.to_owned(),
@@ -63,6 +64,8 @@ struct ScenarioFile {
     expect: ExpectFile,
     #[serde(default)]
     vary: Vec<VaryFile>,
+    #[serde(default)]
+    event: Vec<EventFile>,
 }
 
 #[derive(Deserialize)]
@@ -174,6 +177,7 @@ pub(super) fn parse(text: &str, origin: Origin<'_>) -> Result<Scenario, Scenario
     }
     let sets = sets(&raw.set, origin)?;
     let varies = varies(&raw.vary, &sets, origin)?;
+    let timeline = timeline(&raw.event, &sets, origin)?;
     Ok(Scenario {
         name,
         description: raw.description.trim().to_owned(),
@@ -192,6 +196,7 @@ pub(super) fn parse(text: &str, origin: Origin<'_>) -> Result<Scenario, Scenario
         time_optimal_bound: raw.time_optimal_bound,
         verdicts: verdicts(&raw.expect, origin)?,
         varies,
+        timeline,
     })
 }
 
@@ -472,7 +477,12 @@ fn sets(raw: &toml::Table, origin: Origin<'_>) -> Result<Vec<SetOverride>, Scena
     Ok(out)
 }
 
-fn flatten(document: &str, prefix: &str, table: &toml::Table, out: &mut Vec<SetOverride>) {
+pub(super) fn flatten(
+    document: &str,
+    prefix: &str,
+    table: &toml::Table,
+    out: &mut Vec<SetOverride>,
+) {
     for (key, value) in table {
         let path = if prefix.is_empty() {
             key.clone()

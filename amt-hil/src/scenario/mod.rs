@@ -17,6 +17,7 @@ use sha2::{Digest, Sha256};
 use crate::Execution;
 use crate::verdict::Verdicts;
 
+mod events;
 mod file;
 pub mod vary;
 
@@ -77,6 +78,9 @@ pub struct Scenario {
     pub verdicts: Verdicts,
     /// What a campaign varies across its cases (`[[vary]]`): sweeps and spreads.
     pub varies: Vec<Vary>,
+    /// The timeline of events (`[[event]]`): pedal steps, parameter changes, lost
+    /// commands, at a time, a phase or a signal crossing ([`plant_rt::timeline`]).
+    pub timeline: Vec<plant_rt::timeline::EventSpec>,
 }
 
 /// Why a scenario could not be read.
@@ -157,12 +161,15 @@ impl Scenario {
     /// Whether the scenario commands a shift, so a run without one failed (exit code 3); a
     /// scheduled drive fails only on an aborted shift.
     pub fn requires_shift(&self) -> bool {
-        matches!(self.tcu_mode, TcuMode::ForcedShift { .. })
+        matches!(
+            self.tcu_mode,
+            TcuMode::ForcedShift { .. } | TcuMode::Commanded(_)
+        )
     }
 }
 
 /// SHA-256 of a text, lower-case hex.
-fn sha256_hex(text: &str) -> String {
+pub(crate) fn sha256_hex(text: &str) -> String {
     Sha256::digest(text.as_bytes())
         .iter()
         .map(|b| format!("{b:02x}"))

@@ -111,7 +111,7 @@ enum Command {
     WaitAccuracy(WaitArgs),
     /// Wall time of the two-process lock-step (busy-poll and event waits) vs in-process on
     /// one scenario, with the trajectory hashes compared.
-    Lockstep(LockstepArgs),
+    Lockstep(Box<LockstepArgs>),
     /// Round trip of a plant-shaped message between two processes: iceoryx2 busy-poll and
     /// event waits vs Unix-domain datagram and UDP-loopback sockets.
     Ipc(IpcArgs),

@@ -230,7 +230,8 @@ fn real_time_table(runs: &[(Measured, String)]) -> String {
             p.plant_process
                 .as_ref()
                 .map_or_else(|| "–".to_owned(), |r| fixed(us(r.command_window_ns), 0)),
-            p.safety
+            m.report
+                .safety
                 .as_ref()
                 .map_or_else(|| "–".to_owned(), |s| s.safe_state_entries.to_string()),
             p.ctrl_process

@@ -112,7 +112,8 @@ pub struct Cli {
     /// Actuator controller.
     #[arg(long, value_enum, default_value_t = ControllerKind::Pid)]
     controller: ControllerKind,
-    /// TCU mode: `schedule` or `forced-shift:<gear>` (shift at t = 0, no schedule).
+    /// TCU mode: `schedule`, `forced-shift:<gear>` (shift at t = 0, no schedule) or
+    /// `shifts:<gear>@<s>,...` (shifts at those times, no schedule).
     #[arg(long, default_value = "schedule")]
     tcu_mode: TcuMode,
     /// Node configuration (TOML) [default: embedded, see --print-default-config].

@@ -19,6 +19,7 @@ use super::{
     DEFAULT_NODE_TOML, NodeConfig, NodeError, NodeOverrides, PlantEnd, PlantNode, PlantRunSpec,
 };
 use crate::rates::ticks_for;
+use crate::timeline::{Timeline, event_parameters};
 use crate::{InitialCondition, PlantParams, SpeedTrace, TraceError, TraceSpec};
 
 /// Errors of the plant command line.
@@ -166,6 +167,7 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
         config,
         params,
         spec,
+        timeline,
         out,
     } = prepare(cli)?;
     let ticks = spec.ticks;
@@ -179,6 +181,7 @@ pub fn run(cli: &Cli) -> Result<ExitCode, CliError> {
     };
     let (mode, rate_hz) = (config.run.mode, config.run.rate_hz);
     let mut node = PlantNode::new(&params, config, spec, sink, shutdown)?;
+    node.set_timeline(timeline);
     node.start()?;
     // One line when the controller is attached and the clock runs (launchers and tests wait
     // for it; it also tells a user that the pair found each other).
@@ -212,6 +215,8 @@ struct Prepared {
     config: NodeConfig,
     params: PlantParams,
     spec: PlantRunSpec,
+    /// The run specification's events, prepared.
+    timeline: Timeline,
     /// The output folder.
     out: PathBuf,
 }
@@ -234,7 +239,9 @@ fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
     config
         .validate()
         .map_err(|e| e.in_document(documents::PLANT_NODE))?;
-    let params = PlantParams::load(read(&run.plant_config)?.as_deref(), &run.sets)?;
+    let plant_text = read(&run.plant_config)?;
+    let params = PlantParams::load(plant_text.as_deref(), &run.sets)?;
+    let timeline = prepare_timeline(&run, plant_text.as_deref(), 1.0 / config.run.rate_hz)?;
     let trace = run.trace.load()?;
     let duration_s = match (run.duration_s, &trace) {
         (Some(d), _) => d,
@@ -265,8 +272,23 @@ fn prepare(cli: &Cli) -> Result<Prepared, CliError> {
         config,
         params,
         spec,
+        timeline,
         out: run.out,
     })
+}
+
+/// The run specification's timeline, each parameter change loaded as the run's
+/// parameters are (the file, the `--set`s, then the event's keys) and checked at `dt_s`.
+fn prepare_timeline(
+    run: &RunArgs,
+    plant_text: Option<&str>,
+    dt_s: f64,
+) -> Result<Timeline, CliError> {
+    let events = run.spec.as_ref().map_or(&[][..], |s| &s.timeline[..]);
+    let parameters = event_parameters(events, |sets| {
+        PlantParams::load(plant_text, &[&run.sets[..], sets].concat())
+    })?;
+    Timeline::new(events, parameters, dt_s).map_err(|e| CliError::Node(NodeError::Timeline(e)))
 }
 
 /// What to run, from the run specification (`--spec`) or from the flags that give it.

@@ -3,6 +3,7 @@
 use amt_core::config::{
     ConfigError, Document, at_least_one, documents, fraction, in_range, non_negative, positive,
 };
+use hil_rt::safety::SafetyConfig;
 
 use crate::rates::{MAX_RATE_HZ, MIN_RATE_HZ};
 use hil_rt::rt::RtOptions;
@@ -163,6 +164,19 @@ pub struct SafetySection {
     pub watchdog_ms: f64,
     /// On-time answers needed to leave the safe state.
     pub reattach_ticks: u32,
+}
+
+impl SafetySection {
+    /// The safety logic's settings for a plant at `rate_hz` with the controller answering
+    /// every `controller_divisor`-th tick (the plant process's and the in-process run's).
+    pub fn monitor_config(&self, rate_hz: f64, controller_divisor: u32) -> SafetyConfig {
+        SafetyConfig {
+            policy: self.overrun_policy,
+            max_consecutive_misses: self.max_consecutive_misses,
+            watchdog_ticks: watchdog_ticks(self.watchdog_ms, rate_hz, controller_divisor),
+            reattach_ticks: self.reattach_ticks,
+        }
+    }
 }
 
 /// The whole plant process configuration.

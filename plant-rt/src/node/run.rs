@@ -8,7 +8,7 @@ use hil_rt::RuntimeError;
 use hil_rt::ipc::{IpcError, PlantPorts};
 use hil_rt::process::{ExitCode, process_alive};
 use hil_rt::rt::RtGuard;
-use hil_rt::safety::{SafetyConfig, SafetyMonitor, SafetyReport, Verdict};
+use hil_rt::safety::{SafetyMonitor, SafetyReport, Verdict};
 use hil_rt::timing::{DeadlineBudget, Metric, MissCause, TimingStats};
 use hil_rt::{
     BusyPoll, MonotonicClock, RunMode, STREAM_QUEUE_ROWS, ShutdownFlag, StreamFull, TickWake,
@@ -52,6 +52,9 @@ pub enum NodeError {
     /// The plant model could not be built.
     #[error("plant: {0}")]
     Plant(#[from] PlantError),
+    /// The scenario's timeline could not be built.
+    #[error("timeline: {0}")]
+    Timeline(#[from] crate::timeline::TimelineError),
     /// The trajectory could not be written.
     #[error("{0}")]
     Trajectory(#[from] TrajectoryError),
@@ -71,7 +74,7 @@ impl NodeError {
     /// the runtime's errors as [`RuntimeError::exit_code`].
     pub fn exit_code(&self) -> ExitCode {
         match self {
-            NodeError::Plant(_) => ExitCode::Config,
+            NodeError::Plant(_) | NodeError::Timeline(_) => ExitCode::Config,
             NodeError::Runtime(e) => e.exit_code(),
             NodeError::NoController(_) => ExitCode::NoController,
             NodeError::Trajectory(_) => ExitCode::Error,
@@ -162,6 +165,9 @@ pub struct PlantReport {
     pub rt_settings: Vec<hil_rt::rt::RtSettingReport>,
     /// Safety logic.
     pub safety: SafetyReport,
+    /// What the scenario's timeline events did, in their order (empty: none).
+    #[serde(default)]
+    pub timeline: Vec<crate::timeline::EventRecord>,
     /// Shift quality measured on the plant's state every tick ([`crate::quality`]).
     pub shift_quality: ShiftQualityReport,
     /// `.hlog` files written.
@@ -330,16 +336,11 @@ impl<C: WaitClock + Clone> PlantNode<C> {
             RunMode::RealTime => StreamFull::Drop,
         };
         let log = TrajectoryStream::start(trajectory, STREAM_QUEUE_ROWS, full)?;
-        let safety = SafetyMonitor::new(SafetyConfig {
-            policy: config.safety.overrun_policy,
-            max_consecutive_misses: config.safety.max_consecutive_misses,
-            watchdog_ticks: super::config::watchdog_ticks(
-                config.safety.watchdog_ms,
-                config.run.rate_hz,
-                config.run.controller_divisor,
-            ),
-            reattach_ticks: config.safety.reattach_ticks,
-        });
+        let safety = SafetyMonitor::new(
+            config
+                .safety
+                .monitor_config(config.run.rate_hz, config.run.controller_divisor),
+        );
         let protocol = ProtocolAudit::new(u64::from(config.run.controller_divisor));
         let mut stats = TimingStats::new()?;
         if config.run.mode == RunMode::RealTime {
@@ -396,6 +397,12 @@ impl<C: WaitClock + Clone> PlantNode<C> {
         self.ports.samples_sent()
     }
 
+    /// Gives the run a scenario's timeline (built for this plant's tick), evaluated on the
+    /// initial state at once; call before [`PlantNode::start`].
+    pub fn set_timeline(&mut self, timeline: crate::timeline::Timeline) {
+        self.looped.set_timeline(timeline);
+    }
+
     /// Whether the plant is in its safe state.
     pub fn in_safe_state(&self) -> bool {
         self.safety.in_safe_state()
@@ -450,7 +457,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
     }
 
     fn make_state(&self, command_due: bool, resend: bool) -> PlantState {
-        let mut sensors = self.looped.plant().sensors();
+        let mut sensors = self.looped.sensors();
         sensors.fault_flags |= self.safety.fault_flags();
         let time_s = self.looped.plant().time_s();
         PlantState {
@@ -494,8 +501,15 @@ impl<C: WaitClock + Clone> PlantNode<C> {
         );
     }
 
-    /// Applies an on-time answer (non-finite voltages rejected: 0 V on that motor).
-    fn accept(&mut self, c: &ActuatorCommand) {
+    /// Applies an on-time answer (non-finite voltages rejected: 0 V on that motor), unless
+    /// a timeline event loses it: then the plant holds the last command and its safety
+    /// logic counts a miss, as for a controller that did not answer (its verdict returned).
+    fn accept(&mut self, c: &ActuatorCommand) -> Verdict {
+        if self.looped.command_lost() {
+            self.controller_pid = c.controller_pid;
+            let (tick, time_s) = (self.looped.tick(), self.looped.plant().time_s());
+            return self.safety.deadline_missed(tick, time_s);
+        }
         let (applied, rejected) = Actuation::from_command(c);
         if rejected {
             self.safety.command_rejected();
@@ -508,6 +522,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
             self.looped.plant().time_s(),
             c.controller_pid,
         );
+        Verdict::Continue
     }
 
     fn remember_miss(&mut self, miss: PendingMiss) {
@@ -568,20 +583,9 @@ impl<C: WaitClock + Clone> PlantNode<C> {
             return Ok(outcome);
         }
         let step_start_ns = self.clock.now_ns();
-        let tick = self.looped.tick();
-        let applied = if self.safety.in_safe_state() {
-            self.applied
-                .safe_state(crate::safe_state::safe_state(self.looped.plant()))
-        } else {
-            self.applied
-        };
-        if let Some(mut row) = self.looped.advance(&applied) {
-            // The runtime's bits of this tick (safe state, command held, watchdog) beside
-            // the plant model's: what the row's command went through.
-            row.fault_flags |= self.safety.fault_flags();
+        if let Some(row) = self.looped.advance_guarded(&self.applied, &mut self.safety) {
             self.log.push(row);
         }
-        self.safety.end_tick(tick, self.looped.plant().time_s());
         if self.config.run.mode == RunMode::RealTime {
             let execution = busy_ns + self.clock.now_ns().saturating_sub(step_start_ns);
             self.stats.record_execution(execution);
@@ -644,7 +648,10 @@ impl<C: WaitClock + Clone> PlantNode<C> {
                     CommandVerdict::Current => {
                         let now = self.clock.now_ns();
                         self.record_answer(&c, self.due_state_published_ns, now);
-                        self.accept(&c);
+                        if self.accept(&c) == Verdict::Stop {
+                            self.ended = PlantEnd::StoppedOnMiss;
+                            return Ok(TickOutcome::StoppedOnMiss);
+                        }
                         return Ok(TickOutcome::Continue);
                     }
                     // Every earlier due tick was answered before the plant stepped on.
@@ -752,10 +759,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
     ) -> Option<Verdict> {
         let tick = self.looped.tick();
         Some(match answer {
-            Answer::OnTime(c) => {
-                self.accept(&c);
-                Verdict::Continue
-            }
+            Answer::OnTime(c) => self.accept(&c),
             Answer::Late {
                 command,
                 received_ns,
@@ -913,6 +917,7 @@ impl<C: WaitClock + Clone> PlantNode<C> {
                 .map(|g| g.reports().to_vec())
                 .unwrap_or_default(),
             safety: self.safety.report(),
+            timeline: self.looped.timeline_records(),
             shift_quality: self.looped.quality_report(),
             hlog_files,
             protocol: self.protocol.report(),

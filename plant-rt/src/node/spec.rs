@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::timeline::EventSpec;
 use crate::{InitialCondition, TraceSpec};
 use hil_rt::RunMode;
 
@@ -51,6 +52,9 @@ pub struct PlantSpec {
     /// command line's flags apply on top).
     #[serde(default)]
     pub overrides: NodeOverrides,
+    /// The scenario's timeline of events ([`crate::timeline`]); empty: none.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub timeline: Vec<EventSpec>,
 }
 
 impl PlantSpec {
