@@ -212,7 +212,8 @@ impl ClosedLoop {
     /// timeline's actuator faults leave it; returns the row. Allocation-free.
     pub fn advance(&mut self, commanded: &Actuation) -> Option<TrajectoryRow> {
         let mut faulted = *commanded;
-        self.timeline.actuate(&mut faulted);
+        self.timeline
+            .actuate(&mut faulted.voltage_v, &mut faulted.bridge_off);
         let applied = &faulted;
         let injected = if self.timeline.fault_active() {
             FAULT_INJECTED

@@ -874,9 +874,9 @@ impl Timeline {
         self.fault_active
     }
 
-    /// `applied` as the active actuator faults change it: an open winding's bridge off, a
-    /// stuck bridge's voltage.
-    pub fn actuate(&self, applied: &mut crate::closed_loop::Actuation) {
+    /// The voltages and bridge states applied over the coming tick as the active actuator
+    /// faults change them: an open winding's bridge off, a stuck bridge's voltage.
+    pub fn actuate(&self, voltage_v: &mut [f64; ACTUATORS], bridge_off: &mut [bool; ACTUATORS]) {
         for e in &self.events {
             if !matches!(e.progress, Progress::Active { .. }) {
                 continue;
@@ -885,13 +885,13 @@ impl Timeline {
                 let a = actuator.index();
                 match fault {
                     ActuatorFault::OpenWinding => {
-                        if let Some(off) = applied.bridge_off.get_mut(a) {
+                        if let Some(off) = bridge_off.get_mut(a) {
                             *off = true;
                         }
                     }
-                    ActuatorFault::BridgeStuck { voltage_v } => {
-                        if let Some(v) = applied.voltage_v.get_mut(a) {
-                            *v = voltage_v;
+                    ActuatorFault::BridgeStuck { voltage_v: stuck_v } => {
+                        if let Some(v) = voltage_v.get_mut(a) {
+                            *v = stuck_v;
                         }
                     }
                     // Held by the plant itself (see `apply`).
