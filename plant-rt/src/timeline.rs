@@ -743,11 +743,6 @@ impl Timeline {
         })
     }
 
-    /// Whether the timeline has events.
-    pub fn is_empty(&self) -> bool {
-        self.events.is_empty()
-    }
-
     /// Evaluates the triggers on `plant`'s state (at the start of tick `tick`), with
     /// `phase` the phase applied over the tick that just ended and `dt_s` the tick; fires
     /// and ends events and applies their actions to `plant`. Allocation-free.

@@ -190,41 +190,49 @@ fn action(
             "give exactly one action: pedal, set, command_loss, sensor or actuator",
         ));
     }
+    if let Some(p) = &e.pedal {
+        return Ok(Action::Pedal {
+            accel: p.accel,
+            brake: p.brake,
+        });
+    }
+    if let Some(table) = &e.set {
+        return plant_change(table, sets, origin, at);
+    }
     if let Some(sensor) = &e.sensor {
         return sensor_fault(sensor, origin, at);
     }
     if let Some(actuator) = &e.actuator {
         return actuator_fault(actuator, origin, at);
     }
-    match (&e.pedal, &e.set, e.command_loss) {
-        (Some(p), None, None) => Ok(Action::Pedal {
-            accel: p.accel,
-            brake: p.brake,
-        }),
-        (None, Some(table), None) => {
-            let mut changes = Vec::new();
-            flatten(documents::PLANT, "", table, &mut changes);
-            // Loaded on the scenario's parameters: the key and its value are checked now.
-            let layered: Vec<SetOverride> = sets.iter().chain(&changes).cloned().collect();
-            PlantParams::load(None, &layered)
-                .map_err(|err| origin.invalid(&at("set"), err.to_string()))?;
-            Ok(Action::SetPlant {
-                sets: changes
-                    .iter()
-                    .map(|c| format!("{}={}", c.key, c.value))
-                    .collect(),
-            })
-        }
-        (None, None, Some(true)) => Ok(Action::CommandLoss),
-        (None, None, Some(false)) => Err(origin.invalid(
+    // Exactly one was given: it is command_loss.
+    match e.command_loss {
+        Some(true) => Ok(Action::CommandLoss),
+        _ => Err(origin.invalid(
             &at("command_loss"),
             "only `true` means something (leave the key out otherwise)",
         )),
-        _ => Err(origin.invalid(
-            &at("pedal"),
-            "give exactly one action: pedal, set, command_loss, sensor or actuator",
-        )),
     }
+}
+
+/// A `set` table: its keys loaded on the scenario's parameters (so the key and its value
+/// are checked now), kept as `key=value` overrides of the plant document.
+fn plant_change(
+    table: &toml::Table,
+    sets: &[SetOverride],
+    origin: Origin<'_>,
+    at: &dyn Fn(&str) -> String,
+) -> Result<Action, ScenarioError> {
+    let mut changes = Vec::new();
+    flatten(documents::PLANT, "", table, &mut changes);
+    let layered: Vec<SetOverride> = sets.iter().chain(&changes).cloned().collect();
+    PlantParams::load(None, &layered).map_err(|err| origin.invalid(&at("set"), err.to_string()))?;
+    Ok(Action::SetPlant {
+        sets: changes
+            .iter()
+            .map(|c| format!("{}={}", c.key, c.value))
+            .collect(),
+    })
 }
 
 fn sensor_fault(
