@@ -380,7 +380,9 @@ fn varied_keys_read_with_the_value_in_force_and_bad_ones_are_refused_by_key() {
 
 #[test]
 fn events_read_as_a_timeline_and_bad_ones_are_refused_by_key() {
-    use plant_rt::timeline::{Action, Direction, Signal, Trigger};
+    use plant_rt::timeline::{
+        Action, Actuator, ActuatorFault, Direction, SensorChannel, SensorFault, Signal, Trigger,
+    };
     let text = MINIMAL.to_owned()
         + "[[event]]\nname = \"stall\"\nphase = \"clutch_engage\"\nshift = 2\nafter_s = 0.01\n\
            for_s = 0.2\ncommand_loss = true\n\
@@ -423,6 +425,24 @@ fn events_read_as_a_timeline_and_bad_ones_are_refused_by_key() {
         s.timeline[2].action,
         Action::SetPlant {
             sets: vec!["synchronizer.cone_friction=0.085".to_owned()]
+        }
+    );
+    let faults = MINIMAL.to_owned()
+        + "[[event]]\nat_s = 0.5\nsensor = { channel = \"clutch_current\", fault = \"gain\", factor = 1.5 }\n\
+           [[event]]\nat_s = 0.6\nactuator = { actuator = \"select\", fault = \"bridge_stuck\", voltage_v = -3.0 }\n";
+    let f = Scenario::from_file(&scratch("faults.toml", &faults)).expect("reads");
+    assert_eq!(
+        f.timeline[0].action,
+        Action::Sensor {
+            channel: SensorChannel::Current(Actuator::Clutch),
+            fault: SensorFault::Gain { factor: 1.5 }
+        }
+    );
+    assert_eq!(
+        f.timeline[1].action,
+        Action::Actuator {
+            actuator: Actuator::Select,
+            fault: ActuatorFault::BridgeStuck { voltage_v: -3.0 }
         }
     );
     let bad: &[(&str, &str)] = &[
@@ -492,6 +512,42 @@ fn events_read_as_a_timeline_and_bad_ones_are_refused_by_key() {
         (
             "[[event]]\nat_s = 1.0\nwhen = 2\ncommand_loss = true\n",
             "event[0].when",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nsensor = { channel = \"gearbox\", fault = \"stuck\" }\n",
+            "event[0].sensor.channel",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nsensor = { channel = \"shift_position\", fault = \"melted\" }\n",
+            "event[0].sensor.fault",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nsensor = { channel = \"shift_position\", fault = \"offset\" }\n",
+            "event[0].sensor.value",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nsensor = { channel = \"shift_position\", fault = \"stuck\", value = 1.0 }\n",
+            "event[0].sensor.value",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nsensor = { channel = \"vehicle_speed\", fault = \"noise\", sigma = -1.0 }\n",
+            "event[0].sensor.sigma",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nactuator = { actuator = \"brake\", fault = \"jam\" }\n",
+            "event[0].actuator.actuator",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nactuator = { actuator = \"shift\", fault = \"fire\" }\n",
+            "event[0].actuator.fault",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nactuator = { actuator = \"shift\", fault = \"bridge_stuck\" }\n",
+            "event[0].actuator.voltage_v",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nactuator = { actuator = \"shift\", fault = \"jam\", voltage_v = 3.0 }\n",
+            "event[0].actuator.voltage_v",
         ),
     ];
     for (extra, key) in bad {
