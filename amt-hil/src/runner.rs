@@ -282,6 +282,7 @@ fn run_loop<C: Controller, W: Write>(
     report.shift_quality = Some(looped.quality_report());
     report.controller_stats = Some(tcu.controller().stats());
     report.safety = Some(safety.report());
+    report.diagnosis = Some(tcu.diagnosis().report_section());
     report.set_timeline(looped.timeline_records());
     Ok((report, sink))
 }

@@ -534,6 +534,22 @@ fn events_read_as_a_timeline_and_bad_ones_are_refused_by_key() {
             "event[0].sensor.sigma",
         ),
         (
+            "[[event]]\nat_s = 1.0\nsensor = { channel = \"shift_position\", fault = \"delay\" }\n",
+            "event[0].sensor.delay_s",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nsensor = { channel = \"shift_position\", fault = \"delay\", delay_s = -0.01 }\n",
+            "event[0].sensor.delay_s",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nsensor = { channel = \"shift_position\", fault = \"lost_counts\", max_rate = 0.1, delay_s = 0.01 }\n",
+            "event[0].sensor.delay_s",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nsensor = { channel = \"shift_position\", fault = \"lost_counts\", max_rate = 0.0 }\n",
+            "event[0].sensor.max_rate",
+        ),
+        (
             "[[event]]\nat_s = 1.0\nactuator = { actuator = \"brake\", fault = \"jam\" }\n",
             "event[0].actuator.actuator",
         ),

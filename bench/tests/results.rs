@@ -298,6 +298,30 @@ fn check_campaign(body: &[String]) {
         "{} campaign rows, {shipped} matrix files",
         rows.len()
     );
+    // The fault table's rows: per controller "<detected>; <reaction>; <outcome>".
+    let (faults, rows): (Vec<_>, Vec<_>) = rows
+        .into_iter()
+        .partition(|r| r.iter().skip(1).all(|c| c.split("; ").count() == 3));
+    assert!(
+        faults
+            .iter()
+            .any(|r| r[1].starts_with("`shift.") && r[1].contains(" ms; ")),
+        "a fault scenario detected by the TCU: {faults:?}"
+    );
+    for row in &faults {
+        assert_eq!(row.len(), 3, "{row:?}");
+        for cell in &row[1..] {
+            let parts: Vec<&str> = cell.split("; ").collect();
+            let reactions = [
+                "record",
+                "limp_home",
+                "abort_shift",
+                "neutral",
+                "safe_state",
+            ];
+            assert!(reactions.contains(&parts[1]), "{row:?}");
+        }
+    }
     for row in rows {
         assert_eq!(row.len(), 3, "{row:?}");
         assert!(

@@ -46,6 +46,8 @@ pub struct CtrlConfig {
     pub sequencer: SequencerConfig,
     /// Shift schedule (gear choice from vehicle speed and pedal).
     pub schedule: ScheduleConfig,
+    /// The TCU's monitors, fault memory and reactions.
+    pub diagnosis: crate::diagnosis::DiagnosisConfig,
 }
 
 /// Which anti-windup scheme the PID loops use.
@@ -626,7 +628,8 @@ impl Document for CtrlConfig {
         self.validate_pid()?;
         self.validate_lookup()?;
         self.sequencer.validate(&self.lookup)?;
-        self.validate_schedule()
+        self.validate_schedule()?;
+        self.diagnosis.validate()
     }
 }
 

@@ -15,6 +15,7 @@
 
 pub mod build;
 pub mod config;
+pub mod diagnosis;
 #[cfg(feature = "node")]
 pub mod node;
 pub mod pid;

@@ -29,8 +29,9 @@
 use ipc_types::{ACTUATORS, ActuatorCommand, FAULT_SAFE_STATE, Sensors};
 
 use crate::config::CtrlConfig;
+use crate::diagnosis::{Diagnosis, Observation, Reaction};
 use crate::supervisor::{
-    Sequencer, ShiftLog, ShiftPhase, ShiftReport, ShiftRequestError, ShiftSchedule,
+    Sequencer, ShiftLog, ShiftOutcome, ShiftPhase, ShiftReport, ShiftRequestError, ShiftSchedule,
 };
 use amt_core::config::{ConfigError, Document};
 use amt_core::controller::{ControlInput, Controller, ControllerKind};
@@ -252,6 +253,9 @@ pub struct Tcu<C: Controller> {
     in_safe_state: bool,
     safe_state_since_s: f64,
     safe_state: SafeStateStats,
+    diagnosis: Diagnosis,
+    /// The voltages of the last step (what the motors were given since).
+    last_voltage_v: [f64; ACTUATORS],
 }
 
 impl<C: Controller> Tcu<C> {
@@ -287,7 +291,14 @@ impl<C: Controller> Tcu<C> {
             in_safe_state: false,
             safe_state_since_s: 0.0,
             safe_state: SafeStateStats::default(),
+            diagnosis: Diagnosis::new(config),
+            last_voltage_v: [0.0; ACTUATORS],
         })
+    }
+
+    /// The diagnosis: monitors, fault memory, the reaction in force.
+    pub fn diagnosis(&self) -> &Diagnosis {
+        &self.diagnosis
     }
 
     /// The decision mode.
@@ -377,6 +388,7 @@ impl<C: Controller> Tcu<C> {
     /// `abort_recovery_s` and the sleeve reads neutral (no gear can be half engaged then).
     fn recover_from_abort(&mut self, sensors: &Sensors) {
         let due = self.abort_recovery_s > 0.0
+            && self.diagnosis.reaction() < Reaction::Neutral
             && self.mode == TcuMode::Schedule
             && self.sequencer.phase() == ShiftPhase::Aborted
             && sensors.engaged_gear == 0
@@ -388,6 +400,13 @@ impl<C: Controller> Tcu<C> {
 
     fn decide(&mut self, sensors: &Sensors) {
         if self.sequencer.phase() != ShiftPhase::Idle {
+            return;
+        }
+        // Limp-home holds a gear; from neutral it may still engage one.
+        let reaction = self.diagnosis.reaction();
+        if reaction >= Reaction::Neutral
+            || (reaction >= Reaction::LimpHome && self.sequencer.current_gear() != 0)
+        {
             return;
         }
         let request = match self.mode {
@@ -447,7 +466,14 @@ impl<C: Controller> Tcu<C> {
             self.safe_state.entries += 1;
         }
         self.safe_state.ticks += 1;
+        self.passive(dt_s)
+    }
+
+    /// A step without control: 0 V, sequence held (the plant's safe state, or the
+    /// diagnosis's [`Reaction::SafeState`]).
+    fn passive(&mut self, dt_s: f64) -> TcuOutput {
         let seq = self.sequencer.output();
+        self.last_voltage_v = [0.0; ACTUATORS];
         self.advance_time(dt_s);
         TcuOutput {
             voltage_v: [0.0; ACTUATORS],
@@ -473,6 +499,58 @@ impl<C: Controller> Tcu<C> {
             self.last_shift_end_s += held_s;
         }
         self.controller.reset();
+        self.diagnosis.restart();
+    }
+
+    /// What the TCU does when the diagnosis confirms a DTC asking for `reaction` (the
+    /// reaction in force, the strongest so far, is applied by [`Tcu::decide`] and the
+    /// abort recovery too).
+    fn react(&mut self, reaction: Reaction, sensors: &Sensors) {
+        let abort = match reaction {
+            Reaction::Record | Reaction::LimpHome => false,
+            Reaction::AbortShift => self.sequencer.phase().is_shifting(),
+            Reaction::Neutral | Reaction::SafeState => true,
+        };
+        let before = self.log.aborted();
+        if abort {
+            self.sequencer
+                .abort_for_diagnosis(sensors, self.time_s, &mut self.log);
+        }
+        if abort && (self.log.aborted() != before || self.sequencer.phase() == ShiftPhase::Aborted)
+        {
+            self.last_shift_end_s = self.time_s;
+        }
+    }
+
+    /// Runs the diagnosis on this step's measurements and reacts to what it confirms.
+    fn diagnose(&mut self, sensors: &Sensors) {
+        let observation = Observation {
+            sensors,
+            commanded_voltage_v: self.last_voltage_v,
+            phase: self.sequencer.phase(),
+            tcu_gear: self.sequencer.current_gear(),
+            now_s: self.time_s,
+        };
+        if let Some(reaction) = self.diagnosis.update(&observation) {
+            self.react(reaction, sensors);
+        }
+    }
+
+    /// A shift the sequencer has just aborted, judged by the diagnosis.
+    fn diagnose_abort(&mut self, sensors: &Sensors, phase: ShiftPhase) {
+        let Some(ShiftOutcome::Aborted { reason, .. }) = self.log.last_outcome() else {
+            return;
+        };
+        let observation = Observation {
+            sensors,
+            commanded_voltage_v: self.last_voltage_v,
+            phase,
+            tcu_gear: self.sequencer.current_gear(),
+            now_s: self.time_s,
+        };
+        if let Some(reaction) = self.diagnosis.record_abort(reason, &observation) {
+            self.react(reaction, sensors);
+        }
     }
 
     /// One TCU step: shift decision, sequencer, actuator controller. `dt_s` is the control
@@ -490,12 +568,21 @@ impl<C: Controller> Tcu<C> {
         if self.in_safe_state {
             self.resume(sensors);
         }
+        self.diagnose(sensors);
+        if self.diagnosis.reaction() == Reaction::SafeState {
+            return self.passive(dt_s);
+        }
         self.recover_from_abort(sensors);
         self.decide(sensors);
         let before = self.log.completed() + self.log.aborted();
+        let aborted_before = self.log.aborted();
+        let phase_before = self.sequencer.phase();
         let seq = self.sequencer.step(sensors, self.time_s, &mut self.log);
         if self.log.completed() + self.log.aborted() != before {
             self.last_shift_end_s = self.time_s;
+        }
+        if self.log.aborted() != aborted_before {
+            self.diagnose_abort(sensors, phase_before);
         }
         let raw = self.controller.update(&ControlInput {
             sensors,
@@ -511,6 +598,7 @@ impl<C: Controller> Tcu<C> {
                 0.0
             }
         });
+        self.last_voltage_v = voltage_v;
         self.advance_time(dt_s);
         TcuOutput {
             voltage_v,

@@ -10,7 +10,7 @@ use ctrl_rt::{CtrlConfig, ShiftPhase, Tcu, TcuMode};
 const DT: f64 = 1.0e-3;
 
 fn config() -> CtrlConfig {
-    CtrlConfig::default_embedded().expect("embedded config loads")
+    common::config_without_diagnosis()
 }
 
 #[test]

@@ -10,7 +10,7 @@ use ipc_types::{CLUTCH, SELECT, SHIFT};
 const DT: f64 = 1.0e-3;
 
 fn config() -> CtrlConfig {
-    CtrlConfig::default_embedded().expect("embedded config loads")
+    common::config_without_diagnosis()
 }
 
 /// Run the TCU against the kinematic AMT for at most `max_steps`, stopping `extra_idle`

@@ -17,7 +17,7 @@ static GLOBAL: CountingAllocator = CountingAllocator;
 
 #[test]
 fn tcu_steps_do_not_allocate() {
-    let config = CtrlConfig::default_embedded().expect("config");
+    let config = common::config_without_diagnosis();
     let pid = CascadedPid::new(&config).expect("pid");
     let mut tcu = Tcu::new(&config, TcuMode::Schedule, pid).expect("tcu");
     let mut amt = KinematicAmt::in_gear(&config, 1);
@@ -50,7 +50,7 @@ fn tcu_steps_do_not_allocate() {
 /// allocate nothing: a 1 -> 2 shift on the test gearbox with an outage in every phase.
 #[test]
 fn safe_state_hold_and_resume_do_not_allocate() {
-    let config = CtrlConfig::default_embedded().expect("config");
+    let config = common::config_without_diagnosis();
     let pid = CascadedPid::new(&config).expect("pid");
     let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 2 }, pid).expect("tcu");
     let mut gearbox = Gearbox::new(&config);
@@ -83,7 +83,7 @@ fn safe_state_hold_and_resume_do_not_allocate() {
 /// The MPC's reset allocates nothing either.
 #[test]
 fn controller_resets_do_not_allocate() {
-    let config = CtrlConfig::default_embedded().expect("config");
+    let config = common::config_without_diagnosis();
     let mut pid = CascadedPid::new(&config).expect("pid");
     let mpc_config = MpcConfig::default_embedded().expect("mpc config");
     let mut mpc = MpcController::new(
@@ -106,7 +106,7 @@ fn controller_resets_do_not_allocate() {
 #[test]
 fn pid_redesign_for_a_new_period_does_not_allocate() {
     use ctrl_rt::ControlInput;
-    let config = CtrlConfig::default_embedded().expect("config");
+    let config = common::config_without_diagnosis();
     let mut pid = CascadedPid::new(&config).expect("pid");
     let mut amt = KinematicAmt::in_gear(&config, 1);
     let before = thread_allocations();
@@ -127,4 +127,35 @@ fn pid_redesign_for_a_new_period_does_not_allocate() {
         assert_eq!(clutch.current_loop().is_some(), period < 2.0e-3);
     }
     assert_eq!(thread_allocations() - before, 0);
+}
+
+/// The diagnosis's path allocates nothing either, monitors running, DTCs confirming,
+/// healing and confirming again, and the reaction taken (the sequencer's safe state): the
+/// kinematic stand-in, whose positions move without motor current, trips the monitors.
+#[test]
+fn diagnosis_confirming_and_reacting_does_not_allocate() {
+    let config = CtrlConfig::default_embedded().expect("config");
+    let pid = CascadedPid::new(&config).expect("pid");
+    let mut tcu = Tcu::new(&config, TcuMode::ForcedShift { target_gear: 2 }, pid).expect("tcu");
+    let mut amt = KinematicAmt::in_gear(&config, 1);
+    amt.rate_m_per_s = [0.2; 3];
+    let before = thread_allocations();
+    for k in 0..20_000_u32 {
+        let mut sensors = amt.sensors();
+        // A broken wire every other second: confirmed, healed, confirmed again.
+        if (k / 1000) % 2 == 1 {
+            sensors.position_m[ipc_types::SELECT] = f64::NAN;
+        }
+        let out = tcu.step(&sensors, 1.0e-3);
+        amt.step(&out.reference_m, 1.0e-3);
+    }
+    assert_eq!(thread_allocations() - before, 0);
+    let report = tcu.diagnosis().report_section();
+    let wire = report
+        .dtcs
+        .iter()
+        .find(|d| d.name == "select.sensor_range")
+        .expect("the broken wire's DTC");
+    assert!(wire.occurrences >= 5, "{wire:?}");
+    assert_eq!(tcu.phase(), ShiftPhase::Aborted);
 }

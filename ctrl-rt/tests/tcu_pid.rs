@@ -6,12 +6,12 @@
 mod common;
 
 use common::gearbox::{DT, Gearbox, SYNC_TIME_S};
-use ctrl_rt::{CascadedPid, CtrlConfig, ShiftPhase, Tcu, TcuMode};
+use ctrl_rt::{CascadedPid, ShiftPhase, Tcu, TcuMode};
 use ipc_types::CLUTCH;
 
 #[test]
 fn pid_tcu_completes_a_1_2_shift_on_the_test_gearbox() {
-    let config = CtrlConfig::default_embedded().expect("config");
+    let config = common::config_without_diagnosis();
     let mut gearbox = Gearbox::new(&config);
     assert_eq!(gearbox.engaged_gear(), 1);
     let pid = CascadedPid::new(&config).expect("pid");

@@ -13,7 +13,7 @@ use ctrl_rt::{CascadedPid, ControlInput, Controller, CtrlConfig, ShiftPhase, Tcu
 use ipc_types::{CLUTCH, FAULT_SAFE_STATE, SHIFT, Sensors};
 
 fn config() -> CtrlConfig {
-    CtrlConfig::default_embedded().expect("embedded config loads")
+    common::config_without_diagnosis()
 }
 
 fn flagged(mut sensors: Sensors) -> Sensors {

@@ -204,7 +204,23 @@ pub enum SensorFault {
     },
     /// No valid reading: a broken wire, read as not-a-number (the interface's "invalid").
     OpenWire,
+    /// Reads the measurement of `delay_s` ago (whole ticks, at most [`MAX_DELAY_TICKS`]):
+    /// a slow filter or a late bus signal.
+    Delay {
+        /// The delay, s.
+        delay_s: f64,
+    },
+    /// An encoder whose counter cannot follow faster than `max_rate` (the channel's unit
+    /// per s): counts beyond it are lost for good, so after a fast move the reading is
+    /// off by the travel it missed (position channels).
+    LostCounts {
+        /// The fastest change the counter follows, unit/s.
+        max_rate: f64,
+    },
 }
+
+/// Longest [`SensorFault::Delay`] in plant ticks (1 s at 4 kHz).
+pub const MAX_DELAY_TICKS: usize = 4096;
 
 impl SensorFault {
     /// Its name in scenario files.
@@ -216,6 +232,8 @@ impl SensorFault {
             SensorFault::Gain { .. } => "gain",
             SensorFault::Noise { .. } => "noise",
             SensorFault::OpenWire => "open_wire",
+            SensorFault::Delay { .. } => "delay",
+            SensorFault::LostCounts { .. } => "lost_counts",
         }
     }
 }
@@ -494,6 +512,8 @@ impl Action {
                     }
                     SensorFault::Gain { factor } => format!(" x{factor}"),
                     SensorFault::Noise { sigma } => format!(" sigma {sigma}"),
+                    SensorFault::Delay { delay_s } => format!(" {delay_s} s"),
+                    SensorFault::LostCounts { max_rate } => format!(" above {max_rate}/s"),
                     SensorFault::Stuck | SensorFault::OpenWire => String::new(),
                 };
                 format!("{} {}{amount}", channel.name(), fault.name())
@@ -570,6 +590,10 @@ impl EventSpec {
                 }
                 SensorFault::Gain { factor } => finite(&key("sensor.factor"), factor)?,
                 SensorFault::Noise { sigma } => positive(&key("sensor.sigma"), sigma)?,
+                SensorFault::Delay { delay_s } => positive(&key("sensor.delay_s"), delay_s)?,
+                SensorFault::LostCounts { max_rate } => {
+                    positive(&key("sensor.max_rate"), max_rate)?;
+                }
                 SensorFault::Stuck | SensorFault::OpenWire => {}
             },
             Action::Actuator {
@@ -651,6 +675,12 @@ struct LiveEvent {
     held: f64,
     /// A noisy sensor's stream (seeded by the event's place in the timeline).
     rng: ChaCha8Rng,
+    /// A delayed sensor's past readings: a ring of delay + 1 ticks, written every tick
+    /// from the start of the run.
+    history: Vec<f64>,
+    history_next: usize,
+    /// An encoder losing counts: the measurement at the last tick.
+    last_measured: f64,
     record: EventRecord,
 }
 
@@ -673,6 +703,8 @@ pub struct Timeline {
     falsified: Option<Sensors>,
     /// Whether an injected fault acts this tick.
     fault_active: bool,
+    /// The plant's tick, s.
+    dt_s: f64,
 }
 
 /// The noise streams' base seed (each event's is this xor its index).
@@ -717,7 +749,17 @@ impl Timeline {
                 }
                 _ => None,
             };
+            let delay_ticks = match spec.action {
+                Action::Sensor {
+                    fault: SensorFault::Delay { delay_s },
+                    ..
+                } => delay_in_ticks(delay_s, dt_s, &format!("event[{i}].sensor.delay_s"))?,
+                _ => 0,
+            };
             events.push(LiveEvent {
+                history: vec![f64::NAN; delay_ticks + usize::from(delay_ticks > 0)],
+                history_next: 0,
+                last_measured: f64::NAN,
                 record: EventRecord {
                     name: spec.name.clone(),
                     action: spec.action.name().to_owned(),
@@ -739,6 +781,7 @@ impl Timeline {
         }
         Ok(Self {
             events,
+            dt_s,
             ..Self::default()
         })
     }
@@ -804,6 +847,8 @@ impl Timeline {
                     if let Action::Sensor { channel, .. } = event.spec.action {
                         let mut seen = plant.sensors();
                         event.held = channel.slot(&mut seen).map_or(f64::NAN, |v| *v);
+                        // A counter losing counts starts from this reading.
+                        event.last_measured = event.held;
                     }
                     self.starts += 1;
                     event.started_order = self.starts;
@@ -830,9 +875,17 @@ impl Timeline {
     /// What the TCU sees this tick under the active sensor faults, in timeline order.
     fn falsify(&mut self, plant: &Plant) {
         self.fault_active = false;
-        let mut seen = plant.sensors();
+        let measured = plant.sensors();
+        let mut seen = measured;
         let mut any_sensor = false;
+        let max_step = |rate: f64| rate * self.dt_s;
         for e in &mut self.events {
+            // A delay and a counter need the channel's past, fault or not.
+            if let Action::Sensor { channel, fault } = e.spec.action {
+                let mut now = measured;
+                let value = channel.slot(&mut now).map_or(f64::NAN, |v| *v);
+                remember(e, fault, value, max_step);
+            }
             if !matches!(e.progress, Progress::Active { .. }) {
                 continue;
             }
@@ -852,6 +905,10 @@ impl Timeline {
                         *v + sigma * z
                     }
                     SensorFault::OpenWire => f64::NAN,
+                    SensorFault::Delay { .. } => {
+                        e.history.get(e.history_next).copied().unwrap_or(*v)
+                    }
+                    SensorFault::LostCounts { .. } => e.held,
                 };
             }
         }
@@ -968,6 +1025,46 @@ impl Timeline {
     /// What each event did so far, in the timeline's order.
     pub fn records(&self) -> Vec<EventRecord> {
         self.events.iter().map(|e| e.record.clone()).collect()
+    }
+}
+
+/// Keeps a delayed sensor's ring and an encoder's count up to date with this tick's
+/// measurement `value`: the ring's next slot then holds the reading of `delay_ticks` ago;
+/// a counter losing counts (its reading in `held` once active, from the value at its start)
+/// follows the change by at most `max_step(max_rate)`.
+fn remember(e: &mut LiveEvent, fault: SensorFault, value: f64, max_step: impl Fn(f64) -> f64) {
+    match fault {
+        SensorFault::Delay { .. } => {
+            let len = e.history.len();
+            if let Some(slot) = e.history.get_mut(e.history_next) {
+                *slot = value;
+            }
+            if len > 0 {
+                e.history_next = (e.history_next + 1) % len;
+            }
+        }
+        SensorFault::LostCounts { max_rate } => {
+            if matches!(e.progress, Progress::Active { .. }) && e.last_measured.is_finite() {
+                let limit = max_step(max_rate);
+                e.held += (value - e.last_measured).clamp(-limit, limit);
+            }
+            e.last_measured = value;
+        }
+        _ => {}
+    }
+}
+
+/// A delay in whole plant ticks: at least one, at most [`MAX_DELAY_TICKS`].
+fn delay_in_ticks(delay_s: f64, dt_s: f64, key: &str) -> Result<usize, TimelineError> {
+    let ticks = (delay_s / dt_s).round();
+    if ticks >= 1.0 && ticks <= MAX_DELAY_TICKS as f64 {
+        Ok(ticks as usize)
+    } else {
+        Err(ConfigError::invalid(
+            key,
+            format!("must be 1 to {MAX_DELAY_TICKS} plant ticks of {dt_s} s, got {delay_s} s"),
+        )
+        .into())
     }
 }
 

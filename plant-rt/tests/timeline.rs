@@ -323,6 +323,8 @@ fn sensor_faults_falsify_only_what_the_tcu_sees_and_only_in_their_window() {
         SensorFault::Gain { factor: 2.0 },
         SensorFault::Noise { sigma: 0.2 },
         SensorFault::OpenWire,
+        SensorFault::Delay { delay_s: 0.01 },
+        SensorFault::LostCounts { max_rate: 0.001 },
     ];
     for fault in faults {
         let spec = event(
@@ -366,6 +368,27 @@ fn sensor_faults_falsify_only_what_the_tcu_sees_and_only_in_their_window() {
                 assert!((sd / sigma - 1.0).abs() < 0.2, "sd {sd} for sigma {sigma}");
             }
             SensorFault::OpenWire => assert!(window.iter().all(|&(s, _)| s.is_nan())),
+            SensorFault::Delay { delay_s } => {
+                // 10 ticks late, the history kept from before the window.
+                let ticks = (delay_s / 1e-3).round() as usize;
+                for k in 50..250 {
+                    assert_eq!(speed(&seen[k]), speed(&baseline[k - ticks]), "tick {k}");
+                }
+            }
+            SensorFault::LostCounts { max_rate } => {
+                // The reading follows at most max_rate; what the truth did beyond is lost.
+                let step = max_rate * 1e-3 * (1.0 + 1e-9);
+                for k in 51..250 {
+                    assert!(
+                        (speed(&seen[k]) - speed(&seen[k - 1])).abs() <= step,
+                        "tick {k}"
+                    );
+                }
+                assert_eq!(speed(&seen[50]), speed(&baseline[50]));
+                // The truth moved more than the counter could follow: the limit acted.
+                let moved = (speed(&baseline[249]) - speed(&baseline[50])).abs();
+                assert!(moved > 2.0 * max_rate * 0.2, "{moved}");
+            }
         }
         // The plant's truth is untouched: the same rows, marked where the fault acts.
         assert_eq!(rows.len(), truth.len());

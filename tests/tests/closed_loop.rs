@@ -277,6 +277,29 @@ fn assert_ftp75_as_documented(report: &Report, shifts: u64, speed_rms_mps: f64) 
         .as_ref()
         .expect("engage jerk statistics");
     assert!(jerk.max <= ENGAGE_JERK_TARGET, "{who}: {jerk:?}");
+    // The TCU's diagnosis, on a healthy cycle with sensor noise: not one DTC, and no
+    // monitor's condition held for more than 3/4 of its debounce.
+    let diagnosis = report.diagnosis.as_ref().expect("the diagnosis section");
+    assert!(diagnosis.enabled);
+    assert_eq!(
+        diagnosis.confirmed, 0,
+        "{who}: false DTCs {:?}",
+        diagnosis.dtcs
+    );
+    assert_eq!(
+        diagnosis.reaction,
+        ctrl_rt::diagnosis::Reaction::Record,
+        "{who}"
+    );
+    for m in &diagnosis.margins {
+        assert!(
+            m.longest_condition_s <= 0.75 * m.debounce_s,
+            "{who}: {} held {:.3} s of its {:.3} s debounce",
+            m.name,
+            m.longest_condition_s,
+            m.debounce_s
+        );
+    }
 }
 
 /// The whole FTP-75 cycle with the MPC, in-process (the same loop as lock-step): the

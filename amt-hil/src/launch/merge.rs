@@ -101,6 +101,7 @@ pub fn trajectory_report(
     );
     report.shift_quality = outputs.plant.as_ref().map(|p| p.shift_quality.clone());
     report.controller_stats = outputs.ctrl.as_ref().map(|c| c.controller_stats);
+    report.diagnosis = outputs.ctrl.as_ref().map(|c| c.diagnosis.clone());
     if let Some(plant) = &outputs.plant {
         report.safety = Some(plant.safety.clone());
         report.set_timeline(plant.timeline.clone());

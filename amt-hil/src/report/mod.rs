@@ -175,6 +175,10 @@ pub struct Report {
     /// beside the loop); absent when the plant wrote no report.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub safety: Option<hil_rt::safety::SafetyReport>,
+    /// The TCU's diagnosis (DTCs, confirmations, reaction, margins); absent when the
+    /// controller wrote no report or is not ours (an outside controller).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diagnosis: Option<ctrl_rt::diagnosis::DiagnosisReport>,
     /// What the scenario's timeline events did (absent without events).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub timeline: Vec<TimelineEvent>,
@@ -193,12 +197,29 @@ pub struct TimelineEvent {
     /// From its firing to the first safe-state entry at or after it, s (`null`: it did not
     /// fire, or no safe state followed): "safe state within 20 ms of the event".
     pub safe_state_after_s: Option<f64>,
+    /// From its firing to the first DTC the TCU confirmed at or after it, s (`null`: it did
+    /// not fire, the TCU detected nothing after it, or the run has no diagnosis section):
+    /// "detected within 50 ms".
+    pub detected_after_s: Option<f64>,
+    /// That DTC's name (`shift.jam`).
+    pub detected_by: Option<String>,
 }
 
 impl Report {
     /// Sets the timeline section from the plant's records, each with the time to the
-    /// first safe-state entry after it (from the report's `safety`, set before).
+    /// first safe-state entry and to the first DTC confirmed after it (from the report's
+    /// `safety` and `diagnosis`, set before).
     pub fn set_timeline(&mut self, records: Vec<plant_rt::timeline::EventRecord>) {
+        let confirmations: Vec<(f64, String)> = self
+            .diagnosis
+            .as_ref()
+            .map(|d| {
+                d.confirmations
+                    .iter()
+                    .map(|c| (c.time_s, c.name.clone()))
+                    .collect()
+            })
+            .unwrap_or_default();
         let entries: Vec<f64> = self
             .safety
             .as_ref()
@@ -212,14 +233,24 @@ impl Report {
             .unwrap_or_default();
         self.timeline = records
             .into_iter()
-            .map(|record| TimelineEvent {
-                safe_state_after_s: record.fired_at_s.and_then(|fired| {
-                    entries
+            .map(|record| {
+                let detection = record.fired_at_s.and_then(|fired| {
+                    confirmations
                         .iter()
-                        .find(|&&t| t >= fired - 1e-12)
-                        .map(|t| t - fired)
-                }),
-                record,
+                        .find(|(t, _)| *t >= fired - 1e-9)
+                        .map(|(t, name)| (t - fired, name.clone()))
+                });
+                TimelineEvent {
+                    safe_state_after_s: record.fired_at_s.and_then(|fired| {
+                        entries
+                            .iter()
+                            .find(|&&t| t >= fired - 1e-12)
+                            .map(|t| t - fired)
+                    }),
+                    detected_after_s: detection.as_ref().map(|(after, _)| after.max(0.0)),
+                    detected_by: detection.map(|(_, name)| name),
+                    record,
+                }
             })
             .collect();
     }
@@ -426,6 +457,7 @@ impl ReportBuilder {
             mpc: None,
             processes: None,
             safety: None,
+            diagnosis: None,
             timeline: Vec::new(),
             verdicts: None,
         }

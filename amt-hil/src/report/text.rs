@@ -62,9 +62,34 @@ impl Report {
                 let _ = writeln!(out, "shift quality: not available (no plant report)");
             }
         }
+        self.write_diagnosis(&mut out);
         self.write_timeline(&mut out);
         let _ = writeln!(out, "trajectory_sha256 {}", self.trajectory_sha256);
         out
+    }
+
+    /// The diagnosis: a line per confirmed DTC, or that none was.
+    fn write_diagnosis(&self, out: &mut String) {
+        let Some(d) = &self.diagnosis else {
+            return;
+        };
+        if d.confirmed == 0 {
+            let _ = writeln!(out, "diagnosis: no DTC confirmed");
+            return;
+        }
+        for dtc in d.dtcs.iter().filter(|dtc| dtc.occurrences > 0) {
+            let _ = writeln!(
+                out,
+                "dtc {} ({}) confirmed at {:.3} s, {} x, now {}, reaction {}",
+                dtc.name,
+                dtc.code,
+                dtc.first_confirmed_s.unwrap_or(f64::NAN),
+                dtc.occurrences,
+                dtc.status.name(),
+                dtc.reaction
+            );
+        }
+        let _ = writeln!(out, "diagnosis: reaction in force {}", d.reaction);
     }
 
     /// One line per timeline event: what, when it fired and ended, what followed.
@@ -84,9 +109,18 @@ impl Report {
             let safe = e.safe_state_after_s.map_or(String::new(), |s| {
                 format!(", safe state {:.1} ms after", s * 1e3)
             });
+            let detected = match (&e.detected_by, e.detected_after_s) {
+                (Some(name), Some(after)) => {
+                    format!(", detected by {name} {:.1} ms after", after * 1e3)
+                }
+                _ if r.fired_at_s.is_some() && self.diagnosis.is_some() => {
+                    ", not detected".to_owned()
+                }
+                _ => String::new(),
+            };
             let _ = writeln!(
                 out,
-                "event {} ({}: {}), {}: {when}{lost}{safe}",
+                "event {} ({}: {}), {}: {when}{lost}{safe}{detected}",
                 r.name, r.action, r.detail, r.trigger
             );
         }

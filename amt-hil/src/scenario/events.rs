@@ -41,6 +41,8 @@ struct SensorFile {
     value: Option<f64>,
     factor: Option<f64>,
     sigma: Option<f64>,
+    delay_s: Option<f64>,
+    max_rate: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -274,12 +276,18 @@ fn sensor_fault(
             sigma: needs(f.sigma, "sigma")?,
         },
         "open_wire" => SensorFault::OpenWire,
+        "delay" => SensorFault::Delay {
+            delay_s: needs(f.delay_s, "delay_s")?,
+        },
+        "lost_counts" => SensorFault::LostCounts {
+            max_rate: needs(f.max_rate, "max_rate")?,
+        },
         other => {
             return Err(origin.invalid(
                 &at("sensor.fault"),
                 format!(
                     "`{other}` is not a sensor fault (stuck, stuck_at, offset, gain, noise, \
-                     open_wire)"
+                     open_wire, delay, lost_counts)"
                 ),
             ));
         }
@@ -302,6 +310,16 @@ fn sensor_fault(
             "sigma",
             f.sigma.is_some(),
             matches!(fault, SensorFault::Noise { .. }),
+        ),
+        (
+            "delay_s",
+            f.delay_s.is_some(),
+            matches!(fault, SensorFault::Delay { .. }),
+        ),
+        (
+            "max_rate",
+            f.max_rate.is_some(),
+            matches!(fault, SensorFault::LostCounts { .. }),
         ),
     ];
     if let Some((key, _, _)) = used.iter().find(|(_, given, wanted)| *given && !*wanted) {

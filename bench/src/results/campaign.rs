@@ -62,7 +62,14 @@ pub fn section(runs_dir: &Path, quick: bool) -> Result<String, ResultsError> {
     let spread_run =
         format!("amt-hil campaign scenarios/robustness --mode in-process --seeds {seeds}");
     let spread = campaign(&args, &runs_dir.join("campaign-robustness"), &spread_run)?;
-    Ok(render(&library_report, &spread, quick, &[run, spread_run]))
+    let faults = fault_table(&library_report);
+    Ok(render(
+        &library_report,
+        &spread,
+        &faults,
+        quick,
+        &[run, spread_run],
+    ))
 }
 
 fn verdict(case: Option<&CaseResult>) -> String {
@@ -80,9 +87,80 @@ fn verdict(case: Option<&CaseResult>) -> String {
     }
 }
 
+/// A case's `report.json`, read from its run folder (as the campaign wrote it, from this
+/// process's working directory).
+fn case_report(case: &CaseResult) -> Option<serde_json::Value> {
+    let text = std::fs::read_to_string(case.out.join("report.json")).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
+/// What the TCU made of a case's first timeline event: the DTC that detected it and how
+/// long after, the reaction in force at the end, and how the first shift ended.
+fn fault_cell(report: &serde_json::Value) -> String {
+    let event = &report["timeline"][0];
+    let detected = match (
+        event["detected_by"].as_str(),
+        event["detected_after_s"].as_f64(),
+    ) {
+        (Some(name), Some(after)) => format!("`{name}` after {:.0} ms", after * 1e3),
+        _ => "not detected".to_owned(),
+    };
+    let reaction = report["diagnosis"]["reaction"].as_str().unwrap_or("–");
+    let shift = &report["all_shifts"][0];
+    let outcome = if shift["completed"].as_bool() == Some(true) {
+        "shift completed".to_owned()
+    } else if let Some(reason) = shift["abort_reason"].as_str() {
+        format!("shift aborted ({reason})")
+    } else {
+        "no shift".to_owned()
+    };
+    format!("{detected}; {reaction}; {outcome}")
+}
+
+/// Fault × controller: each library scenario whose timeline injects a fault or an event,
+/// with what the TCU's diagnosis detected, its reaction and the outcome.
+fn fault_table(report: &CampaignReport) -> String {
+    let mut table = Table::new(&["scenario (event)", "PID", "MPC"]);
+    let mut rows = 0;
+    for scenario in &report.scenarios {
+        let cell = |controller: &str| {
+            report
+                .cases
+                .iter()
+                .find(|c| c.scenario == scenario.name && c.controller == controller)
+                .and_then(case_report)
+                .filter(|r| r["timeline"][0].is_object())
+        };
+        let (Some(pid), mpc) = (cell("pid"), cell("mpc")) else {
+            continue;
+        };
+        let event = &pid["timeline"][0];
+        let what = format!(
+            "{} ({}: {})",
+            scenario.name,
+            event["action"].as_str().unwrap_or("?"),
+            event["detail"].as_str().unwrap_or("?")
+        );
+        let mpc = mpc.as_ref().map_or_else(|| "–".to_owned(), fault_cell);
+        table.row(vec![what, fault_cell(&pid), mpc]);
+        rows += 1;
+    }
+    if rows == 0 {
+        return String::new();
+    }
+    format!(
+        "\nFaults and events against the TCU's diagnosis (docs/controller.md, \"Diagnosis\"): \
+         per scenario with a timeline event, the DTC the TCU confirmed first at or after the \
+         event and how long after it fired, the reaction in force at the end, and how the \
+         first shift ended.\n\n{}",
+        table.render()
+    )
+}
+
 fn render(
     report: &CampaignReport,
     spread: &CampaignReport,
+    faults: &str,
     quick: bool,
     runs: &[String],
 ) -> String {
@@ -117,6 +195,7 @@ fn render(
         ]);
     }
     md.push_str(&table.render());
+    md.push_str(faults);
     md.push_str(&format!(
         "\nThe robustness scenarios over {} seeds: each seed draws one plant (motor \
          resistances, synchronizer friction), the same for both controllers; the TCU's \

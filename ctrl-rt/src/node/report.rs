@@ -56,6 +56,8 @@ pub struct CtrlReport {
     pub shifts_aborted: u64,
     /// The actuator controller's counters.
     pub controller_stats: ControllerStats,
+    /// The TCU's diagnosis: DTCs, confirmations, the reaction in force, margins.
+    pub diagnosis: crate::diagnosis::DiagnosisReport,
     /// Timing metrics with samples.
     pub timing: Vec<MetricSummary>,
     /// Real-time settings asked for and obtained.

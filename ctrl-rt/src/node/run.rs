@@ -556,6 +556,7 @@ impl<C: WaitClock> CtrlNode<C> {
             shifts_completed: log.completed(),
             shifts_aborted: log.aborted(),
             controller_stats: self.tcu.controller().stats(),
+            diagnosis: self.tcu.diagnosis().report_section(),
             timing: self
                 .stats
                 .summary()

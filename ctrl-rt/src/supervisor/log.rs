@@ -13,6 +13,9 @@ pub enum AbortReason {
     /// The new gear stayed blocked after every re-synchronization
     /// ([`crate::config::ResyncConfig`]).
     EngagementBlocked,
+    /// The TCU's diagnosis confirmed a DTC whose reaction aborts the shift
+    /// ([`crate::diagnosis::Reaction::AbortShift`] and stronger).
+    Diagnosis,
 }
 
 impl AbortReason {
@@ -22,6 +25,7 @@ impl AbortReason {
             AbortReason::Timeout => "timeout",
             AbortReason::InvalidSensors => "invalid_sensors",
             AbortReason::EngagementBlocked => "engagement_blocked",
+            AbortReason::Diagnosis => "diagnosis",
         }
     }
 }
@@ -114,6 +118,7 @@ pub struct ShiftLog {
     completed: u64,
     aborted: u64,
     dropped: u64,
+    last_outcome: Option<ShiftOutcome>,
 }
 
 impl ShiftLog {
@@ -124,6 +129,7 @@ impl ShiftLog {
             completed: 0,
             aborted: 0,
             dropped: 0,
+            last_outcome: None,
         }
     }
 
@@ -152,8 +158,14 @@ impl ShiftLog {
         self.dropped
     }
 
+    /// How the latest shift ended (stored or not).
+    pub fn last_outcome(&self) -> Option<ShiftOutcome> {
+        self.last_outcome
+    }
+
     /// Add a record (no allocation: dropped when full).
     pub fn push(&mut self, record: ShiftRecord) {
+        self.last_outcome = Some(record.outcome);
         if record.completed() {
             self.completed += 1;
         } else {
@@ -172,5 +184,6 @@ impl ShiftLog {
         self.completed = 0;
         self.aborted = 0;
         self.dropped = 0;
+        self.last_outcome = None;
     }
 }

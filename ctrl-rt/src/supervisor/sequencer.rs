@@ -427,6 +427,22 @@ impl Sequencer {
         self.finish(outcome, sensors, now_s, log);
     }
 
+    /// Go to the aborted safe state for the diagnosis (clutch open, sleeve to neutral,
+    /// selector held): a running shift is aborted and logged ([`AbortReason::Diagnosis`]);
+    /// from idle the sequencer enters the safe state without a shift record (a gear that
+    /// cannot be held). Nothing happens when already aborted.
+    pub fn abort_for_diagnosis(&mut self, sensors: &Sensors, now_s: f64, log: &mut ShiftLog) {
+        if self.phase.is_shifting() {
+            self.abort(AbortReason::Diagnosis, sensors, now_s, log);
+        } else if self.phase == ShiftPhase::Idle {
+            if let Some(gear) = self.gear(self.current_gear) {
+                self.hold_select_m = gear.select_m;
+            }
+            self.current_gear = 0;
+            self.phase = ShiftPhase::Aborted;
+        }
+    }
+
     /// The shift in progress, if any, closed at `now_s` with the measurements `sensors` (the
     /// last ones the sequencer saw): for a report at the end of a run.
     pub fn unfinished_shift(&self, sensors: &Sensors, now_s: f64) -> Option<ShiftReport> {

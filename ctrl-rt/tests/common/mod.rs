@@ -8,6 +8,17 @@ use amt_core::controller::MotorCalibration;
 
 pub mod gearbox;
 
+/// The embedded calibration with the TCU's diagnosis off, for the stand-ins of these
+/// tests: the kinematic AMT moves positions without motors (no current, speeds beyond the
+/// motors'), the test gearbox holds the selector against a crude gate, and the TCU's
+/// monitors rightly call that faults. The diagnosis has its own tests (`diagnosis.rs`, and
+/// on the real plant `tests/tests/diagnosis.rs`).
+pub fn config_without_diagnosis() -> ctrl_rt::CtrlConfig {
+    let mut config = ctrl_rt::CtrlConfig::default_embedded().expect("embedded config loads");
+    config.diagnosis.enabled = false;
+    config
+}
+
 /// One actuator: `L di/dt = V - R i - k w`, `J dw/dt = k i - T_L - b w`, `dx/dt = k_mech w`,
 /// `T_L = k_mech (k_spring x + F_load) + T_extra`.
 #[derive(Clone, Debug)]

@@ -1,0 +1,402 @@
+//! The TCU's on-board diagnosis: monitors that judge the measurements against the motors'
+//! physics and the gearbox, a DTC-like fault memory, and the reaction each confirmed DTC
+//! asks of the TCU (`docs/controller.md`, "Diagnosis").
+//!
+//! Every control step (outside the plant's safe state) [`Diagnosis::update`] runs each
+//! monitor on the measurements and the voltages the TCU commanded in the step before (what
+//! the motors were given while the measurements came about). A monitor's condition must
+//! hold for its debounce time before its DTC is confirmed; the detection time of a fault is
+//! that debounce plus the time the fault takes to show in the monitor's condition.
+//! The monitors, per actuator unless said:
+//! - **sensor range**: position beyond the lookup table's travel plus a margin, motor speed
+//!   beyond a multiple of the no-load speed `V / k`, current beyond a multiple of the stall
+//!   current `V / R`, or any of them not a number (a broken wire);
+//! - **position rate**: a position step faster than the mechanism can travel;
+//! - **position / motor speed mismatch**: an observer integrates the motor speed through the
+//!   mechanism ratio and is pulled towards the measured position with a time constant; the
+//!   residual grows when either sensor is stuck, offset or wrong while the actuator moves;
+//! - **jam**: current above a calibrated level with the motor at rest;
+//! - **open circuit**: a voltage applied to a motor at rest but almost no current (at
+//!   rest there is no back-EMF to explain it, and even a supply well below nominal drives
+//!   a current far above the threshold);
+//! - **gear not held** (gearbox): idle in a gear but `w_input / w_output` is not its ratio;
+//! - **shift timeout**, **engagement blocked** (gearbox): the sequencer's aborts, confirmed
+//!   at once.
+//!
+//! A fault the monitors cannot see (a position sensor stuck while the actuator rests) is
+//! not detected: the report's timeline says so.
+
+mod config;
+mod memory;
+
+pub use config::{
+    AbortConfig, DiagnosisConfig, GearNotHeldConfig, JamConfig, MismatchConfig, OpenCircuitConfig,
+    PositionRateConfig, Reaction, SensorRangeConfig,
+};
+pub use memory::{
+    Confirmation, DtcId, DtcReport, DtcStatus, FaultMemory, FreezeFrame, MAX_CONFIRMATIONS,
+    Monitor, MonitorMargin,
+};
+
+use amt_core::controller::MotorCalibration;
+use ipc_types::{ACTUATORS, CLUTCH, SELECT, SHIFT, Sensors, ShiftPhase};
+use serde::{Deserialize, Serialize};
+
+use crate::config::CtrlConfig;
+use crate::supervisor::AbortReason;
+
+/// What one diagnosis step looks at.
+#[derive(Clone, Copy, Debug)]
+pub struct Observation<'a> {
+    /// The measurements of this step.
+    pub sensors: &'a Sensors,
+    /// The voltages the TCU commanded in the step before, V.
+    pub commanded_voltage_v: [f64; ACTUATORS],
+    /// The sequencer's phase before this step's transitions.
+    pub phase: ShiftPhase,
+    /// The gear the TCU believes engaged.
+    pub tcu_gear: i32,
+    /// TCU time, s.
+    pub now_s: f64,
+}
+
+/// The diagnosis as reported (`ctrl-report.json`, `report.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DiagnosisReport {
+    /// Whether the monitors ran.
+    pub enabled: bool,
+    /// The strongest reaction in force at the end.
+    pub reaction: Reaction,
+    /// DTCs confirmed at least once.
+    pub confirmed: usize,
+    /// Every DTC whose condition was seen, in code order.
+    pub dtcs: Vec<DtcReport>,
+    /// Every confirmation in time order (the first [`MAX_CONFIRMATIONS`]).
+    pub confirmations: Vec<Confirmation>,
+    /// Confirmations beyond those.
+    pub confirmations_not_logged: u64,
+    /// Each debounced DTC's longest condition against its debounce.
+    pub margins: Vec<MonitorMargin>,
+}
+
+/// Per-actuator figures the monitors need, from the calibration.
+#[derive(Clone, Copy, Debug)]
+struct ActuatorLimits {
+    motor: MotorCalibration,
+    /// Lookup-table travel, `(lowest, highest)`, m.
+    travel_m: (f64, f64),
+}
+
+/// The monitors' state and the fault memory.
+#[derive(Clone, Debug)]
+pub struct Diagnosis {
+    config: DiagnosisConfig,
+    supply_voltage_v: f64,
+    actuators: [ActuatorLimits; ACTUATORS],
+    ratios: Vec<(i32, f64)>,
+    memory: FaultMemory,
+    /// Fault memory index of each monitor's DTC, `[monitor][actuator]` (gearbox monitors
+    /// in column 0).
+    slots: [[usize; ACTUATORS]; Monitor::ALL.len()],
+    observed_m: [Option<f64>; ACTUATORS],
+    last_position_m: [Option<f64>; ACTUATORS],
+    last_speed_rad_s: [f64; ACTUATORS],
+    last_time_s: Option<f64>,
+    reaction: Reaction,
+}
+
+impl Diagnosis {
+    /// The diagnosis of `config` (validated): its `[diagnosis]` table, the actuators'
+    /// motors and supply, the lookup table's travel and ratios.
+    pub fn new(config: &CtrlConfig) -> Self {
+        let d = config.diagnosis;
+        let ids = DtcId::all();
+        let settings: Vec<(DtcId, f64, Reaction)> = ids
+            .iter()
+            .map(|&id| {
+                let (debounce_s, reaction) = monitor_settings(&d, id.monitor);
+                (id, debounce_s, reaction)
+            })
+            .collect();
+        let memory = FaultMemory::new(&settings, d.heal_time_s);
+        let mut slots = [[0; ACTUATORS]; Monitor::ALL.len()];
+        for (row, &monitor) in slots.iter_mut().zip(Monitor::ALL.iter()) {
+            for (a, slot) in row.iter_mut().enumerate() {
+                let actuator = monitor.per_actuator().then_some(a);
+                *slot = memory.index(DtcId { monitor, actuator }).unwrap_or(0);
+            }
+        }
+        let motors = config.actuators.motors();
+        let travel = travel_m(config);
+        let actuators = std::array::from_fn(|a| ActuatorLimits {
+            motor: motors[a],
+            travel_m: travel[a],
+        });
+        Self {
+            config: d,
+            supply_voltage_v: config.actuators.supply_voltage_v,
+            actuators,
+            ratios: config
+                .lookup
+                .gears
+                .iter()
+                .map(|g| (g.gear, g.ratio))
+                .collect(),
+            memory,
+            slots,
+            observed_m: [None; ACTUATORS],
+            last_position_m: [None; ACTUATORS],
+            last_speed_rad_s: [0.0; ACTUATORS],
+            last_time_s: None,
+            reaction: Reaction::Record,
+        }
+    }
+
+    /// The strongest reaction asked for by any DTC confirmed so far.
+    pub fn reaction(&self) -> Reaction {
+        self.reaction
+    }
+
+    /// The fault memory.
+    pub fn memory(&self) -> &FaultMemory {
+        &self.memory
+    }
+
+    /// Forget the monitors' history (not the fault memory): after a span without
+    /// diagnosis (the plant's safe state), the next step starts the observers afresh.
+    pub fn restart(&mut self) {
+        self.observed_m = [None; ACTUATORS];
+        self.last_position_m = [None; ACTUATORS];
+        self.last_time_s = None;
+    }
+
+    /// One diagnosis step. Returns the strongest reaction of the DTCs confirmed in it.
+    pub fn update(&mut self, obs: &Observation<'_>) -> Option<Reaction> {
+        if !self.config.enabled {
+            return None;
+        }
+        let dt_s = self
+            .last_time_s
+            .map_or(0.0, |last| (obs.now_s - last).max(0.0));
+        self.last_time_s = Some(obs.now_s);
+        let mut newly = None;
+        for a in 0..ACTUATORS {
+            let conditions = [
+                (Monitor::SensorRange, self.out_of_range(obs.sensors, a)),
+                (
+                    Monitor::PositionRate,
+                    self.position_step(obs.sensors, a, dt_s),
+                ),
+                (
+                    Monitor::PositionMotorMismatch,
+                    self.mismatch(obs.sensors, a, dt_s),
+                ),
+                (Monitor::Jam, self.jammed(obs.sensors, a)),
+                (Monitor::OpenCircuit, self.open_circuit(obs, a)),
+            ];
+            for (monitor, condition) in conditions {
+                newly = newly.max(self.report(monitor, a, condition, obs));
+            }
+            self.last_position_m[a] = finite(obs.sensors.position_m[a]);
+            self.last_speed_rad_s[a] = obs.sensors.motor_speed_rad_s[a];
+        }
+        let not_held = self.gear_not_held(obs);
+        newly = newly.max(self.report(Monitor::GearNotHeld, 0, not_held, obs));
+        for monitor in [Monitor::ShiftTimeout, Monitor::EngagementBlocked] {
+            // An abort is an instant: absent at every step after it (so it can heal).
+            newly = newly.max(self.report(monitor, 0, false, obs));
+        }
+        newly
+    }
+
+    /// A shift the sequencer aborted for `reason` (at `obs`): its DTC, confirmed at once.
+    /// Returns the reaction it asks for (`None` for aborts another monitor already judges:
+    /// invalid sensors, the diagnosis's own).
+    pub fn record_abort(&mut self, reason: AbortReason, obs: &Observation<'_>) -> Option<Reaction> {
+        if !self.config.enabled {
+            return None;
+        }
+        let monitor = match reason {
+            AbortReason::Timeout => Monitor::ShiftTimeout,
+            AbortReason::EngagementBlocked => Monitor::EngagementBlocked,
+            AbortReason::InvalidSensors | AbortReason::Diagnosis => return None,
+        };
+        self.report(monitor, 0, true, obs)
+    }
+
+    /// The report of the run so far.
+    pub fn report_section(&self) -> DiagnosisReport {
+        let (confirmations, confirmations_not_logged) = self.memory.confirmations();
+        DiagnosisReport {
+            enabled: self.config.enabled,
+            reaction: self.reaction,
+            confirmed: self.memory.confirmed_count(),
+            dtcs: self.memory.dtcs(),
+            confirmations,
+            confirmations_not_logged,
+            margins: self.memory.margins(),
+        }
+    }
+
+    fn report(
+        &mut self,
+        monitor: Monitor,
+        actuator: usize,
+        condition: bool,
+        obs: &Observation<'_>,
+    ) -> Option<Reaction> {
+        let slot = self
+            .slots
+            .get(monitor_index(monitor))
+            .and_then(|row| row.get(actuator))
+            .copied()?;
+        let frame = || {
+            FreezeFrame::of(
+                obs.sensors,
+                obs.now_s,
+                obs.phase,
+                obs.tcu_gear,
+                obs.commanded_voltage_v,
+            )
+        };
+        let confirmed = self.memory.report(slot, condition, obs.now_s, frame)?;
+        self.reaction = self.reaction.max(confirmed);
+        Some(confirmed)
+    }
+
+    fn no_load_speed_rad_s(&self, a: usize) -> f64 {
+        self.supply_voltage_v / self.actuators[a].motor.back_emf_v_per_rad_s
+    }
+
+    fn stall_current_a(&self, a: usize) -> f64 {
+        self.supply_voltage_v / self.actuators[a].motor.resistance_ohm
+    }
+
+    fn out_of_range(&self, s: &Sensors, a: usize) -> bool {
+        let c = &self.config.sensor_range;
+        let (lo, hi) = self.actuators[a].travel_m;
+        let position = s.position_m[a];
+        let speed = s.motor_speed_rad_s[a];
+        let current = s.motor_current_a[a];
+        let position_ok =
+            position >= lo - c.position_margin_m && position <= hi + c.position_margin_m;
+        let speed_ok = speed.abs() <= c.speed_factor * self.no_load_speed_rad_s(a);
+        let current_ok = current.abs() <= c.current_factor * self.stall_current_a(a);
+        // NaN fails every comparison: a broken wire is out of range.
+        !(position_ok && speed_ok && current_ok)
+    }
+
+    fn position_step(&self, s: &Sensors, a: usize, dt_s: f64) -> bool {
+        let c = &self.config.position_rate;
+        let (Some(last), Some(now)) = (self.last_position_m[a], finite(s.position_m[a])) else {
+            return false;
+        };
+        let max_speed_m_s = c.speed_factor
+            * self.no_load_speed_rad_s(a)
+            * self.actuators[a].motor.mechanism_m_per_rad;
+        (now - last).abs() > max_speed_m_s * dt_s + c.step_slack_m
+    }
+
+    fn mismatch(&mut self, s: &Sensors, a: usize, dt_s: f64) -> bool {
+        let c = self.config.position_motor_mismatch;
+        let (Some(position), Some(speed)) =
+            (finite(s.position_m[a]), finite(s.motor_speed_rad_s[a]))
+        else {
+            self.observed_m[a] = None;
+            return false;
+        };
+        let Some(observed) = self.observed_m[a] else {
+            self.observed_m[a] = Some(position);
+            return false;
+        };
+        let last_speed = finite(self.last_speed_rad_s[a]).unwrap_or(speed);
+        let travel =
+            self.actuators[a].motor.mechanism_m_per_rad * 0.5 * (speed + last_speed) * dt_s;
+        let predicted = observed + travel;
+        let residual = position - predicted;
+        let gain = (dt_s / c.time_constant_s).min(1.0);
+        self.observed_m[a] = Some(predicted + gain * residual);
+        residual.abs() > c.threshold_m
+    }
+
+    fn jammed(&self, s: &Sensors, a: usize) -> bool {
+        let c = &self.config.jam;
+        s.motor_current_a[a].abs() > c.current_a[a] && s.motor_speed_rad_s[a].abs() < c.speed_rad_s
+    }
+
+    fn open_circuit(&self, obs: &Observation<'_>, a: usize) -> bool {
+        let c = &self.config.open_circuit;
+        let s = obs.sensors;
+        let voltage = obs.commanded_voltage_v[a].abs();
+        let at_rest_a = voltage / self.actuators[a].motor.resistance_ohm;
+        voltage > c.voltage_fraction * self.supply_voltage_v
+            && s.motor_speed_rad_s[a].abs() < c.speed_rad_s
+            && s.motor_current_a[a].abs() < c.measured_fraction * at_rest_a
+    }
+
+    fn gear_not_held(&self, obs: &Observation<'_>) -> bool {
+        let c = &self.config.gear_not_held;
+        if obs.phase != ShiftPhase::Idle || obs.tcu_gear == 0 {
+            return false;
+        }
+        let Some(&(_, ratio)) = self.ratios.iter().find(|(g, _)| *g == obs.tcu_gear) else {
+            return false;
+        };
+        let s = obs.sensors;
+        let output = s.output_shaft_speed_rad_s;
+        // A NaN speed is the range monitor's to judge.
+        if output.is_nan() || output.abs() <= c.min_output_speed_rad_s {
+            return false;
+        }
+        let expected = ratio * output;
+        (s.input_shaft_speed_rad_s - expected).abs() > c.ratio_tolerance * expected.abs()
+    }
+}
+
+fn finite(value: f64) -> Option<f64> {
+    value.is_finite().then_some(value)
+}
+
+fn monitor_index(monitor: Monitor) -> usize {
+    Monitor::ALL.iter().position(|&m| m == monitor).unwrap_or(0)
+}
+
+/// A monitor's debounce time and reaction from `[diagnosis]`.
+fn monitor_settings(d: &DiagnosisConfig, monitor: Monitor) -> (f64, Reaction) {
+    match monitor {
+        Monitor::SensorRange => (d.sensor_range.debounce_s, d.sensor_range.reaction),
+        Monitor::PositionRate => (d.position_rate.debounce_s, d.position_rate.reaction),
+        Monitor::PositionMotorMismatch => (
+            d.position_motor_mismatch.debounce_s,
+            d.position_motor_mismatch.reaction,
+        ),
+        Monitor::Jam => (d.jam.debounce_s, d.jam.reaction),
+        Monitor::OpenCircuit => (d.open_circuit.debounce_s, d.open_circuit.reaction),
+        Monitor::GearNotHeld => (d.gear_not_held.debounce_s, d.gear_not_held.reaction),
+        Monitor::ShiftTimeout => (0.0, d.shift_timeout.reaction),
+        Monitor::EngagementBlocked => (0.0, d.engagement_blocked.reaction),
+    }
+}
+
+/// Each actuator's travel in the lookup table, `(lowest, highest)`, m: the clutch between
+/// engaged and disengaged, the selector over the gates, the sleeve over the gears and
+/// neutral.
+fn travel_m(config: &CtrlConfig) -> [(f64, f64); ACTUATORS] {
+    let l = &config.lookup;
+    let span = |values: &mut dyn Iterator<Item = f64>| {
+        values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        })
+    };
+    let mut travel = [(0.0, 0.0); ACTUATORS];
+    travel[CLUTCH] = span(&mut [l.clutch_engaged_m, l.clutch_disengaged_m].into_iter());
+    travel[SELECT] = span(&mut l.gears.iter().map(|g| g.select_m));
+    travel[SHIFT] = span(
+        &mut l
+            .gears
+            .iter()
+            .map(|g| g.shift_m)
+            .chain(std::iter::once(l.shift_neutral_m)),
+    );
+    travel
+}

@@ -1,0 +1,332 @@
+//! The TCU's diagnosis, monitor by monitor, on measurement sequences built from the
+//! physics each monitor relies on: a fault's sequence confirms its DTC after the debounce
+//! (not before), the healthy sequence beside it confirms nothing; the fault memory's
+//! statuses, counts and freeze frame; the reactions through the TCU.
+
+use ctrl_rt::diagnosis::{Diagnosis, DtcStatus, Observation, Reaction};
+use ctrl_rt::supervisor::AbortReason;
+use ctrl_rt::{CtrlConfig, ShiftPhase};
+use ipc_types::{CLUTCH, SELECT, SHIFT, Sensors};
+
+const DT: f64 = 1e-3;
+
+fn config() -> CtrlConfig {
+    CtrlConfig::default_embedded().expect("embedded ctrl.toml")
+}
+
+/// Idle in 2nd at 50 rad/s on the output shaft, every actuator at rest on its reference.
+fn idle_in_second() -> Sensors {
+    Sensors {
+        position_m: [0.010, 0.009, 0.0098],
+        input_shaft_speed_rad_s: 1.81 * 50.0,
+        output_shaft_speed_rad_s: 50.0,
+        engine_speed_rad_s: 1.81 * 50.0,
+        vehicle_speed_mps: 5.0,
+        engaged_gear: 2,
+        ..Sensors::default()
+    }
+}
+
+/// Steps `diagnosis` over `steps` steps of 1 ms from `start_s`, the measurements and the
+/// voltages of each from `at(k)`; returns the time of the first confirmation, if any.
+fn run(
+    diagnosis: &mut Diagnosis,
+    start_s: f64,
+    steps: usize,
+    mut at: impl FnMut(usize) -> (Sensors, [f64; 3]),
+) -> Option<f64> {
+    let mut first = None;
+    for k in 0..steps {
+        let (sensors, voltage) = at(k);
+        let now_s = start_s + k as f64 * DT;
+        let observation = Observation {
+            sensors: &sensors,
+            commanded_voltage_v: voltage,
+            phase: ShiftPhase::Idle,
+            tcu_gear: 2,
+            now_s,
+        };
+        if diagnosis.update(&observation).is_some() && first.is_none() {
+            first = Some(now_s);
+        }
+    }
+    first
+}
+
+fn status(diagnosis: &Diagnosis, name: &str) -> Option<DtcStatus> {
+    diagnosis
+        .memory()
+        .dtcs()
+        .into_iter()
+        .find(|d| d.name == name)
+        .map(|d| d.status)
+}
+
+fn assert_healthy(sequence: impl FnMut(usize) -> (Sensors, [f64; 3]), what: &str) {
+    let mut d = Diagnosis::new(&config());
+    assert_eq!(run(&mut d, 0.0, 2000, sequence), None, "{what}");
+    assert_eq!(
+        d.memory().confirmed_count(),
+        0,
+        "{what}: {:?}",
+        d.memory().dtcs()
+    );
+}
+
+#[test]
+fn an_actuator_at_rest_in_gear_confirms_nothing() {
+    assert_healthy(|_| (idle_in_second(), [0.0; 3]), "at rest");
+}
+
+#[test]
+fn a_broken_position_wire_is_out_of_range_after_the_debounce() {
+    let mut d = Diagnosis::new(&config());
+    let confirmed = run(&mut d, 0.0, 50, |k| {
+        let mut s = idle_in_second();
+        if k >= 10 {
+            s.position_m[SHIFT] = f64::NAN;
+        }
+        (s, [0.0; 3])
+    });
+    // 10 ms healthy, then 3 ms of debounce.
+    let t = confirmed.expect("confirmed");
+    assert!((t - 0.013).abs() < 1e-9, "{t}");
+    assert_eq!(status(&d, "shift.sensor_range"), Some(DtcStatus::Confirmed));
+    assert_eq!(d.reaction(), Reaction::Neutral);
+    let report = d.report_section();
+    let dtc = report
+        .dtcs
+        .iter()
+        .find(|x| x.name == "shift.sensor_range")
+        .expect("the entry");
+    assert_eq!(dtc.code, "0x0103");
+    let frame = dtc.freeze_frame.expect("a freeze frame");
+    assert!(frame.position_m[SHIFT].is_nan() && (frame.time_s - t).abs() < 1e-12);
+    // A reading a little beyond the travel is in range; 4 mm beyond is not.
+    let mut beyond = Diagnosis::new(&config());
+    run(&mut beyond, 0.0, 20, |_| {
+        let mut s = idle_in_second();
+        s.position_m[CLUTCH] = 0.010 + 0.004;
+        (s, [0.0; 3])
+    })
+    .expect("4 mm beyond the clutch's travel");
+    assert_healthy(
+        |_| {
+            let mut s = idle_in_second();
+            s.position_m[CLUTCH] = 0.010 + 0.002;
+            (s, [0.0; 3])
+        },
+        "2 mm beyond",
+    );
+}
+
+#[test]
+fn a_position_step_faster_than_the_mechanism_is_implausible() {
+    let mut d = Diagnosis::new(&config());
+    let confirmed = run(&mut d, 0.0, 40, |k| {
+        let mut s = idle_in_second();
+        // An offset of 2 mm from step 10 on: one step of 2 mm, then steady.
+        if k >= 10 {
+            s.position_m[SELECT] += 0.002;
+        }
+        (s, [0.0; 3])
+    });
+    // A single implausible step is not confirmed by a 2 ms debounce, but the mismatch
+    // monitor sees the offset against the resting motor.
+    assert_eq!(status(&d, "select.position_rate"), Some(DtcStatus::Pending));
+    assert_eq!(
+        status(&d, "select.position_motor_mismatch"),
+        Some(DtcStatus::Confirmed)
+    );
+    assert!(confirmed.is_some());
+    // A sensor jumping about for good (a loose contact) is confirmed.
+    let mut loose = Diagnosis::new(&config());
+    run(&mut loose, 0.0, 40, |k| {
+        let mut s = idle_in_second();
+        s.position_m[SELECT] += if k % 2 == 0 { 0.0 } else { 0.001 };
+        (s, [0.0; 3])
+    })
+    .expect("confirmed");
+    assert_eq!(
+        status(&loose, "select.position_rate"),
+        Some(DtcStatus::Confirmed)
+    );
+}
+
+/// The shift sleeve swinging +-8 mm with a 0.5 s period (0.1 m/s at its fastest), the
+/// motor speed the derivative through the mechanism ratio; with `stuck_from`, the position
+/// reads frozen from that step on.
+fn shift_travel(k: usize, stuck_from: Option<usize>) -> (Sensors, [f64; 3]) {
+    let m_per_rad = config().actuators.shift.mechanism_m_per_rad;
+    let w = 2.0 * std::f64::consts::PI / 0.5;
+    let position = |k: usize| 0.008 * (w * k as f64 * DT).sin();
+    let mut s = idle_in_second();
+    s.position_m[SHIFT] = position(stuck_from.map_or(k, |from| k.min(from)));
+    s.motor_speed_rad_s[SHIFT] = 0.008 * w * (w * k as f64 * DT).cos() / m_per_rad;
+    (s, [0.0; 3])
+}
+
+#[test]
+fn a_position_that_stops_while_the_motor_turns_is_a_mismatch() {
+    assert_healthy(|k| shift_travel(k, None), "travelling");
+    let mut d = Diagnosis::new(&config());
+    let confirmed = run(&mut d, 0.0, 150, |k| shift_travel(k, Some(20)));
+    let t = confirmed.expect("confirmed");
+    assert_eq!(
+        status(&d, "shift.position_motor_mismatch"),
+        Some(DtcStatus::Confirmed)
+    );
+    // The residual passes 1 mm once the sleeve has moved on ~1 mm unseen (~10 ms at
+    // 0.1 m/s), then 20 ms of debounce: within the documented 0.1 s.
+    assert!(t > 0.020 + 0.020 && t < 0.020 + 0.1, "{t}");
+    assert_eq!(d.reaction(), Reaction::AbortShift);
+}
+
+#[test]
+fn current_without_motion_is_a_jam_after_its_debounce_only() {
+    let jam = config().diagnosis.jam;
+    let stalled = |current: f64| {
+        move |_| {
+            let mut s = idle_in_second();
+            s.motor_current_a[SHIFT] = current;
+            (s, [0.0, 0.0, 10.0])
+        }
+    };
+    let mut d = Diagnosis::new(&config());
+    let confirmed = run(&mut d, 0.0, 400, stalled(jam.current_a[SHIFT] * 1.2));
+    let t = confirmed.expect("confirmed");
+    assert!((t - jam.debounce_s).abs() < 1.5e-3, "{t}");
+    assert_eq!(status(&d, "shift.jam"), Some(DtcStatus::Confirmed));
+    // The same current for less than the debounce (a synchronization) stays pending.
+    let mut short = Diagnosis::new(&config());
+    let steps = (0.8 * jam.debounce_s / DT) as usize;
+    assert_eq!(
+        run(&mut short, 0.0, steps, stalled(jam.current_a[SHIFT] * 1.2)),
+        None
+    );
+    assert_eq!(status(&short, "shift.jam"), Some(DtcStatus::Pending));
+    assert_healthy(stalled(jam.current_a[SHIFT] * 0.8), "below the jam current");
+}
+
+#[test]
+fn a_voltage_on_a_resting_motor_without_current_is_an_open_circuit() {
+    let r = config().actuators.clutch.resistance_ohm;
+    let driven = |current: f64| {
+        move |_| {
+            let mut s = idle_in_second();
+            s.motor_current_a[CLUTCH] = current;
+            (s, [12.0, 0.0, 0.0])
+        }
+    };
+    let mut d = Diagnosis::new(&config());
+    let t = run(&mut d, 0.0, 100, driven(0.0)).expect("confirmed");
+    assert!((t - 0.010).abs() < 1.5e-3, "{t}");
+    assert_eq!(
+        status(&d, "clutch.open_circuit"),
+        Some(DtcStatus::Confirmed)
+    );
+    // A supply at half its nominal voltage still drives half of V/R: no open circuit.
+    assert_healthy(driven(0.5 * 12.0 / r), "a low supply");
+}
+
+#[test]
+fn in_gear_without_the_gears_ratio_the_gear_is_not_held() {
+    let mut d = Diagnosis::new(&config());
+    let t = run(&mut d, 0.0, 300, |k| {
+        let mut s = idle_in_second();
+        if k >= 50 {
+            // The sleeve jumped out: the input shaft runs free of the output.
+            s.input_shaft_speed_rad_s = 1.3 * 50.0;
+        }
+        (s, [0.0; 3])
+    })
+    .expect("confirmed");
+    let debounce = config().diagnosis.gear_not_held.debounce_s;
+    assert!((t - (0.050 + debounce)).abs() < 1.5e-3, "{t}");
+    assert_eq!(
+        status(&d, "gearbox.gear_not_held"),
+        Some(DtcStatus::Confirmed)
+    );
+    // 3 % off the ratio (driveline shuffle) is held.
+    assert_healthy(
+        |_| {
+            let mut s = idle_in_second();
+            s.input_shaft_speed_rad_s = 1.03 * 1.81 * 50.0;
+            (s, [0.0; 3])
+        },
+        "shuffle",
+    );
+}
+
+#[test]
+fn the_fault_memory_confirms_heals_and_counts_occurrences() {
+    let heal = config().diagnosis.heal_time_s;
+    let mut d = Diagnosis::new(&config());
+    let broken = |on: bool| {
+        let mut s = idle_in_second();
+        if on {
+            s.position_m[SELECT] = f64::NAN;
+        }
+        (s, [0.0; 3])
+    };
+    // Two ms of a broken wire: seen, not confirmed.
+    run(&mut d, 0.0, 2, |_| broken(true));
+    run(&mut d, 0.002, 10, |_| broken(false));
+    assert_eq!(status(&d, "select.sensor_range"), Some(DtcStatus::Pending));
+    // Confirmed, then absent past the heal time: healed; the reaction stays.
+    run(&mut d, 0.012, 10, |_| broken(true)).expect("confirmed");
+    let heal_steps = (heal / DT) as usize + 5;
+    run(&mut d, 0.022, heal_steps, |_| broken(false));
+    assert_eq!(status(&d, "select.sensor_range"), Some(DtcStatus::Healed));
+    assert_eq!(d.reaction(), Reaction::Neutral);
+    // Again: a second occurrence, the freeze frame still the first one's.
+    let again = 0.022 + heal_steps as f64 * DT;
+    run(&mut d, again, 10, |_| broken(true)).expect("confirmed again");
+    let report = d.report_section();
+    let dtc = report
+        .dtcs
+        .iter()
+        .find(|x| x.name == "select.sensor_range")
+        .expect("entry");
+    assert_eq!(dtc.status, DtcStatus::Confirmed);
+    assert_eq!(dtc.occurrences, 2);
+    assert!((dtc.first_confirmed_s.expect("first") - 0.015).abs() < 1e-9);
+    assert!(dtc.last_confirmed_s.expect("last") > again);
+    assert!((dtc.freeze_frame.expect("frame").time_s - 0.015).abs() < 1e-9);
+    assert_eq!(report.confirmations.len(), 2);
+    assert_eq!(report.confirmed, 1);
+}
+
+#[test]
+fn a_sequencer_abort_is_a_dtc_at_once_and_diagnosis_can_be_switched_off() {
+    let sensors = idle_in_second();
+    let observation = Observation {
+        sensors: &sensors,
+        commanded_voltage_v: [0.0; 3],
+        phase: ShiftPhase::ShiftIn,
+        tcu_gear: 2,
+        now_s: 1.0,
+    };
+    let mut d = Diagnosis::new(&config());
+    assert_eq!(
+        d.record_abort(AbortReason::Timeout, &observation),
+        Some(Reaction::Record)
+    );
+    assert_eq!(
+        status(&d, "gearbox.shift_timeout"),
+        Some(DtcStatus::Confirmed)
+    );
+    assert_eq!(
+        d.record_abort(AbortReason::InvalidSensors, &observation),
+        None
+    );
+
+    let mut off = config();
+    off.diagnosis.enabled = false;
+    let mut d = Diagnosis::new(&off);
+    assert_eq!(d.record_abort(AbortReason::Timeout, &observation), None);
+    let mut broken = sensors;
+    broken.position_m[SHIFT] = f64::NAN;
+    assert_eq!(run(&mut d, 0.0, 50, |_| (broken, [0.0; 3])), None);
+    assert!(!d.report_section().enabled);
+}
