@@ -511,26 +511,29 @@ impl<C: Controller> Tcu<C> {
             Reaction::AbortShift => self.sequencer.phase().is_shifting(),
             Reaction::Neutral | Reaction::SafeState => true,
         };
-        let before = self.log.aborted();
         if abort {
+            // The sequencer is in its safe state afterwards: the recovery counts from here.
             self.sequencer
                 .abort_for_diagnosis(sensors, self.time_s, &mut self.log);
-        }
-        if abort && (self.log.aborted() != before || self.sequencer.phase() == ShiftPhase::Aborted)
-        {
             self.last_shift_end_s = self.time_s;
+        }
+    }
+
+    /// What the diagnosis judges this step by, `phase` being the sequencer's phase it is
+    /// judged in.
+    fn observation<'a>(&self, sensors: &'a Sensors, phase: ShiftPhase) -> Observation<'a> {
+        Observation {
+            sensors,
+            commanded_voltage_v: self.last_voltage_v,
+            phase,
+            tcu_gear: self.sequencer.current_gear(),
+            now_s: self.time_s,
         }
     }
 
     /// Runs the diagnosis on this step's measurements and reacts to what it confirms.
     fn diagnose(&mut self, sensors: &Sensors) {
-        let observation = Observation {
-            sensors,
-            commanded_voltage_v: self.last_voltage_v,
-            phase: self.sequencer.phase(),
-            tcu_gear: self.sequencer.current_gear(),
-            now_s: self.time_s,
-        };
+        let observation = self.observation(sensors, self.sequencer.phase());
         if let Some(reaction) = self.diagnosis.update(&observation) {
             self.react(reaction, sensors);
         }
@@ -541,13 +544,7 @@ impl<C: Controller> Tcu<C> {
         let Some(ShiftOutcome::Aborted { reason, .. }) = self.log.last_outcome() else {
             return;
         };
-        let observation = Observation {
-            sensors,
-            commanded_voltage_v: self.last_voltage_v,
-            phase,
-            tcu_gear: self.sequencer.current_gear(),
-            now_s: self.time_s,
-        };
+        let observation = self.observation(sensors, phase);
         if let Some(reaction) = self.diagnosis.record_abort(reason, &observation) {
             self.react(reaction, sensors);
         }

@@ -67,7 +67,8 @@ impl Monitor {
         )
     }
 
-    fn index(self) -> usize {
+    /// Its place in [`Monitor::ALL`].
+    pub(crate) fn index(self) -> usize {
         Monitor::ALL.iter().position(|&m| m == self).unwrap_or(0)
     }
 }

@@ -247,7 +247,7 @@ impl Diagnosis {
     ) -> Option<Reaction> {
         let slot = self
             .slots
-            .get(monitor_index(monitor))
+            .get(monitor.index())
             .and_then(|row| row.get(actuator))
             .copied()?;
         let frame = || {
@@ -355,10 +355,6 @@ impl Diagnosis {
 
 fn finite(value: f64) -> Option<f64> {
     value.is_finite().then_some(value)
-}
-
-fn monitor_index(monitor: Monitor) -> usize {
-    Monitor::ALL.iter().position(|&m| m == monitor).unwrap_or(0)
 }
 
 /// A monitor's debounce time and reaction from `[diagnosis]`.
