@@ -330,3 +330,38 @@ fn a_sequencer_abort_is_a_dtc_at_once_and_diagnosis_can_be_switched_off() {
     assert_eq!(run(&mut d, 0.0, 50, |_| (broken, [0.0; 3])), None);
     assert!(!d.report_section().enabled);
 }
+
+#[test]
+fn bad_diagnosis_values_are_refused_naming_the_key() {
+    use amt_core::config::Document;
+    let default = ctrl_rt::DEFAULT_CTRL_TOML;
+    for (from, to, key) in [
+        (
+            "current_a = [20.0, 2.0, 5.0]",
+            "current_a = [20.0, -2.0, 5.0]",
+            "diagnosis.jam.current_a.select",
+        ),
+        (
+            "measured_fraction = 0.1",
+            "measured_fraction = 1.5",
+            "diagnosis.open_circuit.measured_fraction",
+        ),
+        (
+            "time_constant_s = 0.05",
+            "time_constant_s = 0.0",
+            "diagnosis.position_motor_mismatch.time_constant_s",
+        ),
+        (
+            "reaction = \"neutral\"\nratio_tolerance",
+            "reaction = \"reboot\"\nratio_tolerance",
+            "diagnosis.gear_not_held.reaction",
+        ),
+    ] {
+        let text = default.replacen(from, to, 1);
+        assert_ne!(text, default, "{from}");
+        let e = CtrlConfig::from_toml_str(&text)
+            .expect_err("refused")
+            .to_string();
+        assert!(e.contains(key), "{key}: {e}");
+    }
+}
