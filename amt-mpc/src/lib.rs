@@ -283,8 +283,30 @@ pub struct MpcController {
     /// [`ModeRollout::synchronized`]).
     sleeve_synchronized: bool,
     observer: SpeedDisturbanceObserver,
+    /// The measured supply, low-passed ([`SUPPLY_FILTER_TIME_S`]); `None` until the first
+    /// reading.
+    supply_filtered_v: Option<f64>,
     stats: ControllerStats,
     last: SolveInfo,
+}
+
+/// Time constant of the MPC's filter on the measured supply, s: a TCU's battery-voltage
+/// input is low-passed, so that the model's input gain follows the bus's level, not the
+/// harness's sag while a motor draws current (at 20 ms that sag, seen within one 12 ms
+/// step at 83 Hz, over-drove a shift motor past its speed limit).
+pub const SUPPLY_FILTER_TIME_S: f64 = 0.1;
+
+/// The supply reading `v` low-passed with [`SUPPLY_FILTER_TIME_S`] over a step of `dt_s`
+/// (the first reading, or any after one that was not a number, taken as is).
+fn low_pass_supply(filtered: &mut Option<f64>, v: f64, dt_s: f64) -> f64 {
+    let next = match *filtered {
+        Some(f) if f.is_finite() && v.is_finite() && dt_s > 0.0 => {
+            f + (v - f) * (dt_s / SUPPLY_FILTER_TIME_S).min(1.0)
+        }
+        _ => v,
+    };
+    *filtered = Some(next);
+    next
 }
 
 /// Offset-free MPC's disturbance observer on the motor speeds: a constant per-step speed
@@ -368,6 +390,7 @@ impl MpcController {
             u_prev: InputVec::zeros(),
             sleeve_synchronized: false,
             observer: SpeedDisturbanceObserver::default(),
+            supply_filtered_v: None,
             stats: ControllerStats::default(),
             last: SolveInfo {
                 status: QpStatus::Solved,
@@ -557,6 +580,7 @@ impl Controller for MpcController {
         self.u_prev = InputVec::zeros();
         self.sleeve_synchronized = false;
         self.observer = SpeedDisturbanceObserver::default();
+        self.supply_filtered_v = None;
     }
 
     fn update(&mut self, input: &ControlInput<'_>) -> [f64; ACTUATORS] {
@@ -578,6 +602,12 @@ impl Controller for MpcController {
             return [0.0; ACTUATORS];
         }
         let t_build = self.clock.now_ns();
+        let supply_v = low_pass_supply(
+            &mut self.supply_filtered_v,
+            input.sensors.supply_voltage_v,
+            input.dt_s,
+        );
+        self.model.set_measured_supply(supply_v);
         self.prepare_step(input);
         let t0 = self.clock.now_ns();
         let (report, elapsed, over_budget) = self.solve_within_budget(t0);

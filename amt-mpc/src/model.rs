@@ -150,7 +150,15 @@ pub struct ControlModel {
     clutch_torque_per_n: f64,
     /// `mu_c R_c / sin(alpha)`: cone torque per N of axial force, m.
     cone_torque_per_n: f64,
+    /// Measured over nominal supply: the H-bridges switch the supply they have, so an
+    /// input (a voltage of the nominal supply, a duty cycle) gives this times itself at
+    /// the motor.
+    supply_ratio: f64,
 }
+
+/// Supply readings outside this fraction of the nominal supply are not believed (the
+/// TCU's under-voltage DTC reports them); the model keeps the nominal gain then.
+const SUPPLY_RATIO_RANGE: (f64, f64) = (0.25, 2.0);
 
 impl ControlModel {
     /// Builds the model from its own parameters and the TCU's actuator calibration (motors
@@ -175,7 +183,26 @@ impl ControlModel {
                 * f64::from(c.friction_faces)
                 * c.mean_radius_m,
             cone_torque_per_n: params.synchronizer.cone_torque_per_n_m(),
+            supply_ratio: 1.0,
         }
+    }
+
+    /// Takes the supply as the TCU measures it, V: the inputs' gain is the measured over
+    /// the nominal supply from now on (1 when the reading is not a number or beyond a
+    /// quarter to twice the nominal).
+    pub fn set_measured_supply(&mut self, supply_voltage_v: f64) {
+        let ratio = supply_voltage_v / self.calibration.supply_voltage_v;
+        let (lo, hi) = SUPPLY_RATIO_RANGE;
+        self.supply_ratio = if (lo..=hi).contains(&ratio) {
+            ratio
+        } else {
+            1.0
+        };
+    }
+
+    /// The measured over the nominal supply the model uses.
+    pub fn supply_ratio(&self) -> f64 {
+        self.supply_ratio
     }
 
     /// The parameters this model was built from.
@@ -381,6 +408,7 @@ impl ControlModel {
         let [cl, sel, sh] = self.motors;
         let p = &self.params;
         let mut dx = StateVec::zeros();
+        let u = u * self.supply_ratio;
         let (load_n, _) = p.clutch.actuator_load(x[idx::X_CL]);
         dx[idx::W_CL] =
             cl.volt_gain * u[0] - cl.emf_damping * x[idx::W_CL] - cl.inv_inertia * cl.mech * load_n;
@@ -435,11 +463,11 @@ impl ControlModel {
         let (_, clamp_slope) = p.clutch.clamp_force(x[idx::X_CL]);
         a[(idx::W_CL, idx::W_CL)] = -cl.emf_damping;
         a[(idx::W_CL, idx::X_CL)] = -cl.inv_inertia * cl.mech * load_slope;
-        b1[(idx::W_CL, 0)] = cl.volt_gain;
+        b1[(idx::W_CL, 0)] = cl.volt_gain * self.supply_ratio;
         a[(idx::X_CL, idx::W_CL)] = cl.mech;
 
         a[(idx::W_SEL, idx::W_SEL)] = -sel.emf_damping;
-        b1[(idx::W_SEL, 1)] = sel.volt_gain;
+        b1[(idx::W_SEL, 1)] = sel.volt_gain * self.supply_ratio;
         b2[(idx::W_SEL, 0)] = -sel.inv_inertia * sel.mech;
         a[(idx::X_SEL, idx::W_SEL)] = sel.mech;
 
@@ -466,7 +494,7 @@ impl ControlModel {
         }
         a[(idx::W_SH, idx::W_ICS)] = -g * k_sleeve;
         a[(idx::W_SH, idx::W_OS)] = g * k_sleeve * i_s;
-        b1[(idx::W_SH, 2)] = sh.volt_gain;
+        b1[(idx::W_SH, 2)] = sh.volt_gain * self.supply_ratio;
         b2[(idx::W_SH, 1)] = -g;
         a[(idx::X_SH, idx::W_SH)] = sh.mech;
 
@@ -558,6 +586,7 @@ impl ControlModel {
         let sleeve_n = k_sleeve * Self::slip_sync(op, x) + pressing_n;
         let volts = |m: &amt_core::controller::MotorCalibration, load_n: f64| {
             m.resistance_ohm / m.torque_constant_n_m_per_a() * m.mechanism_m_per_rad * load_n
+                / self.supply_ratio
         };
         InputVec::from([
             volts(&motors[0], spring_n),

@@ -217,3 +217,42 @@ fn default_config_parses_and_bad_values_name_their_key() {
     let err = MpcConfig::from_toml_str(&bad).expect_err("zero input weight rejected");
     assert!(err.to_string().contains("strictly convex"), "{err}");
 }
+
+/// The model's inputs are commands of the nominal supply (the plant's H-bridges switch
+/// the supply they have): with the measured supply at half the nominal, the same command
+/// accelerates a motor half as much, the B matrix is halved, and the holding command
+/// doubles; an unbelievable reading (not a number, zero, three times nominal) keeps the
+/// nominal gain.
+#[test]
+fn the_input_gain_follows_the_measured_supply() {
+    let mut m = model();
+    let x = StateVec::zeros();
+    let op = m.operating_point(&x, 0.0, 0, 0);
+    let u = InputVec::from([6.0, 6.0, 6.0]);
+    // What the input adds to the motors' acceleration (the loads do not scale).
+    let by_input = |m: &ControlModel| {
+        m.derivative(&op, &x, &u, &Default::default())
+            - m.derivative(&op, &x, &InputVec::zeros(), &Default::default())
+    };
+    let nominal = by_input(&m);
+    let b_nominal = m.jacobians(&op, &x).b1;
+    let mut held = StateVec::zeros();
+    held[idx::X_CL] = 5e-3;
+    let hold_nominal = m.holding_voltage(&op, &held, &[5e-3, 0.0, 0.0]);
+    m.set_measured_supply(12.0);
+    assert_eq!(m.supply_ratio(), 0.5);
+    let half = by_input(&m);
+    for i in [idx::W_CL, idx::W_SEL, idx::W_SH] {
+        assert!(
+            (half[i] - 0.5 * nominal[i]).abs() < 1e-9 * nominal[i].abs(),
+            "{i}"
+        );
+    }
+    assert!((m.jacobians(&op, &x).b1 - b_nominal * 0.5).norm() < 1e-9 * b_nominal.norm());
+    let hold = m.holding_voltage(&op, &held, &[5e-3, 0.0, 0.0]);
+    assert!((hold[0] - 2.0 * hold_nominal[0]).abs() < 1e-9);
+    for bad in [f64::NAN, 0.0, 72.0] {
+        m.set_measured_supply(bad);
+        assert_eq!(m.supply_ratio(), 1.0, "{bad}");
+    }
+}

@@ -81,7 +81,7 @@ fn every_transport_reports_the_requested_samples_in_table_json_and_hlog() {
             .expect("parsing the JSON");
     assert_eq!(summary.samples, SAMPLES);
     assert_eq!(summary.warmup, WARMUP);
-    assert_eq!(summary.state_bytes, 184);
+    assert_eq!(summary.state_bytes, 192);
     assert_eq!(summary.command_bytes, 120);
     let names: Vec<&str> = summary
         .transports

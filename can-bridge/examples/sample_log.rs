@@ -36,6 +36,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             codec.encode_current(&ActuatorCurrent {
                 tick,
                 motor_current_a: [1.5, -0.5, 0.0],
+                supply_voltage_v: 24.0,
             }),
             codec.encode_driveline(&Driveline {
                 tick,

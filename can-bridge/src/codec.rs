@@ -228,13 +228,15 @@ pub struct ActuatorStatus {
     pub engaged_gear: i8,
 }
 
-/// `ACT_Current`: the motor currents.
+/// `ACT_Current`: the motor currents and the supply voltage the ECU measures.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ActuatorCurrent {
     /// Plant tick of these values (low 32 bits).
     pub tick: u32,
     /// Armature currents, A.
     pub motor_current_a: [f64; ACTUATORS],
+    /// The H-bridges' supply voltage, V.
+    pub supply_voltage_v: f64,
 }
 
 /// `VEH_Driveline`: shaft and vehicle speeds, pedals.
@@ -268,7 +270,7 @@ pub struct BusCodec {
     /// `ACT_Status`.
     pub status: MessageCodec<11>,
     /// `ACT_Current`.
-    pub current: MessageCodec<4>,
+    pub current: MessageCodec<5>,
     /// `VEH_Driveline`.
     pub driveline: MessageCodec<7>,
 }
@@ -330,6 +332,7 @@ impl BusCodec {
                     "MotorCurrentClutch",
                     "MotorCurrentSelect",
                     "MotorCurrentShift",
+                    "SupplyVoltage",
                 ],
             )?,
             driveline: MessageCodec::new(
@@ -466,15 +469,17 @@ impl BusCodec {
     /// Encodes the motor currents.
     pub fn encode_current(&self, c: &ActuatorCurrent) -> CanFrame {
         let [i0, i1, i2] = c.motor_current_a;
-        self.current.encode(&[f64::from(c.tick), i0, i1, i2])
+        self.current
+            .encode(&[f64::from(c.tick), i0, i1, i2, c.supply_voltage_v])
     }
 
     /// Decodes the motor currents.
     pub fn decode_current(&self, f: &CanFrame) -> Result<ActuatorCurrent, DecodeError> {
-        let [tick, i0, i1, i2] = self.current.decode(f)?;
+        let [tick, i0, i1, i2, supply] = self.current.decode(f)?;
         Ok(ActuatorCurrent {
             tick: tick as u32,
             motor_current_a: [i0, i1, i2],
+            supply_voltage_v: supply,
         })
     }
 
@@ -609,6 +614,7 @@ mod tests {
         let cur = ActuatorCurrent {
             tick: 3,
             motor_current_a: [12.5, -0.25, 0.0],
+            supply_voltage_v: 23.75,
         };
         assert_eq!(c.decode_current(&c.encode_current(&cur)).unwrap(), cur);
         let d = Driveline {

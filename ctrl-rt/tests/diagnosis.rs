@@ -23,6 +23,7 @@ fn idle_in_second() -> Sensors {
         engine_speed_rad_s: 1.81 * 50.0,
         vehicle_speed_mps: 5.0,
         engaged_gear: 2,
+        supply_voltage_v: 24.0,
         ..Sensors::default()
     }
 }
@@ -364,4 +365,42 @@ fn bad_diagnosis_values_are_refused_naming_the_key() {
             .to_string();
         assert!(e.contains(key), "{key}: {e}");
     }
+}
+
+#[test]
+fn the_supply_below_its_floor_or_unreadable_is_under_voltage_and_above_its_ceiling_over() {
+    let c = config().diagnosis;
+    let at = |volts: f64| {
+        move |_| {
+            let mut s = idle_in_second();
+            s.supply_voltage_v = volts;
+            (s, [0.0; 3])
+        }
+    };
+    for (volts, dtc, reaction) in [
+        (
+            c.under_voltage.limit_v - 0.5,
+            "supply.under_voltage",
+            Reaction::LimpHome,
+        ),
+        (f64::NAN, "supply.under_voltage", Reaction::LimpHome),
+        (
+            c.over_voltage.limit_v + 0.5,
+            "supply.over_voltage",
+            Reaction::Record,
+        ),
+    ] {
+        let mut d = Diagnosis::new(&config());
+        let t = run(&mut d, 0.0, 200, at(volts)).expect("confirmed");
+        assert!(
+            (t - c.under_voltage.debounce_s).abs() < 1.5e-3,
+            "{volts}: {t}"
+        );
+        assert_eq!(status(&d, dtc), Some(DtcStatus::Confirmed), "{volts}");
+        assert_eq!(d.reaction(), reaction);
+        let frame = d.report_section().dtcs[0].freeze_frame.expect("frame");
+        assert_eq!(frame.supply_voltage_v.to_bits(), volts.to_bits());
+    }
+    assert_healthy(at(c.under_voltage.limit_v + 0.5), "just above the floor");
+    assert_healthy(at(c.over_voltage.limit_v - 0.5), "just below the ceiling");
 }

@@ -186,7 +186,8 @@ def plant_state(tick: int, status: dict, current: dict, drive: dict, plant_dt: f
         vehicle_speed_mps=drive["VehicleSpeed"],
         accel_pedal=drive["AccelPedal"], brake_pedal=drive["BrakePedal"],
         engaged_gear=int(status["EngagedGear"]),
-        fault_flags=int(status["PlantFaults"]))
+        fault_flags=int(status["PlantFaults"]),
+        supply_voltage_v=current["SupplyVoltage"])
     return types.SimpleNamespace(tick=tick, sim_time_s=tick * plant_dt, plant_dt_s=plant_dt,
                                  control_dt_s=control_dt, sensors=sensors)
 

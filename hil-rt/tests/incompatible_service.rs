@@ -40,7 +40,7 @@ fn a_state_service_created_with_default_settings_names_the_buffer_it_lacks() {
     assert!(expected.contains("a subscriber buffer of 8"), "{expected}");
     assert!(found.contains("a subscriber buffer of 2"), "{found}");
     assert!(
-        found.contains("amt_hil::PlantState::v2 (184 bytes, aligned to 8)"),
+        found.contains("amt_hil::PlantState::v3 (192 bytes, aligned to 8)"),
         "{found}"
     );
 }
@@ -61,7 +61,7 @@ fn a_state_service_of_another_payload_type_names_both_types() {
         .expect("the outsider creates the state service");
     let (_, expected, found) = incompatible(PlantPorts::open(&names));
     assert!(
-        expected.starts_with("payload amt_hil::PlantState::v2 (184 bytes, aligned to 8)"),
+        expected.starts_with("payload amt_hil::PlantState::v3 (192 bytes, aligned to 8)"),
         "{expected}"
     );
     assert!(

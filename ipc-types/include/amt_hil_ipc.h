@@ -30,7 +30,7 @@
 /**
  * Version of the message layouts below; bump on any change of a payload.
  */
-#define SCHEMA_VERSION 2
+#define SCHEMA_VERSION 3
 
 /**
  * `Sensors::fault_flags`: the plant is in its safe state (zero motor voltage) because the
@@ -138,6 +138,11 @@ typedef struct Sensors {
    * Plant fault flags (bit set, see the `FAULT_*` constants).
    */
   uint32_t fault_flags;
+  /**
+   * The actuators' supply (bus) voltage as the TCU's ADC reads it, V: what the motors'
+   * H-bridges switch (a command is a duty cycle of the nominal supply).
+   */
+  double supply_voltage_v;
 } Sensors;
 
 /**

@@ -7,7 +7,7 @@ Fields, units and the protocol: docs/interface.md.
 
 import ctypes
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 CLUTCH = 0
 SELECT = 1
 SHIFT = 2
@@ -41,7 +41,7 @@ MAX_LOANED_SAMPLES = 2
 
 
 class Sensors(ctypes.Structure):
-    """128 bytes, aligned to 8."""
+    """136 bytes, aligned to 8."""
 
     _fields_ = [
         ("position_m", ctypes.c_double * 3),
@@ -55,16 +55,17 @@ class Sensors(ctypes.Structure):
         ("brake_pedal", ctypes.c_double),
         ("engaged_gear", ctypes.c_int32),
         ("fault_flags", ctypes.c_uint32),
+        ("supply_voltage_v", ctypes.c_double),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The iceoryx2 type name."""
-        return "amt_hil::Sensors::v2"
+        return "amt_hil::Sensors::v3"
 
 
 class PlantState(ctypes.Structure):
-    """184 bytes, aligned to 8."""
+    """192 bytes, aligned to 8."""
 
     _fields_ = [
         ("schema_version", ctypes.c_uint32),
@@ -83,7 +84,7 @@ class PlantState(ctypes.Structure):
     @staticmethod
     def type_name() -> str:
         """The iceoryx2 type name."""
-        return "amt_hil::PlantState::v2"
+        return "amt_hil::PlantState::v3"
 
 
 class ActuatorCommand(ctypes.Structure):
@@ -111,7 +112,7 @@ class ActuatorCommand(ctypes.Structure):
     @staticmethod
     def type_name() -> str:
         """The iceoryx2 type name."""
-        return "amt_hil::ActuatorCommand::v2"
+        return "amt_hil::ActuatorCommand::v3"
 
 
 class RunControl(ctypes.Structure):
@@ -130,7 +131,7 @@ class RunControl(ctypes.Structure):
     @staticmethod
     def type_name() -> str:
         """The iceoryx2 type name."""
-        return "amt_hil::RunControl::v2"
+        return "amt_hil::RunControl::v3"
 
 
 class Heartbeat(ctypes.Structure):
@@ -148,13 +149,13 @@ class Heartbeat(ctypes.Structure):
     @staticmethod
     def type_name() -> str:
         """The iceoryx2 type name."""
-        return "amt_hil::Heartbeat::v2"
+        return "amt_hil::Heartbeat::v3"
 
 
 # (name, size, alignment, ((field, offset, size), ...)) of every payload.
 LAYOUTS = (
-    (Sensors, 128, 8, (("position_m", 0, 24), ("motor_speed_rad_s", 24, 24), ("motor_current_a", 48, 24), ("engine_speed_rad_s", 72, 8), ("input_shaft_speed_rad_s", 80, 8), ("output_shaft_speed_rad_s", 88, 8), ("vehicle_speed_mps", 96, 8), ("accel_pedal", 104, 8), ("brake_pedal", 112, 8), ("engaged_gear", 120, 4), ("fault_flags", 124, 4),)),
-    (PlantState, 184, 8, (("schema_version", 0, 4), ("command_due", 4, 1), ("resend", 5, 1), ("reserved", 6, 2), ("tick", 8, 8), ("sim_time_s", 16, 8), ("plant_dt_s", 24, 8), ("control_dt_s", 32, 8), ("target_speed_mps", 40, 8), ("publish_ns", 48, 8), ("sensors", 56, 128),)),
+    (Sensors, 136, 8, (("position_m", 0, 24), ("motor_speed_rad_s", 24, 24), ("motor_current_a", 48, 24), ("engine_speed_rad_s", 72, 8), ("input_shaft_speed_rad_s", 80, 8), ("output_shaft_speed_rad_s", 88, 8), ("vehicle_speed_mps", 96, 8), ("accel_pedal", 104, 8), ("brake_pedal", 112, 8), ("engaged_gear", 120, 4), ("fault_flags", 124, 4), ("supply_voltage_v", 128, 8),)),
+    (PlantState, 192, 8, (("schema_version", 0, 4), ("command_due", 4, 1), ("resend", 5, 1), ("reserved", 6, 2), ("tick", 8, 8), ("sim_time_s", 16, 8), ("plant_dt_s", 24, 8), ("control_dt_s", 32, 8), ("target_speed_mps", 40, 8), ("publish_ns", 48, 8), ("sensors", 56, 136),)),
     (ActuatorCommand, 120, 8, (("schema_version", 0, 4), ("controller_kind", 4, 1), ("torque_cut", 5, 1), ("phase", 6, 1), ("reserved", 7, 1), ("answers_tick", 8, 8), ("sequence", 16, 8), ("voltage_v", 24, 24), ("reference_m", 48, 24), ("target_gear", 72, 4), ("controller_pid", 76, 4), ("state_publish_ns", 80, 8), ("state_received_ns", 88, 8), ("compute_ns", 96, 8), ("publish_ns", 104, 8), ("engine_speed_request_rad_s", 112, 8),)),
     (RunControl, 40, 8, (("schema_version", 0, 4), ("run_state", 4, 4), ("tick", 8, 8), ("ticks_total", 16, 8), ("publish_ns", 24, 8), ("plant_pid", 32, 4), ("reserved", 36, 4),)),
     (Heartbeat, 32, 8, (("schema_version", 0, 4), ("controller_pid", 4, 4), ("sequence", 8, 8), ("publish_ns", 16, 8), ("controller_kind", 24, 1), ("reserved", 25, 7),)),

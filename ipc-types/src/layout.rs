@@ -240,6 +240,7 @@ pub fn payload_layouts() -> Vec<PayloadLayout> {
             brake_pedal,
             engaged_gear,
             fault_flags,
+            supply_voltage_v,
         }),
         payload_layout!(PlantState {
             schema_version,

@@ -161,7 +161,7 @@ impl core::fmt::Display for ShiftPhase {
 pub struct UnknownPhaseCode(pub u8);
 
 /// Version of the message layouts below; bump on any change of a payload.
-pub const SCHEMA_VERSION: u32 = 2;
+pub const SCHEMA_VERSION: u32 = 3;
 
 // `Sensors::fault_flags` bits 0..=15 are the plant model's own faults (`plant_rt::FAULT_*`);
 // bits 16.. are set by the runtime (plant process).
@@ -179,7 +179,7 @@ pub const FAULT_WATCHDOG: u32 = 1 << 18;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 #[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
-#[cfg_attr(feature = "iceoryx2", type_name("amt_hil::Sensors::v2"))]
+#[cfg_attr(feature = "iceoryx2", type_name("amt_hil::Sensors::v3"))]
 pub struct Sensors {
     /// Actuator positions `[clutch, select, shift]`, m (linear travel after the mechanism).
     pub position_m: [f64; ACTUATORS],
@@ -203,13 +203,16 @@ pub struct Sensors {
     pub engaged_gear: i32,
     /// Plant fault flags (bit set, see the `FAULT_*` constants).
     pub fault_flags: u32,
+    /// The actuators' supply (bus) voltage as the TCU's ADC reads it, V: what the motors'
+    /// H-bridges switch (a command is a duty cycle of the nominal supply).
+    pub supply_voltage_v: f64,
 }
 
 /// The plant's state after tick `tick`, as published to the controller.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 #[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
-#[cfg_attr(feature = "iceoryx2", type_name("amt_hil::PlantState::v2"))]
+#[cfg_attr(feature = "iceoryx2", type_name("amt_hil::PlantState::v3"))]
 pub struct PlantState {
     /// [`SCHEMA_VERSION`] of the sender.
     pub schema_version: u32,
@@ -241,7 +244,7 @@ pub struct PlantState {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 #[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
-#[cfg_attr(feature = "iceoryx2", type_name("amt_hil::ActuatorCommand::v2"))]
+#[cfg_attr(feature = "iceoryx2", type_name("amt_hil::ActuatorCommand::v3"))]
 pub struct ActuatorCommand {
     /// [`SCHEMA_VERSION`] of the sender.
     pub schema_version: u32,
@@ -306,7 +309,7 @@ pub const RUN_ABORTED: u32 = 3;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 #[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
-#[cfg_attr(feature = "iceoryx2", type_name("amt_hil::RunControl::v2"))]
+#[cfg_attr(feature = "iceoryx2", type_name("amt_hil::RunControl::v3"))]
 pub struct RunControl {
     /// [`SCHEMA_VERSION`] of the sender.
     pub schema_version: u32,
@@ -328,7 +331,7 @@ pub struct RunControl {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 #[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
-#[cfg_attr(feature = "iceoryx2", type_name("amt_hil::Heartbeat::v2"))]
+#[cfg_attr(feature = "iceoryx2", type_name("amt_hil::Heartbeat::v3"))]
 pub struct Heartbeat {
     /// [`SCHEMA_VERSION`] of the sender.
     pub schema_version: u32,
@@ -442,7 +445,7 @@ mod tests {
 
     #[test]
     fn sensors_layout_is_fixed() {
-        assert_eq!(size_of::<Sensors>(), 128);
+        assert_eq!(size_of::<Sensors>(), 136);
         assert_eq!(align_of::<Sensors>(), 8);
         assert_eq!(offset_of!(Sensors, position_m), 0);
         assert_eq!(offset_of!(Sensors, motor_speed_rad_s), 24);
@@ -451,11 +454,12 @@ mod tests {
         assert_eq!(offset_of!(Sensors, brake_pedal), 112);
         assert_eq!(offset_of!(Sensors, engaged_gear), 120);
         assert_eq!(offset_of!(Sensors, fault_flags), 124);
+        assert_eq!(offset_of!(Sensors, supply_voltage_v), 128);
     }
 
     #[test]
     fn plant_state_layout_is_fixed() {
-        assert_eq!(size_of::<PlantState>(), 56 + 128);
+        assert_eq!(size_of::<PlantState>(), 56 + 136);
         assert_eq!(offset_of!(PlantState, schema_version), 0);
         assert_eq!(offset_of!(PlantState, command_due), 4);
         assert_eq!(offset_of!(PlantState, resend), 5);

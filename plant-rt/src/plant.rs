@@ -303,6 +303,7 @@ impl Plant {
             brake_pedal: s.driver.pedals.brake,
             engaged_gear: s.shafts.engaged_gear,
             fault_flags: s.fault_flags,
+            supply_voltage_v: s.bus_voltage_v,
         }
     }
 

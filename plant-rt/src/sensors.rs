@@ -86,6 +86,8 @@
 //! | `output_shaft_speed_noise_rad_s` | f64 | 0.17 | |
 //! | `vehicle_speed_resolution_mps` | f64 | 0.00109 | quantum of the vehicle speed, m/s (0: none) |
 //! | `vehicle_speed_noise_mps` | f64 | 0.0005 | noise standard deviation, m/s |
+//! | `supply_full_scale_v` | f64 | 40 | supply voltage ADC range 0 ..= this, V |
+//! | `supply_adc_bits` | u32 | 12 | its resolution, bits (no noise: it is below one LSB) |
 //!
 //! The file carries the source of each default: 500-line encoders, INA240-class
 //! amplifiers on 1/10/4 mOhm shunts into a 12-bit ADC of 10 effective bits, the SAE J1939
@@ -156,6 +158,10 @@ pub struct SensorParams {
     pub vehicle_speed_resolution_mps: f64,
     /// Standard deviation of the noise on the vehicle speed, m/s.
     pub vehicle_speed_noise_mps: f64,
+    /// Supply voltage ADC range: `0 ..= this`, V (a divider into the TCU's ADC).
+    pub supply_full_scale_v: f64,
+    /// Supply voltage ADC resolution, bits.
+    pub supply_adc_bits: u32,
 }
 
 /// The accepted range of every sensor parameter, inclusive `(min, max)`, checked by
@@ -181,6 +187,10 @@ pub mod range {
     pub const VEHICLE_SPEED_RESOLUTION_MPS: (f64, f64) = (0.0, 1.0);
     /// Vehicle speed noise, m/s: 0 to 5.
     pub const VEHICLE_SPEED_NOISE_MPS: (f64, f64) = (0.0, 5.0);
+    /// Supply ADC range, V: 5 (a 3.3 V logic rail's divider) to 1000 (an HV bus).
+    pub const SUPPLY_FULL_SCALE_V: (f64, f64) = (5.0, 1000.0);
+    /// Supply ADC resolution, bits: 6 to 24.
+    pub const SUPPLY_ADC_BITS: (u32, u32) = (6, 24);
 }
 
 /// The table of the sensor parameters in `plant.toml`: the prefix of every key their
@@ -198,6 +208,16 @@ impl SensorParams {
             &format!("{TABLE}.encoder_speed_window_ticks"),
             self.encoder_speed_window_ticks,
             range::SPEED_WINDOW_TICKS,
+        )?;
+        in_range(
+            &format!("{TABLE}.supply_full_scale_v"),
+            self.supply_full_scale_v,
+            range::SUPPLY_FULL_SCALE_V,
+        )?;
+        whole_in_range(
+            &format!("{TABLE}.supply_adc_bits"),
+            self.supply_adc_bits,
+            range::SUPPLY_ADC_BITS,
         )?;
         self.validate_speed_channels()
     }
@@ -384,6 +404,9 @@ struct Imperfect {
     input_shaft: SpeedChannel,
     output_shaft: SpeedChannel,
     vehicle: SpeedChannel,
+    /// Supply ADC: one LSB, V, and the top code.
+    supply_lsb_v: f64,
+    supply_top_code: f64,
     // State, restored by `reset`.
     rng: ChaCha8Rng,
     history: CountHistory,
@@ -445,6 +468,11 @@ impl Imperfect {
             brake_pedal: truth.brake_pedal,
             engaged_gear: truth.engaged_gear,
             fault_flags: truth.fault_flags,
+            // Rounded to the nearest code, saturating at the ends (NaN passes through).
+            supply_voltage_v: (truth.supply_voltage_v / self.supply_lsb_v)
+                .round()
+                .clamp(0.0, self.supply_top_code)
+                * self.supply_lsb_v,
         }
     }
 }
@@ -511,6 +539,8 @@ impl SensorModel {
                 params.vehicle_speed_resolution_mps,
                 params.vehicle_speed_noise_mps,
             ),
+            supply_lsb_v: params.supply_full_scale_v / f64::from(params.supply_adc_bits).exp2(),
+            supply_top_code: f64::from(params.supply_adc_bits).exp2() - 1.0,
             rng: ChaCha8Rng::seed_from_u64(params.seed),
             history: CountHistory::EMPTY,
             last_speed_rad_s: [0.0; ACTUATORS],
@@ -624,6 +654,8 @@ mod tests {
             output_shaft_speed_noise_rad_s: 0.17,
             vehicle_speed_resolution_mps: 0.001_085_07,
             vehicle_speed_noise_mps: 0.0005,
+            supply_full_scale_v: 40.0,
+            supply_adc_bits: 12,
         }
     }
 
@@ -665,6 +697,7 @@ mod tests {
             brake_pedal: 0.0,
             engaged_gear: 2,
             fault_flags: 0b101,
+            supply_voltage_v: 24.0 - 0.5 * t.sin(),
         }
     }
 
@@ -681,6 +714,7 @@ mod tests {
                 s.vehicle_speed_mps,
                 s.accel_pedal,
                 s.brake_pedal,
+                s.supply_voltage_v,
             ])
             .map(|x| x.to_bits())
             .collect();
@@ -728,6 +762,28 @@ mod tests {
                 t.fault_flags = k as u32;
                 assert_eq!(bits(&m.measure(&t, DT)), bits(&t), "tick {k}");
             }
+        }
+    }
+
+    #[test]
+    fn the_supply_reads_to_the_nearest_adc_code_and_saturates_at_the_ends() {
+        let mut m = model(&defaults());
+        let lsb = 40.0 / 4096.0;
+        for volts in [24.0, 23.4567, 16.0, 9.0, 0.004] {
+            let t = Sensors {
+                supply_voltage_v: volts,
+                ..truth(0.0)
+            };
+            let read = m.measure(&t, DT).supply_voltage_v;
+            assert!((read - volts).abs() <= 0.5 * lsb + 1e-12, "{volts}: {read}");
+            assert_eq!((read / lsb).round() * lsb, read, "a whole code");
+        }
+        for (volts, read) in [(55.0, 4095.0 * lsb), (-3.0, 0.0)] {
+            let t = Sensors {
+                supply_voltage_v: volts,
+                ..truth(0.0)
+            };
+            assert_eq!(m.measure(&t, DT).supply_voltage_v, read, "{volts}");
         }
     }
 

@@ -85,6 +85,8 @@ pub enum SensorChannel {
     OutputShaftSpeed,
     /// Vehicle speed.
     VehicleSpeed,
+    /// The supply voltage as the TCU's ADC reads it.
+    SupplyVoltage,
 }
 
 /// One of the three actuators.
@@ -134,6 +136,7 @@ impl SensorChannel {
             SensorChannel::InputShaftSpeed => "input_shaft_speed".into(),
             SensorChannel::OutputShaftSpeed => "output_shaft_speed".into(),
             SensorChannel::VehicleSpeed => "vehicle_speed".into(),
+            SensorChannel::SupplyVoltage => "supply_voltage".into(),
         }
     }
 
@@ -152,6 +155,7 @@ impl SensorChannel {
             SensorChannel::InputShaftSpeed,
             SensorChannel::OutputShaftSpeed,
             SensorChannel::VehicleSpeed,
+            SensorChannel::SupplyVoltage,
         ]);
         all
     }
@@ -171,6 +175,7 @@ impl SensorChannel {
             SensorChannel::InputShaftSpeed => Some(&mut s.input_shaft_speed_rad_s),
             SensorChannel::OutputShaftSpeed => Some(&mut s.output_shaft_speed_rad_s),
             SensorChannel::VehicleSpeed => Some(&mut s.vehicle_speed_mps),
+            SensorChannel::SupplyVoltage => Some(&mut s.supply_voltage_v),
         }
     }
 }

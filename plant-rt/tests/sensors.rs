@@ -73,6 +73,8 @@ vehicle_speed_resolution_mps = 0.00108507
 # ABS wheel speeds: 48-tooth wheel, 0.41 us period error -> 0.004 m/s per wheel and tooth
 # at 20 m/s; the ABS ECU averages 4 wheels over ~5 teeth per 10 ms message: ~0.0005 m/s.
 vehicle_speed_noise_mps = 0.0005
+supply_full_scale_v = 40.0
+supply_adc_bits = 12
 "#;
 
 /// `k_mech` of plant.toml: clutch, select, shift.

@@ -324,7 +324,7 @@ fn the_mpc_holds_its_motor_speed_and_torque_limits_on_the_plant() {
             // The torque rows (eq. 15-17) hold too, on k_t i of the plant's armature current,
             // within 2 %: also where the sleeve meets the ring with the largest slip (the
             // ring stops the motor and its back-EMF goes), which the hybrid prediction sees
-            // coming (checked below against the paper's law).
+            // coming.
             for m in 0..3 {
                 let torque = torque_constants[m] * o.peak_motor_current_a[m];
                 if torque > torque_limits[m] * TORQUE_TOLERANCE {
@@ -357,25 +357,26 @@ fn the_mpc_holds_its_motor_speed_and_torque_limits_on_the_plant() {
                 ));
             }
         }
-        // The torque check can fail: with the paper's synchronizer law the prediction is
-        // free travel up to the ring, and on 2->1 the ring stops the motor unforeseen.
-        let mut paper_law = mpc.clone();
-        paper_law.model.synchronizer.law = amt_mpc::SynchronizerLaw::Paper;
+        // The torque check can fail, and the rows are what hold it: with the shift motor's
+        // row at its stall torque (k_t V / R: never binding) the same 2->1 draws well over
+        // the limit.
+        let mut without_row = mpc.clone();
+        without_row.limits.shift.motor_torque_n_m = 1.27;
         let o = shift_with(
             ControllerKind::Mpc,
             SHIFTS[1],
             (1000.0, 1),
             false,
-            &paper_law,
+            &without_row,
         );
-        let paper_torque = torque_constants[2] * o.peak_motor_current_a[2];
+        let unbounded_torque = torque_constants[2] * o.peak_motor_current_a[2];
         table.push_str(&format!(
-            "  paper law 2->1  peak shift torque {paper_torque:.3} N m\n"
+            "  no torque row 2->1  peak shift torque {unbounded_torque:.3} N m\n"
         ));
         assert!(
-            paper_torque > torque_limits[2] * TORQUE_TOLERANCE,
-            "the paper-law MPC was expected to pass its shift torque limit, peaked \
-             {paper_torque:.3} N m"
+            unbounded_torque > torque_limits[2] * TORQUE_TOLERANCE,
+            "without its torque row the MPC was expected to pass the shift torque limit, \
+             peaked {unbounded_torque:.3} N m"
         );
         // The check can fail: planned on the model alone (no current-lag compensation, no
         // disturbance observer), the normally-open clutch opens under its 4 kN spring well

@@ -117,7 +117,8 @@ fn fault_cell(report: &serde_json::Value) -> String {
     format!("{detected}; {reaction}; {outcome}")
 }
 
-/// Fault × controller: each library scenario whose timeline injects a fault or an event,
+/// Fault × controller: each library scenario whose timeline injects a fault (any event but
+/// a pedal one),
 /// with what the TCU's diagnosis detected, its reaction and the outcome.
 fn fault_table(report: &CampaignReport) -> String {
     let mut table = Table::new(&["scenario (event)", "PID", "MPC"]);
@@ -129,7 +130,8 @@ fn fault_table(report: &CampaignReport) -> String {
                 .iter()
                 .find(|c| c.scenario == scenario.name && c.controller == controller)
                 .and_then(case_report)
-                .filter(|r| r["timeline"][0].is_object())
+                // A pedal event is the driver's, not a fault.
+                .filter(|r| r["timeline"][0].is_object() && r["timeline"][0]["action"] != "pedal")
         };
         let (Some(pid), mpc) = (cell("pid"), cell("mpc")) else {
             continue;

@@ -178,6 +178,7 @@ impl<T: CanTransport> EcuNode<T> {
         let current = self.codec.encode_current(&ActuatorCurrent {
             tick,
             motor_current_a: s.motor_current_a,
+            supply_voltage_v: s.supply_voltage_v,
         });
         let driveline = self.codec.encode_driveline(&Driveline {
             tick,

@@ -350,6 +350,7 @@ impl<T: CanTransport> GatewayNode<T> {
                 brake_pedal: driveline.brake_pedal,
                 engaged_gear: i32::from(status.engaged_gear),
                 fault_flags,
+                supply_voltage_v: current.supply_voltage_v,
             },
         })?;
         self.report.states_published += 1;

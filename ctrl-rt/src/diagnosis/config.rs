@@ -108,8 +108,8 @@ pub struct JamConfig {
 }
 
 /// `[diagnosis.open_circuit]`: current too low with a voltage applied to a motor at rest
-/// (no back-EMF to explain it; judged at rest so that a supply below nominal, which the TCU
-/// does not measure, cannot look like an open circuit).
+/// (no back-EMF to explain it; judged at rest so that a supply below nominal cannot look
+/// like an open circuit).
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct OpenCircuitConfig {
@@ -139,6 +139,19 @@ pub struct GearNotHeldConfig {
     pub ratio_tolerance: f64,
     /// Judged only above this output shaft speed, rad/s (ratios are noise near standstill).
     pub min_output_speed_rad_s: f64,
+}
+
+/// `[diagnosis.under_voltage]`, `[diagnosis.over_voltage]`: the supply as the TCU's ADC
+/// reads it beyond a limit (an unreadable supply counts as under-voltage).
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SupplyLimitConfig {
+    /// Time the condition must hold before the DTC is confirmed, s.
+    pub debounce_s: f64,
+    /// What a confirmed DTC makes the TCU do.
+    pub reaction: Reaction,
+    /// The limit, V: under-voltage below it, over-voltage above it.
+    pub limit_v: f64,
 }
 
 /// `[diagnosis.shift_timeout]`, `[diagnosis.engagement_blocked]`: an abort of the sequencer
@@ -175,6 +188,10 @@ pub struct DiagnosisConfig {
     pub shift_timeout: AbortConfig,
     /// Blocked engagements.
     pub engagement_blocked: AbortConfig,
+    /// The supply's floor.
+    pub under_voltage: SupplyLimitConfig,
+    /// The supply's ceiling.
+    pub over_voltage: SupplyLimitConfig,
 }
 
 impl DiagnosisConfig {
@@ -197,6 +214,8 @@ impl DiagnosisConfig {
             ("jam", self.jam.debounce_s),
             ("open_circuit", self.open_circuit.debounce_s),
             ("gear_not_held", self.gear_not_held.debounce_s),
+            ("under_voltage", self.under_voltage.debounce_s),
+            ("over_voltage", self.over_voltage.debounce_s),
         ] {
             non_negative(&key(table, "debounce_s"), debounce)?;
         }
@@ -235,6 +254,14 @@ impl DiagnosisConfig {
             &key("open_circuit", "measured_fraction"),
             o.measured_fraction,
         )?;
+        positive(&key("under_voltage", "limit_v"), self.under_voltage.limit_v)?;
+        positive(&key("over_voltage", "limit_v"), self.over_voltage.limit_v)?;
+        if self.over_voltage.limit_v <= self.under_voltage.limit_v {
+            return Err(ConfigError::invalid(
+                key("over_voltage", "limit_v"),
+                "must be above diagnosis.under_voltage.limit_v",
+            ));
+        }
         let g = &self.gear_not_held;
         fraction(&key("gear_not_held", "ratio_tolerance"), g.ratio_tolerance)?;
         positive(

@@ -26,11 +26,15 @@ pub enum Monitor {
     ShiftTimeout,
     /// The new gear stayed blocked after every re-synchronization.
     EngagementBlocked,
+    /// The supply below its floor (or unreadable).
+    UnderVoltage,
+    /// The supply above its ceiling.
+    OverVoltage,
 }
 
 impl Monitor {
     /// Every monitor, in code order.
-    pub const ALL: [Monitor; 8] = [
+    pub const ALL: [Monitor; 10] = [
         Monitor::SensorRange,
         Monitor::PositionRate,
         Monitor::PositionMotorMismatch,
@@ -39,6 +43,8 @@ impl Monitor {
         Monitor::GearNotHeld,
         Monitor::ShiftTimeout,
         Monitor::EngagementBlocked,
+        Monitor::UnderVoltage,
+        Monitor::OverVoltage,
     ];
 
     /// snake_case name (the `[diagnosis.<name>]` table).
@@ -52,6 +58,16 @@ impl Monitor {
             Monitor::GearNotHeld => "gear_not_held",
             Monitor::ShiftTimeout => "shift_timeout",
             Monitor::EngagementBlocked => "engagement_blocked",
+            Monitor::UnderVoltage => "under_voltage",
+            Monitor::OverVoltage => "over_voltage",
+        }
+    }
+
+    /// What a monitor that is not per actuator judges: `gearbox` or `supply`.
+    pub fn scope(self) -> &'static str {
+        match self {
+            Monitor::UnderVoltage | Monitor::OverVoltage => "supply",
+            _ => "gearbox",
         }
     }
 
@@ -83,17 +99,17 @@ pub struct DtcId {
 }
 
 impl DtcId {
-    /// `<actuator>.<monitor>` (`shift.jam`) or `gearbox.<monitor>`.
+    /// `<actuator>.<monitor>` (`shift.jam`), `gearbox.<monitor>` or `supply.<monitor>`.
     pub fn name(self) -> String {
         let scope = self
             .actuator
             .and_then(|a| ACTUATOR_NAMES.get(a).copied())
-            .unwrap_or("gearbox");
+            .unwrap_or(self.monitor.scope());
         format!("{scope}.{}", self.monitor.name())
     }
 
     /// The numeric code: `0x0100 * (monitor + 1) + (actuator + 1)`, actuator 0 for the
-    /// gearbox (`shift.jam` = 0x0403).
+    /// gearbox and the supply (`shift.jam` = 0x0403, `supply.under_voltage` = 0x0900).
     pub fn code(self) -> u16 {
         let monitor = self.monitor.index() as u16 + 1;
         let scope = self.actuator.map_or(0, |a| a as u16 + 1);
@@ -167,6 +183,8 @@ pub struct FreezeFrame {
     pub vehicle_speed_mps: f64,
     /// Engaged gear as sensed.
     pub engaged_gear: i32,
+    /// Measured supply voltage, V.
+    pub supply_voltage_v: f64,
 }
 
 impl FreezeFrame {
@@ -190,6 +208,7 @@ impl FreezeFrame {
             output_shaft_speed_rad_s: sensors.output_shaft_speed_rad_s,
             vehicle_speed_mps: sensors.vehicle_speed_mps,
             engaged_gear: sensors.engaged_gear,
+            supply_voltage_v: sensors.supply_voltage_v,
         }
     }
 }

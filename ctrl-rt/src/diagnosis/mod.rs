@@ -21,7 +21,9 @@
 //!   a current far above the threshold);
 //! - **gear not held** (gearbox): idle in a gear but `w_input / w_output` is not its ratio;
 //! - **shift timeout**, **engagement blocked** (gearbox): the sequencer's aborts, confirmed
-//!   at once.
+//!   at once;
+//! - **under- and over-voltage** (supply): the supply as the TCU's ADC reads it below a
+//!   floor (or not a number) or above a ceiling.
 //!
 //! A fault the monitors cannot see (a position sensor stuck while the actuator rests) is
 //! not detected: the report's timeline says so.
@@ -31,7 +33,7 @@ mod memory;
 
 pub use config::{
     AbortConfig, DiagnosisConfig, GearNotHeldConfig, JamConfig, MismatchConfig, OpenCircuitConfig,
-    PositionRateConfig, Reaction, SensorRangeConfig,
+    PositionRateConfig, Reaction, SensorRangeConfig, SupplyLimitConfig,
 };
 pub use memory::{
     Confirmation, DtcId, DtcReport, DtcStatus, FaultMemory, FreezeFrame, MAX_CONFIRMATIONS,
@@ -202,6 +204,12 @@ impl Diagnosis {
         }
         let not_held = self.gear_not_held(obs);
         newly = newly.max(self.report(Monitor::GearNotHeld, 0, not_held, obs));
+        let supply = obs.sensors.supply_voltage_v;
+        // An unreadable supply is under-voltage.
+        let under = supply.is_nan() || supply < self.config.under_voltage.limit_v;
+        newly = newly.max(self.report(Monitor::UnderVoltage, 0, under, obs));
+        let over = supply > self.config.over_voltage.limit_v;
+        newly = newly.max(self.report(Monitor::OverVoltage, 0, over, obs));
         for monitor in [Monitor::ShiftTimeout, Monitor::EngagementBlocked] {
             // An abort is an instant: absent at every step after it (so it can heal).
             newly = newly.max(self.report(monitor, 0, false, obs));
@@ -371,6 +379,8 @@ fn monitor_settings(d: &DiagnosisConfig, monitor: Monitor) -> (f64, Reaction) {
         Monitor::GearNotHeld => (d.gear_not_held.debounce_s, d.gear_not_held.reaction),
         Monitor::ShiftTimeout => (0.0, d.shift_timeout.reaction),
         Monitor::EngagementBlocked => (0.0, d.engagement_blocked.reaction),
+        Monitor::UnderVoltage => (d.under_voltage.debounce_s, d.under_voltage.reaction),
+        Monitor::OverVoltage => (d.over_voltage.debounce_s, d.over_voltage.reaction),
     }
 }
 

@@ -8,6 +8,9 @@ use amt_core::controller::MotorCalibration;
 
 pub mod gearbox;
 
+/// The stand-ins' supply as their sensors read it: ctrl.toml's nominal 24 V.
+pub const NOMINAL_SUPPLY_V: f64 = 24.0;
+
 /// The embedded calibration with the TCU's diagnosis off, for the stand-ins of these
 /// tests: the kinematic AMT moves positions without motors (no current, speeds beyond the
 /// motors'), the test gearbox holds the selector against a crude gate, and the TCU's
@@ -111,7 +114,10 @@ impl TestActuator {
 
 /// Sensors with the three actuators' states and everything else at rest.
 pub fn sensors_from(actuators: &[TestActuator; 3]) -> ipc_types::Sensors {
-    let mut s = ipc_types::Sensors::default();
+    let mut s = ipc_types::Sensors {
+        supply_voltage_v: NOMINAL_SUPPLY_V,
+        ..ipc_types::Sensors::default()
+    };
     for (i, a) in actuators.iter().enumerate() {
         s.position_m[i] = a.position_m;
         s.motor_speed_rad_s[i] = a.speed_rad_s;
@@ -237,7 +243,10 @@ impl KinematicAmt {
     }
 
     pub fn sensors(&self) -> ipc_types::Sensors {
-        let mut s = ipc_types::Sensors::default();
+        let mut s = ipc_types::Sensors {
+            supply_voltage_v: NOMINAL_SUPPLY_V,
+            ..ipc_types::Sensors::default()
+        };
         for i in 0..3 {
             s.position_m[i] = self.position_m[i];
             s.motor_speed_rad_s[i] = self.speed_m_per_s[i] / self.mechanism_m_per_rad[i];

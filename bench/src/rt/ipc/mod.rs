@@ -1,6 +1,6 @@
 //! `rt-bench ipc`: the round trip of one plant-shaped exchange between two processes.
 //!
-//! The plant side sends a [`PlantState`]-sized message (184 bytes) and waits for the
+//! The plant side sends a [`PlantState`]-sized message (192 bytes) and waits for the
 //! [`ActuatorCommand`]-sized answer (120 bytes) from an echo process; the time from just
 //! before the send to the matching answer in hand, on `CLOCK_MONOTONIC`, is one sample.
 //! Four transports are timed in one run, one after the other with the same sample count,
