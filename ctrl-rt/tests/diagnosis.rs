@@ -155,16 +155,18 @@ fn a_position_step_faster_than_the_mechanism_is_implausible() {
 }
 
 /// The shift sleeve swinging +-8 mm with a 0.5 s period (0.1 m/s at its fastest), the
-/// motor speed the derivative through the mechanism ratio; with `stuck_from`, the position
-/// reads frozen from that step on.
+/// motor speed the derivative through the mechanism ratio, driven by its back-EMF's
+/// voltage (no load, no current); with `stuck_from`, the position reads frozen from that
+/// step on.
 fn shift_travel(k: usize, stuck_from: Option<usize>) -> (Sensors, [f64; 3]) {
-    let m_per_rad = config().actuators.shift.mechanism_m_per_rad;
+    let motor = config().actuators.shift;
     let w = 2.0 * std::f64::consts::PI / 0.5;
     let position = |k: usize| 0.008 * (w * k as f64 * DT).sin();
     let mut s = idle_in_second();
     s.position_m[SHIFT] = position(stuck_from.map_or(k, |from| k.min(from)));
-    s.motor_speed_rad_s[SHIFT] = 0.008 * w * (w * k as f64 * DT).cos() / m_per_rad;
-    (s, [0.0; 3])
+    s.motor_speed_rad_s[SHIFT] = 0.008 * w * (w * k as f64 * DT).cos() / motor.mechanism_m_per_rad;
+    let volts = motor.back_emf_v_per_rad_s * s.motor_speed_rad_s[SHIFT];
+    (s, [0.0, 0.0, volts])
 }
 
 #[test]
@@ -228,6 +230,82 @@ fn a_voltage_on_a_resting_motor_without_current_is_an_open_circuit() {
     );
     // A supply at half its nominal voltage still drives half of V/R: no open circuit.
     assert_healthy(driven(0.5 * 12.0 / r), "a low supply");
+}
+
+/// The clutch motor at `speed` (its position following through the mechanism ratio) with
+/// `volts` commanded and the current a winding of `resistance_ohm` lets through:
+/// `V - k w = R i`.
+fn clutch_driven(
+    motor: &amt_core::controller::MotorCalibration,
+    k: usize,
+    speed: f64,
+    volts: f64,
+    resistance_ohm: f64,
+) -> (Sensors, [f64; 3]) {
+    let mut s = idle_in_second();
+    s.position_m[CLUTCH] = 0.002 + motor.mechanism_m_per_rad * speed * k as f64 * DT;
+    s.motor_speed_rad_s[CLUTCH] = speed;
+    s.motor_current_a[CLUTCH] = (volts - motor.back_emf_v_per_rad_s * speed) / resistance_ohm;
+    (s, [volts, 0.0, 0.0])
+}
+
+#[test]
+fn a_current_the_voltage_across_the_winding_cannot_drive_is_implausible() {
+    let motor = config().actuators.clutch;
+    let r = motor.resistance_ohm;
+    let plausibility = config().diagnosis.current_plausibility;
+    let (debounce_s, window_s) = (plausibility.debounce_s, plausibility.window_s);
+    let confirmed = |speed: f64, volts: f64, resistance_ohm: f64, sign: f64| {
+        let mut d = Diagnosis::new(&config());
+        let t = run(&mut d, 0.0, 100, |k| {
+            let (mut s, v) = clutch_driven(&motor, k, speed, volts, resistance_ohm);
+            s.motor_current_a[CLUTCH] *= sign;
+            (s, v)
+        });
+        (t, d)
+    };
+    // At rest (6 V: 17 A, below the jam current) and turning at 50 rad/s (11 V, 3.8 V of
+    // it back-EMF): the sound winding, and one at -40 deg C (74 % of its resistance), are
+    // plausible; a quarter of the resistance (shorted turns) and a current against the
+    // command (a bridge driving the other way) are not, after the debounce.
+    for (speed, volts) in [(0.0, 6.0), (50.0, 11.0)] {
+        for resistance_ohm in [r, 0.74 * r] {
+            let (t, d) = confirmed(speed, volts, resistance_ohm, 1.0);
+            assert_eq!(
+                t,
+                None,
+                "{speed} rad/s, {resistance_ohm} ohm: {:?}",
+                d.memory().dtcs()
+            );
+        }
+        for (resistance_ohm, sign) in [(0.25 * r, 1.0), (r, -1.0)] {
+            let (t, d) = confirmed(speed, volts, resistance_ohm, sign);
+            // The debounce, after the window has filled enough to judge (a 17 A current
+            // passes 20 % of V/R in RMS after ~10 ms of the 10 ms window).
+            let t = t.expect("confirmed");
+            assert!(
+                t >= debounce_s && t <= debounce_s + 2.0 * window_s,
+                "{speed} rad/s, {resistance_ohm} ohm, sign {sign}: {t}"
+            );
+            assert_eq!(
+                status(&d, "clutch.current_plausibility"),
+                Some(DtcStatus::Confirmed)
+            );
+            assert_eq!(d.reaction(), Reaction::AbortShift);
+        }
+    }
+    // A dead current sense (or an open circuit) in motion: 7 V across the winding, 0 A.
+    let (t, d) = confirmed(50.0, 11.0, r, 0.0);
+    assert!(t.is_some_and(|t| t <= debounce_s + 2.0 * window_s), "{t:?}");
+    assert_eq!(
+        status(&d, "clutch.current_plausibility"),
+        Some(DtcStatus::Confirmed)
+    );
+    // Too little current to judge (a short at 0.5 V: 5.6 A, under 20 % of V/R) is not.
+    assert_healthy(
+        |k| clutch_driven(&motor, k, 0.0, 0.5, 0.25 * r),
+        "too little current",
+    );
 }
 
 #[test]
@@ -351,6 +429,11 @@ fn bad_diagnosis_values_are_refused_naming_the_key() {
             "time_constant_s = 0.05",
             "time_constant_s = 0.0",
             "diagnosis.position_motor_mismatch.time_constant_s",
+        ),
+        (
+            "resistance_fraction = 0.5",
+            "resistance_fraction = 1.5",
+            "diagnosis.current_plausibility.resistance_fraction",
         ),
         (
             "reaction = \"neutral\"\nratio_tolerance",

@@ -95,9 +95,13 @@ impl<T> ActuatorSet<T> {
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SupplyParams {
-    /// Supply voltage, V: commands beyond +- this are clamped (and counted). The TCU's
-    /// voltage commands are duty cycles of it; the bridges switch the bus voltage.
+    /// The battery's voltage, V (a scenario's dip or a charging level changes it): what
+    /// the bridges switch, less the harness's sag.
     pub voltage_v: f64,
+    /// The bus voltage the TCU's commands are scaled to, V: a command of `V` is a duty
+    /// cycle of `V / nominal_voltage_v` of whatever the bus has; commands beyond +- this
+    /// (a duty beyond 100 %) are clamped and counted.
+    pub nominal_voltage_v: f64,
     /// Resistance of the harness, fuse and connectors shared by the three actuators'
     /// bridges, ohm: the bus voltage at the bridges is `voltage_v - R I_bus`, so one
     /// motor's current lowers the voltage the others get.
@@ -785,6 +789,7 @@ impl SupplyParams {
             table,
             &ranges!(self;
                 voltage_v => SUPPLY_V,
+                nominal_voltage_v => SUPPLY_V,
                 harness_resistance_ohm => HARNESS_RESISTANCE_OHM,
                 ambient_temperature_c => AMBIENT_TEMPERATURE_C,
             ),

@@ -276,7 +276,7 @@ impl Plant {
                 };
                 // A bus sagged to nothing leaves no duty cycle that would hold it.
                 let bus_v = self.s.bus_voltage_v.max(1e-9);
-                hot.holding_voltage_v(r * f) * self.m.p.supply.voltage_v / bus_v
+                hot.holding_voltage_v(r * f) * self.m.p.supply.nominal_voltage_v / bus_v
             }
             _ => 0.0,
         }
@@ -366,11 +366,12 @@ impl Plant {
         self.measured = self.sensor_model.measure(&self.true_sensors(), dt_s);
     }
 
-    /// The voltage commands clamped to the supply (a non-finite one to 0 V), recorded as
-    /// applied; each one changed is counted and raises [`FAULT_VOLTAGE_CLAMPED`].
+    /// The voltage commands clamped to the nominal supply (a duty cycle of at most 100 %;
+    /// a non-finite one to 0 V), recorded as applied; each one changed is counted and
+    /// raises [`FAULT_VOLTAGE_CLAMPED`].
     fn apply_voltages(&mut self, commands: &[f64; ACTUATORS]) -> ([f64; ACTUATORS], u32) {
         let mut faults = 0;
-        let supply = self.m.p.supply.voltage_v;
+        let supply = self.m.p.supply.nominal_voltage_v;
         let mut volts = [0.0; ACTUATORS];
         for (a, v) in volts.iter_mut().enumerate() {
             let cmd = commands[a];
@@ -502,7 +503,7 @@ impl Plant {
         self.s.bus_voltage_v = bus_v;
         let m = &self.m;
         // The TCU commands a duty cycle of the nominal supply; the bridge switches the bus.
-        let bus_fraction = bus_v / m.p.supply.voltage_v;
+        let bus_fraction = bus_v / m.p.supply.nominal_voltage_v;
         for (a, &volt) in volts.iter().enumerate() {
             let r = m.ratio_m_per_rad[a];
             let load = MotorLoad {
@@ -562,7 +563,7 @@ impl Plant {
         let bus_current_a: f64 = volts
             .iter()
             .zip(&self.s.actuators)
-            .map(|(v, a)| v / supply.voltage_v * a.motor.current_a)
+            .map(|(v, a)| v / supply.nominal_voltage_v * a.motor.current_a)
             .sum();
         // A bridge cannot turn the bus's polarity round, however large the current.
         (supply.voltage_v - supply.harness_resistance_ohm * bus_current_a).max(0.0)

@@ -88,6 +88,37 @@ fn an_ideal_supply_without_harness_gives_every_motor_its_command() {
     assert_eq!(s.actuators.map(|a| a.terminal_voltage_v), [-6.0, 3.0, 2.0]);
 }
 
+/// The commands are duty cycles of the nominal 24 V whatever the battery's level: on a
+/// 16 V battery a -6 V command gives -4 V at the terminals and a -30 V one is clamped to a
+/// full duty cycle (-16 V, counted); on a charging 32 V one a 3 V command gives 4 V.
+#[test]
+fn commands_are_duty_cycles_of_the_nominal_supply_on_any_battery_level() {
+    let mut params = PlantParams::default_embedded();
+    params.supply.harness_resistance_ohm = 0.0;
+    for (battery_v, commands, terminals) in [
+        (16.0, [-6.0, 3.0, 2.0], [-4.0, 2.0, 4.0 / 3.0]),
+        (16.0, [-30.0, 0.0, 0.0], [-16.0, 0.0, 0.0]),
+        (32.0, [-6.0, 3.0, 2.0], [-8.0, 4.0, 8.0 / 3.0]),
+    ] {
+        params.supply.voltage_v = battery_v;
+        let mut plant = standstill(&params);
+        for _ in 0..10 {
+            plant.step(&volts(commands), DT);
+        }
+        let s = plant.state();
+        assert_eq!(s.bus_voltage_v, battery_v);
+        for (a, expected) in terminals.iter().enumerate() {
+            let terminal = s.actuators[a].terminal_voltage_v;
+            assert!(
+                (terminal - expected).abs() < 1e-12,
+                "{battery_v} V: {a}: {terminal}"
+            );
+        }
+        let clamped = s.counters.voltage_clamped[CLUTCH];
+        assert_eq!(clamped > 0, commands[CLUTCH].abs() > 24.0, "{battery_v} V");
+    }
+}
+
 /// The winding's temperature course under a stall at constant voltage `v`, by a fine RK4
 /// integration of `tau dT/dt = T_amb + R_th V^2 / R(T) - T` (the loss falls as the copper
 /// heats): the reference the plant is checked against, at `times_s`.

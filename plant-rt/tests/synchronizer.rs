@@ -393,7 +393,9 @@ fn the_blocked_sleeve_presses_the_cone_with_the_actuator_force() {
         let a = s.actuators[SHIFT];
         let r_hot = winding.resistance_at_ohm(a.winding_temperature_c);
         assert!(
-            (a.terminal_voltage_v - shift_volts * s.bus_voltage_v / params.supply.voltage_v).abs()
+            (a.terminal_voltage_v
+                - shift_volts * s.bus_voltage_v / params.supply.nominal_voltage_v)
+                .abs()
                 < 1e-12
         );
         assert!(

@@ -125,6 +125,35 @@ pub struct OpenCircuitConfig {
     pub measured_fraction: f64,
 }
 
+/// `[diagnosis.current_plausibility]`: the current against the voltage across the winding
+/// `v = V - k w` (the armature equation `v = R i`), by least squares over a sliding window
+/// (exponentially weighted sums: the `L di/dt` of the current's rises and falls averages
+/// out). Too much current: the resistance `sum(v i) / sum(i^2)` below a fraction of the
+/// calibrated one (or negative: a current against the command) while enough current flows
+/// (shorted turns, a bridge that drives what it was not told). Too little: the conductance
+/// `sum(v i) / sum(v^2)` below a fraction of `1 / R` while enough voltage is across the
+/// winding (an open circuit or a dead current sense, in motion too).
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CurrentPlausibilityConfig {
+    /// Time the condition must hold before the DTC is confirmed, s.
+    pub debounce_s: f64,
+    /// What a confirmed DTC makes the TCU do.
+    pub reaction: Reaction,
+    /// The estimator's window (time constant of its exponential weights), s.
+    pub window_s: f64,
+    /// Judged only while the window's RMS current is above this fraction of the stall
+    /// current `V / R`...
+    pub min_current_fraction: f64,
+    /// ... and the resistance below this fraction of the calibrated one is too much current.
+    pub resistance_fraction: f64,
+    /// Judged only while the window's RMS voltage across the winding is above this
+    /// fraction of the supply...
+    pub min_voltage_fraction: f64,
+    /// ... and the conductance below this fraction of `1 / R` is too little current.
+    pub conductance_fraction: f64,
+}
+
 /// `[diagnosis.gear_not_held]`: in gear and idle, the shaft speeds do not have the gear's
 /// ratio (the gear jumped out, or another is engaged).
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
@@ -192,6 +221,8 @@ pub struct DiagnosisConfig {
     pub under_voltage: SupplyLimitConfig,
     /// The supply's ceiling.
     pub over_voltage: SupplyLimitConfig,
+    /// Shorted turns of a winding.
+    pub current_plausibility: CurrentPlausibilityConfig,
 }
 
 impl DiagnosisConfig {
@@ -216,6 +247,7 @@ impl DiagnosisConfig {
             ("gear_not_held", self.gear_not_held.debounce_s),
             ("under_voltage", self.under_voltage.debounce_s),
             ("over_voltage", self.over_voltage.debounce_s),
+            ("current_plausibility", self.current_plausibility.debounce_s),
         ] {
             non_negative(&key(table, "debounce_s"), debounce)?;
         }
@@ -253,6 +285,24 @@ impl DiagnosisConfig {
         fraction(
             &key("open_circuit", "measured_fraction"),
             o.measured_fraction,
+        )?;
+        let w = &self.current_plausibility;
+        positive(&key("current_plausibility", "window_s"), w.window_s)?;
+        fraction(
+            &key("current_plausibility", "min_current_fraction"),
+            w.min_current_fraction,
+        )?;
+        fraction(
+            &key("current_plausibility", "resistance_fraction"),
+            w.resistance_fraction,
+        )?;
+        fraction(
+            &key("current_plausibility", "min_voltage_fraction"),
+            w.min_voltage_fraction,
+        )?;
+        fraction(
+            &key("current_plausibility", "conductance_fraction"),
+            w.conductance_fraction,
         )?;
         positive(&key("under_voltage", "limit_v"), self.under_voltage.limit_v)?;
         positive(&key("over_voltage", "limit_v"), self.over_voltage.limit_v)?;

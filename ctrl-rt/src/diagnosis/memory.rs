@@ -30,11 +30,14 @@ pub enum Monitor {
     UnderVoltage,
     /// The supply above its ceiling.
     OverVoltage,
+    /// More current than the commanded voltage can drive through the calibrated winding
+    /// (shorted turns, a bridge driving what it was not told).
+    CurrentPlausibility,
 }
 
 impl Monitor {
     /// Every monitor, in code order.
-    pub const ALL: [Monitor; 10] = [
+    pub const ALL: [Monitor; 11] = [
         Monitor::SensorRange,
         Monitor::PositionRate,
         Monitor::PositionMotorMismatch,
@@ -45,6 +48,7 @@ impl Monitor {
         Monitor::EngagementBlocked,
         Monitor::UnderVoltage,
         Monitor::OverVoltage,
+        Monitor::CurrentPlausibility,
     ];
 
     /// snake_case name (the `[diagnosis.<name>]` table).
@@ -60,6 +64,7 @@ impl Monitor {
             Monitor::EngagementBlocked => "engagement_blocked",
             Monitor::UnderVoltage => "under_voltage",
             Monitor::OverVoltage => "over_voltage",
+            Monitor::CurrentPlausibility => "current_plausibility",
         }
     }
 
@@ -80,6 +85,7 @@ impl Monitor {
                 | Monitor::PositionMotorMismatch
                 | Monitor::Jam
                 | Monitor::OpenCircuit
+                | Monitor::CurrentPlausibility
         )
     }
 

@@ -22,6 +22,10 @@
 //! - **gear not held** (gearbox): idle in a gear but `w_input / w_output` is not its ratio;
 //! - **shift timeout**, **engagement blocked** (gearbox): the sequencer's aborts, confirmed
 //!   at once;
+//! - **current plausibility**: the current against the voltage across the winding (the
+//!   commanded voltage less the back-EMF; least squares over a sliding window): more than
+//!   the calibrated resistance lets through (shorted turns, a bridge driving what it was
+//!   not told) or far less (an open circuit or a dead current sense, also in motion);
 //! - **under- and over-voltage** (supply): the supply as the TCU's ADC reads it below a
 //!   floor (or not a number) or above a ceiling.
 //!
@@ -32,8 +36,9 @@ mod config;
 mod memory;
 
 pub use config::{
-    AbortConfig, DiagnosisConfig, GearNotHeldConfig, JamConfig, MismatchConfig, OpenCircuitConfig,
-    PositionRateConfig, Reaction, SensorRangeConfig, SupplyLimitConfig,
+    AbortConfig, CurrentPlausibilityConfig, DiagnosisConfig, GearNotHeldConfig, JamConfig,
+    MismatchConfig, OpenCircuitConfig, PositionRateConfig, Reaction, SensorRangeConfig,
+    SupplyLimitConfig,
 };
 pub use memory::{
     Confirmation, DtcId, DtcReport, DtcStatus, FaultMemory, FreezeFrame, MAX_CONFIRMATIONS,
@@ -89,6 +94,15 @@ struct ActuatorLimits {
     travel_m: (f64, f64),
 }
 
+/// The exponentially weighted sums over the current plausibility's window of the voltage
+/// across the winding `v = V - k w` and the current `i`: `v i`, `i^2`, `v^2`.
+#[derive(Clone, Copy, Debug, Default)]
+struct WindingWindow {
+    vi: f64,
+    ii: f64,
+    vv: f64,
+}
+
 /// The monitors' state and the fault memory.
 #[derive(Clone, Debug)]
 pub struct Diagnosis {
@@ -104,6 +118,8 @@ pub struct Diagnosis {
     last_position_m: [Option<f64>; ACTUATORS],
     last_speed_rad_s: [f64; ACTUATORS],
     last_time_s: Option<f64>,
+    /// The current plausibility's window per actuator.
+    winding: [WindingWindow; ACTUATORS],
     reaction: Reaction,
 }
 
@@ -150,6 +166,7 @@ impl Diagnosis {
             last_position_m: [None; ACTUATORS],
             last_speed_rad_s: [0.0; ACTUATORS],
             last_time_s: None,
+            winding: [WindingWindow::default(); ACTUATORS],
             reaction: Reaction::Record,
         }
     }
@@ -170,6 +187,7 @@ impl Diagnosis {
         self.observed_m = [None; ACTUATORS];
         self.last_position_m = [None; ACTUATORS];
         self.last_time_s = None;
+        self.winding = [WindingWindow::default(); ACTUATORS];
     }
 
     /// One diagnosis step. Returns the strongest reaction of the DTCs confirmed in it.
@@ -195,6 +213,10 @@ impl Diagnosis {
                 ),
                 (Monitor::Jam, self.jammed(obs.sensors, a)),
                 (Monitor::OpenCircuit, self.open_circuit(obs, a)),
+                (
+                    Monitor::CurrentPlausibility,
+                    self.current_plausibility(obs, a, dt_s),
+                ),
             ];
             for (monitor, condition) in conditions {
                 newly = newly.max(self.report(monitor, a, condition, obs));
@@ -342,6 +364,40 @@ impl Diagnosis {
             && s.motor_current_a[a].abs() < c.measured_fraction * at_rest_a
     }
 
+    /// Updates the winding window of actuator `a` and judges it. The voltage at the
+    /// winding is the command (of the nominal supply, as the bridge takes it) times the
+    /// measured over the nominal supply, less the back-EMF.
+    fn current_plausibility(&mut self, obs: &Observation<'_>, a: usize, dt_s: f64) -> bool {
+        let c = self.config.current_plausibility;
+        let s = obs.sensors;
+        let motor = self.actuators[a].motor;
+        let nominal = self.supply_voltage_v;
+        let min_current_a = c.min_current_fraction * self.stall_current_a(a);
+        let min_voltage_v = c.min_voltage_fraction * nominal;
+        let command = obs.commanded_voltage_v[a].clamp(-nominal, nominal);
+        let winding_v = command * s.supply_voltage_v / nominal
+            - motor.back_emf_v_per_rad_s * s.motor_speed_rad_s[a];
+        let current = s.motor_current_a[a];
+        let w = &mut self.winding[a];
+        if !(winding_v.is_finite() && current.is_finite()) {
+            // Unreadable: the range monitor's to judge; the window starts afresh.
+            *w = WindingWindow::default();
+            return false;
+        }
+        let weight = (dt_s / c.window_s).min(1.0);
+        w.vi += weight * (winding_v * current - w.vi);
+        w.ii += weight * (current * current - w.ii);
+        w.vv += weight * (winding_v * winding_v - w.vv);
+        let r = motor.resistance_ohm;
+        // R = vi / ii below a fraction of the calibration (or negative) ...
+        let too_much =
+            w.ii > min_current_a * min_current_a && w.vi < c.resistance_fraction * r * w.ii;
+        // ... or the conductance vi / vv below a fraction of 1 / R.
+        let too_little =
+            w.vv > min_voltage_v * min_voltage_v && w.vi * r < c.conductance_fraction * w.vv;
+        too_much || too_little
+    }
+
     fn gear_not_held(&self, obs: &Observation<'_>) -> bool {
         let c = &self.config.gear_not_held;
         if obs.phase != ShiftPhase::Idle || obs.tcu_gear == 0 {
@@ -381,6 +437,10 @@ fn monitor_settings(d: &DiagnosisConfig, monitor: Monitor) -> (f64, Reaction) {
         Monitor::EngagementBlocked => (0.0, d.engagement_blocked.reaction),
         Monitor::UnderVoltage => (d.under_voltage.debounce_s, d.under_voltage.reaction),
         Monitor::OverVoltage => (d.over_voltage.debounce_s, d.over_voltage.reaction),
+        Monitor::CurrentPlausibility => (
+            d.current_plausibility.debounce_s,
+            d.current_plausibility.reaction,
+        ),
     }
 }
 
