@@ -171,6 +171,32 @@ fn invalid_values_are_named() {
             "[pid.clutch.position]\nkp = 125000.0\n[pid.clutch]\n",
             "pid.clutch.position.ki",
         ),
+        // The diagnosis's thresholds and reactions.
+        (
+            "current_a = [20.0, 2.0, 5.0]",
+            "current_a = [20.0, -2.0, 5.0]",
+            "diagnosis.jam.current_a.select",
+        ),
+        (
+            "measured_fraction = 0.1",
+            "measured_fraction = 1.5",
+            "diagnosis.open_circuit.measured_fraction",
+        ),
+        (
+            "time_constant_s = 0.05",
+            "time_constant_s = 0.0",
+            "diagnosis.position_motor_mismatch.time_constant_s",
+        ),
+        (
+            "resistance_fraction = 0.5",
+            "resistance_fraction = 1.5",
+            "diagnosis.current_plausibility.resistance_fraction",
+        ),
+        (
+            "reaction = \"neutral\"\nratio_tolerance",
+            "reaction = \"reboot\"\nratio_tolerance",
+            "diagnosis.gear_not_held.reaction",
+        ),
     ];
     for (from, to, expected_key) in cases {
         let text = replace_once(DEFAULT_CTRL_TOML, from, to);

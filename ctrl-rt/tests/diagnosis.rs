@@ -411,46 +411,6 @@ fn a_sequencer_abort_is_a_dtc_at_once_and_diagnosis_can_be_switched_off() {
 }
 
 #[test]
-fn bad_diagnosis_values_are_refused_naming_the_key() {
-    use amt_core::config::Document;
-    let default = ctrl_rt::DEFAULT_CTRL_TOML;
-    for (from, to, key) in [
-        (
-            "current_a = [20.0, 2.0, 5.0]",
-            "current_a = [20.0, -2.0, 5.0]",
-            "diagnosis.jam.current_a.select",
-        ),
-        (
-            "measured_fraction = 0.1",
-            "measured_fraction = 1.5",
-            "diagnosis.open_circuit.measured_fraction",
-        ),
-        (
-            "time_constant_s = 0.05",
-            "time_constant_s = 0.0",
-            "diagnosis.position_motor_mismatch.time_constant_s",
-        ),
-        (
-            "resistance_fraction = 0.5",
-            "resistance_fraction = 1.5",
-            "diagnosis.current_plausibility.resistance_fraction",
-        ),
-        (
-            "reaction = \"neutral\"\nratio_tolerance",
-            "reaction = \"reboot\"\nratio_tolerance",
-            "diagnosis.gear_not_held.reaction",
-        ),
-    ] {
-        let text = default.replacen(from, to, 1);
-        assert_ne!(text, default, "{from}");
-        let e = CtrlConfig::from_toml_str(&text)
-            .expect_err("refused")
-            .to_string();
-        assert!(e.contains(key), "{key}: {e}");
-    }
-}
-
-#[test]
 fn the_supply_below_its_floor_or_unreadable_is_under_voltage_and_above_its_ceiling_over() {
     let c = config().diagnosis;
     let at = |volts: f64| {
