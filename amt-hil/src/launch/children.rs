@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use hil_rt::OutputFiles;
 
-use super::exit::died;
+use super::exit::{SignalsSent, died};
 use super::{ChildPrograms, ECU_CHILD_ARG, GATEWAY_CHILD_ARG, LaunchError, io};
 use crate::report::ChildExit;
 
@@ -53,8 +53,9 @@ pub struct Watched {
     child: Child,
     /// Its exit status, once it ended.
     pub status: Option<ExitStatus>,
-    stopped_by_launcher: bool,
+    /// When SIGTERM was sent.
     term_sent: Option<Instant>,
+    kill_sent: bool,
 }
 
 impl Watched {
@@ -83,8 +84,8 @@ impl Watched {
             name: role,
             child,
             status: None,
-            stopped_by_launcher: false,
             term_sent: None,
+            kill_sent: false,
         })
     }
 
@@ -124,10 +125,10 @@ impl Watched {
                     }
                 }
                 self.term_sent = Some(Instant::now());
-                self.stopped_by_launcher = true;
             }
             Some(t) if t.elapsed() > STOP_GRACE => {
                 let _ = self.child.kill();
+                self.kill_sent = true;
             }
             Some(_) => {}
         }
@@ -136,6 +137,7 @@ impl Watched {
     /// Kills and reaps it at once (a launch that failed half-way).
     pub fn kill_now(&mut self) {
         let _ = self.child.kill();
+        self.kill_sent = true;
         let _ = self.child.wait();
     }
 
@@ -153,9 +155,12 @@ impl Watched {
                 self.status.is_some(),
                 code,
                 signal,
-                self.stopped_by_launcher,
+                SignalsSent {
+                    term: self.term_sent.is_some(),
+                    kill: self.kill_sent,
+                },
             ),
-            stopped_by_launcher: self.stopped_by_launcher,
+            stopped_by_launcher: self.term_sent.is_some(),
         }
     }
 }

@@ -59,15 +59,32 @@ pub fn exit_code(end: &RunEnd<'_>) -> ExitCode {
     ExitCode::Success
 }
 
+/// The signals the launcher sent a child. A child asked to stop (SIGTERM) that ends by
+/// another signal, e.g. a SIGKILL from elsewhere or a crash during its grace, still died.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SignalsSent {
+    /// SIGTERM, asking it to stop.
+    pub term: bool,
+    /// SIGKILL, after it did not stop within the grace.
+    pub kill: bool,
+}
+
+impl SignalsSent {
+    /// Whether `signal` is one of them.
+    pub fn includes(self, signal: i32) -> bool {
+        (signal == libc::SIGTERM && self.term) || (signal == libc::SIGKILL && self.kill)
+    }
+}
+
 /// Whether a child's end was a death: killed by a signal the launcher did not send, a panic
 /// (Rust exits with 101), or any exit code outside the table. `code` and `signal` are the
 /// exit status's (`None` while it runs, when both are `None` it cannot be told).
-pub fn died(exited: bool, code: Option<i32>, signal: Option<i32>, stopped: bool) -> bool {
+pub fn died(exited: bool, code: Option<i32>, signal: Option<i32>, sent: SignalsSent) -> bool {
     if !exited {
         return false;
     }
     match (code, signal) {
-        (_, Some(_)) => !stopped,
+        (_, Some(signal)) => !sent.includes(signal),
         (Some(code), None) => ExitCode::from_code(code).is_none(),
         (None, None) => true,
     }
@@ -146,12 +163,41 @@ mod tests {
 
     #[test]
     fn a_death_is_a_foreign_signal_a_panic_or_an_unknown_code() {
-        assert!(!died(false, None, None, false), "still running");
-        assert!(died(true, None, Some(9), false), "killed by someone else");
-        assert!(!died(true, None, Some(15), true), "stopped by the launcher");
-        assert!(died(true, Some(101), None, false), "a Rust panic");
-        assert!(!died(true, Some(0), None, false));
-        assert!(!died(true, Some(ExitCode::SafeState.code()), None, false));
-        assert!(died(true, None, None, false));
+        let none = SignalsSent::default();
+        let term = SignalsSent {
+            term: true,
+            kill: false,
+        };
+        let both = SignalsSent {
+            term: true,
+            kill: true,
+        };
+        assert!(!died(false, None, None, none), "still running");
+        assert!(
+            died(true, None, Some(libc::SIGKILL), none),
+            "killed by someone else"
+        );
+        assert!(
+            !died(true, None, Some(libc::SIGTERM), term),
+            "stopped by the launcher"
+        );
+        assert!(
+            !died(true, None, Some(libc::SIGKILL), both),
+            "killed after the grace"
+        );
+        // Asked to stop, but ended by a signal the launcher did not send: a SIGKILL from
+        // elsewhere that the launcher had not reaped yet when it asked, or a crash.
+        assert!(
+            died(true, None, Some(libc::SIGKILL), term),
+            "killed, not stopped"
+        );
+        assert!(
+            died(true, None, Some(libc::SIGSEGV), both),
+            "crashed while stopping"
+        );
+        assert!(died(true, Some(101), None, none), "a Rust panic");
+        assert!(!died(true, Some(0), None, term));
+        assert!(!died(true, Some(ExitCode::SafeState.code()), None, none));
+        assert!(died(true, None, None, none));
     }
 }
