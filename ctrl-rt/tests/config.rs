@@ -193,6 +193,11 @@ fn invalid_values_are_named() {
             "diagnosis.current_plausibility.resistance_fraction",
         ),
         (
+            "max_vehicle_speed_mps = 70.0",
+            "max_vehicle_speed_mps = 0.0",
+            "diagnosis.speed_sensor_range.max_vehicle_speed_mps",
+        ),
+        (
             "reaction = \"neutral\"\nratio_tolerance",
             "reaction = \"reboot\"\nratio_tolerance",
             "diagnosis.gear_not_held.reaction",

@@ -309,6 +309,43 @@ fn a_current_the_voltage_across_the_winding_cannot_drive_is_implausible() {
 }
 
 #[test]
+fn a_broken_or_implausible_shaft_speed_is_out_of_range_after_the_debounce() {
+    let c = config().diagnosis.speed_sensor_range;
+    for (speed, dtc) in [
+        (f64::NAN, true),
+        (1.2 * c.max_shaft_speed_rad_s, true),
+        (0.9 * c.max_shaft_speed_rad_s, false),
+    ] {
+        let mut d = Diagnosis::new(&config());
+        let t = run(&mut d, 0.0, 50, |k| {
+            let mut s = idle_in_second();
+            if k >= 10 {
+                s.output_shaft_speed_rad_s = speed;
+            }
+            (s, [0.0; 3])
+        });
+        if dtc {
+            let t = t.expect("confirmed");
+            assert!((t - 0.010 - c.debounce_s).abs() < 1e-9, "{speed}: {t}");
+            assert_eq!(
+                status(&d, "gearbox.speed_sensor_range"),
+                Some(DtcStatus::Confirmed)
+            );
+            assert_eq!(d.reaction(), Reaction::LimpHome);
+        } else {
+            assert_eq!(t, None, "{speed}");
+        }
+    }
+    let mut d = Diagnosis::new(&config());
+    run(&mut d, 0.0, 20, |_| {
+        let mut s = idle_in_second();
+        s.vehicle_speed_mps = f64::NAN;
+        (s, [0.0; 3])
+    })
+    .expect("a broken vehicle speed");
+}
+
+#[test]
 fn in_gear_without_the_gears_ratio_the_gear_is_not_held() {
     let mut d = Diagnosis::new(&config());
     let t = run(&mut d, 0.0, 300, |k| {

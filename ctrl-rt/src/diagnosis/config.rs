@@ -154,6 +154,21 @@ pub struct CurrentPlausibilityConfig {
     pub conductance_fraction: f64,
 }
 
+/// `[diagnosis.speed_sensor_range]`: the engine, shaft and vehicle speeds as the TCU reads
+/// them, not a number (a broken wire) or beyond what the driveline can turn.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpeedSensorRangeConfig {
+    /// Time the condition must hold before the DTC is confirmed, s.
+    pub debounce_s: f64,
+    /// What a confirmed DTC makes the TCU do.
+    pub reaction: Reaction,
+    /// Engine and shaft speeds up to this are plausible, rad/s.
+    pub max_shaft_speed_rad_s: f64,
+    /// Vehicle speeds up to this are plausible, m/s.
+    pub max_vehicle_speed_mps: f64,
+}
+
 /// `[diagnosis.gear_not_held]`: in gear and idle, the shaft speeds do not have the gear's
 /// ratio (the gear jumped out, or another is engaged).
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
@@ -221,8 +236,10 @@ pub struct DiagnosisConfig {
     pub under_voltage: SupplyLimitConfig,
     /// The supply's ceiling.
     pub over_voltage: SupplyLimitConfig,
-    /// Shorted turns of a winding.
+    /// The current against the voltage across a winding.
     pub current_plausibility: CurrentPlausibilityConfig,
+    /// Engine, shaft and vehicle speeds in range.
+    pub speed_sensor_range: SpeedSensorRangeConfig,
 }
 
 impl DiagnosisConfig {
@@ -248,6 +265,7 @@ impl DiagnosisConfig {
             ("under_voltage", self.under_voltage.debounce_s),
             ("over_voltage", self.over_voltage.debounce_s),
             ("current_plausibility", self.current_plausibility.debounce_s),
+            ("speed_sensor_range", self.speed_sensor_range.debounce_s),
         ] {
             non_negative(&key(table, "debounce_s"), debounce)?;
         }
@@ -303,6 +321,15 @@ impl DiagnosisConfig {
         fraction(
             &key("current_plausibility", "conductance_fraction"),
             w.conductance_fraction,
+        )?;
+        let r = &self.speed_sensor_range;
+        positive(
+            &key("speed_sensor_range", "max_shaft_speed_rad_s"),
+            r.max_shaft_speed_rad_s,
+        )?;
+        positive(
+            &key("speed_sensor_range", "max_vehicle_speed_mps"),
+            r.max_vehicle_speed_mps,
         )?;
         positive(&key("under_voltage", "limit_v"), self.under_voltage.limit_v)?;
         positive(&key("over_voltage", "limit_v"), self.over_voltage.limit_v)?;

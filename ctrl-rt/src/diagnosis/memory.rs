@@ -33,11 +33,13 @@ pub enum Monitor {
     /// More current than the commanded voltage can drive through the calibrated winding
     /// (shorted turns, a bridge driving what it was not told).
     CurrentPlausibility,
+    /// A shaft or vehicle speed not a number or beyond what the driveline can turn.
+    SpeedSensorRange,
 }
 
 impl Monitor {
     /// Every monitor, in code order.
-    pub const ALL: [Monitor; 11] = [
+    pub const ALL: [Monitor; 12] = [
         Monitor::SensorRange,
         Monitor::PositionRate,
         Monitor::PositionMotorMismatch,
@@ -49,6 +51,7 @@ impl Monitor {
         Monitor::UnderVoltage,
         Monitor::OverVoltage,
         Monitor::CurrentPlausibility,
+        Monitor::SpeedSensorRange,
     ];
 
     /// snake_case name (the `[diagnosis.<name>]` table).
@@ -65,6 +68,7 @@ impl Monitor {
             Monitor::UnderVoltage => "under_voltage",
             Monitor::OverVoltage => "over_voltage",
             Monitor::CurrentPlausibility => "current_plausibility",
+            Monitor::SpeedSensorRange => "speed_sensor_range",
         }
     }
 

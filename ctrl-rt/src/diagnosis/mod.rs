@@ -26,6 +26,8 @@
 //!   commanded voltage less the back-EMF; least squares over a sliding window): more than
 //!   the calibrated resistance lets through (shorted turns, a bridge driving what it was
 //!   not told) or far less (an open circuit or a dead current sense, also in motion);
+//! - **speed sensor range** (gearbox): the engine, shaft or vehicle speed not a number or
+//!   beyond what the driveline can turn;
 //! - **under- and over-voltage** (supply): the supply as the TCU's ADC reads it below a
 //!   floor (or not a number) or above a ceiling.
 //!
@@ -38,7 +40,7 @@ mod memory;
 pub use config::{
     AbortConfig, CurrentPlausibilityConfig, DiagnosisConfig, GearNotHeldConfig, JamConfig,
     MismatchConfig, OpenCircuitConfig, PositionRateConfig, Reaction, SensorRangeConfig,
-    SupplyLimitConfig,
+    SpeedSensorRangeConfig, SupplyLimitConfig,
 };
 pub use memory::{
     Confirmation, DtcId, DtcReport, DtcStatus, FaultMemory, FreezeFrame, MAX_CONFIRMATIONS,
@@ -224,6 +226,8 @@ impl Diagnosis {
             self.last_position_m[a] = finite(obs.sensors.position_m[a]);
             self.last_speed_rad_s[a] = obs.sensors.motor_speed_rad_s[a];
         }
+        let speeds = self.speed_out_of_range(obs.sensors);
+        newly = newly.max(self.report(Monitor::SpeedSensorRange, 0, speeds, obs));
         let not_held = self.gear_not_held(obs);
         newly = newly.max(self.report(Monitor::GearNotHeld, 0, not_held, obs));
         let supply = obs.sensors.supply_voltage_v;
@@ -398,6 +402,16 @@ impl Diagnosis {
         too_much || too_little
     }
 
+    fn speed_out_of_range(&self, s: &Sensors) -> bool {
+        let c = &self.config.speed_sensor_range;
+        let shaft_ok = |w: f64| w.abs() <= c.max_shaft_speed_rad_s;
+        // NaN fails every comparison: a broken wire is out of range.
+        !(shaft_ok(s.engine_speed_rad_s)
+            && shaft_ok(s.input_shaft_speed_rad_s)
+            && shaft_ok(s.output_shaft_speed_rad_s)
+            && s.vehicle_speed_mps.abs() <= c.max_vehicle_speed_mps)
+    }
+
     fn gear_not_held(&self, obs: &Observation<'_>) -> bool {
         let c = &self.config.gear_not_held;
         if obs.phase != ShiftPhase::Idle || obs.tcu_gear == 0 {
@@ -437,6 +451,10 @@ fn monitor_settings(d: &DiagnosisConfig, monitor: Monitor) -> (f64, Reaction) {
         Monitor::EngagementBlocked => (0.0, d.engagement_blocked.reaction),
         Monitor::UnderVoltage => (d.under_voltage.debounce_s, d.under_voltage.reaction),
         Monitor::OverVoltage => (d.over_voltage.debounce_s, d.over_voltage.reaction),
+        Monitor::SpeedSensorRange => (
+            d.speed_sensor_range.debounce_s,
+            d.speed_sensor_range.reaction,
+        ),
         Monitor::CurrentPlausibility => (
             d.current_plausibility.debounce_s,
             d.current_plausibility.reaction,
