@@ -429,7 +429,8 @@ fn events_read_as_a_timeline_and_bad_ones_are_refused_by_key() {
     );
     let faults = MINIMAL.to_owned()
         + "[[event]]\nat_s = 0.5\nsensor = { channel = \"clutch_current\", fault = \"gain\", factor = 1.5 }\n\
-           [[event]]\nat_s = 0.6\nactuator = { actuator = \"select\", fault = \"bridge_stuck\", voltage_v = -3.0 }\n";
+           [[event]]\nat_s = 0.6\nactuator = { actuator = \"select\", fault = \"bridge_stuck\", voltage_v = -3.0 }\n\
+           [[event]]\nat_s = 0.7\ndriveline = { gear = 4, fault = \"engagement_blocked\" }\n";
     let f = Scenario::from_file(&scratch("faults.toml", &faults)).expect("reads");
     assert_eq!(
         f.timeline[0].action,
@@ -443,6 +444,13 @@ fn events_read_as_a_timeline_and_bad_ones_are_refused_by_key() {
         Action::Actuator {
             actuator: Actuator::Select,
             fault: ActuatorFault::BridgeStuck { voltage_v: -3.0 }
+        }
+    );
+    assert_eq!(
+        f.timeline[2].action,
+        Action::Driveline {
+            gear: 4,
+            fault: plant_rt::timeline::DrivelineFault::EngagementBlocked
         }
     );
     let bad: &[(&str, &str)] = &[
@@ -564,6 +572,14 @@ fn events_read_as_a_timeline_and_bad_ones_are_refused_by_key() {
         (
             "[[event]]\nat_s = 1.0\nactuator = { actuator = \"shift\", fault = \"jam\", voltage_v = 3.0 }\n",
             "event[0].actuator.voltage_v",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\ndriveline = { gear = 6, fault = \"engagement_blocked\" }\n",
+            "event[0].driveline.gear",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\ndriveline = { gear = 2, fault = \"worn\" }\n",
+            "event[0].driveline.fault",
         ),
     ];
     for (extra, key) in bad {

@@ -309,6 +309,12 @@ pub struct SequencerConfig {
     /// this long and the sensed gear reads neutral, so driving goes on (the next shift
     /// starts from neutral), s. 0 = never: the abort stays latched until `clear_abort`.
     pub abort_recovery_s: f64,
+    /// After a shift aborted because the new gear would not engage (blocked after its
+    /// re-synchronizations, or Select or ShiftIn timed out), shift back to the gear it came
+    /// from at once, in every mode, unless the diagnosis asks for neutral or more; a return
+    /// that aborts too is not retried. In `Schedule` mode a gear whose engagement was
+    /// blocked is not chosen again in the run (the schedule holds the gear instead).
+    pub return_to_last_gear: bool,
     /// Ask the powertrain to match the new gear's input speed from ShiftOut until the
     /// clutch has locked (`false`: no speed requests; the engine coasts under the torque
     /// cut).

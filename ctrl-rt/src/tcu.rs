@@ -31,7 +31,8 @@ use ipc_types::{ACTUATORS, ActuatorCommand, FAULT_SAFE_STATE, Sensors};
 use crate::config::CtrlConfig;
 use crate::diagnosis::{Diagnosis, Observation, Reaction};
 use crate::supervisor::{
-    Sequencer, ShiftLog, ShiftOutcome, ShiftPhase, ShiftReport, ShiftRequestError, ShiftSchedule,
+    AbortReason, Sequencer, ShiftLog, ShiftOutcome, ShiftPhase, ShiftReport, ShiftRequestError,
+    ShiftSchedule,
 };
 use amt_core::config::{ConfigError, Document};
 use amt_core::controller::{ControlInput, Controller, ControllerKind};
@@ -250,6 +251,12 @@ pub struct Tcu<C: Controller> {
     shift_requests_refused: u64,
     abort_recovery_s: f64,
     abort_recoveries: u64,
+    return_to_last_gear: bool,
+    returns_to_last_gear: u64,
+    /// The shift under way is a return to the last gear (not returned from again).
+    in_return_shift: bool,
+    /// Gears whose engagement was blocked: bit `g` for gear `g` (Schedule mode skips them).
+    blocked_gears: u32,
     in_safe_state: bool,
     safe_state_since_s: f64,
     safe_state: SafeStateStats,
@@ -288,6 +295,10 @@ impl<C: Controller> Tcu<C> {
             shift_requests_refused: 0,
             abort_recovery_s: config.sequencer.abort_recovery_s,
             abort_recoveries: 0,
+            return_to_last_gear: config.sequencer.return_to_last_gear,
+            returns_to_last_gear: 0,
+            in_return_shift: false,
+            blocked_gears: 0,
             in_safe_state: false,
             safe_state_since_s: 0.0,
             safe_state: SafeStateStats::default(),
@@ -329,6 +340,21 @@ impl<C: Controller> Tcu<C> {
     /// Times the TCU left an aborted safe state by itself (`sequencer.abort_recovery_s`).
     pub fn abort_recoveries(&self) -> u64 {
         self.abort_recoveries
+    }
+
+    /// Times the TCU shifted back to the gear an aborted shift came from
+    /// (`sequencer.return_to_last_gear`).
+    pub fn returns_to_last_gear(&self) -> u64 {
+        self.returns_to_last_gear
+    }
+
+    /// Whether `gear`'s engagement was blocked in this run (Schedule mode no longer
+    /// chooses it).
+    pub fn gear_blocked(&self, gear: i32) -> bool {
+        u32::try_from(gear)
+            .ok()
+            .and_then(|g| 1u32.checked_shl(g))
+            .is_some_and(|bit| self.blocked_gears & bit != 0)
     }
 
     /// Whether the last step saw the plant's safe-state flag (sequence held, 0 V commanded).
@@ -437,10 +463,10 @@ impl<C: Controller> Tcu<C> {
                     sensors.vehicle_speed_mps,
                     self.schedule.pedal_filtered(),
                 );
-                if wanted == current {
-                    return;
+                match self.available_gear(wanted, current) {
+                    Some(gear) if gear != current => gear,
+                    _ => return,
                 }
-                wanted
             }
         };
         if self
@@ -532,6 +558,61 @@ impl<C: Controller> Tcu<C> {
     }
 
     /// Runs the diagnosis on this step's measurements and reacts to what it confirms.
+    /// The gear to shift to for the schedule's `wanted` one, leaving blocked gears out: in
+    /// a gear the TCU holds it; from neutral the nearest other gear, the lower first.
+    fn available_gear(&self, wanted: i32, current: i32) -> Option<i32> {
+        if !self.gear_blocked(wanted) {
+            return Some(wanted);
+        }
+        if current != 0 {
+            return Some(current);
+        }
+        let top = self.schedule.top_gear();
+        (1..top)
+            .flat_map(|d| [wanted - d, wanted + d])
+            .find(|&g| (1..=top).contains(&g) && !self.gear_blocked(g))
+    }
+
+    /// A shift just aborted because its new gear would not engage: back to the gear it
+    /// came from, unless that is off (`sequencer.return_to_last_gear`), the shift was a
+    /// return itself, it came from neutral, or the diagnosis asks for neutral or more.
+    fn return_to_last_gear(&mut self, sensors: &Sensors) {
+        let was_return = std::mem::take(&mut self.in_return_shift);
+        let Some(&record) = self.log.last() else {
+            return;
+        };
+        let ShiftOutcome::Aborted { phase, reason } = record.outcome else {
+            return;
+        };
+        if self.return_to_last_gear
+            && reason == AbortReason::EngagementBlocked
+            && let Some(bit) = u32::try_from(record.to_gear)
+                .ok()
+                .and_then(|g| 1u32.checked_shl(g))
+        {
+            self.blocked_gears |= bit;
+        }
+        let would_not_engage = reason == AbortReason::EngagementBlocked
+            || (reason == AbortReason::Timeout
+                && matches!(phase, ShiftPhase::Select | ShiftPhase::ShiftIn));
+        if !self.return_to_last_gear
+            || was_return
+            || !would_not_engage
+            || record.from_gear == 0
+            || self.diagnosis.reaction() >= Reaction::Neutral
+        {
+            return;
+        }
+        if self
+            .sequencer
+            .start_return_shift(record.from_gear, sensors, self.time_s)
+            .is_ok()
+        {
+            self.returns_to_last_gear += 1;
+            self.in_return_shift = true;
+        }
+    }
+
     fn diagnose(&mut self, sensors: &Sensors) {
         let observation = self.observation(sensors, self.sequencer.phase());
         if let Some(reaction) = self.diagnosis.update(&observation) {
@@ -575,11 +656,15 @@ impl<C: Controller> Tcu<C> {
         let aborted_before = self.log.aborted();
         let phase_before = self.sequencer.phase();
         let seq = self.sequencer.step(sensors, self.time_s, &mut self.log);
-        if self.log.completed() + self.log.aborted() != before {
+        let finished = self.log.completed() + self.log.aborted() != before;
+        if finished {
             self.last_shift_end_s = self.time_s;
         }
         if self.log.aborted() != aborted_before {
             self.diagnose_abort(sensors, phase_before);
+            self.return_to_last_gear(sensors);
+        } else if finished {
+            self.in_return_shift = false;
         }
         let raw = self.controller.update(&ControlInput {
             sensors,

@@ -147,6 +147,7 @@ fn a_phase_that_never_reaches_tolerance_times_out_to_the_safe_state() {
     // The re-synchronization (next tests) is kept out of the way: a gear blocked for
     // longer than the phase timeout is the timeout's.
     config.sequencer.resync.blocked_time_s = 10.0 * config.sequencer.timeout.shift_in_s;
+    config.sequencer.return_to_last_gear = false;
     let mut amt = KinematicAmt::in_gear(&config, 1);
     // The synchronizer never lets the sleeve past 3 mm.
     amt.shift_blocked_at_m = Some(0.003);
@@ -526,6 +527,7 @@ fn shift_log_storage_is_fixed_at_start_up() {
 fn schedule_mode_resumes_driving_after_an_abort_once_the_safe_state_is_held() {
     let mut config = config();
     config.sequencer.abort_recovery_s = 0.5;
+    config.sequencer.return_to_last_gear = false;
     // In 1st at a speed where the schedule wants 2nd.
     let mut amt = KinematicAmt::in_gear(&config, 1);
     amt.vehicle_speed_mps = 8.0;
@@ -575,6 +577,7 @@ fn schedule_mode_resumes_driving_after_an_abort_once_the_safe_state_is_held() {
 fn forced_shift_mode_keeps_an_abort_latched() {
     let mut config = config();
     config.sequencer.abort_recovery_s = 0.5;
+    config.sequencer.return_to_last_gear = false;
     let mut amt = KinematicAmt::in_gear(&config, 1);
     amt.shift_blocked_at_m = Some(0.003);
     let mut tcu = Tcu::new(
@@ -591,6 +594,112 @@ fn forced_shift_mode_keeps_an_abort_latched() {
         assert_eq!(out.phase, ShiftPhase::Aborted);
     }
     assert_eq!(tcu.abort_recoveries(), 0);
+}
+
+/// Steps the TCU against the AMT until `until` holds for its output (at most `max_steps`);
+/// returns the steps taken.
+fn step_until(
+    tcu: &mut Tcu<NullController>,
+    amt: &mut KinematicAmt,
+    max_steps: usize,
+    until: impl Fn(&TcuOutput) -> bool,
+) -> usize {
+    for k in 0..max_steps {
+        let out = tcu.step(&amt.sensors(), DT);
+        amt.step(&out.reference_m, DT);
+        if until(&out) {
+            return k;
+        }
+    }
+    panic!("not within {max_steps} steps");
+}
+
+/// The shift's new gear will not engage (its sleeve stops short of the dogs): after the
+/// re-synchronizations the shift aborts, and the TCU shifts back to the gear it came from
+/// at once; that gear engages. Kept blocked, the return aborts too and is not retried.
+#[test]
+fn a_shift_whose_gear_would_not_engage_returns_to_the_last_gear_once() {
+    let config = config();
+    assert!(config.sequencer.return_to_last_gear);
+    for block_the_return in [false, true] {
+        let mut amt = KinematicAmt::in_gear(&config, 1);
+        amt.dog_engagement_m = 0.0075;
+        amt.shift_blocked_at_m = Some(0.007);
+        let mut tcu = Tcu::new(
+            &config,
+            TcuMode::ForcedShift { target_gear: 2 },
+            NullController,
+        )
+        .expect("tcu");
+        step_until(&mut tcu, &mut amt, 10_000, |o| {
+            o.phase == ShiftPhase::Aborted
+        });
+        if !block_the_return {
+            amt.shift_blocked_at_m = None;
+        }
+        // The return starts at the next step.
+        let out = tcu.step(&amt.sensors(), DT);
+        amt.step(&out.reference_m, DT);
+        assert_eq!(out.phase, ShiftPhase::ClutchDisengage);
+        assert_eq!(tcu.returns_to_last_gear(), 1);
+        let end = if block_the_return {
+            ShiftPhase::Aborted
+        } else {
+            ShiftPhase::Idle
+        };
+        step_until(&mut tcu, &mut amt, 10_000, |o| o.phase == end);
+        let records = tcu.shift_log().records();
+        assert_eq!(
+            records[0].outcome,
+            ShiftOutcome::Aborted {
+                phase: ShiftPhase::ShiftIn,
+                reason: AbortReason::EngagementBlocked
+            }
+        );
+        let back = records[1];
+        assert!(back.return_to_last_gear);
+        assert_eq!((back.from_gear, back.to_gear), (0, 1));
+        if block_the_return {
+            assert!(!back.completed());
+            for _ in 0..3_000 {
+                let out = tcu.step(&amt.sensors(), DT);
+                amt.step(&out.reference_m, DT);
+                assert_eq!(out.phase, ShiftPhase::Aborted, "latched");
+            }
+            assert_eq!(tcu.returns_to_last_gear(), 1, "not retried");
+            assert_eq!(amt.engaged_gear(), 0);
+        } else {
+            assert!(back.completed());
+            assert_eq!((tcu.current_gear(), amt.engaged_gear()), (1, 1));
+        }
+    }
+}
+
+/// In `Schedule` mode a gear whose engagement was blocked is left out: back in 1st at a
+/// speed where the schedule wants 2nd, the TCU holds 1st.
+#[test]
+fn schedule_mode_does_not_choose_a_blocked_gear_again() {
+    let config = config();
+    let mut amt = KinematicAmt::in_gear(&config, 1);
+    amt.vehicle_speed_mps = 8.0;
+    amt.accel_pedal = 0.2;
+    amt.dog_engagement_m = 0.0075;
+    amt.shift_blocked_at_m = Some(0.007);
+    let mut tcu = Tcu::new(&config, TcuMode::Schedule, NullController).expect("tcu");
+    step_until(&mut tcu, &mut amt, 20_000, |o| {
+        o.phase == ShiftPhase::Aborted
+    });
+    assert!(tcu.gear_blocked(2));
+    amt.shift_blocked_at_m = None;
+    step_until(&mut tcu, &mut amt, 10_000, |o| o.phase == ShiftPhase::Idle);
+    assert_eq!(tcu.current_gear(), 1);
+    for _ in 0..5_000 {
+        let out = tcu.step(&amt.sensors(), DT);
+        amt.step(&out.reference_m, DT);
+        assert_eq!(out.phase, ShiftPhase::Idle, "no new attempt at 2nd");
+    }
+    assert_eq!(tcu.shift_log().completed() + tcu.shift_log().aborted(), 2);
+    assert_eq!(amt.engaged_gear(), 1);
 }
 
 /// The engine speed request holds from ShiftOut through the whole of ClutchEngage (its

@@ -141,7 +141,12 @@ pub struct Plant {
     bridges_off: [bool; ACTUATORS],
     /// Where a seized linkage holds each actuator (`None`: free), by an injected jam.
     seized_at_m: [Option<f64>; ACTUATORS],
+    /// Gears 1..=5 whose blocker ring does not index, by an injected driveline fault.
+    engagement_blocked: [bool; GEARS],
 }
+
+/// Forward gears of the gearbox.
+pub const GEARS: usize = 5;
 
 impl Plant {
     /// Builds the plant in the steady state described by `initial`.
@@ -175,6 +180,7 @@ impl Plant {
             measured: Sensors::default(),
             bridges_off: [false; ACTUATORS],
             seized_at_m: [None; ACTUATORS],
+            engagement_blocked: [false; GEARS],
         };
         plant.refresh_phases();
         // The first sample: no interval yet (the encoder speeds read 0, the motors rest).
@@ -254,6 +260,14 @@ impl Plant {
                 (_, false) => None,
             };
         }
+    }
+
+    /// Blocks (`true`) or frees the engagement of gears 1..=5 from the next step: a
+    /// blocked gear's blocker ring does not index however well it is synchronized, so a
+    /// sleeve that has not passed it stays at ring contact (the cone, pressed, holds the
+    /// gear at the output's speed). An injected fault ([`crate::timeline`]).
+    pub fn set_engagements_blocked(&mut self, blocked: [bool; GEARS]) {
+        self.engagement_blocked = blocked;
     }
 
     /// Voltage that holds actuator `actuator` still at its present position against the
@@ -484,9 +498,12 @@ impl Plant {
             .map_or_else(SleeveContact::default, |g| self.advance_sleeve(g, h));
         let cone_impulse = self.advance_shafts(&sleeve_contact, h);
         if let Some(sleeve) = loads.active_sleeve.and_then(|g| self.s.sleeves.get_mut(g)) {
-            self.m
-                .synchronizers
-                .settle_ring(sleeve, &sleeve_contact, -cone_impulse / h);
+            self.m.synchronizers.settle_ring(
+                sleeve,
+                &sleeve_contact,
+                -cone_impulse / h,
+                &self.engagement_blocked,
+            );
         }
         let (w_in, w_out) = (self.s.shafts.input_rad_s, self.s.shafts.output_rad_s);
         for (g, sleeve) in self.s.sleeves.iter_mut().enumerate() {
@@ -777,12 +794,16 @@ impl Plant {
         }
 
         let (w_in, w_out) = (self.s.shafts.input_rad_s, self.s.shafts.output_rad_s);
+        let blocked = self.engagement_blocked;
         let mut engaged_gear = 0;
         for (g, sleeve) in self.s.sleeves.iter_mut().enumerate() {
-            let update =
-                self.m
-                    .synchronizers
-                    .update_sleeve(g, sleeve, active == Some(g), w_in, w_out);
+            let update = self.m.synchronizers.update_sleeve(
+                g,
+                sleeve,
+                active == Some(g),
+                (w_in, w_out),
+                &blocked,
+            );
             if update.engagement_changed {
                 self.s.shafts.twist_rad = 0.0;
                 if sleeve.engaged {

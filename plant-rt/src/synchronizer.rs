@@ -27,6 +27,7 @@
 //! latches and the phases are updated.
 
 use crate::params::{GearParams, PlantParams, SynchronizerParams};
+use crate::plant::GEARS;
 
 /// Synchronizer phase of one sleeve (Lovas 2006), along the sleeve travel `s = |x|`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -83,6 +84,16 @@ pub struct SleeveState {
     pub axial_force_n: f64,
     /// Cone torque on the output shaft, N m.
     pub cone_torque_n_m: f64,
+}
+
+/// Whether `gear`'s blocker ring is held blocking by an injected fault
+/// ([`crate::Plant::set_engagements_blocked`]): it does not index, however well
+/// synchronized.
+fn ring_blocked(gear: i32, blocked: &[bool; GEARS]) -> bool {
+    usize::try_from(gear - 1)
+        .ok()
+        .and_then(|k| blocked.get(k))
+        .is_some_and(|&b| b)
 }
 
 /// Triangular detent around 0 of width `w` and stiffness `k`: (force towards -x, potential).
@@ -438,6 +449,7 @@ impl Synchronizers {
         sleeve: &mut SleeveState,
         contact: &SleeveContact,
         cone_torque_n_m: f64,
+        blocked: &[bool; GEARS],
     ) {
         let index_torque = self.index_torque_per_n_m * contact.axial_force_n;
         sleeve.axial_force_n = contact.axial_force_n;
@@ -451,6 +463,7 @@ impl Synchronizers {
         if contact.axial_force_n > 0.0
             && !sleeve.synchronized
             && sleeve.cone_torque_n_m.abs() < index_torque
+            && !ring_blocked(sleeve.gear, blocked)
         {
             sleeve.synchronized = true;
         }
@@ -497,8 +510,8 @@ impl Synchronizers {
         g: usize,
         sleeve: &mut SleeveState,
         active: bool,
-        input_rad_s: f64,
-        output_rad_s: f64,
+        (input_rad_s, output_rad_s): (f64, f64),
+        blocked: &[bool; GEARS],
     ) -> SleeveUpdate {
         let y = &self.y;
         let x = sleeve.position_m;
@@ -512,6 +525,7 @@ impl Synchronizers {
         } else if active
             && !sleeve.synchronized
             && sleeve.slip_rad_s.abs() < y.sync_speed_tolerance_rad_s
+            && !ring_blocked(gear, blocked)
         {
             sleeve.synchronized = true;
         }

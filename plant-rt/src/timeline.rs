@@ -33,9 +33,12 @@
 //! - **an actuator fault** ([`Action::Actuator`]): a motor's winding open (no current
 //!   flows, the motor neither drives nor brakes), its H-bridge stuck at one voltage
 //!   whatever is commanded (the row logs the voltage applied), or its linkage jammed where
-//!   it is (the motor stalls, the current rises to what the winding lets through).
+//!   it is (the motor stalls, the current rises to what the winding lets through);
+//! - **a driveline fault** ([`Action::Driveline`]): a gear's engagement blocked (its
+//!   blocker ring does not index: the sleeve stays at ring contact however well the gear
+//!   is synchronized).
 //!
-//! While a fault (command loss, sensor, actuator) acts, each logged row carries
+//! While a fault (command loss, sensor, actuator, driveline) acts, each logged row carries
 //! [`FAULT_INJECTED`]; the controller never sees that bit.
 //!
 //! The window (`duration_s`) starts when the event fires; `None` latches the action to the
@@ -57,7 +60,7 @@ use rand_chacha::rand_core::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use crate::plant::{DriverMode, Plant, PlantVariant};
+use crate::plant::{DriverMode, GEARS, Plant, PlantVariant};
 use crate::{Pedals, PlantError, PlantParams, PlantState};
 
 /// Events a timeline holds at most.
@@ -267,6 +270,25 @@ impl ActuatorFault {
             ActuatorFault::OpenWinding => "open_winding",
             ActuatorFault::Jam => "jam",
             ActuatorFault::BridgeStuck { .. } => "bridge_stuck",
+        }
+    }
+}
+
+/// How a driveline fault acts on a gear.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DrivelineFault {
+    /// The gear's engagement is blocked: its blocker ring does not index, however well
+    /// synchronized (a ring seized on its cone, teeth butting), so the sleeve stays at
+    /// ring contact. A sleeve already past the ring carries on.
+    EngagementBlocked,
+}
+
+impl DrivelineFault {
+    /// Its name in scenario files.
+    pub fn name(self) -> &'static str {
+        match self {
+            DrivelineFault::EngagementBlocked => "engagement_blocked",
         }
     }
 }
@@ -489,6 +511,13 @@ pub enum Action {
         /// How.
         fault: ActuatorFault,
     },
+    /// A gear of the gearbox failed.
+    Driveline {
+        /// Which gear, 1..=5.
+        gear: i32,
+        /// How.
+        fault: DrivelineFault,
+    },
 }
 
 impl Action {
@@ -500,6 +529,7 @@ impl Action {
             Action::CommandLoss => "command_loss",
             Action::Sensor { .. } => "sensor",
             Action::Actuator { .. } => "actuator",
+            Action::Driveline { .. } => "driveline",
         }
     }
 
@@ -530,6 +560,7 @@ impl Action {
                     format!("{} bridge_stuck at {voltage_v} V", actuator.name())
                 }
             },
+            Action::Driveline { gear, fault } => format!("gear {gear} {}", fault.name()),
         }
     }
 
@@ -537,7 +568,10 @@ impl Action {
     pub fn is_fault(&self) -> bool {
         matches!(
             self,
-            Action::CommandLoss | Action::Sensor { .. } | Action::Actuator { .. }
+            Action::CommandLoss
+                | Action::Sensor { .. }
+                | Action::Actuator { .. }
+                | Action::Driveline { .. }
         )
     }
 }
@@ -605,6 +639,14 @@ impl EventSpec {
                 fault: ActuatorFault::BridgeStuck { voltage_v },
                 ..
             } => finite(&key("actuator.voltage_v"), *voltage_v)?,
+            Action::Driveline { gear, .. } => {
+                if !(1..=5).contains(gear) {
+                    return Err(ConfigError::invalid(
+                        key("driveline.gear"),
+                        format!("must be a gear 1 to 5, got {gear}"),
+                    ));
+                }
+            }
             Action::SetPlant { .. } | Action::CommandLoss | Action::Actuator { .. } => {}
         }
         Ok(())
@@ -1002,6 +1044,23 @@ impl Timeline {
             }
         }
         plant.set_linkages_seized(seized);
+        let mut blocked = [false; GEARS];
+        for e in &self.events {
+            if let (
+                Progress::Active { .. },
+                Action::Driveline {
+                    gear,
+                    fault: DrivelineFault::EngagementBlocked,
+                },
+            ) = (e.progress, &e.spec.action)
+                && let Some(b) = usize::try_from(*gear - 1)
+                    .ok()
+                    .and_then(|k| blocked.get_mut(k))
+            {
+                *b = true;
+            }
+        }
+        plant.set_engagements_blocked(blocked);
         let parameters = self.latest_active(|a| matches!(a, Action::SetPlant { .. }));
         if parameters != self.parameters_of {
             // Back to the run's own parts first (they sit in the change in force), then

@@ -523,3 +523,45 @@ fn a_ring_taken_off_its_cone_releases_and_blocks_again_on_the_next_approach() {
     assert!(blocked && resynchronized);
     assert_eq!(plant.state().shafts.engaged_gear, 2);
 }
+
+#[test]
+fn a_blocked_engagement_holds_the_synchronized_sleeve_at_the_ring_until_it_is_freed() {
+    let params = PlantParams::default_embedded();
+    let y = &params.synchronizer;
+    let mut plant = coasting_in_gate_b(&params);
+    let mut blocked = [false; plant_rt::plant::GEARS];
+    blocked[1] = true;
+    plant.set_engagements_blocked(blocked);
+    let inputs = volts([0.0, 0.0, 6.0]);
+    for k in 0..1000 {
+        plant.step(&inputs, DT);
+        let s = plant.state();
+        let sleeve = s.sleeves[SLEEVE_B];
+        assert!(
+            sleeve.position_m < y.ring_contact_m + 2e-4,
+            "tick {k}: sleeve at {} past a blocked ring",
+            sleeve.position_m
+        );
+        assert_eq!(s.shafts.engaged_gear, 0, "tick {k}: engaged while blocked");
+    }
+    // The cone, pressed, has brought the gear to the output's speed: synchronized, yet
+    // the ring has not let the sleeve pass.
+    let sleeve = plant.state().sleeves[SLEEVE_B];
+    assert!(
+        sleeve.slip_rad_s.abs() < y.sync_speed_tolerance_rad_s,
+        "slip {}",
+        sleeve.slip_rad_s
+    );
+    assert_eq!(sleeve.phase, SyncPhase::Synchronizing);
+    assert!(sleeve.axial_force_n > 10.0, "{}", sleeve.axial_force_n);
+    // Freed: the synchronized ring indexes and 2nd engages.
+    plant.set_engagements_blocked([false; plant_rt::plant::GEARS]);
+    let engaged_after = (0..500).find(|_| {
+        plant.step(&inputs, DT);
+        plant.state().shafts.engaged_gear == 2
+    });
+    assert!(
+        engaged_after.is_some_and(|k| k < 200),
+        "{engaged_after:?} ticks"
+    );
+}

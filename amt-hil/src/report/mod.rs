@@ -384,6 +384,7 @@ impl ReportBuilder {
                     abort_reason: None,
                     total_s: 0.0,
                     resynchronizations: 0,
+                    return_to_last_gear: false,
                     phases: Vec::new(),
                 },
                 phase,

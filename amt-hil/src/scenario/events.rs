@@ -5,8 +5,8 @@ use amt_core::config::{ConfigError, Document, SetOverride, documents};
 use ipc_types::ShiftPhase;
 use plant_rt::PlantParams;
 use plant_rt::timeline::{
-    Action, Actuator, ActuatorFault, Direction, EventSpec, MAX_EVENTS, SensorChannel, SensorFault,
-    Signal, Trigger,
+    Action, Actuator, ActuatorFault, Direction, DrivelineFault, EventSpec, MAX_EVENTS,
+    SensorChannel, SensorFault, Signal, Trigger,
 };
 use serde::Deserialize;
 
@@ -31,6 +31,7 @@ pub(super) struct EventFile {
     command_loss: Option<bool>,
     sensor: Option<SensorFile>,
     actuator: Option<ActuatorFile>,
+    driveline: Option<DrivelineFile>,
 }
 
 #[derive(Deserialize)]
@@ -51,6 +52,13 @@ struct ActuatorFile {
     actuator: String,
     fault: String,
     voltage_v: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DrivelineFile {
+    gear: i32,
+    fault: String,
 }
 
 #[derive(Deserialize)]
@@ -185,11 +193,12 @@ fn action(
         e.command_loss.is_some(),
         e.sensor.is_some(),
         e.actuator.is_some(),
+        e.driveline.is_some(),
     ];
     if given.iter().filter(|&&g| g).count() != 1 {
         return Err(origin.invalid(
             &at("pedal"),
-            "give exactly one action: pedal, set, command_loss, sensor or actuator",
+            "give exactly one action: pedal, set, command_loss, sensor, actuator or driveline",
         ));
     }
     if let Some(p) = &e.pedal {
@@ -206,6 +215,21 @@ fn action(
     }
     if let Some(actuator) = &e.actuator {
         return actuator_fault(actuator, origin, at);
+    }
+    if let Some(d) = &e.driveline {
+        let fault = match d.fault.as_str() {
+            "engagement_blocked" => DrivelineFault::EngagementBlocked,
+            other => {
+                return Err(origin.invalid(
+                    &at("driveline.fault"),
+                    format!("`{other}` is not a driveline fault (engagement_blocked)"),
+                ));
+            }
+        };
+        return Ok(Action::Driveline {
+            gear: d.gear,
+            fault,
+        });
     }
     // Exactly one was given: it is command_loss.
     match e.command_loss {

@@ -88,6 +88,9 @@ pub struct ShiftRecord {
     pub phases: [Option<PhaseRecord>; SHIFT_SEQUENCE.len()],
     /// Re-synchronizations of a blocked engagement in ShiftIn.
     pub resynchronizations: u32,
+    /// The TCU's way back to the gear an aborted shift came from
+    /// ([`crate::config::SequencerConfig::return_to_last_gear`]).
+    pub return_to_last_gear: bool,
 }
 
 impl ShiftRecord {
@@ -118,7 +121,7 @@ pub struct ShiftLog {
     completed: u64,
     aborted: u64,
     dropped: u64,
-    last_outcome: Option<ShiftOutcome>,
+    last: Option<ShiftRecord>,
 }
 
 impl ShiftLog {
@@ -129,7 +132,7 @@ impl ShiftLog {
             completed: 0,
             aborted: 0,
             dropped: 0,
-            last_outcome: None,
+            last: None,
         }
     }
 
@@ -160,12 +163,17 @@ impl ShiftLog {
 
     /// How the latest shift ended (stored or not).
     pub fn last_outcome(&self) -> Option<ShiftOutcome> {
-        self.last_outcome
+        self.last.map(|r| r.outcome)
+    }
+
+    /// The latest shift (stored or not).
+    pub fn last(&self) -> Option<&ShiftRecord> {
+        self.last.as_ref()
     }
 
     /// Add a record (no allocation: dropped when full).
     pub fn push(&mut self, record: ShiftRecord) {
-        self.last_outcome = Some(record.outcome);
+        self.last = Some(record);
         if record.completed() {
             self.completed += 1;
         } else {
@@ -184,6 +192,6 @@ impl ShiftLog {
         self.completed = 0;
         self.aborted = 0;
         self.dropped = 0;
-        self.last_outcome = None;
+        self.last = None;
     }
 }

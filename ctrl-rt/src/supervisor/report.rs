@@ -33,6 +33,10 @@ pub struct ShiftReport {
     /// from the trajectory, which does not see them).
     #[serde(default)]
     pub resynchronizations: u32,
+    /// The TCU's way back to the gear an aborted shift came from (`false` in a report
+    /// rebuilt from the trajectory).
+    #[serde(default)]
+    pub return_to_last_gear: bool,
     /// The phases reached, in order.
     pub phases: Vec<PhaseReport>,
 }
@@ -88,6 +92,7 @@ impl From<&ShiftRecord> for ShiftReport {
             abort_reason,
             total_s: r.total_s(),
             resynchronizations: r.resynchronizations,
+            return_to_last_gear: r.return_to_last_gear,
             phases: r
                 .phases
                 .iter()
@@ -149,6 +154,7 @@ mod tests {
             outcome,
             phases,
             resynchronizations: 0,
+            return_to_last_gear: false,
         }
     }
 

@@ -35,6 +35,11 @@ impl ShiftSchedule {
         }
     }
 
+    /// The highest gear it chooses.
+    pub fn top_gear(&self) -> i32 {
+        self.top_gear
+    }
+
     /// Filtered accelerator pedal, 0..=1.
     pub fn pedal_filtered(&self) -> f64 {
         self.pedal_filtered

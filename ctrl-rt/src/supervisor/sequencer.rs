@@ -238,6 +238,7 @@ impl Sequencer {
                 outcome: ShiftOutcome::Completed,
                 phases,
                 resynchronizations: 0,
+                return_to_last_gear: false,
             },
             phase_start_s: now_s,
             condition_since_s: None,
@@ -263,6 +264,30 @@ impl Sequencer {
         self.initialize(sensors);
         self.phase = ShiftPhase::Idle;
         true
+    }
+
+    /// From the aborted safe state, start the shift back to `gear`, the one the aborted
+    /// shift came from (its record says so): the abort is cleared first, taking the
+    /// engaged gear and the selector from `sensors`. Fails as [`Self::start_shift`] does
+    /// (and stays aborted), and with [`ShiftRequestError::Busy`] unless aborted.
+    pub fn start_return_shift(
+        &mut self,
+        gear: i32,
+        sensors: &Sensors,
+        now_s: f64,
+    ) -> Result<(), ShiftRequestError> {
+        if !self.clear_abort(sensors) {
+            return Err(ShiftRequestError::Busy);
+        }
+        if let Err(e) = self.start_shift(gear, sensors, now_s) {
+            self.current_gear = 0;
+            self.phase = ShiftPhase::Aborted;
+            return Err(e);
+        }
+        if let Some(a) = self.active.as_mut() {
+            a.record.return_to_last_gear = true;
+        }
+        Ok(())
     }
 
     fn references(&self) -> [f64; ACTUATORS] {
