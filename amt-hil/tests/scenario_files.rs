@@ -430,7 +430,9 @@ fn events_read_as_a_timeline_and_bad_ones_are_refused_by_key() {
     let faults = MINIMAL.to_owned()
         + "[[event]]\nat_s = 0.5\nsensor = { channel = \"clutch_current\", fault = \"gain\", factor = 1.5 }\n\
            [[event]]\nat_s = 0.6\nactuator = { actuator = \"select\", fault = \"bridge_stuck\", voltage_v = -3.0 }\n\
-           [[event]]\nat_s = 0.7\ndriveline = { gear = 4, fault = \"engagement_blocked\" }\n";
+           [[event]]\nat_s = 0.7\ndriveline = { gear = 4, fault = \"engagement_blocked\" }\n\
+           [[event]]\nat_s = 0.8\nsupply_ramp = { to_v = 14.0, over_s = 2.0 }\n\
+           [[event]]\nat_s = 0.9\nsupply_ramp = { to_v = 20.0 }\n";
     let f = Scenario::from_file(&scratch("faults.toml", &faults)).expect("reads");
     assert_eq!(
         f.timeline[0].action,
@@ -452,6 +454,21 @@ fn events_read_as_a_timeline_and_bad_ones_are_refused_by_key() {
             gear: 4,
             fault: plant_rt::timeline::DrivelineFault::EngagementBlocked
         }
+    );
+    assert_eq!(
+        f.timeline[3].action,
+        Action::SupplyRamp {
+            to_v: 14.0,
+            over_s: 2.0
+        }
+    );
+    assert_eq!(
+        f.timeline[4].action,
+        Action::SupplyRamp {
+            to_v: 20.0,
+            over_s: 0.0
+        },
+        "a step without over_s"
     );
     let bad: &[(&str, &str)] = &[
         ("[[event]]\ncommand_loss = true\n", "event[0].at_s"),
@@ -580,6 +597,14 @@ fn events_read_as_a_timeline_and_bad_ones_are_refused_by_key() {
         (
             "[[event]]\nat_s = 1.0\ndriveline = { gear = 2, fault = \"worn\" }\n",
             "event[0].driveline.fault",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nsupply_ramp = { to_v = -1.0 }\n",
+            "event[0].supply_ramp.to_v",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nsupply_ramp = { to_v = 12.0, over_s = -0.5 }\n",
+            "event[0].supply_ramp.over_s",
         ),
     ];
     for (extra, key) in bad {

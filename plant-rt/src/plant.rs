@@ -143,6 +143,8 @@ pub struct Plant {
     seized_at_m: [Option<f64>; ACTUATORS],
     /// Gears 1..=5 whose blocker ring does not index, by an injected driveline fault.
     engagement_blocked: [bool; GEARS],
+    /// The battery's level when a scenario's ramp sets it (`None`: `supply.voltage_v`).
+    battery_override_v: Option<f64>,
 }
 
 /// Forward gears of the gearbox.
@@ -181,6 +183,7 @@ impl Plant {
             bridges_off: [false; ACTUATORS],
             seized_at_m: [None; ACTUATORS],
             engagement_blocked: [false; GEARS],
+            battery_override_v: None,
         };
         plant.refresh_phases();
         // The first sample: no interval yet (the encoder speeds read 0, the motors rest).
@@ -268,6 +271,17 @@ impl Plant {
     /// gear at the output's speed). An injected fault ([`crate::timeline`]).
     pub fn set_engagements_blocked(&mut self, blocked: [bool; GEARS]) {
         self.engagement_blocked = blocked;
+    }
+
+    /// Sets the battery's level from the next step (`None`: back to `supply.voltage_v`);
+    /// a scenario's supply ramp ([`crate::timeline`]).
+    pub fn set_battery_override(&mut self, level_v: Option<f64>) {
+        self.battery_override_v = level_v;
+    }
+
+    /// The battery's level now (before the harness), V.
+    pub fn battery_voltage_v(&self) -> f64 {
+        self.battery_override_v.unwrap_or(self.m.p.supply.voltage_v)
     }
 
     /// Voltage that holds actuator `actuator` still at its present position against the
@@ -574,8 +588,9 @@ impl Plant {
     /// The lossless test mode (`integrator.dissipation = false`) has an ideal supply.
     fn bus_voltage_v(&self, volts: &[f64; ACTUATORS]) -> f64 {
         let supply = &self.m.p.supply;
+        let battery_v = self.battery_voltage_v();
         if !self.m.dissipative {
-            return supply.voltage_v;
+            return battery_v;
         }
         let bus_current_a: f64 = volts
             .iter()
@@ -583,7 +598,7 @@ impl Plant {
             .map(|(v, a)| v / supply.nominal_voltage_v * a.motor.current_a)
             .sum();
         // A bridge cannot turn the bus's polarity round, however large the current.
-        (supply.voltage_v - supply.harness_resistance_ohm * bus_current_a).max(0.0)
+        (battery_v - supply.harness_resistance_ohm * bus_current_a).max(0.0)
     }
 
     /// (3) The shafts over a sub-step `h`: the torsion spring and the torque source, the

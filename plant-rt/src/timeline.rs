@@ -23,6 +23,9 @@
 //!   carry on across the swap. Parameters that only set the initial state (the start's
 //!   temperatures) have no effect mid-run. Overlapping changes do not combine: the one that
 //!   started last is in force, on top of the run's parameters;
+//! - **a supply ramp** ([`Action::SupplyRamp`]): the battery's level ramps from where it
+//!   is to a level over a time and stays there for the window (a charger failing, a
+//!   battery discharging under load); a ramp in force wins over a `supply.voltage_v` change;
 //! - **command loss** ([`Action::CommandLoss`]): the controller's commands do not reach
 //!   the plant (a controller that stalls, a dead bus or gateway, as the plant sees it): the
 //!   plant holds the last command and its safety logic counts each lost answer as a miss,
@@ -62,6 +65,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::plant::{DriverMode, GEARS, Plant, PlantVariant};
 use crate::{Pedals, PlantError, PlantParams, PlantState};
+
+/// Highest battery level a supply ramp may go to, V (a 24 V system's load dump is below).
+pub const MAX_BATTERY_V: f64 = 60.0;
 
 /// Events a timeline holds at most.
 pub const MAX_EVENTS: usize = 64;
@@ -495,6 +501,15 @@ pub enum Action {
         /// The overrides.
         sets: Vec<String>,
     },
+    /// The battery's level ramps linearly from where it is when the event fires to `to_v`
+    /// over `over_s` (0: a step), then stays there to the window's end; afterwards the
+    /// battery is back at `supply.voltage_v` at once.
+    SupplyRamp {
+        /// The level it ramps to, V.
+        to_v: f64,
+        /// How long the ramp takes, s.
+        over_s: f64,
+    },
     /// The controller's commands do not reach the plant.
     CommandLoss,
     /// A sensor channel falsified.
@@ -526,6 +541,7 @@ impl Action {
         match self {
             Action::Pedal { .. } => "pedal",
             Action::SetPlant { .. } => "set",
+            Action::SupplyRamp { .. } => "supply_ramp",
             Action::CommandLoss => "command_loss",
             Action::Sensor { .. } => "sensor",
             Action::Actuator { .. } => "actuator",
@@ -539,6 +555,9 @@ impl Action {
         match self {
             Action::Pedal { accel, brake } => format!("accel {accel}, brake {brake}"),
             Action::SetPlant { sets } => sets.join(", "),
+            Action::SupplyRamp { to_v, over_s } => {
+                format!("battery to {to_v} V over {} ms", fmt_ms(*over_s))
+            }
             Action::CommandLoss => "commands lost at the plant".to_owned(),
             Action::Sensor { channel, fault } => {
                 let amount = match *fault {
@@ -639,6 +658,10 @@ impl EventSpec {
                 fault: ActuatorFault::BridgeStuck { voltage_v },
                 ..
             } => finite(&key("actuator.voltage_v"), *voltage_v)?,
+            Action::SupplyRamp { to_v, over_s } => {
+                in_range(&key("supply_ramp.to_v"), *to_v, (0.0, MAX_BATTERY_V))?;
+                non_negative(&key("supply_ramp.over_s"), *over_s)?;
+            }
             Action::Driveline { gear, .. } => {
                 if !(1..=5).contains(gear) {
                     return Err(ConfigError::invalid(
@@ -718,7 +741,7 @@ struct LiveEvent {
     started_order: u64,
     /// A parameter change's plant parts; the run's own while this change is in force.
     variant: Option<PlantVariant>,
-    /// A stuck sensor's frozen reading.
+    /// A stuck sensor's frozen reading; a supply ramp's starting level, V.
     held: f64,
     /// A noisy sensor's stream (seeded by the event's place in the timeline).
     rng: ChaCha8Rng,
@@ -897,6 +920,9 @@ impl Timeline {
                         // A counter losing counts starts from this reading.
                         event.last_measured = event.held;
                     }
+                    if let Action::SupplyRamp { .. } = event.spec.action {
+                        event.held = plant.battery_voltage_v();
+                    }
                     self.starts += 1;
                     event.started_order = self.starts;
                     event.record.fired_at_s = Some(now_s);
@@ -916,7 +942,29 @@ impl Timeline {
         if changed {
             self.apply(plant);
         }
+        self.ramp_supply(plant, now_s);
         self.falsify(plant);
+    }
+
+    /// The battery's level under the latest-started supply ramp in force (none: the
+    /// parameters' `supply.voltage_v`).
+    fn ramp_supply(&self, plant: &mut Plant, now_s: f64) {
+        let ramp = self
+            .latest_active(|a| matches!(a, Action::SupplyRamp { .. }))
+            .and_then(|i| self.events.get(i));
+        let level = ramp.and_then(|e| {
+            let Action::SupplyRamp { to_v, over_s } = e.spec.action else {
+                return None;
+            };
+            let since_s = now_s - e.record.fired_at_s?;
+            let done = if over_s > 0.0 {
+                (since_s / over_s).clamp(0.0, 1.0)
+            } else {
+                1.0
+            };
+            Some(e.held + (to_v - e.held) * done)
+        });
+        plant.set_battery_override(level);
     }
 
     /// What the TCU sees this tick under the active sensor faults, in timeline order.

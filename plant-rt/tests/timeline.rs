@@ -519,3 +519,41 @@ fn a_jam_holds_the_linkage_where_it_was_and_the_stalled_motor_draws_v_over_r() {
         a.motor.current_a
     );
 }
+
+#[test]
+fn a_supply_ramp_takes_the_battery_linearly_to_its_level_and_back_after_its_window() {
+    let ramp = event(
+        "ramp",
+        at(0.02),
+        Action::SupplyRamp {
+            to_v: 12.0,
+            over_s: 0.1,
+        },
+        Some(0.2),
+    );
+    let mut looped = looped_with(&[ramp]);
+    let nominal = PlantParams::default_embedded().supply.voltage_v;
+    // No current drawn: the bus is the battery.
+    let mut bus = Vec::new();
+    for _ in 0..300 {
+        looped.advance(&Actuation::default());
+        bus.push(looped.plant().state().bus_voltage_v);
+    }
+    let fired = record(&looped.timeline_records(), "ramp")
+        .fired_tick
+        .expect("fired") as usize;
+    let expected = |k: usize| {
+        let since = (k as f64 - fired as f64) * DT;
+        nominal + (12.0 - nominal) * (since / 0.1).clamp(0.0, 1.0)
+    };
+    for (k, &v) in bus.iter().enumerate().take(fired) {
+        assert_eq!(v, nominal, "tick {k}: before the ramp");
+    }
+    // Bus voltage at the end of tick k: the ramp's level at the tick's start.
+    for k in fired..fired + 200 {
+        assert!((bus[k] - expected(k)).abs() < 1e-9, "tick {k}: {}", bus[k]);
+    }
+    assert!((bus[fired + 50] - 0.5 * (nominal + 12.0)).abs() < 1e-9);
+    assert_eq!(bus[fired + 150], 12.0, "held at its level");
+    assert_eq!(bus[fired + 201], nominal, "back after the window");
+}

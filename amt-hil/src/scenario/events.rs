@@ -32,6 +32,7 @@ pub(super) struct EventFile {
     sensor: Option<SensorFile>,
     actuator: Option<ActuatorFile>,
     driveline: Option<DrivelineFile>,
+    supply_ramp: Option<SupplyRampFile>,
 }
 
 #[derive(Deserialize)]
@@ -52,6 +53,14 @@ struct ActuatorFile {
     actuator: String,
     fault: String,
     voltage_v: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SupplyRampFile {
+    to_v: f64,
+    #[serde(default)]
+    over_s: f64,
 }
 
 #[derive(Deserialize)]
@@ -194,11 +203,12 @@ fn action(
         e.sensor.is_some(),
         e.actuator.is_some(),
         e.driveline.is_some(),
+        e.supply_ramp.is_some(),
     ];
     if given.iter().filter(|&&g| g).count() != 1 {
         return Err(origin.invalid(
             &at("pedal"),
-            "give exactly one action: pedal, set, command_loss, sensor, actuator or driveline",
+            "give exactly one action: pedal, set, supply_ramp, command_loss, sensor, actuator or driveline",
         ));
     }
     if let Some(p) = &e.pedal {
@@ -215,6 +225,12 @@ fn action(
     }
     if let Some(actuator) = &e.actuator {
         return actuator_fault(actuator, origin, at);
+    }
+    if let Some(r) = &e.supply_ramp {
+        return Ok(Action::SupplyRamp {
+            to_v: r.to_v,
+            over_s: r.over_s,
+        });
     }
     if let Some(d) = &e.driveline {
         let fault = match d.fault.as_str() {
