@@ -432,7 +432,8 @@ fn events_read_as_a_timeline_and_bad_ones_are_refused_by_key() {
            [[event]]\nat_s = 0.6\nactuator = { actuator = \"select\", fault = \"bridge_stuck\", voltage_v = -3.0 }\n\
            [[event]]\nat_s = 0.7\ndriveline = { gear = 4, fault = \"engagement_blocked\" }\n\
            [[event]]\nat_s = 0.8\nsupply_ramp = { to_v = 14.0, over_s = 2.0 }\n\
-           [[event]]\nat_s = 0.9\nsupply_ramp = { to_v = 20.0 }\n";
+           [[event]]\nat_s = 0.9\nsupply_ramp = { to_v = 20.0 }\n\
+           [[event]]\nat_s = 1.0\nactuator = { actuator = \"clutch\", fault = \"overheated\", temperature_c = 140.0 }\n";
     let f = Scenario::from_file(&scratch("faults.toml", &faults)).expect("reads");
     assert_eq!(
         f.timeline[0].action,
@@ -469,6 +470,15 @@ fn events_read_as_a_timeline_and_bad_ones_are_refused_by_key() {
             over_s: 0.0
         },
         "a step without over_s"
+    );
+    assert_eq!(
+        f.timeline[5].action,
+        Action::Actuator {
+            actuator: Actuator::Clutch,
+            fault: ActuatorFault::Overheated {
+                temperature_c: 140.0
+            }
+        }
     );
     let bad: &[(&str, &str)] = &[
         ("[[event]]\ncommand_loss = true\n", "event[0].at_s"),
@@ -597,6 +607,18 @@ fn events_read_as_a_timeline_and_bad_ones_are_refused_by_key() {
         (
             "[[event]]\nat_s = 1.0\ndriveline = { gear = 2, fault = \"worn\" }\n",
             "event[0].driveline.fault",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nactuator = { actuator = \"shift\", fault = \"overheated\" }\n",
+            "event[0].actuator.temperature_c",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nactuator = { actuator = \"shift\", fault = \"overheated\", temperature_c = 900.0 }\n",
+            "event[0].actuator.temperature_c",
+        ),
+        (
+            "[[event]]\nat_s = 1.0\nactuator = { actuator = \"shift\", fault = \"jam\", temperature_c = 90.0 }\n",
+            "event[0].actuator.temperature_c",
         ),
         (
             "[[event]]\nat_s = 1.0\nsupply_ramp = { to_v = -1.0 }\n",

@@ -193,6 +193,11 @@ fn invalid_values_are_named() {
             "diagnosis.current_plausibility.resistance_fraction",
         ),
         (
+            "back_emf_tolerance = 0.3",
+            "back_emf_tolerance = 0.95",
+            "diagnosis.current_plausibility.back_emf_tolerance",
+        ),
+        (
             "max_vehicle_speed_mps = 70.0",
             "max_vehicle_speed_mps = 0.0",
             "diagnosis.speed_sensor_range.max_vehicle_speed_mps",

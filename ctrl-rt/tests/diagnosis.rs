@@ -308,6 +308,56 @@ fn a_current_the_voltage_across_the_winding_cannot_drive_is_implausible() {
     );
 }
 
+/// The clutch motor opening the clutch at about 260 rad/s on about 14 A, speed and current
+/// varying out of step (neither a multiple of the other), its winding of `resistance_ohm`
+/// and back-EMF constant `k`: it is commanded the armature equation's `u = R i + k w`.
+fn clutch_opening(step: usize, resistance_ohm: f64, k: f64) -> (Sensors, [f64; 3]) {
+    use std::f64::consts::TAU;
+    let motor = config().actuators.clutch;
+    let t = step as f64 * DT;
+    let (period, swing) = (0.02, 15.0);
+    let speed = 260.0 + swing * (TAU * t / period).sin();
+    let turned_rad = 260.0 * t + swing * period / TAU * (1.0 - (TAU * t / period).cos());
+    let current = 14.0 + 1.5 * (TAU * t / 0.013).cos();
+    let mut s = idle_in_second();
+    s.motor_speed_rad_s[CLUTCH] = speed;
+    s.motor_current_a[CLUTCH] = current;
+    s.position_m[CLUTCH] = motor.mechanism_m_per_rad * turned_rad;
+    (s, [resistance_ohm * current + k * speed, 0.0, 0.0])
+}
+
+/// A hot motor (copper +0.39 %/K, ferrite magnets -0.2 %/K: at 170 deg C R x 1.57 and
+/// k x 0.71) running fast on a moderate current is neither a shorted nor an open winding:
+/// the back-EMF constant is fitted with the resistance. With the back-EMF fixed at its
+/// calibration the same motor would be called shorted; the same motion with a quarter of
+/// the resistance and the calibrated back-EMF is shorted turns.
+#[test]
+fn a_hot_motor_running_fast_is_not_a_shorted_one() {
+    let motor = config().actuators.clutch;
+    let (r, k) = (motor.resistance_ohm, motor.back_emf_v_per_rad_s);
+    let hot = 170.0 - 25.0;
+    let (r_hot, k_hot) = (r * (1.0 + 0.00393 * hot), k * (1.0 - 0.002 * hot));
+    let confirmed = |config: &CtrlConfig, resistance_ohm: f64, k: f64| {
+        let mut d = Diagnosis::new(config);
+        let t = run(&mut d, 0.0, 80, |n| clutch_opening(n, resistance_ohm, k));
+        (t, d.memory().dtcs())
+    };
+    for (what, resistance_ohm, k) in [("hot", r_hot, k_hot), ("as calibrated", r, k)] {
+        let (t, dtcs) = confirmed(&config(), resistance_ohm, k);
+        assert_eq!(t, None, "{what}: {dtcs:?}");
+    }
+    let (t, dtcs) = confirmed(&config(), 0.25 * r, k);
+    assert!(t.is_some(), "shorted turns: {dtcs:?}");
+    assert!(
+        dtcs.iter()
+            .any(|d| d.name == "clutch.current_plausibility" && d.status == DtcStatus::Confirmed)
+    );
+    let mut fixed = config();
+    fixed.diagnosis.current_plausibility.back_emf_tolerance = 0.0;
+    let (t, dtcs) = confirmed(&fixed, r_hot, k_hot);
+    assert!(t.is_some(), "the back-EMF fixed: {dtcs:?}");
+}
+
 #[test]
 fn a_broken_or_implausible_shaft_speed_is_out_of_range_after_the_debounce() {
     let c = config().diagnosis.speed_sensor_range;

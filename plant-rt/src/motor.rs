@@ -145,10 +145,17 @@ impl DcMotor {
 /// 20 deg C; the motors' resistances are quoted at [`WindingThermal::REFERENCE_C`]).
 pub const ALPHA_COPPER_PER_K: f64 = 0.00393;
 
+/// Temperature coefficient of a ferrite magnet's remanence, and so of the torque constant,
+/// 1/K (hard ferrite: -0.18 to -0.20 %/K; PMDC actuator motors use ferrite). The magnets
+/// are taken at the winding's temperature: a motor hot from its surroundings (the case
+/// this matters for) is hot throughout.
+pub const BETA_FERRITE_PER_K: f64 = -0.002;
+
 /// The winding's temperature as a first-order thermal network: the I^2 R loss heats a
 /// capacity `C_th` that loses heat through `R_th` to ambient,
 /// `C_th dT/dt = P - (T - T_amb) / R_th`, and the copper's resistance follows the
-/// temperature, `R(T) = R_25 (1 + alpha (T - 25 deg C))`. The heat is slow (hundreds of
+/// temperature, `R(T) = R_25 (1 + alpha (T - 25 deg C))`, as the torque constant does
+/// through the magnets, `k(T) = k_25 (1 + beta (T - 25 deg C))`. The heat is slow (hundreds of
 /// seconds) against the electrical and mechanical dynamics, so a sub-step holds `P` and
 /// takes the exact solution: `T_ss = T_amb + P R_th`, `T <- T_ss + (T - T_ss) e^(-h/tau)`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -182,6 +189,18 @@ impl WindingThermal {
     pub fn resistance_at_ohm(&self, temperature_c: f64) -> f64 {
         let factor = 1.0 + ALPHA_COPPER_PER_K * (temperature_c - Self::REFERENCE_C);
         self.resistance_ohm * factor.max(0.0)
+    }
+
+    /// `motor` (its resistance and torque constant quoted at [`Self::REFERENCE_C`]) at
+    /// winding temperature `temperature_c`: the copper's resistance and the magnets'
+    /// torque constant (never below zero).
+    pub fn motor_at(&self, motor: &DcMotor, temperature_c: f64) -> DcMotor {
+        let magnets = 1.0 + BETA_FERRITE_PER_K * (temperature_c - Self::REFERENCE_C);
+        DcMotor {
+            resistance_ohm: self.resistance_at_ohm(temperature_c),
+            torque_constant_n_m_per_a: motor.torque_constant_n_m_per_a * magnets.max(0.0),
+            ..*motor
+        }
     }
 
     /// The steady temperature under a constant loss `power_w`, deg C: `T_amb + P R_th`.

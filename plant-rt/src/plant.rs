@@ -279,6 +279,15 @@ impl Plant {
         self.battery_override_v = level_v;
     }
 
+    /// Actuator `actuator`'s motor as it is now: its resistance and torque constant at
+    /// its winding's temperature.
+    pub fn motor_now(&self, actuator: usize) -> Option<DcMotor> {
+        let motor = self.m.motors.get(actuator)?;
+        let winding = self.m.windings.get(actuator)?;
+        let act = self.s.actuators.get(actuator)?;
+        Some(winding.motor_at(motor, act.winding_temperature_c))
+    }
+
     /// The battery's level now (before the harness), V.
     pub fn battery_voltage_v(&self) -> f64 {
         self.battery_override_v.unwrap_or(self.m.p.supply.voltage_v)
@@ -298,10 +307,7 @@ impl Plant {
             self.m.ratio_m_per_rad.get(actuator),
         ) {
             (Some(motor), Some(winding), Some(act), Some(f), Some(r)) => {
-                let hot = DcMotor {
-                    resistance_ohm: winding.resistance_at_ohm(act.winding_temperature_c),
-                    ..*motor
-                };
+                let hot = winding.motor_at(motor, act.winding_temperature_c);
                 // A bus sagged to nothing leaves no duty cycle that would hold it.
                 let bus_v = self.s.bus_voltage_v.max(1e-9);
                 hot.holding_voltage_v(r * f) * self.m.p.supply.nominal_voltage_v / bus_v
@@ -545,10 +551,7 @@ impl Plant {
             let act = &mut self.s.actuators[a];
             act.load_force_n = loads.force_n[a];
             let winding = &m.windings[a];
-            let motor = DcMotor {
-                resistance_ohm: winding.resistance_at_ohm(act.winding_temperature_c),
-                ..m.motors[a]
-            };
+            let motor = winding.motor_at(&m.motors[a], act.winding_temperature_c);
             let open = self.bridges_off[a];
             if open {
                 // Open terminals: they float at the back-EMF, nothing flows.

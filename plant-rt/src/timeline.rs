@@ -35,8 +35,9 @@
 //!   open wire); the plant's truth, and the trajectory, are unchanged;
 //! - **an actuator fault** ([`Action::Actuator`]): a motor's winding open (no current
 //!   flows, the motor neither drives nor brakes), its H-bridge stuck at one voltage
-//!   whatever is commanded (the row logs the voltage applied), or its linkage jammed where
-//!   it is (the motor stalls, the current rises to what the winding lets through);
+//!   whatever is commanded (the row logs the voltage applied), its linkage jammed where
+//!   it is (the motor stalls, the current rises to what the winding lets through), or the
+//!   motor held hot (its resistance and torque constant at that temperature);
 //! - **a driveline fault** ([`Action::Driveline`]): a gear's engagement blocked (its
 //!   blocker ring does not index: the sleeve stays at ring contact however well the gear
 //!   is synchronized).
@@ -68,6 +69,10 @@ use crate::{Pedals, PlantError, PlantParams, PlantState};
 
 /// Highest battery level a supply ramp may go to, V (a 24 V system's load dump is below).
 pub const MAX_BATTERY_V: f64 = 60.0;
+
+/// Winding temperatures an overheated motor may be given, deg C (an automotive motor's
+/// range, its insulation class H limit above).
+pub const MOTOR_TEMPERATURE_RANGE_C: (f64, f64) = (-40.0, 200.0);
 
 /// Events a timeline holds at most.
 pub const MAX_EVENTS: usize = 64;
@@ -267,6 +272,13 @@ pub enum ActuatorFault {
         /// The voltage it is stuck at, V.
         voltage_v: f64,
     },
+    /// The motor held at `temperature_c` (hot surroundings, a motor that has been worked
+    /// hard): its winding's resistance and its magnets' torque constant at that
+    /// temperature; after the window it cools by its thermal model from there.
+    Overheated {
+        /// The winding's temperature, deg C.
+        temperature_c: f64,
+    },
 }
 
 impl ActuatorFault {
@@ -276,6 +288,7 @@ impl ActuatorFault {
             ActuatorFault::OpenWinding => "open_winding",
             ActuatorFault::Jam => "jam",
             ActuatorFault::BridgeStuck { .. } => "bridge_stuck",
+            ActuatorFault::Overheated { .. } => "overheated",
         }
     }
 }
@@ -578,6 +591,9 @@ impl Action {
                 ActuatorFault::BridgeStuck { voltage_v } => {
                     format!("{} bridge_stuck at {voltage_v} V", actuator.name())
                 }
+                ActuatorFault::Overheated { temperature_c } => {
+                    format!("{} overheated at {temperature_c} degC", actuator.name())
+                }
             },
             Action::Driveline { gear, fault } => format!("gear {gear} {}", fault.name()),
         }
@@ -658,6 +674,14 @@ impl EventSpec {
                 fault: ActuatorFault::BridgeStuck { voltage_v },
                 ..
             } => finite(&key("actuator.voltage_v"), *voltage_v)?,
+            Action::Actuator {
+                fault: ActuatorFault::Overheated { temperature_c },
+                ..
+            } => in_range(
+                &key("actuator.temperature_c"),
+                *temperature_c,
+                MOTOR_TEMPERATURE_RANGE_C,
+            )?,
             Action::SupplyRamp { to_v, over_s } => {
                 in_range(&key("supply_ramp.to_v"), *to_v, (0.0, MAX_BATTERY_V))?;
                 non_negative(&key("supply_ramp.over_s"), *over_s)?;
@@ -943,7 +967,25 @@ impl Timeline {
             self.apply(plant);
         }
         self.ramp_supply(plant, now_s);
+        self.heat_windings(plant);
         self.falsify(plant);
+    }
+
+    /// The windings of overheated motors at their temperature for the coming tick.
+    fn heat_windings(&self, plant: &mut Plant) {
+        for e in &self.events {
+            if let (
+                Progress::Active { .. },
+                Action::Actuator {
+                    actuator,
+                    fault: ActuatorFault::Overheated { temperature_c },
+                },
+            ) = (e.progress, &e.spec.action)
+                && let Some(a) = plant.state_mut().actuators.get_mut(actuator.index())
+            {
+                a.winding_temperature_c = *temperature_c;
+            }
+        }
     }
 
     /// The battery's level under the latest-started supply ramp in force (none: the
@@ -1041,8 +1083,8 @@ impl Timeline {
                             *v = stuck_v;
                         }
                     }
-                    // Held by the plant itself (see `apply`).
-                    ActuatorFault::Jam => {}
+                    // Held by the plant itself (see `apply`), or its state (`update`).
+                    ActuatorFault::Jam | ActuatorFault::Overheated { .. } => {}
                 }
             }
         }

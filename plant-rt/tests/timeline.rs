@@ -550,10 +550,80 @@ fn a_supply_ramp_takes_the_battery_linearly_to_its_level_and_back_after_its_wind
         assert_eq!(v, nominal, "tick {k}: before the ramp");
     }
     // Bus voltage at the end of tick k: the ramp's level at the tick's start.
-    for k in fired..fired + 200 {
-        assert!((bus[k] - expected(k)).abs() < 1e-9, "tick {k}: {}", bus[k]);
+    for (k, &v) in bus.iter().enumerate().skip(fired).take(200) {
+        assert!((v - expected(k)).abs() < 1e-9, "tick {k}: {v}");
     }
     assert!((bus[fired + 50] - 0.5 * (nominal + 12.0)).abs() < 1e-9);
     assert_eq!(bus[fired + 150], 12.0, "held at its level");
     assert_eq!(bus[fired + 201], nominal, "back after the window");
+}
+
+#[test]
+fn an_overheated_motor_is_held_at_its_temperature_and_draws_v_over_its_hot_resistance() {
+    use plant_rt::motor::{ALPHA_COPPER_PER_K, BETA_FERRITE_PER_K};
+    use plant_rt::timeline::{Actuator, ActuatorFault};
+    let jam = event(
+        "jam",
+        at(0.0),
+        Action::Actuator {
+            actuator: Actuator::Select,
+            fault: ActuatorFault::Jam,
+        },
+        None,
+    );
+    let hot = event(
+        "hot",
+        at(0.0),
+        Action::Actuator {
+            actuator: Actuator::Select,
+            fault: ActuatorFault::Overheated {
+                temperature_c: 155.0,
+            },
+        },
+        Some(0.1),
+    );
+    let command = Actuation {
+        voltage_v: [0.0, 4.0, 0.0],
+        ..Actuation::default()
+    };
+    let stall = |events: &[EventSpec]| {
+        let mut looped = looped_with(events);
+        for _ in 0..100 {
+            looped.advance(&command);
+        }
+        let a = looped.plant().state().actuators[1];
+        (a.motor.current_a, a.terminal_voltage_v, looped)
+    };
+    let (cold_a, cold_v, _) = stall(std::slice::from_ref(&jam));
+    let (hot_a, hot_v, mut looped) = stall(&[jam, hot]);
+    let r25 = PlantParams::default_embedded().motor.select.resistance_ohm;
+    let r_hot = r25 * (1.0 + ALPHA_COPPER_PER_K * 130.0);
+    assert!(
+        (hot_a / (hot_v / r_hot) - 1.0).abs() < 0.01,
+        "{hot_a} A against V/R(155 degC) = {} A",
+        hot_v / r_hot
+    );
+    assert!(
+        (cold_a / (cold_v / r25) - 1.0).abs() < 0.01,
+        "{cold_a} A cold"
+    );
+    let winding = looped.plant().state().actuators[1].winding_temperature_c;
+    assert!((winding - 155.0).abs() < 0.1, "held: {winding}");
+    // The magnets: at the no-load speed the back-EMF k(T) w balances the terminal voltage.
+    let k25 = PlantParams::default_embedded()
+        .motor
+        .select
+        .torque_constant_n_m_per_a;
+    let k_hot = looped
+        .plant()
+        .motor_now(1)
+        .expect("select")
+        .torque_constant_n_m_per_a;
+    assert!((k_hot / (k25 * (1.0 + BETA_FERRITE_PER_K * 130.0)) - 1.0).abs() < 1e-3);
+    // After the window it cools by its own model, from 155 degC: slowly (minutes).
+    for _ in 0..100 {
+        looped.advance(&command);
+    }
+    let after = looped.plant().state().actuators[1].winding_temperature_c;
+    assert!(after < 155.0 && after > 150.0, "{after}");
 }

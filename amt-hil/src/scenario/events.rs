@@ -53,6 +53,7 @@ struct ActuatorFile {
     actuator: String,
     fault: String,
     voltage_v: Option<f64>,
+    temperature_c: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -385,11 +386,25 @@ fn actuator_fault(
             ),
         )
     })?;
+    if f.temperature_c.is_some() && f.fault != "overheated" {
+        return Err(origin.invalid(
+            &at("actuator.temperature_c"),
+            format!("means nothing to a `{}` fault", f.fault),
+        ));
+    }
     let fault = match (f.fault.as_str(), f.voltage_v) {
         ("open_winding", None) => ActuatorFault::OpenWinding,
         ("jam", None) => ActuatorFault::Jam,
         ("bridge_stuck", Some(voltage_v)) => ActuatorFault::BridgeStuck { voltage_v },
-        ("open_winding" | "jam", Some(_)) => {
+        ("overheated", None) => ActuatorFault::Overheated {
+            temperature_c: f.temperature_c.ok_or_else(|| {
+                origin.invalid(
+                    &at("actuator.temperature_c"),
+                    "an overheated motor needs its temperature",
+                )
+            })?,
+        },
+        ("open_winding" | "jam" | "overheated", Some(_)) => {
             return Err(origin.invalid(
                 &at("actuator.voltage_v"),
                 format!("means nothing to a `{}` fault", f.fault),
@@ -404,7 +419,9 @@ fn actuator_fault(
         (other, _) => {
             return Err(origin.invalid(
                 &at("actuator.fault"),
-                format!("`{other}` is not an actuator fault (open_winding, jam, bridge_stuck)"),
+                format!(
+                    "`{other}` is not an actuator fault (open_winding, jam, bridge_stuck, overheated)"
+                ),
             ));
         }
     };

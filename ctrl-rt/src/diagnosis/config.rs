@@ -1,6 +1,6 @@
 //! `[diagnosis]` of `ctrl.toml`: each monitor's debounce, thresholds and reaction.
 
-use amt_core::config::{ConfigError, non_negative, positive};
+use amt_core::config::{ConfigError, in_range, non_negative, positive};
 use serde::{Deserialize, Serialize};
 
 /// What the TCU does once a DTC is confirmed, mildest first. The TCU keeps the strongest
@@ -132,7 +132,12 @@ pub struct OpenCircuitConfig {
 /// calibrated one (or negative: a current against the command) while enough current flows
 /// (shorted turns, a bridge that drives what it was not told). Too little: the conductance
 /// `sum(v i) / sum(v^2)` below a fraction of `1 / R` while enough voltage is across the
-/// winding (an open circuit or a dead current sense, in motion too).
+/// winding (an open circuit or a dead current sense, in motion too). The back-EMF constant
+/// is known only within `back_emf_tolerance` below its calibration (a hot motor's magnets
+/// give less): the resistance is fitted together with the back-EMF constant in that band
+/// (`u = R i + k w` by least squares), and the conductance is judged with the back-EMF in
+/// the band that explains the window best, so a hot motor running fast is neither a
+/// shorted nor an open one.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CurrentPlausibilityConfig {
@@ -152,6 +157,8 @@ pub struct CurrentPlausibilityConfig {
     pub min_voltage_fraction: f64,
     /// ... and the conductance below this fraction of `1 / R` is too little current.
     pub conductance_fraction: f64,
+    /// The back-EMF constant may be this fraction below its calibration (0 to 0.9).
+    pub back_emf_tolerance: f64,
 }
 
 /// `[diagnosis.speed_sensor_range]`: the engine, shaft and vehicle speeds as the TCU reads
@@ -321,6 +328,11 @@ impl DiagnosisConfig {
         fraction(
             &key("current_plausibility", "conductance_fraction"),
             w.conductance_fraction,
+        )?;
+        in_range(
+            &key("current_plausibility", "back_emf_tolerance"),
+            w.back_emf_tolerance,
+            (0.0, 0.9),
         )?;
         let r = &self.speed_sensor_range;
         positive(

@@ -97,12 +97,62 @@ struct ActuatorLimits {
 }
 
 /// The exponentially weighted sums over the current plausibility's window of the voltage
-/// across the winding `v = V - k w` and the current `i`: `v i`, `i^2`, `v^2`.
+/// applied to the motor `u`, its current `i` and its speed `w`: the products the
+/// armature equation `u = R i + k w` is fitted by.
 #[derive(Clone, Copy, Debug, Default)]
 struct WindingWindow {
-    vi: f64,
     ii: f64,
-    vv: f64,
+    iw: f64,
+    ww: f64,
+    ui: f64,
+    uw: f64,
+    uu: f64,
+}
+
+impl WindingWindow {
+    /// The window after one more sample, `weight` its share.
+    fn add(&mut self, u: f64, i: f64, w: f64, weight: f64) {
+        let mix = |sum: &mut f64, x: f64| *sum += weight * (x - *sum);
+        mix(&mut self.ii, i * i);
+        mix(&mut self.iw, i * w);
+        mix(&mut self.ww, w * w);
+        mix(&mut self.ui, u * i);
+        mix(&mut self.uw, u * w);
+        mix(&mut self.uu, u * u);
+    }
+
+    /// The back-EMF constant within `band` that, with its best resistance, fits the window
+    /// best (least squares; pulled towards `k_cal` as far as the speed does not tell it,
+    /// so a standstill or a speed that follows the current leaves it at the calibration).
+    fn fitted_k(&self, k_cal: f64, band: (f64, f64)) -> f64 {
+        let ridge = 0.01 * self.ww + 1e-12;
+        let det = self.ii * (self.ww + ridge) - self.iw * self.iw;
+        let k = if det > 0.0 {
+            (self.ii * (self.uw + ridge * k_cal) - self.iw * self.ui) / det
+        } else {
+            k_cal
+        };
+        k.clamp(band.0, band.1)
+    }
+
+    /// The resistance that fits the window best with back-EMF constant `k`, ohm.
+    fn resistance_ohm(&self, k: f64) -> f64 {
+        (self.ui - k * self.iw) / self.ii
+    }
+
+    /// The back-EMF constant within `band` the conductance test is kindest with (the
+    /// largest `R sum(v i) - g sum(v^2)` of `v = u - k w`), and that margin with the
+    /// window's `sum(v^2)`.
+    fn conductance_margin(&self, r: f64, g: f64, band: (f64, f64)) -> (f64, f64) {
+        let k = if self.ww > 0.0 {
+            ((2.0 * g * self.uw - r * self.iw) / (2.0 * g * self.ww)).clamp(band.0, band.1)
+        } else {
+            band.1
+        };
+        let vi = self.ui - k * self.iw;
+        let vv = self.uu - 2.0 * k * self.uw + k * k * self.ww;
+        (r * vi - g * vv, vv)
+    }
 }
 
 /// The monitors' state and the fault memory.
@@ -379,26 +429,25 @@ impl Diagnosis {
         let min_current_a = c.min_current_fraction * self.stall_current_a(a);
         let min_voltage_v = c.min_voltage_fraction * nominal;
         let command = obs.commanded_voltage_v[a].clamp(-nominal, nominal);
-        let winding_v = command * s.supply_voltage_v / nominal
-            - motor.back_emf_v_per_rad_s * s.motor_speed_rad_s[a];
-        let current = s.motor_current_a[a];
+        let applied_v = command * s.supply_voltage_v / nominal;
+        let (current, speed) = (s.motor_current_a[a], s.motor_speed_rad_s[a]);
         let w = &mut self.winding[a];
-        if !(winding_v.is_finite() && current.is_finite()) {
+        if !(applied_v.is_finite() && current.is_finite() && speed.is_finite()) {
             // Unreadable: the range monitor's to judge; the window starts afresh.
             *w = WindingWindow::default();
             return false;
         }
-        let weight = (dt_s / c.window_s).min(1.0);
-        w.vi += weight * (winding_v * current - w.vi);
-        w.ii += weight * (current * current - w.ii);
-        w.vv += weight * (winding_v * winding_v - w.vv);
+        w.add(applied_v, current, speed, (dt_s / c.window_s).min(1.0));
         let r = motor.resistance_ohm;
-        // R = vi / ii below a fraction of the calibration (or negative) ...
-        let too_much =
-            w.ii > min_current_a * min_current_a && w.vi < c.resistance_fraction * r * w.ii;
-        // ... or the conductance vi / vv below a fraction of 1 / R.
-        let too_little =
-            w.vv > min_voltage_v * min_voltage_v && w.vi * r < c.conductance_fraction * w.vv;
+        let k_cal = motor.back_emf_v_per_rad_s;
+        let band = ((1.0 - c.back_emf_tolerance) * k_cal, k_cal);
+        // The fitted resistance below a fraction of the calibration (or negative) ...
+        let too_much = w.ii > min_current_a * min_current_a
+            && w.resistance_ohm(w.fitted_k(k_cal, band)) < c.resistance_fraction * r;
+        // ... or the conductance sum(v i) / sum(v^2) below a fraction of 1 / R, for every
+        // back-EMF in the band.
+        let (margin, vv) = w.conductance_margin(r, c.conductance_fraction, band);
+        let too_little = vv > min_voltage_v * min_voltage_v && margin < 0.0;
         too_much || too_little
     }
 
