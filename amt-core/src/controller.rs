@@ -163,6 +163,13 @@ pub trait Controller {
     fn stats(&self) -> ControllerStats {
         ControllerStats::default()
     }
+    /// From the next step on, the TCU scales every command by `scale` (in (0, 1]) before
+    /// the bridges get it (its diagnosis derating on a weak supply). A controller whose
+    /// model says what a volt of command does plans with it; by default nothing changes
+    /// (the scale is then a lower loop gain after the controller's own saturation).
+    fn set_output_scale(&mut self, scale: f64) {
+        let _ = scale;
+    }
 }
 
 /// A boxed controller is a controller (lets the TCU, `ctrl_rt::Tcu`, hold `Box<dyn Controller>`).
@@ -181,5 +188,9 @@ impl<C: Controller + ?Sized> Controller for Box<C> {
 
     fn stats(&self) -> ControllerStats {
         (**self).stats()
+    }
+
+    fn set_output_scale(&mut self, scale: f64) {
+        (**self).set_output_scale(scale);
     }
 }

@@ -633,4 +633,9 @@ impl Controller for MpcController {
     fn stats(&self) -> ControllerStats {
         self.stats
     }
+
+    fn set_output_scale(&mut self, scale: f64) {
+        // The plan is for the voltage that arrives: the model's input gain takes it.
+        self.model.set_output_scale(scale);
+    }
 }

@@ -152,8 +152,10 @@ pub struct ControlModel {
     cone_torque_per_n: f64,
     /// Measured over nominal supply: the H-bridges switch the supply they have, so an
     /// input (a voltage of the nominal supply, a duty cycle) gives this times itself at
-    /// the motor.
+    /// the motor; times `output_scale`.
     supply_ratio: f64,
+    /// The share of each input the motors get (the TCU's derating).
+    output_scale: f64,
 }
 
 /// Supply readings outside this fraction of the nominal supply are not believed (the
@@ -184,23 +186,31 @@ impl ControlModel {
                 * c.mean_radius_m,
             cone_torque_per_n: params.synchronizer.cone_torque_per_n_m(),
             supply_ratio: 1.0,
+            output_scale: 1.0,
         }
     }
 
     /// Takes the supply as the TCU measures it, V: the inputs' gain is the measured over
     /// the nominal supply from now on (1 when the reading is not a number or beyond a
-    /// quarter to twice the nominal).
+    /// quarter to twice the nominal), times the output scale.
     pub fn set_measured_supply(&mut self, supply_voltage_v: f64) {
         let ratio = supply_voltage_v / self.calibration.supply_voltage_v;
         let (lo, hi) = SUPPLY_RATIO_RANGE;
-        self.supply_ratio = if (lo..=hi).contains(&ratio) {
+        let measured = if (lo..=hi).contains(&ratio) {
             ratio
         } else {
             1.0
         };
+        self.supply_ratio = measured * self.output_scale;
     }
 
-    /// The measured over the nominal supply the model uses.
+    /// The share of each input the motors get from the next [`Self::set_measured_supply`]
+    /// on (the TCU's derating scales every command by it): the inputs' gain takes it.
+    pub fn set_output_scale(&mut self, scale: f64) {
+        self.output_scale = scale;
+    }
+
+    /// The measured over the nominal supply the model uses (times the output scale).
     pub fn supply_ratio(&self) -> f64 {
         self.supply_ratio
     }

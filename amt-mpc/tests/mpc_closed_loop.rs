@@ -195,3 +195,41 @@ fn a_reading_that_is_not_a_number_gives_zero_volts_and_a_fresh_start_not_a_panic
         );
     }
 }
+
+/// Told that the motors get 75 % of its commands (the TCU's derating), the MPC plans as it
+/// does for a supply that reads 75 %: the same commands, bit for bit, and on a plant that
+/// gets 75 % of them it reaches the reference.
+#[test]
+fn a_derated_mpc_plans_for_the_voltage_that_arrives() {
+    let cfg = config(Backend::Fast, Formulation::Condensed);
+    let reference_m = [8e-3, 0.0, 0.0];
+    let run_with = |derated: bool| {
+        let mut ctrl = controller(&cfg);
+        if derated {
+            ctrl.set_output_scale(0.75);
+        }
+        let mut plant = plant_at(&cfg, 0.0, 0.0, 0.0);
+        let mut volts = Vec::new();
+        for _ in 0..400 {
+            let mut sensors = plant.sensors();
+            let nominal = calibration().supply_voltage_v;
+            sensors.supply_voltage_v = if derated { nominal } else { 0.75 * nominal };
+            let u = ctrl.update(&ControlInput {
+                sensors: &sensors,
+                reference_m,
+                target_gear: 0,
+                dt_s: 1e-3,
+            });
+            plant.step(u.map(|v| 0.75 * v), 1e-3);
+            volts.push(u);
+        }
+        (volts, plant.x[1])
+    };
+    let (derated, reached_m) = run_with(true);
+    let (low_supply, _) = run_with(false);
+    assert_eq!(derated, low_supply);
+    assert!(
+        (reached_m - reference_m[0]).abs() < 0.1e-3,
+        "clutch at {reached_m} m"
+    );
+}

@@ -263,6 +263,8 @@ pub struct Tcu<C: Controller> {
     diagnosis: Diagnosis,
     /// The voltages of the last step (what the motors were given since).
     last_voltage_v: [f64; ACTUATORS],
+    /// The share of its commands the controller has been told the motors get.
+    output_scale: f64,
 }
 
 impl<C: Controller> Tcu<C> {
@@ -304,6 +306,7 @@ impl<C: Controller> Tcu<C> {
             safe_state: SafeStateStats::default(),
             diagnosis: Diagnosis::new(config),
             last_voltage_v: [0.0; ACTUATORS],
+            output_scale: 1.0,
         })
     }
 
@@ -533,7 +536,7 @@ impl<C: Controller> Tcu<C> {
     /// abort recovery too).
     fn react(&mut self, reaction: Reaction, sensors: &Sensors) {
         let abort = match reaction {
-            Reaction::Record | Reaction::LimpHome => false,
+            Reaction::Record | Reaction::Derate | Reaction::LimpHome => false,
             Reaction::AbortShift => self.sequencer.phase().is_shifting(),
             Reaction::Neutral | Reaction::SafeState => true,
         };
@@ -618,6 +621,11 @@ impl<C: Controller> Tcu<C> {
         if let Some(reaction) = self.diagnosis.update(&observation) {
             self.react(reaction, sensors);
         }
+        let scale = self.diagnosis.output_scale();
+        if scale != self.output_scale {
+            self.output_scale = scale;
+            self.controller.set_output_scale(scale);
+        }
     }
 
     /// A shift the sequencer has just aborted, judged by the diagnosis.
@@ -673,9 +681,10 @@ impl<C: Controller> Tcu<C> {
             dt_s,
         });
         let limit = self.supply_voltage_v;
+        let scale = self.diagnosis.output_scale();
         let voltage_v = raw.map(|v| {
             if v.is_finite() {
-                v.clamp(-limit, limit)
+                (scale * v).clamp(-limit, limit)
             } else {
                 0.0
             }

@@ -193,6 +193,16 @@ fn invalid_values_are_named() {
             "diagnosis.current_plausibility.resistance_fraction",
         ),
         (
+            "derate_fraction = 0.75",
+            "derate_fraction = 0.0",
+            "diagnosis.derate_fraction",
+        ),
+        (
+            "limit_v = 17.5",
+            "limit_v = 40.0",
+            "diagnosis.low_supply.limit_v",
+        ),
+        (
             "back_emf_tolerance = 0.3",
             "back_emf_tolerance = 0.95",
             "diagnosis.current_plausibility.back_emf_tolerance",

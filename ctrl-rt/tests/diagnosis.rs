@@ -531,6 +531,98 @@ fn the_supply_below_its_floor_or_unreadable_is_under_voltage_and_above_its_ceili
         let frame = d.report_section().dtcs[0].freeze_frame.expect("frame");
         assert_eq!(frame.supply_voltage_v.to_bits(), volts.to_bits());
     }
-    assert_healthy(at(c.under_voltage.limit_v + 0.5), "just above the floor");
+    // Just above the floor: low enough to derate, not to refuse shifts.
+    let mut d = Diagnosis::new(&config());
+    run(&mut d, 0.0, 200, at(c.under_voltage.limit_v + 0.5)).expect("derating");
+    assert_eq!(status(&d, "supply.under_voltage"), None, "above the floor");
+    assert_eq!(d.reaction(), Reaction::Derate);
     assert_healthy(at(c.over_voltage.limit_v - 0.5), "just below the ceiling");
+}
+
+/// Under the low-supply limit (or unreadable) for the debounce: `supply.low_supply`, and the
+/// TCU derates from then on, also once a stronger reaction (the floor's limp-home) follows.
+#[test]
+fn a_low_supply_derates_for_the_drive() {
+    let c = config().diagnosis;
+    assert!(c.low_supply.limit_v > c.under_voltage.limit_v);
+    let at = |volts: f64| {
+        move |_| {
+            let mut s = idle_in_second();
+            s.supply_voltage_v = volts;
+            (s, [0.0; 3])
+        }
+    };
+    for volts in [c.low_supply.limit_v - 0.5, f64::NAN] {
+        let mut d = Diagnosis::new(&config());
+        assert_eq!(d.output_scale(), 1.0);
+        let t = run(&mut d, 0.0, 200, at(volts)).expect("confirmed");
+        assert!((t - c.low_supply.debounce_s).abs() < 1.5e-3, "{volts}: {t}");
+        assert_eq!(status(&d, "supply.low_supply"), Some(DtcStatus::Confirmed));
+        assert_eq!(d.output_scale(), c.derate_fraction, "{volts}");
+    }
+    let mut d = Diagnosis::new(&config());
+    run(&mut d, 0.0, 200, at(c.low_supply.limit_v - 0.5)).expect("derating");
+    run(&mut d, 0.2, 200, at(c.under_voltage.limit_v - 0.5)).expect("the floor");
+    assert_eq!(d.reaction(), Reaction::LimpHome);
+    assert_eq!(d.output_scale(), c.derate_fraction, "still derating");
+    // Healed, the drive stays derated (as reactions stay).
+    run(&mut d, 0.4, 2000, at(24.0));
+    assert_eq!(status(&d, "supply.low_supply"), Some(DtcStatus::Healed));
+    assert_eq!(d.output_scale(), c.derate_fraction);
+    assert_healthy(at(c.low_supply.limit_v + 0.5), "just above the limit");
+}
+
+/// Asks for a fixed voltage and keeps what it is told of the derating.
+struct FixedVolts {
+    volts: [f64; 3],
+    told_scale: std::rc::Rc<std::cell::Cell<f64>>,
+}
+
+impl ctrl_rt::Controller for FixedVolts {
+    fn kind(&self) -> ctrl_rt::ControllerKind {
+        ctrl_rt::ControllerKind::Pid
+    }
+    fn reset(&mut self) {}
+    fn update(&mut self, _input: &ctrl_rt::ControlInput<'_>) -> [f64; 3] {
+        self.volts
+    }
+    fn set_output_scale(&mut self, scale: f64) {
+        self.told_scale.set(scale);
+    }
+}
+
+/// Derating: once `supply.low_supply` is confirmed the TCU commands the controller's
+/// voltages times `derate_fraction` and tells the controller so; before, as asked.
+#[test]
+fn a_derating_tcu_scales_every_command_and_tells_its_controller() {
+    let told = std::rc::Rc::new(std::cell::Cell::new(1.0));
+    let controller = FixedVolts {
+        volts: [6.0, -4.0, 12.0],
+        told_scale: told.clone(),
+    };
+    let config = config();
+    let low_v = config.diagnosis.low_supply.limit_v - 1.0;
+    let fraction = config.diagnosis.derate_fraction;
+    let mut tcu = ctrl_rt::Tcu::new(&config, ctrl_rt::TcuMode::Schedule, controller).expect("tcu");
+    let mut sensors = idle_in_second();
+    let out = tcu.step(&sensors, DT);
+    assert_eq!(out.voltage_v, [6.0, -4.0, 12.0]);
+    sensors.supply_voltage_v = low_v;
+    let mut derated_at: Option<usize> = None;
+    for k in 0..200 {
+        let out = tcu.step(&sensors, DT);
+        if out.voltage_v != [6.0, -4.0, 12.0] {
+            derated_at.get_or_insert(k);
+            assert_eq!(out.voltage_v, [6.0, -4.0, 12.0].map(|v| fraction * v));
+        }
+    }
+    let k = derated_at.expect("derated");
+    let debounce_steps = (config.diagnosis.low_supply.debounce_s / DT).round() as usize;
+    assert!(k.abs_diff(debounce_steps) <= 1, "derated at step {k}");
+    assert_eq!(told.get(), fraction);
+    // (The motors do not move under these voltages: other monitors call that out too.)
+    assert_eq!(
+        status(tcu.diagnosis(), "supply.low_supply"),
+        Some(DtcStatus::Confirmed)
+    );
 }

@@ -14,6 +14,9 @@ pub enum Reaction {
     /// Nothing but the fault memory entry.
     #[default]
     Record,
+    /// Scale every command by `diagnosis.derate_fraction` from now on (less current from a
+    /// weak supply, so its sag under a stalled motor stays off the floor) and shift on.
+    Derate,
     /// Hold the engaged gear and refuse shifts; in neutral (after an abort), one shift into
     /// the gear the schedule wants is still allowed, so the car drives home.
     LimpHome,
@@ -31,6 +34,7 @@ impl Reaction {
     pub fn name(self) -> &'static str {
         match self {
             Reaction::Record => "record",
+            Reaction::Derate => "derate",
             Reaction::LimpHome => "limp_home",
             Reaction::AbortShift => "abort_shift",
             Reaction::Neutral => "neutral",
@@ -192,7 +196,8 @@ pub struct GearNotHeldConfig {
     pub min_output_speed_rad_s: f64,
 }
 
-/// `[diagnosis.under_voltage]`, `[diagnosis.over_voltage]`: the supply as the TCU's ADC
+/// `[diagnosis.under_voltage]`, `[diagnosis.over_voltage]`, `[diagnosis.low_supply]`: the
+/// supply as the TCU's ADC
 /// reads it beyond a limit (an unreadable supply counts as under-voltage).
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -223,6 +228,9 @@ pub struct DiagnosisConfig {
     pub enabled: bool,
     /// A confirmed DTC whose condition has been absent this long is healed, s.
     pub heal_time_s: f64,
+    /// The share of each command the motors get once a DTC asked for
+    /// [`Reaction::Derate`] (0, 1].
+    pub derate_fraction: f64,
     /// Measurements in range.
     pub sensor_range: SensorRangeConfig,
     /// Position steps.
@@ -243,6 +251,8 @@ pub struct DiagnosisConfig {
     pub under_voltage: SupplyLimitConfig,
     /// The supply's ceiling.
     pub over_voltage: SupplyLimitConfig,
+    /// The supply low enough to derate.
+    pub low_supply: SupplyLimitConfig,
     /// The current against the voltage across a winding.
     pub current_plausibility: CurrentPlausibilityConfig,
     /// Engine, shaft and vehicle speeds in range.
@@ -271,6 +281,7 @@ impl DiagnosisConfig {
             ("gear_not_held", self.gear_not_held.debounce_s),
             ("under_voltage", self.under_voltage.debounce_s),
             ("over_voltage", self.over_voltage.debounce_s),
+            ("low_supply", self.low_supply.debounce_s),
             ("current_plausibility", self.current_plausibility.debounce_s),
             ("speed_sensor_range", self.speed_sensor_range.debounce_s),
         ] {
@@ -351,6 +362,17 @@ impl DiagnosisConfig {
                 "must be above diagnosis.under_voltage.limit_v",
             ));
         }
+        let low = self.low_supply.limit_v;
+        if !(low > self.under_voltage.limit_v && low < self.over_voltage.limit_v) {
+            return Err(ConfigError::invalid(
+                key("low_supply", "limit_v"),
+                "must lie between diagnosis.under_voltage.limit_v and over_voltage.limit_v",
+            ));
+        }
+        fraction(
+            &format!("{}.derate_fraction", Self::TABLE),
+            self.derate_fraction,
+        )?;
         let g = &self.gear_not_held;
         fraction(&key("gear_not_held", "ratio_tolerance"), g.ratio_tolerance)?;
         positive(

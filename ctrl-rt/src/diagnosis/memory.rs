@@ -35,11 +35,13 @@ pub enum Monitor {
     CurrentPlausibility,
     /// A shaft or vehicle speed not a number or beyond what the driveline can turn.
     SpeedSensorRange,
+    /// The supply low enough to derate (or unreadable).
+    LowSupply,
 }
 
 impl Monitor {
     /// Every monitor, in code order.
-    pub const ALL: [Monitor; 12] = [
+    pub const ALL: [Monitor; 13] = [
         Monitor::SensorRange,
         Monitor::PositionRate,
         Monitor::PositionMotorMismatch,
@@ -52,6 +54,7 @@ impl Monitor {
         Monitor::OverVoltage,
         Monitor::CurrentPlausibility,
         Monitor::SpeedSensorRange,
+        Monitor::LowSupply,
     ];
 
     /// snake_case name (the `[diagnosis.<name>]` table).
@@ -69,13 +72,14 @@ impl Monitor {
             Monitor::OverVoltage => "over_voltage",
             Monitor::CurrentPlausibility => "current_plausibility",
             Monitor::SpeedSensorRange => "speed_sensor_range",
+            Monitor::LowSupply => "low_supply",
         }
     }
 
     /// What a monitor that is not per actuator judges: `gearbox` or `supply`.
     pub fn scope(self) -> &'static str {
         match self {
-            Monitor::UnderVoltage | Monitor::OverVoltage => "supply",
+            Monitor::UnderVoltage | Monitor::OverVoltage | Monitor::LowSupply => "supply",
             _ => "gearbox",
         }
     }

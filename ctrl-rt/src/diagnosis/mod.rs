@@ -173,6 +173,8 @@ pub struct Diagnosis {
     /// The current plausibility's window per actuator.
     winding: [WindingWindow; ACTUATORS],
     reaction: Reaction,
+    /// A DTC asked for [`Reaction::Derate`] (kept for the drive, as reactions are).
+    derating: bool,
 }
 
 impl Diagnosis {
@@ -220,12 +222,23 @@ impl Diagnosis {
             last_time_s: None,
             winding: [WindingWindow::default(); ACTUATORS],
             reaction: Reaction::Record,
+            derating: false,
         }
     }
 
     /// The strongest reaction asked for by any DTC confirmed so far.
     pub fn reaction(&self) -> Reaction {
         self.reaction
+    }
+
+    /// The share of each command the motors are to get: `derate_fraction` once a DTC asked
+    /// for [`Reaction::Derate`] (whatever stronger reaction came later), else 1.
+    pub fn output_scale(&self) -> f64 {
+        if self.derating {
+            self.config.derate_fraction
+        } else {
+            1.0
+        }
     }
 
     /// The fault memory.
@@ -286,6 +299,8 @@ impl Diagnosis {
         newly = newly.max(self.report(Monitor::UnderVoltage, 0, under, obs));
         let over = supply > self.config.over_voltage.limit_v;
         newly = newly.max(self.report(Monitor::OverVoltage, 0, over, obs));
+        let low = supply.is_nan() || supply < self.config.low_supply.limit_v;
+        newly = newly.max(self.report(Monitor::LowSupply, 0, low, obs));
         for monitor in [Monitor::ShiftTimeout, Monitor::EngagementBlocked] {
             // An abort is an instant: absent at every step after it (so it can heal).
             newly = newly.max(self.report(monitor, 0, false, obs));
@@ -345,6 +360,7 @@ impl Diagnosis {
         };
         let confirmed = self.memory.report(slot, condition, obs.now_s, frame)?;
         self.reaction = self.reaction.max(confirmed);
+        self.derating |= confirmed == Reaction::Derate;
         Some(confirmed)
     }
 
@@ -500,6 +516,7 @@ fn monitor_settings(d: &DiagnosisConfig, monitor: Monitor) -> (f64, Reaction) {
         Monitor::EngagementBlocked => (0.0, d.engagement_blocked.reaction),
         Monitor::UnderVoltage => (d.under_voltage.debounce_s, d.under_voltage.reaction),
         Monitor::OverVoltage => (d.over_voltage.debounce_s, d.over_voltage.reaction),
+        Monitor::LowSupply => (d.low_supply.debounce_s, d.low_supply.reaction),
         Monitor::SpeedSensorRange => (
             d.speed_sensor_range.debounce_s,
             d.speed_sensor_range.reaction,
