@@ -973,19 +973,24 @@ impl Timeline {
 
     /// The windings of overheated motors at their temperature for the coming tick.
     fn heat_windings(&self, plant: &mut Plant) {
-        for e in &self.events {
-            if let (
-                Progress::Active { .. },
-                Action::Actuator {
-                    actuator,
-                    fault: ActuatorFault::Overheated { temperature_c },
-                },
-            ) = (e.progress, &e.spec.action)
+        for action in self.active_actions() {
+            if let Action::Actuator {
+                actuator,
+                fault: ActuatorFault::Overheated { temperature_c },
+            } = action
                 && let Some(a) = plant.state_mut().actuators.get_mut(actuator.index())
             {
                 a.winding_temperature_c = *temperature_c;
             }
         }
+    }
+
+    /// The actions of the events acting now, in timeline order.
+    fn active_actions(&self) -> impl Iterator<Item = &Action> + '_ {
+        self.events
+            .iter()
+            .filter(|e| matches!(e.progress, Progress::Active { .. }))
+            .map(|e| &e.spec.action)
     }
 
     /// The battery's level under the latest-started supply ramp in force (none: the
@@ -1066,11 +1071,8 @@ impl Timeline {
     /// The voltages and bridge states applied over the coming tick as the active actuator
     /// faults change them: an open winding's bridge off, a stuck bridge's voltage.
     pub fn actuate(&self, voltage_v: &mut [f64; ACTUATORS], bridge_off: &mut [bool; ACTUATORS]) {
-        for e in &self.events {
-            if !matches!(e.progress, Progress::Active { .. }) {
-                continue;
-            }
-            if let Action::Actuator { actuator, fault } = e.spec.action {
+        for action in self.active_actions() {
+            if let Action::Actuator { actuator, fault } = *action {
                 let a = actuator.index();
                 match fault {
                     ActuatorFault::OpenWinding => {
@@ -1120,36 +1122,26 @@ impl Timeline {
             plant.set_driver_mode(mode);
         }
         let mut seized = [false; ACTUATORS];
-        for e in &self.events {
-            if let (
-                Progress::Active { .. },
+        let mut blocked = [false; GEARS];
+        for action in self.active_actions() {
+            let flag = match *action {
                 Action::Actuator {
                     actuator,
                     fault: ActuatorFault::Jam,
-                },
-            ) = (e.progress, &e.spec.action)
-                && let Some(s) = seized.get_mut(actuator.index())
-            {
-                *s = true;
-            }
-        }
-        plant.set_linkages_seized(seized);
-        let mut blocked = [false; GEARS];
-        for e in &self.events {
-            if let (
-                Progress::Active { .. },
+                } => seized.get_mut(actuator.index()),
                 Action::Driveline {
                     gear,
                     fault: DrivelineFault::EngagementBlocked,
-                },
-            ) = (e.progress, &e.spec.action)
-                && let Some(b) = usize::try_from(*gear - 1)
+                } => usize::try_from(gear - 1)
                     .ok()
-                    .and_then(|k| blocked.get_mut(k))
-            {
-                *b = true;
+                    .and_then(|k| blocked.get_mut(k)),
+                _ => None,
+            };
+            if let Some(flag) = flag {
+                *flag = true;
             }
         }
+        plant.set_linkages_seized(seized);
         plant.set_engagements_blocked(blocked);
         let parameters = self.latest_active(|a| matches!(a, Action::SetPlant { .. }));
         if parameters != self.parameters_of {
