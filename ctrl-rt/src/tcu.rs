@@ -263,8 +263,6 @@ pub struct Tcu<C: Controller> {
     diagnosis: Diagnosis,
     /// The voltages of the last step (what the motors were given since).
     last_voltage_v: [f64; ACTUATORS],
-    /// The share of its commands the controller has been told the motors get.
-    output_scale: f64,
 }
 
 impl<C: Controller> Tcu<C> {
@@ -306,7 +304,6 @@ impl<C: Controller> Tcu<C> {
             safe_state: SafeStateStats::default(),
             diagnosis: Diagnosis::new(config),
             last_voltage_v: [0.0; ACTUATORS],
-            output_scale: 1.0,
         })
     }
 
@@ -354,10 +351,7 @@ impl<C: Controller> Tcu<C> {
     /// Whether `gear`'s engagement was blocked in this run (Schedule mode no longer
     /// chooses it).
     pub fn gear_blocked(&self, gear: i32) -> bool {
-        u32::try_from(gear)
-            .ok()
-            .and_then(|g| 1u32.checked_shl(g))
-            .is_some_and(|bit| self.blocked_gears & bit != 0)
+        gear_bit(gear).is_some_and(|bit| self.blocked_gears & bit != 0)
     }
 
     /// Whether the last step saw the plant's safe-state flag (sequence held, 0 V commanded).
@@ -560,7 +554,6 @@ impl<C: Controller> Tcu<C> {
         }
     }
 
-    /// Runs the diagnosis on this step's measurements and reacts to what it confirms.
     /// The gear to shift to for the schedule's `wanted` one, leaving blocked gears out: in
     /// a gear the TCU holds it; from neutral the nearest other gear, the lower first.
     fn available_gear(&self, wanted: i32, current: i32) -> Option<i32> {
@@ -589,9 +582,7 @@ impl<C: Controller> Tcu<C> {
         };
         if self.return_to_last_gear
             && reason == AbortReason::EngagementBlocked
-            && let Some(bit) = u32::try_from(record.to_gear)
-                .ok()
-                .and_then(|g| 1u32.checked_shl(g))
+            && let Some(bit) = gear_bit(record.to_gear)
         {
             self.blocked_gears |= bit;
         }
@@ -616,16 +607,15 @@ impl<C: Controller> Tcu<C> {
         }
     }
 
+    /// Runs the diagnosis on this step's measurements and reacts to what it confirms; tells
+    /// the controller the share of its commands the motors get (derating).
     fn diagnose(&mut self, sensors: &Sensors) {
         let observation = self.observation(sensors, self.sequencer.phase());
         if let Some(reaction) = self.diagnosis.update(&observation) {
             self.react(reaction, sensors);
         }
-        let scale = self.diagnosis.output_scale();
-        if scale != self.output_scale {
-            self.output_scale = scale;
-            self.controller.set_output_scale(scale);
-        }
+        self.controller
+            .set_output_scale(self.diagnosis.output_scale());
     }
 
     /// A shift the sequencer has just aborted, judged by the diagnosis.
@@ -700,6 +690,11 @@ impl<C: Controller> Tcu<C> {
             engine_speed_request_rad_s: seq.engine_speed_request_rad_s,
         }
     }
+}
+
+/// Gear `gear`'s bit in a set of gears (`None` for a negative or too large one).
+fn gear_bit(gear: i32) -> Option<u32> {
+    u32::try_from(gear).ok().and_then(|g| 1u32.checked_shl(g))
 }
 
 #[cfg(test)]
